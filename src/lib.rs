@@ -1,0 +1,13 @@
+//! servoloop: a real-time Cartesian servo for industrial arms.
+//!
+//! Layers, one direction (see ARCHITECTURE.md):
+//! `config`, `kinematics`, `irb1400`, `solver`, `limits` (pure) <- `analysis`, `step`
+//! (pure) <- `contract`, `ipc`, `daemon` (I/O) <- the CLI in `main.rs`.
+
+pub mod analysis;
+pub mod config;
+pub mod irb1400;
+pub mod kinematics;
+pub mod limits;
+pub mod report;
+pub mod solver;

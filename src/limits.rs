@@ -1,0 +1,142 @@
+//! Joint-space limits, applied in this order to the solver's rates:
+//!
+//! 1. **velocity**: one common scale factor `s <= 1` so every `|qdot_i| <= vmax_i`; the
+//!    direction of motion is kept;
+//! 2. **acceleration**, relative to the previous command: the change `qdot - prev` is
+//!    scaled by one common factor so every `|qdot_i - prev_i| <= amax_i * dt`; since both
+//!    ends are inside the velocity box, so is the result;
+//! 3. **position**: inside `margin` of a bound no motion further toward it (motion away is
+//!    allowed); outside the margin the speed toward a bound is capped by a discrete braking
+//!    profile, so a joint that follows the commands stops at `bound - margin` without ever
+//!    needing more than `amax` to do so.
+//!
+//! Position safety wins over the acceleration limit: if the state jumps into the margin
+//! (a teleporting joint) the rate toward the bound is cut at once.
+//!
+//! Invariant: pure arithmetic on fixed-size vectors; no allocation, clock or I/O.
+
+use crate::kinematics::{JointVec, MAX_DOF};
+
+/// Per-joint limits of a robot (validated by `config`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct JointLimits {
+    pub dof: usize,
+    /// Position bounds (rad).
+    pub lower: JointVec,
+    pub upper: JointVec,
+    /// Velocity limit (rad/s), > 0.
+    pub velocity: JointVec,
+    /// Acceleration limit (rad/s^2), > 0.
+    pub acceleration: JointVec,
+    /// Distance inside each position bound where motion toward it stops (rad), >= 0.
+    pub position_margin: f64,
+}
+
+/// What the limits did, for the status flags.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LimitOutcome {
+    /// Limited joint rates (rad/s); entries past `dof` are zero.
+    pub qdot: JointVec,
+    /// Common velocity scale (1 = velocity limits did nothing).
+    pub velocity_scale: f64,
+    /// Common factor on the change from the previous command (1 = not limited).
+    pub acceleration_scale: f64,
+    /// Bit `i` set: joint `i`'s rate was cut by its position limit.
+    pub position_limited: u8,
+}
+
+impl JointLimits {
+    /// Largest speed toward a bound `dist` away (rad) such that, slowing by `amax * dt`
+    /// per tick from the next tick on, the joint stops before the bound. Moving at
+    /// `v = x * amax dt` now and `v - amax dt`, `v - 2 amax dt`, ... while positive covers
+    /// `D = amax dt^2 ((m + 1) x - m (m + 1) / 2)` with `m = ceil(x) - 1`; this inverts
+    /// that piecewise-linear, increasing `D`. Because the profile is exact in discrete
+    /// time, a joint that follows it never needs more than `amax`, which keeps step 2's
+    /// guarantee, and never covers more than `dist`.
+    fn braking_speed(dist: f64, amax: f64, dt: f64) -> f64 {
+        // `!(dist > 0)` also catches NaN: an unknown distance allows no motion toward the bound.
+        if dist.is_nan() || dist <= 0.0 {
+            return 0.0;
+        }
+        let adt2 = amax * dt * dt;
+        let u = dist / adt2; // distance in units of amax dt^2
+        // Smallest m >= 0 with (m + 1)(m + 2) / 2 >= u, from the quadratic, then corrected
+        // for rounding (at most a step either way).
+        let mut m = ((-3.0 + (1.0 + 8.0 * u).sqrt()) / 2.0).ceil().max(0.0);
+        while m > 0.0 && m * (m + 1.0) / 2.0 >= u {
+            m -= 1.0;
+        }
+        while (m + 1.0) * (m + 2.0) / 2.0 < u {
+            m += 1.0;
+        }
+        let x = (u + m * (m + 1.0) / 2.0) / (m + 1.0);
+        x * amax * dt
+    }
+
+    /// Applies the limits. `q` is the measured position, `prev` the previous command (`None`:
+    /// no previous command, so no acceleration limit), `dt` the tick period (s). Non-finite
+    /// `desired` entries are treated as zero motion.
+    pub fn apply(&self, q: &JointVec, desired: &JointVec, prev: Option<&JointVec>, dt: f64) -> LimitOutcome {
+        let n = self.dof.min(MAX_DOF);
+        let mut qdot = JointVec::zeros();
+        for i in 0..n {
+            qdot[i] = if desired[i].is_finite() { desired[i] } else { 0.0 };
+        }
+
+        // 1. Velocity: common scale.
+        let mut velocity_scale: f64 = 1.0;
+        for i in 0..n {
+            let mag = qdot[i].abs();
+            if mag > self.velocity[i] {
+                velocity_scale = velocity_scale.min(self.velocity[i] / mag);
+            }
+        }
+        if velocity_scale < 1.0 {
+            qdot *= velocity_scale;
+        }
+
+        // 2. Acceleration: common scale on the change.
+        let mut acceleration_scale: f64 = 1.0;
+        let zero = JointVec::zeros();
+        let (prev, accel_on) = match prev {
+            Some(p) => (p, true),
+            None => (&zero, false),
+        };
+        for i in (0..n).filter(|_| accel_on) {
+            let change = (qdot[i] - prev[i]).abs();
+            let max_change = self.acceleration[i] * dt;
+            if change > max_change {
+                acceleration_scale = acceleration_scale.min(max_change / change);
+            }
+        }
+        if acceleration_scale < 1.0 {
+            for i in 0..n {
+                qdot[i] = prev[i] + acceleration_scale * (qdot[i] - prev[i]);
+            }
+        }
+
+        // 3. Position: braking profile toward each bound, nothing toward it in the margin.
+        let mut position_limited = 0u8;
+        for i in 0..n {
+            let to_upper = self.upper[i] - self.position_margin - q[i];
+            let to_lower = q[i] - (self.lower[i] + self.position_margin);
+            let amax = self.acceleration[i];
+            let up = Self::braking_speed(to_upper, amax, dt);
+            let down = Self::braking_speed(to_lower, amax, dt);
+            if qdot[i] > up {
+                qdot[i] = up;
+                position_limited |= 1 << i;
+            } else if qdot[i] < -down {
+                qdot[i] = -down;
+                position_limited |= 1 << i;
+            }
+        }
+
+        LimitOutcome {
+            qdot,
+            velocity_scale,
+            acceleration_scale,
+            position_limited,
+        }
+    }
+}

@@ -1,0 +1,179 @@
+//! Human and JSON renderings of an [`Analysis`] and of a robot summary.
+//! Keys and units of the JSON form are public (README "analyze --json").
+
+use crate::analysis::Analysis;
+use crate::config::Config;
+use crate::kinematics::JointVec;
+use serde_json::{Value, json};
+use std::fmt::Write as _;
+
+fn joints(v: &JointVec, n: usize) -> Vec<f64> {
+    v.iter().take(n).copied().collect()
+}
+
+/// `servoloop analyze --json`: one object, SI units, radians.
+pub fn analysis_json(config: &Config, q: &JointVec, a: &Analysis) -> Value {
+    let n = config.robot.dof();
+    let k = crate::solver::singular_count(n);
+    let rotation: Vec<Vec<f64>> = (0..3)
+        .map(|r| (0..3).map(|c| a.rotation[(r, c)]).collect())
+        .collect();
+    let jacobian: Vec<Vec<f64>> = (0..6)
+        .map(|r| (0..n).map(|c| a.jacobian[(r, c)]).collect())
+        .collect();
+    let mut out = json!({
+        "robot": config.robot.name,
+        "joints": joints(q, n),
+        "position": [a.position.x, a.position.y, a.position.z],
+        "rotation": rotation,
+        "jacobian": jacobian,
+        "singular_values": a.solution.singular_values[..k].to_vec(),
+        "sigma_min": a.solution.sigma_min,
+        "damping": a.solution.damping,
+        "eps": config.servo.damping.eps,
+        "manipulability": a.solution.manipulability,
+        "singularity": a.singularity.as_str(),
+    });
+    let obj = out.as_object_mut().expect("object literal");
+    if let Some(r) = &a.dls_rates {
+        obj.insert("dls_rates".into(), json!(joints(r, n)));
+    }
+    if let Some(r) = &a.joint_rates {
+        obj.insert("joint_rates".into(), json!(joints(r, n)));
+    }
+    if let Some(s) = a.velocity_scale {
+        obj.insert("velocity_scale".into(), json!(s));
+    }
+    if let Some(t) = &a.joint_torques {
+        obj.insert("joint_torques".into(), json!(joints(t, n)));
+    }
+    out
+}
+
+fn row(values: impl Iterator<Item = f64>) -> String {
+    values.map(|v| format!("{v:>10.5}")).collect::<Vec<_>>().join(" ")
+}
+
+/// `servoloop analyze` without `--json`.
+pub fn analysis_text(config: &Config, q: &JointVec, a: &Analysis) -> String {
+    let n = config.robot.dof();
+    let k = crate::solver::singular_count(n);
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "robot {} ({n} joints), base frame, SI units",
+        config.robot.name
+    );
+    let _ = writeln!(s, "joints (rad)        {}", row(q.iter().take(n).copied()));
+    let _ = writeln!(s, "tool point (m)      {}", row(a.position.iter().copied()));
+    let _ = writeln!(s, "tool rotation");
+    for r in 0..3 {
+        let _ = writeln!(
+            s,
+            "                    {}",
+            row((0..3).map(|c| a.rotation[(r, c)]))
+        );
+    }
+    let _ = writeln!(s, "jacobian [vx vy vz wx wy wz] x joints");
+    for r in 0..6 {
+        let _ = writeln!(
+            s,
+            "                    {}",
+            row((0..n).map(|c| a.jacobian[(r, c)]))
+        );
+    }
+    let _ = writeln!(
+        s,
+        "singular values     {}",
+        row(a.solution.singular_values[..k].iter().copied())
+    );
+    let _ = writeln!(
+        s,
+        "sigma_min           {:.6e}  (eps {}, damping lambda {:.6e})",
+        a.solution.sigma_min, config.servo.damping.eps, a.solution.damping
+    );
+    let _ = writeln!(s, "manipulability      {:.6e}", a.solution.manipulability);
+    let _ = writeln!(s, "singularity         {}", a.singularity.as_str());
+    if let Some(r) = &a.dls_rates {
+        let _ = writeln!(s, "dls rates (rad/s)   {}", row(r.iter().take(n).copied()));
+    }
+    if let (Some(r), Some(scale)) = (&a.joint_rates, a.velocity_scale) {
+        let _ = writeln!(
+            s,
+            "joint rates (rad/s) {}  (velocity scale {scale:.4})",
+            row(r.iter().take(n).copied())
+        );
+    }
+    if let Some(t) = &a.joint_torques {
+        let _ = writeln!(s, "joint torques (N m) {}", row(t.iter().take(n).copied()));
+    }
+    s
+}
+
+/// `servoloop check`: what the configuration says, in a few lines.
+pub fn robot_summary(config: &Config) -> String {
+    let r = &config.robot;
+    let sv = &config.servo;
+    let mut s = String::new();
+    let _ = writeln!(s, "{}: valid", config.source);
+    let _ = writeln!(
+        s,
+        "robot {}: {} revolute joints, closed form: {}",
+        r.name,
+        r.dof(),
+        if r.closed_form.is_some() {
+            "irb1400"
+        } else {
+            "none"
+        }
+    );
+    let _ = writeln!(
+        s,
+        "{:<8} {:>8} {:>8} {:>8} {:>8} {:>9} {:>9} {:>9} {:>9}",
+        "joint", "a m", "alpha", "d m", "offset", "min rad", "max rad", "vmax r/s", "amax r/s2"
+    );
+    for (i, j) in r.chain.joints().iter().enumerate() {
+        let l = &r.limits;
+        let _ = writeln!(
+            s,
+            "{:<8} {:>8.4} {:>8.4} {:>8.4} {:>8.4} {:>9.4} {:>9.4} {:>9.4} {:>9.4}",
+            r.joint_names[i],
+            j.a,
+            j.alpha,
+            j.d,
+            j.theta_offset,
+            l.lower[i],
+            l.upper[i],
+            l.velocity[i],
+            l.acceleration[i]
+        );
+    }
+    let t = r.chain.tool().translation.vector;
+    let _ = writeln!(
+        s,
+        "tool point in flange frame (m): [{:.4}, {:.4}, {:.4}]",
+        t.x, t.y, t.z
+    );
+    let q0 = JointVec::zeros();
+    let (_, p0) = r.chain.forward(&q0);
+    let _ = writeln!(
+        s,
+        "tool point at q = 0 (m, base): [{:.4}, {:.4}, {:.4}]",
+        p0.x, p0.y, p0.z
+    );
+    let _ = writeln!(
+        s,
+        "servo: {} Hz {}, command timeout {} s, state timeout {} s, position margin {} rad",
+        sv.rate_hz,
+        sv.mode.as_str(),
+        sv.command_timeout,
+        sv.state_timeout,
+        r.limits.position_margin
+    );
+    let _ = writeln!(
+        s,
+        "damping: {:?}, eps {}, lambda_max {}",
+        sv.damping.variant, sv.damping.eps, sv.damping.lambda_max
+    );
+    s
+}

@@ -1,0 +1,276 @@
+//! The binary: configuration errors (file, key, reason, exit code 2), `check`, `analyze`.
+
+mod common;
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_servoloop"))
+}
+
+/// A config file in a per-test temporary directory (removed when the guard drops).
+struct TempConfig {
+    dir: PathBuf,
+    path: PathBuf,
+}
+
+impl TempConfig {
+    fn new(name: &str, text: &str) -> Self {
+        let dir = std::env::temp_dir().join(format!("servoloop-cli-{}-{name}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join(format!("{name}.toml"));
+        std::fs::write(&path, text).unwrap();
+        Self { dir, path }
+    }
+}
+
+impl Drop for TempConfig {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
+fn check(text: &str, name: &str) -> (Output, String) {
+    let cfg = TempConfig::new(name, text);
+    let out = bin()
+        .arg("check")
+        .arg("--config")
+        .arg(&cfg.path)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    (out, format!("{}|{}", cfg.path.display(), stderr))
+}
+
+/// Asserts exit code 2 and a message `FILE: KEY: REASON...`.
+fn assert_rejected(text: &str, name: &str, key: &str, reason: &str) {
+    let (out, both) = check(text, name);
+    let (path, stderr) = both.split_once('|').unwrap();
+    assert_eq!(out.status.code(), Some(2), "{name}: stderr {stderr}");
+    let expected = format!("{path}: {key}: ");
+    assert!(
+        stderr.contains(&expected),
+        "{name}: expected {expected:?} in {stderr:?}"
+    );
+    assert!(
+        stderr.contains(reason),
+        "{name}: expected reason {reason:?} in {stderr:?}"
+    );
+}
+
+#[test]
+fn default_config_checks() {
+    let out = bin().arg("check").output().unwrap();
+    assert!(out.status.success());
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("robot irb1400: 6 revolute joints"), "{stdout}");
+    assert!(stdout.contains("[0.9550, -0.0000, 1.1950]") || stdout.contains("[0.9550, 0.0000, 1.1950]"));
+}
+
+#[test]
+fn unknown_key_is_rejected() {
+    let t = common::default_toml_with(
+        "velocity_limit = 1.9198621771937625  # 110 deg/s\nacceleration_limit = 8.0\n\n[[joints]]\nname = \"axis3\"",
+        "velocity_limit = 1.9198621771937625\nvelocity_limt = 2.0\nacceleration_limit = 8.0\n\n[[joints]]\nname = \"axis3\"",
+    );
+    assert_rejected(
+        &t,
+        "unknown_key",
+        "joints[1].velocity_limt",
+        "unknown field `velocity_limt`",
+    );
+    let t = common::default_toml_with("[servo.damping]", "[servo.damping]\nlambda = 0.1");
+    assert_rejected(
+        &t,
+        "unknown_key2",
+        "servo.damping.lambda",
+        "unknown field `lambda`",
+    );
+}
+
+#[test]
+fn non_finite_values_are_rejected() {
+    let t = common::default_toml_with("eps = 0.05", "eps = nan");
+    assert_rejected(&t, "nan", "servo.damping.eps", "must be a finite number, got NaN");
+    let t = common::default_toml_with("a = 0.600", "a = inf");
+    assert_rejected(&t, "inf", "joints[1].a", "must be a finite number, got inf");
+    let t = common::default_toml_with("translation = [0.0, 0.0, 0.0]", "translation = [0.0, -inf, 0.0]");
+    assert_rejected(&t, "inf_tool", "tool.translation.y", "finite");
+}
+
+#[test]
+fn non_positive_limits_are_rejected() {
+    let t = common::default_toml_with(
+        "velocity_limit = 1.9198621771937625  # 110 deg/s\nacceleration_limit = 8.0\n\n[[joints]]\nname = \"axis4\"",
+        "velocity_limit = -1\nacceleration_limit = 8.0\n\n[[joints]]\nname = \"axis4\"",
+    );
+    assert_rejected(&t, "neg_vel", "joints[2].velocity_limit", "must be > 0, got -1");
+    let t = common::default_toml_with(
+        "acceleration_limit = 20.0\n\n[[joints]]\nname = \"axis5\"",
+        "acceleration_limit = 0.0\n\n[[joints]]\nname = \"axis5\"",
+    );
+    assert_rejected(
+        &t,
+        "zero_acc",
+        "joints[3].acceleration_limit",
+        "must be > 0, got 0",
+    );
+    let t = common::default_toml_with("command_timeout = 0.1", "command_timeout = 0.0");
+    assert_rejected(&t, "timeout", "servo.command_timeout", "must be > 0");
+}
+
+#[test]
+fn lower_not_below_upper_is_rejected() {
+    let t = common::default_toml_with(
+        "position_min = -2.007128639793479    # -115 deg",
+        "position_min = 2.5",
+    );
+    assert_rejected(&t, "bounds", "joints[4].position_min", "must be < position_max");
+}
+
+#[test]
+fn chain_length_is_checked() {
+    // No joints at all.
+    let text = servoloop::config::DEFAULT_CONFIG_TOML;
+    let head = &text[..text.find("[[joints]]").unwrap()];
+    let tail = &text[text.find("[servo]").unwrap()..];
+    let empty = format!("joints = []\n{head}{tail}");
+    assert_rejected(&empty, "empty", "joints", "a chain needs 1 to 8 joints, got 0");
+    // Nine joints: the six twice over, renamed, minus three.
+    let joints = &text[text.find("[[joints]]").unwrap()..text.find("[servo]").unwrap()];
+    let extra = joints.replace("name = \"axis", "name = \"extra");
+    let nine_blocks: Vec<&str> = extra
+        .split("[[joints]]")
+        .filter(|b| !b.trim().is_empty())
+        .take(3)
+        .collect();
+    let nine = format!(
+        "{head}{joints}[[joints]]{}\n{tail}",
+        nine_blocks.join("[[joints]]")
+    );
+    let nine = nine.replace("closed_form = \"irb1400\"", "closed_form = \"none\"");
+    assert_rejected(&nine, "nine", "joints", "a chain needs 1 to 8 joints, got 9");
+}
+
+#[test]
+fn rate_range_is_checked() {
+    for (name, rate) in [("slow", "0.5"), ("fast", "25000.0")] {
+        let t = common::default_toml_with("rate_hz = 1000.0", &format!("rate_hz = {rate}"));
+        assert_rejected(&t, name, "servo.rate_hz", "must be within 1..=20000 Hz");
+    }
+}
+
+#[test]
+fn names_and_choices_are_checked() {
+    let t = common::default_toml_with("name = \"irb1400\"", "name = \"IRB 1400\"");
+    assert_rejected(&t, "name", "robot.name", "may only contain a-z, 0-9");
+    let t = common::default_toml_with("variant = \"uniform\"", "variant = \"medium\"");
+    assert_rejected(
+        &t,
+        "variant",
+        "servo.damping.variant",
+        "must be \"uniform\" or \"selective\"",
+    );
+    // The closed form is refused when the DH table does not have its structure.
+    let t = common::default_toml_with("alpha = -1.5707963267948966  # -90 deg", "alpha = 1.0");
+    assert_rejected(
+        &t,
+        "structure",
+        "robot.closed_form",
+        "needs six joints with the IRB 1400's DH structure",
+    );
+}
+
+#[test]
+fn syntax_and_missing_files_are_config_errors() {
+    let t = common::default_toml_with("rate_hz = 1000.0", "rate_hz = = 1000.0");
+    assert_rejected(&t, "syntax", "(syntax)", "");
+    let t = common::default_toml_with("rate_hz = 1000.0", "rate_hz = \"fast\"");
+    assert_rejected(&t, "type", "servo.rate_hz", "invalid type");
+    let out = bin()
+        .args(["check", "--config", "/nonexistent/servoloop.toml"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("/nonexistent/servoloop.toml: (file): cannot read")
+    );
+}
+
+fn analyze_json(args: &[&str]) -> serde_json::Value {
+    let out = bin().arg("analyze").args(args).arg("--json").output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+/// The documented JSON keys, with values consistent with the library.
+#[test]
+fn analyze_json_has_the_documented_keys() {
+    let v = analyze_json(&[
+        "--joints",
+        "0.3,0.2,-0.3,0.4,0.9,0.2",
+        "--twist",
+        "0.1,0,0,0,0,0.2",
+        "--wrench",
+        "0,0,-10,0,0,0",
+    ]);
+    for key in [
+        "joints",
+        "position",
+        "rotation",
+        "jacobian",
+        "singular_values",
+        "sigma_min",
+        "damping",
+        "manipulability",
+        "singularity",
+        "dls_rates",
+        "joint_rates",
+        "joint_torques",
+    ] {
+        assert!(v.get(key).is_some(), "missing key {key}");
+    }
+    assert_eq!(v["jacobian"].as_array().unwrap().len(), 6);
+    assert_eq!(v["jacobian"][0].as_array().unwrap().len(), 6);
+    assert_eq!(v["rotation"].as_array().unwrap().len(), 3);
+    assert_eq!(v["singularity"], "none");
+    assert_eq!(v["damping"], 0.0);
+    // J q_dot reproduces the twist (no limit active for this small twist).
+    let j: Vec<Vec<f64>> = serde_json::from_value(v["jacobian"].clone()).unwrap();
+    let qd: Vec<f64> = serde_json::from_value(v["joint_rates"].clone()).unwrap();
+    let want = [0.1, 0.0, 0.0, 0.0, 0.0, 0.2];
+    for r in 0..6 {
+        let got: f64 = (0..6).map(|c| j[r][c] * qd[c]).sum();
+        assert!((got - want[r]).abs() < 1e-9, "row {r}: {got}");
+    }
+    // Singular values descending.
+    let sv: Vec<f64> = serde_json::from_value(v["singular_values"].clone()).unwrap();
+    assert!(sv.windows(2).all(|w| w[0] >= w[1]));
+    assert_eq!(sv[5], v["sigma_min"].as_f64().unwrap());
+}
+
+#[test]
+fn analyze_at_the_wrist_singularity() {
+    let v = analyze_json(&["--joints", "0,0,0,0,0,0", "--twist", "0,0,0,1,0,0"]);
+    assert_eq!(v["singularity"], "wrist");
+    assert!(v["sigma_min"].as_f64().unwrap() < 1e-9);
+    assert!((v["damping"].as_f64().unwrap() - 0.05).abs() < 1e-9);
+    assert!(v.get("joint_torques").is_none(), "not asked for");
+}
+
+#[test]
+fn analyze_rejects_bad_arguments_with_exit_2() {
+    for args in [
+        &["--joints", "0,0,0"][..],
+        &["--joints", "0,0,0,0,0,nan"][..],
+        &["--joints", "0,0,0,0,0,0", "--twist", "1,2"][..],
+    ] {
+        let out = bin().arg("analyze").args(args).output().unwrap();
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        assert!(
+            String::from_utf8_lossy(&out.stderr).contains("--"),
+            "names the argument"
+        );
+    }
+}

@@ -1,0 +1,62 @@
+//! Shared test helpers: a seeded RNG (tests must be reproducible) and configurations.
+#![allow(dead_code)]
+
+use servoloop::config::Config;
+use servoloop::kinematics::{JointVec, MAX_DOF};
+
+/// SplitMix64: tiny, seeded, good enough to sample configurations.
+pub struct Rng(u64);
+
+impl Rng {
+    pub fn new(seed: u64) -> Self {
+        Self(seed)
+    }
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+    /// Uniform in [lo, hi).
+    pub fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
+        let u = (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
+        lo + (hi - lo) * u
+    }
+    /// A configuration inside the robot's joint ranges.
+    pub fn joints_in_range(&mut self, config: &Config) -> JointVec {
+        let l = &config.robot.limits;
+        let mut q = JointVec::zeros();
+        for i in 0..config.robot.dof() {
+            q[i] = self.uniform(l.lower[i], l.upper[i]);
+        }
+        q
+    }
+    /// Any angles in [-pi, pi) for the first `n` joints.
+    pub fn angles(&mut self, n: usize) -> JointVec {
+        let mut q = JointVec::zeros();
+        for x in q.iter_mut().take(n.min(MAX_DOF)) {
+            *x = self.uniform(-std::f64::consts::PI, std::f64::consts::PI);
+        }
+        q
+    }
+    pub fn vec6(&mut self, scale: f64) -> nalgebra::Vector6<f64> {
+        nalgebra::Vector6::from_fn(|_, _| self.uniform(-scale, scale))
+    }
+}
+
+pub fn irb1400() -> Config {
+    Config::default_irb1400()
+}
+
+/// The default text with `from` replaced by `to` (exactly once: the test must not pass on
+/// a stale pattern).
+pub fn default_toml_with(from: &str, to: &str) -> String {
+    let text = servoloop::config::DEFAULT_CONFIG_TOML;
+    assert_eq!(
+        text.matches(from).count(),
+        1,
+        "pattern {from:?} must occur once in the default config"
+    );
+    text.replacen(from, to, 1)
+}
