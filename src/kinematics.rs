@@ -12,7 +12,7 @@
 //! Invariant: nothing here allocates, reads a clock or does I/O. All sizes are fixed
 //! (`MAX_DOF` columns); columns and entries past `dof` are zero.
 
-use nalgebra::{Isometry3, Matrix3, SMatrix, SVector, Translation3, UnitQuaternion, Vector3, Vector6};
+use nalgebra::{Isometry3, Matrix3, SMatrix, SVector, Vector3, Vector6};
 
 /// Largest chain the crate supports. Fixed so that every hot-path type lives on the stack.
 pub const MAX_DOF: usize = 8;

@@ -6,8 +6,13 @@
 
 pub mod analysis;
 pub mod config;
+pub mod contract;
+pub mod daemon;
+pub mod ipc;
 pub mod irb1400;
 pub mod kinematics;
+pub mod latency;
 pub mod limits;
 pub mod report;
 pub mod solver;
+pub mod step;

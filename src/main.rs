@@ -6,6 +6,7 @@ use anyhow::Context as _;
 use clap::{Parser, Subcommand};
 use servoloop::analysis::analyze;
 use servoloop::config::{Config, ConfigError, Overrides};
+use servoloop::daemon::{self, DaemonError, DaemonOptions};
 use servoloop::kinematics::{JointVec, Twist, Wrench, joint_vec};
 use servoloop::report;
 use std::path::PathBuf;
@@ -27,8 +28,16 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// Run the servo daemon (iceoryx2 services servoloop/ROBOT/...).
+    Run(RunArgs),
     /// Validate the configuration and print a robot summary.
     Check,
+    /// Print the IPC contract's payload layouts (sizes, offsets, type names).
+    Contract {
+        /// Machine-readable form, for clients in other languages to check themselves.
+        #[arg(long)]
+        json: bool,
+    },
     /// Kinematics and the damped solve at one configuration.
     Analyze {
         /// Joint positions q1,...,qn (rad).
@@ -44,6 +53,28 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+}
+
+#[derive(clap::Args, Debug)]
+struct RunArgs {
+    /// Robot name (service names servoloop/ROBOT/...); overrides robot.name.
+    #[arg(long)]
+    robot: Option<String>,
+    /// Loop rate in Hz; overrides servo.rate_hz.
+    #[arg(long)]
+    rate: Option<f64>,
+    /// clocked (fixed rate) or triggered (answer each joint-state event); overrides servo.mode.
+    #[arg(long)]
+    mode: Option<String>,
+    /// iceoryx2 prefix for every shared-memory file: isolates this daemon and its clients.
+    #[arg(long, value_name = "PREFIX")]
+    iceoryx_prefix: Option<String>,
+    /// Stop after this many seconds (as on SIGTERM).
+    #[arg(long, value_name = "S")]
+    duration: Option<f64>,
+    /// Seconds between periodic summaries in the log (0: only at exit).
+    #[arg(long, value_name = "S", default_value_t = 10.0)]
+    summary_interval: f64,
 }
 
 /// A usage error found after clap: reported like clap's own, exit code 2.
@@ -66,12 +97,61 @@ fn parse_list(arg: &str, what: &str, expected: usize) -> Result<Vec<f64>, UsageE
     Ok(values)
 }
 
+fn seconds(arg: &str, v: f64) -> Result<std::time::Duration, UsageError> {
+    if (0.0..1e9).contains(&v) {
+        Ok(std::time::Duration::from_secs_f64(v))
+    } else {
+        Err(UsageError(format!(
+            "--{arg}: must be a number of seconds >= 0, got {v}"
+        )))
+    }
+}
+
 fn run(cli: Cli) -> anyhow::Result<()> {
-    let overrides = Overrides::default();
+    let overrides = match &cli.command {
+        Command::Run(a) => Overrides {
+            robot_name: a.robot.clone(),
+            rate_hz: a.rate,
+            mode: a.mode.clone(),
+        },
+        _ => Overrides::default(),
+    };
     let config = Config::load(cli.config.as_deref(), &overrides)?;
     match cli.command {
+        Command::Run(a) => {
+            if let Some(p) = &a.iceoryx_prefix {
+                servoloop::ipc::validate_prefix(p)
+                    .map_err(|r| UsageError(format!("--iceoryx-prefix: {r}")))?;
+            }
+            let opts = DaemonOptions {
+                prefix: a.iceoryx_prefix,
+                duration: a.duration.map(|d| seconds("duration", d)).transpose()?,
+                summary_interval: Some(seconds("summary-interval", a.summary_interval)?)
+                    .filter(|d| !d.is_zero()),
+            };
+            daemon::install_signal_handlers();
+            match daemon::run(&config, &opts, &daemon::SHUTDOWN) {
+                Ok(_) => {}
+                Err(e @ DaemonError::AlreadyRunning { .. }) => return Err(UsageError(e.to_string()).into()),
+                Err(e) => return Err(anyhow::Error::new(e).context("servo daemon")),
+            }
+        }
         Command::Check => {
             print!("{}", report::robot_summary(&config));
+        }
+        Command::Contract { json } => {
+            let layouts = servoloop::contract::layouts();
+            if json {
+                let doc = serde_json::json!({
+                    "contract_version": servoloop::contract::CONTRACT_VERSION,
+                    "iceoryx2_version": "0.10.0",
+                    "services": servoloop::contract::service_topics(&config.robot.name),
+                    "types": layouts,
+                });
+                println!("{doc}");
+            } else {
+                print!("{}", report::contract_text(&layouts));
+            }
         }
         Command::Analyze {
             joints,

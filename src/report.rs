@@ -177,3 +177,23 @@ pub fn robot_summary(config: &Config) -> String {
     );
     s
 }
+
+/// `servoloop contract`: every payload type's layout as a table.
+pub fn contract_text(layouts: &[crate::contract::TypeLayout]) -> String {
+    let mut s = String::new();
+    for t in layouts {
+        let _ = writeln!(
+            s,
+            "{} (type name {:?}): {} bytes, align {}",
+            t.rust_name, t.type_name, t.size, t.align
+        );
+        for f in &t.fields {
+            let _ = writeln!(
+                s,
+                "  {:>4}  {:<24} {:>4} B  {} x {}",
+                f.offset, f.name, f.size, f.count, f.element
+            );
+        }
+    }
+    s
+}

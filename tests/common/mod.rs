@@ -1,5 +1,8 @@
-//! Shared test helpers: a seeded RNG (tests must be reproducible) and configurations.
+//! Shared test helpers: a seeded RNG (tests must be reproducible), configurations, and
+//! (in `ipc`) the real-daemon harness.
 #![allow(dead_code)]
+
+pub mod ipc;
 
 use servoloop::config::Config;
 use servoloop::kinematics::{JointVec, MAX_DOF};

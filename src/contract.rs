@@ -1,0 +1,436 @@
+//! The IPC contract, version 1: payload types, service names, QoS and status codes.
+//! This is public API; `docs/ipc-contract.md` documents it byte by byte and
+//! `tests/contract_layout.rs` pins every size, alignment and offset.
+//!
+//! All payloads are `#[repr(C)]`, fixed size, little-endian (the host order on every
+//! supported platform). Angles in rad, rates in rad/s, lengths in m, time stamps in
+//! CLOCK_MONOTONIC nanoseconds. Arrays hold up to [`MAX_JOINTS`] entries; entries past
+//! `dof` are zero.
+
+use iceoryx2::prelude::ZeroCopySend;
+
+/// Version of this contract; carried in [`ServoStatus::contract_version`].
+pub const CONTRACT_VERSION: u32 = 1;
+/// Joint arrays are this long on the wire, whatever the robot's `dof`.
+pub const MAX_JOINTS: usize = 8;
+
+/// Measured joint positions, published by the controller (or the simulator).
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("servoloop::JointState")]
+#[repr(C)]
+pub struct JointState {
+    /// Increases by one per sample; a decrease means the publisher restarted.
+    pub seq: u64,
+    /// When the positions were measured (CLOCK_MONOTONIC ns).
+    pub stamp_ns: u64,
+    /// Number of valid joints; must equal the robot's.
+    pub dof: u32,
+    pub reserved: u32,
+    /// Joint positions (rad).
+    pub position: [f64; MAX_JOINTS],
+    /// Joint velocities (rad/s), informational.
+    pub velocity: [f64; MAX_JOINTS],
+}
+
+/// Frame in which a [`TwistCommand`]'s vectors are expressed.
+pub const FRAME_BASE: u32 = 0;
+pub const FRAME_TOOL: u32 = 1;
+
+/// A Cartesian velocity setpoint of the tool point.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("servoloop::TwistCommand")]
+#[repr(C)]
+pub struct TwistCommand {
+    pub seq: u64,
+    /// When the command was issued (CLOCK_MONOTONIC ns); its age drives the timeout.
+    pub stamp_ns: u64,
+    /// [`FRAME_BASE`] or [`FRAME_TOOL`]: the axes `linear` and `angular` are expressed in.
+    pub frame: u32,
+    pub reserved: u32,
+    /// Tool-point linear velocity (m/s).
+    pub linear: [f64; 3],
+    /// Angular velocity (rad/s).
+    pub angular: [f64; 3],
+}
+
+/// A joint-space velocity setpoint.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("servoloop::JointJogCommand")]
+#[repr(C)]
+pub struct JointJogCommand {
+    pub seq: u64,
+    pub stamp_ns: u64,
+    /// Must equal the robot's.
+    pub dof: u32,
+    pub reserved: u32,
+    /// Joint rates (rad/s).
+    pub velocity: [f64; MAX_JOINTS],
+}
+
+/// The daemon's answer: joint-rate commands for the controller.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("servoloop::JointRates")]
+#[repr(C)]
+pub struct JointRates {
+    pub seq: u64,
+    /// When these rates were computed (CLOCK_MONOTONIC ns).
+    pub stamp_ns: u64,
+    /// The joint sample these rates were computed from (0/0: none yet).
+    pub joint_state_seq: u64,
+    pub joint_state_stamp_ns: u64,
+    /// The command in force (0: none).
+    pub command_seq: u64,
+    pub dof: u32,
+    /// Most severe active condition, a [`StatusCode`].
+    pub status: u32,
+    /// One bit per active condition: bit `c` for status code `c`, plus [`FLAG_FINAL`].
+    pub flags: u32,
+    pub reserved: u32,
+    /// Joint-rate commands (rad/s).
+    pub velocity: [f64; MAX_JOINTS],
+    /// Smallest singular value of J (mixed m/rad units); -1 when no valid joint state.
+    pub sigma_min: f64,
+    /// Damping lambda applied (0 = none).
+    pub damping: f64,
+    /// Common velocity scale applied by the velocity limit (1 = none).
+    pub scale: f64,
+}
+
+/// Set on the daemon's last message before it exits (the rates are zero).
+pub const FLAG_FINAL: u32 = 1 << 31;
+
+/// One latency histogram's summary in [`ServoStatus`].
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("servoloop::LatencySummary")]
+#[repr(C)]
+pub struct LatencySummary {
+    pub count: u64,
+    pub p50_ns: u64,
+    pub p99_ns: u64,
+    pub p999_ns: u64,
+    pub max_ns: u64,
+}
+
+/// Index of each histogram in [`ServoStatus::latency`].
+pub const LATENCY_WAKE: usize = 0;
+pub const LATENCY_COMPUTE: usize = 1;
+pub const LATENCY_TICK: usize = 2;
+pub const LATENCY_INPUT_AGE: usize = 3;
+pub const LATENCY_COUNT: usize = 4;
+
+/// Input channels, for [`ServoStatus::last_reject_channel`].
+pub const CHANNEL_JOINT_STATE: u32 = 1;
+pub const CHANNEL_TWIST: u32 = 2;
+pub const CHANNEL_JOG: u32 = 3;
+
+/// Telemetry, published by the daemon at [`STATUS_PERIOD_NS`] intervals.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("servoloop::ServoStatus")]
+#[repr(C)]
+pub struct ServoStatus {
+    pub seq: u64,
+    pub stamp_ns: u64,
+    /// [`CONTRACT_VERSION`].
+    pub contract_version: u32,
+    /// As in [`JointRates`], for the latest tick.
+    pub status: u32,
+    pub flags: u32,
+    pub dof: u32,
+    /// 0 clocked, 1 triggered.
+    pub mode: u32,
+    /// Why the last rejected message was rejected (a [`RejectReason`], 0 = none yet) and on
+    /// which channel (`CHANNEL_*`).
+    pub last_reject_reason: u32,
+    pub last_reject_channel: u32,
+    pub reserved: u32,
+    /// Configured loop rate (Hz).
+    pub rate_hz: f64,
+    pub ticks: u64,
+    /// Periods the clocked loop woke too late to serve (each counted once).
+    pub missed_periods: u64,
+    pub rejected_joint_state: u64,
+    pub rejected_twist: u64,
+    pub rejected_jog: u64,
+    /// Times `status` changed value.
+    pub status_changes: u64,
+    /// Times an input's `seq` went backwards (a publisher restarted).
+    pub publisher_restarts: u64,
+    pub last_joint_state_seq: u64,
+    pub last_command_seq: u64,
+    pub sigma_min: f64,
+    pub damping: f64,
+    pub scale: f64,
+    /// Since start: wake latency, compute time, tick time, input age (see `LATENCY_*`).
+    pub latency: [LatencySummary; LATENCY_COUNT],
+}
+
+/// How often the status is published.
+pub const STATUS_PERIOD_NS: u64 = 20_000_000;
+
+/// Conditions, in code order. Severity order (most severe first) is [`SEVERITY_ORDER`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u32)]
+pub enum StatusCode {
+    Ok = 0,
+    /// Near a singularity: damping is on.
+    Damped = 1,
+    /// The velocity or acceleration limit scaled the motion.
+    Scaled = 2,
+    /// A joint's position limit cut its rate.
+    JointLimit = 3,
+    /// The command is older than `command_timeout`: decelerating to / holding zero.
+    CommandTimeout = 4,
+    /// The joint state is older than `state_timeout` (or none yet): publishing zero.
+    StaleJointState = 5,
+    /// The newest message on some input was rejected; the last good one is in use.
+    InvalidInput = 6,
+    /// No command received yet: holding zero.
+    NoCommand = 7,
+}
+
+/// Most severe first: no trustworthy robot state beats everything; then garbage on an
+/// input (a bug to fix on the client side); then the two "not moving because no valid
+/// command" states; then the limits that shape an otherwise valid motion.
+pub const SEVERITY_ORDER: [StatusCode; 8] = [
+    StatusCode::StaleJointState,
+    StatusCode::InvalidInput,
+    StatusCode::CommandTimeout,
+    StatusCode::NoCommand,
+    StatusCode::JointLimit,
+    StatusCode::Scaled,
+    StatusCode::Damped,
+    StatusCode::Ok,
+];
+
+impl StatusCode {
+    pub fn flag(self) -> u32 {
+        match self {
+            StatusCode::Ok => 0,
+            c => 1 << (c as u32),
+        }
+    }
+
+    pub fn from_u32(v: u32) -> Option<Self> {
+        SEVERITY_ORDER.iter().copied().find(|c| *c as u32 == v)
+    }
+
+    /// The most severe condition among `flags` (Ok when none).
+    pub fn most_severe(flags: u32) -> Self {
+        SEVERITY_ORDER
+            .iter()
+            .copied()
+            .find(|c| flags & c.flag() != 0)
+            .unwrap_or(StatusCode::Ok)
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            StatusCode::Ok => "OK",
+            StatusCode::Damped => "DAMPED",
+            StatusCode::Scaled => "SCALED",
+            StatusCode::JointLimit => "JOINT_LIMIT",
+            StatusCode::CommandTimeout => "COMMAND_TIMEOUT",
+            StatusCode::StaleJointState => "STALE_JOINT_STATE",
+            StatusCode::InvalidInput => "INVALID_INPUT",
+            StatusCode::NoCommand => "NO_COMMAND",
+        }
+    }
+}
+
+/// Why a message was rejected.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[repr(u32)]
+pub enum RejectReason {
+    #[error("a value is NaN or infinite")]
+    NonFinite = 1,
+    #[error("dof does not match the robot")]
+    WrongDof = 2,
+    #[error("a value is far outside the physical range")]
+    OutOfRange = 3,
+    #[error("the stamp lies in the future (another clock?)")]
+    FutureStamp = 4,
+    #[error("unknown twist frame")]
+    BadFrame = 5,
+}
+
+/// Service names for robot `robot` (validated `[a-z0-9_-]{1,32}`).
+pub fn service_name(robot: &str, topic: &str) -> String {
+    format!("servoloop/{robot}/{topic}")
+}
+
+/// Every service of robot `robot`: (name, payload type name, has an event of the same name).
+pub fn service_topics(robot: &str) -> Vec<(String, &'static str, bool)> {
+    vec![
+        (
+            service_name(robot, TOPIC_JOINT_STATE),
+            "servoloop::JointState",
+            true,
+        ),
+        (
+            service_name(robot, TOPIC_TWIST_COMMAND),
+            "servoloop::TwistCommand",
+            false,
+        ),
+        (
+            service_name(robot, TOPIC_JOG_COMMAND),
+            "servoloop::JointJogCommand",
+            false,
+        ),
+        (
+            service_name(robot, TOPIC_JOINT_RATES),
+            "servoloop::JointRates",
+            true,
+        ),
+        (service_name(robot, TOPIC_STATUS), "servoloop::ServoStatus", false),
+    ]
+}
+
+pub const TOPIC_JOINT_STATE: &str = "joint_state";
+pub const TOPIC_TWIST_COMMAND: &str = "twist_command";
+pub const TOPIC_JOG_COMMAND: &str = "jog_command";
+pub const TOPIC_JOINT_RATES: &str = "joint_rates";
+pub const TOPIC_STATUS: &str = "status";
+
+/// One field of a payload type, for the machine-readable layout dump.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub struct FieldLayout {
+    pub name: &'static str,
+    pub offset: usize,
+    pub size: usize,
+    /// Element type: "u32", "u64", "f64" or a payload type name; `count` elements.
+    pub element: &'static str,
+    pub count: usize,
+}
+
+/// Size, alignment and fields of one payload type.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+pub struct TypeLayout {
+    pub rust_name: &'static str,
+    /// The iceoryx2 type name every client must use.
+    pub type_name: &'static str,
+    pub size: usize,
+    pub align: usize,
+    pub fields: Vec<FieldLayout>,
+}
+
+macro_rules! field {
+    ($t:ty, $f:ident, $elem:expr, $count:expr) => {{
+        let probe = <$t>::default();
+        FieldLayout {
+            name: stringify!($f),
+            offset: std::mem::offset_of!($t, $f),
+            size: std::mem::size_of_val(&probe.$f),
+            element: $elem,
+            count: $count,
+        }
+    }};
+}
+
+fn type_layout<T: ZeroCopySend>(rust_name: &'static str, fields: Vec<FieldLayout>) -> TypeLayout {
+    TypeLayout {
+        rust_name,
+        // SAFETY: `type_name` is unsafe only because a wrong name breaks cross-process type
+        // checks; reading it is harmless.
+        type_name: unsafe { <T as ZeroCopySend>::type_name() },
+        size: std::mem::size_of::<T>(),
+        align: std::mem::align_of::<T>(),
+        fields,
+    }
+}
+
+/// The layout of every payload type, from the compiler (offset_of!, size_of): the source
+/// of `servoloop contract --json`, which other-language clients check themselves against.
+pub fn layouts() -> Vec<TypeLayout> {
+    const J: usize = MAX_JOINTS;
+    vec![
+        type_layout::<JointState>(
+            "JointState",
+            vec![
+                field!(JointState, seq, "u64", 1),
+                field!(JointState, stamp_ns, "u64", 1),
+                field!(JointState, dof, "u32", 1),
+                field!(JointState, reserved, "u32", 1),
+                field!(JointState, position, "f64", J),
+                field!(JointState, velocity, "f64", J),
+            ],
+        ),
+        type_layout::<TwistCommand>(
+            "TwistCommand",
+            vec![
+                field!(TwistCommand, seq, "u64", 1),
+                field!(TwistCommand, stamp_ns, "u64", 1),
+                field!(TwistCommand, frame, "u32", 1),
+                field!(TwistCommand, reserved, "u32", 1),
+                field!(TwistCommand, linear, "f64", 3),
+                field!(TwistCommand, angular, "f64", 3),
+            ],
+        ),
+        type_layout::<JointJogCommand>(
+            "JointJogCommand",
+            vec![
+                field!(JointJogCommand, seq, "u64", 1),
+                field!(JointJogCommand, stamp_ns, "u64", 1),
+                field!(JointJogCommand, dof, "u32", 1),
+                field!(JointJogCommand, reserved, "u32", 1),
+                field!(JointJogCommand, velocity, "f64", J),
+            ],
+        ),
+        type_layout::<JointRates>(
+            "JointRates",
+            vec![
+                field!(JointRates, seq, "u64", 1),
+                field!(JointRates, stamp_ns, "u64", 1),
+                field!(JointRates, joint_state_seq, "u64", 1),
+                field!(JointRates, joint_state_stamp_ns, "u64", 1),
+                field!(JointRates, command_seq, "u64", 1),
+                field!(JointRates, dof, "u32", 1),
+                field!(JointRates, status, "u32", 1),
+                field!(JointRates, flags, "u32", 1),
+                field!(JointRates, reserved, "u32", 1),
+                field!(JointRates, velocity, "f64", J),
+                field!(JointRates, sigma_min, "f64", 1),
+                field!(JointRates, damping, "f64", 1),
+                field!(JointRates, scale, "f64", 1),
+            ],
+        ),
+        type_layout::<LatencySummary>(
+            "LatencySummary",
+            vec![
+                field!(LatencySummary, count, "u64", 1),
+                field!(LatencySummary, p50_ns, "u64", 1),
+                field!(LatencySummary, p99_ns, "u64", 1),
+                field!(LatencySummary, p999_ns, "u64", 1),
+                field!(LatencySummary, max_ns, "u64", 1),
+            ],
+        ),
+        type_layout::<ServoStatus>(
+            "ServoStatus",
+            vec![
+                field!(ServoStatus, seq, "u64", 1),
+                field!(ServoStatus, stamp_ns, "u64", 1),
+                field!(ServoStatus, contract_version, "u32", 1),
+                field!(ServoStatus, status, "u32", 1),
+                field!(ServoStatus, flags, "u32", 1),
+                field!(ServoStatus, dof, "u32", 1),
+                field!(ServoStatus, mode, "u32", 1),
+                field!(ServoStatus, last_reject_reason, "u32", 1),
+                field!(ServoStatus, last_reject_channel, "u32", 1),
+                field!(ServoStatus, reserved, "u32", 1),
+                field!(ServoStatus, rate_hz, "f64", 1),
+                field!(ServoStatus, ticks, "u64", 1),
+                field!(ServoStatus, missed_periods, "u64", 1),
+                field!(ServoStatus, rejected_joint_state, "u64", 1),
+                field!(ServoStatus, rejected_twist, "u64", 1),
+                field!(ServoStatus, rejected_jog, "u64", 1),
+                field!(ServoStatus, status_changes, "u64", 1),
+                field!(ServoStatus, publisher_restarts, "u64", 1),
+                field!(ServoStatus, last_joint_state_seq, "u64", 1),
+                field!(ServoStatus, last_command_seq, "u64", 1),
+                field!(ServoStatus, sigma_min, "f64", 1),
+                field!(ServoStatus, damping, "f64", 1),
+                field!(ServoStatus, scale, "f64", 1),
+                field!(ServoStatus, latency, "servoloop::LatencySummary", LATENCY_COUNT),
+            ],
+        ),
+    ]
+}

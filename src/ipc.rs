@@ -1,0 +1,245 @@
+//! iceoryx2 plumbing shared by the daemon and every Rust client (the simulator, the
+//! benchmark, the examples, the tests): the node configuration with an isolating prefix,
+//! the one place the latest-value QoS is defined, and typed port constructors.
+//!
+//! QoS (contract v1): every publish-subscribe service is created with
+//! `history_size(1)`, `subscriber_max_buffer_size(1)`, `enable_safe_overflow(true)`, so a
+//! subscriber always holds the newest sample and a late joiner gets the last one. Open
+//! with no setters (`open()`), or with exactly these: on open the setters mean "at least",
+//! so a client that asks for more than this fails to open.
+
+use crate::contract::{
+    JointJogCommand, JointRates, JointState, ServoStatus, TOPIC_JOG_COMMAND, TOPIC_JOINT_RATES,
+    TOPIC_JOINT_STATE, TOPIC_STATUS, TOPIC_TWIST_COMMAND, TwistCommand, service_name,
+};
+use iceoryx2::node::Node;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use std::fmt::Debug;
+
+pub type Ipc = ipc::Service;
+pub type Pub<T> = Publisher<Ipc, T, ()>;
+pub type Sub<T> = Subscriber<Ipc, T, ()>;
+
+/// An IPC failure: which step failed and iceoryx2's own word for it.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{what}: {detail}")]
+pub struct IpcError {
+    pub what: String,
+    pub detail: String,
+}
+
+fn ipc_err(what: impl Into<String>, e: impl Debug) -> IpcError {
+    IpcError {
+        what: what.into(),
+        detail: format!("{e:?}"),
+    }
+}
+
+/// The iceoryx2 configuration: defaults (no config-file lookup) plus an optional prefix
+/// that isolates one installation, test or demo from every other on the machine.
+pub fn iceoryx_config(prefix: Option<&str>) -> Result<Config, IpcError> {
+    let mut cfg = Config::default();
+    if let Some(p) = prefix {
+        cfg.global.prefix = FileName::new(p.as_bytes())
+            .map_err(|e| ipc_err(format!("iceoryx2 prefix {p:?} is not a valid file name"), e))?;
+    }
+    Ok(cfg)
+}
+
+/// Validates an iceoryx2 prefix given on the command line: `[A-Za-z0-9._-]{1,64}`.
+pub fn validate_prefix(p: &str) -> Result<(), String> {
+    if p.is_empty() || p.len() > 64 {
+        return Err(format!("must be 1 to 64 characters, got {}", p.len()));
+    }
+    if let Some(c) = p
+        .chars()
+        .find(|c| !(c.is_ascii_alphanumeric() || matches!(c, '.' | '_' | '-')))
+    {
+        return Err(format!(
+            "may only contain A-Z, a-z, 0-9, '.', '_' and '-', found {c:?}"
+        ));
+    }
+    Ok(())
+}
+
+/// A node with servoloop's settings: explicit config, no iceoryx2 signal handler (the
+/// daemon installs its own so shutdown is testable).
+pub fn create_node(name: &str, cfg: &Config) -> Result<Node<Ipc>, IpcError> {
+    let node_name = NodeName::new(name).map_err(|e| ipc_err(format!("node name {name:?}"), e))?;
+    NodeBuilder::new()
+        .name(&node_name)
+        .config(cfg)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Ipc>()
+        .map_err(|e| ipc_err("creating the iceoryx2 node", e))
+}
+
+fn name_of(robot: &str, topic: &str) -> Result<ServiceName, IpcError> {
+    let n = service_name(robot, topic);
+    ServiceName::new(&n).map_err(|e| ipc_err(format!("service name {n:?}"), e))
+}
+
+/// Opens or creates a latest-value publish-subscribe service (the QoS lives here only).
+pub fn latest_value_service<T: Debug + Copy + ZeroCopySend + 'static>(
+    node: &Node<Ipc>,
+    robot: &str,
+    topic: &str,
+) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, T, ()>, IpcError> {
+    let name = name_of(robot, topic)?;
+    node.service_builder(&name)
+        .publish_subscribe::<T>()
+        .history_size(1)
+        .subscriber_max_buffer_size(1)
+        .enable_safe_overflow(true)
+        .open_or_create()
+        .map_err(|e| ipc_err(format!("opening service {}", service_name(robot, topic)), e))
+}
+
+/// Opens or creates the event service paired with a publish-subscribe service.
+pub fn event_service(
+    node: &Node<Ipc>,
+    robot: &str,
+    topic: &str,
+) -> Result<iceoryx2::service::port_factory::event::PortFactory<Ipc>, IpcError> {
+    let name = name_of(robot, topic)?;
+    node.service_builder(&name)
+        .event()
+        .open_or_create()
+        .map_err(|e| ipc_err(format!("opening event service {}", service_name(robot, topic)), e))
+}
+
+pub fn publisher<T: Debug + Copy + ZeroCopySend + 'static>(
+    node: &Node<Ipc>,
+    robot: &str,
+    topic: &str,
+) -> Result<Pub<T>, IpcError> {
+    latest_value_service::<T>(node, robot, topic)?
+        .publisher_builder()
+        .create()
+        .map_err(|e| {
+            ipc_err(
+                format!("creating a publisher on {}", service_name(robot, topic)),
+                e,
+            )
+        })
+}
+
+pub fn subscriber<T: Debug + Copy + ZeroCopySend + 'static>(
+    node: &Node<Ipc>,
+    robot: &str,
+    topic: &str,
+) -> Result<Sub<T>, IpcError> {
+    latest_value_service::<T>(node, robot, topic)?
+        .subscriber_builder()
+        .create()
+        .map_err(|e| {
+            ipc_err(
+                format!("creating a subscriber on {}", service_name(robot, topic)),
+                e,
+            )
+        })
+}
+
+pub fn notifier(node: &Node<Ipc>, robot: &str, topic: &str) -> Result<Notifier<Ipc>, IpcError> {
+    event_service(node, robot, topic)?
+        .notifier_builder()
+        .create()
+        .map_err(|e| {
+            ipc_err(
+                format!("creating a notifier on {}", service_name(robot, topic)),
+                e,
+            )
+        })
+}
+
+pub fn listener(node: &Node<Ipc>, robot: &str, topic: &str) -> Result<Listener<Ipc>, IpcError> {
+    event_service(node, robot, topic)?
+        .listener_builder()
+        .create()
+        .map_err(|e| {
+            ipc_err(
+                format!("creating a listener on {}", service_name(robot, topic)),
+                e,
+            )
+        })
+}
+
+/// Publishes one sample by copy. (iceoryx2 0.10 allocates 48 bytes per loan; see
+/// docs/realtime.md.)
+pub fn send<T: Debug + Copy + ZeroCopySend + 'static>(p: &Pub<T>, value: T) -> Result<(), IpcError> {
+    let sample = p.loan_uninit().map_err(|e| ipc_err("loaning a sample", e))?;
+    sample
+        .write_payload(value)
+        .send()
+        .map_err(|e| ipc_err("sending a sample", e))?;
+    Ok(())
+}
+
+/// Drains a subscriber, keeping the newest sample. A receive error ends the drain and is
+/// returned, with whatever newest sample was already read.
+pub fn receive_newest<T: Debug + Copy + ZeroCopySend + 'static>(
+    s: &Sub<T>,
+) -> (Option<T>, Result<(), IpcError>) {
+    let mut newest = None;
+    loop {
+        match s.receive() {
+            Ok(Some(sample)) => newest = Some(*sample.payload()),
+            Ok(None) => return (newest, Ok(())),
+            Err(e) => return (newest, Err(ipc_err("receiving", e))),
+        }
+    }
+}
+
+/// The client side of the contract for one robot: what a controller co-process or a
+/// command source opens. Each port is created on demand by the constructors below.
+pub struct ClientPorts {
+    pub node: Node<Ipc>,
+    pub robot: String,
+}
+
+impl ClientPorts {
+    pub fn new(node_name: &str, robot: &str, prefix: Option<&str>) -> Result<Self, IpcError> {
+        let cfg = iceoryx_config(prefix)?;
+        let node = create_node(node_name, &cfg)?;
+        Ok(Self {
+            node,
+            robot: robot.to_string(),
+        })
+    }
+    pub fn joint_state_publisher(&self) -> Result<Pub<JointState>, IpcError> {
+        publisher(&self.node, &self.robot, TOPIC_JOINT_STATE)
+    }
+    pub fn twist_publisher(&self) -> Result<Pub<TwistCommand>, IpcError> {
+        publisher(&self.node, &self.robot, TOPIC_TWIST_COMMAND)
+    }
+    pub fn jog_publisher(&self) -> Result<Pub<JointJogCommand>, IpcError> {
+        publisher(&self.node, &self.robot, TOPIC_JOG_COMMAND)
+    }
+    pub fn rates_subscriber(&self) -> Result<Sub<JointRates>, IpcError> {
+        subscriber(&self.node, &self.robot, TOPIC_JOINT_RATES)
+    }
+    pub fn status_subscriber(&self) -> Result<Sub<ServoStatus>, IpcError> {
+        subscriber(&self.node, &self.robot, TOPIC_STATUS)
+    }
+    pub fn joint_state_notifier(&self) -> Result<Notifier<Ipc>, IpcError> {
+        notifier(&self.node, &self.robot, TOPIC_JOINT_STATE)
+    }
+    pub fn rates_listener(&self) -> Result<Listener<Ipc>, IpcError> {
+        listener(&self.node, &self.robot, TOPIC_JOINT_RATES)
+    }
+}
+
+/// CLOCK_MONOTONIC in nanoseconds: the contract's time base.
+pub fn monotonic_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes into the timespec we own; CLOCK_MONOTONIC always exists.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}

@@ -1,0 +1,453 @@
+//! The servo step: a pure function of (state, inputs, now) -> joint-rate command.
+//!
+//! Everything the daemon decides per tick happens here, so it is tested without any IPC
+//! and with a simulated clock. The loop around it (`daemon`) only moves messages and
+//! reads the clock.
+//!
+//! Input policy (per message, before it is used):
+//! - NaN/inf anywhere, a wrong `dof`, values beyond the configured physical bounds, an
+//!   unknown twist frame or a stamp from the future: rejected, counted, the last good
+//!   value stays in use, status INVALID_INPUT until that channel delivers a good message;
+//! - a `seq` lower than the last one on a channel: a publisher restart, counted, accepted.
+//!
+//! Watchdogs (judged on message stamps, so a sample that sat in shared memory is as old
+//! as it really is):
+//! - joint state older than `state_timeout` (or none yet): zero rates, STALE_JOINT_STATE;
+//! - command older than `command_timeout`: decelerate to zero within the acceleration
+//!   limits, then hold zero, COMMAND_TIMEOUT; a fresh command resumes motion.
+//!
+//! Invariant: no allocation, no clock, no I/O, no panic on any input.
+
+use crate::analysis::classify;
+use crate::config::{Config, InputLimits, RobotModel, ServoSettings};
+use crate::contract::{
+    CHANNEL_JOG, CHANNEL_JOINT_STATE, CHANNEL_TWIST, FRAME_BASE, FRAME_TOOL, JointJogCommand, JointRates,
+    JointState, MAX_JOINTS, RejectReason, StatusCode, TwistCommand,
+};
+use crate::kinematics::{JointVec, Twist, tool_twist_to_base};
+use crate::solver::{SingularityClass, solve_svd};
+
+/// The newest message of each kind received since the previous tick.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Inputs {
+    pub joint_state: Option<JointState>,
+    pub twist: Option<TwistCommand>,
+    pub jog: Option<JointJogCommand>,
+}
+
+/// Counters kept by the step (the loop adds its own: missed periods).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct StepCounters {
+    pub ticks: u64,
+    pub rejected_joint_state: u64,
+    pub rejected_twist: u64,
+    pub rejected_jog: u64,
+    pub status_changes: u64,
+    pub publisher_restarts: u64,
+}
+
+/// The command in force.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Command {
+    None,
+    /// Tool-point twist, already checked; `frame` still to be applied with the current FK.
+    Twist {
+        seq: u64,
+        stamp_ns: u64,
+        frame: u32,
+        twist: Twist,
+    },
+    Jog {
+        seq: u64,
+        stamp_ns: u64,
+        qdot: JointVec,
+    },
+}
+
+impl Command {
+    fn seq_stamp(&self) -> (u64, u64) {
+        match *self {
+            Command::None => (0, 0),
+            Command::Twist { seq, stamp_ns, .. } | Command::Jog { seq, stamp_ns, .. } => (seq, stamp_ns),
+        }
+    }
+}
+
+/// What the step produced this tick, beyond the message itself.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StepOutput {
+    /// The message to publish (the loop fills in nothing; `stamp_ns` is `now`).
+    pub rates: JointRates,
+    pub singularity: SingularityClass,
+    /// A publisher restart was seen this tick (so the loop can log it once).
+    pub restart_seen: bool,
+    /// A message was rejected this tick.
+    pub rejected: Option<(u32, RejectReason)>,
+}
+
+/// The servo's state between ticks.
+#[derive(Clone, Debug)]
+pub struct Servo {
+    robot: RobotModel,
+    settings: ServoSettings,
+    /// Nominal period: the acceleration limit allows `amax * dt` change per published command.
+    dt: f64,
+    state_timeout_ns: u64,
+    command_timeout_ns: u64,
+    max_future_ns: u64,
+    /// Last accepted joint state (positions only past validation).
+    joint_state: Option<JointState>,
+    command: Command,
+    /// Last published rates, the reference for the acceleration limit.
+    prev_qdot: JointVec,
+    /// Last seq seen per channel, for restart detection.
+    last_seq: [Option<u64>; 3],
+    /// The newest message on the channel was rejected (cleared by the next good one).
+    invalid: [bool; 3],
+    last_status: StatusCode,
+    out_seq: u64,
+    /// The last message produced, for the status.
+    last: JointRates,
+    pub counters: StepCounters,
+    /// Last rejection (channel, reason), for the status.
+    pub last_reject: Option<(u32, RejectReason)>,
+}
+
+fn secs_to_ns(s: f64) -> u64 {
+    (s * 1e9).round().clamp(0.0, u64::MAX as f64) as u64
+}
+
+impl Servo {
+    pub fn new(config: &Config) -> Self {
+        let s = config.servo;
+        Self {
+            robot: config.robot.clone(),
+            settings: s,
+            dt: 1.0 / s.rate_hz,
+            state_timeout_ns: secs_to_ns(s.state_timeout),
+            command_timeout_ns: secs_to_ns(s.command_timeout),
+            max_future_ns: secs_to_ns(s.input.max_future_stamp),
+            joint_state: None,
+            command: Command::None,
+            prev_qdot: JointVec::zeros(),
+            last_seq: [None; 3],
+            invalid: [false; 3],
+            last_status: StatusCode::NoCommand,
+            out_seq: 0,
+            last: JointRates::default(),
+            counters: StepCounters::default(),
+            last_reject: None,
+        }
+    }
+
+    /// The last message `step` produced.
+    pub fn last_output(&self) -> &JointRates {
+        &self.last
+    }
+
+    pub fn robot(&self) -> &RobotModel {
+        &self.robot
+    }
+
+    /// One tick. `now_ns` is CLOCK_MONOTONIC (or a simulated clock in tests).
+    pub fn step(&mut self, inputs: &Inputs, now_ns: u64) -> StepOutput {
+        self.counters.ticks += 1;
+        let mut restart_seen = false;
+        let mut rejected = None;
+
+        if let Some(js) = &inputs.joint_state {
+            match self.check_joint_state(js, now_ns) {
+                Ok(()) => {
+                    restart_seen |= self.note_seq(0, js.seq);
+                    self.invalid[0] = false;
+                    self.joint_state = Some(*js);
+                }
+                Err(r) => rejected = Some(self.reject(0, r)),
+            }
+        }
+        // Newest command of either kind wins; if both arrived this tick, the later stamp.
+        let mut candidates: [Option<Command>; 2] = [None, None];
+        if let Some(t) = &inputs.twist {
+            match self.check_twist(t, now_ns) {
+                Ok(cmd) => {
+                    restart_seen |= self.note_seq(1, t.seq);
+                    self.invalid[1] = false;
+                    candidates[0] = Some(cmd);
+                }
+                Err(r) => rejected = Some(self.reject(1, r)),
+            }
+        }
+        if let Some(j) = &inputs.jog {
+            match self.check_jog(j, now_ns) {
+                Ok(cmd) => {
+                    restart_seen |= self.note_seq(2, j.seq);
+                    self.invalid[2] = false;
+                    candidates[1] = Some(cmd);
+                }
+                Err(r) => rejected = Some(self.reject(2, r)),
+            }
+        }
+        match candidates {
+            [Some(a), Some(b)] => self.command = if b.seq_stamp().1 >= a.seq_stamp().1 { b } else { a },
+            [Some(c), None] | [None, Some(c)] => self.command = c,
+            [None, None] => {}
+        }
+
+        let (out, singularity) = self.compute(now_ns);
+        let status = StatusCode::most_severe(out.flags);
+        if status != self.last_status {
+            self.counters.status_changes += 1;
+            self.last_status = status;
+        }
+        self.out_seq += 1;
+        let rates = JointRates {
+            seq: self.out_seq,
+            status: status as u32,
+            ..out
+        };
+        self.last = rates;
+        StepOutput {
+            rates,
+            singularity,
+            restart_seen,
+            rejected,
+        }
+    }
+
+    /// The rates for the current state and command; `status` and `seq` are filled by `step`.
+    fn compute(&mut self, now_ns: u64) -> (JointRates, SingularityClass) {
+        let n = self.robot.dof();
+        let mut flags = 0u32;
+        if self.invalid.iter().any(|x| *x) {
+            flags |= StatusCode::InvalidInput.flag();
+        }
+        let (command_seq, command_stamp) = self.command.seq_stamp();
+        let mut out = JointRates {
+            stamp_ns: now_ns,
+            command_seq,
+            dof: n as u32,
+            sigma_min: -1.0,
+            scale: 1.0,
+            ..JointRates::default()
+        };
+
+        let fresh_state = self
+            .joint_state
+            .filter(|js| now_ns.saturating_sub(js.stamp_ns) <= self.state_timeout_ns);
+        let Some(js) = fresh_state else {
+            // No trustworthy position: stop at once (the acceleration limit assumes we know
+            // where the robot is; we do not).
+            self.prev_qdot = JointVec::zeros();
+            out.flags = flags | StatusCode::StaleJointState.flag();
+            if let Some(js) = &self.joint_state {
+                out.joint_state_seq = js.seq;
+                out.joint_state_stamp_ns = js.stamp_ns;
+            }
+            return (out, SingularityClass::None);
+        };
+        out.joint_state_seq = js.seq;
+        out.joint_state_stamp_ns = js.stamp_ns;
+        let mut q = JointVec::zeros();
+        q.as_mut_slice()[..n].copy_from_slice(&js.position[..n]);
+
+        let frames = self.robot.chain.frames(&q);
+        let jacobian = self.robot.chain.jacobian_from_frames(&frames);
+        let command_expired = match self.command {
+            Command::None => false,
+            _ => now_ns.saturating_sub(command_stamp) > self.command_timeout_ns,
+        };
+        let (twist, desired_jog) = match self.command {
+            Command::None => {
+                flags |= StatusCode::NoCommand.flag();
+                (Twist::zeros(), None)
+            }
+            _ if command_expired => {
+                flags |= StatusCode::CommandTimeout.flag();
+                (Twist::zeros(), None)
+            }
+            Command::Twist { frame, twist, .. } => {
+                let v = if frame == FRAME_TOOL {
+                    tool_twist_to_base(&frames.tool_rot, &twist)
+                } else {
+                    twist
+                };
+                (v, None)
+            }
+            Command::Jog { qdot, .. } => (Twist::zeros(), Some(qdot)),
+        };
+        // The SVD runs every tick: sigma_min is reported whatever the command.
+        let damping = &self.settings.damping;
+        let solved = solve_svd(&jacobian, n, &twist, damping);
+        let (desired, sigma_min, lambda) = match (solved, desired_jog) {
+            (Ok(s), None) => (s.qdot, s.sigma_min, s.damping),
+            (Ok(s), Some(jog)) => (jog, s.sigma_min, 0.0),
+            // Only reachable through a non-convergent SVD: hold still, say why.
+            (Err(_), _) => {
+                flags |= StatusCode::InvalidInput.flag();
+                (JointVec::zeros(), -1.0, 0.0)
+            }
+        };
+        let singularity = if sigma_min >= 0.0 {
+            classify(&self.robot, &q, sigma_min, damping)
+        } else {
+            SingularityClass::None
+        };
+        if lambda > 0.0 && matches!(self.command, Command::Twist { .. }) && !command_expired {
+            flags |= StatusCode::Damped.flag();
+        }
+        let limited = self
+            .robot
+            .limits
+            .apply(&q, &desired, Some(&self.prev_qdot), self.dt);
+        if limited.velocity_scale < 1.0 || limited.acceleration_scale < 1.0 {
+            flags |= StatusCode::Scaled.flag();
+        }
+        if limited.position_limited != 0 {
+            flags |= StatusCode::JointLimit.flag();
+        }
+        self.prev_qdot = limited.qdot;
+        out.velocity[..n].copy_from_slice(&limited.qdot.as_slice()[..n]);
+        out.flags = flags;
+        out.sigma_min = sigma_min;
+        out.damping = lambda;
+        out.scale = limited.velocity_scale;
+        (out, singularity)
+    }
+
+    fn reject(&mut self, channel: usize, reason: RejectReason) -> (u32, RejectReason) {
+        match channel {
+            0 => self.counters.rejected_joint_state += 1,
+            1 => self.counters.rejected_twist += 1,
+            _ => self.counters.rejected_jog += 1,
+        }
+        self.invalid[channel] = true;
+        let code = [CHANNEL_JOINT_STATE, CHANNEL_TWIST, CHANNEL_JOG][channel];
+        self.last_reject = Some((code, reason));
+        (code, reason)
+    }
+
+    /// Records `seq` for a channel; true when it went backwards (a publisher restart).
+    fn note_seq(&mut self, channel: usize, seq: u64) -> bool {
+        let restart = matches!(self.last_seq[channel], Some(last) if seq < last);
+        if restart {
+            self.counters.publisher_restarts += 1;
+        }
+        self.last_seq[channel] = Some(seq);
+        restart
+    }
+
+    fn check_stamp(&self, stamp_ns: u64, now_ns: u64) -> Result<(), RejectReason> {
+        if stamp_ns > now_ns.saturating_add(self.max_future_ns) {
+            Err(RejectReason::FutureStamp)
+        } else {
+            Ok(())
+        }
+    }
+
+    fn check_dof(&self, dof: u32) -> Result<usize, RejectReason> {
+        let n = self.robot.dof();
+        if dof as usize == n && n <= MAX_JOINTS {
+            Ok(n)
+        } else {
+            Err(RejectReason::WrongDof)
+        }
+    }
+
+    fn check_joint_state(&self, js: &JointState, now_ns: u64) -> Result<(), RejectReason> {
+        if !js
+            .position
+            .iter()
+            .chain(js.velocity.iter())
+            .all(|x| x.is_finite())
+        {
+            return Err(RejectReason::NonFinite);
+        }
+        let n = self.check_dof(js.dof)?;
+        self.check_stamp(js.stamp_ns, now_ns)?;
+        let l = &self.robot.limits;
+        let tol = self.settings.input.position_tolerance;
+        for i in 0..n {
+            let p = js.position[i];
+            if p < l.lower[i] - tol || p > l.upper[i] + tol {
+                return Err(RejectReason::OutOfRange);
+            }
+        }
+        Ok(())
+    }
+
+    fn check_twist(&self, t: &TwistCommand, now_ns: u64) -> Result<Command, RejectReason> {
+        if !t.linear.iter().chain(t.angular.iter()).all(|x| x.is_finite()) {
+            return Err(RejectReason::NonFinite);
+        }
+        if t.frame != FRAME_BASE && t.frame != FRAME_TOOL {
+            return Err(RejectReason::BadFrame);
+        }
+        self.check_stamp(t.stamp_ns, now_ns)?;
+        let InputLimits {
+            max_linear_speed,
+            max_angular_speed,
+            ..
+        } = self.settings.input;
+        let norm = |v: &[f64; 3]| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+        if norm(&t.linear) > max_linear_speed || norm(&t.angular) > max_angular_speed {
+            return Err(RejectReason::OutOfRange);
+        }
+        let twist = Twist::new(
+            t.linear[0],
+            t.linear[1],
+            t.linear[2],
+            t.angular[0],
+            t.angular[1],
+            t.angular[2],
+        );
+        Ok(Command::Twist {
+            seq: t.seq,
+            stamp_ns: t.stamp_ns,
+            frame: t.frame,
+            twist,
+        })
+    }
+
+    fn check_jog(&self, j: &JointJogCommand, now_ns: u64) -> Result<Command, RejectReason> {
+        if !j.velocity.iter().all(|x| x.is_finite()) {
+            return Err(RejectReason::NonFinite);
+        }
+        let n = self.check_dof(j.dof)?;
+        self.check_stamp(j.stamp_ns, now_ns)?;
+        let l = &self.robot.limits;
+        let mut qdot = JointVec::zeros();
+        for i in 0..n {
+            if j.velocity[i].abs() > l.velocity[i] * self.settings.input.max_jog_factor {
+                return Err(RejectReason::OutOfRange);
+            }
+            qdot[i] = j.velocity[i];
+        }
+        Ok(Command::Jog {
+            seq: j.seq,
+            stamp_ns: j.stamp_ns,
+            qdot,
+        })
+    }
+
+    /// The message to publish when the daemon stops: zero rates, the last status, and
+    /// [`crate::contract::FLAG_FINAL`].
+    pub fn final_rates(&mut self, now_ns: u64) -> JointRates {
+        self.out_seq += 1;
+        self.prev_qdot = JointVec::zeros();
+        let (command_seq, _) = self.command.seq_stamp();
+        let (js_seq, js_stamp) = self.joint_state.map(|j| (j.seq, j.stamp_ns)).unwrap_or((0, 0));
+        JointRates {
+            seq: self.out_seq,
+            stamp_ns: now_ns,
+            joint_state_seq: js_seq,
+            joint_state_stamp_ns: js_stamp,
+            command_seq,
+            dof: self.robot.dof() as u32,
+            status: self.last_status as u32,
+            flags: self.last_status.flag() | crate::contract::FLAG_FINAL,
+            sigma_min: -1.0,
+            scale: 1.0,
+            ..JointRates::default()
+        }
+    }
+}

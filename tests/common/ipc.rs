@@ -1,0 +1,249 @@
+//! Harness for tests with a real daemon process and real iceoryx2 clients. Every harness
+//! has its own iceoryx2 prefix (pid + counter), so tests run in parallel without seeing
+//! each other, and removes its shared-memory files when dropped.
+
+use servoloop::contract::{FRAME_BASE, JointJogCommand, JointRates, JointState, ServoStatus, TwistCommand};
+use servoloop::ipc::{ClientPorts, Pub, Sub, monotonic_ns, receive_newest, send};
+use servoloop::kinematics::JointVec;
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::time::{Duration, Instant};
+
+static COUNTER: AtomicU32 = AtomicU32::new(0);
+
+pub fn unique_prefix(tag: &str) -> String {
+    format!(
+        "slt{}{tag}{}_",
+        std::process::id(),
+        COUNTER.fetch_add(1, Ordering::SeqCst)
+    )
+}
+
+/// Removes every file iceoryx2 (and the daemon's lock) created under `prefix`.
+pub fn remove_prefix_files(prefix: &str) {
+    fn walk(dir: &std::path::Path, prefix: &str) {
+        let Ok(entries) = std::fs::read_dir(dir) else {
+            return;
+        };
+        for e in entries.flatten() {
+            let path = e.path();
+            let name = e.file_name().to_string_lossy().into_owned();
+            if path.is_dir() {
+                walk(&path, prefix);
+            } else if name.starts_with(prefix) {
+                let _ = std::fs::remove_file(&path);
+            }
+        }
+    }
+    walk(std::path::Path::new("/dev/shm"), prefix);
+    walk(std::path::Path::new("/tmp/iceoryx2"), prefix);
+}
+
+/// Number of files that carry `prefix` (for the no-pile-up checks).
+pub fn count_prefix_files(prefix: &str) -> usize {
+    fn walk(dir: &std::path::Path, prefix: &str, n: &mut usize) {
+        let Ok(entries) = std::fs::read_dir(dir) else {
+            return;
+        };
+        for e in entries.flatten() {
+            let path = e.path();
+            if path.is_dir() {
+                walk(&path, prefix, n);
+            } else if e.file_name().to_string_lossy().starts_with(prefix) {
+                *n += 1;
+            }
+        }
+    }
+    let mut n = 0;
+    walk(std::path::Path::new("/dev/shm"), prefix, &mut n);
+    walk(std::path::Path::new("/tmp/iceoryx2"), prefix, &mut n);
+    n
+}
+
+pub fn daemon_command(prefix: &str, extra: &[&str]) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_servoloop"));
+    c.args(["run", "--iceoryx-prefix", prefix, "--summary-interval", "0"])
+        .args(extra)
+        .env("RUST_LOG", "warn")
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped());
+    c
+}
+
+/// A daemon process, killed when dropped.
+pub struct Daemon {
+    pub child: Child,
+}
+
+impl Daemon {
+    pub fn spawn(prefix: &str, extra: &[&str]) -> Self {
+        Self {
+            child: daemon_command(prefix, extra)
+                .spawn()
+                .expect("spawn servoloop run"),
+        }
+    }
+    pub fn pid(&self) -> i32 {
+        self.child.id() as i32
+    }
+    pub fn signal(&self, sig: i32) {
+        // SAFETY: sending a signal to our own child process.
+        unsafe { libc::kill(self.pid(), sig) };
+    }
+    /// Waits for exit; returns the exit code and stderr.
+    pub fn wait(mut self, timeout: Duration) -> (Option<i32>, String) {
+        let start = Instant::now();
+        loop {
+            if let Some(status) = self.child.try_wait().unwrap() {
+                let mut err = String::new();
+                if let Some(mut s) = self.child.stderr.take() {
+                    let _ = std::io::Read::read_to_string(&mut s, &mut err);
+                }
+                return (status.code(), err);
+            }
+            assert!(
+                start.elapsed() < timeout,
+                "daemon did not exit within {timeout:?}"
+            );
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+}
+
+impl Drop for Daemon {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// Client ports for one robot on one prefix, as a controller plus a command source.
+pub struct Client {
+    pub ports: ClientPorts,
+    pub joint_state: Pub<JointState>,
+    pub twist: Pub<TwistCommand>,
+    pub jog: Pub<JointJogCommand>,
+    pub rates: Sub<JointRates>,
+    pub status: Sub<ServoStatus>,
+    pub js_seq: u64,
+    pub cmd_seq: u64,
+    pub q: JointVec,
+    pub dof: u32,
+    /// Newest messages seen.
+    pub last_rates: Option<JointRates>,
+    pub last_status: Option<ServoStatus>,
+}
+
+impl Client {
+    pub fn new(prefix: &str, node_name: &str) -> Self {
+        let ports = ClientPorts::new(node_name, "irb1400", Some(prefix)).expect("client node");
+        Self {
+            joint_state: ports.joint_state_publisher().unwrap(),
+            twist: ports.twist_publisher().unwrap(),
+            jog: ports.jog_publisher().unwrap(),
+            rates: ports.rates_subscriber().unwrap(),
+            status: ports.status_subscriber().unwrap(),
+            ports,
+            js_seq: 0,
+            cmd_seq: 0,
+            q: JointVec::zeros(),
+            dof: 6,
+            last_rates: None,
+            last_status: None,
+        }
+    }
+
+    pub fn publish_joint_state(&mut self) {
+        self.js_seq += 1;
+        let mut position = [0.0; 8];
+        position[..6].copy_from_slice(&self.q.as_slice()[..6]);
+        let js = JointState {
+            seq: self.js_seq,
+            stamp_ns: monotonic_ns(),
+            dof: self.dof,
+            reserved: 0,
+            position,
+            velocity: [0.0; 8],
+        };
+        send(&self.joint_state, js).unwrap();
+    }
+
+    pub fn publish_twist(&mut self, frame: u32, linear: [f64; 3], angular: [f64; 3]) -> u64 {
+        self.cmd_seq += 1;
+        let t = TwistCommand {
+            seq: self.cmd_seq,
+            stamp_ns: monotonic_ns(),
+            frame,
+            reserved: 0,
+            linear,
+            angular,
+        };
+        send(&self.twist, t).unwrap();
+        self.cmd_seq
+    }
+
+    pub fn publish_base_twist(&mut self, v: [f64; 6]) -> u64 {
+        self.publish_twist(FRAME_BASE, [v[0], v[1], v[2]], [v[3], v[4], v[5]])
+    }
+
+    pub fn publish_jog(&mut self, velocity: [f64; 8], dof: u32) -> u64 {
+        self.cmd_seq += 1;
+        let j = JointJogCommand {
+            seq: self.cmd_seq,
+            stamp_ns: monotonic_ns(),
+            dof,
+            reserved: 0,
+            velocity,
+        };
+        send(&self.jog, j).unwrap();
+        self.cmd_seq
+    }
+
+    pub fn poll(&mut self) {
+        if let (Some(r), _) = receive_newest(&self.rates) {
+            self.last_rates = Some(r);
+        }
+        if let (Some(s), _) = receive_newest(&self.status) {
+            self.last_status = Some(s);
+        }
+    }
+
+    /// Publishes the joint state every millisecond (and calls `each` to keep commands
+    /// fresh) until `done` holds for the newest rates, or panics after `timeout`.
+    pub fn pump_until(
+        &mut self,
+        timeout: Duration,
+        what: &str,
+        mut each: impl FnMut(&mut Self),
+        mut done: impl FnMut(&JointRates, Option<&ServoStatus>) -> bool,
+    ) -> JointRates {
+        let start = Instant::now();
+        loop {
+            self.publish_joint_state();
+            each(self);
+            self.poll();
+            if let Some(r) = self.last_rates
+                && done(&r, self.last_status.as_ref())
+            {
+                return r;
+            }
+            assert!(
+                start.elapsed() < timeout,
+                "timed out waiting for {what}; last rates {:?}, last status {:?}",
+                self.last_rates,
+                self.last_status
+            );
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+}
+
+/// Removes the prefix's files when dropped (after the daemon and client are gone).
+pub struct PrefixGuard(pub String);
+
+impl Drop for PrefixGuard {
+    fn drop(&mut self) {
+        remove_prefix_files(&self.0);
+    }
+}

@@ -1,0 +1,176 @@
+//! The IPC contract is public API: these numbers are the ones in docs/ipc-contract.md.
+//! A change here is a breaking change for every client in every language.
+
+use servoloop::contract::*;
+use std::mem::{align_of, offset_of, size_of};
+
+#[test]
+fn joint_state_layout() {
+    assert_eq!((size_of::<JointState>(), align_of::<JointState>()), (152, 8));
+    assert_eq!(offset_of!(JointState, seq), 0);
+    assert_eq!(offset_of!(JointState, stamp_ns), 8);
+    assert_eq!(offset_of!(JointState, dof), 16);
+    assert_eq!(offset_of!(JointState, reserved), 20);
+    assert_eq!(offset_of!(JointState, position), 24);
+    assert_eq!(offset_of!(JointState, velocity), 88);
+}
+
+#[test]
+fn twist_command_layout() {
+    assert_eq!((size_of::<TwistCommand>(), align_of::<TwistCommand>()), (72, 8));
+    assert_eq!(offset_of!(TwistCommand, seq), 0);
+    assert_eq!(offset_of!(TwistCommand, stamp_ns), 8);
+    assert_eq!(offset_of!(TwistCommand, frame), 16);
+    assert_eq!(offset_of!(TwistCommand, reserved), 20);
+    assert_eq!(offset_of!(TwistCommand, linear), 24);
+    assert_eq!(offset_of!(TwistCommand, angular), 48);
+}
+
+#[test]
+fn joint_jog_command_layout() {
+    assert_eq!(
+        (size_of::<JointJogCommand>(), align_of::<JointJogCommand>()),
+        (88, 8)
+    );
+    assert_eq!(offset_of!(JointJogCommand, seq), 0);
+    assert_eq!(offset_of!(JointJogCommand, stamp_ns), 8);
+    assert_eq!(offset_of!(JointJogCommand, dof), 16);
+    assert_eq!(offset_of!(JointJogCommand, reserved), 20);
+    assert_eq!(offset_of!(JointJogCommand, velocity), 24);
+}
+
+#[test]
+fn joint_rates_layout() {
+    assert_eq!((size_of::<JointRates>(), align_of::<JointRates>()), (144, 8));
+    let offsets = [
+        offset_of!(JointRates, seq),
+        offset_of!(JointRates, stamp_ns),
+        offset_of!(JointRates, joint_state_seq),
+        offset_of!(JointRates, joint_state_stamp_ns),
+        offset_of!(JointRates, command_seq),
+        offset_of!(JointRates, dof),
+        offset_of!(JointRates, status),
+        offset_of!(JointRates, flags),
+        offset_of!(JointRates, reserved),
+        offset_of!(JointRates, velocity),
+        offset_of!(JointRates, sigma_min),
+        offset_of!(JointRates, damping),
+        offset_of!(JointRates, scale),
+    ];
+    assert_eq!(offsets, [0, 8, 16, 24, 32, 40, 44, 48, 52, 56, 120, 128, 136]);
+}
+
+#[test]
+fn servo_status_layout() {
+    assert_eq!(
+        (size_of::<LatencySummary>(), align_of::<LatencySummary>()),
+        (40, 8)
+    );
+    assert_eq!((size_of::<ServoStatus>(), align_of::<ServoStatus>()), (312, 8));
+    let offsets = [
+        offset_of!(ServoStatus, seq),
+        offset_of!(ServoStatus, stamp_ns),
+        offset_of!(ServoStatus, contract_version),
+        offset_of!(ServoStatus, status),
+        offset_of!(ServoStatus, flags),
+        offset_of!(ServoStatus, dof),
+        offset_of!(ServoStatus, mode),
+        offset_of!(ServoStatus, last_reject_reason),
+        offset_of!(ServoStatus, last_reject_channel),
+        offset_of!(ServoStatus, reserved),
+        offset_of!(ServoStatus, rate_hz),
+        offset_of!(ServoStatus, ticks),
+        offset_of!(ServoStatus, missed_periods),
+        offset_of!(ServoStatus, rejected_joint_state),
+        offset_of!(ServoStatus, rejected_twist),
+        offset_of!(ServoStatus, rejected_jog),
+        offset_of!(ServoStatus, status_changes),
+        offset_of!(ServoStatus, publisher_restarts),
+        offset_of!(ServoStatus, last_joint_state_seq),
+        offset_of!(ServoStatus, last_command_seq),
+        offset_of!(ServoStatus, sigma_min),
+        offset_of!(ServoStatus, damping),
+        offset_of!(ServoStatus, scale),
+        offset_of!(ServoStatus, latency),
+    ];
+    assert_eq!(
+        offsets,
+        [
+            0, 8, 16, 20, 24, 28, 32, 36, 40, 44, 48, 56, 64, 72, 80, 88, 96, 104, 112, 120, 128, 136, 144,
+            152
+        ]
+    );
+}
+
+/// The machine-readable dump (`servoloop contract --json`) agrees with the compiler and has
+/// no holes: every byte belongs to exactly one field, in declaration order.
+#[test]
+fn layout_dump_is_complete_and_gapless() {
+    let layouts = layouts();
+    let names: Vec<_> = layouts.iter().map(|l| l.type_name).collect();
+    assert_eq!(
+        names,
+        [
+            "servoloop::JointState",
+            "servoloop::TwistCommand",
+            "servoloop::JointJogCommand",
+            "servoloop::JointRates",
+            "servoloop::LatencySummary",
+            "servoloop::ServoStatus"
+        ]
+    );
+    for t in &layouts {
+        let mut end = 0;
+        for f in &t.fields {
+            assert_eq!(f.offset, end, "{}.{} leaves a gap", t.rust_name, f.name);
+            end = f.offset + f.size;
+        }
+        assert_eq!(end, t.size, "{} has trailing padding", t.rust_name);
+    }
+}
+
+#[test]
+fn status_codes_and_severity() {
+    let codes: Vec<u32> = [
+        StatusCode::Ok,
+        StatusCode::Damped,
+        StatusCode::Scaled,
+        StatusCode::JointLimit,
+        StatusCode::CommandTimeout,
+        StatusCode::StaleJointState,
+        StatusCode::InvalidInput,
+        StatusCode::NoCommand,
+    ]
+    .iter()
+    .map(|c| *c as u32)
+    .collect();
+    assert_eq!(codes, [0, 1, 2, 3, 4, 5, 6, 7]);
+    assert_eq!(StatusCode::Damped.flag(), 0b10);
+    assert_eq!(StatusCode::NoCommand.flag(), 0b1000_0000);
+    assert_eq!(StatusCode::Ok.flag(), 0);
+    // Most severe wins.
+    let f = StatusCode::Damped.flag() | StatusCode::Scaled.flag() | StatusCode::InvalidInput.flag();
+    assert_eq!(StatusCode::most_severe(f), StatusCode::InvalidInput);
+    assert_eq!(
+        StatusCode::most_severe(f | StatusCode::StaleJointState.flag()),
+        StatusCode::StaleJointState
+    );
+    assert_eq!(StatusCode::most_severe(0), StatusCode::Ok);
+    assert_eq!(FLAG_FINAL, 0x8000_0000);
+}
+
+#[test]
+fn service_names() {
+    let topics = service_topics("irb1400");
+    let names: Vec<_> = topics.iter().map(|t| t.0.as_str()).collect();
+    assert_eq!(
+        names,
+        [
+            "servoloop/irb1400/joint_state",
+            "servoloop/irb1400/twist_command",
+            "servoloop/irb1400/jog_command",
+            "servoloop/irb1400/joint_rates",
+            "servoloop/irb1400/status"
+        ]
+    );
+}
