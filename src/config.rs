@@ -90,6 +90,8 @@ struct RawServo {
     rate_hz: f64,
     #[serde(default = "default_mode")]
     mode: String,
+    #[serde(default = "default_solver")]
+    solver: String,
     command_timeout: f64,
     state_timeout: f64,
     position_margin: f64,
@@ -99,6 +101,10 @@ struct RawServo {
 
 fn default_mode() -> String {
     "clocked".into()
+}
+
+fn default_solver() -> String {
+    "fast".into()
 }
 
 #[derive(Debug, Deserialize)]
@@ -147,6 +153,25 @@ impl LoopMode {
     }
 }
 
+/// Which implementation of the damped solve the servo step uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SolverKind {
+    /// Closed-form Jacobian where the robot has one, LDL^T of J^T J, sigma_min by
+    /// warm-started inverse iteration with a trust check, SVD fallback (`fast`).
+    Fast,
+    /// DH Jacobian and a full SVD every tick (`solver::solve_svd`).
+    Reference,
+}
+
+impl SolverKind {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Fast => "fast",
+            Self::Reference => "reference",
+        }
+    }
+}
+
 /// The robot: kinematics and limits.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RobotModel {
@@ -187,6 +212,7 @@ pub struct InputLimits {
 pub struct ServoSettings {
     pub rate_hz: f64,
     pub mode: LoopMode,
+    pub solver: SolverKind,
     /// A command older than this (s) is stale: decelerate to zero and hold.
     pub command_timeout: f64,
     /// A joint state older than this (s) is stale: publish zero.
@@ -411,6 +437,16 @@ fn validate(raw: RawConfig) -> Result<Config, Invalid> {
             format!("must be \"clocked\" or \"triggered\", got {:?}", s.mode),
         )
     })?;
+    let solver = match s.solver.as_str() {
+        "fast" => SolverKind::Fast,
+        "reference" => SolverKind::Reference,
+        other => {
+            return Err((
+                "servo.solver".into(),
+                format!("must be \"fast\" or \"reference\", got {other:?}"),
+            ));
+        }
+    };
     let command_timeout = positive("servo.command_timeout", s.command_timeout)?;
     let state_timeout = positive("servo.state_timeout", s.state_timeout)?;
     let position_margin = non_negative("servo.position_margin", s.position_margin)?;
@@ -477,6 +513,7 @@ fn validate(raw: RawConfig) -> Result<Config, Invalid> {
         servo: ServoSettings {
             rate_hz,
             mode,
+            solver,
             command_timeout,
             state_timeout,
             damping,

@@ -8,6 +8,7 @@ pub mod analysis;
 pub mod config;
 pub mod contract;
 pub mod daemon;
+pub mod fast;
 pub mod ipc;
 pub mod irb1400;
 pub mod kinematics;

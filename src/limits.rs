@@ -121,13 +121,16 @@ impl JointLimits {
             let to_upper = self.upper[i] - self.position_margin - q[i];
             let to_lower = q[i] - (self.lower[i] + self.position_margin);
             let amax = self.acceleration[i];
-            let up = Self::braking_speed(to_upper, amax, dt);
-            let down = Self::braking_speed(to_lower, amax, dt);
-            if qdot[i] > up {
-                qdot[i] = up;
-                position_limited |= 1 << i;
-            } else if qdot[i] < -down {
-                qdot[i] = -down;
+            let v = qdot[i];
+            // Cheap sufficient test first: the discrete stopping distance from `v` is at
+            // most v^2 / (2 amax) + v dt, so when that fits the exact profile allows `v`.
+            let (dist, toward) = if v > 0.0 { (to_upper, v) } else { (to_lower, -v) };
+            if toward == 0.0 || toward * (toward / (2.0 * amax) + dt) <= dist {
+                continue;
+            }
+            let cap = Self::braking_speed(dist, amax, dt);
+            if toward > cap {
+                qdot[i] = cap.copysign(v);
                 position_limited |= 1 << i;
             }
         }

@@ -70,6 +70,9 @@ pub struct DlsSolution {
     pub damping: f64,
     /// Yoshikawa's manipulability, the product of the singular values.
     pub manipulability: f64,
+    /// The right singular vector of `sigma_min` (first six joints), which seeds the fast
+    /// solver's warm start; `None` for chains of other than six joints.
+    pub min_right_vector: Option<[f64; 6]>,
 }
 
 /// Why a solve produced nothing. Small and `Copy`: it travels on the hot path.
@@ -126,12 +129,17 @@ pub fn solve_svd(j: &Jacobian, dof: usize, v: &Twist, damping: &Damping) -> Resu
         *x = 0.0;
     }
     let manipulability = singular_values.iter().take(k).product();
+    let min_right_vector = (dof == 6).then(|| {
+        let row = v_t.row(order[k - 1]);
+        std::array::from_fn(|c| row[c])
+    });
     Ok(DlsSolution {
         qdot,
         singular_values,
         sigma_min,
         damping: uniform_lambda_sq.sqrt(),
         manipulability,
+        min_right_vector,
     })
 }
 

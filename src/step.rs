@@ -19,13 +19,15 @@
 //! Invariant: no allocation, no clock, no I/O, no panic on any input.
 
 use crate::analysis::classify;
-use crate::config::{Config, InputLimits, RobotModel, ServoSettings};
+use crate::config::{Config, InputLimits, RobotModel, ServoSettings, SolverKind};
 use crate::contract::{
     CHANNEL_JOG, CHANNEL_JOINT_STATE, CHANNEL_TWIST, FRAME_BASE, FRAME_TOOL, JointJogCommand, JointRates,
     JointState, MAX_JOINTS, RejectReason, StatusCode, TwistCommand,
 };
-use crate::kinematics::{JointVec, Twist, tool_twist_to_base};
+use crate::fast::FastSolver;
+use crate::kinematics::{Jacobian, JointVec, Twist, shift_reference_point, tool_twist_to_base};
 use crate::solver::{SingularityClass, solve_svd};
+use nalgebra::Matrix3;
 
 /// The newest message of each kind received since the previous tick.
 #[derive(Clone, Copy, Debug, Default)]
@@ -105,6 +107,10 @@ pub struct Servo {
     /// The newest message on the channel was rejected (cleared by the next good one).
     invalid: [bool; 3],
     last_status: StatusCode,
+    /// Warm start and fallback counters of the fast solve.
+    pub fast: FastSolver,
+    /// The tool point is not the flange: the closed-form Jacobian must be shifted (needs FK).
+    tool_offset: bool,
     out_seq: u64,
     /// The last message produced, for the status.
     last: JointRates,
@@ -133,6 +139,8 @@ impl Servo {
             last_seq: [None; 3],
             invalid: [false; 3],
             last_status: StatusCode::NoCommand,
+            fast: FastSolver::default(),
+            tool_offset: config.robot.chain.tool().translation.vector.norm() > 0.0,
             out_seq: 0,
             last: JointRates::default(),
             counters: StepCounters::default(),
@@ -231,8 +239,10 @@ impl Servo {
             ..JointRates::default()
         };
 
+        // By reference: a JointState is 152 bytes and this runs every tick.
         let fresh_state = self
             .joint_state
+            .as_ref()
             .filter(|js| now_ns.saturating_sub(js.stamp_ns) <= self.state_timeout_ns);
         let Some(js) = fresh_state else {
             // No trustworthy position: stop at once (the acceleration limit assumes we know
@@ -250,12 +260,18 @@ impl Servo {
         let mut q = JointVec::zeros();
         q.as_mut_slice()[..n].copy_from_slice(&js.position[..n]);
 
-        let frames = self.robot.chain.frames(&q);
-        let jacobian = self.robot.chain.jacobian_from_frames(&frames);
         let command_expired = match self.command {
             Command::None => false,
             _ => now_ns.saturating_sub(command_stamp) > self.command_timeout_ns,
         };
+        let tool_frame_twist = matches!(
+            self.command,
+            Command::Twist {
+                frame: FRAME_TOOL,
+                ..
+            }
+        );
+        let (jacobian, tool_rot) = self.jacobian(&q, tool_frame_twist && !command_expired);
         let (twist, desired_jog) = match self.command {
             Command::None => {
                 flags |= StatusCode::NoCommand.flag();
@@ -265,28 +281,33 @@ impl Servo {
                 flags |= StatusCode::CommandTimeout.flag();
                 (Twist::zeros(), None)
             }
-            Command::Twist { frame, twist, .. } => {
-                let v = if frame == FRAME_TOOL {
-                    tool_twist_to_base(&frames.tool_rot, &twist)
-                } else {
-                    twist
-                };
-                (v, None)
-            }
+            Command::Twist { frame, twist, .. } => match (frame, tool_rot) {
+                (FRAME_TOOL, Some(r)) => (tool_twist_to_base(&r, &twist), None),
+                _ => (twist, None),
+            },
             Command::Jog { qdot, .. } => (Twist::zeros(), Some(qdot)),
         };
-        // The SVD runs every tick: sigma_min is reported whatever the command.
-        let damping = &self.settings.damping;
-        let solved = solve_svd(&jacobian, n, &twist, damping);
+        // The solve runs every tick: sigma_min is reported whatever the command.
+        let damping = self.settings.damping;
+        let solved = match self.settings.solver {
+            SolverKind::Reference => {
+                solve_svd(&jacobian, n, &twist, &damping).map(|s| (s.qdot, s.sigma_min, s.damping))
+            }
+            SolverKind::Fast => self
+                .fast
+                .solve(&jacobian, n, &twist, &damping)
+                .map(|s| (s.qdot, s.sigma_min, s.damping)),
+        };
         let (desired, sigma_min, lambda) = match (solved, desired_jog) {
-            (Ok(s), None) => (s.qdot, s.sigma_min, s.damping),
-            (Ok(s), Some(jog)) => (jog, s.sigma_min, 0.0),
+            (Ok((qdot, sigma, lambda)), None) => (qdot, sigma, lambda),
+            (Ok((_, sigma, _)), Some(jog)) => (jog, sigma, 0.0),
             // Only reachable through a non-convergent SVD: hold still, say why.
             (Err(_), _) => {
                 flags |= StatusCode::InvalidInput.flag();
                 (JointVec::zeros(), -1.0, 0.0)
             }
         };
+        let damping = &damping;
         let singularity = if sigma_min >= 0.0 {
             classify(&self.robot, &q, sigma_min, damping)
         } else {
@@ -312,6 +333,32 @@ impl Servo {
         out.damping = lambda;
         out.scale = limited.velocity_scale;
         (out, singularity)
+    }
+
+    /// The Jacobian at `q` (base frame, tool point) and, when `need_rot`, the tool rotation.
+    /// The fast solver uses the closed form when the robot has one and computes FK only
+    /// when it must (a tool offset, or a tool-frame twist); the reference always uses the
+    /// DH chain and FK.
+    fn jacobian(&self, q: &JointVec, need_rot: bool) -> (Jacobian, Option<Matrix3<f64>>) {
+        match (self.settings.solver, self.robot.closed_form) {
+            (SolverKind::Fast, Some(cf)) => {
+                let j = crate::irb1400::pad(&cf.jacobian(q));
+                if !self.tool_offset && !need_rot {
+                    return (j, None);
+                }
+                let f = self.robot.chain.frames(q);
+                let j = if self.tool_offset {
+                    shift_reference_point(&j, &(f.tool_point - f.origin[self.robot.dof()]))
+                } else {
+                    j
+                };
+                (j, Some(f.tool_rot))
+            }
+            _ => {
+                let f = self.robot.chain.frames(q);
+                (self.robot.chain.jacobian_from_frames(&f), Some(f.tool_rot))
+            }
+        }
     }
 
     fn reject(&mut self, channel: usize, reason: RejectReason) -> (u32, RejectReason) {

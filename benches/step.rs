@@ -1,0 +1,86 @@
+//! The whole tick's computation, reference vs fast, on the same inputs:
+//! `cargo bench --bench step -- step/`.
+//!
+//! Each iteration is one `Servo::step`: validate a fresh joint state and a base-frame
+//! twist, Jacobian, sigma_min, damping, solve, limits, status flags. The joint states
+//! follow a smooth path (a 1 kHz servo sees consecutive, nearby configurations), 2,000
+//! samples long, cycled; both variants see exactly the same sequence.
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use servoloop::config::{Config, Overrides, SolverKind};
+use servoloop::contract::{FRAME_BASE, JointState, TwistCommand};
+use servoloop::step::{Inputs, Servo};
+use std::hint::black_box;
+
+const TICK_NS: u64 = 1_000_000;
+
+/// A smooth path through the workspace, away from the joint limits.
+fn path(n: usize) -> Vec<[f64; 8]> {
+    (0..n)
+        .map(|k| {
+            let t = k as f64 * 1e-3;
+            [
+                0.3 + 0.5 * (0.7 * t).sin(),
+                0.2 + 0.3 * (1.1 * t).sin(),
+                -0.3 + 0.3 * (0.9 * t).cos(),
+                0.4 + 0.8 * (1.3 * t).sin(),
+                0.9 + 0.4 * (0.5 * t).sin(),
+                0.2 + 1.0 * (0.8 * t).cos(),
+                0.0,
+                0.0,
+            ]
+        })
+        .collect()
+}
+
+fn servo(kind: SolverKind) -> Servo {
+    let mut config = Config::from_toml(
+        servoloop::config::DEFAULT_CONFIG_TOML,
+        "bench",
+        &Overrides::default(),
+    )
+    .unwrap();
+    config.servo.solver = kind;
+    Servo::new(&config)
+}
+
+fn bench_step(c: &mut Criterion) {
+    let positions = path(2000);
+    let mut group = c.benchmark_group("step");
+    for (name, kind) in [("reference", SolverKind::Reference), ("fast", SolverKind::Fast)] {
+        let mut s = servo(kind);
+        let mut k = 0usize;
+        let mut now = 1_000_000_000u64;
+        group.bench_function(name, |b| {
+            b.iter(|| {
+                k += 1;
+                now += TICK_NS;
+                let position = positions[k % positions.len()];
+                let inputs = Inputs {
+                    joint_state: Some(JointState {
+                        seq: k as u64,
+                        stamp_ns: now,
+                        dof: 6,
+                        reserved: 0,
+                        position,
+                        velocity: [0.0; 8],
+                    }),
+                    twist: Some(TwistCommand {
+                        seq: k as u64,
+                        stamp_ns: now,
+                        frame: FRAME_BASE,
+                        reserved: 0,
+                        linear: [0.05, -0.02, 0.03],
+                        angular: [0.0, 0.1, 0.2],
+                    }),
+                    jog: None,
+                };
+                black_box(s.step(black_box(&inputs), now))
+            })
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(group, bench_step);
+criterion_main!(group);

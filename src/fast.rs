@@ -1,0 +1,346 @@
+//! The fast damped solve: the same outputs as `solver::solve_svd` (uniform variant,
+//! six-joint chains) without a full SVD.
+//!
+//! `G = J^T J` (6x6). `sigma_min^2 = lambda_min(G)`. Three tiers, cheapest first:
+//!
+//! 1. **Predicted.** The unit eigenvector of `lambda_min` is extrapolated from the last two
+//!    ticks (`2 x_k - x_{k-1}`: consecutive configurations are close and smooth, so the
+//!    prediction is off by O(dq^2)), and `mu0 = x^T G x` is its Rayleigh quotient, an upper
+//!    bound: `mu0 >= lambda_min`. Then `G - mu0 (1 - DELTA) I` is factored (LDL^T); if all
+//!    pivots are positive, by Sylvester's law of inertia every eigenvalue exceeds
+//!    `mu0 (1 - DELTA)`, so `lambda_min in (mu0 (1 - DELTA), mu0]` and `sigma_min = sqrt(mu0)`
+//!    is within `DELTA / 2` relative of the truth. The damped normal matrix
+//!    `G + lambda^2 I` is factored in the same pass (independent chains overlap in the CPU).
+//!    One inverse-iteration step with the check factor (shifted within `DELTA` of the
+//!    eigenvalue) refreshes the eigenvector for the next tick.
+//! 2. **Iterated.** When the prediction fails the check (the first tick, a jump, noisy
+//!    input, two singular values crossing): shifted inverse iteration from the warm vector,
+//!    shift `mu0 (1 - SHIFT)` (valid when `G - shift I` is positive definite), then the same
+//!    inertia check at the converged Rayleigh quotient.
+//! 3. **SVD.** When tier 2 fails its checks too, or `sigma_min` is so small (below about
+//!    5e-3 for the IRB 1400) that the certified width `DELTA sigma_min^2` is not well above
+//!    the rounding in `G` (see `ROUNDING_MARGIN`): the reference SVD, which also re-seeds
+//!    the warm start.
+//!
+//! Trust criterion, in one line: the result of tiers 1 and 2 is used only when
+//! `1e-9 mu >= 16 eps trace(G)` and `G - mu (1 - 1e-9) I` factors with positive pivots,
+//! which proves `sigma_min` to 5e-10 relative; otherwise the SVD decides.
+//!
+//! The solve is `(G + lambda^2 I) qdot = J^T V`. Its condition number is at most
+//! `(sigma_max^2 + lambda^2) / max(sigma_min^2, lambda^2) <= 4.4 / 0.0025` for the IRB 1400
+//! with the default eps and lambda_max, so the normal equations lose at most ~1e-13
+//! relative: inside the 1e-9 agreement the tests require.
+//!
+//! The selective variant has no cheap form (it damps each singular direction separately)
+//! and always uses the SVD; so do chains with other than six joints.
+//!
+//! Invariant: no allocation, no clock, no I/O; fixed-size arrays only.
+
+use crate::kinematics::{Jacobian, JointVec, Twist};
+use crate::solver::{Damping, DampingVariant, SolveError, solve_svd};
+
+/// Relative width of the certified interval for `lambda_min(G) = sigma_min^2`: it gives
+/// `sigma_min` to 5e-10 relative (the tests ask for 1e-9).
+const DELTA: f64 = 1e-9;
+/// Tier 2: relative shift below the warm Rayleigh quotient; each inverse-iteration step
+/// then gains ~4 digits while the shift stays below the eigenvalue.
+const SHIFT: f64 = 1e-4;
+/// The check is trusted only when `DELTA mu >= ROUNDING_MARGIN eps trace(G)`. Measured
+/// rounding in `lambda_min(G)` is ~eps trace(G) / 40, so 16 leaves a margin of ~600. For
+/// the IRB 1400 this hands `sigma_min` below ~5e-3 to the SVD (the damped region starts at
+/// eps = 0.05).
+const ROUNDING_MARGIN: f64 = 16.0;
+/// Tier 2: inverse-iteration steps before the check.
+const MAX_ITER: usize = 4;
+
+type M6 = [[f64; 6]; 6];
+type V6 = [f64; 6];
+
+/// LDL^T of a symmetric 6x6 matrix: unit lower triangle `l` (strictly lower part used)
+/// and reciprocal pivots.
+#[derive(Clone, Copy, Debug)]
+struct Ldl {
+    l: M6,
+    inv_d: V6,
+}
+
+impl Ldl {
+    const EMPTY: Self = Self {
+        l: [[0.0; 6]; 6],
+        inv_d: [0.0; 6],
+    };
+
+    /// Factors `g - shift[m] I` into `out[m]` for each m, in one pass. Returns, per m,
+    /// whether every pivot was positive (the shifted matrix is positive definite, up to
+    /// rounding). Right-looking form: after each pivot the trailing updates are
+    /// independent, and so are the N factorisations, so the CPU overlaps them; the
+    /// serial part is one division and one multiply-add per pivot.
+    #[inline]
+    fn factor_many<const N: usize>(g: &M6, shift: [f64; N], out: &mut [Ldl; N]) -> [bool; N] {
+        let mut a = [*g; N];
+        for m in 0..N {
+            for j in 0..6 {
+                a[m][j][j] -= shift[m];
+            }
+        }
+        let mut ok = [true; N];
+        for j in 0..6 {
+            for m in 0..N {
+                let dj = a[m][j][j];
+                // Also rejects NaN. Going on after a bad pivot is harmless (the result is
+                // discarded) and keeps the loop free of early exits.
+                ok[m] &= dj > 0.0;
+                let inv = 1.0 / dj;
+                out[m].inv_d[j] = inv;
+                for i in (j + 1)..6 {
+                    let lij = a[m][i][j] * inv;
+                    out[m].l[i][j] = lij;
+                    for k in (j + 1)..=i {
+                        a[m][i][k] -= lij * a[m][k][j];
+                    }
+                }
+            }
+        }
+        ok
+    }
+
+    /// Solves `L D L^T x = b`.
+    #[inline]
+    fn solve(&self, b: &V6) -> V6 {
+        let mut y = *b;
+        for i in 0..6 {
+            for k in 0..i {
+                y[i] -= self.l[i][k] * y[k];
+            }
+        }
+        for i in 0..6 {
+            y[i] *= self.inv_d[i];
+        }
+        for i in (0..6).rev() {
+            for k in (i + 1)..6 {
+                y[i] -= self.l[k][i] * y[k];
+            }
+        }
+        y
+    }
+}
+
+/// `G = J^T J` (symmetric, both triangles) and `J^T v`, for the first six columns.
+#[inline]
+fn gram(j: &Jacobian, v: &Twist) -> (M6, V6) {
+    let data = j.as_slice();
+    // nalgebra is column-major, so rows are strided. G = sum_r row_r row_r^T keeps the
+    // 21 + 6 sums independent (a dot product per entry would be a serial chain of adds).
+    let mut g = [[0.0; 6]; 6];
+    let mut jtv = [0.0; 6];
+    for r in 0..6 {
+        let row: V6 = std::array::from_fn(|c| data[6 * c + r]);
+        let vr = v[r];
+        for a in 0..6 {
+            jtv[a] += row[a] * vr;
+            for b in 0..=a {
+                g[a][b] += row[a] * row[b];
+            }
+        }
+    }
+    for a in 0..6 {
+        for b in 0..a {
+            g[b][a] = g[a][b];
+        }
+    }
+    (g, jtv)
+}
+
+#[inline]
+fn dot(a: &V6, b: &V6) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+#[inline]
+fn normalized(y: &V6) -> V6 {
+    let inv = 1.0 / dot(y, y).sqrt();
+    std::array::from_fn(|i| y[i] * inv)
+}
+
+/// `x^T G x`.
+#[inline]
+fn rayleigh(g: &M6, x: &V6) -> f64 {
+    let gx: V6 = std::array::from_fn(|r| dot(&g[r], x));
+    dot(x, &gx)
+}
+
+/// The result of a fast solve (the fields the servo step uses).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FastSolution {
+    pub qdot: JointVec,
+    pub sigma_min: f64,
+    pub damping: f64,
+    /// Which tier produced it.
+    pub tier: Tier,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Tier {
+    Predicted,
+    Iterated,
+    Svd,
+}
+
+/// How often each tier answered.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct FastStats {
+    pub predicted: u64,
+    pub iterated: u64,
+    pub svd: u64,
+}
+
+/// The fast solver's state: the eigenvector history for the next prediction.
+#[derive(Clone, Copy, Debug)]
+pub struct FastSolver {
+    /// Unit eigenvector of `lambda_min(J^T J)` from the last call, and from the one before
+    /// (sign-aligned with it), for the linear prediction. `prev` is `None` after a restart.
+    last: V6,
+    prev: Option<V6>,
+    pub stats: FastStats,
+}
+
+impl Default for FastSolver {
+    fn default() -> Self {
+        // A cold start that is not orthogonal to any coordinate direction; the first call
+        // almost always falls through to the SVD, which then seeds the history.
+        let w = 1.0 / 6f64.sqrt();
+        Self {
+            last: [w; 6],
+            prev: None,
+            stats: FastStats::default(),
+        }
+    }
+}
+
+impl FastSolver {
+    /// Damped least squares of `J qdot = v`, the same result as `solve_svd` (module doc).
+    pub fn solve(
+        &mut self,
+        j: &Jacobian,
+        dof: usize,
+        v: &Twist,
+        damping: &Damping,
+    ) -> Result<FastSolution, SolveError> {
+        if dof != 6 || damping.variant == DampingVariant::Selective {
+            return self.svd(j, dof, v, damping);
+        }
+        // A non-finite J poisons G and fails every check below, ending in the SVD, which
+        // reports it; a non-finite twist would not (J^T v only enters the solve).
+        if !v.as_slice().iter().all(|x| x.is_finite()) {
+            return Err(SolveError::NonFinite);
+        }
+        let (g, jtv) = gram(j, v);
+
+        // Tier 1: predicted eigenvector, certified in the same pass as the solve factor.
+        let x = match self.prev {
+            Some(p) => normalized(&std::array::from_fn(|i| 2.0 * self.last[i] - p[i])),
+            None => self.last,
+        };
+        let mu0 = rayleigh(&g, &x);
+        if let Some(s) = self.certified(&g, &jtv, &x, mu0, damping, Tier::Predicted) {
+            self.stats.predicted += 1;
+            return Ok(s);
+        }
+
+        // Tier 2: shifted inverse iteration from the last eigenvector.
+        let mut x = self.last;
+        let mu_last = rayleigh(&g, &x);
+        let s1 = mu_last * (1.0 - SHIFT);
+        let mut f = [Ldl::EMPTY];
+        if mu_last.is_finite() && mu_last > 0.0 && Ldl::factor_many(&g, [s1], &mut f)[0] {
+            let mut mu = f64::INFINITY;
+            for _ in 0..MAX_ITER {
+                let y = f[0].solve(&x);
+                // Rayleigh quotient of y: G y = x + s1 y, so y^T G y / y^T y = s1 + y^T x / y^T y.
+                let next = s1 + dot(&y, &x) / dot(&y, &y);
+                x = normalized(&y);
+                let converged = (mu - next).abs() <= 0.25 * DELTA * next;
+                mu = next;
+                if converged {
+                    break;
+                }
+            }
+            // Start the history afresh: the jump that sent us here breaks the linear trend.
+            self.prev = None;
+            if let Some(s) = self.certified(&g, &jtv, &x, mu, damping, Tier::Iterated) {
+                self.stats.iterated += 1;
+                return Ok(s);
+            }
+        }
+        self.svd(j, dof, v, damping)
+    }
+
+    /// The inertia check at `mu` and the damped solve, factored together; on success also
+    /// refreshes the eigenvector history. `None` when the check fails.
+    #[inline]
+    fn certified(
+        &mut self,
+        g: &M6,
+        jtv: &V6,
+        x: &V6,
+        mu: f64,
+        damping: &Damping,
+        tier: Tier,
+    ) -> Option<FastSolution> {
+        // The inertia check proves the interval only while its width DELTA mu is well above
+        // the rounding in G and in the factorisation, a few eps ||G|| (||G|| <= trace G).
+        let trace: f64 = (0..6).map(|i| g[i][i]).sum();
+        if !(mu.is_finite() && DELTA * mu >= ROUNDING_MARGIN * f64::EPSILON * trace) {
+            return None;
+        }
+        let sigma_min = mu.sqrt();
+        let lambda_sq = damping.lambda_sq(sigma_min);
+        let mut f = [Ldl::EMPTY; 2];
+        let ok = Ldl::factor_many(g, [mu * (1.0 - DELTA), -lambda_sq], &mut f);
+        if !(ok[0] && ok[1]) {
+            return None;
+        }
+        // One step of inverse iteration shifted within DELTA of the eigenvalue: the new
+        // eigenvector to working precision, for the next prediction.
+        let mut next = normalized(&f[0].solve(x));
+        if dot(&next, &self.last) < 0.0 {
+            next = next.map(|c| -c); // keep the sign continuous for the extrapolation
+        }
+        self.prev = Some(self.last);
+        self.last = next;
+        let q = f[1].solve(jtv);
+        let mut qdot = JointVec::zeros();
+        qdot.as_mut_slice()[..6].copy_from_slice(&q);
+        Some(FastSolution {
+            qdot,
+            sigma_min,
+            damping: lambda_sq.sqrt(),
+            tier,
+        })
+    }
+
+    /// Tier 3: the reference SVD, re-seeding the history from its smallest right singular
+    /// vector.
+    #[cold]
+    #[inline(never)]
+    fn svd(
+        &mut self,
+        j: &Jacobian,
+        dof: usize,
+        v: &Twist,
+        damping: &Damping,
+    ) -> Result<FastSolution, SolveError> {
+        self.stats.svd += 1;
+        let s = solve_svd(j, dof, v, damping)?;
+        if let Some(w) = s.min_right_vector {
+            self.last = w;
+            self.prev = None;
+        }
+        Ok(FastSolution {
+            qdot: s.qdot,
+            sigma_min: s.sigma_min,
+            damping: s.damping,
+            tier: Tier::Svd,
+        })
+    }
+}

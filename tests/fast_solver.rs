@@ -1,0 +1,198 @@
+//! The fast solve agrees with the reference SVD solve.
+//!
+//! Tolerances (justified in src/fast.rs and below):
+//! - sigma_min: 1e-9 relative. The fast path certifies 5e-10; the reference computes from the
+//!   DH Jacobian, the fast path from the closed form, and by Weyl's inequality the two
+//!   Jacobians' singular values differ by at most ||J_dh - J_cf||_2 <= ||.||_F (~1e-16).
+//!   Near a singularity that absolute term dominates, so the bound is
+//!   `1e-9 sigma_ref + ||J_dh - J_cf||_F + 1e-15`.
+//! - damping: compared as lambda^2, which is smooth in sigma_min:
+//!   |d lambda^2| <= 2 lambda_max^2 (sigma/eps)^2 |d sigma|/sigma <= 2e-9 lambda_max^2.
+//! - qdot: 1e-9 relative to |qdot_ref| (the normal equations lose ~1e-13, see src/fast.rs),
+//!   plus the sensitivity to the lambda^2 difference above, |dqdot| <= |d lambda^2| |qdot| /
+//!   lambda_eff^2, which only matters where the two sides straddle eps.
+
+mod common;
+
+use common::Rng;
+use servoloop::fast::{FastSolver, Tier};
+use servoloop::irb1400::pad;
+use servoloop::kinematics::{JointVec, Twist, joint_vec};
+use servoloop::solver::solve_svd;
+
+struct Compare {
+    worst_sigma: f64,
+    worst_qdot: f64,
+    tiers: [u64; 3],
+}
+
+fn compare(f: &mut FastSolver, q: &JointVec, v: &Twist, cmp: &mut Compare) {
+    let c = common::irb1400();
+    let d = c.servo.damping;
+    let j_dh = c.robot.chain.jacobian(q);
+    let j_cf = pad(&c.robot.closed_form.unwrap().jacobian(q));
+    let dj = (j_dh - j_cf).norm();
+    let r = solve_svd(&j_dh, 6, v, &d).unwrap();
+    let s = f.solve(&j_cf, 6, v, &d).unwrap();
+    cmp.tiers[match s.tier {
+        Tier::Predicted => 0,
+        Tier::Iterated => 1,
+        Tier::Svd => 2,
+    }] += 1;
+
+    let sigma_err = (s.sigma_min - r.sigma_min).abs();
+    let sigma_bound = 1e-9 * r.sigma_min + dj + 1e-15;
+    assert!(
+        sigma_err <= sigma_bound,
+        "q {q:?}: sigma {} vs {} (bound {sigma_bound:e})",
+        s.sigma_min,
+        r.sigma_min
+    );
+    cmp.worst_sigma = cmp.worst_sigma.max(sigma_err / r.sigma_min.max(1e-300));
+
+    let lsq_err = (s.damping * s.damping - r.damping * r.damping).abs();
+    assert!(
+        lsq_err <= 2e-9 * d.lambda_max * d.lambda_max + 1e-18,
+        "q {q:?}: lambda^2 differs by {lsq_err:e}"
+    );
+
+    let scale = r.qdot.norm().max(1e-12);
+    let lambda_eff_sq = (r.sigma_min * r.sigma_min).max(r.damping * r.damping).max(1e-12);
+    let qdot_bound = 1e-9 * scale + lsq_err * scale / lambda_eff_sq + 1e-6 * dj * scale / lambda_eff_sq;
+    let qdot_err = (s.qdot - r.qdot).norm();
+    assert!(
+        qdot_err <= qdot_bound,
+        "q {q:?}: |dqdot| {qdot_err:e} > {qdot_bound:e}"
+    );
+    cmp.worst_qdot = cmp.worst_qdot.max(qdot_err / scale);
+}
+
+fn new_cmp() -> Compare {
+    Compare {
+        worst_sigma: 0.0,
+        worst_qdot: 0.0,
+        tiers: [0; 3],
+    }
+}
+
+/// 100,000 independent random configurations, each solved cold (no useful warm start:
+/// the SVD tier) and then again one 1 kHz tick of motion later (warm: the cheap tiers).
+#[test]
+fn random_configurations_agree() {
+    let c = common::irb1400();
+    let mut rng = Rng::new(40);
+    let mut f = FastSolver::default();
+    let mut cmp = new_cmp();
+    for _ in 0..100_000 {
+        let q = rng.joints_in_range(&c);
+        let v = rng.vec6(0.5);
+        compare(&mut f, &q, &v, &mut cmp);
+        let step = rng.angles(6) * 1e-3; // up to ~3 rad/s for 1 ms
+        compare(&mut f, &(q + step), &v, &mut cmp);
+    }
+    // Of the 100,000 warm solves, most must avoid the SVD (measured: ~70% with steps this
+    // large; smaller steps take the predicted tier, see the trajectory test).
+    assert!(
+        cmp.tiers[0] + cmp.tiers[1] > 60_000,
+        "warm solves mostly avoid the SVD: {:?}",
+        cmp.tiers
+    );
+    eprintln!(
+        "random: worst sigma rel {:.2e}, worst qdot rel {:.2e}, tiers {:?}",
+        cmp.worst_sigma, cmp.worst_qdot, cmp.tiers
+    );
+}
+
+/// Configurations near and at each singularity.
+#[test]
+fn near_and_at_singularities_agree() {
+    let c = common::irb1400();
+    let p = c.robot.closed_form.unwrap();
+    let mut f = FastSolver::default();
+    let mut cmp = new_cmp();
+    let mut rng = Rng::new(41);
+    // Shoulder: q2 solving the condition at q3 (bisection).
+    let shoulder_q2 = |q3: f64| {
+        let g = |q2: f64| p.shoulder_term(&joint_vec(&[0.0, q2, q3]));
+        let (mut lo, mut hi) = (-1.2, 1.2);
+        for _ in 0..200 {
+            let m = 0.5 * (lo + hi);
+            if g(lo) * g(m) <= 0.0 { hi = m } else { lo = m }
+        }
+        0.5 * (lo + hi)
+    };
+    let elbow_q3 = p.d4.atan2(p.a3);
+    for k in 0..3000 {
+        let off = [0.0, 1e-12, 1e-9, 1e-6, 1e-4, 1e-3, 1e-2, 0.05, 0.2][k % 9]
+            * if k % 2 == 0 { 1.0 } else { -1.0 };
+        let mut q = rng.joints_in_range(&c);
+        match k % 3 {
+            0 => q[4] = off,
+            1 => q[1] = shoulder_q2(q[2]) + off,
+            _ => q[2] = elbow_q3 + off,
+        }
+        let v = rng.vec6(0.5);
+        compare(&mut f, &q, &v, &mut cmp);
+        // and warm, a small step later
+        let step = rng.angles(6) * 1e-5;
+        compare(&mut f, &(q + step), &v, &mut cmp);
+    }
+    eprintln!(
+        "singular: worst qdot rel {:.2e}, tiers {:?}",
+        cmp.worst_qdot, cmp.tiers
+    );
+}
+
+/// Continuous trajectories, where the warm start matters: a wandering path at 1 kHz that
+/// passes through the wrist singularity and near the shoulder one. Most ticks must be
+/// answered by the cheap tier (otherwise the fast path is not fast).
+#[test]
+fn continuous_trajectories_agree_and_use_the_fast_tier() {
+    let mut f = FastSolver::default();
+    let mut cmp = new_cmp();
+    for k in 0..60_000 {
+        let t = k as f64 * 1e-3;
+        let q = joint_vec(&[
+            0.3 + 0.5 * (0.7 * t).sin(),
+            0.2 + 0.5 * (0.3 * t).sin(),
+            -0.3 + 0.4 * (0.9 * t).cos(),
+            0.4 + 0.8 * (1.3 * t).sin(),
+            0.6 * (0.25 * t).sin(), // crosses q5 = 0 every ~12.6 s
+            0.2 + 1.0 * (0.8 * t).cos(),
+        ]);
+        let v = Twist::new(
+            0.05 * (0.2 * t).cos(),
+            -0.02,
+            0.03,
+            0.1 * (0.3 * t).sin(),
+            0.1,
+            0.2,
+        );
+        compare(&mut f, &q, &v, &mut cmp);
+    }
+    let total: u64 = cmp.tiers.iter().sum();
+    eprintln!(
+        "trajectory: worst qdot rel {:.2e}, tiers {:?}",
+        cmp.worst_qdot, cmp.tiers
+    );
+    assert!(
+        cmp.tiers[0] as f64 >= 0.95 * total as f64,
+        "cheap tier answered only {:?}",
+        cmp.tiers
+    );
+}
+
+/// The selective variant and other chain lengths always go to the SVD (stated limitation).
+#[test]
+fn selective_variant_uses_the_svd() {
+    let c = common::irb1400();
+    let mut d = c.servo.damping;
+    d.variant = servoloop::solver::DampingVariant::Selective;
+    let q = joint_vec(&[0.3, 0.2, -0.3, 0.4, 0.9, 0.2]);
+    let j = c.robot.chain.jacobian(&q);
+    let v = Twist::new(0.1, 0.0, 0.0, 0.0, 0.0, 0.1);
+    let mut f = FastSolver::default();
+    let s = f.solve(&j, 6, &v, &d).unwrap();
+    assert_eq!(s.tier, Tier::Svd);
+    assert_eq!(s.qdot, solve_svd(&j, 6, &v, &d).unwrap().qdot);
+}
