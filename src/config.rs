@@ -43,6 +43,15 @@ struct RawConfig {
     tool: RawTool,
     joints: Vec<RawJoint>,
     servo: RawServo,
+    #[serde(default)]
+    sim: Option<RawSim>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawSim {
+    /// Where `servoloop sim` starts (rad), one per joint.
+    initial_joints: Vec<f64>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -228,6 +237,8 @@ pub struct Config {
     pub source: String,
     pub robot: RobotModel,
     pub servo: ServoSettings,
+    /// Where the simulator starts (rad): `sim.initial_joints`, or the middle of each range.
+    pub sim_initial: JointVec,
 }
 
 /// Overrides from the command line, applied before validation so they are checked too.
@@ -494,8 +505,39 @@ fn validate(raw: RawConfig) -> Result<Config, Invalid> {
         ));
     }
 
+    let sim_initial = match &raw.sim {
+        None => (lower + upper) * 0.5,
+        Some(sim) => {
+            if sim.initial_joints.len() != n {
+                return Err((
+                    "sim.initial_joints".into(),
+                    format!(
+                        "needs one value per joint ({n}), got {}",
+                        sim.initial_joints.len()
+                    ),
+                ));
+            }
+            let mut q = JointVec::zeros();
+            for (i, v) in sim.initial_joints.iter().enumerate() {
+                let key = format!("sim.initial_joints[{i}]");
+                q[i] = finite(&key, *v)?;
+                if q[i] < lower[i] || q[i] > upper[i] {
+                    return Err((
+                        key,
+                        format!(
+                            "must lie in joint {i}'s range [{}, {}], got {}",
+                            lower[i], upper[i], q[i]
+                        ),
+                    ));
+                }
+            }
+            q
+        }
+    };
+
     Ok(Config {
         source: String::new(),
+        sim_initial,
         robot: RobotModel {
             name: raw.robot.name,
             joint_names,

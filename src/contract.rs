@@ -100,7 +100,7 @@ pub struct JointRates {
 pub const FLAG_FINAL: u32 = 1 << 31;
 
 /// One latency histogram's summary in [`ServoStatus`].
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, serde::Serialize, serde::Deserialize)]
 #[type_name("servoloop::LatencySummary")]
 #[repr(C)]
 pub struct LatencySummary {

@@ -11,13 +11,14 @@
 //! and stops when the `shutdown` flag is set (by SIGINT/SIGTERM in the binary, by the test
 //! that runs it in a thread) or the optional duration has passed.
 
+use crate::clock::{Ticker, monotonic_ns};
 use crate::config::{Config, LoopMode};
 use crate::contract::{
     CONTRACT_VERSION, JointJogCommand, JointRates, JointState, LATENCY_COMPUTE, LATENCY_COUNT,
     LATENCY_INPUT_AGE, LATENCY_TICK, LATENCY_WAKE, STATUS_PERIOD_NS, ServoStatus, TOPIC_JOG_COMMAND,
     TOPIC_JOINT_RATES, TOPIC_JOINT_STATE, TOPIC_STATUS, TOPIC_TWIST_COMMAND, TwistCommand,
 };
-use crate::ipc::{self, Ipc, IpcError, Pub, Sub, monotonic_ns};
+use crate::ipc::{self, Ipc, IpcError, Pub, Sub};
 use crate::latency::{LATENCY_NAMES, LatencySet, format_summary};
 use crate::step::{Inputs, Servo, StepCounters};
 use iceoryx2::port::listener::Listener;
@@ -141,24 +142,6 @@ struct Ports {
     joint_state_event: Option<Listener<Ipc>>,
 }
 
-/// Sleeps until `deadline_ns` on CLOCK_MONOTONIC (absolute: no drift). Returns early on a
-/// signal; the caller re-checks the shutdown flag.
-fn sleep_until(deadline_ns: u64) {
-    let ts = libc::timespec {
-        tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
-        tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
-    };
-    // SAFETY: a plain syscall on a timespec we own.
-    unsafe {
-        libc::clock_nanosleep(
-            libc::CLOCK_MONOTONIC,
-            libc::TIMER_ABSTIME,
-            &ts,
-            std::ptr::null_mut(),
-        );
-    }
-}
-
 /// Runs the daemon until `shutdown` is set or `opts.duration` passes.
 pub fn run(config: &Config, opts: &DaemonOptions, shutdown: &AtomicBool) -> Result<RunSummary, DaemonError> {
     let robot = config.robot.name.as_str();
@@ -203,28 +186,19 @@ pub fn run(config: &Config, opts: &DaemonOptions, shutdown: &AtomicBool) -> Resu
 
     let start = monotonic_ns();
     let end = opts.duration.map(|d| start.saturating_add(d.as_nanos() as u64));
-    let period_ns = (1e9 / config.servo.rate_hz).round() as u64;
-    let mut next = start + period_ns;
+    let mut ticker = Ticker::new((1e9 / config.servo.rate_hz).round() as u64, start);
     let state_timeout_ns = (config.servo.state_timeout * 1e9) as u64;
 
     while !shutdown.load(Ordering::Relaxed) && end.is_none_or(|e| monotonic_ns() < e) {
         let wake = match &ports.joint_state_event {
             None => {
-                sleep_until(next);
-                let wake = monotonic_ns();
+                let tick = ticker.wait();
                 if shutdown.load(Ordering::Relaxed) {
                     break;
                 }
-                latency.record(LATENCY_WAKE, wake.saturating_sub(next));
-                // Late by one period or more: those ticks are gone. Count them, and set the
-                // next deadline after `wake` so the loop does not burst to catch up.
-                if wake >= next + period_ns {
-                    let missed = (wake - next) / period_ns;
-                    loop_state.missed_periods += missed;
-                    next += missed * period_ns;
-                }
-                next += period_ns;
-                wake
+                latency.record(LATENCY_WAKE, tick.wake_ns.saturating_sub(tick.scheduled_ns));
+                loop_state.missed_periods += tick.missed;
+                tick.wake_ns
             }
             Some(listener) => {
                 // Wake on a joint-state event, or at the watchdog deadline so staleness is

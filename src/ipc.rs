@@ -219,6 +219,9 @@ impl ClientPorts {
     pub fn jog_publisher(&self) -> Result<Pub<JointJogCommand>, IpcError> {
         publisher(&self.node, &self.robot, TOPIC_JOG_COMMAND)
     }
+    pub fn joint_state_subscriber(&self) -> Result<Sub<JointState>, IpcError> {
+        subscriber(&self.node, &self.robot, TOPIC_JOINT_STATE)
+    }
     pub fn rates_subscriber(&self) -> Result<Sub<JointRates>, IpcError> {
         subscriber(&self.node, &self.robot, TOPIC_JOINT_RATES)
     }
@@ -233,13 +236,4 @@ impl ClientPorts {
     }
 }
 
-/// CLOCK_MONOTONIC in nanoseconds: the contract's time base.
-pub fn monotonic_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: clock_gettime writes into the timespec we own; CLOCK_MONOTONIC always exists.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
-}
+pub use crate::clock::monotonic_ns;

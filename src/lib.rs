@@ -5,9 +5,11 @@
 //! (pure) <- `contract`, `ipc`, `daemon` (I/O) <- the CLI in `main.rs`.
 
 pub mod analysis;
+pub mod clock;
 pub mod config;
 pub mod contract;
 pub mod daemon;
+pub mod demo;
 pub mod fast;
 pub mod ipc;
 pub mod irb1400;
@@ -15,5 +17,7 @@ pub mod kinematics;
 pub mod latency;
 pub mod limits;
 pub mod report;
+pub mod scenario;
+pub mod sim;
 pub mod solver;
 pub mod step;

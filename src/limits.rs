@@ -5,17 +5,24 @@
 //! 2. **acceleration**, relative to the previous command: the change `qdot - prev` is
 //!    scaled by one common factor so every `|qdot_i - prev_i| <= amax_i * dt`; since both
 //!    ends are inside the velocity box, so is the result;
-//! 3. **position**: inside `margin` of a bound no motion further toward it (motion away is
-//!    allowed); outside the margin the speed toward a bound is capped by a discrete braking
-//!    profile, so a joint that follows the commands stops at `bound - margin` without ever
-//!    needing more than `amax` to do so.
+//! 3. **position**: the speed toward a bound is capped by a discrete braking profile (at
+//!    `BRAKING_FRACTION` of the acceleration limit) that stops the joint at
+//!    `bound - margin`; a joint at rest inside the margin gets no motion toward the bound,
+//!    motion away is always allowed. With a previous command the cap never drops faster
+//!    than the acceleration limit (measured positions arrive early or late on a real
+//!    machine; the joint may then dip into the margin), except where a full-acceleration
+//!    profile to the bound itself requires it: the bound is never crossed.
 //!
-//! Position safety wins over the acceleration limit: if the state jumps into the margin
-//! (a teleporting joint) the rate toward the bound is cut at once.
+//! Position safety wins over the acceleration limit only there: a state that jumps past
+//! what full deceleration can stop before the bound gets its rate cut at once.
 //!
 //! Invariant: pure arithmetic on fixed-size vectors; no allocation, clock or I/O.
 
 use crate::kinematics::{JointVec, MAX_DOF};
+
+/// Fraction of the acceleration limit the position stage plans its braking with (see
+/// `apply`): the rest is headroom for measured positions that arrive early or late.
+pub const BRAKING_FRACTION: f64 = 0.5;
 
 /// Per-joint limits of a robot (validated by `config`).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -115,20 +122,49 @@ impl JointLimits {
             }
         }
 
-        // 3. Position: braking profile toward each bound, nothing toward it in the margin.
+        // 3. Position. The target is `bound - margin`, approached on a braking profile at
+        // BRAKING_FRACTION of the acceleration limit. The profile is exact only if the joint
+        // moves exactly `v dt` per tick; on a real (or virtual) machine the measured
+        // position can be several ticks early or late, which would make the cap drop
+        // faster than the acceleration limit allows. So, with a previous command, the cap
+        // never drops below `prev - amax dt` (the joint may then dip into the margin, which
+        // is what the margin is for), unless the hard bound itself needs it: a second,
+        // full-acceleration profile to `bound` is never exceeded. A joint at rest inside the
+        // margin gets no motion toward the bound.
         let mut position_limited = 0u8;
         for i in 0..n {
-            let to_upper = self.upper[i] - self.position_margin - q[i];
-            let to_lower = q[i] - (self.lower[i] + self.position_margin);
-            let amax = self.acceleration[i];
             let v = qdot[i];
-            // Cheap sufficient test first: the discrete stopping distance from `v` is at
-            // most v^2 / (2 amax) + v dt, so when that fits the exact profile allows `v`.
-            let (dist, toward) = if v > 0.0 { (to_upper, v) } else { (to_lower, -v) };
-            if toward == 0.0 || toward * (toward / (2.0 * amax) + dt) <= dist {
+            if v == 0.0 {
                 continue;
             }
-            let cap = Self::braking_speed(dist, amax, dt);
+            let (soft_dist, hard_dist, toward) = if v > 0.0 {
+                (
+                    self.upper[i] - self.position_margin - q[i],
+                    self.upper[i] - q[i],
+                    v,
+                )
+            } else {
+                (
+                    q[i] - self.lower[i] - self.position_margin,
+                    q[i] - self.lower[i],
+                    -v,
+                )
+            };
+            let a_soft = BRAKING_FRACTION * self.acceleration[i];
+            // Cheap sufficient test first: the discrete stopping distance from `v` is at
+            // most v^2 / (2 a) + v dt, so when that fits, the soft profile allows `v`.
+            if toward * (toward / (2.0 * a_soft) + dt) <= soft_dist {
+                continue;
+            }
+            let mut cap = Self::braking_speed(soft_dist, a_soft, dt);
+            if accel_on {
+                let prev_toward = if v > 0.0 { prev[i] } else { -prev[i] };
+                let amax = self.acceleration[i];
+                cap = cap
+                    .max(prev_toward - amax * dt)
+                    .min(Self::braking_speed(hard_dist, amax, dt));
+            }
+            let cap = cap.max(0.0);
             if toward > cap {
                 qdot[i] = cap.copysign(v);
                 position_limited |= 1 << i;

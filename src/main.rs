@@ -7,8 +7,11 @@ use clap::{Parser, Subcommand};
 use servoloop::analysis::analyze;
 use servoloop::config::{Config, ConfigError, Overrides};
 use servoloop::daemon::{self, DaemonError, DaemonOptions};
+use servoloop::demo::{self, DemoOptions};
 use servoloop::kinematics::{JointVec, Twist, Wrench, joint_vec};
 use servoloop::report;
+use servoloop::scenario::Scenario;
+use servoloop::sim::{self, SimOptions};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -32,6 +35,10 @@ enum Command {
     Run(RunArgs),
     /// Validate the configuration and print a robot summary.
     Check,
+    /// Loopback simulator: publishes joint states, integrates the daemon's rates.
+    Sim(SimArgs),
+    /// Daemon + simulator + a scenario, then a report (the quickest way to see it work).
+    Demo(DemoArgs),
     /// Print the IPC contract's payload layouts (sizes, offsets, type names).
     Contract {
         /// Machine-readable form, for clients in other languages to check themselves.
@@ -76,6 +83,82 @@ struct RunArgs {
     #[arg(long, value_name = "S", default_value_t = 10.0)]
     summary_interval: f64,
 }
+
+#[derive(clap::Args, Debug)]
+struct SimArgs {
+    /// Robot name; overrides robot.name.
+    #[arg(long)]
+    robot: Option<String>,
+    /// Joint-state publication rate (Hz).
+    #[arg(long, default_value_t = 1000.0)]
+    rate: f64,
+    /// Publish one joint state per received JointRates (pairs with `run --mode triggered`).
+    #[arg(long)]
+    on_rates: bool,
+    /// First-order actuator lag time constant (s).
+    #[arg(long, default_value_t = 0.0)]
+    lag: f64,
+    /// Transport delay of the commands (s).
+    #[arg(long, default_value_t = 0.0)]
+    delay: f64,
+    /// Standard deviation of position noise on the published joints (rad).
+    #[arg(long, default_value_t = 0.0)]
+    noise: f64,
+    /// Start configuration q1,...,qn (rad); default sim.initial_joints.
+    #[arg(long, value_name = "Q1,...,QN", allow_hyphen_values = true)]
+    initial: Option<String>,
+    #[arg(long, value_name = "PREFIX")]
+    iceoryx_prefix: Option<String>,
+    /// Stop after this many seconds.
+    #[arg(long, value_name = "S")]
+    duration: Option<f64>,
+    /// Print the summary as one JSON line on stdout at exit.
+    #[arg(long)]
+    summary_json: bool,
+    /// Seed of the position noise.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+}
+
+#[derive(clap::Args, Debug)]
+struct DemoArgs {
+    /// A built-in scenario (tour, line, circle, tool_rotation, wrist_singularity, shoulder,
+    /// joint_limit, timeout, garbage) or a scenario file.
+    #[arg(long, default_value = "tour")]
+    scenario: String,
+    /// Daemon loop rate (Hz).
+    #[arg(long)]
+    rate: Option<f64>,
+    /// Daemon mode: clocked or triggered.
+    #[arg(long)]
+    mode: Option<String>,
+    /// Simulator actuator lag (s), transport delay (s) and position noise (rad).
+    #[arg(long, default_value_t = 0.0)]
+    lag: f64,
+    #[arg(long, default_value_t = 0.0)]
+    delay: f64,
+    #[arg(long, default_value_t = 0.0)]
+    noise: f64,
+    /// Print the report as JSON.
+    #[arg(long)]
+    json: bool,
+    /// No progress line on stderr.
+    #[arg(long)]
+    quiet: bool,
+}
+
+fn non_negative(arg: &str, v: f64) -> Result<f64, UsageError> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(v)
+    } else {
+        Err(UsageError(format!("--{arg}: must be >= 0, got {v}")))
+    }
+}
+
+/// The demo ran but the servo broke a limit or produced a non-finite rate: exit code 1.
+#[derive(Debug, thiserror::Error)]
+#[error("the demo failed: {0}")]
+struct DemoFailed(String);
 
 /// A usage error found after clap: reported like clap's own, exit code 2.
 #[derive(Debug, thiserror::Error)]
@@ -138,6 +221,61 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         }
         Command::Check => {
             print!("{}", report::robot_summary(&config));
+        }
+        Command::Sim(a) => {
+            if let Some(p) = &a.iceoryx_prefix {
+                servoloop::ipc::validate_prefix(p)
+                    .map_err(|r| UsageError(format!("--iceoryx-prefix: {r}")))?;
+            }
+            if !(a.rate.is_finite() && (1.0..=20_000.0).contains(&a.rate)) {
+                return Err(
+                    UsageError(format!("--rate: must be within 1..=20000 Hz, got {}", a.rate)).into(),
+                );
+            }
+            let n = config.robot.dof();
+            let initial = match &a.initial {
+                Some(q) => joint_vec(&parse_list(q, "initial", n)?),
+                None => config.sim_initial,
+            };
+            let opts = SimOptions {
+                prefix: a.iceoryx_prefix,
+                rate_hz: a.rate,
+                on_rates: a.on_rates,
+                lag: non_negative("lag", a.lag)?,
+                delay: non_negative("delay", a.delay)?,
+                noise: non_negative("noise", a.noise)?,
+                initial,
+                duration: a.duration.map(|d| seconds("duration", d)).transpose()?,
+                command_timeout: config.servo.state_timeout.max(0.05),
+                seed: a.seed,
+            };
+            daemon::install_signal_handlers();
+            let summary = sim::run(&config, &opts, &daemon::SHUTDOWN).context("simulator")?;
+            if a.summary_json {
+                println!("{}", serde_json::to_string(&summary)?);
+            }
+        }
+        Command::Demo(a) => {
+            let scenario = Scenario::load(&a.scenario)?;
+            let opts = DemoOptions {
+                scenario,
+                config_path: cli.config.clone(),
+                rate_hz: a.rate,
+                mode: a.mode,
+                sim_lag: non_negative("lag", a.lag)?,
+                sim_delay: non_negative("delay", a.delay)?,
+                sim_noise: non_negative("noise", a.noise)?,
+                progress: !a.quiet,
+            };
+            let report = demo::run(&config, &opts).context("demo")?;
+            if a.json {
+                println!("{}", serde_json::to_string_pretty(&report)?);
+            } else {
+                print!("{}", demo::report_text(&report));
+            }
+            if !report.failures.is_empty() {
+                return Err(DemoFailed(report.failures.join("; ")).into());
+            }
         }
         Command::Contract { json } => {
             let layouts = servoloop::contract::layouts();

@@ -7,7 +7,8 @@
 //! Input policy (per message, before it is used):
 //! - NaN/inf anywhere, a wrong `dof`, values beyond the configured physical bounds, an
 //!   unknown twist frame or a stamp from the future: rejected, counted, the last good
-//!   value stays in use, status INVALID_INPUT until that channel delivers a good message;
+//!   value stays in use, status INVALID_INPUT until that input delivers a good message
+//!   (the joint state; or a command of either kind, twist or jog);
 //! - a `seq` lower than the last one on a channel: a publisher restart, counted, accepted.
 //!
 //! Watchdogs (judged on message stamps, so a sample that sat in shared memory is as old
@@ -179,7 +180,10 @@ impl Servo {
             match self.check_twist(t, now_ns) {
                 Ok(cmd) => {
                     restart_seen |= self.note_seq(1, t.seq);
+                    // A good command of either kind is the command in force: both command
+                    // channels are healthy again from the servo's point of view.
                     self.invalid[1] = false;
+                    self.invalid[2] = false;
                     candidates[0] = Some(cmd);
                 }
                 Err(r) => rejected = Some(self.reject(1, r)),
@@ -189,6 +193,7 @@ impl Servo {
             match self.check_jog(j, now_ns) {
                 Ok(cmd) => {
                     restart_seen |= self.note_seq(2, j.seq);
+                    self.invalid[1] = false;
                     self.invalid[2] = false;
                     candidates[1] = Some(cmd);
                 }

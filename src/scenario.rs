@@ -1,0 +1,308 @@
+//! Scripted command streams ("scenarios"), as data: TOML files in `config/scenarios/`
+//! (embedded, so `servoloop demo --scenario NAME` works anywhere) or any file a user
+//! writes. The format is documented in `config/scenarios/README.md`.
+//!
+//! A scenario is a command rate and a list of segments played back to back; the
+//! [`Scenario::command_at`] function says what to publish at time `t` (pure).
+
+use crate::config::ConfigError;
+use crate::contract::{FRAME_BASE, FRAME_TOOL};
+use crate::kinematics::MAX_DOF;
+use serde::Deserialize;
+use std::path::Path;
+
+/// The built-in scenarios: (name, TOML text).
+pub const BUILTIN: &[(&str, &str)] = &[
+    ("tour", include_str!("../config/scenarios/tour.toml")),
+    ("line", include_str!("../config/scenarios/line.toml")),
+    ("circle", include_str!("../config/scenarios/circle.toml")),
+    (
+        "tool_rotation",
+        include_str!("../config/scenarios/tool_rotation.toml"),
+    ),
+    (
+        "wrist_singularity",
+        include_str!("../config/scenarios/wrist_singularity.toml"),
+    ),
+    ("shoulder", include_str!("../config/scenarios/shoulder.toml")),
+    (
+        "joint_limit",
+        include_str!("../config/scenarios/joint_limit.toml"),
+    ),
+    ("timeout", include_str!("../config/scenarios/timeout.toml")),
+    ("garbage", include_str!("../config/scenarios/garbage.toml")),
+];
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawScenario {
+    name: String,
+    #[serde(default)]
+    description: String,
+    command_rate_hz: f64,
+    #[serde(default)]
+    initial_joints: Option<Vec<f64>>,
+    segments: Vec<RawSegment>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawSegment {
+    name: String,
+    kind: String,
+    duration: f64,
+    #[serde(default)]
+    frame: Option<String>,
+    #[serde(default)]
+    linear: Option<[f64; 3]>,
+    #[serde(default)]
+    angular: Option<[f64; 3]>,
+    #[serde(default)]
+    radius: Option<f64>,
+    #[serde(default)]
+    period: Option<f64>,
+    #[serde(default)]
+    plane: Option<String>,
+    #[serde(default)]
+    velocity: Option<Vec<f64>>,
+}
+
+/// What a segment publishes.
+#[derive(Clone, Debug, PartialEq)]
+pub enum SegmentKind {
+    /// A constant twist of the tool point (m/s, rad/s) in `frame`.
+    Twist { frame: u32, twist: [f64; 6] },
+    /// The tool point on a circle in a base-frame plane, constant orientation.
+    Circle {
+        radius: f64,
+        period: f64,
+        axes: (usize, usize),
+    },
+    /// A constant joint jog (rad/s).
+    Jog { velocity: [f64; MAX_DOF] },
+    /// A zero twist, kept fresh.
+    Hold,
+    /// Nothing at all: the command times out.
+    Silence,
+    /// Twists with a NaN in them.
+    Nan,
+    /// Jogs with a `dof` one larger than the robot's.
+    WrongDof,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Segment {
+    pub name: String,
+    /// Start time within the scenario (s).
+    pub start: f64,
+    pub duration: f64,
+    pub kind: SegmentKind,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Scenario {
+    pub name: String,
+    pub description: String,
+    pub command_rate_hz: f64,
+    /// Start configuration for the simulator (rad), if the scenario needs one.
+    pub initial_joints: Option<Vec<f64>>,
+    pub segments: Vec<Segment>,
+}
+
+/// One command to publish.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Command {
+    Twist {
+        frame: u32,
+        twist: [f64; 6],
+    },
+    Jog {
+        dof_offset: u32,
+        velocity: [f64; MAX_DOF],
+    },
+}
+
+impl Scenario {
+    /// A built-in scenario by name, or a file.
+    pub fn load(name_or_path: &str) -> Result<Self, ConfigError> {
+        if let Some((_, text)) = BUILTIN.iter().find(|(n, _)| *n == name_or_path) {
+            return Self::from_toml(text, &format!("<built-in scenario {name_or_path}>"));
+        }
+        let path = Path::new(name_or_path);
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
+            file: name_or_path.to_string(),
+            key: "(file)".into(),
+            reason: format!(
+                "cannot read: {e} (built-in scenarios: {})",
+                BUILTIN.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ")
+            ),
+        })?;
+        Self::from_toml(&text, name_or_path)
+    }
+
+    pub fn from_toml(text: &str, file: &str) -> Result<Self, ConfigError> {
+        let err = |key: String, reason: String| ConfigError {
+            file: file.to_string(),
+            key,
+            reason,
+        };
+        let de =
+            toml::Deserializer::parse(text).map_err(|e| err("(syntax)".into(), e.message().to_string()))?;
+        let raw: RawScenario = serde_path_to_error::deserialize(de)
+            .map_err(|e| err(e.path().to_string(), e.inner().message().to_string()))?;
+        let rate = raw.command_rate_hz;
+        if !(rate.is_finite() && (1.0..=1000.0).contains(&rate)) {
+            return Err(err(
+                "command_rate_hz".into(),
+                format!("must be within 1..=1000 Hz, got {rate}"),
+            ));
+        }
+        if raw.segments.is_empty() {
+            return Err(err("segments".into(), "needs at least one segment".into()));
+        }
+        let mut segments = Vec::new();
+        let mut start = 0.0;
+        for (i, s) in raw.segments.into_iter().enumerate() {
+            let key = |f: &str| format!("segments[{i}].{f}");
+            if !(s.duration.is_finite() && s.duration > 0.0) {
+                return Err(err(key("duration"), format!("must be > 0 s, got {}", s.duration)));
+            }
+            let finite3 = |f: &str, v: Option<[f64; 3]>| -> Result<[f64; 3], ConfigError> {
+                let v = v.unwrap_or([0.0; 3]);
+                if v.iter().all(|x| x.is_finite()) {
+                    Ok(v)
+                } else {
+                    Err(err(key(f), "must be finite".into()))
+                }
+            };
+            let kind = match s.kind.as_str() {
+                "twist" => {
+                    let frame = match s.frame.as_deref().unwrap_or("base") {
+                        "base" => FRAME_BASE,
+                        "tool" => FRAME_TOOL,
+                        other => {
+                            return Err(err(
+                                key("frame"),
+                                format!("must be \"base\" or \"tool\", got {other:?}"),
+                            ));
+                        }
+                    };
+                    let l = finite3("linear", s.linear)?;
+                    let a = finite3("angular", s.angular)?;
+                    SegmentKind::Twist {
+                        frame,
+                        twist: [l[0], l[1], l[2], a[0], a[1], a[2]],
+                    }
+                }
+                "circle" => {
+                    let radius = s.radius.unwrap_or(0.0);
+                    let period = s.period.unwrap_or(0.0);
+                    if !(radius.is_finite() && radius > 0.0) {
+                        return Err(err(key("radius"), format!("must be > 0 m, got {radius}")));
+                    }
+                    if !(period.is_finite() && period > 0.0) {
+                        return Err(err(key("period"), format!("must be > 0 s, got {period}")));
+                    }
+                    let axes = match s.plane.as_deref().unwrap_or("xy") {
+                        "xy" => (0, 1),
+                        "xz" => (0, 2),
+                        "yz" => (1, 2),
+                        other => {
+                            return Err(err(key("plane"), format!("must be xy, xz or yz, got {other:?}")));
+                        }
+                    };
+                    SegmentKind::Circle { radius, period, axes }
+                }
+                "jog" => {
+                    let v = s.velocity.unwrap_or_default();
+                    if v.is_empty() || v.len() > MAX_DOF || !v.iter().all(|x| x.is_finite()) {
+                        return Err(err(
+                            key("velocity"),
+                            format!("needs 1 to {MAX_DOF} finite rates (rad/s)"),
+                        ));
+                    }
+                    let mut velocity = [0.0; MAX_DOF];
+                    velocity[..v.len()].copy_from_slice(&v);
+                    SegmentKind::Jog { velocity }
+                }
+                "hold" => SegmentKind::Hold,
+                "silence" => SegmentKind::Silence,
+                "nan" => SegmentKind::Nan,
+                "wrong_dof" => SegmentKind::WrongDof,
+                other => {
+                    return Err(err(
+                        key("kind"),
+                        format!(
+                            "must be one of twist, circle, jog, hold, silence, nan, wrong_dof; got {other:?}"
+                        ),
+                    ));
+                }
+            };
+            segments.push(Segment {
+                name: s.name,
+                start,
+                duration: s.duration,
+                kind,
+            });
+            start += s.duration;
+        }
+        Ok(Self {
+            name: raw.name,
+            description: raw.description,
+            command_rate_hz: rate,
+            initial_joints: raw.initial_joints,
+            segments,
+        })
+    }
+
+    pub fn duration(&self) -> f64 {
+        self.segments.last().map(|s| s.start + s.duration).unwrap_or(0.0)
+    }
+
+    /// The segment in force at `t` (s), if any.
+    pub fn segment_at(&self, t: f64) -> Option<(usize, &Segment)> {
+        self.segments
+            .iter()
+            .enumerate()
+            .find(|(_, s)| t >= s.start && t < s.start + s.duration)
+    }
+
+    /// What to publish at `t` (s): `None` in a silent segment or after the end.
+    pub fn command_at(&self, t: f64) -> Option<Command> {
+        let (_, seg) = self.segment_at(t)?;
+        let tau = t - seg.start;
+        Some(match &seg.kind {
+            SegmentKind::Twist { frame, twist } => Command::Twist {
+                frame: *frame,
+                twist: *twist,
+            },
+            SegmentKind::Circle { radius, period, axes } => {
+                let w = 2.0 * std::f64::consts::PI / period;
+                let mut twist = [0.0; 6];
+                twist[axes.0] = -radius * w * (w * tau).sin();
+                twist[axes.1] = radius * w * (w * tau).cos();
+                Command::Twist {
+                    frame: FRAME_BASE,
+                    twist,
+                }
+            }
+            SegmentKind::Jog { velocity } => Command::Jog {
+                dof_offset: 0,
+                velocity: *velocity,
+            },
+            SegmentKind::Hold => Command::Twist {
+                frame: FRAME_BASE,
+                twist: [0.0; 6],
+            },
+            SegmentKind::Silence => return None,
+            SegmentKind::Nan => Command::Twist {
+                frame: FRAME_BASE,
+                twist: [f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0],
+            },
+            SegmentKind::WrongDof => Command::Jog {
+                dof_offset: 1,
+                velocity: [0.0; MAX_DOF],
+            },
+        })
+    }
+}

@@ -1,0 +1,321 @@
+//! `servoloop sim`: a loopback robot that speaks only the public contract, as a real
+//! controller would. It publishes JointState at its own fixed rate (or once per received
+//! JointRates), integrates `q += qdot dt`, and enforces its own limits, counting every
+//! command that would break one: a violation is a servo bug.
+//!
+//! Less-than-ideal robots on request: a first-order actuator lag, a fixed transport delay
+//! and position noise.
+//!
+//! [`SimModel`] is the pure part (tested without IPC); [`run`] is the loop around it.
+
+use crate::clock::{Ticker, monotonic_ns};
+use crate::config::{Config, RobotModel};
+use crate::contract::{
+    FLAG_FINAL, JointRates, JointState, MAX_JOINTS, StatusCode, TOPIC_JOINT_RATES, TOPIC_JOINT_STATE,
+};
+use crate::ipc::{self, IpcError};
+use crate::kinematics::JointVec;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+/// Options of the simulated robot.
+#[derive(Clone, Debug)]
+pub struct SimOptions {
+    pub prefix: Option<String>,
+    /// Joint-state publication rate (Hz) in the clocked mode.
+    pub rate_hz: f64,
+    /// Publish one joint state per received JointRates (for the daemon's triggered mode).
+    pub on_rates: bool,
+    /// First-order actuator time constant (s); 0 = ideal.
+    pub lag: f64,
+    /// Transport delay of the commands (s); 0 = none.
+    pub delay: f64,
+    /// Standard deviation of the noise added to published positions (rad).
+    pub noise: f64,
+    /// Start configuration (rad).
+    pub initial: JointVec,
+    pub duration: Option<Duration>,
+    /// The robot stops when the newest JointRates is older than this (s): a real controller
+    /// does not keep moving on a command from a dead servo.
+    pub command_timeout: f64,
+    pub seed: u64,
+}
+
+/// Counted limit violations: each is a command the servo should never have sent.
+#[derive(Clone, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct Violations {
+    /// The first acceleration violation, described (joint, change, allowed, statuses).
+    #[serde(default)]
+    pub first_acceleration: Option<String>,
+    pub velocity: u64,
+    pub acceleration: u64,
+    pub position: u64,
+    pub non_finite: u64,
+}
+
+impl Violations {
+    pub fn total(&self) -> u64 {
+        self.velocity + self.acceleration + self.position + self.non_finite
+    }
+}
+
+/// What the simulator reports at exit (`--summary-json`).
+#[derive(Clone, Debug, Default, serde::Serialize, serde::Deserialize)]
+pub struct SimSummary {
+    pub ticks: u64,
+    pub published: u64,
+    pub rates_received: u64,
+    pub violations: Violations,
+    /// Times the robot stopped because the servo's commands went stale.
+    pub servo_timeouts: u64,
+    pub final_joints: Vec<f64>,
+    /// Round trip: JointState stamp to the arrival of the JointRates that answers it (ns).
+    pub round_trip: crate::contract::LatencySummary,
+}
+
+/// The simulated arm. Pure: time enters as `dt`, commands as values.
+#[derive(Clone, Debug)]
+pub struct SimModel {
+    robot: RobotModel,
+    /// True joint positions (rad) and actual joint rates (rad/s).
+    pub q: JointVec,
+    pub qdot: JointVec,
+    lag: f64,
+    /// Ring buffer of delayed commands, sized at start (no allocation per tick).
+    delay_line: Vec<JointVec>,
+    delay_pos: usize,
+    /// The last accepted command and its seq, for the acceleration check.
+    last_cmd: Option<(u64, JointVec)>,
+    /// The servo's period (s): consecutive commands may differ by `amax * dt` per seq step.
+    servo_dt: f64,
+    pub violations: Violations,
+}
+
+impl SimModel {
+    pub fn new(config: &Config, initial: JointVec, lag: f64, delay_ticks: usize) -> Self {
+        Self {
+            robot: config.robot.clone(),
+            q: initial,
+            qdot: JointVec::zeros(),
+            lag,
+            delay_line: vec![JointVec::zeros(); delay_ticks],
+            delay_pos: 0,
+            last_cmd: None,
+            servo_dt: 1.0 / config.servo.rate_hz,
+            violations: Violations::default(),
+        }
+    }
+
+    /// Checks a command against the robot's limits and counts what it breaks. Returns the
+    /// command clamped to what the robot can do. Exempt from the acceleration check: the
+    /// daemon's final message and its stale-state stop, which cut to zero by design.
+    pub fn check_command(&mut self, r: &JointRates) -> JointVec {
+        let n = self.robot.dof();
+        let l = &self.robot.limits;
+        let mut cmd = JointVec::zeros();
+        for i in 0..n.min(MAX_JOINTS) {
+            let v = r.velocity[i];
+            if !v.is_finite() {
+                self.violations.non_finite += 1;
+                continue;
+            }
+            if v.abs() > l.velocity[i] * (1.0 + 1e-9) {
+                self.violations.velocity += 1;
+            }
+            cmd[i] = v.clamp(-l.velocity[i], l.velocity[i]);
+        }
+        let exempt = r.flags & FLAG_FINAL != 0 || r.status == StatusCode::StaleJointState as u32;
+        if let Some((seq, prev)) = self.last_cmd
+            && !exempt
+            && r.seq > seq
+        {
+            let steps = (r.seq - seq) as f64;
+            for i in 0..n {
+                let allowed = l.acceleration[i] * self.servo_dt * steps * (1.0 + 1e-6) + 1e-12;
+                if (cmd[i] - prev[i]).abs() > allowed {
+                    self.violations.acceleration += 1;
+                    if self.violations.first_acceleration.is_none() {
+                        self.violations.first_acceleration = Some(format!(
+                            "joint {}: {} -> {} rad/s over {steps} servo ticks (allowed {allowed}), seq {}, status {}, flags {:#x}",
+                            i + 1,
+                            prev[i],
+                            cmd[i],
+                            r.seq,
+                            r.status,
+                            r.flags
+                        ));
+                    }
+                    break;
+                }
+            }
+        }
+        self.last_cmd = Some((r.seq, cmd));
+        cmd
+    }
+
+    /// Advances the arm by `dt` (s) under command `cmd` (rad/s): transport delay, then the
+    /// first-order lag, then integration. A joint that would leave its range stops at the
+    /// bound and counts a position violation.
+    pub fn advance(&mut self, cmd: &JointVec, dt: f64) {
+        let applied = if self.delay_line.is_empty() {
+            *cmd
+        } else {
+            let out = self.delay_line[self.delay_pos];
+            self.delay_line[self.delay_pos] = *cmd;
+            self.delay_pos = (self.delay_pos + 1) % self.delay_line.len();
+            out
+        };
+        let alpha = if self.lag > 0.0 {
+            (dt / self.lag).min(1.0)
+        } else {
+            1.0
+        };
+        self.qdot += (applied - self.qdot) * alpha;
+        let n = self.robot.dof();
+        let l = &self.robot.limits;
+        for i in 0..n {
+            let next = self.q[i] + self.qdot[i] * dt;
+            if next > l.upper[i] || next < l.lower[i] {
+                self.violations.position += 1;
+                self.q[i] = next.clamp(l.lower[i], l.upper[i]);
+                self.qdot[i] = 0.0;
+            } else {
+                self.q[i] = next;
+            }
+        }
+    }
+}
+
+/// Box-Muller on SplitMix64: reproducible noise without a dependency.
+struct Noise(u64);
+
+impl Noise {
+    fn uniform(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+    }
+    fn gaussian(&mut self) -> f64 {
+        let u1 = self.uniform().max(1e-300);
+        let u2 = self.uniform();
+        (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+    }
+}
+
+/// Runs the simulator until `shutdown` or the duration.
+pub fn run(config: &Config, opts: &SimOptions, shutdown: &AtomicBool) -> Result<SimSummary, IpcError> {
+    let robot = config.robot.name.as_str();
+    let icfg = ipc::iceoryx_config(opts.prefix.as_deref())?;
+    let node = ipc::create_node(&format!("servoloop-sim-{robot}"), &icfg)?;
+    node.try_cleanup_dead_nodes();
+    let js_pub = ipc::publisher::<JointState>(&node, robot, TOPIC_JOINT_STATE)?;
+    let js_event = ipc::notifier(&node, robot, TOPIC_JOINT_STATE)?;
+    let rates_sub = ipc::subscriber::<JointRates>(&node, robot, TOPIC_JOINT_RATES)?;
+    let rates_listener = if opts.on_rates {
+        Some(ipc::listener(&node, robot, TOPIC_JOINT_RATES)?)
+    } else {
+        None
+    };
+
+    let period_ns = (1e9 / opts.rate_hz).round() as u64;
+    let delay_ticks = (opts.delay * opts.rate_hz).round() as usize;
+    let mut model = SimModel::new(config, opts.initial, opts.lag, delay_ticks);
+    let mut noise = Noise(opts.seed);
+    let mut round_trip = crate::latency::new_histogram();
+    let mut summary = SimSummary::default();
+    let n = config.robot.dof();
+    let timeout_ns = (opts.command_timeout * 1e9) as u64;
+    let mut cmd = JointVec::zeros();
+    let mut last_rates_ns: Option<u64> = None;
+    let mut stopped_for_timeout = false;
+    // Stamps of our recent samples by seq, to match answers (ring, pre-allocated).
+    const RING: usize = 1024;
+    let mut sent_stamp = vec![(0u64, 0u64); RING];
+    let mut seq = 0u64;
+
+    let start = monotonic_ns();
+    let end = opts.duration.map(|d| start + d.as_nanos() as u64);
+    let mut ticker = Ticker::new(period_ns, start);
+    let mut last_ns = start;
+    tracing::info!(
+        robot,
+        rate_hz = opts.rate_hz,
+        on_rates = opts.on_rates,
+        lag = opts.lag,
+        delay = opts.delay,
+        noise = opts.noise,
+        "servoloop sim started"
+    );
+
+    while !shutdown.load(Ordering::Relaxed) && end.is_none_or(|e| monotonic_ns() < e) {
+        match &rates_listener {
+            None => {
+                ticker.wait();
+            }
+            Some(l) => {
+                let _ = l.timed_wait(|_| {}, Duration::from_nanos(period_ns));
+            }
+        }
+        let now = monotonic_ns();
+        summary.ticks += 1;
+        let (newest, _) = ipc::receive_newest(&rates_sub);
+        if let Some(r) = newest {
+            summary.rates_received += 1;
+            cmd = model.check_command(&r);
+            last_rates_ns = Some(now);
+            stopped_for_timeout = false;
+            let (s, stamp) = sent_stamp[(r.joint_state_seq as usize) % RING];
+            if s == r.joint_state_seq && stamp != 0 {
+                round_trip.saturating_record(now.saturating_sub(stamp).max(1));
+            }
+        }
+        if last_rates_ns.is_some_and(|t| now.saturating_sub(t) > timeout_ns) && !stopped_for_timeout {
+            // The servo went quiet: stop as a real controller would.
+            stopped_for_timeout = true;
+            summary.servo_timeouts += 1;
+            cmd = JointVec::zeros();
+        }
+        let dt = (now - last_ns) as f64 * 1e-9;
+        last_ns = now;
+        model.advance(&cmd, dt);
+
+        seq += 1;
+        let mut position = [0.0; MAX_JOINTS];
+        let mut velocity = [0.0; MAX_JOINTS];
+        for i in 0..n {
+            position[i] = model.q[i]
+                + if opts.noise > 0.0 {
+                    opts.noise * noise.gaussian()
+                } else {
+                    0.0
+                };
+            velocity[i] = model.qdot[i];
+        }
+        let stamp = monotonic_ns();
+        let js = JointState {
+            seq,
+            stamp_ns: stamp,
+            dof: n as u32,
+            reserved: 0,
+            position,
+            velocity,
+        };
+        if ipc::send(&js_pub, js).is_ok() {
+            summary.published += 1;
+            sent_stamp[(seq as usize) % RING] = (seq, stamp);
+        }
+        let _ = js_event.notify();
+    }
+    summary.violations = model.violations.clone();
+    summary.final_joints = model.q.iter().take(n).copied().collect();
+    summary.round_trip = crate::latency::summarize(&round_trip);
+    tracing::info!(
+        ticks = summary.ticks,
+        violations = summary.violations.total(),
+        servo_timeouts = summary.servo_timeouts,
+        "servoloop sim stopped"
+    );
+    Ok(summary)
+}

@@ -1,0 +1,253 @@
+//! End to end with real processes: `servoloop demo` (daemon + simulator + scenario, each
+//! on its own iceoryx2 prefix) and the simulator killed and restarted under a daemon.
+//!
+//! Demo runs are serialised: each is three processes with 1 kHz loops, and two cores
+//! shared by several at once would measure the machine, not the servo.
+
+mod common;
+
+use common::ipc::{Client, Daemon, PrefixGuard, unique_prefix};
+use serde_json::Value;
+use servoloop::contract::StatusCode;
+use std::process::{Command, Stdio};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+fn demo(scenario: &str) -> (Option<i32>, Value) {
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let out = Command::new(env!("CARGO_BIN_EXE_servoloop"))
+        .args(["demo", "--scenario", scenario, "--json", "--quiet"])
+        .env("RUST_LOG", "warn")
+        .output()
+        .unwrap();
+    let report: Value = serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
+        panic!(
+            "{scenario}: no JSON report ({e}); stderr {}",
+            String::from_utf8_lossy(&out.stderr)
+        )
+    });
+    (out.status.code(), report)
+}
+
+fn segment<'a>(r: &'a Value, name: &str) -> &'a Value {
+    r["segments"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["name"] == name)
+        .unwrap_or_else(|| panic!("segment {name}"))
+}
+
+fn statuses(seg: &Value) -> Vec<String> {
+    seg["statuses"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s.as_str().unwrap().to_string())
+        .collect()
+}
+
+fn f(v: &Value) -> f64 {
+    v.as_f64().unwrap_or_else(|| panic!("not a number: {v}"))
+}
+
+/// Every demo: no limit broken (the simulator counts every command that would break one),
+/// every rate finite and within the velocity limits.
+fn assert_clean(scenario: &str, code: Option<i32>, r: &Value) {
+    assert_eq!(code, Some(0), "{scenario}: failures {}", r["failures"]);
+    assert_eq!(r["failures"].as_array().unwrap().len(), 0);
+    let v = &r["sim"]["violations"];
+    for k in ["velocity", "acceleration", "position", "non_finite"] {
+        assert_eq!(v[k], 0, "{scenario}: {k} violations");
+    }
+    assert_eq!(r["non_finite_rates"], 0);
+    assert!(f(&r["max_rate_ratio"]) <= 1.0 + 1e-9);
+}
+
+/// Tracking tolerance. The tool point lags the command by at most one command period
+/// (10 ms at 100 Hz) plus a servo and a simulator period (1 ms each), so the path offset is
+/// about |V| * 12 ms: 0.6 mm for the 5 cm/s line, 0.9 mm for the circle (7.9 cm/s). The
+/// limits add 2 mm of headroom for this VM's scheduling spikes (several ms, see
+/// docs/benchmarks.md): a servo that lost track would be off by centimetres.
+#[test]
+fn the_tool_point_follows_a_line_and_a_circle() {
+    let (code, r) = demo("line");
+    assert_clean("line", code, &r);
+    for name in ["out", "back"] {
+        let s = segment(&r, name);
+        assert!(
+            f(&s["path_error_max_m"]) < 0.0026,
+            "line {name}: {}",
+            s["path_error_max_m"]
+        );
+        assert!(
+            f(&s["linear_velocity_error_rms"]) < 0.005,
+            "line {name}: {}",
+            s["linear_velocity_error_rms"]
+        );
+    }
+    let (code, r) = demo("circle");
+    assert_clean("circle", code, &r);
+    let s = segment(&r, "circle");
+    assert!(
+        f(&s["path_error_max_m"]) < 0.0029,
+        "circle: {}",
+        s["path_error_max_m"]
+    );
+    assert!(
+        f(&s["linear_velocity_error_rms"]) < 0.008,
+        "circle: {}",
+        s["linear_velocity_error_rms"]
+    );
+}
+
+/// A rotation about the tool axis in the tool frame: joint 6 turns, the tool point stays.
+#[test]
+fn a_tool_frame_rotation_turns_the_tool() {
+    let (code, r) = demo("tool_rotation");
+    assert_clean("tool_rotation", code, &r);
+    let s = segment(&r, "spin");
+    // 0.5 rad/s for 3 s, minus the ramp: 1.4 to 1.5 rad on joint 6.
+    let q6 = f(&s["joints_end"][5]) - f(&s["joints_start"][5]);
+    assert!((1.35..1.51).contains(&q6), "joint 6 moved {q6}");
+    assert!(f(&s["angular_velocity_error_rms"]) < 0.01);
+    assert!(f(&s["path_error_max_m"]) < 0.001);
+}
+
+/// Through the wrist singularity: finite rates within limits, DAMPED while it passes, and
+/// the motion continues out the other side (q5 changes sign).
+#[test]
+fn the_wrist_singularity_is_crossed() {
+    let (code, r) = demo("wrist_singularity");
+    assert_clean("wrist_singularity", code, &r);
+    let s = segment(&r, "through q5 = 0");
+    assert!(statuses(s).contains(&"DAMPED".to_string()), "{:?}", statuses(s));
+    let (q5_start, q5_end) = (f(&s["joints_start"][4]), f(&s["joints_end"][4]));
+    assert!(q5_start > 0.3 && q5_end < -0.3, "q5 {q5_start} -> {q5_end}");
+    assert!(
+        f(&r["sigma_min_min"]) < 0.01,
+        "came close: {}",
+        r["sigma_min_min"]
+    );
+}
+
+/// Toward the shoulder singularity: damped, never unstable.
+#[test]
+fn the_shoulder_approach_is_damped() {
+    let (code, r) = demo("shoulder");
+    assert_clean("shoulder", code, &r);
+    assert!(statuses(segment(&r, "toward axis 1")).contains(&"DAMPED".to_string()));
+    assert!(f(&r["shoulder_distance_min_m"]) < 0.08);
+}
+
+/// Into a joint limit: the bound is never crossed (the simulator would count it).
+#[test]
+fn the_joint_limit_is_never_crossed() {
+    let (code, r) = demo("joint_limit");
+    assert_clean("joint_limit", code, &r);
+    let upper = common::irb1400().robot.limits.upper[0];
+    for name in ["jog into the bound", "twist past it"] {
+        let s = segment(&r, name);
+        assert!(
+            f(&s["joints_end"][0]) <= upper,
+            "{name}: q1 {}",
+            s["joints_end"][0]
+        );
+        assert!(
+            statuses(s).contains(&"JOINT_LIMIT".to_string()),
+            "{name}: {:?}",
+            statuses(s)
+        );
+    }
+}
+
+/// The command stream stops: COMMAND_TIMEOUT at the end, the arm comes to rest.
+#[test]
+fn a_stopped_command_stream_times_out() {
+    let (code, r) = demo("timeout");
+    assert_clean("timeout", code, &r);
+    let last = r["status_transitions"].as_array().unwrap().last().unwrap();
+    assert_eq!(last[1], "COMMAND_TIMEOUT");
+    // After the timeout plus the deceleration (~0.1 s + 0.05 s), the status holds.
+    assert!(f(&last[0]) < 1.5 + 0.1 + 0.2, "timeout reported at {}", last[0]);
+}
+
+/// Garbage is rejected and counted; valid commands afterwards are served again.
+#[test]
+fn garbage_is_rejected_and_counted() {
+    let (code, r) = demo("garbage");
+    assert_clean("garbage", code, &r);
+    assert!(
+        r["rejected_twist"].as_u64().unwrap() >= 90,
+        "NaN twists: {}",
+        r["rejected_twist"]
+    );
+    assert!(
+        r["rejected_jog"].as_u64().unwrap() >= 45,
+        "wrong-dof jogs: {}",
+        r["rejected_jog"]
+    );
+    assert_eq!(statuses(segment(&r, "nan")), ["INVALID_INPUT"]);
+    let again = statuses(segment(&r, "valid again"));
+    assert_eq!(again.last().unwrap(), "OK", "{again:?}");
+}
+
+/// Killing the simulator mid-run: the daemon reports STALE_JOINT_STATE and publishes zero;
+/// restarting the simulator resumes.
+#[test]
+fn killing_the_simulator_gives_stale_and_zero_then_resumes() {
+    let _serial = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let prefix = unique_prefix("simkill");
+    let _g = PrefixGuard(prefix.clone());
+    let _daemon = Daemon::spawn(&prefix, &[]);
+    let spawn_sim = || {
+        Command::new(env!("CARGO_BIN_EXE_servoloop"))
+            .args(["sim", "--iceoryx-prefix", &prefix])
+            .env("RUST_LOG", "warn")
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap()
+    };
+    let mut sim = spawn_sim();
+    let mut c = Client::new(&prefix, "test-commander");
+    let jog = [0.0, 0.0, 0.0, 0.0, 0.0, 0.2, 0.0, 0.0];
+    let wait = |c: &mut Client, what: &str, pred: &dyn Fn(&servoloop::contract::JointRates) -> bool| {
+        let start = Instant::now();
+        loop {
+            c.publish_jog(jog, 6);
+            c.poll();
+            if let Some(r) = c.last_rates
+                && pred(&r)
+            {
+                return (r, start.elapsed());
+            }
+            assert!(
+                start.elapsed() < Duration::from_secs(10),
+                "timed out waiting for {what}: {:?}",
+                c.last_rates
+            );
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    };
+    wait(&mut c, "motion", &|r| {
+        r.status == StatusCode::Ok as u32 && r.velocity[5] > 0.19
+    });
+    // SAFETY: signalling our own child.
+    unsafe { libc::kill(sim.id() as i32, libc::SIGKILL) };
+    let _ = sim.wait();
+    let (r, after) = wait(&mut c, "stale", &|r| {
+        r.status == StatusCode::StaleJointState as u32
+    });
+    assert!(r.velocity.iter().all(|v| *v == 0.0), "zero rates when stale");
+    // state_timeout is 0.05 s; allow the VM's scheduling spikes on top.
+    assert!(after < Duration::from_millis(500), "stale after {after:?}");
+    let mut sim = spawn_sim();
+    wait(&mut c, "resumed", &|r| {
+        r.status == StatusCode::Ok as u32 && r.velocity[5] > 0.19
+    });
+    let _ = sim.kill();
+    let _ = sim.wait();
+}

@@ -1,0 +1,99 @@
+//! The simulator's pure model: integration, lag, delay, and the violations it counts.
+
+mod common;
+
+use servoloop::contract::{FLAG_FINAL, JointRates, StatusCode};
+use servoloop::kinematics::{JointVec, joint_vec};
+use servoloop::sim::SimModel;
+
+fn rates(seq: u64, v: [f64; 6]) -> JointRates {
+    let mut velocity = [0.0; 8];
+    velocity[..6].copy_from_slice(&v);
+    JointRates {
+        seq,
+        velocity,
+        dof: 6,
+        ..Default::default()
+    }
+}
+
+fn start() -> JointVec {
+    joint_vec(&[0.0, 0.3, 0.2, 0.0, 0.8, 0.0])
+}
+
+#[test]
+fn ideal_robot_integrates_exactly() {
+    let c = common::irb1400();
+    let mut m = SimModel::new(&c, start(), 0.0, 0);
+    let cmd = m.check_command(&rates(1, [0.1, 0.0, 0.0, 0.0, 0.0, -0.2]));
+    for _ in 0..1000 {
+        m.advance(&cmd, 1e-3);
+    }
+    assert!((m.q[0] - 0.1).abs() < 1e-12 && (m.q[5] + 0.2).abs() < 1e-12);
+    assert_eq!(m.violations.total(), 0);
+}
+
+/// First-order lag: after one time constant the rate is at 1 - 1/e of the command (Euler
+/// at dt = tau/100 is within 0.5% of that).
+#[test]
+fn lag_and_delay_shape_the_response() {
+    let c = common::irb1400();
+    let mut m = SimModel::new(&c, start(), 0.1, 0);
+    let cmd = joint_vec(&[1.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+    for _ in 0..100 {
+        m.advance(&cmd, 1e-3);
+    }
+    let expected = 1.0 - (-1.0f64).exp();
+    assert!((m.qdot[0] - expected).abs() < 0.005 * expected, "{}", m.qdot[0]);
+    // A 5-tick transport delay: nothing moves for 5 ticks.
+    let mut m = SimModel::new(&c, start(), 0.0, 5);
+    for k in 0..6 {
+        m.advance(&cmd, 1e-3);
+        if k < 5 {
+            assert_eq!(m.qdot[0], 0.0, "tick {k}");
+        }
+    }
+    assert_eq!(m.qdot[0], 1.0);
+}
+
+#[test]
+fn violations_are_counted() {
+    let c = common::irb1400();
+    let l = c.robot.limits;
+    let mut m = SimModel::new(&c, start(), 0.0, 0);
+    // Over the velocity limit (and clamped to it).
+    let cmd = m.check_command(&rates(1, [l.velocity[0] * 1.5, 0.0, 0.0, 0.0, 0.0, 0.0]));
+    assert_eq!(cmd[0], l.velocity[0]);
+    assert_eq!(m.violations.velocity, 1);
+    // A jump larger than amax * dt between consecutive commands.
+    m.check_command(&rates(2, [0.0; 6]));
+    assert_eq!(m.violations.acceleration, 1);
+    // ... but two servo ticks apart allow twice the change.
+    m.check_command(&rates(4, [0.015, 0.0, 0.0, 0.0, 0.0, 0.0]));
+    assert_eq!(m.violations.acceleration, 1);
+    // The daemon's final zero and its stale stop are exempt.
+    let mut fin = rates(5, [0.0; 6]);
+    fin.flags = FLAG_FINAL;
+    m.check_command(&rates(5, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0]));
+    m.check_command(&JointRates { seq: 6, ..fin });
+    let mut stale = rates(7, [0.0; 6]);
+    stale.status = StatusCode::StaleJointState as u32;
+    m.check_command(&rates(7, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0]));
+    m.check_command(&JointRates { seq: 8, ..stale });
+    assert_eq!(m.violations.acceleration, 3, "only the two jumps up to 1.0 count");
+    // NaN.
+    let mut bad = rates(9, [0.0; 6]);
+    bad.velocity[2] = f64::NAN;
+    assert_eq!(m.check_command(&bad)[2], 0.0);
+    assert_eq!(m.violations.non_finite, 1);
+    // Driving past a bound stops at it and counts.
+    let mut m = SimModel::new(
+        &c,
+        joint_vec(&[l.upper[0] - 0.001, 0.3, 0.2, 0.0, 0.8, 0.0]),
+        0.0,
+        0,
+    );
+    m.advance(&joint_vec(&[1.0, 0.0, 0.0, 0.0, 0.0, 0.0]), 0.01);
+    assert_eq!(m.q[0], l.upper[0]);
+    assert_eq!(m.violations.position, 1);
+}
