@@ -45,6 +45,27 @@ struct RawConfig {
     servo: RawServo,
     #[serde(default)]
     sim: Option<RawSim>,
+    #[serde(default)]
+    realtime: Option<RawRealtime>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawRealtime {
+    #[serde(default)]
+    lock_memory: bool,
+    /// 0 = off, 1..=99 = SCHED_FIFO priority.
+    #[serde(default)]
+    fifo_priority: i64,
+    #[serde(default)]
+    cpus: Vec<i64>,
+    #[serde(default)]
+    prefault_stack_kib: i64,
+    /// 0 = leave the kernel's default (50 us).
+    #[serde(default)]
+    timer_slack_ns: i64,
+    #[serde(default)]
+    strict: bool,
 }
 
 #[derive(Debug, Deserialize)]
@@ -239,6 +260,8 @@ pub struct Config {
     pub servo: ServoSettings,
     /// Where the simulator starts (rad): `sim.initial_joints`, or the middle of each range.
     pub sim_initial: JointVec,
+    /// Real-time setup of the daemon (`[realtime]`; none of it without the section).
+    pub realtime: crate::rt::RtOptions,
 }
 
 /// Overrides from the command line, applied before validation so they are checked too.
@@ -535,9 +558,58 @@ fn validate(raw: RawConfig) -> Result<Config, Invalid> {
         }
     };
 
+    let realtime = match &raw.realtime {
+        None => crate::rt::RtOptions::default(),
+        Some(r) => {
+            if !(0..=99).contains(&r.fifo_priority) {
+                return Err((
+                    "realtime.fifo_priority".into(),
+                    format!(
+                        "must be 0 (off) or a SCHED_FIFO priority 1..=99, got {}",
+                        r.fifo_priority
+                    ),
+                ));
+            }
+            let mut cpus = Vec::new();
+            for (i, c) in r.cpus.iter().enumerate() {
+                if !(0..1024).contains(c) {
+                    return Err((
+                        format!("realtime.cpus[{i}]"),
+                        format!("must be a CPU number 0..1024, got {c}"),
+                    ));
+                }
+                cpus.push(*c as usize);
+            }
+            if !(0..=65536).contains(&r.prefault_stack_kib) {
+                return Err((
+                    "realtime.prefault_stack_kib".into(),
+                    format!("must be within 0..=65536, got {}", r.prefault_stack_kib),
+                ));
+            }
+            if !(0..=1_000_000_000).contains(&r.timer_slack_ns) {
+                return Err((
+                    "realtime.timer_slack_ns".into(),
+                    format!(
+                        "must be within 0..=1000000000 (0 leaves the default), got {}",
+                        r.timer_slack_ns
+                    ),
+                ));
+            }
+            crate::rt::RtOptions {
+                lock_memory: r.lock_memory,
+                fifo_priority: (r.fifo_priority > 0).then_some(r.fifo_priority as i32),
+                cpus,
+                prefault_stack_kib: r.prefault_stack_kib as usize,
+                timer_slack_ns: (r.timer_slack_ns > 0).then_some(r.timer_slack_ns as u64),
+                strict: r.strict,
+            }
+        }
+    };
+
     Ok(Config {
         source: String::new(),
         sim_initial,
+        realtime,
         robot: RobotModel {
             name: raw.robot.name,
             joint_names,

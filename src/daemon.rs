@@ -38,6 +38,8 @@ pub struct DaemonOptions {
     pub duration: Option<Duration>,
     /// Interval of the periodic summary through tracing (None: only at exit).
     pub summary_interval: Option<Duration>,
+    /// Real-time setup (from the config, with command-line overrides).
+    pub realtime: crate::rt::RtOptions,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -55,6 +57,8 @@ pub enum DaemonError {
     Lock { path: String, source: std::io::Error },
     #[error(transparent)]
     Ipc(#[from] IpcError),
+    #[error(transparent)]
+    Realtime(#[from] crate::rt::RtError),
 }
 
 /// What a run did, for the final report and for tests.
@@ -148,6 +152,12 @@ pub fn run(config: &Config, opts: &DaemonOptions, shutdown: &AtomicBool) -> Resu
     let icfg = ipc::iceoryx_config(opts.prefix.as_deref())?;
     let prefix = String::from_utf8_lossy(icfg.global.prefix.as_bytes()).into_owned();
     let _lock = InstanceLock::acquire(&icfg, &prefix, robot)?;
+    // Before any port exists: MCL_FUTURE then also locks the shared-memory mappings.
+    let rt = crate::rt::apply(&opts.realtime)?;
+    tracing::info!("real-time setup: {}", rt.summary());
+    for e in &rt.failed {
+        tracing::warn!("{e} (continuing; --strict-rt makes this fatal)");
+    }
 
     let node = ipc::create_node(&format!("servoloop-daemon-{robot}"), &icfg)?;
     // A previous daemon or client killed with SIGKILL leaves its node and port slots behind.

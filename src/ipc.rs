@@ -96,7 +96,20 @@ pub fn latest_value_service<T: Debug + Copy + ZeroCopySend + 'static>(
         .subscriber_max_buffer_size(1)
         .enable_safe_overflow(true)
         .open_or_create()
-        .map_err(|e| ipc_err(format!("opening service {}", service_name(robot, topic)), e))
+        .map_err(|e| {
+            // SAFETY: reading the type name is harmless (see `contract::type_layout`).
+            let type_name = unsafe { <T as ZeroCopySend>::type_name() };
+            ipc_err(
+                format!(
+                    "opening service {} with payload type {type_name:?} ({} bytes, align {}); the \
+                     contract's types are listed by `servoloop contract`",
+                    service_name(robot, topic),
+                    std::mem::size_of::<T>(),
+                    std::mem::align_of::<T>()
+                ),
+                e,
+            )
+        })
 }
 
 /// Opens or creates the event service paired with a publish-subscribe service.

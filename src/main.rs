@@ -11,6 +11,7 @@ use servoloop::demo::{self, DemoOptions};
 use servoloop::kinematics::{JointVec, Twist, Wrench, joint_vec};
 use servoloop::report;
 use servoloop::scenario::Scenario;
+use servoloop::send::SendCommand;
 use servoloop::sim::{self, SimOptions};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -39,6 +40,8 @@ enum Command {
     Sim(SimArgs),
     /// Daemon + simulator + a scenario, then a report (the quickest way to see it work).
     Demo(DemoArgs),
+    /// Publish one twist or jog command repeatedly (a command source from the shell).
+    Send(SendArgs),
     /// Print the IPC contract's payload layouts (sizes, offsets, type names).
     Contract {
         /// Machine-readable form, for clients in other languages to check themselves.
@@ -82,6 +85,18 @@ struct RunArgs {
     /// Seconds between periodic summaries in the log (0: only at exit).
     #[arg(long, value_name = "S", default_value_t = 10.0)]
     summary_interval: f64,
+    /// SCHED_FIFO priority 1..=99 (0: off); overrides realtime.fifo_priority.
+    #[arg(long, value_name = "N")]
+    fifo_priority: Option<i32>,
+    /// Pin to these CPUs (comma list); overrides realtime.cpus.
+    #[arg(long, value_name = "CPU,...")]
+    cpu: Option<String>,
+    /// Do not lock memory (overrides realtime.lock_memory).
+    #[arg(long)]
+    no_mlock: bool,
+    /// Any real-time setup step that fails is fatal (exit code 2).
+    #[arg(long)]
+    strict_rt: bool,
 }
 
 #[derive(clap::Args, Debug)]
@@ -147,6 +162,32 @@ struct DemoArgs {
     quiet: bool,
 }
 
+#[derive(clap::Args, Debug)]
+struct SendArgs {
+    /// Tool-point twist vx,vy,vz,wx,wy,wz (m/s, rad/s).
+    #[arg(
+        long,
+        value_name = "VX,VY,VZ,WX,WY,WZ",
+        allow_hyphen_values = true,
+        conflicts_with = "jog"
+    )]
+    twist: Option<String>,
+    /// Frame of the twist's axes: base or tool.
+    #[arg(long, default_value = "base")]
+    frame: String,
+    /// Joint rates q1,...,qn (rad/s).
+    #[arg(long, value_name = "Q1,...,QN", allow_hyphen_values = true)]
+    jog: Option<String>,
+    /// Publication rate (Hz).
+    #[arg(long, default_value_t = 100.0)]
+    rate: f64,
+    /// Stop after this many seconds (default: until Ctrl-C).
+    #[arg(long, value_name = "S")]
+    duration: Option<f64>,
+    #[arg(long, value_name = "PREFIX")]
+    iceoryx_prefix: Option<String>,
+}
+
 fn non_negative(arg: &str, v: f64) -> Result<f64, UsageError> {
     if v.is_finite() && v >= 0.0 {
         Ok(v)
@@ -206,7 +247,22 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 servoloop::ipc::validate_prefix(p)
                     .map_err(|r| UsageError(format!("--iceoryx-prefix: {r}")))?;
             }
+            let mut realtime = config.realtime.clone();
+            if let Some(p) = a.fifo_priority {
+                if !(0..=99).contains(&p) {
+                    return Err(UsageError(format!("--fifo-priority: must be 0..=99, got {p}")).into());
+                }
+                realtime.fifo_priority = (p > 0).then_some(p);
+            }
+            if let Some(list) = &a.cpu {
+                let cpus: Result<Vec<usize>, _> =
+                    list.split(',').map(|c| c.trim().parse::<usize>()).collect();
+                realtime.cpus = cpus.map_err(|e| UsageError(format!("--cpu: {e} in {list:?}")))?;
+            }
+            realtime.lock_memory &= !a.no_mlock;
+            realtime.strict |= a.strict_rt;
             let opts = DaemonOptions {
+                realtime,
                 prefix: a.iceoryx_prefix,
                 duration: a.duration.map(|d| seconds("duration", d)).transpose()?,
                 summary_interval: Some(seconds("summary-interval", a.summary_interval)?)
@@ -215,7 +271,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             daemon::install_signal_handlers();
             match daemon::run(&config, &opts, &daemon::SHUTDOWN) {
                 Ok(_) => {}
-                Err(e @ DaemonError::AlreadyRunning { .. }) => return Err(UsageError(e.to_string()).into()),
+                Err(e @ (DaemonError::AlreadyRunning { .. } | DaemonError::Realtime(_))) => {
+                    return Err(UsageError(e.to_string()).into());
+                }
                 Err(e) => return Err(anyhow::Error::new(e).context("servo daemon")),
             }
         }
@@ -254,6 +312,55 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             if a.summary_json {
                 println!("{}", serde_json::to_string(&summary)?);
             }
+        }
+        Command::Send(a) => {
+            if let Some(p) = &a.iceoryx_prefix {
+                servoloop::ipc::validate_prefix(p)
+                    .map_err(|r| UsageError(format!("--iceoryx-prefix: {r}")))?;
+            }
+            if !(a.rate.is_finite() && (1.0..=10_000.0).contains(&a.rate)) {
+                return Err(
+                    UsageError(format!("--rate: must be within 1..=10000 Hz, got {}", a.rate)).into(),
+                );
+            }
+            let n = config.robot.dof();
+            let cmd = match (&a.twist, &a.jog) {
+                (Some(t), None) => {
+                    let v = parse_list(t, "twist", 6)?;
+                    let frame = match a.frame.as_str() {
+                        "base" => servoloop::contract::FRAME_BASE,
+                        "tool" => servoloop::contract::FRAME_TOOL,
+                        other => {
+                            return Err(UsageError(format!("--frame: base or tool, got {other:?}")).into());
+                        }
+                    };
+                    SendCommand::Twist {
+                        frame,
+                        twist: [v[0], v[1], v[2], v[3], v[4], v[5]],
+                    }
+                }
+                (None, Some(j)) => {
+                    let v = parse_list(j, "jog", n)?;
+                    let mut velocity = [0.0; 8];
+                    velocity[..n].copy_from_slice(&v);
+                    SendCommand::Jog {
+                        dof: n as u32,
+                        velocity,
+                    }
+                }
+                _ => return Err(UsageError("send needs --twist or --jog".into()).into()),
+            };
+            let duration = a.duration.map(|d| seconds("duration", d)).transpose()?;
+            daemon::install_signal_handlers();
+            servoloop::send::run(
+                &config.robot.name,
+                a.iceoryx_prefix.as_deref(),
+                &cmd,
+                a.rate,
+                duration,
+                &daemon::SHUTDOWN,
+            )
+            .context("sending commands")?;
         }
         Command::Demo(a) => {
             let scenario = Scenario::load(&a.scenario)?;

@@ -37,6 +37,13 @@ pub fn remove_prefix_files(prefix: &str) {
     }
     walk(std::path::Path::new("/dev/shm"), prefix);
     walk(std::path::Path::new("/tmp/iceoryx2"), prefix);
+    // A node's directory is named by its id, not the prefix; once its files are gone it
+    // is empty, and rmdir (which refuses non-empty directories) removes only those.
+    if let Ok(entries) = std::fs::read_dir("/tmp/iceoryx2/nodes") {
+        for e in entries.flatten() {
+            let _ = std::fs::remove_dir(e.path());
+        }
+    }
 }
 
 /// Number of files that carry `prefix` (for the no-pile-up checks).

@@ -1,0 +1,149 @@
+//! Real-time setup of the calling thread/process, applied once at start: locked memory,
+//! minimal timer slack, CPU affinity, a pre-faulted stack, SCHED_FIFO. Each step that
+//! fails is a warning by default; in strict mode the first failure is an error (exit 2).
+//! See docs/realtime.md for how to run for best timing.
+
+/// What to apply (config `[realtime]`, overridable on the command line).
+#[derive(Clone, Debug, PartialEq, Eq, Default)]
+pub struct RtOptions {
+    /// `mlockall(MCL_CURRENT | MCL_FUTURE)`: no page faults from swapped or lazily mapped
+    /// memory in the loop (shared-memory segments mapped later are locked too).
+    pub lock_memory: bool,
+    /// SCHED_FIFO priority 1..=99; `None` leaves the default scheduler.
+    pub fifo_priority: Option<i32>,
+    /// CPUs to pin the process to; empty = no pinning.
+    pub cpus: Vec<usize>,
+    /// Stack to touch at start (KiB) so the loop never faults a stack page in.
+    pub prefault_stack_kib: usize,
+    /// Timer slack (ns) for this thread: Linux defaults to 50 us, which delays every
+    /// absolute-deadline wake-up by up to that much. `None` leaves it.
+    pub timer_slack_ns: Option<u64>,
+    /// Any failure is fatal.
+    pub strict: bool,
+}
+
+/// One step that could not be applied.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("real-time setup: {step}: {reason}")]
+pub struct RtError {
+    pub step: String,
+    pub reason: String,
+}
+
+/// The outcome: one line for the log, and the failures (warnings unless strict).
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct RtReport {
+    pub applied: Vec<String>,
+    pub failed: Vec<RtError>,
+}
+
+impl RtReport {
+    pub fn summary(&self) -> String {
+        let mut parts = self.applied.clone();
+        parts.extend(
+            self.failed
+                .iter()
+                .map(|e| format!("{} FAILED ({})", e.step, e.reason)),
+        );
+        if parts.is_empty() {
+            "nothing requested".into()
+        } else {
+            parts.join(", ")
+        }
+    }
+}
+
+fn last_os_error() -> String {
+    std::io::Error::last_os_error().to_string()
+}
+
+/// Touches `kib` KiB of stack below the caller's frame.
+#[inline(never)]
+fn prefault_stack(kib: usize) {
+    // 64 KiB per frame, recursively, so no single frame is huge.
+    const CHUNK: usize = 64 * 1024;
+    fn touch(remaining: usize) {
+        let mut buf = [0u8; CHUNK];
+        for i in (0..CHUNK).step_by(4096) {
+            buf[i] = 1;
+        }
+        std::hint::black_box(&mut buf);
+        if remaining > CHUNK {
+            touch(remaining - CHUNK);
+        }
+    }
+    if kib > 0 {
+        touch(kib * 1024);
+    }
+}
+
+/// Applies `opts` to the calling thread (and the process for memory locking and affinity).
+/// In strict mode, returns the first failure.
+pub fn apply(opts: &RtOptions) -> Result<RtReport, RtError> {
+    let mut report = RtReport::default();
+    let fail = |report: &mut RtReport, step: &str, reason: String| -> Result<(), RtError> {
+        let e = RtError {
+            step: step.to_string(),
+            reason,
+        };
+        if opts.strict {
+            return Err(e);
+        }
+        report.failed.push(e);
+        Ok(())
+    };
+
+    if opts.lock_memory {
+        // SAFETY: plain syscall.
+        if unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } == 0 {
+            report.applied.push("memory locked".into());
+        } else {
+            fail(&mut report, "mlockall", last_os_error())?;
+        }
+    }
+    if let Some(ns) = opts.timer_slack_ns {
+        // SAFETY: plain prctl on the calling thread.
+        if unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, ns as libc::c_ulong, 0, 0, 0) } == 0 {
+            report.applied.push(format!("timer slack {ns} ns"));
+        } else {
+            fail(&mut report, "timer slack", last_os_error())?;
+        }
+    }
+    if !opts.cpus.is_empty() {
+        // SAFETY: a zeroed cpu_set_t is valid; CPU_SET bounds-checks against its size.
+        let rc = unsafe {
+            let mut set: libc::cpu_set_t = std::mem::zeroed();
+            for &c in &opts.cpus {
+                if c < libc::CPU_SETSIZE as usize {
+                    libc::CPU_SET(c, &mut set);
+                }
+            }
+            libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)
+        };
+        if rc == 0 {
+            report.applied.push(format!("pinned to CPU {:?}", opts.cpus));
+        } else {
+            fail(&mut report, &format!("affinity {:?}", opts.cpus), last_os_error())?;
+        }
+    }
+    if opts.prefault_stack_kib > 0 {
+        prefault_stack(opts.prefault_stack_kib);
+        report
+            .applied
+            .push(format!("{} KiB stack pre-faulted", opts.prefault_stack_kib));
+    }
+    if let Some(prio) = opts.fifo_priority {
+        let param = libc::sched_param { sched_priority: prio };
+        // SAFETY: plain syscall on the calling thread.
+        if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } == 0 {
+            report.applied.push(format!("SCHED_FIFO priority {prio}"));
+        } else {
+            fail(
+                &mut report,
+                &format!("SCHED_FIFO priority {prio}"),
+                last_os_error(),
+            )?;
+        }
+    }
+    Ok(report)
+}

@@ -1,0 +1,62 @@
+//! `servoloop send`: publishes one twist or jog command repeatedly at a fixed rate, with
+//! fresh `seq` and stamps: a command source for trying the daemon from a shell (and a
+//! separate process that tests can kill).
+
+use crate::clock::{Ticker, monotonic_ns};
+use crate::contract::{JointJogCommand, TwistCommand};
+use crate::ipc::{ClientPorts, IpcError, send};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+#[derive(Clone, Debug)]
+pub enum SendCommand {
+    Twist { frame: u32, twist: [f64; 6] },
+    Jog { dof: u32, velocity: [f64; 8] },
+}
+
+/// Publishes `cmd` at `rate_hz` until `shutdown` or `duration`. Returns messages sent.
+pub fn run(
+    robot: &str,
+    prefix: Option<&str>,
+    cmd: &SendCommand,
+    rate_hz: f64,
+    duration: Option<Duration>,
+    shutdown: &AtomicBool,
+) -> Result<u64, IpcError> {
+    let ports = ClientPorts::new("servoloop-send", robot, prefix)?;
+    let twist_pub = ports.twist_publisher()?;
+    let jog_pub = ports.jog_publisher()?;
+    let start = monotonic_ns();
+    let end = duration.map(|d| start + d.as_nanos() as u64);
+    let mut ticker = Ticker::new((1e9 / rate_hz).round() as u64, start);
+    let mut seq = 0;
+    while !shutdown.load(Ordering::Relaxed) && end.is_none_or(|e| monotonic_ns() < e) {
+        ticker.wait();
+        seq += 1;
+        let stamp_ns = monotonic_ns();
+        match cmd {
+            SendCommand::Twist { frame, twist } => send(
+                &twist_pub,
+                TwistCommand {
+                    seq,
+                    stamp_ns,
+                    frame: *frame,
+                    reserved: 0,
+                    linear: [twist[0], twist[1], twist[2]],
+                    angular: [twist[3], twist[4], twist[5]],
+                },
+            )?,
+            SendCommand::Jog { dof, velocity } => send(
+                &jog_pub,
+                JointJogCommand {
+                    seq,
+                    stamp_ns,
+                    dof: *dof,
+                    reserved: 0,
+                    velocity: *velocity,
+                },
+            )?,
+        }
+    }
+    Ok(seq)
+}

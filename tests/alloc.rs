@@ -1,0 +1,326 @@
+//! Allocation-free tick, measured with a counting global allocator, and a 1,000,000-tick
+//! soak of the step function with a simulated clock.
+//!
+//! The allocator counts only on threads that switched counting on, so tests running in
+//! parallel in this binary do not see each other's allocations.
+
+mod common;
+
+use servoloop::contract::{
+    FRAME_BASE, FRAME_TOOL, JointJogCommand, JointRates, JointState, STATUS_PERIOD_NS, StatusCode,
+    TwistCommand,
+};
+use servoloop::kinematics::MAX_DOF;
+use servoloop::latency::LatencySet;
+use servoloop::step::{Inputs, Servo};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+
+struct Counting;
+
+thread_local! {
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
+    static BYTES: Cell<u64> = const { Cell::new(0) };
+}
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        let _ = COUNTING.try_with(|c| {
+            if c.get() {
+                ALLOCATIONS.with(|a| a.set(a.get() + 1));
+                BYTES.with(|b| b.set(b.get() + layout.size() as u64));
+            }
+        });
+        // SAFETY: forwarding to the system allocator with the caller's layout.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: as above.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        let _ = COUNTING.try_with(|c| {
+            if c.get() {
+                ALLOCATIONS.with(|a| a.set(a.get() + 1));
+            }
+        });
+        // SAFETY: as above.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+/// Runs `f` with counting on; returns (allocations, bytes).
+fn count<R>(f: impl FnOnce() -> R) -> (u64, u64, R) {
+    ALLOCATIONS.with(|a| a.set(0));
+    BYTES.with(|b| b.set(0));
+    COUNTING.with(|c| c.set(true));
+    let r = f();
+    COUNTING.with(|c| c.set(false));
+    (ALLOCATIONS.with(|a| a.get()), BYTES.with(|b| b.get()), r)
+}
+
+const TICK_NS: u64 = 1_000_000;
+
+/// A deterministic, adversarial input stream: a wandering twist through the wrist and
+/// shoulder regions, tool-frame phases, jogs, NaN and wrong-dof garbage, gaps in the joint
+/// state (stale) and in the commands (timeouts), and seq restarts.
+struct Stream {
+    k: u64,
+    js_seq: u64,
+}
+
+impl Stream {
+    fn inputs(&mut self, now: u64) -> Inputs {
+        self.k += 1;
+        let k = self.k;
+        let t = k as f64 * 1e-3;
+        let phase = (k / 5000) % 10; // a different situation every 5 s of simulated time
+        // Joint positions wander through q5 = 0 and toward the shoulder (q2 ~ 0.75).
+        let mut position = [0.0; MAX_DOF];
+        let q = [
+            0.5 * (0.3 * t).sin(),
+            0.45 + 0.3 * (0.21 * t).sin(),
+            0.3 + 0.2 * (0.17 * t).cos(),
+            0.8 * (0.13 * t).sin(),
+            0.5 * (0.11 * t).sin(),
+            1.5 * (0.07 * t).cos(),
+        ];
+        position[..6].copy_from_slice(&q);
+        let joint_state = match phase {
+            3 if k % 5000 > 2500 => None, // 2.5 s without joint states: stale
+            _ => {
+                self.js_seq += 1;
+                if phase == 7 && k.is_multiple_of(5000) {
+                    self.js_seq = 1; // controller restart
+                }
+                let mut js = JointState {
+                    seq: self.js_seq,
+                    stamp_ns: now,
+                    dof: 6,
+                    reserved: 0,
+                    position,
+                    velocity: [0.0; 8],
+                };
+                if phase == 5 && k.is_multiple_of(97) {
+                    js.position[k as usize % 8] = f64::NAN;
+                }
+                if phase == 5 && k.is_multiple_of(89) {
+                    js.dof = 7;
+                }
+                Some(js)
+            }
+        };
+        let scale = if phase == 9 { 1e6 } else { 1.0 }; // huge twists: rejected as out of range
+        let twist = (k.is_multiple_of(10) && phase != 4).then(|| {
+            let mut tw = TwistCommand {
+                seq: k,
+                stamp_ns: now,
+                frame: if phase == 2 { FRAME_TOOL } else { FRAME_BASE },
+                reserved: 0,
+                linear: [0.1 * (0.5 * t).cos() * scale, 0.05 * (0.3 * t).sin(), -0.05],
+                angular: [0.2 * (0.7 * t).sin(), 0.3, 0.1 * (0.2 * t).cos()],
+            };
+            if phase == 6 && k.is_multiple_of(30) {
+                tw.angular[1] = f64::INFINITY;
+            }
+            tw
+        });
+        let jog = (phase == 8 && k % 10 == 5).then(|| JointJogCommand {
+            seq: k,
+            stamp_ns: now,
+            dof: if k % 70 == 5 { 5 } else { 6 },
+            reserved: 0,
+            velocity: [0.5, -0.5, 0.3, 2.0, -2.0, 3.0, 0.0, 0.0],
+        });
+        Inputs {
+            joint_state,
+            twist,
+            jog,
+        }
+    }
+}
+
+/// The invariants every published message keeps.
+fn check_output(r: &JointRates, prev: &JointRates, limits: &servoloop::limits::JointLimits) {
+    for i in 0..6 {
+        let v = r.velocity[i];
+        assert!(v.is_finite(), "non-finite rate at seq {}", r.seq);
+        assert!(
+            v.abs() <= limits.velocity[i] * (1.0 + 1e-12),
+            "joint {i} over its velocity limit"
+        );
+        // The acceleration limit holds between consecutive commands, except for the
+        // designed hard stops: a stale joint state (position unknown) and the hard-bound
+        // case of the position limit (JOINT_LIMIT).
+        let designed_stop = r.status == StatusCode::StaleJointState as u32
+            || prev.status == StatusCode::StaleJointState as u32
+            || r.flags & StatusCode::JointLimit.flag() != 0;
+        if !designed_stop {
+            let dv = (v - prev.velocity[i]).abs();
+            assert!(
+                dv <= limits.acceleration[i] * 1e-3 * (1.0 + 1e-9) + 1e-12,
+                "joint {i} dv {dv} at seq {}",
+                r.seq
+            );
+        }
+    }
+    assert!(r.velocity[6..].iter().all(|v| *v == 0.0));
+}
+
+/// 100,000 ticks of the step function (solver, limits, watchdogs) and histogram recording,
+/// after a warm-up, allocate nothing. Both solver implementations.
+#[test]
+fn the_step_and_histogram_recording_allocate_nothing() {
+    for solver in [
+        servoloop::config::SolverKind::Fast,
+        servoloop::config::SolverKind::Reference,
+    ] {
+        let mut config = common::irb1400();
+        config.servo.solver = solver;
+        let mut servo = Servo::new(&config);
+        let mut latency = LatencySet::default();
+        let mut stream = Stream { k: 0, js_seq: 0 };
+        let mut now = 1_000_000_000u64;
+        // Warm-up: one pass through every phase.
+        for _ in 0..50_000 {
+            now += TICK_NS;
+            let inputs = stream.inputs(now);
+            servo.step(&inputs, now);
+        }
+        let n = if solver == servoloop::config::SolverKind::Fast {
+            100_000
+        } else {
+            20_000
+        };
+        let inputs: Vec<Inputs> = (0..n)
+            .map(|i| stream.inputs(now + (i as u64 + 1) * TICK_NS))
+            .collect();
+        let (allocs, bytes, _) = count(|| {
+            for inp in &inputs {
+                now += TICK_NS;
+                let out = servo.step(inp, now);
+                latency.record(0, out.rates.seq % 1000 + 1);
+                latency.record(1, 350);
+                latency.record(3, now % 77_777);
+            }
+        });
+        assert_eq!(
+            (allocs, bytes),
+            (0, 0),
+            "{solver:?}: {allocs} allocations ({bytes} bytes) in {n} ticks"
+        );
+    }
+}
+
+/// The loop's IPC calls, measured the same way on a real iceoryx2 node: receiving from an
+/// empty or a full latest-value buffer and notifying allocate nothing; each published
+/// sample allocates once (iceoryx2 0.10 creates a reference-counted handle per loan in
+/// `Publisher::loan_uninit`, and `send_copy` goes through the same path; no other send
+/// method exists for typed payloads). So a tick allocates exactly one block for its
+/// JointRates, plus one per status message (every 20 ms).
+#[test]
+fn ipc_calls_per_tick_allocate_as_documented() {
+    use servoloop::ipc::{self, ClientPorts};
+    let prefix = common::ipc::unique_prefix("alloc");
+    let _g = common::ipc::PrefixGuard(prefix.clone());
+    let ports = ClientPorts::new("alloc-test", "irb1400", Some(&prefix)).unwrap();
+    let js_pub = ports.joint_state_publisher().unwrap();
+    let js_sub = ports.joint_state_subscriber().unwrap();
+    let rates_pub = ipc::publisher::<JointRates>(&ports.node, "irb1400", "joint_rates").unwrap();
+    let rates_event = ipc::notifier(&ports.node, "irb1400", "joint_rates").unwrap();
+    for _ in 0..100 {
+        ipc::send(&js_pub, JointState::default()).unwrap();
+        let _ = ipc::receive_newest(&js_sub);
+        ipc::send(&rates_pub, JointRates::default()).unwrap();
+        rates_event.notify().unwrap();
+    }
+    let ticks = 10_000u64;
+    let (empty_receive, _, _) = count(|| {
+        for _ in 0..ticks {
+            let (s, r) = ipc::receive_newest(&js_sub);
+            assert!(s.is_none() && r.is_ok());
+        }
+    });
+    let (full_receive, _, _) = count(|| {
+        for _ in 0..ticks {
+            COUNTING.with(|c| c.set(false));
+            ipc::send(&js_pub, JointState::default()).unwrap();
+            COUNTING.with(|c| c.set(true));
+            let (s, _) = ipc::receive_newest(&js_sub);
+            assert!(s.is_some());
+        }
+    });
+    let (notify, _, _) = count(|| {
+        for _ in 0..ticks {
+            rates_event.notify().unwrap();
+        }
+    });
+    let (sends, bytes, _) = count(|| {
+        for _ in 0..ticks {
+            ipc::send(&rates_pub, JointRates::default()).unwrap();
+        }
+    });
+    eprintln!(
+        "per tick: receive(empty) {}, receive(sample) {}, notify {}, send {} ({} bytes)",
+        empty_receive as f64 / ticks as f64,
+        full_receive as f64 / ticks as f64,
+        notify as f64 / ticks as f64,
+        sends as f64 / ticks as f64,
+        bytes / ticks
+    );
+    assert_eq!(empty_receive, 0);
+    assert_eq!(full_receive, 0);
+    assert_eq!(notify, 0);
+    assert_eq!(sends, ticks, "one allocation per published sample");
+}
+
+/// Soak: 1,000,000 ticks with a simulated clock through every phase of the adversarial
+/// stream: no non-finite output, limits kept, counters consistent with what was injected,
+/// and no allocation (so no memory growth) after the first pass.
+#[test]
+fn soak_a_million_ticks() {
+    let config = common::irb1400();
+    let limits = config.robot.limits;
+    let mut servo = Servo::new(&config);
+    let mut stream = Stream { k: 0, js_seq: 0 };
+    let mut now = 1_000_000_000u64;
+    let mut prev = JointRates::default();
+    let mut status_changes = 0u64;
+    let mut last_status = None;
+    let mut rejections = 0u64;
+    let mut allocs = 0u64;
+    for k in 0..1_000_000u64 {
+        now += TICK_NS;
+        let inputs = stream.inputs(now);
+        let (a, _, out) = count(|| servo.step(&inputs, now));
+        if k >= 50_000 {
+            allocs += a;
+        }
+        check_output(&out.rates, &prev, &limits);
+        assert_eq!(out.rates.seq, k + 1, "one message per tick, numbered");
+        if last_status.is_some_and(|s| s != out.rates.status) {
+            status_changes += 1;
+        }
+        last_status = Some(out.rates.status);
+        rejections += out.rejected.is_some() as u64;
+        prev = out.rates;
+    }
+    let c = servo.counters;
+    assert_eq!(c.ticks, 1_000_000);
+    assert_eq!(allocs, 0, "allocations after warm-up");
+    // The first tick's change from the initial state is counted by the servo, not here.
+    assert!(c.status_changes == status_changes || c.status_changes == status_changes + 1);
+    // Rejections: each tick rejects at most one message per channel; the total the servo
+    // counts is at least the ticks that reported one.
+    let rejected = c.rejected_joint_state + c.rejected_twist + c.rejected_jog;
+    assert!(
+        rejected >= rejections && rejections > 1000,
+        "rejected {rejected}, ticks with a rejection {rejections}"
+    );
+    assert!(c.publisher_restarts >= 1);
+    let _ = STATUS_PERIOD_NS;
+}
