@@ -2,18 +2,37 @@
 # The README's test command: everything CI tests, runnable on a fresh machine.
 # 1. cargo test over every target (unit, property, integration tests with real daemon
 #    processes on isolated iceoryx2 prefixes; benches and examples are built and smoke-run).
+# 2. The Python client's suite (pytest) against the real daemon, in a virtual environment
+#    this script creates and fills from PyPI (iceoryx2==0.10.0, numpy, pytest).
 # The last line is the total over all suites, "N passed, M failed".
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 log=$(mktemp)
 trap 'rm -f "$log"' EXIT
-
 status=0
-cargo test --release --all-targets 2>&1 | tee "$log" || status=$?
 
-passed=$(grep -Eo 'test result: [a-zA-Z]+\. [0-9]+ passed' "$log" | grep -Eo '[0-9]+ passed' | awk '{s+=$1} END {print s+0}')
-failed=$(grep -Eo '[0-9]+ failed;' "$log" | awk '{s+=$1} END {print s+0}')
+cargo test --release --all-targets 2>&1 | tee "$log" || status=$?
+passed=$( (grep -Eo 'test result: [a-zA-Z]+\. [0-9]+ passed' "$log" || true) | grep -Eo '[0-9]+ passed' | awk '{s+=$1} END {print s+0}')
+failed=$( (grep -Eo '[0-9]+ failed;' "$log" || true) | awk '{s+=$1} END {print s+0}')
+
+venv=target/pyvenv
+if [ ! -x "$venv/bin/python" ]; then
+  python3 -m venv "$venv"
+fi
+"$venv/bin/pip" install --quiet --disable-pip-version-check -r clients/python/requirements-test.txt
+cargo build --release --quiet
+pylog=$(mktemp)
+trap 'rm -f "$log" "$pylog"' EXIT
+PYTHONPATH=clients/python SERVOLOOP_BIN="$PWD/target/release/servoloop" \
+  "$venv/bin/python" -m pytest -q clients/python/tests 2>&1 | tee "$pylog" || status=$?
+py_passed=$( (grep -Eo '[0-9]+ passed' "$pylog" || true) | tail -1 | grep -Eo '[0-9]+' || echo 0)
+py_failed=$( (grep -Eo '[0-9]+ (failed|error)' "$pylog" || true) | grep -Eo '[0-9]+' | awk '{s+=$1} END {print s+0}')
+if [ "${py_passed:-0}" -eq 0 ]; then
+  echo "python suite ran no test" >&2
+  status=1
+fi
+
 echo
-echo "rust: ${passed} passed, ${failed} failed"
+echo "total: $((passed + py_passed)) passed, $((failed + py_failed)) failed"
 exit "$status"

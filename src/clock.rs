@@ -63,6 +63,11 @@ impl Ticker {
         self.period_ns
     }
 
+    /// The deadline the next `wait` sleeps for.
+    pub fn next_deadline_ns(&self) -> u64 {
+        self.next_ns
+    }
+
     /// Sleeps to the next deadline. A wake-up one or more periods late counts those
     /// periods as missed and moves the next deadline past `wake`, so the loop does not
     /// burst to catch up.

@@ -165,6 +165,8 @@ pub enum LoopMode {
     Clocked,
     /// Wakes on each joint-state event and answers that sample.
     Triggered,
+    /// Busy-polls the joint-state buffer and answers each sample at once (burns a core).
+    Polling,
 }
 
 impl LoopMode {
@@ -172,6 +174,7 @@ impl LoopMode {
         match s {
             "clocked" => Some(Self::Clocked),
             "triggered" => Some(Self::Triggered),
+            "polling" => Some(Self::Polling),
             _ => None,
         }
     }
@@ -179,6 +182,7 @@ impl LoopMode {
         match self {
             Self::Clocked => "clocked",
             Self::Triggered => "triggered",
+            Self::Polling => "polling",
         }
     }
 }
@@ -468,7 +472,10 @@ fn validate(raw: RawConfig) -> Result<Config, Invalid> {
     let mode = LoopMode::parse(&s.mode).ok_or_else(|| {
         (
             "servo.mode".to_string(),
-            format!("must be \"clocked\" or \"triggered\", got {:?}", s.mode),
+            format!(
+                "must be \"clocked\", \"triggered\" or \"polling\", got {:?}",
+                s.mode
+            ),
         )
     })?;
     let solver = match s.solver.as_str() {

@@ -136,7 +136,7 @@ pub struct ServoStatus {
     pub status: u32,
     pub flags: u32,
     pub dof: u32,
-    /// 0 clocked, 1 triggered.
+    /// 0 clocked, 1 triggered, 2 polling.
     pub mode: u32,
     /// Why the last rejected message was rejected (a [`RejectReason`], 0 = none yet) and on
     /// which channel (`CHANNEL_*`).

@@ -40,6 +40,8 @@ pub struct DaemonOptions {
     pub summary_interval: Option<Duration>,
     /// Real-time setup (from the config, with command-line overrides).
     pub realtime: crate::rt::RtOptions,
+    /// Write `.hgrm` files and an interval log here, at each summary interval and at exit.
+    pub histogram_dir: Option<PathBuf>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -59,6 +61,8 @@ pub enum DaemonError {
     Ipc(#[from] IpcError),
     #[error(transparent)]
     Realtime(#[from] crate::rt::RtError),
+    #[error("histogram directory {path}: {source}")]
+    Histograms { path: String, source: std::io::Error },
 }
 
 /// What a run did, for the final report and for tests.
@@ -179,12 +183,30 @@ pub fn run(config: &Config, opts: &DaemonOptions, shutdown: &AtomicBool) -> Resu
         status: ipc::publisher(&node, robot, TOPIC_STATUS)?,
         joint_state_event: match mode {
             LoopMode::Triggered => Some(ipc::listener(&node, robot, TOPIC_JOINT_STATE)?),
-            LoopMode::Clocked => None,
+            LoopMode::Clocked | LoopMode::Polling => None,
         },
     };
     let mut servo = Servo::new(config);
-    let mut latency = LatencySet::default();
+    let mut latency = if opts.histogram_dir.is_some() {
+        LatencySet::with_interval()
+    } else {
+        LatencySet::default()
+    };
+    let start = monotonic_ns();
+    let hist_err = |source| DaemonError::Histograms {
+        path: opts
+            .histogram_dir
+            .as_ref()
+            .map(|p| p.display().to_string())
+            .unwrap_or_default(),
+        source,
+    };
+    let mut exporter = match &opts.histogram_dir {
+        Some(dir) => Some(crate::histlog::Exporter::start(dir, &LATENCY_NAMES, start).map_err(hist_err)?),
+        None => None,
+    };
     let mut loop_state = LoopState::new(config, opts);
+    loop_state.interval_start_ns = start;
     tracing::info!(
         robot,
         rate_hz = config.servo.rate_hz,
@@ -194,14 +216,31 @@ pub fn run(config: &Config, opts: &DaemonOptions, shutdown: &AtomicBool) -> Resu
         "servoloop daemon started"
     );
 
-    let start = monotonic_ns();
     let end = opts.duration.map(|d| start.saturating_add(d.as_nanos() as u64));
     let mut ticker = Ticker::new((1e9 / config.servo.rate_hz).round() as u64, start);
     let state_timeout_ns = (config.servo.state_timeout * 1e9) as u64;
 
     while !shutdown.load(Ordering::Relaxed) && end.is_none_or(|e| monotonic_ns() < e) {
-        let wake = match &ports.joint_state_event {
-            None => {
+        let wake = match (&ports.joint_state_event, mode) {
+            (None, LoopMode::Polling) => {
+                // Busy-poll the joint-state buffer (one core, lowest latency), with the same
+                // watchdog deadline as the triggered mode.
+                let deadline = monotonic_ns() + state_timeout_ns.max(1_000_000);
+                loop {
+                    if shutdown.load(Ordering::Relaxed)
+                        || ports.joint_state.has_samples().unwrap_or(false)
+                        || monotonic_ns() >= deadline
+                    {
+                        break;
+                    }
+                    std::hint::spin_loop();
+                }
+                if shutdown.load(Ordering::Relaxed) {
+                    break;
+                }
+                monotonic_ns()
+            }
+            (None, _) => {
                 let tick = ticker.wait();
                 if shutdown.load(Ordering::Relaxed) {
                     break;
@@ -210,7 +249,7 @@ pub fn run(config: &Config, opts: &DaemonOptions, shutdown: &AtomicBool) -> Resu
                 loop_state.missed_periods += tick.missed;
                 tick.wake_ns
             }
-            Some(listener) => {
+            (Some(listener), _) => {
                 // Wake on a joint-state event, or at the watchdog deadline so staleness is
                 // still published when samples stop.
                 let _ = listener.timed_wait(|_| {}, Duration::from_nanos(state_timeout_ns.max(1_000_000)));
@@ -220,7 +259,14 @@ pub fn run(config: &Config, opts: &DaemonOptions, shutdown: &AtomicBool) -> Resu
                 monotonic_ns()
             }
         };
-        tick(&ports, &mut servo, &mut latency, &mut loop_state, wake);
+        tick(
+            &ports,
+            &mut servo,
+            &mut latency,
+            &mut loop_state,
+            wake,
+            exporter.as_mut(),
+        );
     }
 
     // Final zero-rate command, then the report.
@@ -228,6 +274,10 @@ pub fn run(config: &Config, opts: &DaemonOptions, shutdown: &AtomicBool) -> Resu
     let _ = ipc::send(&ports.rates, final_rates);
     let _ = ports.rates_event.notify();
     loop_state.publish_status(&ports, &servo, &latency, monotonic_ns(), true);
+    if let (Some(e), Some(interval)) = (exporter, latency.interval.as_ref()) {
+        e.finish(interval, loop_state.interval_start_ns, monotonic_ns())
+            .map_err(hist_err)?;
+    }
     let summary = RunSummary {
         counters: servo.counters,
         missed_periods: loop_state.missed_periods,
@@ -271,6 +321,8 @@ struct LoopState {
     /// Rejections already reported in the log; the first per channel is logged at once, the
     /// rest only as counts in the periodic summary.
     logged_first_reject: [bool; 3],
+    /// Start of the current histogram interval (ns).
+    interval_start_ns: u64,
     mode: LoopMode,
     rate_hz: f64,
     dof: u32,
@@ -288,6 +340,7 @@ impl LoopState {
             summary_interval_ns,
             next_summary_ns: monotonic_ns() + summary_interval_ns.unwrap_or(u64::MAX / 2),
             logged_first_reject: [false; 3],
+            interval_start_ns: 0,
             mode: config.servo.mode,
             rate_hz: config.servo.rate_hz,
             dof: config.robot.dof() as u32,
@@ -318,6 +371,7 @@ impl LoopState {
             mode: match self.mode {
                 LoopMode::Clocked => 0,
                 LoopMode::Triggered => 1,
+                LoopMode::Polling => 2,
             },
             last_reject_reason: reject_reason,
             last_reject_channel: reject_channel,
@@ -342,7 +396,14 @@ impl LoopState {
 }
 
 /// One tick after the wake-up at `wake` (ns).
-fn tick(ports: &Ports, servo: &mut Servo, latency: &mut LatencySet, ls: &mut LoopState, wake: u64) {
+fn tick(
+    ports: &Ports,
+    servo: &mut Servo,
+    latency: &mut LatencySet,
+    ls: &mut LoopState,
+    wake: u64,
+    exporter: Option<&mut crate::histlog::Exporter>,
+) {
     if let Some(l) = &ports.joint_state_event {
         // Consume the notifications so the next wait blocks (we answer the newest sample).
         let _ = l.try_wait(|_| {});
@@ -396,6 +457,15 @@ fn tick(ports: &Ports, servo: &mut Servo, latency: &mut LatencySet, ls: &mut Loo
         && t_sent >= ls.next_summary_ns
     {
         ls.next_summary_ns = t_sent + interval;
+        if let (Some(e), Some(hist)) = (exporter, latency.interval.as_mut()) {
+            // Hands the interval to the writer thread without waiting; the copy is
+            // allocation-free. Then the interval starts over either way.
+            e.offer(hist, ls.interval_start_ns, t_sent);
+            for h in hist.iter_mut() {
+                h.reset();
+            }
+            ls.interval_start_ns = t_sent;
+        }
         let summary = RunSummary {
             counters: servo.counters,
             missed_periods: ls.missed_periods,

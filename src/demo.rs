@@ -232,9 +232,6 @@ fn run_on_prefix(config: &Config, opts: &DemoOptions, prefix: &str) -> Result<De
         "--noise".into(),
         opts.sim_noise.to_string(),
     ]);
-    if opts.mode.as_deref() == Some("triggered") {
-        sim_args.push("--on-rates".into());
-    }
     let ports = ClientPorts::new("servoloop-demo", &config.robot.name, Some(prefix))?;
     let twist_pub = ports.twist_publisher()?;
     let jog_pub = ports.jog_publisher()?;

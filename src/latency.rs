@@ -18,24 +18,38 @@ pub fn new_histogram() -> Histogram<u64> {
     h
 }
 
-/// The loop's histograms, indexed by `LATENCY_*`.
+/// The loop's histograms, indexed by `LATENCY_*`: since start, and optionally per
+/// interval (for the interval log; reset by whoever exports them).
 pub struct LatencySet {
     pub hist: [Histogram<u64>; LATENCY_COUNT],
+    pub interval: Option<[Histogram<u64>; LATENCY_COUNT]>,
 }
 
 impl Default for LatencySet {
     fn default() -> Self {
         Self {
             hist: std::array::from_fn(|_| new_histogram()),
+            interval: None,
         }
     }
 }
 
 impl LatencySet {
-    /// Records one value (ns). Allocation-free: the histogram never resizes.
+    /// With per-interval histograms too (pre-allocated like the others).
+    pub fn with_interval() -> Self {
+        Self {
+            interval: Some(std::array::from_fn(|_| new_histogram())),
+            ..Self::default()
+        }
+    }
+
+    /// Records one value (ns). Allocation-free: the histograms never resize.
     #[inline]
     pub fn record(&mut self, which: usize, ns: u64) {
         if let Some(h) = self.hist.get_mut(which) {
+            h.saturating_record(ns.max(1));
+        }
+        if let Some(h) = self.interval.as_mut().and_then(|i| i.get_mut(which)) {
             h.saturating_record(ns.max(1));
         }
     }

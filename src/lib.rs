@@ -5,12 +5,14 @@
 //! (pure) <- `contract`, `ipc`, `daemon` (I/O) <- the CLI in `main.rs`.
 
 pub mod analysis;
+pub mod bench;
 pub mod clock;
 pub mod config;
 pub mod contract;
 pub mod daemon;
 pub mod demo;
 pub mod fast;
+pub mod histlog;
 pub mod ipc;
 pub mod irb1400;
 pub mod kinematics;
@@ -22,4 +24,5 @@ pub mod scenario;
 pub mod send;
 pub mod sim;
 pub mod solver;
+pub mod stats;
 pub mod step;

@@ -42,6 +42,13 @@ enum Command {
     Demo(DemoArgs),
     /// Publish one twist or jog command repeatedly (a command source from the shell).
     Send(SendArgs),
+    /// Show a running daemon's live counters and latency percentiles, refreshing in place.
+    Stats(StatsArgs),
+    /// Measure the whole loop (daemon + simulator) against the machine's own floor.
+    Bench(BenchArgs),
+    /// The responder of the bench's ping-pong baselines (started by `bench`).
+    #[command(hide = true)]
+    BenchPong(BenchPongArgs),
     /// Print the IPC contract's payload layouts (sizes, offsets, type names).
     Contract {
         /// Machine-readable form, for clients in other languages to check themselves.
@@ -97,6 +104,10 @@ struct RunArgs {
     /// Any real-time setup step that fails is fatal (exit code 2).
     #[arg(long)]
     strict_rt: bool,
+    /// Write each latency histogram as NAME.hgrm and all of them as an interval log
+    /// (servoloop.hlog) here, at each summary interval and at exit.
+    #[arg(long, value_name = "DIR")]
+    histogram_dir: Option<PathBuf>,
 }
 
 #[derive(clap::Args, Debug)]
@@ -133,6 +144,9 @@ struct SimArgs {
     /// Seed of the position noise.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Write the round-trip histogram as round_trip.hgrm here at exit.
+    #[arg(long, value_name = "DIR")]
+    histogram_dir: Option<PathBuf>,
 }
 
 #[derive(clap::Args, Debug)]
@@ -186,6 +200,61 @@ struct SendArgs {
     duration: Option<f64>,
     #[arg(long, value_name = "PREFIX")]
     iceoryx_prefix: Option<String>,
+}
+
+#[derive(clap::Args, Debug)]
+struct StatsArgs {
+    #[arg(long)]
+    robot: Option<String>,
+    #[arg(long, value_name = "PREFIX")]
+    iceoryx_prefix: Option<String>,
+    /// Print one status and exit (no screen refresh).
+    #[arg(long)]
+    once: bool,
+    /// Refresh interval (s).
+    #[arg(long, default_value_t = 0.5)]
+    interval: f64,
+    /// With --once: print the status as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(clap::Args, Debug)]
+struct BenchArgs {
+    /// Seconds per measurement (each baseline and the servo run).
+    #[arg(long, default_value_t = 5.0)]
+    duration: f64,
+    #[arg(long, default_value_t = 1000.0)]
+    rate: f64,
+    /// clocked, triggered (event wake-ups) or polling (busy polling).
+    #[arg(long, default_value = "clocked")]
+    mode: String,
+    /// Pin the daemon (and the baselines' loop) to this CPU.
+    #[arg(long)]
+    cpu: Option<usize>,
+    /// Pin the simulator to this CPU.
+    #[arg(long)]
+    sim_cpu: Option<usize>,
+    /// SCHED_FIFO priority for the daemon.
+    #[arg(long)]
+    fifo_priority: Option<i32>,
+    /// Where the .hgrm files, the interval log and the SVG plot go.
+    #[arg(long, default_value = "bench-out")]
+    out: PathBuf,
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(clap::Args, Debug)]
+struct BenchPongArgs {
+    #[arg(long)]
+    iceoryx_prefix: Option<String>,
+    #[arg(long)]
+    polling: bool,
+    #[arg(long)]
+    udp: Option<u16>,
+    #[arg(long)]
+    cpu: Option<usize>,
 }
 
 fn non_negative(arg: &str, v: f64) -> Result<f64, UsageError> {
@@ -263,6 +332,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             realtime.strict |= a.strict_rt;
             let opts = DaemonOptions {
                 realtime,
+                histogram_dir: a.histogram_dir,
                 prefix: a.iceoryx_prefix,
                 duration: a.duration.map(|d| seconds("duration", d)).transpose()?,
                 summary_interval: Some(seconds("summary-interval", a.summary_interval)?)
@@ -306,12 +376,82 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 duration: a.duration.map(|d| seconds("duration", d)).transpose()?,
                 command_timeout: config.servo.state_timeout.max(0.05),
                 seed: a.seed,
+                histogram_dir: a.histogram_dir,
             };
             daemon::install_signal_handlers();
             let summary = sim::run(&config, &opts, &daemon::SHUTDOWN).context("simulator")?;
             if a.summary_json {
                 println!("{}", serde_json::to_string(&summary)?);
             }
+        }
+        Command::Stats(a) => {
+            if let Some(p) = &a.iceoryx_prefix {
+                servoloop::ipc::validate_prefix(p)
+                    .map_err(|r| UsageError(format!("--iceoryx-prefix: {r}")))?;
+            }
+            let robot = a.robot.clone().unwrap_or_else(|| config.robot.name.clone());
+            servoloop::config::validate_name(&robot).map_err(|r| UsageError(format!("--robot: {r}")))?;
+            daemon::install_signal_handlers();
+            servoloop::stats::run(
+                &robot,
+                a.iceoryx_prefix.as_deref(),
+                a.once,
+                a.json,
+                seconds("interval", a.interval)?,
+                &daemon::SHUTDOWN,
+            )
+            .context("stats")?;
+        }
+        Command::Bench(a) => {
+            if !matches!(a.mode.as_str(), "clocked" | "triggered" | "polling") {
+                return Err(
+                    UsageError(format!("--mode: clocked, triggered or polling, got {:?}", a.mode)).into(),
+                );
+            }
+            if !(a.rate.is_finite() && (1.0..=20_000.0).contains(&a.rate)) {
+                return Err(
+                    UsageError(format!("--rate: must be within 1..=20000 Hz, got {}", a.rate)).into(),
+                );
+            }
+            let opts = servoloop::bench::BenchOptions {
+                duration: seconds("duration", a.duration)?,
+                rate_hz: a.rate,
+                mode: a.mode,
+                daemon_cpu: a.cpu,
+                sim_cpu: a.sim_cpu,
+                fifo_priority: a.fifo_priority,
+                out_dir: a.out,
+                config_path: cli.config.clone(),
+                robot: config.robot.name.clone(),
+            };
+            let report = servoloop::bench::run(&opts).context("bench")?;
+            if a.json {
+                println!("{}", serde_json::to_string_pretty(&report)?);
+            } else {
+                print!("{}", servoloop::bench::report_text(&report));
+            }
+        }
+        Command::BenchPong(a) => {
+            daemon::install_signal_handlers();
+            if let Some(c) = a.cpu {
+                let _ = servoloop::rt::apply(&servoloop::rt::RtOptions {
+                    cpus: vec![c],
+                    ..Default::default()
+                });
+            }
+            let _ = servoloop::rt::apply(&servoloop::rt::RtOptions {
+                timer_slack_ns: Some(1),
+                ..Default::default()
+            });
+            match a.udp {
+                Some(port) => servoloop::bench::pong_udp(port, &daemon::SHUTDOWN),
+                None => servoloop::bench::pong_iceoryx(
+                    a.iceoryx_prefix.as_deref().unwrap_or("slbenchpong_"),
+                    a.polling,
+                    &daemon::SHUTDOWN,
+                ),
+            }
+            .context("bench pong")?;
         }
         Command::Send(a) => {
             if let Some(p) = &a.iceoryx_prefix {

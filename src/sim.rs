@@ -39,6 +39,8 @@ pub struct SimOptions {
     /// does not keep moving on a command from a dead servo.
     pub command_timeout: f64,
     pub seed: u64,
+    /// Write the round-trip histogram here at exit (round_trip.hgrm).
+    pub histogram_dir: Option<std::path::PathBuf>,
 }
 
 /// Counted limit violations: each is a command the servo should never have sent.
@@ -186,6 +188,41 @@ impl SimModel {
     }
 }
 
+/// Matches answers to samples: JointRates name the joint sample they answer by
+/// `joint_state_seq`; the round trip is that sample's stamp to the answer's arrival. Only
+/// the first answer to a sample counts (a daemon ticking faster than the samples answers
+/// the same one again), and answers to samples that fell out of the window (or were never
+/// sent) are ignored, so dropped samples and dropped answers cannot produce wrong pairs.
+#[derive(Clone, Debug)]
+pub struct RoundTrip {
+    /// (seq, stamp, answered) by seq modulo the window; pre-allocated.
+    window: Vec<(u64, u64, bool)>,
+}
+
+impl RoundTrip {
+    pub fn new(window: usize) -> Self {
+        Self {
+            window: vec![(0, 0, false); window.max(1)],
+        }
+    }
+
+    pub fn sent(&mut self, seq: u64, stamp_ns: u64) {
+        let n = self.window.len();
+        self.window[(seq as usize) % n] = (seq, stamp_ns, false);
+    }
+
+    /// The round trip (ns) if `joint_state_seq` is a sample in the window not answered yet.
+    pub fn answered(&mut self, joint_state_seq: u64, arrival_ns: u64) -> Option<u64> {
+        let n = self.window.len();
+        let slot = &mut self.window[(joint_state_seq as usize) % n];
+        if slot.0 != joint_state_seq || slot.2 || joint_state_seq == 0 {
+            return None;
+        }
+        slot.2 = true;
+        Some(arrival_ns.saturating_sub(slot.1))
+    }
+}
+
 /// Box-Muller on SplitMix64: reproducible noise without a dependency.
 struct Noise(u64);
 
@@ -213,11 +250,9 @@ pub fn run(config: &Config, opts: &SimOptions, shutdown: &AtomicBool) -> Result<
     let js_pub = ipc::publisher::<JointState>(&node, robot, TOPIC_JOINT_STATE)?;
     let js_event = ipc::notifier(&node, robot, TOPIC_JOINT_STATE)?;
     let rates_sub = ipc::subscriber::<JointRates>(&node, robot, TOPIC_JOINT_RATES)?;
-    let rates_listener = if opts.on_rates {
-        Some(ipc::listener(&node, robot, TOPIC_JOINT_RATES)?)
-    } else {
-        None
-    };
+    // Always listen: between its own ticks the simulator waits on the rates event, so the
+    // round trip is measured at the answer's arrival, not at the next tick.
+    let rates_listener = ipc::listener(&node, robot, TOPIC_JOINT_RATES)?;
 
     let period_ns = (1e9 / opts.rate_hz).round() as u64;
     let delay_ticks = (opts.delay * opts.rate_hz).round() as usize;
@@ -230,9 +265,8 @@ pub fn run(config: &Config, opts: &SimOptions, shutdown: &AtomicBool) -> Result<
     let mut cmd = JointVec::zeros();
     let mut last_rates_ns: Option<u64> = None;
     let mut stopped_for_timeout = false;
-    // Stamps of our recent samples by seq, to match answers (ring, pre-allocated).
-    const RING: usize = 1024;
-    let mut sent_stamp = vec![(0u64, 0u64); RING];
+    let mut matcher = RoundTrip::new(1024);
+    let mut pending: Option<JointRates> = None;
     let mut seq = 0u64;
 
     let start = monotonic_ns();
@@ -250,26 +284,42 @@ pub fn run(config: &Config, opts: &SimOptions, shutdown: &AtomicBool) -> Result<
     );
 
     while !shutdown.load(Ordering::Relaxed) && end.is_none_or(|e| monotonic_ns() < e) {
-        match &rates_listener {
-            None => {
-                ticker.wait();
+        let mut take = |pending: &mut Option<JointRates>| {
+            let (newest, _) = ipc::receive_newest(&rates_sub);
+            if let Some(r) = newest {
+                if let Some(rt) = matcher.answered(r.joint_state_seq, monotonic_ns()) {
+                    round_trip.saturating_record(rt.max(1));
+                }
+                summary.rates_received += 1;
+                *pending = Some(r);
             }
-            Some(l) => {
-                let _ = l.timed_wait(|_| {}, Duration::from_nanos(period_ns));
+        };
+        if opts.on_rates {
+            let _ = rates_listener.timed_wait(|_| {}, Duration::from_nanos(period_ns));
+            take(&mut pending);
+        } else {
+            // Wait for answers until shortly before the next deadline, then sleep to it
+            // exactly (the event wait is not precise enough to clock the robot).
+            const GUARD_NS: u64 = 200_000;
+            loop {
+                let now = monotonic_ns();
+                let deadline = ticker.next_deadline_ns();
+                let answered = pending.is_some_and(|r: JointRates| r.joint_state_seq == seq);
+                if answered || now + GUARD_NS >= deadline || shutdown.load(Ordering::Relaxed) {
+                    break;
+                }
+                let _ = rates_listener.timed_wait(|_| {}, Duration::from_nanos(deadline - GUARD_NS - now));
+                take(&mut pending);
             }
+            ticker.wait();
+            take(&mut pending);
         }
         let now = monotonic_ns();
         summary.ticks += 1;
-        let (newest, _) = ipc::receive_newest(&rates_sub);
-        if let Some(r) = newest {
-            summary.rates_received += 1;
+        if let Some(r) = pending.take() {
             cmd = model.check_command(&r);
             last_rates_ns = Some(now);
             stopped_for_timeout = false;
-            let (s, stamp) = sent_stamp[(r.joint_state_seq as usize) % RING];
-            if s == r.joint_state_seq && stamp != 0 {
-                round_trip.saturating_record(now.saturating_sub(stamp).max(1));
-            }
         }
         if last_rates_ns.is_some_and(|t| now.saturating_sub(t) > timeout_ns) && !stopped_for_timeout {
             // The servo went quiet: stop as a real controller would.
@@ -304,13 +354,24 @@ pub fn run(config: &Config, opts: &SimOptions, shutdown: &AtomicBool) -> Result<
         };
         if ipc::send(&js_pub, js).is_ok() {
             summary.published += 1;
-            sent_stamp[(seq as usize) % RING] = (seq, stamp);
+            matcher.sent(seq, stamp);
         }
         let _ = js_event.notify();
     }
     summary.violations = model.violations.clone();
     summary.final_joints = model.q.iter().take(n).copied().collect();
     summary.round_trip = crate::latency::summarize(&round_trip);
+    if let Some(dir) = &opts.histogram_dir {
+        let write = || -> std::io::Result<()> {
+            std::fs::create_dir_all(dir)?;
+            let mut f = std::fs::File::create(dir.join("round_trip.hgrm"))?;
+            crate::histlog::write_hgrm(&mut f, &round_trip, crate::histlog::NS_PER_US)
+        };
+        write().map_err(|e| IpcError {
+            what: format!("writing {}", dir.display()),
+            detail: e.to_string(),
+        })?;
+    }
     tracing::info!(
         ticks = summary.ticks,
         violations = summary.violations.total(),

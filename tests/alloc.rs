@@ -171,8 +171,9 @@ fn check_output(r: &JointRates, prev: &JointRates, limits: &servoloop::limits::J
     assert!(r.velocity[6..].iter().all(|v| *v == 0.0));
 }
 
-/// 100,000 ticks of the step function (solver, limits, watchdogs) and histogram recording,
-/// after a warm-up, allocate nothing. Both solver implementations.
+/// 100,000 ticks of the step function (solver, limits, watchdogs), histogram recording and
+/// the hand-over of interval histograms to the writer thread, after a warm-up, allocate
+/// nothing on the loop's thread. Both solver implementations.
 #[test]
 fn the_step_and_histogram_recording_allocate_nothing() {
     for solver in [
@@ -182,7 +183,10 @@ fn the_step_and_histogram_recording_allocate_nothing() {
         let mut config = common::irb1400();
         config.servo.solver = solver;
         let mut servo = Servo::new(&config);
-        let mut latency = LatencySet::default();
+        let mut latency = LatencySet::with_interval();
+        let dir = std::env::temp_dir().join(format!("servoloop-alloc-{}-{solver:?}", std::process::id()));
+        let mut exporter =
+            servoloop::histlog::Exporter::start(&dir, &servoloop::latency::LATENCY_NAMES, 0).unwrap();
         let mut stream = Stream { k: 0, js_seq: 0 };
         let mut now = 1_000_000_000u64;
         // Warm-up: one pass through every phase.
@@ -206,8 +210,20 @@ fn the_step_and_histogram_recording_allocate_nothing() {
                 latency.record(0, out.rates.seq % 1000 + 1);
                 latency.record(1, 350);
                 latency.record(3, now % 77_777);
+                // Every 10,000 ticks the interval goes to the writer thread, as in the loop.
+                if out.rates.seq.is_multiple_of(10_000)
+                    && let Some(hist) = latency.interval.as_mut()
+                {
+                    exporter.offer(hist, now - 10_000 * TICK_NS, now);
+                    for h in hist.iter_mut() {
+                        h.reset();
+                    }
+                }
             }
         });
+        let interval = latency.interval.take().unwrap();
+        exporter.finish(&interval, now, now).unwrap();
+        let _ = std::fs::remove_dir_all(&dir);
         assert_eq!(
             (allocs, bytes),
             (0, 0),

@@ -69,8 +69,11 @@ pub fn count_prefix_files(prefix: &str) -> usize {
 
 pub fn daemon_command(prefix: &str, extra: &[&str]) -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_servoloop"));
-    c.args(["run", "--iceoryx-prefix", prefix, "--summary-interval", "0"])
-        .args(extra)
+    c.args(["run", "--iceoryx-prefix", prefix]);
+    if !extra.contains(&"--summary-interval") {
+        c.args(["--summary-interval", "0"]);
+    }
+    c.args(extra)
         .env("RUST_LOG", "warn")
         .stdin(Stdio::null())
         .stdout(Stdio::null())

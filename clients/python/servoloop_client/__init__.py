@@ -1,0 +1,209 @@
+"""Python client for servoloop, on the official iceoryx2 binding (iceoryx2==0.10.0).
+
+The ctypes structures below are the IPC contract of docs/ipc-contract.md, field for field;
+`tests/test_client.py` checks them against the layout the Rust side prints
+(`servoloop contract --json`). Units: SI, angles in rad, stamps CLOCK_MONOTONIC ns
+(`time.monotonic_ns()`).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import time
+from typing import Optional, Sequence
+
+import iceoryx2 as iox2
+
+__all__ = [
+    "MAX_JOINTS", "FRAME_BASE", "FRAME_TOOL", "FLAG_FINAL", "STATUS_NAMES",
+    "JointState", "TwistCommand", "JointJogCommand", "JointRates", "LatencySummary",
+    "ServoStatus", "Client", "service_name",
+]
+
+MAX_JOINTS = 8
+FRAME_BASE = 0
+FRAME_TOOL = 1
+FLAG_FINAL = 1 << 31
+STATUS_NAMES = {
+    0: "OK", 1: "DAMPED", 2: "SCALED", 3: "JOINT_LIMIT", 4: "COMMAND_TIMEOUT",
+    5: "STALE_JOINT_STATE", 6: "INVALID_INPUT", 7: "NO_COMMAND",
+}
+
+_u32, _u64, _f64 = ctypes.c_uint32, ctypes.c_uint64, ctypes.c_double
+_joints = _f64 * MAX_JOINTS
+
+
+class JointState(ctypes.Structure):
+    """Measured joint positions (rad) and velocities (rad/s), from the controller."""
+
+    _fields_ = [("seq", _u64), ("stamp_ns", _u64), ("dof", _u32), ("reserved", _u32),
+                ("position", _joints), ("velocity", _joints)]
+
+    @staticmethod
+    def type_name() -> str:
+        return "servoloop::JointState"
+
+
+class TwistCommand(ctypes.Structure):
+    """Tool-point twist: linear (m/s) and angular (rad/s), axes of `frame` (0 base, 1 tool)."""
+
+    _fields_ = [("seq", _u64), ("stamp_ns", _u64), ("frame", _u32), ("reserved", _u32),
+                ("linear", _f64 * 3), ("angular", _f64 * 3)]
+
+    @staticmethod
+    def type_name() -> str:
+        return "servoloop::TwistCommand"
+
+
+class JointJogCommand(ctypes.Structure):
+    """Joint rates (rad/s)."""
+
+    _fields_ = [("seq", _u64), ("stamp_ns", _u64), ("dof", _u32), ("reserved", _u32),
+                ("velocity", _joints)]
+
+    @staticmethod
+    def type_name() -> str:
+        return "servoloop::JointJogCommand"
+
+
+class JointRates(ctypes.Structure):
+    """The daemon's joint-rate commands (rad/s) and what it knows about them."""
+
+    _fields_ = [("seq", _u64), ("stamp_ns", _u64), ("joint_state_seq", _u64),
+                ("joint_state_stamp_ns", _u64), ("command_seq", _u64), ("dof", _u32),
+                ("status", _u32), ("flags", _u32), ("reserved", _u32), ("velocity", _joints),
+                ("sigma_min", _f64), ("damping", _f64), ("scale", _f64)]
+
+    @staticmethod
+    def type_name() -> str:
+        return "servoloop::JointRates"
+
+
+class LatencySummary(ctypes.Structure):
+    _fields_ = [("count", _u64), ("p50_ns", _u64), ("p99_ns", _u64), ("p999_ns", _u64),
+                ("max_ns", _u64)]
+
+    @staticmethod
+    def type_name() -> str:
+        return "servoloop::LatencySummary"
+
+
+class ServoStatus(ctypes.Structure):
+    """Telemetry, every 20 ms: counters and latency percentiles."""
+
+    _fields_ = [("seq", _u64), ("stamp_ns", _u64), ("contract_version", _u32), ("status", _u32),
+                ("flags", _u32), ("dof", _u32), ("mode", _u32), ("last_reject_reason", _u32),
+                ("last_reject_channel", _u32), ("reserved", _u32), ("rate_hz", _f64),
+                ("ticks", _u64), ("missed_periods", _u64), ("rejected_joint_state", _u64),
+                ("rejected_twist", _u64), ("rejected_jog", _u64), ("status_changes", _u64),
+                ("publisher_restarts", _u64), ("last_joint_state_seq", _u64),
+                ("last_command_seq", _u64), ("sigma_min", _f64), ("damping", _f64),
+                ("scale", _f64), ("latency", LatencySummary * 4)]
+
+    @staticmethod
+    def type_name() -> str:
+        return "servoloop::ServoStatus"
+
+
+def service_name(robot: str, topic: str) -> str:
+    return f"servoloop/{robot}/{topic}"
+
+
+def _copy(sample, cls):
+    """Copies a received payload out of shared memory (the sample is released after)."""
+    return cls.from_buffer_copy(bytes(sample.payload().contents))
+
+
+class Client:
+    """One robot's services, as a command source, a controller stand-in or a monitor.
+
+    Services are opened or created with the contract's latest-value QoS
+    (history 1, buffer 1, safe overflow), exactly as the daemon does.
+    """
+
+    def __init__(self, robot: str = "irb1400", iceoryx_prefix: Optional[str] = None,
+                 node_name: str = "servoloop-python"):
+        cfg = iox2.config.default()
+        if iceoryx_prefix is not None:
+            cfg.global_cfg.prefix = iox2.FileName.new(iceoryx_prefix)
+        self.robot = robot
+        self.node = (iox2.NodeBuilder.new().name(iox2.NodeName.new(node_name)).config(cfg)
+                     .create(iox2.ServiceType.Ipc))
+        self._seq = {"twist": 0, "jog": 0, "state": 0}
+        self._ports = {}
+
+    def _service(self, topic: str, cls):
+        return (self.node.service_builder(iox2.ServiceName.new(service_name(self.robot, topic)))
+                .publish_subscribe(cls).history_size(1).subscriber_max_buffer_size(1)
+                .enable_safe_overflow(True).open_or_create())
+
+    def _event(self, topic: str):
+        return (self.node.service_builder(iox2.ServiceName.new(service_name(self.robot, topic)))
+                .event().open_or_create())
+
+    def _port(self, key, make):
+        if key not in self._ports:
+            self._ports[key] = make()
+        return self._ports[key]
+
+    def _publish(self, topic: str, cls, value) -> None:
+        pub = self._port(("pub", topic), lambda: self._service(topic, cls).publisher_builder().create())
+        sample = pub.loan_uninit()
+        sample = sample.write_payload(value)
+        sample.send()
+
+    # -- command source ---------------------------------------------------------------
+    def send_twist(self, linear: Sequence[float], angular: Sequence[float], frame: int = FRAME_BASE) -> int:
+        """Publishes a tool-point twist (m/s, rad/s); returns its seq."""
+        self._seq["twist"] += 1
+        msg = TwistCommand(seq=self._seq["twist"], stamp_ns=time.monotonic_ns(), frame=frame)
+        msg.linear[:] = [float(v) for v in linear]
+        msg.angular[:] = [float(v) for v in angular]
+        self._publish("twist_command", TwistCommand, msg)
+        return msg.seq
+
+    def send_jog(self, velocity: Sequence[float]) -> int:
+        """Publishes joint rates (rad/s), one per joint; returns its seq."""
+        self._seq["jog"] += 1
+        msg = JointJogCommand(seq=self._seq["jog"], stamp_ns=time.monotonic_ns(), dof=len(velocity))
+        msg.velocity[: len(velocity)] = [float(v) for v in velocity]
+        self._publish("jog_command", JointJogCommand, msg)
+        return msg.seq
+
+    # -- controller stand-in ----------------------------------------------------------
+    def publish_joint_state(self, position: Sequence[float], velocity: Optional[Sequence[float]] = None,
+                            notify: bool = True) -> int:
+        """Publishes measured joints (rad, rad/s) and notifies the joint_state event."""
+        self._seq["state"] += 1
+        msg = JointState(seq=self._seq["state"], stamp_ns=time.monotonic_ns(), dof=len(position))
+        msg.position[: len(position)] = [float(v) for v in position]
+        if velocity is not None:
+            msg.velocity[: len(velocity)] = [float(v) for v in velocity]
+        self._publish("joint_state", JointState, msg)
+        if notify:
+            self._port(("notifier", "joint_state"), lambda: self._event("joint_state").notifier_builder().create()).notify()
+        return msg.seq
+
+    # -- monitor ----------------------------------------------------------------------
+    def _newest(self, topic: str, cls):
+        sub = self._port(("sub", topic), lambda: self._service(topic, cls).subscriber_builder().create())
+        newest = None
+        while True:
+            sample = sub.receive()
+            if sample is None:
+                return newest
+            newest = _copy(sample, cls)
+
+    def latest_rates(self) -> Optional[JointRates]:
+        """The newest JointRates received since the last call, or None."""
+        return self._newest("joint_rates", JointRates)
+
+    def latest_status(self) -> Optional[ServoStatus]:
+        return self._newest("status", ServoStatus)
+
+    def wait_for_rates(self, timeout_s: float) -> bool:
+        """Waits for the joint_rates event; True if one arrived within `timeout_s`."""
+        listener = self._port(("listener", "joint_rates"),
+                              lambda: self._event("joint_rates").listener_builder().create())
+        events = listener.timed_wait(iox2.Duration.from_micros(int(timeout_s * 1e6)))
+        return bool(events)

@@ -1,0 +1,133 @@
+//! `servoloop stats`: a running daemon's status (counters and latency percentiles) from
+//! another process, refreshing in place. A client of the status service like any other.
+
+use crate::contract::{ServoStatus, StatusCode};
+use crate::ipc::{ClientPorts, IpcError, receive_newest};
+use crate::latency::LATENCY_NAMES;
+use std::fmt::Write as _;
+use std::io::Write as _;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// The status as a screen of text.
+pub fn render(s: &ServoStatus) -> String {
+    let mut out = String::new();
+    let status = StatusCode::from_u32(s.status)
+        .map(StatusCode::name)
+        .unwrap_or("?");
+    let active: Vec<&str> = (1..8)
+        .filter(|c| s.flags & (1 << c) != 0)
+        .filter_map(StatusCode::from_u32)
+        .map(StatusCode::name)
+        .collect();
+    let _ = writeln!(
+        out,
+        "servoloop status #{}  {} Hz {}  status {status} [{}]",
+        s.seq,
+        s.rate_hz,
+        ["clocked", "triggered", "polling"]
+            .get(s.mode as usize)
+            .copied()
+            .unwrap_or("?"),
+        active.join(" ")
+    );
+    let _ = writeln!(
+        out,
+        "ticks {}  missed periods {}  status changes {}  publisher restarts {}",
+        s.ticks, s.missed_periods, s.status_changes, s.publisher_restarts
+    );
+    let _ = writeln!(
+        out,
+        "rejected: joint_state {}  twist {}  jog {}  (last reason {} on channel {})",
+        s.rejected_joint_state, s.rejected_twist, s.rejected_jog, s.last_reject_reason, s.last_reject_channel
+    );
+    let _ = writeln!(
+        out,
+        "sigma_min {:.5}  damping {:.5}  scale {:.4}",
+        s.sigma_min, s.damping, s.scale
+    );
+    let _ = writeln!(
+        out,
+        "{:<10} {:>10} {:>10} {:>10} {:>10} {:>10}",
+        "latency", "count", "p50 us", "p99 us", "p99.9 us", "max us"
+    );
+    for (name, l) in LATENCY_NAMES.iter().zip(s.latency.iter()) {
+        let us = |v: u64| v as f64 / 1e3;
+        let _ = writeln!(
+            out,
+            "{name:<10} {:>10} {:>10.1} {:>10.1} {:>10.1} {:>10.1}",
+            l.count,
+            us(l.p50_ns),
+            us(l.p99_ns),
+            us(l.p999_ns),
+            us(l.max_ns)
+        );
+    }
+    out
+}
+
+pub fn run(
+    robot: &str,
+    prefix: Option<&str>,
+    once: bool,
+    json: bool,
+    interval: Duration,
+    shutdown: &AtomicBool,
+) -> Result<(), IpcError> {
+    let ports = ClientPorts::new("servoloop-stats", robot, prefix)?;
+    let sub = ports.status_subscriber()?;
+    let tty = std::io::IsTerminal::is_terminal(&std::io::stdout());
+    let waiting_since = Instant::now();
+    let mut shown = false;
+    while !shutdown.load(Ordering::Relaxed) {
+        match receive_newest(&sub) {
+            (Some(s), _) => {
+                shown = true;
+                if once {
+                    if json {
+                        println!("{}", status_json(&s));
+                    } else {
+                        print!("{}", render(&s));
+                    }
+                    return Ok(());
+                }
+                if tty {
+                    print!("\x1b[H\x1b[2J{}", render(&s)); // home, clear: refresh in place
+                } else {
+                    println!("{}", render(&s));
+                }
+                let _ = std::io::stdout().flush();
+            }
+            (None, _) if once && waiting_since.elapsed() > Duration::from_secs(5) => {
+                return Err(IpcError {
+                    what: format!("no status from robot {robot:?} within 5 s"),
+                    detail: "is `servoloop run` running with the same --robot and --iceoryx-prefix?".into(),
+                });
+            }
+            _ => {}
+        }
+        std::thread::sleep(if shown {
+            interval
+        } else {
+            Duration::from_millis(20)
+        });
+    }
+    Ok(())
+}
+
+/// The status as JSON (stable keys, SI units, ns for latencies).
+pub fn status_json(s: &ServoStatus) -> serde_json::Value {
+    let lat: serde_json::Map<String, serde_json::Value> = LATENCY_NAMES
+        .iter()
+        .zip(s.latency.iter())
+        .map(|(n, l)| (n.to_string(), serde_json::to_value(l).unwrap_or_default()))
+        .collect();
+    serde_json::json!({
+        "seq": s.seq, "status": s.status, "flags": s.flags, "ticks": s.ticks,
+        "missed_periods": s.missed_periods, "rejected_joint_state": s.rejected_joint_state,
+        "rejected_twist": s.rejected_twist, "rejected_jog": s.rejected_jog,
+        "status_changes": s.status_changes, "publisher_restarts": s.publisher_restarts,
+        "sigma_min": s.sigma_min, "damping": s.damping, "scale": s.scale, "rate_hz": s.rate_hz,
+        "latency": lat,
+    })
+}

@@ -1,0 +1,221 @@
+//! Histogram files and the tools around them: `.hgrm` and interval logs parse back to the
+//! counts recorded, the daemon's files agree with its status, round trips are matched by
+//! `joint_state_seq` when samples are dropped, `servoloop stats` and `servoloop bench`.
+
+mod common;
+
+use common::ipc::{Client, Daemon, PrefixGuard, unique_prefix};
+use servoloop::histlog::{Interval, hgrm_counts, read_interval_log, write_hgrm, write_interval_log};
+use servoloop::latency::new_histogram;
+use servoloop::sim::RoundTrip;
+use std::process::Command;
+use std::time::Duration;
+
+struct TempDir(std::path::PathBuf);
+impl TempDir {
+    fn new(tag: &str) -> Self {
+        let d = std::env::temp_dir().join(format!("servoloop-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        Self(d)
+    }
+}
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+#[test]
+fn hgrm_and_interval_log_parse_back_to_the_same_counts() {
+    let dir = TempDir::new("hist");
+    let mut a = new_histogram();
+    let mut b = new_histogram();
+    for i in 0..10_000u64 {
+        a.record(1_000 + i * 37 % 50_000).unwrap();
+        if i % 3 == 0 {
+            b.record(20_000 + i).unwrap();
+        }
+    }
+    let mut text = Vec::new();
+    write_hgrm(&mut text, &a, 1000.0).unwrap();
+    let text = String::from_utf8(text).unwrap();
+    assert_eq!(hgrm_counts(&text), Some((10_000, 10_000)));
+    let path = dir.0.join("x.hlog");
+    let intervals = vec![
+        Interval {
+            start: Duration::from_secs(0),
+            length: Duration::from_secs(1),
+            hist: vec![a.clone(), b.clone()],
+        },
+        Interval {
+            start: Duration::from_secs(1),
+            length: Duration::from_secs(1),
+            hist: vec![b.clone(), a.clone()],
+        },
+    ];
+    write_interval_log(&path, &["a", "b"], &intervals).unwrap();
+    let back = read_interval_log(&std::fs::read(&path).unwrap()).unwrap();
+    assert_eq!(back.len(), 4);
+    let counts: Vec<(String, u64, u64)> = back
+        .iter()
+        .map(|(t, s, h)| (t.clone(), s.as_secs(), h.len()))
+        .collect();
+    assert_eq!(
+        counts,
+        [
+            ("a".into(), 0, 10_000),
+            ("b".into(), 0, b.len()),
+            ("a".into(), 1, b.len()),
+            ("b".into(), 1, 10_000)
+        ]
+    );
+    // The values survive too, not only the counts.
+    assert_eq!(back[0].2.value_at_quantile(0.99), a.value_at_quantile(0.99));
+}
+
+/// A real daemon with --histogram-dir: its files agree with each other and with its final
+/// status, exactly (they are the same samples).
+#[test]
+fn daemon_histogram_files_agree_with_its_status() {
+    let dir = TempDir::new("daemonhist");
+    let prefix = unique_prefix("hist");
+    let _g = PrefixGuard(prefix.clone());
+    let d = Daemon::spawn(
+        &prefix,
+        &[
+            "--histogram-dir",
+            dir.0.to_str().unwrap(),
+            "--summary-interval",
+            "0.3",
+            "--duration",
+            "1.5",
+        ],
+    );
+    let mut c = Client::new(&prefix, "test-client");
+    c.q = servoloop::kinematics::joint_vec(&[0.3, 0.2, -0.3, 0.4, 0.9, 0.2]);
+    let start = std::time::Instant::now();
+    while start.elapsed() < Duration::from_secs(3) {
+        c.publish_joint_state();
+        c.poll();
+        if c.last_rates
+            .is_some_and(|r| r.flags & servoloop::contract::FLAG_FINAL != 0)
+        {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let (code, stderr) = d.wait(Duration::from_secs(10));
+    assert_eq!(code, Some(0), "{stderr}");
+    c.poll();
+    let status = c.last_status.expect("final status");
+    let log = read_interval_log(&std::fs::read(dir.0.join("servoloop.hlog")).unwrap()).unwrap();
+    for (i, name) in servoloop::latency::LATENCY_NAMES.iter().enumerate() {
+        let text = std::fs::read_to_string(dir.0.join(format!("{name}.hgrm"))).unwrap();
+        let (total, last_row) = hgrm_counts(&text).unwrap();
+        assert_eq!(total, last_row, "{name}");
+        let from_log: u64 = log
+            .iter()
+            .filter(|(t, _, _)| t == name)
+            .map(|(_, _, h)| h.len())
+            .sum();
+        assert_eq!(from_log, total, "{name}: interval log vs .hgrm");
+        assert_eq!(total, status.latency[i].count, "{name}: files vs status");
+    }
+    assert!(
+        log.iter().filter(|(t, _, _)| t == "tick").count() >= 3,
+        "several intervals"
+    );
+    assert!(status.latency[2].count > 1000);
+}
+
+/// Matching answers to samples by joint_state_seq: dropped samples, dropped answers,
+/// repeated answers and answers to unknown samples never pair wrongly.
+#[test]
+fn round_trip_matching_survives_dropped_samples() {
+    let mut m = RoundTrip::new(8);
+    for seq in 1..=20u64 {
+        m.sent(seq, seq * 1000);
+    }
+    // Samples 1..12 fell out of the window (overwritten): no pair.
+    assert_eq!(m.answered(3, 99_000), None);
+    // An answer to sample 15, arriving at 15_250: 250 ns.
+    assert_eq!(m.answered(15, 15_250), Some(250));
+    // Answered again (a faster daemon): counted once.
+    assert_eq!(m.answered(15, 16_000), None);
+    // Sample 16's answer was dropped; 17's arrives: it pairs with 17, not 16.
+    assert_eq!(m.answered(17, 17_400), Some(400));
+    // Never sent, and seq 0 (no sample yet).
+    assert_eq!(m.answered(25, 30_000), None);
+    assert_eq!(m.answered(0, 30_000), None);
+}
+
+/// `servoloop stats --once --json` from another process shows the daemon's counters.
+#[test]
+fn stats_shows_a_running_daemon() {
+    let prefix = unique_prefix("stats");
+    let _g = PrefixGuard(prefix.clone());
+    let _d = Daemon::spawn(&prefix, &[]);
+    let mut c = Client::new(&prefix, "test-client");
+    c.q = servoloop::kinematics::joint_vec(&[0.3, 0.2, -0.3, 0.4, 0.9, 0.2]);
+    c.pump_until(
+        Duration::from_secs(10),
+        "serving",
+        |_| {},
+        |r, _| r.joint_state_seq > 100,
+    );
+    let out = Command::new(env!("CARGO_BIN_EXE_servoloop"))
+        .args(["stats", "--once", "--json", "--iceoryx-prefix", &prefix])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(v["ticks"].as_u64().unwrap() > 100);
+    for name in ["wake", "compute", "tick", "input_age"] {
+        assert!(v["latency"][name]["count"].as_u64().is_some(), "{name}");
+    }
+    let text = Command::new(env!("CARGO_BIN_EXE_servoloop"))
+        .args(["stats", "--once", "--iceoryx-prefix", &prefix])
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&text.stdout).contains("missed periods"));
+}
+
+/// `servoloop bench --json`: every metric and baseline, the ratios, and the files.
+#[test]
+fn bench_json_has_every_metric_and_baseline() {
+    let dir = TempDir::new("bench");
+    let out = Command::new(env!("CARGO_BIN_EXE_servoloop"))
+        .args([
+            "bench",
+            "--duration",
+            "0.6",
+            "--json",
+            "--out",
+            dir.0.to_str().unwrap(),
+        ])
+        .env("RUST_LOG", "warn")
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let keys = |section: &str, want: &[&str]| {
+        for k in want {
+            let row = &v[section][k];
+            for field in ["count", "p50_ns", "p99_ns", "p999_ns", "max_ns"] {
+                assert!(row[field].as_u64().is_some(), "{section}.{k}.{field}");
+            }
+            assert!(row["count"].as_u64().unwrap() > 0, "{section}.{k} has samples");
+        }
+    };
+    keys("metrics", &["wake", "compute", "tick", "input_age", "round_trip"]);
+    keys("baselines", &["timer", "iceoryx2_pingpong", "udp_pingpong"]);
+    for m in ["wake", "round_trip"] {
+        assert!(v["ratios"][m]["p50"].as_f64().unwrap() > 0.0, "ratio {m}");
+    }
+    for f in v["files"].as_array().unwrap() {
+        assert!(std::path::Path::new(f.as_str().unwrap()).exists(), "{f}");
+    }
+    let svg = std::fs::read_to_string(dir.0.join("latency.svg")).unwrap();
+    assert!(svg.starts_with("<svg") && svg.matches("<polyline").count() >= 4);
+}
