@@ -14,7 +14,7 @@ status=0
 
 cargo test --release --all-targets 2>&1 | tee "$log" || status=$?
 passed=$( (grep -Eo 'test result: [a-zA-Z]+\. [0-9]+ passed' "$log" || true) | grep -Eo '[0-9]+ passed' | awk '{s+=$1} END {print s+0}')
-failed=$( (grep -Eo '[0-9]+ failed;' "$log" || true) | awk '{s+=$1} END {print s+0}')
+failed=$( (grep -Eo '[0-9]+ failed;' "$log" || true) | (grep -Eo '[0-9]+' || true) | awk '{s+=$1} END {print s+0}')
 
 venv=target/pyvenv
 if [ ! -x "$venv/bin/python" ]; then
@@ -27,7 +27,7 @@ trap 'rm -f "$log" "$pylog"' EXIT
 PYTHONPATH=clients/python SERVOLOOP_BIN="$PWD/target/release/servoloop" \
   "$venv/bin/python" -m pytest -q clients/python/tests 2>&1 | tee "$pylog" || status=$?
 py_passed=$( (grep -Eo '[0-9]+ passed' "$pylog" || true) | tail -1 | grep -Eo '[0-9]+' || echo 0)
-py_failed=$( (grep -Eo '[0-9]+ (failed|error)' "$pylog" || true) | grep -Eo '[0-9]+' | awk '{s+=$1} END {print s+0}')
+py_failed=$( (grep -Eo '[0-9]+ (failed|error)' "$pylog" || true) | (grep -Eo '[0-9]+' || true) | awk '{s+=$1} END {print s+0}')
 if [ "${py_passed:-0}" -eq 0 ]; then
   echo "python suite ran no test" >&2
   status=1
