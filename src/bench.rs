@@ -468,7 +468,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport, BenchError> {
         report.files.push(rt_file.display().to_string());
         Ok(())
     })();
-    crate::demo::remove_prefix_files(&prefix);
+    crate::ipc::remove_prefix_files(&prefix);
     result?;
 
     // 3. Ratios: wake against the bare timer (clocked), the round trip against the bare

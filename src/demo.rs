@@ -159,37 +159,11 @@ fn wait_output(child: &mut Child, timeout: Duration) -> (Option<i32>, String, St
     (None, String::new(), "did not exit in time".into())
 }
 
-/// Removes the prefix's shared-memory files once every process is gone.
-pub fn remove_prefix_files(prefix: &str) {
-    fn walk(dir: &std::path::Path, prefix: &str) {
-        let Ok(entries) = std::fs::read_dir(dir) else {
-            return;
-        };
-        for e in entries.flatten() {
-            let path = e.path();
-            if path.is_dir() {
-                walk(&path, prefix);
-            } else if e.file_name().to_string_lossy().starts_with(prefix) {
-                let _ = std::fs::remove_file(&path);
-            }
-        }
-    }
-    walk(std::path::Path::new("/dev/shm"), prefix);
-    walk(std::path::Path::new("/tmp/iceoryx2"), prefix);
-    // A node's directory is named by its id, not the prefix; once its files are gone it
-    // is empty, and rmdir (which refuses non-empty directories) removes only those.
-    if let Ok(entries) = std::fs::read_dir("/tmp/iceoryx2/nodes") {
-        for e in entries.flatten() {
-            let _ = std::fs::remove_dir(e.path());
-        }
-    }
-}
-
 /// Runs the demo and returns its report (the caller prints it and picks the exit code).
 pub fn run(config: &Config, opts: &DemoOptions) -> Result<DemoReport, DemoError> {
     let prefix = format!("sldemo{}_", std::process::id());
     let result = run_on_prefix(config, opts, &prefix);
-    remove_prefix_files(&prefix);
+    crate::ipc::remove_prefix_files(&prefix);
     result
 }
 

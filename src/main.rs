@@ -257,6 +257,25 @@ struct BenchPongArgs {
     cpu: Option<usize>,
 }
 
+fn check_prefix(p: &Option<String>) -> Result<(), UsageError> {
+    match p {
+        Some(p) => {
+            servoloop::ipc::validate_prefix(p).map_err(|r| UsageError(format!("--iceoryx-prefix: {r}")))
+        }
+        None => Ok(()),
+    }
+}
+
+fn check_rate(rate: f64, max: f64) -> Result<f64, UsageError> {
+    if rate.is_finite() && (1.0..=max).contains(&rate) {
+        Ok(rate)
+    } else {
+        Err(UsageError(format!(
+            "--rate: must be within 1..={max} Hz, got {rate}"
+        )))
+    }
+}
+
 fn non_negative(arg: &str, v: f64) -> Result<f64, UsageError> {
     if v.is_finite() && v >= 0.0 {
         Ok(v)
@@ -312,10 +331,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
     let config = Config::load(cli.config.as_deref(), &overrides)?;
     match cli.command {
         Command::Run(a) => {
-            if let Some(p) = &a.iceoryx_prefix {
-                servoloop::ipc::validate_prefix(p)
-                    .map_err(|r| UsageError(format!("--iceoryx-prefix: {r}")))?;
-            }
+            check_prefix(&a.iceoryx_prefix)?;
             let mut realtime = config.realtime.clone();
             if let Some(p) = a.fifo_priority {
                 if !(0..=99).contains(&p) {
@@ -351,15 +367,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             print!("{}", report::robot_summary(&config));
         }
         Command::Sim(a) => {
-            if let Some(p) = &a.iceoryx_prefix {
-                servoloop::ipc::validate_prefix(p)
-                    .map_err(|r| UsageError(format!("--iceoryx-prefix: {r}")))?;
-            }
-            if !(a.rate.is_finite() && (1.0..=20_000.0).contains(&a.rate)) {
-                return Err(
-                    UsageError(format!("--rate: must be within 1..=20000 Hz, got {}", a.rate)).into(),
-                );
-            }
+            check_prefix(&a.iceoryx_prefix)?;
+            check_rate(a.rate, 20_000.0)?;
             let n = config.robot.dof();
             let initial = match &a.initial {
                 Some(q) => joint_vec(&parse_list(q, "initial", n)?),
@@ -385,10 +394,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             }
         }
         Command::Stats(a) => {
-            if let Some(p) = &a.iceoryx_prefix {
-                servoloop::ipc::validate_prefix(p)
-                    .map_err(|r| UsageError(format!("--iceoryx-prefix: {r}")))?;
-            }
+            check_prefix(&a.iceoryx_prefix)?;
             let robot = a.robot.clone().unwrap_or_else(|| config.robot.name.clone());
             servoloop::config::validate_name(&robot).map_err(|r| UsageError(format!("--robot: {r}")))?;
             daemon::install_signal_handlers();
@@ -408,11 +414,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     UsageError(format!("--mode: clocked, triggered or polling, got {:?}", a.mode)).into(),
                 );
             }
-            if !(a.rate.is_finite() && (1.0..=20_000.0).contains(&a.rate)) {
-                return Err(
-                    UsageError(format!("--rate: must be within 1..=20000 Hz, got {}", a.rate)).into(),
-                );
-            }
+            check_rate(a.rate, 20_000.0)?;
             let opts = servoloop::bench::BenchOptions {
                 duration: seconds("duration", a.duration)?,
                 rate_hz: a.rate,
@@ -454,15 +456,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             .context("bench pong")?;
         }
         Command::Send(a) => {
-            if let Some(p) = &a.iceoryx_prefix {
-                servoloop::ipc::validate_prefix(p)
-                    .map_err(|r| UsageError(format!("--iceoryx-prefix: {r}")))?;
-            }
-            if !(a.rate.is_finite() && (1.0..=10_000.0).contains(&a.rate)) {
-                return Err(
-                    UsageError(format!("--rate: must be within 1..=10000 Hz, got {}", a.rate)).into(),
-                );
-            }
+            check_prefix(&a.iceoryx_prefix)?;
+            check_rate(a.rate, 10_000.0)?;
             let n = config.robot.dof();
             let cmd = match (&a.twist, &a.jog) {
                 (Some(t), None) => {

@@ -300,27 +300,7 @@ fn sigterm_publishes_a_final_zero_command() {
     assert_eq!(code, Some(0), "{stderr}");
 }
 
-/// After `kill -9` a new daemon starts on the same prefix and serves.
-#[test]
-fn restart_after_kill_9_works() {
-    let prefix = unique_prefix("kill");
-    let _g = PrefixGuard(prefix.clone());
-    let mut c = Client::new(&prefix, "test-client");
-    c.q = home();
-    for round in 0..3 {
-        let d = Daemon::spawn(&prefix, &[]);
-        let before = c.last_rates.map(|r| r.stamp_ns).unwrap_or(0);
-        c.pump_until(
-            T,
-            "rates from the new daemon",
-            |_| {},
-            |r, _| r.stamp_ns > before && r.joint_state_seq > 0,
-        );
-        d.signal(libc::SIGKILL);
-        let (code, _) = d.wait(T);
-        assert_eq!(code, None, "round {round}: killed by a signal");
-    }
-}
+// Restart after `kill -9`: tests/faults.rs runs 20 kill/restart cycles.
 
 /// A second daemon for the same robot and prefix is refused with exit code 2, and the
 /// first keeps serving.

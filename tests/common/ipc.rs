@@ -19,32 +19,7 @@ pub fn unique_prefix(tag: &str) -> String {
     )
 }
 
-/// Removes every file iceoryx2 (and the daemon's lock) created under `prefix`.
-pub fn remove_prefix_files(prefix: &str) {
-    fn walk(dir: &std::path::Path, prefix: &str) {
-        let Ok(entries) = std::fs::read_dir(dir) else {
-            return;
-        };
-        for e in entries.flatten() {
-            let path = e.path();
-            let name = e.file_name().to_string_lossy().into_owned();
-            if path.is_dir() {
-                walk(&path, prefix);
-            } else if name.starts_with(prefix) {
-                let _ = std::fs::remove_file(&path);
-            }
-        }
-    }
-    walk(std::path::Path::new("/dev/shm"), prefix);
-    walk(std::path::Path::new("/tmp/iceoryx2"), prefix);
-    // A node's directory is named by its id, not the prefix; once its files are gone it
-    // is empty, and rmdir (which refuses non-empty directories) removes only those.
-    if let Ok(entries) = std::fs::read_dir("/tmp/iceoryx2/nodes") {
-        for e in entries.flatten() {
-            let _ = std::fs::remove_dir(e.path());
-        }
-    }
-}
+pub use servoloop::ipc::remove_prefix_files;
 
 /// Number of files that carry `prefix` (for the no-pile-up checks).
 pub fn count_prefix_files(prefix: &str) -> usize {
