@@ -56,69 +56,69 @@ const MAX_ITER: usize = 4;
 type M6 = [[f64; 6]; 6];
 type V6 = [f64; 6];
 
-/// LDL^T of a symmetric 6x6 matrix: unit lower triangle `l` (strictly lower part used)
-/// and reciprocal pivots.
+/// LDL^T of a symmetric 6x6 matrix, stored in place: the strictly lower triangle holds the
+/// unit lower factor L, the diagonal holds the reciprocal pivots 1/d (the solves multiply
+/// instead of dividing), the upper triangle is scratch. One 288-byte array per factor and
+/// no separate zeroed output: every copy counts at this size.
 #[derive(Clone, Copy, Debug)]
 struct Ldl {
-    l: M6,
-    inv_d: V6,
+    a: M6,
 }
 
 impl Ldl {
-    const EMPTY: Self = Self {
-        l: [[0.0; 6]; 6],
-        inv_d: [0.0; 6],
-    };
-
-    /// Factors `g - shift[m] I` into `out[m]` for each m, in one pass. Returns, per m,
+    /// Factors `g - shift[m] I` for each m in one pass. Returns the factors and, per m,
     /// whether every pivot was positive (the shifted matrix is positive definite, up to
     /// rounding). Right-looking form: after each pivot the trailing updates are
-    /// independent, and so are the N factorisations, so the CPU overlaps them; the
-    /// serial part is one division and one multiply-add per pivot.
-    #[inline]
-    fn factor_many<const N: usize>(g: &M6, shift: [f64; N], out: &mut [Ldl; N]) -> [bool; N] {
-        let mut a = [*g; N];
+    /// independent, and so are the N factorisations, so the CPU overlaps them; the serial
+    /// part is one division and one multiply-add per pivot.
+    #[inline(always)]
+    fn factor_many<const N: usize>(g: &M6, shift: [f64; N]) -> ([Ldl; N], [bool; N]) {
+        let mut f = [Ldl { a: *g }; N];
+        let mut ok = [true; N];
         for m in 0..N {
             for j in 0..6 {
-                a[m][j][j] -= shift[m];
+                f[m].a[j][j] -= shift[m];
             }
         }
-        let mut ok = [true; N];
         for j in 0..6 {
             for m in 0..N {
-                let dj = a[m][j][j];
+                let a = &mut f[m].a;
+                let dj = a[j][j];
                 // Also rejects NaN. Going on after a bad pivot is harmless (the result is
                 // discarded) and keeps the loop free of early exits.
                 ok[m] &= dj > 0.0;
                 let inv = 1.0 / dj;
-                out[m].inv_d[j] = inv;
+                a[j][j] = inv;
+                // Column j below the pivot, unscaled, before it is overwritten by L.
+                let col: V6 = std::array::from_fn(|i| a[i][j]);
                 for i in (j + 1)..6 {
-                    let lij = a[m][i][j] * inv;
-                    out[m].l[i][j] = lij;
+                    let lij = col[i] * inv;
+                    a[i][j] = lij;
                     for k in (j + 1)..=i {
-                        a[m][i][k] -= lij * a[m][k][j];
+                        a[i][k] -= lij * col[k];
                     }
                 }
             }
         }
-        ok
+        (f, ok)
     }
 
     /// Solves `L D L^T x = b`.
-    #[inline]
+    #[inline(always)]
     fn solve(&self, b: &V6) -> V6 {
+        let a = &self.a;
         let mut y = *b;
         for i in 0..6 {
             for k in 0..i {
-                y[i] -= self.l[i][k] * y[k];
+                y[i] -= a[i][k] * y[k];
             }
         }
         for i in 0..6 {
-            y[i] *= self.inv_d[i];
+            y[i] *= a[i][i];
         }
         for i in (0..6).rev() {
             for k in (i + 1)..6 {
-                y[i] -= self.l[k][i] * y[k];
+                y[i] -= a[k][i] * y[k];
             }
         }
         y
@@ -251,8 +251,8 @@ impl FastSolver {
         let mut x = self.last;
         let mu_last = rayleigh(&g, &x);
         let s1 = mu_last * (1.0 - SHIFT);
-        let mut f = [Ldl::EMPTY];
-        if mu_last.is_finite() && mu_last > 0.0 && Ldl::factor_many(&g, [s1], &mut f)[0] {
+        let (f, ok) = Ldl::factor_many(&g, [s1]);
+        if mu_last.is_finite() && mu_last > 0.0 && ok[0] {
             let mut mu = f64::INFINITY;
             for _ in 0..MAX_ITER {
                 let y = f[0].solve(&x);
@@ -295,8 +295,7 @@ impl FastSolver {
         }
         let sigma_min = mu.sqrt();
         let lambda_sq = damping.lambda_sq(sigma_min);
-        let mut f = [Ldl::EMPTY; 2];
-        let ok = Ldl::factor_many(g, [mu * (1.0 - DELTA), -lambda_sq], &mut f);
+        let (f, ok) = Ldl::factor_many(g, [mu * (1.0 - DELTA), -lambda_sq]);
         if !(ok[0] && ok[1]) {
             return None;
         }

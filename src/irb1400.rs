@@ -78,6 +78,21 @@ impl Irb1400Params {
     /// Closed-form geometric Jacobian of the flange point (origin of frame 6), base frame,
     /// rows `[vx vy vz wx wy wz]` (text's Figure 2.12).
     pub fn jacobian(&self, q: &JointVec) -> Matrix6<f64> {
+        let mut j = Matrix6::zeros();
+        self.fill(q, &mut j);
+        j
+    }
+
+    /// The same, in the crate's padded `6 x MAX_DOF` form, built in place (no 6x6 copy).
+    pub fn jacobian_padded(&self, q: &JointVec) -> crate::kinematics::Jacobian {
+        let mut j = crate::kinematics::Jacobian::zeros();
+        self.fill(q, &mut j);
+        j
+    }
+
+    /// Writes the non-zero entries of the closed form into `j` (which starts zeroed).
+    #[inline(always)]
+    fn fill<M: std::ops::IndexMut<(usize, usize), Output = f64>>(&self, q: &JointVec, j: &mut M) {
         let Self { a1, a2, a3, d4, d6 } = *self;
         let (s1, c1) = q[0].sin_cos();
         let (s2, c2) = q[1].sin_cos();
@@ -87,7 +102,6 @@ impl Irb1400Params {
 
         // Shared sub-expressions of the wrist terms.
         let k = c23 * c4 * s5 + s23 * c5; // z5 . z0 (J66)
-        let mut j = Matrix6::zeros();
         j[(0, 0)] =
             (a2 * s2 - a1 + a3 * s23 - d4 * c23) * s1 + d6 * ((s1 * c4 * s23 + c1 * s4) * s5 - s1 * c23 * c5);
         j[(0, 1)] = ((-a2 * c2 - d4 * s23 - a3 * c23) - d6 * k) * c1;
@@ -123,7 +137,6 @@ impl Irb1400Params {
         j[(5, 3)] = s23;
         j[(5, 4)] = -c23 * s4;
         j[(5, 5)] = k;
-        j
     }
 
     /// `det(J11)` with d6 = 0 (text's eq. 2.71).

@@ -347,7 +347,7 @@ impl Servo {
     fn jacobian(&self, q: &JointVec, need_rot: bool) -> (Jacobian, Option<Matrix3<f64>>) {
         match (self.settings.solver, self.robot.closed_form) {
             (SolverKind::Fast, Some(cf)) => {
-                let j = crate::irb1400::pad(&cf.jacobian(q));
+                let j = cf.jacobian_padded(q);
                 if !self.tool_offset && !need_rot {
                     return (j, None);
                 }
