@@ -397,6 +397,9 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport, BenchError> {
         ];
         sargs.extend(["--histogram-dir".into(), sdir.display().to_string()]);
         sargs.extend(common.iter().cloned());
+        if let Some(c) = opts.sim_cpu {
+            sargs.extend(["--cpu".into(), c.to_string()]);
+        }
         let daemon = spawn(&dargs)?;
         let sim = spawn(&sargs)?;
         let cfg = ipc::iceoryx_config(Some(&prefix))?;

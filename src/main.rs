@@ -147,6 +147,9 @@ struct SimArgs {
     /// Write the round-trip histogram as round_trip.hgrm here at exit.
     #[arg(long, value_name = "DIR")]
     histogram_dir: Option<PathBuf>,
+    /// Pin the simulator to this CPU.
+    #[arg(long)]
+    cpu: Option<usize>,
 }
 
 #[derive(clap::Args, Debug)]
@@ -388,6 +391,12 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 histogram_dir: a.histogram_dir,
             };
             daemon::install_signal_handlers();
+            let rt = servoloop::rt::apply(&servoloop::rt::RtOptions {
+                cpus: a.cpu.into_iter().collect(),
+                timer_slack_ns: Some(1),
+                ..Default::default()
+            })?;
+            tracing::info!("simulator real-time setup: {}", rt.summary());
             let summary = sim::run(&config, &opts, &daemon::SHUTDOWN).context("simulator")?;
             if a.summary_json {
                 println!("{}", serde_json::to_string(&summary)?);
