@@ -80,7 +80,8 @@ struct RunArgs {
     /// Loop rate in Hz; overrides servo.rate_hz.
     #[arg(long)]
     rate: Option<f64>,
-    /// clocked (fixed rate) or triggered (answer each joint-state event); overrides servo.mode.
+    /// clocked (fixed rate), triggered (answer each joint-state event) or polling
+    /// (busy-poll each sample); overrides servo.mode.
     #[arg(long)]
     mode: Option<String>,
     /// iceoryx2 prefix for every shared-memory file: isolates this daemon and its clients.
