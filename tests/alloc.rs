@@ -210,6 +210,10 @@ fn the_step_and_histogram_recording_allocate_nothing() {
                 latency.record(0, out.rates.seq % 1000 + 1);
                 latency.record(1, 350);
                 latency.record(3, now % 77_777);
+                // The status's percentile refresh, as the loop does every 20 ms.
+                if out.rates.seq.is_multiple_of(20) {
+                    std::hint::black_box(latency.summary((out.rates.seq / 20 % 4) as usize));
+                }
                 // Every 10,000 ticks the interval goes to the writer thread, as in the loop.
                 if out.rates.seq.is_multiple_of(10_000)
                     && let Some(hist) = latency.interval.as_mut()
