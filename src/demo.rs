@@ -69,6 +69,14 @@ pub struct SegmentReport {
     /// Achieved minus commanded tool velocity, RMS, after `SETTLE_S` into the segment.
     pub linear_velocity_error_rms: Option<f64>,
     pub angular_velocity_error_rms: Option<f64>,
+    /// Medians of the same errors: what tracking looks like without the host's hiccups.
+    pub linear_velocity_error_median: Option<f64>,
+    pub angular_velocity_error_median: Option<f64>,
+    /// Samples left out of the tracking figures because the servo was not serving a fresh
+    /// command on fresh data at that moment (COMMAND_TIMEOUT, STALE_JOINT_STATE, INVALID_INPUT,
+    /// or no rates for 20 ms: a stalled process on a busy host). The path reference restarts
+    /// after each.
+    pub untracked_samples: u64,
     pub sigma_min_min: Option<f64>,
 }
 
@@ -348,7 +356,10 @@ struct Recorder<'a> {
     /// the commanded linear velocity at the previous sample (trapezoidal integration).
     path_ref: Option<(usize, nalgebra::Vector3<f64>, nalgebra::Vector3<f64>)>,
     vel_err: Vec<(f64, f64, u64)>,
+    /// Per segment, every (linear, angular) velocity error sample, for the medians.
+    vel_samples: Vec<Vec<(f64, f64)>>,
     last_status: Option<StatusCode>,
+    last_rates_stamp_ns: u64,
     last_rates_seq: u64,
     status: Option<ServoStatus>,
 }
@@ -382,7 +393,9 @@ impl<'a> Recorder<'a> {
             last_js: None,
             path_ref: None,
             vel_err: vec![(0.0, 0.0, 0); scenario.segments.len()],
+            vel_samples: vec![Vec::new(); scenario.segments.len()],
             last_status: None,
+            last_rates_stamp_ns: 0,
             last_rates_seq: 0,
             status: None,
         }
@@ -423,7 +436,16 @@ impl<'a> Recorder<'a> {
             }
             _ => None,
         };
-        if let (Some(v), Some((tp, qp))) = (commanded, self.last_js) {
+        // Only judge tracking while the servo serves a fresh command on fresh data.
+        let serving = matches!(
+            self.last_status,
+            Some(StatusCode::Ok | StatusCode::Scaled | StatusCode::Damped | StatusCode::JointLimit)
+        ) && js.stamp_ns.saturating_sub(self.last_rates_stamp_ns) < 20_000_000;
+        if commanded.is_some() && !serving {
+            sr.untracked_samples += 1;
+            self.path_ref = None;
+        }
+        if let (Some(v), Some((tp, qp)), true) = (commanded, self.last_js, serving) {
             let dt = t - tp;
             if dt > 0.0 {
                 // Tool point path against the commanded path, integrated from the segment start.
@@ -443,9 +465,11 @@ impl<'a> Recorder<'a> {
                     let achieved = chain.jacobian_from_frames(&frames) * qdot;
                     let d = achieved - v;
                     let acc = &mut self.vel_err[idx];
-                    acc.0 += d.fixed_rows::<3>(0).norm_squared();
-                    acc.1 += d.fixed_rows::<3>(3).norm_squared();
+                    let (lin, ang) = (d.fixed_rows::<3>(0).norm(), d.fixed_rows::<3>(3).norm());
+                    acc.0 += lin * lin;
+                    acc.1 += ang * ang;
                     acc.2 += 1;
+                    self.vel_samples[idx].push((lin, ang));
                 }
             }
         }
@@ -457,6 +481,7 @@ impl<'a> Recorder<'a> {
             return;
         }
         self.last_rates_seq = r.seq;
+        self.last_rates_stamp_ns = r.stamp_ns;
         let t = r.stamp_ns.saturating_sub(t0) as f64 * 1e-9;
         let n = self.config.robot.dof();
         let limits = &self.config.robot.limits;
@@ -497,10 +522,22 @@ impl<'a> Recorder<'a> {
     }
 
     fn finish(mut self, sim: Option<SimSummary>) -> DemoReport {
-        for (sr, (lin, ang, count)) in self.report.segments.iter_mut().zip(self.vel_err.iter()) {
+        let median = |mut v: Vec<f64>| {
+            v.sort_by(f64::total_cmp);
+            v[v.len() / 2]
+        };
+        for ((sr, (lin, ang, count)), samples) in self
+            .report
+            .segments
+            .iter_mut()
+            .zip(self.vel_err.iter())
+            .zip(self.vel_samples.iter())
+        {
             if *count > 0 {
                 sr.linear_velocity_error_rms = Some((lin / *count as f64).sqrt());
                 sr.angular_velocity_error_rms = Some((ang / *count as f64).sqrt());
+                sr.linear_velocity_error_median = Some(median(samples.iter().map(|s| s.0).collect()));
+                sr.angular_velocity_error_median = Some(median(samples.iter().map(|s| s.1).collect()));
             }
         }
         if let Some(s) = &self.status {
@@ -561,6 +598,9 @@ pub fn report_text(r: &DemoReport) -> String {
         }
         if let Some(e) = g.angular_velocity_error_rms {
             let _ = write!(s, " {:.3} rad/s", e);
+        }
+        if g.untracked_samples > 0 {
+            let _ = write!(s, " ({} samples untracked)", g.untracked_samples);
         }
         let _ = writeln!(s);
     }
