@@ -196,7 +196,14 @@ fn garbage_is_rejected_and_counted() {
         "wrong-dof jogs: {}",
         r["rejected_jog"]
     );
-    assert_eq!(statuses(segment(&r, "nan")), ["INVALID_INPUT"]);
+    // The first answer after the segment boundary may still be the last good command's OK
+    // (the daemon sees the first NaN a tick later); after that, only INVALID_INPUT.
+    let nan = statuses(segment(&r, "nan"));
+    assert_eq!(nan.last().unwrap(), "INVALID_INPUT", "{nan:?}");
+    assert!(
+        nan == ["INVALID_INPUT"] || nan == ["OK", "INVALID_INPUT"],
+        "{nan:?}"
+    );
     let again = statuses(segment(&r, "valid again"));
     assert_eq!(again.last().unwrap(), "OK", "{again:?}");
 }
