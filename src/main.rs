@@ -111,6 +111,31 @@ struct RunArgs {
     histogram_dir: Option<PathBuf>,
 }
 
+/// How the simulated robot departs from ideal (shared by `sim` and `demo`).
+#[derive(clap::Args, Debug)]
+struct SimRobotArgs {
+    /// First-order actuator lag time constant (s).
+    #[arg(long, default_value_t = 0.0)]
+    lag: f64,
+    /// Transport delay of the commands (s).
+    #[arg(long, default_value_t = 0.0)]
+    delay: f64,
+    /// Standard deviation of position noise on the published joints (rad).
+    #[arg(long, default_value_t = 0.0)]
+    noise: f64,
+}
+
+impl SimRobotArgs {
+    /// (lag, delay, noise), each checked >= 0.
+    fn checked(&self) -> Result<(f64, f64, f64), UsageError> {
+        Ok((
+            non_negative("lag", self.lag)?,
+            non_negative("delay", self.delay)?,
+            non_negative("noise", self.noise)?,
+        ))
+    }
+}
+
 #[derive(clap::Args, Debug)]
 struct SimArgs {
     /// Robot name; overrides robot.name.
@@ -122,15 +147,8 @@ struct SimArgs {
     /// Publish one joint state per received JointRates (pairs with `run --mode triggered`).
     #[arg(long)]
     on_rates: bool,
-    /// First-order actuator lag time constant (s).
-    #[arg(long, default_value_t = 0.0)]
-    lag: f64,
-    /// Transport delay of the commands (s).
-    #[arg(long, default_value_t = 0.0)]
-    delay: f64,
-    /// Standard deviation of position noise on the published joints (rad).
-    #[arg(long, default_value_t = 0.0)]
-    noise: f64,
+    #[command(flatten)]
+    robot_model: SimRobotArgs,
     /// Start configuration q1,...,qn (rad); default sim.initial_joints.
     #[arg(long, value_name = "Q1,...,QN", allow_hyphen_values = true)]
     initial: Option<String>,
@@ -165,13 +183,9 @@ struct DemoArgs {
     /// Daemon mode: clocked or triggered.
     #[arg(long)]
     mode: Option<String>,
-    /// Simulator actuator lag (s), transport delay (s) and position noise (rad).
-    #[arg(long, default_value_t = 0.0)]
-    lag: f64,
-    #[arg(long, default_value_t = 0.0)]
-    delay: f64,
-    #[arg(long, default_value_t = 0.0)]
-    noise: f64,
+    /// How ideal the simulated robot is.
+    #[command(flatten)]
+    robot_model: SimRobotArgs,
     /// Print the report as JSON.
     #[arg(long)]
     json: bool,
@@ -378,13 +392,14 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 Some(q) => joint_vec(&parse_list(q, "initial", n)?),
                 None => config.sim_initial,
             };
+            let (lag, delay, noise) = a.robot_model.checked()?;
             let opts = SimOptions {
                 prefix: a.iceoryx_prefix,
                 rate_hz: a.rate,
                 on_rates: a.on_rates,
-                lag: non_negative("lag", a.lag)?,
-                delay: non_negative("delay", a.delay)?,
-                noise: non_negative("noise", a.noise)?,
+                lag,
+                delay,
+                noise,
                 initial,
                 duration: a.duration.map(|d| seconds("duration", d)).transpose()?,
                 command_timeout: config.servo.state_timeout.max(0.05),
@@ -509,14 +524,15 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         }
         Command::Demo(a) => {
             let scenario = Scenario::load(&a.scenario)?;
+            let (lag, delay, noise) = a.robot_model.checked()?;
             let opts = DemoOptions {
                 scenario,
                 config_path: cli.config.clone(),
                 rate_hz: a.rate,
                 mode: a.mode,
-                sim_lag: non_negative("lag", a.lag)?,
-                sim_delay: non_negative("delay", a.delay)?,
-                sim_noise: non_negative("noise", a.noise)?,
+                sim_lag: lag,
+                sim_delay: delay,
+                sim_noise: noise,
                 progress: !a.quiet,
             };
             let report = demo::run(&config, &opts).context("demo")?;

@@ -7,8 +7,7 @@
 mod common;
 
 use servoloop::contract::{
-    FRAME_BASE, FRAME_TOOL, JointJogCommand, JointRates, JointState, STATUS_PERIOD_NS, StatusCode,
-    TwistCommand,
+    FRAME_BASE, FRAME_TOOL, JointJogCommand, JointRates, JointState, StatusCode, TwistCommand,
 };
 use servoloop::kinematics::MAX_DOF;
 use servoloop::latency::LatencySet;
@@ -342,5 +341,4 @@ fn soak_a_million_ticks() {
         "rejected {rejected}, ticks with a rejection {rejections}"
     );
     assert!(c.publisher_restarts >= 1);
-    let _ = STATUS_PERIOD_NS;
 }

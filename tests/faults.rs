@@ -156,8 +156,7 @@ fn under_load_the_counters_stay_consistent() {
     let mut c = Client::new(&prefix, "test-client");
     c.q = home();
     c.pump_until(T, "serving", |_| {}, |r, _| r.joint_state_seq > 0);
-    let first = c.pump_until(T, "a status", |_| {}, |_, s| s.is_some());
-    let _ = first;
+    c.pump_until(T, "a status", |_| {}, |_, s| s.is_some());
     let s0 = c.last_status.unwrap();
     let t0 = Instant::now();
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
