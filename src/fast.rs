@@ -53,16 +53,66 @@ const ROUNDING_MARGIN: f64 = 16.0;
 /// Tier 2: inverse-iteration steps before the check.
 const MAX_ITER: usize = 4;
 
-type M6 = [[f64; 6]; 6];
 type V6 = [f64; 6];
+/// A symmetric 6x6 matrix as its packed lower triangle, row by row: `(i, k)`, `k <= i`,
+/// at `i (i + 1) / 2 + k`. 168 bytes instead of 288: every copy counts at this size.
+type Sym6 = [f64; 21];
 
-/// LDL^T of a symmetric 6x6 matrix, stored in place: the strictly lower triangle holds the
-/// unit lower factor L, the diagonal holds the reciprocal pivots 1/d (the solves multiply
-/// instead of dividing), the upper triangle is scratch. One 288-byte array per factor and
-/// no separate zeroed output: every copy counts at this size.
+/// Index of `(i, k)` in a [`Sym6`], either triangle.
+#[inline(always)]
+const fn at(i: usize, k: usize) -> usize {
+    if k <= i {
+        i * (i + 1) / 2 + k
+    } else {
+        k * (k + 1) / 2 + i
+    }
+}
+
+/// Straight-line code over `0..6`: the body is expanded six times with `$i` a constant, so
+/// triangular loops become fixed index sequences and the untaken branches vanish. (LLVM
+/// does not fully unroll the nested triangular loops by itself, and their loop control
+/// cost more than the arithmetic.)
+macro_rules! unroll6 {
+    ($i:ident => $body:block) => {{
+        {
+            #[allow(non_upper_case_globals)]
+            const $i: usize = 0;
+            $body
+        }
+        {
+            #[allow(non_upper_case_globals)]
+            const $i: usize = 1;
+            $body
+        }
+        {
+            #[allow(non_upper_case_globals)]
+            const $i: usize = 2;
+            $body
+        }
+        {
+            #[allow(non_upper_case_globals)]
+            const $i: usize = 3;
+            $body
+        }
+        {
+            #[allow(non_upper_case_globals)]
+            const $i: usize = 4;
+            $body
+        }
+        {
+            #[allow(non_upper_case_globals)]
+            const $i: usize = 5;
+            $body
+        }
+    }};
+}
+
+/// LDL^T of a symmetric 6x6 matrix, in place in packed storage: the strictly lower part
+/// holds the unit lower factor L, the diagonal the reciprocal pivots 1/d (the solves
+/// multiply instead of dividing).
 #[derive(Clone, Copy, Debug)]
 struct Ldl {
-    a: M6,
+    a: Sym6,
 }
 
 impl Ldl {
@@ -72,34 +122,38 @@ impl Ldl {
     /// independent, and so are the N factorisations, so the CPU overlaps them; the serial
     /// part is one division and one multiply-add per pivot.
     #[inline(always)]
-    fn factor_many<const N: usize>(g: &M6, shift: [f64; N]) -> ([Ldl; N], [bool; N]) {
+    fn factor_many<const N: usize>(g: &Sym6, shift: [f64; N]) -> ([Ldl; N], [bool; N]) {
         let mut f = [Ldl { a: *g }; N];
         let mut ok = [true; N];
         for m in 0..N {
-            for j in 0..6 {
-                f[m].a[j][j] -= shift[m];
-            }
+            unroll6!(j => {
+                f[m].a[at(j, j)] -= shift[m];
+            });
         }
-        for j in 0..6 {
+        unroll6!(j => {
             for m in 0..N {
                 let a = &mut f[m].a;
-                let dj = a[j][j];
+                let dj = a[at(j, j)];
                 // Also rejects NaN. Going on after a bad pivot is harmless (the result is
-                // discarded) and keeps the loop free of early exits.
+                // discarded) and keeps the code free of early exits.
                 ok[m] &= dj > 0.0;
                 let inv = 1.0 / dj;
-                a[j][j] = inv;
+                a[at(j, j)] = inv;
                 // Column j below the pivot, unscaled, before it is overwritten by L.
-                let col: V6 = std::array::from_fn(|i| a[i][j]);
-                for i in (j + 1)..6 {
-                    let lij = col[i] * inv;
-                    a[i][j] = lij;
-                    for k in (j + 1)..=i {
-                        a[i][k] -= lij * col[k];
+                let col: V6 = std::array::from_fn(|i| if i > j { a[at(i, j)] } else { 0.0 });
+                unroll6!(i => {
+                    if i > j {
+                        let lij = col[i] * inv;
+                        a[at(i, j)] = lij;
+                        unroll6!(k => {
+                            if k > j && k <= i {
+                                a[at(i, k)] -= lij * col[k];
+                            }
+                        });
                     }
-                }
+                });
             }
-        }
+        });
         (f, ok)
     }
 
@@ -108,65 +162,77 @@ impl Ldl {
     fn solve(&self, b: &V6) -> V6 {
         let a = &self.a;
         let mut y = *b;
-        for i in 0..6 {
-            for k in 0..i {
-                y[i] -= a[i][k] * y[k];
-            }
-        }
-        for i in 0..6 {
-            y[i] *= a[i][i];
-        }
-        for i in (0..6).rev() {
-            for k in (i + 1)..6 {
-                y[i] -= a[k][i] * y[k];
-            }
-        }
+        unroll6!(i => {
+            unroll6!(k => {
+                if k < i {
+                    y[i] -= a[at(i, k)] * y[k];
+                }
+            });
+        });
+        unroll6!(i => {
+            y[i] *= a[at(i, i)];
+        });
+        unroll6!(r => {
+            const I: usize = 5 - r;
+            unroll6!(k => {
+                if k > I {
+                    y[I] -= a[at(k, I)] * y[k];
+                }
+            });
+        });
         y
     }
 }
 
-/// `G = J^T J` (symmetric, both triangles) and `J^T v`, for the first six columns.
-#[inline]
-fn gram(j: &Jacobian, v: &Twist) -> (M6, V6) {
+/// `G = J^T J` (packed) and `J^T v`, for the first six columns.
+#[inline(always)]
+fn gram(j: &Jacobian, v: &Twist) -> (Sym6, V6) {
     let data = j.as_slice();
     // nalgebra is column-major, so rows are strided. G = sum_r row_r row_r^T keeps the
     // 21 + 6 sums independent (a dot product per entry would be a serial chain of adds).
-    let mut g = [[0.0; 6]; 6];
+    let mut g = [0.0; 21];
     let mut jtv = [0.0; 6];
-    for r in 0..6 {
+    unroll6!(r => {
         let row: V6 = std::array::from_fn(|c| data[6 * c + r]);
         let vr = v[r];
-        for a in 0..6 {
+        unroll6!(a => {
             jtv[a] += row[a] * vr;
-            for b in 0..=a {
-                g[a][b] += row[a] * row[b];
-            }
-        }
-    }
-    for a in 0..6 {
-        for b in 0..a {
-            g[b][a] = g[a][b];
-        }
-    }
+            unroll6!(b => {
+                if b <= a {
+                    g[at(a, b)] += row[a] * row[b];
+                }
+            });
+        });
+    });
     (g, jtv)
 }
 
-#[inline]
+#[inline(always)]
 fn dot(a: &V6, b: &V6) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
+    (a[0] * b[0] + a[1] * b[1]) + (a[2] * b[2] + a[3] * b[3]) + (a[4] * b[4] + a[5] * b[5])
 }
 
-#[inline]
+#[inline(always)]
 fn normalized(y: &V6) -> V6 {
     let inv = 1.0 / dot(y, y).sqrt();
     std::array::from_fn(|i| y[i] * inv)
 }
 
 /// `x^T G x`.
-#[inline]
-fn rayleigh(g: &M6, x: &V6) -> f64 {
-    let gx: V6 = std::array::from_fn(|r| dot(&g[r], x));
+#[inline(always)]
+fn rayleigh(g: &Sym6, x: &V6) -> f64 {
+    let mut gx = [0.0; 6];
+    unroll6!(r => {
+        unroll6!(c => {
+            gx[r] += g[at(r, c)] * x[c];
+        });
+    });
     dot(x, &gx)
+}
+
+#[inline(always)]
+fn trace(g: &Sym6) -> f64 {
+    (g[at(0, 0)] + g[at(1, 1)]) + (g[at(2, 2)] + g[at(3, 3)]) + (g[at(4, 4)] + g[at(5, 5)])
 }
 
 /// The result of a fast solve (the fields the servo step uses).
@@ -280,7 +346,7 @@ impl FastSolver {
     #[inline]
     fn certified(
         &mut self,
-        g: &M6,
+        g: &Sym6,
         jtv: &V6,
         x: &V6,
         mu: f64,
@@ -289,8 +355,7 @@ impl FastSolver {
     ) -> Option<FastSolution> {
         // The inertia check proves the interval only while its width DELTA mu is well above
         // the rounding in G and in the factorisation, a few eps ||G|| (||G|| <= trace G).
-        let trace: f64 = (0..6).map(|i| g[i][i]).sum();
-        if !(mu.is_finite() && DELTA * mu >= ROUNDING_MARGIN * f64::EPSILON * trace) {
+        if !(mu.is_finite() && DELTA * mu >= ROUNDING_MARGIN * f64::EPSILON * trace(g)) {
             return None;
         }
         let sigma_min = mu.sqrt();
