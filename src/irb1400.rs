@@ -90,6 +90,13 @@ impl Irb1400Params {
         j
     }
 
+    /// The same, written into `j`, whose columns past the sixth must be zero (they are
+    /// not touched); the other entries are overwritten.
+    pub fn fill_padded(&self, q: &JointVec, j: &mut crate::kinematics::Jacobian) {
+        j.fixed_columns_mut::<6>(0).fill(0.0);
+        self.fill(q, j);
+    }
+
     /// Writes the non-zero entries of the closed form into `j` (which starts zeroed).
     #[inline(always)]
     fn fill<M: std::ops::IndexMut<(usize, usize), Output = f64>>(&self, q: &JointVec, j: &mut M) {

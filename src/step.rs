@@ -88,6 +88,16 @@ pub struct StepOutput {
     pub rejected: Option<(u32, RejectReason)>,
 }
 
+/// The accepted joint state: what the step needs of a [`JointState`] (80 bytes instead of
+/// 152; it is copied every tick).
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct AcceptedState {
+    seq: u64,
+    stamp_ns: u64,
+    /// Positions (rad), zero past the robot's dof.
+    q: JointVec,
+}
+
 /// The servo's state between ticks.
 #[derive(Clone, Debug)]
 pub struct Servo {
@@ -98,8 +108,8 @@ pub struct Servo {
     state_timeout_ns: u64,
     command_timeout_ns: u64,
     max_future_ns: u64,
-    /// Last accepted joint state (positions only past validation).
-    joint_state: Option<JointState>,
+    /// Last accepted joint state.
+    joint_state: Option<AcceptedState>,
     command: Command,
     /// Last published rates, the reference for the acceleration limit.
     prev_qdot: JointVec,
@@ -169,7 +179,15 @@ impl Servo {
                 Ok(()) => {
                     restart_seen |= self.note_seq(0, js.seq);
                     self.invalid[0] = false;
-                    self.joint_state = Some(*js);
+                    let n = self.robot.dof();
+                    // Fixed length and a mask, not a copy of `..n`: that would be a
+                    // library memcpy call for 48 bytes.
+                    let q = JointVec::from_fn(|i, _| if i < n { js.position[i] } else { 0.0 });
+                    self.joint_state = Some(AcceptedState {
+                        seq: js.seq,
+                        stamp_ns: js.stamp_ns,
+                        q,
+                    });
                 }
                 Err(r) => rejected = Some(self.reject(0, r)),
             }
@@ -244,7 +262,6 @@ impl Servo {
             ..JointRates::default()
         };
 
-        // By reference: a JointState is 152 bytes and this runs every tick.
         let fresh_state = self
             .joint_state
             .as_ref()
@@ -262,8 +279,7 @@ impl Servo {
         };
         out.joint_state_seq = js.seq;
         out.joint_state_stamp_ns = js.stamp_ns;
-        let mut q = JointVec::zeros();
-        q.as_mut_slice()[..n].copy_from_slice(&js.position[..n]);
+        let q = js.q;
 
         let command_expired = match self.command {
             Command::None => false,
@@ -276,7 +292,8 @@ impl Servo {
                 ..
             }
         );
-        let (jacobian, tool_rot) = self.jacobian(&q, tool_frame_twist && !command_expired);
+        let mut jacobian = Jacobian::zeros();
+        let tool_rot = self.jacobian(&q, tool_frame_twist && !command_expired, &mut jacobian);
         let (twist, desired_jog) = match self.command {
             Command::None => {
                 flags |= StatusCode::NoCommand.flag();
@@ -332,7 +349,8 @@ impl Servo {
             flags |= StatusCode::JointLimit.flag();
         }
         self.prev_qdot = limited.qdot;
-        out.velocity[..n].copy_from_slice(&limited.qdot.as_slice()[..n]);
+        // All MAX_JOINTS entries (zero past dof): a fixed-size copy, no memcpy call.
+        out.velocity = std::array::from_fn(|i| limited.qdot[i]);
         out.flags = flags;
         out.sigma_min = sigma_min;
         out.damping = lambda;
@@ -340,28 +358,28 @@ impl Servo {
         (out, singularity)
     }
 
-    /// The Jacobian at `q` (base frame, tool point) and, when `need_rot`, the tool rotation.
-    /// The fast solver uses the closed form when the robot has one and computes FK only
-    /// when it must (a tool offset, or a tool-frame twist); the reference always uses the
-    /// DH chain and FK.
-    fn jacobian(&self, q: &JointVec, need_rot: bool) -> (Jacobian, Option<Matrix3<f64>>) {
+    /// Writes the Jacobian at `q` (base frame, tool point) into `j` (zeroed) and returns,
+    /// when `need_rot`, the tool rotation. The fast solver uses the closed form when the
+    /// robot has one and computes FK only when it must (a tool offset, or a tool-frame
+    /// twist); the reference always uses the DH chain and FK. An out-parameter because the
+    /// Jacobian is 384 bytes: returning it in a tuple costs a memcpy call per tick.
+    fn jacobian(&self, q: &JointVec, need_rot: bool, j: &mut Jacobian) -> Option<Matrix3<f64>> {
         match (self.settings.solver, self.robot.closed_form) {
             (SolverKind::Fast, Some(cf)) => {
-                let j = cf.jacobian_padded(q);
+                cf.fill_padded(q, j);
                 if !self.tool_offset && !need_rot {
-                    return (j, None);
+                    return None;
                 }
                 let f = self.robot.chain.frames(q);
-                let j = if self.tool_offset {
-                    shift_reference_point(&j, &(f.tool_point - f.origin[self.robot.dof()]))
-                } else {
-                    j
-                };
-                (j, Some(f.tool_rot))
+                if self.tool_offset {
+                    *j = shift_reference_point(j, &(f.tool_point - f.origin[self.robot.dof()]));
+                }
+                Some(f.tool_rot)
             }
             _ => {
                 let f = self.robot.chain.frames(q);
-                (self.robot.chain.jacobian_from_frames(&f), Some(f.tool_rot))
+                *j = self.robot.chain.jacobian_from_frames(&f);
+                Some(f.tool_rot)
             }
         }
     }
