@@ -36,6 +36,10 @@
 //!
 //! Invariant: no allocation, no clock, no I/O; fixed-size arrays only.
 
+// `unroll6!` turns loop bounds into constants, so some comparisons (`i > j` with `i = 0`)
+// are constant by design: that is how the triangular index patterns are selected.
+#![allow(clippy::absurd_extreme_comparisons)]
+
 use crate::kinematics::{Jacobian, JointVec, Twist};
 use crate::solver::{Damping, DampingVariant, SolveError, solve_svd};
 
@@ -107,103 +111,245 @@ macro_rules! unroll6 {
     }};
 }
 
-/// LDL^T of a symmetric 6x6 matrix, in place in packed storage: the strictly lower part
-/// holds the unit lower factor L, the diagonal the reciprocal pivots 1/d (the solves
-/// multiply instead of dividing).
-#[derive(Clone, Copy, Debug)]
-struct Ldl {
-    a: Sym6,
-}
+/// Two lanes computed in lockstep. The check factorisation and the solve factorisation
+/// (and their two triangular solves) visit the same indices in the same order, so each
+/// step is one two-wide operation: SSE2 (part of every x86-64) does both for the price of
+/// one. LLVM does not find this pairing by itself, hence the explicit type. Elsewhere the
+/// same type is two scalars.
+mod lanes {
+    #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+    use std::arch::x86_64::*;
 
-impl Ldl {
-    /// Factors `g - shift[m] I` for each m in one pass. Returns the factors and, per m,
-    /// whether every pivot was positive (the shifted matrix is positive definite, up to
-    /// rounding). Right-looking form: after each pivot the trailing updates are
-    /// independent, and so are the N factorisations, so the CPU overlaps them; the serial
-    /// part is one division and one multiply-add per pivot.
-    #[inline(always)]
-    fn factor_many<const N: usize>(g: &Sym6, shift: [f64; N]) -> ([Ldl; N], [bool; N]) {
-        let mut f = [Ldl { a: *g }; N];
-        let mut ok = [true; N];
-        for m in 0..N {
-            unroll6!(j => {
-                f[m].a[at(j, j)] -= shift[m];
-            });
+    #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+    #[derive(Clone, Copy, Debug)]
+    pub struct F2(__m128d);
+
+    #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+    impl F2 {
+        #[inline(always)]
+        pub fn new(lane0: f64, lane1: f64) -> Self {
+            // SAFETY: SSE2 is enabled for this build (the cfg above).
+            unsafe { Self(_mm_set_pd(lane1, lane0)) }
         }
-        unroll6!(j => {
-            for m in 0..N {
-                let a = &mut f[m].a;
-                let dj = a[at(j, j)];
-                // Also rejects NaN. Going on after a bad pivot is harmless (the result is
-                // discarded) and keeps the code free of early exits.
-                ok[m] &= dj > 0.0;
-                let inv = 1.0 / dj;
-                a[at(j, j)] = inv;
-                // Column j below the pivot, unscaled, before it is overwritten by L.
-                let col: V6 = std::array::from_fn(|i| if i > j { a[at(i, j)] } else { 0.0 });
-                unroll6!(i => {
-                    if i > j {
-                        let lij = col[i] * inv;
-                        a[at(i, j)] = lij;
-                        unroll6!(k => {
-                            if k > j && k <= i {
-                                a[at(i, k)] -= lij * col[k];
-                            }
-                        });
-                    }
-                });
-            }
-        });
-        (f, ok)
+        #[inline(always)]
+        pub fn zero() -> Self {
+            // SAFETY: SSE2 is enabled for this build (the cfg above).
+            unsafe { Self(_mm_setzero_pd()) }
+        }
+        #[inline(always)]
+        pub fn splat(x: f64) -> Self {
+            // SAFETY: SSE2 is enabled for this build (the cfg above).
+            unsafe { Self(_mm_set1_pd(x)) }
+        }
+        #[inline(always)]
+        pub fn mul(self, b: Self) -> Self {
+            // SAFETY: SSE2 is enabled for this build (the cfg above).
+            unsafe { Self(_mm_mul_pd(self.0, b.0)) }
+        }
+        #[inline(always)]
+        pub fn sub(self, b: Self) -> Self {
+            // SAFETY: SSE2 is enabled for this build (the cfg above).
+            unsafe { Self(_mm_sub_pd(self.0, b.0)) }
+        }
+        #[inline(always)]
+        pub fn add(self, b: Self) -> Self {
+            // SAFETY: SSE2 is enabled for this build (the cfg above).
+            unsafe { Self(_mm_add_pd(self.0, b.0)) }
+        }
+        /// `[a0 + a1, b0 + b1]`.
+        #[inline(always)]
+        pub fn lane_sums(a: Self, b: Self) -> Self {
+            // SAFETY: SSE2 is enabled for this build (the cfg above).
+            unsafe { Self(_mm_add_pd(_mm_unpacklo_pd(a.0, b.0), _mm_unpackhi_pd(a.0, b.0))) }
+        }
+        #[inline(always)]
+        pub fn recip(self) -> Self {
+            // SAFETY: SSE2 is enabled for this build (the cfg above).
+            unsafe { Self(_mm_div_pd(_mm_set1_pd(1.0), self.0)) }
+        }
+        #[inline(always)]
+        pub fn lane0(self) -> f64 {
+            // SAFETY: SSE2 is enabled for this build (the cfg above).
+            unsafe { _mm_cvtsd_f64(self.0) }
+        }
+        #[inline(always)]
+        pub fn lane1(self) -> f64 {
+            // SAFETY: SSE2 is enabled for this build (the cfg above).
+            unsafe { _mm_cvtsd_f64(_mm_unpackhi_pd(self.0, self.0)) }
+        }
+        /// Bit m set when lane m is > 0 (clear for NaN).
+        #[inline(always)]
+        pub fn positive_mask(self) -> u32 {
+            // SAFETY: SSE2 is enabled for this build (the cfg above).
+            unsafe { _mm_movemask_pd(_mm_cmpgt_pd(self.0, _mm_setzero_pd())) as u32 }
+        }
     }
 
-    /// Solves `L D L^T x = b`.
+    #[cfg(not(all(target_arch = "x86_64", target_feature = "sse2")))]
+    #[derive(Clone, Copy, Debug)]
+    pub struct F2([f64; 2]);
+
+    #[cfg(not(all(target_arch = "x86_64", target_feature = "sse2")))]
+    impl F2 {
+        #[inline(always)]
+        pub fn new(lane0: f64, lane1: f64) -> Self {
+            Self([lane0, lane1])
+        }
+        #[inline(always)]
+        pub fn zero() -> Self {
+            Self([0.0; 2])
+        }
+        #[inline(always)]
+        pub fn splat(x: f64) -> Self {
+            Self([x; 2])
+        }
+        #[inline(always)]
+        pub fn mul(self, b: Self) -> Self {
+            Self([self.0[0] * b.0[0], self.0[1] * b.0[1]])
+        }
+        #[inline(always)]
+        pub fn sub(self, b: Self) -> Self {
+            Self([self.0[0] - b.0[0], self.0[1] - b.0[1]])
+        }
+        #[inline(always)]
+        pub fn add(self, b: Self) -> Self {
+            Self([self.0[0] + b.0[0], self.0[1] + b.0[1]])
+        }
+        /// `[a0 + a1, b0 + b1]`.
+        #[inline(always)]
+        pub fn lane_sums(a: Self, b: Self) -> Self {
+            Self([a.0[0] + a.0[1], b.0[0] + b.0[1]])
+        }
+        #[inline(always)]
+        pub fn recip(self) -> Self {
+            Self([1.0 / self.0[0], 1.0 / self.0[1]])
+        }
+        #[inline(always)]
+        pub fn lane0(self) -> f64 {
+            self.0[0]
+        }
+        #[inline(always)]
+        pub fn lane1(self) -> f64 {
+            self.0[1]
+        }
+        /// Bit m set when lane m is > 0 (clear for NaN).
+        #[inline(always)]
+        pub fn positive_mask(self) -> u32 {
+            (self.0[0] > 0.0) as u32 | ((self.0[1] > 0.0) as u32) << 1
+        }
+    }
+}
+
+use lanes::F2;
+
+/// Two LDL^T factorisations of shifted copies of one symmetric 6x6 matrix, in place in
+/// packed storage, lane m holding factor m: the strictly lower part holds the unit lower
+/// factor L, the diagonal the reciprocal pivots 1/d (the solves multiply instead of
+/// dividing).
+#[derive(Clone, Copy, Debug)]
+struct LdlPair {
+    a: [F2; 21],
+}
+
+impl LdlPair {
+    /// Factors `g - shift[m] I` for m = 0, 1. Returns the factors and, per lane, whether
+    /// every pivot was positive (the shifted matrix is positive definite, up to rounding).
+    /// Right-looking form: after each pivot the trailing updates are independent.
     #[inline(always)]
-    fn solve(&self, b: &V6) -> V6 {
+    fn factor(g: &Sym6, shift: [f64; 2]) -> (LdlPair, [bool; 2]) {
+        let mut a: [F2; 21] = std::array::from_fn(|i| F2::new(g[i], g[i]));
+        let shift = F2::new(shift[0], shift[1]);
+        unroll6!(j => {
+            a[at(j, j)] = a[at(j, j)].sub(shift);
+        });
+        let mut positive = 0b11;
+        unroll6!(j => {
+            let dj = a[at(j, j)];
+            // Also rejects NaN. Going on after a bad pivot is harmless (the result is
+            // discarded) and keeps the code free of early exits.
+            positive &= dj.positive_mask();
+            let inv = dj.recip();
+            a[at(j, j)] = inv;
+            // Column j below the pivot, unscaled, before it is overwritten by L.
+            let col: [F2; 6] = std::array::from_fn(|i| if i > j { a[at(i, j)] } else { F2::zero() });
+            unroll6!(i => {
+                if i > j {
+                    let lij = col[i].mul(inv);
+                    a[at(i, j)] = lij;
+                    unroll6!(k => {
+                        if k > j && k <= i {
+                            a[at(i, k)] = a[at(i, k)].sub(lij.mul(col[k]));
+                        }
+                    });
+                }
+            });
+        });
+        (LdlPair { a }, [positive & 1 != 0, positive & 2 != 0])
+    }
+
+    /// Solves `L D L^T x = b[m]` with factor m, for both lanes.
+    #[inline(always)]
+    fn solve(&self, b: [&V6; 2]) -> [V6; 2] {
         let a = &self.a;
-        let mut y = *b;
+        let mut y: [F2; 6] = std::array::from_fn(|i| F2::new(b[0][i], b[1][i]));
         unroll6!(i => {
             unroll6!(k => {
                 if k < i {
-                    y[i] -= a[at(i, k)] * y[k];
+                    y[i] = y[i].sub(a[at(i, k)].mul(y[k]));
                 }
             });
         });
         unroll6!(i => {
-            y[i] *= a[at(i, i)];
+            y[i] = y[i].mul(a[at(i, i)]);
         });
         unroll6!(r => {
             const I: usize = 5 - r;
             unroll6!(k => {
                 if k > I {
-                    y[I] -= a[at(k, I)] * y[k];
+                    y[I] = y[I].sub(a[at(k, I)].mul(y[k]));
                 }
             });
         });
-        y
+        [
+            std::array::from_fn(|i| y[i].lane0()),
+            std::array::from_fn(|i| y[i].lane1()),
+        ]
     }
 }
 
 /// `G = J^T J` (packed) and `J^T v`, for the first six columns.
 #[inline(always)]
 fn gram(j: &Jacobian, v: &Twist) -> (Sym6, V6) {
-    let data = j.as_slice();
-    // nalgebra is column-major, so rows are strided. G = sum_r row_r row_r^T keeps the
-    // 21 + 6 sums independent (a dot product per entry would be a serial chain of adds).
-    let mut g = [0.0; 21];
-    let mut jtv = [0.0; 6];
-    unroll6!(r => {
-        let row: V6 = std::array::from_fn(|c| data[6 * c + r]);
-        let vr = v[r];
-        unroll6!(a => {
-            jtv[a] += row[a] * vr;
-            unroll6!(b => {
-                if b <= a {
-                    g[at(a, b)] += row[a] * row[b];
-                }
-            });
+    let d = j.as_slice();
+    // nalgebra is column-major, so columns are contiguous and G_ab = col_a . col_b: three
+    // two-wide products over the row pairs (0,1), (2,3), (4,5), then the two lanes summed,
+    // two entries at a time (consecutive entries are consecutive in packed storage).
+    let pairs = |x: &[f64]| [F2::new(x[0], x[1]), F2::new(x[2], x[3]), F2::new(x[4], x[5])];
+    let cols: [[F2; 3]; 6] = std::array::from_fn(|c| pairs(&d[6 * c..6 * c + 6]));
+    let vv = pairs(v.as_slice());
+    let pdot = |x: &[F2; 3], y: &[F2; 3]| x[0].mul(y[0]).add(x[1].mul(y[1])).add(x[2].mul(y[2]));
+    let mut partial = [F2::zero(); 21];
+    unroll6!(a => {
+        unroll6!(b => {
+            if b <= a {
+                partial[at(a, b)] = pdot(&cols[a], &cols[b]);
+            }
         });
     });
+    let mut g = [0.0; 21];
+    for p in 0..10 {
+        let s = F2::lane_sums(partial[2 * p], partial[2 * p + 1]);
+        g[2 * p] = s.lane0();
+        g[2 * p + 1] = s.lane1();
+    }
+    let last = F2::lane_sums(partial[20], partial[20]);
+    g[20] = last.lane0();
+    let mut jtv = [0.0; 6];
+    for p in 0..3 {
+        let s = F2::lane_sums(pdot(&cols[2 * p], &vv), pdot(&cols[2 * p + 1], &vv));
+        jtv[2 * p] = s.lane0();
+        jtv[2 * p + 1] = s.lane1();
+    }
     (g, jtv)
 }
 
@@ -218,16 +364,20 @@ fn normalized(y: &V6) -> V6 {
     std::array::from_fn(|i| y[i] * inv)
 }
 
-/// `x^T G x`.
+/// `|J x|^2 = x^T G x` for the first six columns, from J (cheaper than from G, and without
+/// the Gram matrix's rounding): `J x` as a sum of columns, two rows per lane pair.
 #[inline(always)]
-fn rayleigh(g: &Sym6, x: &V6) -> f64 {
-    let mut gx = [0.0; 6];
-    unroll6!(r => {
-        unroll6!(c => {
-            gx[r] += g[at(r, c)] * x[c];
-        });
+fn jx_norm_sq(j: &Jacobian, x: &V6) -> f64 {
+    let d = j.as_slice();
+    let mut jx = [F2::zero(); 3];
+    unroll6!(c => {
+        let xc = F2::splat(x[c]);
+        jx[0] = jx[0].add(F2::new(d[6 * c], d[6 * c + 1]).mul(xc));
+        jx[1] = jx[1].add(F2::new(d[6 * c + 2], d[6 * c + 3]).mul(xc));
+        jx[2] = jx[2].add(F2::new(d[6 * c + 4], d[6 * c + 5]).mul(xc));
     });
-    dot(x, &gx)
+    let sq = jx[0].mul(jx[0]).add(jx[1].mul(jx[1])).add(jx[2].mul(jx[2]));
+    F2::lane_sums(sq, sq).lane0()
 }
 
 #[inline(always)]
@@ -303,11 +453,13 @@ impl FastSolver {
         let (g, jtv) = gram(j, v);
 
         // Tier 1: predicted eigenvector, certified in the same pass as the solve factor.
+        // Not normalised: it only enters the Rayleigh quotient and the right-hand side of
+        // one inverse-iteration step, whose result is normalised.
         let x = match self.prev {
-            Some(p) => normalized(&std::array::from_fn(|i| 2.0 * self.last[i] - p[i])),
+            Some(p) => std::array::from_fn(|i| 2.0 * self.last[i] - p[i]),
             None => self.last,
         };
-        let mu0 = rayleigh(&g, &x);
+        let mu0 = jx_norm_sq(j, &x) / dot(&x, &x);
         if let Some(s) = self.certified(&g, &jtv, &x, mu0, damping, Tier::Predicted) {
             self.stats.predicted += 1;
             return Ok(s);
@@ -315,13 +467,14 @@ impl FastSolver {
 
         // Tier 2: shifted inverse iteration from the last eigenvector.
         let mut x = self.last;
-        let mu_last = rayleigh(&g, &x);
+        let mu_last = jx_norm_sq(j, &x);
         let s1 = mu_last * (1.0 - SHIFT);
-        let (f, ok) = Ldl::factor_many(&g, [s1]);
+        // One lane used (the pair costs the same as one factorisation).
+        let (f, ok) = LdlPair::factor(&g, [s1, s1]);
         if mu_last.is_finite() && mu_last > 0.0 && ok[0] {
             let mut mu = f64::INFINITY;
             for _ in 0..MAX_ITER {
-                let y = f[0].solve(&x);
+                let [y, _] = f.solve([&x, &x]);
                 // Rayleigh quotient of y: G y = x + s1 y, so y^T G y / y^T y = s1 + y^T x / y^T y.
                 let next = s1 + dot(&y, &x) / dot(&y, &y);
                 x = normalized(&y);
@@ -360,21 +513,21 @@ impl FastSolver {
         }
         let sigma_min = mu.sqrt();
         let lambda_sq = damping.lambda_sq(sigma_min);
-        let (f, ok) = Ldl::factor_many(g, [mu * (1.0 - DELTA), -lambda_sq]);
+        let (f, ok) = LdlPair::factor(g, [mu * (1.0 - DELTA), -lambda_sq]);
         if !(ok[0] && ok[1]) {
             return None;
         }
-        // One step of inverse iteration shifted within DELTA of the eigenvalue: the new
-        // eigenvector to working precision, for the next prediction.
-        let mut next = normalized(&f[0].solve(x));
+        // Lane 0: one step of inverse iteration shifted within DELTA of the eigenvalue, the
+        // new eigenvector to working precision, for the next prediction. Lane 1: the
+        // damped solve.
+        let [y, q] = f.solve([x, jtv]);
+        let mut next = normalized(&y);
         if dot(&next, &self.last) < 0.0 {
             next = next.map(|c| -c); // keep the sign continuous for the extrapolation
         }
         self.prev = Some(self.last);
         self.last = next;
-        let q = f[1].solve(jtv);
-        let mut qdot = JointVec::zeros();
-        qdot.as_mut_slice()[..6].copy_from_slice(&q);
+        let qdot = JointVec::from_fn(|i, _| if i < 6 { q[i] } else { 0.0 });
         Some(FastSolution {
             qdot,
             sigma_min,
