@@ -5,6 +5,13 @@
 //! twist, Jacobian, sigma_min, damping, solve, limits, status flags. The joint states
 //! follow a smooth path (a 1 kHz servo sees consecutive, nearby configurations), 2,000
 //! samples long, cycled; both variants see exactly the same sequence.
+//!
+//! Two more groups show the damped region, where the fast path must still answer cheaply,
+//! and the singular set itself, where it hands over to the SVD:
+//! - `step_damped/*`: the same path with axis 5 between 0.02 and 0.10 rad (sigma_min about
+//!   0.008-0.04, below eps = 0.05: damping on every tick);
+//! - `step_singular/*`: axis 5 swinging through zero (|q5| <= 0.03 rad); a quarter of the
+//!   ticks have sigma_min below ~5e-3, where the fast path uses the SVD.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use servoloop::config::{Config, Overrides, SolverKind};
@@ -14,8 +21,8 @@ use std::hint::black_box;
 
 const TICK_NS: u64 = 1_000_000;
 
-/// A smooth path through the workspace, away from the joint limits.
-fn path(n: usize) -> Vec<[f64; 8]> {
+/// A smooth path through the workspace, away from the joint limits; `wrist(t)` is axis 5.
+fn path(n: usize, wrist: impl Fn(f64) -> f64) -> Vec<[f64; 8]> {
     (0..n)
         .map(|k| {
             let t = k as f64 * 1e-3;
@@ -24,7 +31,7 @@ fn path(n: usize) -> Vec<[f64; 8]> {
                 0.2 + 0.3 * (1.1 * t).sin(),
                 -0.3 + 0.3 * (0.9 * t).cos(),
                 0.4 + 0.8 * (1.3 * t).sin(),
-                0.9 + 0.4 * (0.5 * t).sin(),
+                wrist(t),
                 0.2 + 1.0 * (0.8 * t).cos(),
                 0.0,
                 0.0,
@@ -44,9 +51,8 @@ fn servo(kind: SolverKind) -> Servo {
     Servo::new(&config)
 }
 
-fn bench_step(c: &mut Criterion) {
-    let positions = path(2000);
-    let mut group = c.benchmark_group("step");
+fn bench_group(c: &mut Criterion, group_name: &str, positions: &[[f64; 8]]) {
+    let mut group = c.benchmark_group(group_name);
     for (name, kind) in [("reference", SolverKind::Reference), ("fast", SolverKind::Fast)] {
         let mut s = servo(kind);
         let mut k = 0usize;
@@ -80,6 +86,16 @@ fn bench_step(c: &mut Criterion) {
         });
     }
     group.finish();
+}
+
+fn bench_step(c: &mut Criterion) {
+    bench_group(c, "step", &path(2000, |t| 0.9 + 0.4 * (0.5 * t).sin()));
+    bench_group(c, "step_damped", &path(2000, |t| 0.06 + 0.04 * (3.0 * t).sin()));
+    bench_group(
+        c,
+        "step_singular",
+        &path(2000, |t| 0.03 * (std::f64::consts::TAU * 0.5 * t).sin()),
+    );
 }
 
 criterion_group!(group, bench_step);

@@ -1,38 +1,56 @@
 //! The fast damped solve: the same outputs as `solver::solve_svd` (uniform variant,
 //! six-joint chains) without a full SVD.
 //!
-//! `G = J^T J` (6x6). `sigma_min^2 = lambda_min(G)`. Three tiers, cheapest first:
+//! `G = J^T J` (6x6). `sigma_min^2 = lambda_min(G)`. Everything below rests on one
+//! certificate: for a trial value `mu` that is a Rayleigh quotient of `G` (so
+//! `mu >= lambda_min`), factor `G - (mu - w) I` as LDL^T; if every pivot is positive, by
+//! Sylvester's law of inertia every eigenvalue exceeds `mu - w`, so
+//! `lambda_min in (mu - w, mu]` and `sigma_min = sqrt(mu)` is proven to within that
+//! interval. The width is `w = max(DELTA mu, ROUNDING_MARGIN eps trace(G))`: 1e-10
+//! relative, but never narrower than what the rounding in `G` and in the factorisation
+//! allows (that floor, ~3e-14 for the IRB 1400, wins below sigma_min ~ 0.02).
+//!
+//! Three tiers, cheapest first:
 //!
 //! 1. **Predicted.** The unit eigenvector of `lambda_min` is extrapolated from the last two
 //!    ticks (`2 x_k - x_{k-1}`: consecutive configurations are close and smooth, so the
-//!    prediction is off by O(dq^2)), and `mu0 = x^T G x` is its Rayleigh quotient, an upper
-//!    bound: `mu0 >= lambda_min`. Then `G - mu0 (1 - DELTA) I` is factored (LDL^T); if all
-//!    pivots are positive, by Sylvester's law of inertia every eigenvalue exceeds
-//!    `mu0 (1 - DELTA)`, so `lambda_min in (mu0 (1 - DELTA), mu0]` and `sigma_min = sqrt(mu0)`
-//!    is within `DELTA / 2` relative of the truth. The damped normal matrix
-//!    `G + lambda^2 I` is factored in the same pass (independent chains overlap in the CPU).
-//!    One inverse-iteration step with the check factor (shifted within `DELTA` of the
-//!    eigenvalue) refreshes the eigenvector for the next tick.
+//!    prediction is off by O(dq^2)), `mu = |J x|^2 / |x|^2` (`= x^T G x / x^T x`), and the
+//!    certificate is tried. The damped normal matrix `G + lambda^2 I` is factored in the
+//!    same pass, as the second lane of the same two-wide (SSE2) operations. One
+//!    inverse-iteration step with the check factor (shifted within `w` of the eigenvalue)
+//!    refreshes the eigenvector for the next tick; it shares its lanes with the damped
+//!    solve.
 //! 2. **Iterated.** When the prediction fails the check (the first tick, a jump, noisy
-//!    input, two singular values crossing): shifted inverse iteration from the warm vector,
-//!    shift `mu0 (1 - SHIFT)` (valid when `G - shift I` is positive definite), then the same
-//!    inertia check at the converged Rayleigh quotient.
-//! 3. **SVD.** When tier 2 fails its checks too, or `sigma_min` is so small (below about
-//!    5e-3 for the IRB 1400) that the certified width `DELTA sigma_min^2` is not well above
-//!    the rounding in `G` (see `ROUNDING_MARGIN`): the reference SVD, which also re-seeds
-//!    the warm start.
+//!    input, two singular values crossing): inverse iteration from the last eigenvector,
+//!    shifted just below its Rayleigh quotient (`mu (1 - SHIFT)`) when that shift is still
+//!    below `lambda_min` (its factorisation is positive definite), otherwise shifted to
+//!    `-floor` (always valid; converges fast exactly near a singularity, where
+//!    `lambda_min / lambda_2` is small); then the certificate at the final vector.
+//! 3. **SVD.** When tier 2's certificate fails too (after a large jump, or when two singular
+//!    values are too close for four iteration steps): the reference SVD, which also
+//!    re-seeds the warm start.
 //!
 //! Trust criterion, in one line: the result of tiers 1 and 2 is used only when
-//! `1e-9 mu >= 16 eps trace(G)` and `G - mu (1 - 1e-9) I` factors with positive pivots,
-//! which proves `sigma_min` to 5e-10 relative; otherwise the SVD decides.
+//! `G - (mu - max(1e-10 mu, 16 eps trace G)) I` factors with positive pivots; otherwise the
+//! SVD decides. This proves `sigma_min` to 5e-11 relative where `1e-10 mu` is the wider
+//! term, and to `min(w / sigma, sqrt(w))` absolute below (4e-12 at sigma = 5e-3; at most
+//! 1.7e-7 at the singular set itself, where the reference's own value is meaningful only
+//! to ~eps sigma_max). The damping depends on `sigma_min^2`, which is certified to `w`:
+//! `lambda^2` agrees to `(lambda_max / eps)^2 w`, 3e-14 with the defaults.
 //!
 //! The solve is `(G + lambda^2 I) qdot = J^T V`. Its condition number is at most
 //! `(sigma_max^2 + lambda^2) / max(sigma_min^2, lambda^2) <= 4.4 / 0.0025` for the IRB 1400
 //! with the default eps and lambda_max, so the normal equations lose at most ~1e-13
-//! relative: inside the 1e-9 agreement the tests require.
+//! relative: inside the 1e-9 agreement the tests require. The `lambda^2` difference above
+//! moves `qdot` by at most `DELTA (lambda_max / eps)^2` relative (1e-10 with the defaults).
 //!
 //! The selective variant has no cheap form (it damps each singular direction separately)
 //! and always uses the SVD; so do chains with other than six joints.
+//!
+//! Cost: on the development machine the whole servo step with this solver takes about
+//! 215-260 ns, 12-14x less than with the reference; through the damped region about the
+//! same, and across the singular set itself too, since the SVD only answers cold starts
+//! and jumps (docs/benchmarks.md; `benches/step.rs`).
 //!
 //! Invariant: no allocation, no clock, no I/O; fixed-size arrays only.
 
@@ -44,15 +62,15 @@ use crate::kinematics::{Jacobian, JointVec, Twist};
 use crate::solver::{Damping, DampingVariant, SolveError, solve_svd};
 
 /// Relative width of the certified interval for `lambda_min(G) = sigma_min^2`: it gives
-/// `sigma_min` to 5e-10 relative (the tests ask for 1e-9).
-const DELTA: f64 = 1e-9;
+/// `sigma_min` to 5e-11 relative (the tests ask for 1e-9; the margin keeps `qdot` inside
+/// 1e-9 too, see the module doc). Narrower costs tier 1 more fallbacks to tier 2.
+const DELTA: f64 = 1e-10;
 /// Tier 2: relative shift below the warm Rayleigh quotient; each inverse-iteration step
 /// then gains ~4 digits while the shift stays below the eigenvalue.
 const SHIFT: f64 = 1e-4;
-/// The check is trusted only when `DELTA mu >= ROUNDING_MARGIN eps trace(G)`. Measured
-/// rounding in `lambda_min(G)` is ~eps trace(G) / 40, so 16 leaves a margin of ~600. For
-/// the IRB 1400 this hands `sigma_min` below ~5e-3 to the SVD (the damped region starts at
-/// eps = 0.05).
+/// The certified width is never below `ROUNDING_MARGIN eps trace(G)`. Measured rounding in
+/// `lambda_min(G)` is ~eps trace(G) / 40, so 16 leaves a margin of ~600 between what the
+/// inertia check can resolve and what it claims.
 const ROUNDING_MARGIN: f64 = 16.0;
 /// Tier 2: inverse-iteration steps before the check.
 const MAX_ITER: usize = 4;
@@ -413,10 +431,13 @@ pub struct FastStats {
 /// The fast solver's state: the eigenvector history for the next prediction.
 #[derive(Clone, Copy, Debug)]
 pub struct FastSolver {
-    /// Unit eigenvector of `lambda_min(J^T J)` from the last call, and from the one before
-    /// (sign-aligned with it), for the linear prediction. `prev` is `None` after a restart.
-    last: V6,
-    prev: Option<V6>,
+    /// Unit eigenvectors of `lambda_min(J^T J)` from the last three calls, a ring with the
+    /// newest at `head`, each sign-aligned with the one before, for the prediction. A ring,
+    /// not a shifted list: the shifting cost more than the prediction.
+    history: [V6; 3],
+    head: usize,
+    /// How many of `history` come from consecutive ticks without a restart (1..=3).
+    run: u8,
     pub stats: FastStats,
 }
 
@@ -426,14 +447,20 @@ impl Default for FastSolver {
         // almost always falls through to the SVD, which then seeds the history.
         let w = 1.0 / 6f64.sqrt();
         Self {
-            last: [w; 6],
-            prev: None,
+            history: [[w; 6]; 3],
+            head: 0,
+            run: 1,
             stats: FastStats::default(),
         }
     }
 }
 
 impl FastSolver {
+    /// The newest eigenvector.
+    fn last(&self) -> &V6 {
+        &self.history[self.head]
+    }
+
     /// Damped least squares of `J qdot = v`, the same result as `solve_svd` (module doc).
     pub fn solve(
         &mut self,
@@ -453,11 +480,17 @@ impl FastSolver {
         let (g, jtv) = gram(j, v);
 
         // Tier 1: predicted eigenvector, certified in the same pass as the solve factor.
-        // Not normalised: it only enters the Rayleigh quotient and the right-hand side of
-        // one inverse-iteration step, whose result is normalised.
-        let x = match self.prev {
-            Some(p) => std::array::from_fn(|i| 2.0 * self.last[i] - p[i]),
-            None => self.last,
+        // Quadratic extrapolation (error O(dq^3)) once three ticks of history exist: near a
+        // singularity the certified width is an absolute ~3e-14 and a linear prediction's
+        // O(dq^2) error fails it on about a quarter of the ticks. Not normalised: it only
+        // enters the Rayleigh quotient and the right-hand side of one inverse-iteration
+        // step, whose result is normalised.
+        let h = &self.history;
+        let (l, p, p2) = (&h[self.head], &h[(self.head + 2) % 3], &h[(self.head + 1) % 3]);
+        let x = match self.run {
+            3 => std::array::from_fn(|i| 3.0 * (l[i] - p[i]) + p2[i]),
+            2 => std::array::from_fn(|i| 2.0 * l[i] - p[i]),
+            _ => *l,
         };
         let mu0 = jx_norm_sq(j, &x) / dot(&x, &x);
         if let Some(s) = self.certified(&g, &jtv, &x, mu0, damping, Tier::Predicted) {
@@ -465,18 +498,31 @@ impl FastSolver {
             return Ok(s);
         }
 
-        // Tier 2: shifted inverse iteration from the last eigenvector.
-        let mut x = self.last;
+        // Tier 2: shifted inverse iteration from the last eigenvector. Lane 0 shifts just
+        // below the warm Rayleigh quotient (fast convergence, valid while that is still
+        // below lambda_min); lane 1 shifts to minus the rounding floor, always valid since
+        // G is positive semi-definite, converging by lambda_min / lambda_2 per step: fast
+        // exactly near a singularity, where lane 0's shift tends to overshoot.
+        let mut x = *self.last();
         let mu_last = jx_norm_sq(j, &x);
-        let s1 = mu_last * (1.0 - SHIFT);
-        // One lane used (the pair costs the same as one factorisation).
-        let (f, ok) = LdlPair::factor(&g, [s1, s1]);
-        if mu_last.is_finite() && mu_last > 0.0 && ok[0] {
+        let floor = ROUNDING_MARGIN * f64::EPSILON * trace(&g);
+        let shifts = [mu_last * (1.0 - SHIFT), -floor];
+        let (f, ok) = LdlPair::factor(&g, shifts);
+        let lane = if ok[0] {
+            Some(0)
+        } else if ok[1] {
+            Some(1)
+        } else {
+            None
+        };
+        if let (true, Some(lane)) = (mu_last.is_finite(), lane) {
+            let shift = shifts[lane];
             let mut mu = f64::INFINITY;
             for _ in 0..MAX_ITER {
-                let [y, _] = f.solve([&x, &x]);
-                // Rayleigh quotient of y: G y = x + s1 y, so y^T G y / y^T y = s1 + y^T x / y^T y.
-                let next = s1 + dot(&y, &x) / dot(&y, &y);
+                let y = f.solve([&x, &x])[lane];
+                // Rayleigh quotient of y: G y = x + shift y, so
+                // y^T G y / y^T y = shift + y^T x / y^T y.
+                let next = shift + dot(&y, &x) / dot(&y, &y);
                 x = normalized(&y);
                 let converged = (mu - next).abs() <= 0.25 * DELTA * next;
                 mu = next;
@@ -485,7 +531,9 @@ impl FastSolver {
                 }
             }
             // Start the history afresh: the jump that sent us here breaks the linear trend.
-            self.prev = None;
+            self.run = 1;
+            // The certified quantity is the Rayleigh quotient of the final x itself.
+            let mu = jx_norm_sq(j, &x);
             if let Some(s) = self.certified(&g, &jtv, &x, mu, damping, Tier::Iterated) {
                 self.stats.iterated += 1;
                 return Ok(s);
@@ -506,14 +554,16 @@ impl FastSolver {
         damping: &Damping,
         tier: Tier,
     ) -> Option<FastSolution> {
-        // The inertia check proves the interval only while its width DELTA mu is well above
-        // the rounding in G and in the factorisation, a few eps ||G|| (||G|| <= trace G).
-        if !(mu.is_finite() && DELTA * mu >= ROUNDING_MARGIN * f64::EPSILON * trace(g)) {
+        if !mu.is_finite() {
             return None;
         }
+        // The inertia check proves an interval only if its width is well above the rounding
+        // in G and in the factorisation, a few eps ||G|| (||G|| <= trace G): DELTA relative,
+        // but never narrower than that floor (which wins near a singularity).
+        let width = (DELTA * mu).max(ROUNDING_MARGIN * f64::EPSILON * trace(g));
         let sigma_min = mu.sqrt();
         let lambda_sq = damping.lambda_sq(sigma_min);
-        let (f, ok) = LdlPair::factor(g, [mu * (1.0 - DELTA), -lambda_sq]);
+        let (f, ok) = LdlPair::factor(g, [mu - width, -lambda_sq]);
         if !(ok[0] && ok[1]) {
             return None;
         }
@@ -522,11 +572,12 @@ impl FastSolver {
         // damped solve.
         let [y, q] = f.solve([x, jtv]);
         let mut next = normalized(&y);
-        if dot(&next, &self.last) < 0.0 {
+        if dot(&next, self.last()) < 0.0 {
             next = next.map(|c| -c); // keep the sign continuous for the extrapolation
         }
-        self.prev = Some(self.last);
-        self.last = next;
+        self.head = (self.head + 1) % 3;
+        self.history[self.head] = next;
+        self.run = (self.run + 1).min(3);
         let qdot = JointVec::from_fn(|i, _| if i < 6 { q[i] } else { 0.0 });
         Some(FastSolution {
             qdot,
@@ -550,8 +601,8 @@ impl FastSolver {
         self.stats.svd += 1;
         let s = solve_svd(j, dof, v, damping)?;
         if let Some(w) = s.min_right_vector {
-            self.last = w;
-            self.prev = None;
+            self.history[self.head] = w;
+            self.run = 1;
         }
         Ok(FastSolution {
             qdot: s.qdot,

@@ -4,10 +4,16 @@
 //! - sigma_min: 1e-9 relative. The fast path certifies 5e-10; the reference computes from the
 //!   DH Jacobian, the fast path from the closed form, and by Weyl's inequality the two
 //!   Jacobians' singular values differ by at most ||J_dh - J_cf||_2 <= ||.||_F (~1e-16).
-//!   Near a singularity that absolute term dominates, so the bound is
-//!   `1e-9 sigma_ref + ||J_dh - J_cf||_F + 1e-15`.
+//!   Near a singularity the fast path's certified width in sigma^2 is not 1e-9 sigma^2 but
+//!   the rounding floor `w = 16 eps trace(J^T J)` (~3e-14 for the IRB 1400), which bounds
+//!   the error by `min(w / sigma, sqrt(w))`: 1e-9 relative above sigma ~ 5e-3, 4e-12
+//!   absolute at 5e-3, at most 1.7e-7 absolute at the singular set itself, where the
+//!   reference's own value is only meaningful to ~eps sigma_max. So the bound is
+//!   `1e-9 sigma_ref + ||J_dh - J_cf||_F + min(w / sigma_ref, sqrt(w)) + 1e-15`. What the
+//!   servo does with sigma_min is the damping, and there this is invisible (next item).
 //! - damping: compared as lambda^2, which is smooth in sigma_min:
-//!   |d lambda^2| <= 2 lambda_max^2 (sigma/eps)^2 |d sigma|/sigma <= 2e-9 lambda_max^2.
+//!   |d lambda^2| = (lambda_max / eps)^2 |d sigma^2| <= (lambda_max / eps)^2 max(2e-9 sigma^2, w)
+//!   <= 2e-9 lambda_max^2 (the floor w is ~1e-14 here, far below 2e-9 lambda_max^2 = 5e-12).
 //! - qdot: 1e-9 relative to |qdot_ref| (the normal equations lose ~1e-13, see src/fast.rs),
 //!   plus the sensitivity to the lambda^2 difference above, |dqdot| <= |d lambda^2| |qdot| /
 //!   lambda_eff^2, which only matters where the two sides straddle eps.
@@ -41,7 +47,11 @@ fn compare(f: &mut FastSolver, q: &JointVec, v: &Twist, cmp: &mut Compare) {
     }] += 1;
 
     let sigma_err = (s.sigma_min - r.sigma_min).abs();
-    let sigma_bound = 1e-9 * r.sigma_min + dj + 1e-15;
+    // Near a singularity the certified width in sigma^2 is the rounding floor
+    // w = 16 eps trace(G) (src/fast.rs), so |d sigma| <= w / (sigma_f + sigma) <=
+    // min(w / sigma, sqrt(w)).
+    let w = 16.0 * f64::EPSILON * j_cf.norm_squared();
+    let sigma_bound = 1e-9 * r.sigma_min + dj + (w / r.sigma_min).min(w.sqrt()) + 1e-15;
     assert!(
         sigma_err <= sigma_bound,
         "q {q:?}: sigma {} vs {} (bound {sigma_bound:e})",
@@ -141,6 +151,14 @@ fn near_and_at_singularities_agree() {
         "singular: worst qdot rel {:.2e}, tiers {:?}",
         cmp.worst_qdot, cmp.tiers
     );
+    // Near a singular set lambda_min / lambda_2 is small, so tier 2's unshifted lane
+    // converges in a few steps even from an unrelated warm vector: the SVD should answer
+    // only a small share (measured: 404 of 6,000, cold solves included).
+    assert!(
+        cmp.tiers[2] <= 900,
+        "near singularities the SVD answered {:?}",
+        cmp.tiers
+    );
 }
 
 /// Continuous trajectories, where the warm start matters: a wandering path at 1 kHz that
@@ -178,6 +196,14 @@ fn continuous_trajectories_agree_and_use_the_fast_tier() {
     assert!(
         cmp.tiers[0] as f64 >= 0.95 * total as f64,
         "cheap tier answered only {:?}",
+        cmp.tiers
+    );
+    // Through the wrist singularity four times (q5 = 0 every ~12.6 s), without the SVD: the tick
+    // costs the same near the singular set as away from it (at most the cold start may
+    // need it; measured: none).
+    assert!(
+        cmp.tiers[2] <= 1,
+        "the SVD answered on the trajectory: {:?}",
         cmp.tiers
     );
 }
