@@ -72,6 +72,9 @@ pub struct RunSummary {
     pub missed_periods: u64,
     pub latency: [crate::contract::LatencySummary; LATENCY_COUNT],
     pub dead_nodes_cleaned: u64,
+    /// Which tier of the fast solver answered how often (all zero with the reference
+    /// solver): SVD answers are the ticks that cost microseconds instead of ~250 ns.
+    pub solver_tiers: crate::fast::FastStats,
 }
 
 /// Set by the binary's SIGINT/SIGTERM handler.
@@ -283,6 +286,7 @@ pub fn run(config: &Config, opts: &DaemonOptions, shutdown: &AtomicBool) -> Resu
         missed_periods: loop_state.missed_periods,
         latency: std::array::from_fn(|i| latency.summary(i)),
         dead_nodes_cleaned: cleaned.cleanups,
+        solver_tiers: servo.fast.stats,
     };
     log_summary("final", &summary);
     Ok(summary)
@@ -298,6 +302,9 @@ fn log_summary(label: &str, s: &RunSummary) {
         rejected_jog = c.rejected_jog,
         status_changes = c.status_changes,
         publisher_restarts = c.publisher_restarts,
+        fast_solver_predicted = s.solver_tiers.predicted,
+        fast_solver_iterated = s.solver_tiers.iterated,
+        fast_solver_svd = s.solver_tiers.svd,
         "{label} summary"
     );
     for (name, l) in LATENCY_NAMES.iter().zip(s.latency.iter()) {
@@ -471,6 +478,7 @@ fn tick(
             missed_periods: ls.missed_periods,
             latency: ls.latency_cache,
             dead_nodes_cleaned: 0,
+            solver_tiers: servo.fast.stats,
         };
         log_summary("periodic", &summary);
     }
