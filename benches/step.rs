@@ -81,7 +81,10 @@ fn bench_group(c: &mut Criterion, group_name: &str, positions: &[[f64; 8]]) {
                     }),
                     jog: None,
                 };
-                black_box(s.step(black_box(&inputs), now))
+                // By reference: moving the 160-byte output into black_box would add a
+                // memcpy call that is the harness's, not the step's.
+                let out = s.step(black_box(&inputs), now);
+                black_box(&out);
             })
         });
     }

@@ -90,14 +90,13 @@ impl Irb1400Params {
         j
     }
 
-    /// The same, written into `j`, whose columns past the sixth must be zero (they are
-    /// not touched); the other entries are overwritten.
+    /// The same, written into `j`: the first six columns are overwritten entirely, the
+    /// columns past the sixth are not touched (they must already be zero).
     pub fn fill_padded(&self, q: &JointVec, j: &mut crate::kinematics::Jacobian) {
-        j.fixed_columns_mut::<6>(0).fill(0.0);
         self.fill(q, j);
     }
 
-    /// Writes the non-zero entries of the closed form into `j` (which starts zeroed).
+    /// Writes all 36 entries of the closed form into `j`.
     #[inline(always)]
     fn fill<M: std::ops::IndexMut<(usize, usize), Output = f64>>(&self, q: &JointVec, j: &mut M) {
         let Self { a1, a2, a3, d4, d6 } = *self;
@@ -144,6 +143,14 @@ impl Irb1400Params {
         j[(5, 3)] = s23;
         j[(5, 4)] = -c23 * s4;
         j[(5, 5)] = k;
+        // The structural zeros too: every entry of the 6x6 block is written, so
+        // `fill_padded` needs no zeroing pass.
+        j[(0, 5)] = 0.0;
+        j[(1, 5)] = 0.0;
+        j[(2, 0)] = 0.0;
+        j[(2, 5)] = 0.0;
+        j[(3, 0)] = 0.0;
+        j[(4, 0)] = 0.0;
     }
 
     /// `det(J11)` with d6 = 0 (text's eq. 2.71).

@@ -122,6 +122,10 @@ pub struct Servo {
     pub fast: FastSolver,
     /// The tool point is not the flange: the closed-form Jacobian must be shifted (needs FK).
     tool_offset: bool,
+    /// This tick's Jacobian (base frame, tool point). A field, not a local, so that its
+    /// 384 bytes are not zeroed (a memset call) every tick: each tick overwrites the first
+    /// `dof` columns, the rest stay zero.
+    jacobian: Jacobian,
     out_seq: u64,
     /// The last message produced, for the status.
     last: JointRates,
@@ -152,6 +156,7 @@ impl Servo {
             last_status: StatusCode::NoCommand,
             fast: FastSolver::default(),
             tool_offset: config.robot.chain.tool().translation.vector.norm() > 0.0,
+            jacobian: Jacobian::zeros(),
             out_seq: 0,
             last: JointRates::default(),
             counters: StepCounters::default(),
@@ -292,8 +297,7 @@ impl Servo {
                 ..
             }
         );
-        let mut jacobian = Jacobian::zeros();
-        let tool_rot = self.jacobian(&q, tool_frame_twist && !command_expired, &mut jacobian);
+        let tool_rot = self.update_jacobian(&q, tool_frame_twist && !command_expired);
         let (twist, desired_jog) = match self.command {
             Command::None => {
                 flags |= StatusCode::NoCommand.flag();
@@ -313,11 +317,11 @@ impl Servo {
         let damping = self.settings.damping;
         let solved = match self.settings.solver {
             SolverKind::Reference => {
-                solve_svd(&jacobian, n, &twist, &damping).map(|s| (s.qdot, s.sigma_min, s.damping))
+                solve_svd(&self.jacobian, n, &twist, &damping).map(|s| (s.qdot, s.sigma_min, s.damping))
             }
             SolverKind::Fast => self
                 .fast
-                .solve(&jacobian, n, &twist, &damping)
+                .solve(&self.jacobian, n, &twist, &damping)
                 .map(|s| (s.qdot, s.sigma_min, s.damping)),
         };
         let (desired, sigma_min, lambda) = match (solved, desired_jog) {
@@ -358,12 +362,13 @@ impl Servo {
         (out, singularity)
     }
 
-    /// Writes the Jacobian at `q` (base frame, tool point) into `j` (zeroed) and returns,
+    /// Sets `self.jacobian` to the Jacobian at `q` (base frame, tool point) and returns,
     /// when `need_rot`, the tool rotation. The fast solver uses the closed form when the
     /// robot has one and computes FK only when it must (a tool offset, or a tool-frame
-    /// twist); the reference always uses the DH chain and FK. An out-parameter because the
-    /// Jacobian is 384 bytes: returning it in a tuple costs a memcpy call per tick.
-    fn jacobian(&self, q: &JointVec, need_rot: bool, j: &mut Jacobian) -> Option<Matrix3<f64>> {
+    /// twist); the reference always uses the DH chain and FK. In place because the
+    /// Jacobian is 384 bytes: returning it costs a memcpy call per tick.
+    fn update_jacobian(&mut self, q: &JointVec, need_rot: bool) -> Option<Matrix3<f64>> {
+        let j = &mut self.jacobian;
         match (self.settings.solver, self.robot.closed_form) {
             (SolverKind::Fast, Some(cf)) => {
                 cf.fill_padded(q, j);
