@@ -95,37 +95,15 @@ const fn at(i: usize, k: usize) -> usize {
 /// does not fully unroll the nested triangular loops by itself, and their loop control
 /// cost more than the arithmetic.)
 macro_rules! unroll6 {
-    ($i:ident => $body:block) => {{
-        {
+    ($i:ident => $body:block) => {
+        unroll6!(@ $i, $body, 0 1 2 3 4 5)
+    };
+    (@ $i:ident, $body:block, $($n:literal)*) => {{
+        $({
             #[allow(non_upper_case_globals)]
-            const $i: usize = 0;
+            const $i: usize = $n;
             $body
-        }
-        {
-            #[allow(non_upper_case_globals)]
-            const $i: usize = 1;
-            $body
-        }
-        {
-            #[allow(non_upper_case_globals)]
-            const $i: usize = 2;
-            $body
-        }
-        {
-            #[allow(non_upper_case_globals)]
-            const $i: usize = 3;
-            $body
-        }
-        {
-            #[allow(non_upper_case_globals)]
-            const $i: usize = 4;
-            $body
-        }
-        {
-            #[allow(non_upper_case_globals)]
-            const $i: usize = 5;
-            $body
-        }
+        })*
     }};
 }
 
