@@ -33,7 +33,7 @@
 //! Trust criterion, in one line: the result of tiers 1 and 2 is used only when
 //! `G - (mu - max(1e-10 mu, 16 eps trace G)) I` factors with positive pivots; otherwise the
 //! SVD decides. This proves `sigma_min` to 5e-11 relative where `1e-10 mu` is the wider
-//! term, and to `min(w / sigma, sqrt(w))` absolute below (4e-12 at sigma = 5e-3; at most
+//! term, and to `min(w / sigma, sqrt(w))` absolute below (6e-12 at sigma = 5e-3; at most
 //! 1.7e-7 at the singular set itself, where the reference's own value is meaningful only
 //! to ~eps sigma_max). The damping depends on `sigma_min^2`, which is certified to `w`:
 //! `lambda^2` agrees to `(lambda_max / eps)^2 w`, 3e-14 with the defaults.

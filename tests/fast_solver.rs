@@ -1,12 +1,12 @@
 //! The fast solve agrees with the reference SVD solve.
 //!
 //! Tolerances (justified in src/fast.rs and below):
-//! - sigma_min: 1e-9 relative. The fast path certifies 5e-10; the reference computes from the
+//! - sigma_min: 1e-9 relative. The fast path certifies 5e-11; the reference computes from the
 //!   DH Jacobian, the fast path from the closed form, and by Weyl's inequality the two
 //!   Jacobians' singular values differ by at most ||J_dh - J_cf||_2 <= ||.||_F (~1e-16).
 //!   Near a singularity the fast path's certified width in sigma^2 is not 1e-9 sigma^2 but
 //!   the rounding floor `w = 16 eps trace(J^T J)` (~3e-14 for the IRB 1400), which bounds
-//!   the error by `min(w / sigma, sqrt(w))`: 1e-9 relative above sigma ~ 5e-3, 4e-12
+//!   the error by `min(w / sigma, sqrt(w))`: 1e-9 relative above sigma ~ 5e-3, 6e-12
 //!   absolute at 5e-3, at most 1.7e-7 absolute at the singular set itself, where the
 //!   reference's own value is only meaningful to ~eps sigma_max. So the bound is
 //!   `1e-9 sigma_ref + ||J_dh - J_cf||_F + min(w / sigma_ref, sqrt(w)) + 1e-15`. What the
