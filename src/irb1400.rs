@@ -83,15 +83,9 @@ impl Irb1400Params {
         j
     }
 
-    /// The same, in the crate's padded `6 x MAX_DOF` form, built in place (no 6x6 copy).
-    pub fn jacobian_padded(&self, q: &JointVec) -> crate::kinematics::Jacobian {
-        let mut j = crate::kinematics::Jacobian::zeros();
-        self.fill(q, &mut j);
-        j
-    }
-
-    /// The same, written into `j`: the first six columns are overwritten entirely, the
-    /// columns past the sixth are not touched (they must already be zero).
+    /// The same, written into the crate's padded `6 x MAX_DOF` form in place: the first six
+    /// columns are overwritten entirely, the columns past the sixth are not touched (they
+    /// must already be zero).
     pub fn fill_padded(&self, q: &JointVec, j: &mut crate::kinematics::Jacobian) {
         self.fill(q, j);
     }
@@ -151,6 +145,8 @@ impl Irb1400Params {
         j[(2, 5)] = 0.0;
         j[(3, 0)] = 0.0;
         j[(4, 0)] = 0.0;
+        j[(5, 1)] = 0.0;
+        j[(5, 2)] = 0.0;
     }
 
     /// `det(J11)` with d6 = 0 (text's eq. 2.71).

@@ -58,6 +58,21 @@ fn dh_jacobian_equals_closed_form() {
 }
 
 /// With a tool offset, the closed form moved to the tool point equals the DH Jacobian.
+/// The servo reuses one Jacobian buffer across ticks: `fill_padded` must overwrite every
+/// entry of the 6x6 block, whatever the buffer held (exact equality: same arithmetic).
+#[test]
+fn fill_padded_overwrites_the_whole_block() {
+    let p = params();
+    let mut rng = Rng::new(12);
+    let mut j = servoloop::kinematics::Jacobian::zeros();
+    for _ in 0..100 {
+        j.fixed_columns_mut::<6>(0).fill(f64::NAN);
+        let q = rng.angles(6);
+        p.fill_padded(&q, &mut j);
+        assert_eq!(j, pad(&p.jacobian(&q)), "q {q:?}");
+    }
+}
+
 #[test]
 fn tool_offset_shifts_reference_point() {
     let text = common::default_toml_with(
