@@ -557,7 +557,7 @@ impl FastSolver {
         if !(ok[0] && ok[1]) {
             return None;
         }
-        // Lane 0: one step of inverse iteration shifted within DELTA of the eigenvalue, the
+        // Lane 0: one step of inverse iteration shifted within `width` of the eigenvalue, the
         // new eigenvector to working precision, for the next prediction. Lane 1: the
         // damped solve.
         let [y, q] = f.solve([x, jtv]);
