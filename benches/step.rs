@@ -6,12 +6,13 @@
 //! follow a smooth path (a 1 kHz servo sees consecutive, nearby configurations), 2,000
 //! samples long, cycled; both variants see exactly the same sequence.
 //!
-//! Two more groups show the damped region, where the fast path must still answer cheaply,
-//! and the singular set itself, where it hands over to the SVD:
+//! Two more groups show that the fast path stays cheap where it matters most, in the damped
+//! region and across the singular set itself (it certifies sigma_min to an absolute width
+//! there instead of calling the SVD, see src/fast.rs):
 //! - `step_damped/*`: the same path with axis 5 between 0.02 and 0.10 rad (sigma_min about
 //!   0.008-0.04, below eps = 0.05: damping on every tick);
-//! - `step_singular/*`: axis 5 swinging through zero (|q5| <= 0.03 rad); a quarter of the
-//!   ticks have sigma_min below ~5e-3, where the fast path uses the SVD.
+//! - `step_singular/*`: axis 5 swinging through zero (|q5| <= 0.03 rad; a quarter of the
+//!   ticks have sigma_min below ~5e-3).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use servoloop::config::{Config, Overrides, SolverKind};
