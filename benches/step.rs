@@ -17,7 +17,7 @@
 use criterion::{Criterion, criterion_group, criterion_main};
 use servoloop::config::{Config, Overrides, SolverKind};
 use servoloop::contract::{FRAME_BASE, JointState, TwistCommand};
-use servoloop::step::{Inputs, Servo};
+use servoloop::servo::step::{Inputs, Servo};
 use std::hint::black_box;
 
 const TICK_NS: u64 = 1_000_000;

@@ -4,15 +4,15 @@
 
 use anyhow::Context as _;
 use clap::{Parser, Subcommand};
-use servoloop::analysis::analyze;
 use servoloop::config::{Config, ConfigError, Overrides};
 use servoloop::daemon::{self, DaemonError, DaemonOptions};
-use servoloop::demo::{self, DemoOptions};
 use servoloop::kinematics::{JointVec, Twist, Wrench, joint_vec};
-use servoloop::report;
-use servoloop::scenario::Scenario;
-use servoloop::send::SendCommand;
-use servoloop::sim::{self, SimOptions};
+use servoloop::servo::analysis::analyze;
+use servoloop::tools::demo::{self, DemoOptions};
+use servoloop::tools::report;
+use servoloop::tools::scenario::Scenario;
+use servoloop::tools::send::SendCommand;
+use servoloop::tools::sim::{self, SimOptions};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -407,7 +407,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 histogram_dir: a.histogram_dir,
             };
             daemon::install_signal_handlers();
-            let rt = servoloop::rt::apply(&servoloop::rt::RtOptions {
+            let rt = servoloop::sys::rt::apply(&servoloop::sys::rt::RtOptions {
                 cpus: a.cpu.into_iter().collect(),
                 timer_slack_ns: Some(1),
                 ..Default::default()
@@ -423,7 +423,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             let robot = a.robot.clone().unwrap_or_else(|| config.robot.name.clone());
             servoloop::config::validate_name(&robot).map_err(|r| UsageError(format!("--robot: {r}")))?;
             daemon::install_signal_handlers();
-            servoloop::stats::run(
+            servoloop::tools::stats::run(
                 &robot,
                 a.iceoryx_prefix.as_deref(),
                 a.once,
@@ -440,7 +440,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 );
             }
             check_rate(a.rate, 20_000.0)?;
-            let opts = servoloop::bench::BenchOptions {
+            let opts = servoloop::tools::bench::BenchOptions {
                 duration: seconds("duration", a.duration)?,
                 rate_hz: a.rate,
                 mode: a.mode,
@@ -451,28 +451,28 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 config_path: cli.config.clone(),
                 robot: config.robot.name.clone(),
             };
-            let report = servoloop::bench::run(&opts).context("bench")?;
+            let report = servoloop::tools::bench::run(&opts).context("bench")?;
             if a.json {
                 println!("{}", serde_json::to_string_pretty(&report)?);
             } else {
-                print!("{}", servoloop::bench::report_text(&report));
+                print!("{}", servoloop::tools::bench::report_text(&report));
             }
         }
         Command::BenchPong(a) => {
             daemon::install_signal_handlers();
             if let Some(c) = a.cpu {
-                let _ = servoloop::rt::apply(&servoloop::rt::RtOptions {
+                let _ = servoloop::sys::rt::apply(&servoloop::sys::rt::RtOptions {
                     cpus: vec![c],
                     ..Default::default()
                 });
             }
-            let _ = servoloop::rt::apply(&servoloop::rt::RtOptions {
+            let _ = servoloop::sys::rt::apply(&servoloop::sys::rt::RtOptions {
                 timer_slack_ns: Some(1),
                 ..Default::default()
             });
             match a.udp {
-                Some(port) => servoloop::bench::pong_udp(port, &daemon::SHUTDOWN),
-                None => servoloop::bench::pong_iceoryx(
+                Some(port) => servoloop::tools::bench::pong_udp(port, &daemon::SHUTDOWN),
+                None => servoloop::tools::bench::pong_iceoryx(
                     a.iceoryx_prefix.as_deref().unwrap_or("slbenchpong_"),
                     a.polling,
                     &daemon::SHUTDOWN,
@@ -512,7 +512,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             };
             let duration = a.duration.map(|d| seconds("duration", d)).transpose()?;
             daemon::install_signal_handlers();
-            servoloop::send::run(
+            servoloop::tools::send::run(
                 &config.robot.name,
                 a.iceoryx_prefix.as_deref(),
                 &cmd,

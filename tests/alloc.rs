@@ -9,9 +9,9 @@ mod common;
 use servoloop::contract::{
     FRAME_BASE, FRAME_TOOL, JointJogCommand, JointRates, JointState, StatusCode, TwistCommand,
 };
+use servoloop::daemon::latency::LatencySet;
 use servoloop::kinematics::MAX_DOF;
-use servoloop::latency::LatencySet;
-use servoloop::step::{Inputs, Servo};
+use servoloop::servo::step::{Inputs, Servo};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
@@ -144,7 +144,7 @@ impl Stream {
 }
 
 /// The invariants every published message keeps.
-fn check_output(r: &JointRates, prev: &JointRates, limits: &servoloop::limits::JointLimits) {
+fn check_output(r: &JointRates, prev: &JointRates, limits: &servoloop::kinematics::limits::JointLimits) {
     for i in 0..6 {
         let v = r.velocity[i];
         assert!(v.is_finite(), "non-finite rate at seq {}", r.seq);
@@ -185,7 +185,8 @@ fn the_step_and_histogram_recording_allocate_nothing() {
         let mut latency = LatencySet::with_interval();
         let dir = std::env::temp_dir().join(format!("servoloop-alloc-{}-{solver:?}", std::process::id()));
         let mut exporter =
-            servoloop::histlog::Exporter::start(&dir, &servoloop::latency::LATENCY_NAMES, 0).unwrap();
+            servoloop::daemon::histlog::Exporter::start(&dir, &servoloop::daemon::latency::LATENCY_NAMES, 0)
+                .unwrap();
         let mut stream = Stream { k: 0, js_seq: 0 };
         let mut now = 1_000_000_000u64;
         // Warm-up: one pass through every phase.

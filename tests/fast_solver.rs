@@ -21,9 +21,9 @@
 mod common;
 
 use common::Rng;
-use servoloop::fast::{FastSolver, Tier};
-use servoloop::irb1400::pad;
+use servoloop::kinematics::irb1400::pad;
 use servoloop::kinematics::{JointVec, Twist, joint_vec};
+use servoloop::solver::fast::{FastSolver, Tier};
 use servoloop::solver::solve_svd;
 
 struct Compare {

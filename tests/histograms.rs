@@ -5,9 +5,9 @@
 mod common;
 
 use common::ipc::{Client, Daemon, PrefixGuard, unique_prefix};
-use servoloop::histlog::{Interval, hgrm_counts, read_interval_log, write_hgrm, write_interval_log};
-use servoloop::latency::new_histogram;
-use servoloop::sim::RoundTrip;
+use servoloop::daemon::histlog::{Interval, hgrm_counts, read_interval_log, write_hgrm, write_interval_log};
+use servoloop::daemon::latency::new_histogram;
+use servoloop::tools::sim::RoundTrip;
 use std::process::Command;
 use std::time::Duration;
 
@@ -110,7 +110,7 @@ fn daemon_histogram_files_agree_with_its_status() {
     c.poll();
     let status = c.last_status.expect("final status");
     let log = read_interval_log(&std::fs::read(dir.0.join("servoloop.hlog")).unwrap()).unwrap();
-    for (i, name) in servoloop::latency::LATENCY_NAMES.iter().enumerate() {
+    for (i, name) in servoloop::daemon::latency::LATENCY_NAMES.iter().enumerate() {
         let text = std::fs::read_to_string(dir.0.join(format!("{name}.hgrm"))).unwrap();
         let (total, last_row) = hgrm_counts(&text).unwrap();
         assert_eq!(total, last_row, "{name}");

@@ -5,10 +5,10 @@ mod common;
 
 use common::{Rng, irb1400};
 use nalgebra::{Matrix3, Matrix6, Vector3};
-use servoloop::analysis::analyze;
 use servoloop::config::{Config, Overrides};
-use servoloop::irb1400::{Irb1400Params, pad, reference_dh};
+use servoloop::kinematics::irb1400::{Irb1400Params, pad, reference_dh};
 use servoloop::kinematics::{Chain, JointVec, Twist, joint_vec, shift_reference_point};
+use servoloop::servo::analysis::analyze;
 use servoloop::solver::SingularityClass;
 
 fn params() -> Irb1400Params {

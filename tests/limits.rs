@@ -3,8 +3,8 @@
 mod common;
 
 use proptest::prelude::*;
+use servoloop::kinematics::limits::JointLimits;
 use servoloop::kinematics::{JointVec, joint_vec};
-use servoloop::limits::JointLimits;
 
 fn limits() -> JointLimits {
     common::irb1400().robot.limits

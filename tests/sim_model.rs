@@ -4,7 +4,7 @@ mod common;
 
 use servoloop::contract::{FLAG_FINAL, JointRates, StatusCode};
 use servoloop::kinematics::{JointVec, joint_vec};
-use servoloop::sim::SimModel;
+use servoloop::tools::sim::SimModel;
 
 fn rates(seq: u64, v: [f64; 6]) -> JointRates {
     let mut velocity = [0.0; 8];

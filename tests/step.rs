@@ -6,7 +6,7 @@ use servoloop::contract::{
     FRAME_BASE, FRAME_TOOL, JointJogCommand, JointRates, JointState, RejectReason, StatusCode, TwistCommand,
 };
 use servoloop::kinematics::{JointVec, Twist, joint_vec, tool_twist_to_base};
-use servoloop::step::{Inputs, Servo};
+use servoloop::servo::step::{Inputs, Servo};
 
 const TICK_NS: u64 = 1_000_000; // 1 kHz, the default rate
 

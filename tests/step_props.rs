@@ -9,7 +9,7 @@ mod common;
 
 use proptest::prelude::*;
 use servoloop::contract::{JointJogCommand, JointRates, JointState, StatusCode, TwistCommand};
-use servoloop::step::{Inputs, Servo};
+use servoloop::servo::step::{Inputs, Servo};
 
 const TICK_NS: u64 = 1_000_000;
 

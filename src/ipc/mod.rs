@@ -249,7 +249,7 @@ impl ClientPorts {
     }
 }
 
-pub use crate::clock::monotonic_ns;
+pub use crate::sys::clock::monotonic_ns;
 
 /// Removes every file iceoryx2 (and the daemon's instance lock) created under `prefix`,
 /// once every process that used it is gone: what a demo, a bench or a test leaves.

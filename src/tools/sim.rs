@@ -8,13 +8,13 @@
 //!
 //! [`SimModel`] is the pure part (tested without IPC); [`run`] is the loop around it.
 
-use crate::clock::{Ticker, monotonic_ns};
 use crate::config::{Config, RobotModel};
 use crate::contract::{
     FLAG_FINAL, JointRates, JointState, MAX_JOINTS, StatusCode, TOPIC_JOINT_RATES, TOPIC_JOINT_STATE,
 };
 use crate::ipc::{self, IpcError};
 use crate::kinematics::JointVec;
+use crate::sys::clock::{Ticker, monotonic_ns};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
@@ -258,7 +258,7 @@ pub fn run(config: &Config, opts: &SimOptions, shutdown: &AtomicBool) -> Result<
     let delay_ticks = (opts.delay * opts.rate_hz).round() as usize;
     let mut model = SimModel::new(config, opts.initial, opts.lag, delay_ticks);
     let mut noise = Noise(opts.seed);
-    let mut round_trip = crate::latency::new_histogram();
+    let mut round_trip = crate::daemon::latency::new_histogram();
     let mut summary = SimSummary::default();
     let n = config.robot.dof();
     let timeout_ns = (opts.command_timeout * 1e9) as u64;
@@ -360,12 +360,12 @@ pub fn run(config: &Config, opts: &SimOptions, shutdown: &AtomicBool) -> Result<
     }
     summary.violations = model.violations.clone();
     summary.final_joints = model.q.iter().take(n).copied().collect();
-    summary.round_trip = crate::latency::summarize(&round_trip);
+    summary.round_trip = crate::daemon::latency::summarize(&round_trip);
     if let Some(dir) = &opts.histogram_dir {
         let write = || -> std::io::Result<()> {
             std::fs::create_dir_all(dir)?;
             let mut f = std::fs::File::create(dir.join("round_trip.hgrm"))?;
-            crate::histlog::write_hgrm(&mut f, &round_trip, crate::histlog::NS_PER_US)
+            crate::daemon::histlog::write_hgrm(&mut f, &round_trip, crate::daemon::histlog::NS_PER_US)
         };
         write().map_err(|e| IpcError {
             what: format!("writing {}", dir.display()),

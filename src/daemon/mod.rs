@@ -11,16 +11,19 @@
 //! and stops when the `shutdown` flag is set (by SIGINT/SIGTERM in the binary, by the test
 //! that runs it in a thread) or the optional duration has passed.
 
-use crate::clock::{Ticker, monotonic_ns};
+pub mod histlog;
+pub mod latency;
+
 use crate::config::{Config, LoopMode};
 use crate::contract::{
     CONTRACT_VERSION, JointJogCommand, JointRates, JointState, LATENCY_COMPUTE, LATENCY_COUNT,
     LATENCY_INPUT_AGE, LATENCY_TICK, LATENCY_WAKE, STATUS_PERIOD_NS, ServoStatus, TOPIC_JOG_COMMAND,
     TOPIC_JOINT_RATES, TOPIC_JOINT_STATE, TOPIC_STATUS, TOPIC_TWIST_COMMAND, TwistCommand,
 };
+use crate::daemon::latency::{LATENCY_NAMES, LatencySet, format_summary};
 use crate::ipc::{self, Ipc, IpcError, Pub, Sub};
-use crate::latency::{LATENCY_NAMES, LatencySet, format_summary};
-use crate::step::{Inputs, Servo, StepCounters};
+use crate::servo::step::{Inputs, Servo, StepCounters};
+use crate::sys::clock::{Ticker, monotonic_ns};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::prelude::SemanticString as _;
@@ -39,7 +42,7 @@ pub struct DaemonOptions {
     /// Interval of the periodic summary through tracing (None: only at exit).
     pub summary_interval: Option<Duration>,
     /// Real-time setup (from the config, with command-line overrides).
-    pub realtime: crate::rt::RtOptions,
+    pub realtime: crate::sys::rt::RtOptions,
     /// Write `.hgrm` files and an interval log here, at each summary interval and at exit.
     pub histogram_dir: Option<PathBuf>,
 }
@@ -60,7 +63,7 @@ pub enum DaemonError {
     #[error(transparent)]
     Ipc(#[from] IpcError),
     #[error(transparent)]
-    Realtime(#[from] crate::rt::RtError),
+    Realtime(#[from] crate::sys::rt::RtError),
     #[error("histogram directory {path}: {source}")]
     Histograms { path: String, source: std::io::Error },
 }
@@ -74,7 +77,7 @@ pub struct RunSummary {
     pub dead_nodes_cleaned: u64,
     /// Which tier of the fast solver answered how often (all zero with the reference
     /// solver): SVD answers are the ticks that cost microseconds instead of ~250 ns.
-    pub solver_tiers: crate::fast::FastStats,
+    pub solver_tiers: crate::solver::fast::FastStats,
 }
 
 /// Set by the binary's SIGINT/SIGTERM handler.
@@ -160,7 +163,7 @@ pub fn run(config: &Config, opts: &DaemonOptions, shutdown: &AtomicBool) -> Resu
     let prefix = String::from_utf8_lossy(icfg.global.prefix.as_bytes()).into_owned();
     let _lock = InstanceLock::acquire(&icfg, &prefix, robot)?;
     // Before any port exists: MCL_FUTURE then also locks the shared-memory mappings.
-    let rt = crate::rt::apply(&opts.realtime)?;
+    let rt = crate::sys::rt::apply(&opts.realtime)?;
     tracing::info!("real-time setup: {}", rt.summary());
     for e in &rt.failed {
         tracing::warn!("{e} (continuing; --strict-rt makes this fatal)");
@@ -205,7 +208,9 @@ pub fn run(config: &Config, opts: &DaemonOptions, shutdown: &AtomicBool) -> Resu
         source,
     };
     let mut exporter = match &opts.histogram_dir {
-        Some(dir) => Some(crate::histlog::Exporter::start(dir, &LATENCY_NAMES, start).map_err(hist_err)?),
+        Some(dir) => {
+            Some(crate::daemon::histlog::Exporter::start(dir, &LATENCY_NAMES, start).map_err(hist_err)?)
+        }
         None => None,
     };
     let mut loop_state = LoopState::new(config, opts);
@@ -409,7 +414,7 @@ fn tick(
     latency: &mut LatencySet,
     ls: &mut LoopState,
     wake: u64,
-    exporter: Option<&mut crate::histlog::Exporter>,
+    exporter: Option<&mut crate::daemon::histlog::Exporter>,
 ) {
     if let Some(l) = &ports.joint_state_event {
         // Consume the notifications so the next wait blocks (we answer the newest sample).

@@ -1,9 +1,9 @@
 //! Human and JSON renderings of an [`Analysis`] and of a robot summary.
 //! Keys and units of the JSON form are public (README "analyze --json").
 
-use crate::analysis::Analysis;
 use crate::config::Config;
 use crate::kinematics::JointVec;
+use crate::servo::analysis::Analysis;
 use serde_json::{Value, json};
 use std::fmt::Write as _;
 

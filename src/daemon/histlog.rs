@@ -167,7 +167,10 @@ impl Exporter {
         let shared = Arc::new(Shared {
             state: AtomicU8::new(EMPTY),
             slot: Mutex::new(Slot {
-                hist: names.iter().map(|_| crate::latency::new_histogram()).collect(),
+                hist: names
+                    .iter()
+                    .map(|_| crate::daemon::latency::new_histogram())
+                    .collect(),
                 start_ns: 0,
                 end_ns: 0,
             }),
@@ -177,8 +180,10 @@ impl Exporter {
         let thread = std::thread::Builder::new()
             .name("servoloop-hist".into())
             .spawn(move || {
-                let mut cumulative: Vec<Histogram<u64>> =
-                    names.iter().map(|_| crate::latency::new_histogram()).collect();
+                let mut cumulative: Vec<Histogram<u64>> = names
+                    .iter()
+                    .map(|_| crate::daemon::latency::new_histogram())
+                    .collect();
                 let mut intervals: Vec<Interval> = Vec::new();
                 loop {
                     let state = s.state.load(Ordering::Acquire);

@@ -9,11 +9,11 @@
 //! 3. One table (text or JSON), `.hgrm` files, and an SVG plot of the percentile
 //!    distributions on log scales.
 
-use crate::clock::{Ticker, monotonic_ns};
 use crate::contract::{JointState, ServoStatus};
-use crate::histlog::{NS_PER_US, read_interval_log, write_hgrm};
+use crate::daemon::histlog::{NS_PER_US, read_interval_log, write_hgrm};
+use crate::daemon::latency::{LATENCY_NAMES, new_histogram, summarize};
 use crate::ipc::{self, IpcError, receive_newest};
-use crate::latency::{LATENCY_NAMES, new_histogram, summarize};
+use crate::sys::clock::{Ticker, monotonic_ns};
 use hdrhistogram::Histogram;
 use std::net::UdpSocket;
 use std::path::PathBuf;
@@ -100,13 +100,13 @@ fn row(h: &Histogram<u64>) -> Row {
 
 fn pin(cpu: Option<usize>) {
     if let Some(c) = cpu {
-        let _ = crate::rt::apply(&crate::rt::RtOptions {
+        let _ = crate::sys::rt::apply(&crate::sys::rt::RtOptions {
             cpus: vec![c],
             timer_slack_ns: Some(1),
             ..Default::default()
         });
     } else {
-        let _ = crate::rt::apply(&crate::rt::RtOptions {
+        let _ = crate::sys::rt::apply(&crate::sys::rt::RtOptions {
             timer_slack_ns: Some(1),
             ..Default::default()
         });
@@ -457,7 +457,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport, BenchError> {
                 .files
                 .push(ddir.join(format!("{n}.hgrm")).display().to_string());
         }
-        let sim: crate::sim::SimSummary = sim_out
+        let sim: crate::tools::sim::SimSummary = sim_out
             .lines()
             .rev()
             .find_map(|l| serde_json::from_str(l).ok())

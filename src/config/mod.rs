@@ -7,16 +7,16 @@
 //!
 //! Units are SI throughout: m, rad, s, rad/s, rad/s^2.
 
-use crate::irb1400::Irb1400Params;
+use crate::kinematics::irb1400::Irb1400Params;
+use crate::kinematics::limits::JointLimits;
 use crate::kinematics::{Chain, DhJoint, JointVec, MAX_DOF};
-use crate::limits::JointLimits;
 use crate::solver::{Damping, DampingVariant};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use serde::Deserialize;
 use std::path::Path;
 
 /// The default robot, embedded so every command works without a config path.
-pub const DEFAULT_CONFIG_TOML: &str = include_str!("../config/irb1400.toml");
+pub const DEFAULT_CONFIG_TOML: &str = include_str!("../../config/irb1400.toml");
 /// How the embedded default is named in messages.
 pub const DEFAULT_CONFIG_NAME: &str = "<embedded config/irb1400.toml>";
 
@@ -265,7 +265,7 @@ pub struct Config {
     /// Where the simulator starts (rad): `sim.initial_joints`, or the middle of each range.
     pub sim_initial: JointVec,
     /// Real-time setup of the daemon (`[realtime]`; none of it without the section).
-    pub realtime: crate::rt::RtOptions,
+    pub realtime: crate::sys::rt::RtOptions,
 }
 
 /// Overrides from the command line, applied before validation so they are checked too.
@@ -566,7 +566,7 @@ fn validate(raw: RawConfig) -> Result<Config, Invalid> {
     };
 
     let realtime = match &raw.realtime {
-        None => crate::rt::RtOptions::default(),
+        None => crate::sys::rt::RtOptions::default(),
         Some(r) => {
             if !(0..=99).contains(&r.fifo_priority) {
                 return Err((
@@ -602,7 +602,7 @@ fn validate(raw: RawConfig) -> Result<Config, Invalid> {
                     ),
                 ));
             }
-            crate::rt::RtOptions {
+            crate::sys::rt::RtOptions {
                 lock_memory: r.lock_memory,
                 fifo_priority: (r.fifo_priority > 0).then_some(r.fifo_priority as i32),
                 cpus,

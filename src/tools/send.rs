@@ -2,9 +2,9 @@
 //! fresh `seq` and stamps: a command source for trying the daemon from a shell (and a
 //! separate process that tests can kill).
 
-use crate::clock::{Ticker, monotonic_ns};
 use crate::contract::{JointJogCommand, TwistCommand};
 use crate::ipc::{ClientPorts, IpcError, send};
+use crate::sys::clock::{Ticker, monotonic_ns};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 

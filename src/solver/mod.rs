@@ -18,6 +18,8 @@
 //! Invariant: no allocation (fixed-size nalgebra types), no clock, no I/O, no panic on
 //! finite input; non-finite input is an error value.
 
+pub mod fast;
+
 use crate::kinematics::{Jacobian, JointVec, MAX_DOF, Twist};
 use nalgebra::SVD;
 

@@ -12,6 +12,9 @@
 //! Invariant: nothing here allocates, reads a clock or does I/O. All sizes are fixed
 //! (`MAX_DOF` columns); columns and entries past `dof` are zero.
 
+pub mod irb1400;
+pub mod limits;
+
 use nalgebra::{Isometry3, Matrix3, SMatrix, SVector, Vector3, Vector6};
 
 /// Largest chain the crate supports. Fixed so that every hot-path type lives on the stack.

@@ -2,8 +2,8 @@
 //! another process, refreshing in place. A client of the status service like any other.
 
 use crate::contract::{ServoStatus, StatusCode};
+use crate::daemon::latency::LATENCY_NAMES;
 use crate::ipc::{ClientPorts, IpcError, receive_newest};
-use crate::latency::LATENCY_NAMES;
 use std::fmt::Write as _;
 use std::io::Write as _;
 use std::sync::atomic::{AtomicBool, Ordering};

@@ -4,16 +4,16 @@
 //! The demo process is a client of the public contract like any other: it publishes the
 //! scenario's commands and watches joint_state, joint_rates and status.
 
-use crate::clock::{Ticker, monotonic_ns};
 use crate::config::Config;
 use crate::contract::{
     FRAME_TOOL, JointJogCommand, JointRates, JointState, ServoStatus, StatusCode, TwistCommand,
 };
+use crate::daemon::latency::LATENCY_NAMES;
 use crate::ipc::{ClientPorts, IpcError, receive_newest, send};
 use crate::kinematics::{JointVec, Twist, tool_twist_to_base};
-use crate::latency::LATENCY_NAMES;
-use crate::scenario::{Command, Scenario, SegmentKind};
-use crate::sim::SimSummary;
+use crate::sys::clock::{Ticker, monotonic_ns};
+use crate::tools::scenario::{Command, Scenario, SegmentKind};
+use crate::tools::sim::SimSummary;
 use std::io::Write as _;
 use std::path::PathBuf;
 use std::process::{Child, Command as Process, Stdio};

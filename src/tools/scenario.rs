@@ -13,24 +13,24 @@ use std::path::Path;
 
 /// The built-in scenarios: (name, TOML text).
 pub const BUILTIN: &[(&str, &str)] = &[
-    ("tour", include_str!("../config/scenarios/tour.toml")),
-    ("line", include_str!("../config/scenarios/line.toml")),
-    ("circle", include_str!("../config/scenarios/circle.toml")),
+    ("tour", include_str!("../../config/scenarios/tour.toml")),
+    ("line", include_str!("../../config/scenarios/line.toml")),
+    ("circle", include_str!("../../config/scenarios/circle.toml")),
     (
         "tool_rotation",
-        include_str!("../config/scenarios/tool_rotation.toml"),
+        include_str!("../../config/scenarios/tool_rotation.toml"),
     ),
     (
         "wrist_singularity",
-        include_str!("../config/scenarios/wrist_singularity.toml"),
+        include_str!("../../config/scenarios/wrist_singularity.toml"),
     ),
-    ("shoulder", include_str!("../config/scenarios/shoulder.toml")),
+    ("shoulder", include_str!("../../config/scenarios/shoulder.toml")),
     (
         "joint_limit",
-        include_str!("../config/scenarios/joint_limit.toml"),
+        include_str!("../../config/scenarios/joint_limit.toml"),
     ),
-    ("timeout", include_str!("../config/scenarios/timeout.toml")),
-    ("garbage", include_str!("../config/scenarios/garbage.toml")),
+    ("timeout", include_str!("../../config/scenarios/timeout.toml")),
+    ("garbage", include_str!("../../config/scenarios/garbage.toml")),
 ];
 
 #[derive(Debug, Deserialize)]

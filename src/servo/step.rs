@@ -19,14 +19,14 @@
 //!
 //! Invariant: no allocation, no clock, no I/O, no panic on any input.
 
-use crate::analysis::classify;
 use crate::config::{Config, InputLimits, RobotModel, ServoSettings, SolverKind};
 use crate::contract::{
     CHANNEL_JOG, CHANNEL_JOINT_STATE, CHANNEL_TWIST, FRAME_BASE, FRAME_TOOL, JointJogCommand, JointRates,
     JointState, MAX_JOINTS, RejectReason, StatusCode, TwistCommand,
 };
-use crate::fast::FastSolver;
 use crate::kinematics::{Jacobian, JointVec, Twist, shift_reference_point, tool_twist_to_base};
+use crate::servo::analysis::classify;
+use crate::solver::fast::FastSolver;
 use crate::solver::{SingularityClass, solve_svd};
 use nalgebra::Matrix3;
 

@@ -1,0 +1,7 @@
+pub mod bench;
+pub mod demo;
+pub mod report;
+pub mod scenario;
+pub mod send;
+pub mod sim;
+pub mod stats;
