@@ -27,11 +27,11 @@ fn configurations() -> Vec<JointVec> {
 
 fn benches(c: &mut Criterion) {
     let config = Config::default_irb1400();
-    let chain = config.robot.chain;
-    let cf = config.robot.closed_form.unwrap();
+    let chain = config.robot().chain;
+    let cf = config.robot().closed_form.unwrap();
     let qs = configurations();
     let twist = Twist::new(0.1, -0.05, 0.02, 0.0, 0.1, 0.2);
-    let dt = 1.0 / config.servo.rate_hz;
+    let dt = 1.0 / config.servo().rate_hz;
 
     let mut i = 0usize;
     let mut next = || {
@@ -51,8 +51,8 @@ fn benches(c: &mut Criterion) {
             // The whole reference solve: DH Jacobian + SVD + adaptive damping + limits.
             let q = next();
             let j = chain.jacobian(&q);
-            let s = solve_svd(&j, 6, black_box(&twist), &config.servo.damping).unwrap();
-            config.robot.limits.apply(&q, &s.qdot, Some(&prev), dt)
+            let s = solve_svd(&j, 6, black_box(&twist), &config.servo().damping).unwrap();
+            config.robot().limits.apply(&q, &s.qdot, Some(&prev), dt)
         })
     });
 }

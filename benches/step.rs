@@ -42,13 +42,11 @@ fn path(n: usize, wrist: impl Fn(f64) -> f64) -> Vec<[f64; 8]> {
 }
 
 fn servo(kind: SolverKind) -> Servo {
-    let mut config = Config::from_toml(
-        servoloop::config::DEFAULT_CONFIG_TOML,
-        "bench",
-        &Overrides::default(),
-    )
-    .unwrap();
-    config.servo.solver = kind;
+    let overrides = Overrides {
+        solver: Some(kind),
+        ..Overrides::default()
+    };
+    let config = Config::from_toml(servoloop::config::DEFAULT_CONFIG_TOML, "bench", &overrides).unwrap();
     Servo::new(&config)
 }
 

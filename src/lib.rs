@@ -1,4 +1,5 @@
 //! servoloop: a real-time Cartesian servo for industrial arms.
+pub mod cli;
 pub mod config;
 pub mod contract;
 pub mod daemon;

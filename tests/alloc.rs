@@ -179,8 +179,13 @@ fn the_step_and_histogram_recording_allocate_nothing() {
         servoloop::config::SolverKind::Fast,
         servoloop::config::SolverKind::Reference,
     ] {
-        let mut config = common::irb1400();
-        config.servo.solver = solver;
+        let overrides = servoloop::config::Overrides {
+            solver: Some(solver),
+            ..Default::default()
+        };
+        let config =
+            servoloop::config::Config::from_toml(servoloop::config::DEFAULT_CONFIG_TOML, "alloc", &overrides)
+                .unwrap();
         let mut servo = Servo::new(&config);
         let mut latency = LatencySet::with_interval();
         let dir = std::env::temp_dir().join(format!("servoloop-alloc-{}-{solver:?}", std::process::id()));
@@ -304,7 +309,7 @@ fn ipc_calls_per_tick_allocate_as_documented() {
 #[test]
 fn soak_a_million_ticks() {
     let config = common::irb1400();
-    let limits = config.robot.limits;
+    let limits = config.robot().limits;
     let mut servo = Servo::new(&config);
     let mut stream = Stream { k: 0, js_seq: 0 };
     let mut now = 1_000_000_000u64;

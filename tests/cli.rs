@@ -170,7 +170,14 @@ fn names_and_choices_are_checked() {
         &t,
         "variant",
         "servo.damping.variant",
-        "must be \"uniform\" or \"selective\"",
+        "unknown variant `medium`, expected `uniform` or `selective`",
+    );
+    let t = common::default_toml_with("mode = \"clocked\"", "mode = \"bogus\"");
+    assert_rejected(
+        &t,
+        "mode",
+        "servo.mode",
+        "unknown variant `bogus`, expected one of `clocked`, `triggered`, `polling`",
     );
     // The closed form is refused when the DH table does not have its structure.
     let t = common::default_toml_with("alpha = -1.5707963267948966  # -90 deg", "alpha = 1.0");

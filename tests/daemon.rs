@@ -26,7 +26,7 @@ fn velocity(r: &JointRates) -> JointVec {
 /// Closed-form J (the second, independent implementation) at q.
 fn jacobian(q: &JointVec) -> nalgebra::Matrix6<f64> {
     let c = common::irb1400();
-    c.robot.closed_form.unwrap().jacobian(q)
+    c.robot().closed_form.unwrap().jacobian(q)
 }
 
 fn setup(tag: &str, extra: &[&str]) -> (PrefixGuard, Daemon, Client) {
@@ -78,7 +78,7 @@ fn tool_frame_twist_is_rotated_into_the_base_frame() {
         |r, _| r.command_seq > 0 && r.flags == 0,
     );
     let cfg = common::irb1400();
-    let (rot, _): (Matrix3<f64>, _) = cfg.robot.chain.forward(&home());
+    let (rot, _): (Matrix3<f64>, _) = cfg.robot().chain.forward(&home());
     let v_base = tool_twist_to_base(
         &rot,
         &Vector6::new(lin[0], lin[1], lin[2], ang[0], ang[1], ang[2]),
@@ -125,7 +125,7 @@ fn command_timeout_decelerates_then_holds_zero() {
         },
         |r, _| r.flags == 0,
     );
-    let limits = common::irb1400().robot.limits;
+    let limits = common::irb1400().robot().limits;
     let mut prev: Option<JointRates> = None;
     let mut max_ratio: f64 = 0.0;
     let start = Instant::now();

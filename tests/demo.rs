@@ -154,7 +154,7 @@ fn the_shoulder_approach_is_damped() {
 fn the_joint_limit_is_never_crossed() {
     let (code, r) = demo("joint_limit");
     assert_clean("joint_limit", code, &r);
-    let upper = common::irb1400().robot.limits.upper[0];
+    let upper = common::irb1400().robot().limits.upper[0];
     for name in ["jog into the bound", "twist past it"] {
         let s = segment(&r, name);
         assert!(

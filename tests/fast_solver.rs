@@ -34,9 +34,9 @@ struct Compare {
 
 fn compare(f: &mut FastSolver, q: &JointVec, v: &Twist, cmp: &mut Compare) {
     let c = common::irb1400();
-    let d = c.servo.damping;
-    let j_dh = c.robot.chain.jacobian(q);
-    let j_cf = pad(&c.robot.closed_form.unwrap().jacobian(q));
+    let d = c.servo().damping;
+    let j_dh = c.robot().chain.jacobian(q);
+    let j_cf = pad(&c.robot().closed_form.unwrap().jacobian(q));
     let dj = (j_dh - j_cf).norm();
     let r = solve_svd(&j_dh, 6, v, &d).unwrap();
     let s = f.solve(&j_cf, 6, v, &d).unwrap();
@@ -117,7 +117,7 @@ fn random_configurations_agree() {
 #[test]
 fn near_and_at_singularities_agree() {
     let c = common::irb1400();
-    let p = c.robot.closed_form.unwrap();
+    let p = c.robot().closed_form.unwrap();
     let mut f = FastSolver::default();
     let mut cmp = new_cmp();
     let mut rng = Rng::new(41);
@@ -212,10 +212,10 @@ fn continuous_trajectories_agree_and_use_the_fast_tier() {
 #[test]
 fn selective_variant_uses_the_svd() {
     let c = common::irb1400();
-    let mut d = c.servo.damping;
+    let mut d = c.servo().damping;
     d.variant = servoloop::solver::DampingVariant::Selective;
     let q = joint_vec(&[0.3, 0.2, -0.3, 0.4, 0.9, 0.2]);
-    let j = c.robot.chain.jacobian(&q);
+    let j = c.robot().chain.jacobian(&q);
     let v = Twist::new(0.1, 0.0, 0.0, 0.0, 0.0, 0.1);
     let mut f = FastSolver::default();
     let s = f.solve(&j, 6, &v, &d).unwrap();

@@ -77,7 +77,7 @@ fn command_publisher_killed_mid_stream() {
     // SAFETY: signalling our own child.
     unsafe { libc::kill(sender.id() as i32, libc::SIGKILL) };
     let _ = sender.wait();
-    let limits = common::irb1400().robot.limits;
+    let limits = common::irb1400().robot().limits;
     let mut prev: Option<JointRates> = None;
     let mut worst: f64 = 0.0;
     let r = c.pump_until(

@@ -13,7 +13,7 @@ use servoloop::solver::SingularityClass;
 
 fn params() -> Irb1400Params {
     irb1400()
-        .robot
+        .robot()
         .closed_form
         .expect("default robot has the closed form")
 }
@@ -23,7 +23,7 @@ fn params() -> Irb1400Params {
 fn default_config_holds_the_reference_dh_table() {
     let c = irb1400();
     let reference = reference_dh();
-    for (got, want) in c.robot.chain.joints().iter().zip(reference.iter()) {
+    for (got, want) in c.robot().chain.joints().iter().zip(reference.iter()) {
         assert!((got.a - want.a).abs() < 1e-15);
         assert!((got.alpha - want.alpha).abs() < 1e-15);
         assert!((got.d - want.d).abs() < 1e-15);
@@ -35,7 +35,7 @@ fn default_config_holds_the_reference_dh_table() {
 #[test]
 fn home_pose_matches_reference() {
     let c = irb1400();
-    let (r, p) = c.robot.chain.forward(&JointVec::zeros());
+    let (r, p) = c.robot().chain.forward(&JointVec::zeros());
     assert!((p - Vector3::new(0.955, 0.0, 1.195)).norm() < 1e-12, "{p}");
     assert!((r.column(2) - Vector3::x()).norm() < 1e-12);
 }
@@ -50,7 +50,7 @@ fn dh_jacobian_equals_closed_form() {
     let mut worst: f64 = 0.0;
     for _ in 0..10_000 {
         let q = rng.angles(6);
-        let dh = c.robot.chain.jacobian(&q);
+        let dh = c.robot().chain.jacobian(&q);
         let cf = pad(&p.jacobian(&q));
         worst = worst.max((dh - cf).abs().max());
     }
@@ -84,10 +84,10 @@ fn tool_offset_shifts_reference_point() {
     let mut rng = Rng::new(2);
     for _ in 0..1000 {
         let q = rng.angles(6);
-        let f = c.robot.chain.frames(&q);
+        let f = c.robot().chain.frames(&q);
         let flange = f.origin[6];
         let shifted = shift_reference_point(&pad(&p.jacobian(&q)), &(f.tool_point - flange));
-        let dh = c.robot.chain.jacobian_from_frames(&f);
+        let dh = c.robot().chain.jacobian_from_frames(&f);
         assert!((dh - shifted).abs().max() < 1e-12);
     }
 }
@@ -107,7 +107,7 @@ fn vee(m: &Matrix3<f64>) -> Vector3<f64> {
 #[test]
 fn jacobian_equals_fk_derivative() {
     let c = irb1400();
-    let chain = &c.robot.chain;
+    let chain = &c.robot().chain;
     let h = 1e-6;
     let mut rng = Rng::new(3);
     for _ in 0..500 {
@@ -147,7 +147,7 @@ fn propagation_formulas_match_jacobian() {
     )
     .unwrap();
     for c in [irb1400(), with_tool] {
-        let chain = &c.robot.chain;
+        let chain = &c.robot().chain;
         let mut rng = Rng::new(4);
         for _ in 0..2000 {
             let q = rng.angles(6);
@@ -202,12 +202,12 @@ fn propagation_and_derivative_on_a_generic_7_joint_chain() {
 fn determinant_identities_with_d6_zero() {
     let text = common::default_toml_with("d = 0.085", "d = 0.0");
     let c = Config::from_toml(&text, "d6zero.toml", &Overrides::default()).unwrap();
-    let p = c.robot.closed_form.unwrap();
+    let p = c.robot().closed_form.unwrap();
     assert_eq!(p.d6, 0.0);
     let mut rng = Rng::new(6);
     for _ in 0..5000 {
         let q = rng.angles(6);
-        let j = c.robot.chain.jacobian(&q);
+        let j = c.robot().chain.jacobian(&q);
         let j6: Matrix6<f64> = j.fixed_columns::<6>(0).into_owned();
         let det11 = j6.fixed_view::<3, 3>(0, 0).determinant();
         let det22 = j6.fixed_view::<3, 3>(3, 3).determinant();
@@ -267,7 +267,7 @@ fn singular_configurations_are_found_and_classified() {
     let (class, sigma) = class_and_sigma(&c, &far);
     assert_eq!(class, SingularityClass::None);
     assert!(
-        sigma > c.servo.damping.eps,
+        sigma > c.servo().damping.eps,
         "far configuration has sigma_min {sigma}"
     );
 }

@@ -7,7 +7,7 @@ use servoloop::kinematics::limits::JointLimits;
 use servoloop::kinematics::{JointVec, joint_vec};
 
 fn limits() -> JointLimits {
-    common::irb1400().robot.limits
+    common::irb1400().robot().limits
 }
 
 const DT: f64 = 0.001;

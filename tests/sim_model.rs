@@ -59,7 +59,7 @@ fn lag_and_delay_shape_the_response() {
 #[test]
 fn violations_are_counted() {
     let c = common::irb1400();
-    let l = c.robot.limits;
+    let l = c.robot().limits;
     let mut m = SimModel::new(&c, start(), 0.0, 0);
     // Over the velocity limit (and clamped to it).
     let cmd = m.check_command(&rates(1, [l.velocity[0] * 1.5, 0.0, 0.0, 0.0, 0.0, 0.0]));

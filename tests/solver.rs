@@ -22,13 +22,13 @@ fn uniform(eps: f64, lambda_max: f64) -> Damping {
 #[test]
 fn reproduces_the_twist_away_from_singularities() {
     let c = irb1400();
-    let d = c.servo.damping;
+    let d = c.servo().damping;
     let mut rng = Rng::new(10);
     let mut checked = 0;
     while checked < 5000 {
         let q = rng.joints_in_range(&c);
         let v = rng.vec6(1.0);
-        let j = c.robot.chain.jacobian(&q);
+        let j = c.robot().chain.jacobian(&q);
         let s = solve_svd(&j, 6, &v, &d).unwrap();
         if s.sigma_min < d.eps {
             continue;
@@ -50,7 +50,7 @@ fn reproduces_the_twist_away_from_singularities() {
 #[test]
 fn equals_normal_equations() {
     let c = irb1400();
-    let d = c.servo.damping;
+    let d = c.servo().damping;
     let mut rng = Rng::new(11);
     let singular = [
         joint_vec(&[0.4, 0.3, -0.2, 0.7, 0.0, -0.5]),
@@ -61,7 +61,7 @@ fn equals_normal_equations() {
     let mut rng = Rng::new(12);
     for q in singular.iter().chain(random.iter()) {
         let v = rng.vec6(1.0);
-        let j = c.robot.chain.jacobian(q);
+        let j = c.robot().chain.jacobian(q);
         let s = solve_svd(&j, 6, &v, &d).unwrap();
         let j6: Matrix6<f64> = j.fixed_columns::<6>(0).into_owned();
         let lhs = j6.transpose() * j6 + Matrix6::identity() * s.damping * s.damping;
@@ -85,13 +85,13 @@ fn equals_normal_equations() {
 #[test]
 fn bounded_near_and_at_singularities() {
     let c = irb1400();
-    let d = c.servo.damping;
+    let d = c.servo().damping;
     let mut rng = Rng::new(13);
     for k in 0..2000 {
         let mut q = rng.joints_in_range(&c);
         q[4] = (k as f64 - 1000.0) * 1e-4; // |q5| <= 0.1: through the wrist singularity
         let v = rng.vec6(1.0);
-        let j = c.robot.chain.jacobian(&q);
+        let j = c.robot().chain.jacobian(&q);
         let s = solve_svd(&j, 6, &v, &d).unwrap();
         assert!(s.qdot.iter().all(|x| x.is_finite()));
         if s.damping > 0.0 {
@@ -106,7 +106,7 @@ fn bounded_near_and_at_singularities() {
     // Exactly singular: damping is lambda_max.
     let q = joint_vec(&[0.4, 0.3, -0.2, 0.7, 0.0, -0.5]);
     let s = solve_svd(
-        &c.robot.chain.jacobian(&q),
+        &c.robot().chain.jacobian(&q),
         6,
         &Twist::new(0.0, 0.0, 0.0, 1.0, 0.0, 0.0),
         &d,
@@ -170,7 +170,7 @@ fn continuous_where_damping_switches_on() {
 #[test]
 fn robot_sweep_has_no_jump_at_eps() {
     let c = irb1400();
-    let d = c.servo.damping;
+    let d = c.servo().damping;
     let v = Twist::new(0.0, 0.1, 0.0, 0.0, 0.0, 0.2);
     let mut prev: Option<(JointVec, f64)> = None;
     let mut steps = Vec::new();
@@ -178,7 +178,7 @@ fn robot_sweep_has_no_jump_at_eps() {
     for k in 0..=4000 {
         let q5 = 0.05 + 0.2 * k as f64 / 4000.0;
         let q = joint_vec(&[0.2, 0.1, -0.1, 0.3, q5, 0.1]);
-        let s = solve_svd(&c.robot.chain.jacobian(&q), 6, &v, &d).unwrap();
+        let s = solve_svd(&c.robot().chain.jacobian(&q), 6, &v, &d).unwrap();
         if let Some((pq, ps)) = prev {
             if (ps < d.eps) != (s.sigma_min < d.eps) {
                 crossing = Some(steps.len());
@@ -253,10 +253,10 @@ fn short_chain_uses_its_own_singular_values() {
 #[test]
 fn non_finite_input_is_an_error_not_a_panic() {
     let c = irb1400();
-    let j = c.robot.chain.jacobian(&JointVec::zeros());
+    let j = c.robot().chain.jacobian(&JointVec::zeros());
     let v = Twist::new(f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0);
     assert_eq!(
-        solve_svd(&j, 6, &v, &c.servo.damping),
+        solve_svd(&j, 6, &v, &c.servo().damping),
         Err(servoloop::solver::SolveError::NonFinite)
     );
 }

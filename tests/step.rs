@@ -123,7 +123,7 @@ fn no_command_holds_zero() {
 fn twist_ramps_up_then_reproduces_the_twist() {
     let mut rig = Rig::new();
     let v = [0.05, 0.02, -0.03, 0.1, 0.0, 0.05];
-    let limits = common::irb1400().robot.limits;
+    let limits = common::irb1400().robot().limits;
     let mut prev = JointVec::zeros();
     let mut saw_scaled = false;
     for k in 1..=200u64 {
@@ -138,7 +138,7 @@ fn twist_ramps_up_then_reproduces_the_twist() {
     assert!(saw_scaled, "the start is acceleration-limited");
     let r = rig.tick(Some(twist(201, rig.now + TICK_NS, FRAME_BASE, v)), None);
     assert_eq!(status(&r), StatusCode::Ok);
-    let j = common::irb1400().robot.chain.jacobian(&home());
+    let j = common::irb1400().robot().chain.jacobian(&home());
     assert!((j * vel(&r) - Twist::from_row_slice(&v)).norm() < 1e-9);
 }
 
@@ -148,9 +148,9 @@ fn tool_frame_twist_uses_the_current_orientation() {
     let v = [0.0, 0.01, 0.03, 0.0, 0.0, 0.2];
     let r = rig.ticks(300, |k, now| (Some(twist(k, now, FRAME_TOOL, v)), None));
     let c = common::irb1400();
-    let (rot, _) = c.robot.chain.forward(&home());
+    let (rot, _) = c.robot().chain.forward(&home());
     let want = tool_twist_to_base(&rot, &Twist::from_row_slice(&v));
-    assert!((c.robot.chain.jacobian(&home()) * vel(&r) - want).norm() < 1e-9);
+    assert!((c.robot().chain.jacobian(&home()) * vel(&r) - want).norm() < 1e-9);
 }
 
 /// The newest command of either kind is in force.
@@ -163,7 +163,7 @@ fn newest_command_of_either_kind_wins() {
     let v = [0.0, 0.0, 0.0, 0.0, 0.0, 0.1];
     let r = rig.ticks(300, |k, now| (Some(twist(k, now, FRAME_BASE, v)), None));
     let c = common::irb1400();
-    assert!((c.robot.chain.jacobian(&home()) * vel(&r) - Twist::from_row_slice(&v)).norm() < 1e-9);
+    assert!((c.robot().chain.jacobian(&home()) * vel(&r) - Twist::from_row_slice(&v)).norm() < 1e-9);
     // Both in one tick: the later stamp wins.
     let now = rig.now + TICK_NS;
     rig.tick(
@@ -181,7 +181,7 @@ fn command_timeout_decelerates_and_resumes() {
     let j = [1.5, 0.0, 0.0, 4.0, 0.0, 0.0];
     let last_cmd = rig.now + 500 * TICK_NS;
     rig.ticks(500, |k, now| (None, Some(jog(k, now, j))));
-    let limits = common::irb1400().robot.limits;
+    let limits = common::irb1400().robot().limits;
     let mut prev = vel(rig.servo.last_output());
     let mut zero_at = None;
     for k in 0..1000u64 {
@@ -352,7 +352,11 @@ fn bad_messages_are_rejected_and_the_last_good_data_kept() {
             inputs.joint_state = Some(js(rig.js_seq, t, &home()));
         }
         let out = rig.servo.step(&inputs, t);
-        assert_eq!(out.rejected, Some((channel, reason)), "case {k}");
+        assert_eq!(
+            out.rejected.map(|(c, r)| (c as u32, r)),
+            Some((channel, reason)),
+            "case {k}"
+        );
         assert_eq!(status(&out.rates), StatusCode::InvalidInput, "case {k}");
         assert_eq!(
             out.rates.command_seq, good.command_seq,
@@ -406,7 +410,7 @@ fn wrist_singularity_is_damped() {
     let r = rig.ticks(500, |k, now| (Some(twist(k, now, FRAME_BASE, v)), None));
     assert_ne!(r.flags & StatusCode::Damped.flag(), 0);
     assert!(r.damping > 0.0 && r.sigma_min < 1e-9);
-    let l = common::irb1400().robot.limits;
+    let l = common::irb1400().robot().limits;
     for i in 0..6 {
         assert!(r.velocity[i].is_finite() && r.velocity[i].abs() <= l.velocity[i]);
     }
@@ -416,7 +420,7 @@ fn wrist_singularity_is_damped() {
 #[test]
 fn jog_into_a_limit_stops_at_the_margin() {
     let mut rig = Rig::new();
-    let l = common::irb1400().robot.limits;
+    let l = common::irb1400().robot().limits;
     let j = [0.0, 0.0, 1.9, 0.0, 0.0, 0.0];
     let mut saw_limit = false;
     for k in 1..=3000u64 {

@@ -1,19 +1,25 @@
-//! Configuration: TOML text -> raw serde structs -> a validated, typed [`Config`] that the
-//! rest of the program trusts.
+//! Configuration: TOML text -> raw serde structs ([`raw`]) -> command-line [`Overrides`]
+//! applied to the raw values -> checks ([`validate`]) -> a typed [`Config`] that the rest of
+//! the program trusts. A `Config` has no public constructor and no public mutable field:
+//! one that exists has passed every check, overrides included.
 //!
 //! Error policy: every problem is one [`ConfigError`] naming the file, the key path (as in
-//! `joints[2].velocity_limit`) and the reason. Unknown keys are errors (a typo must not
-//! silently fall back to a default). `main` turns a `ConfigError` into exit code 2.
+//! `joints[2].velocity_limit`, or the command-line flag that set it) and the reason.
+//! Unknown keys are errors. The binary turns a `ConfigError` into exit code 2.
 //!
 //! Units are SI throughout: m, rad, s, rad/s, rad/s^2.
 
+mod raw;
+mod validate;
+
 use crate::kinematics::irb1400::Irb1400Params;
 use crate::kinematics::limits::JointLimits;
-use crate::kinematics::{Chain, DhJoint, JointVec, MAX_DOF};
-use crate::solver::{Damping, DampingVariant};
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use crate::kinematics::{Chain, JointVec};
+use crate::solver::Damping;
 use serde::Deserialize;
 use std::path::Path;
+
+pub use validate::validate_name;
 
 /// The default robot, embedded so every command works without a config path.
 pub const DEFAULT_CONFIG_TOML: &str = include_str!("../../config/irb1400.toml");
@@ -32,136 +38,13 @@ pub struct ConfigError {
     pub reason: String,
 }
 
-// ---------------------------------------------------------------------------------------
-// Raw file schema. Field comments here are the configuration reference (README mirrors it).
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct RawConfig {
-    robot: RawRobot,
-    #[serde(default)]
-    tool: RawTool,
-    joints: Vec<RawJoint>,
-    servo: RawServo,
-    #[serde(default)]
-    sim: Option<RawSim>,
-    #[serde(default)]
-    realtime: Option<RawRealtime>,
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct RawRealtime {
-    #[serde(default)]
-    lock_memory: bool,
-    /// 0 = off, 1..=99 = SCHED_FIFO priority.
-    #[serde(default)]
-    fifo_priority: i64,
-    #[serde(default)]
-    cpus: Vec<i64>,
-    #[serde(default)]
-    prefault_stack_kib: i64,
-    /// 0 = leave the kernel's default (50 us).
-    #[serde(default)]
-    timer_slack_ns: i64,
-    #[serde(default)]
-    strict: bool,
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct RawSim {
-    /// Where `servoloop sim` starts (rad), one per joint.
-    initial_joints: Vec<f64>,
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct RawRobot {
-    name: String,
-    /// "irb1400": the DH table has the IRB 1400's structure (checked) and its closed-form
-    /// Jacobian and singularity conditions apply. "none": generic chain.
-    #[serde(default = "default_closed_form")]
-    closed_form: String,
-}
-
-fn default_closed_form() -> String {
-    "none".into()
-}
-
-#[derive(Debug, Default, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct RawTool {
-    /// Tool point in the flange frame (m).
-    #[serde(default)]
-    translation: [f64; 3],
-    /// Tool frame orientation in the flange frame: roll, pitch, yaw about fixed x, y, z (rad).
-    #[serde(default)]
-    rotation_rpy: [f64; 3],
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct RawJoint {
-    name: String,
-    a: f64,
-    alpha: f64,
-    d: f64,
-    theta_offset: f64,
-    position_min: f64,
-    position_max: f64,
-    velocity_limit: f64,
-    acceleration_limit: f64,
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct RawServo {
-    rate_hz: f64,
-    #[serde(default = "default_mode")]
-    mode: String,
-    #[serde(default = "default_solver")]
-    solver: String,
-    command_timeout: f64,
-    state_timeout: f64,
-    position_margin: f64,
-    damping: RawDamping,
-    input: RawInput,
-}
-
-fn default_mode() -> String {
-    "clocked".into()
-}
-
-fn default_solver() -> String {
-    "fast".into()
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct RawDamping {
-    variant: String,
-    eps: f64,
-    lambda_max: f64,
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct RawInput {
-    max_linear_speed: f64,
-    max_angular_speed: f64,
-    position_tolerance: f64,
-    max_jog_factor: f64,
-    max_future_stamp: f64,
-}
-
-// ---------------------------------------------------------------------------------------
-// Validated configuration.
-
-/// How the daemon's loop is driven.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// How the daemon's loop is driven (`servo.mode`, `--mode`). The status message carries
+/// [`LoopMode::wire_code`].
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, serde::Serialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
 pub enum LoopMode {
     /// Fixed rate on absolute deadlines.
+    #[default]
     Clocked,
     /// Wakes on each joint-state event and answers that sample.
     Triggered,
@@ -170,14 +53,9 @@ pub enum LoopMode {
 }
 
 impl LoopMode {
-    pub fn parse(s: &str) -> Option<Self> {
-        match s {
-            "clocked" => Some(Self::Clocked),
-            "triggered" => Some(Self::Triggered),
-            "polling" => Some(Self::Polling),
-            _ => None,
-        }
-    }
+    pub const ALL: [LoopMode; 3] = [Self::Clocked, Self::Triggered, Self::Polling];
+
+    /// The name in the config file and on the command line.
     pub fn as_str(self) -> &'static str {
         match self {
             Self::Clocked => "clocked",
@@ -185,13 +63,32 @@ impl LoopMode {
             Self::Polling => "polling",
         }
     }
+    /// `ServoStatus::mode`.
+    pub fn wire_code(self) -> u32 {
+        match self {
+            Self::Clocked => 0,
+            Self::Triggered => 1,
+            Self::Polling => 2,
+        }
+    }
+    pub fn from_wire_code(code: u32) -> Option<Self> {
+        Self::ALL.into_iter().find(|m| m.wire_code() == code)
+    }
 }
 
-/// Which implementation of the damped solve the servo step uses.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+impl std::fmt::Display for LoopMode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// Which implementation of the damped solve the servo step uses (`servo.solver`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
 pub enum SolverKind {
     /// Closed-form Jacobian where the robot has one, LDL^T of J^T J, sigma_min by
-    /// warm-started inverse iteration with a trust check, SVD fallback (`fast`).
+    /// warm-started inverse iteration with a trust check, SVD fallback.
+    #[default]
     Fast,
     /// DH Jacobian and a full SVD every tick (`solver::solve_svd`).
     Reference,
@@ -204,6 +101,15 @@ impl SolverKind {
             Self::Reference => "reference",
         }
     }
+}
+
+/// `robot.closed_form`: which closed-form kinematics apply, if any.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ClosedForm {
+    #[default]
+    None,
+    Irb1400,
 }
 
 /// The robot: kinematics and limits.
@@ -255,25 +161,99 @@ pub struct ServoSettings {
     pub input: InputLimits,
 }
 
-/// The whole validated configuration.
+/// Real-time setup of the loop thread (`[realtime]`, overridable on the command line;
+/// applied by `sys::rt::apply`). Plain data here so the configuration layer does not
+/// depend on the system layer.
+#[derive(Clone, Debug, PartialEq, Eq, Default)]
+pub struct RtOptions {
+    /// `mlockall(MCL_CURRENT | MCL_FUTURE)`: no page faults from swapped or lazily mapped
+    /// memory in the loop (shared-memory segments mapped later are locked too).
+    pub lock_memory: bool,
+    /// SCHED_FIFO priority 1..=99; `None` leaves the default scheduler.
+    pub fifo_priority: Option<i32>,
+    /// CPUs to pin the calling thread to; empty = no pinning.
+    pub cpus: Vec<usize>,
+    /// Stack to touch at start (KiB) so the loop never faults a stack page in.
+    pub prefault_stack_kib: usize,
+    /// Timer slack (ns) for this thread: Linux defaults to 50 us, which delays every
+    /// absolute-deadline wake-up by up to that much. `None` leaves it.
+    pub timer_slack_ns: Option<u64>,
+    /// Any failure is fatal.
+    pub strict: bool,
+}
+
+/// The whole validated configuration. Read-only: built only by [`Config::load`] and
+/// [`Config::from_toml`], which validate everything, command-line overrides included.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Config {
     /// Where it came from, for messages.
-    pub source: String,
-    pub robot: RobotModel,
-    pub servo: ServoSettings,
+    source: String,
+    robot: RobotModel,
+    servo: ServoSettings,
     /// Where the simulator starts (rad): `sim.initial_joints`, or the middle of each range.
-    pub sim_initial: JointVec,
+    sim_initial: JointVec,
     /// Real-time setup of the daemon (`[realtime]`; none of it without the section).
-    pub realtime: crate::sys::rt::RtOptions,
+    realtime: RtOptions,
 }
 
-/// Overrides from the command line, applied before validation so they are checked too.
-#[derive(Clone, Debug, Default)]
+/// Command-line values that replace configuration keys. They are applied to the raw file
+/// before validation, so they pass the same checks; an error names the flag.
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct Overrides {
+    /// `--robot`: `robot.name`.
     pub robot_name: Option<String>,
+    /// `--rate`: `servo.rate_hz`.
     pub rate_hz: Option<f64>,
-    pub mode: Option<String>,
+    /// `--mode`: `servo.mode`.
+    pub mode: Option<LoopMode>,
+    /// `servo.solver` (benchmarks and tests compare the two).
+    pub solver: Option<SolverKind>,
+    /// `--fifo-priority`: `realtime.fifo_priority` (0 = off).
+    pub fifo_priority: Option<i64>,
+    /// `--cpu`: `realtime.cpus`.
+    pub cpus: Option<Vec<i64>>,
+    /// `--no-mlock`: `realtime.lock_memory = false`.
+    pub no_mlock: bool,
+    /// `--strict-rt`: `realtime.strict = true`.
+    pub strict_rt: bool,
+}
+
+impl Overrides {
+    /// Writes the overrides into the raw file; returns (key, flag) of each one applied.
+    fn apply(&self, raw: &mut raw::RawConfig) -> Vec<(&'static str, &'static str)> {
+        let mut applied = Vec::new();
+        if let Some(name) = &self.robot_name {
+            raw.robot.name = name.clone();
+            applied.push(("robot.name", "--robot"));
+        }
+        if let Some(rate) = self.rate_hz {
+            raw.servo.rate_hz = rate;
+            applied.push(("servo.rate_hz", "--rate"));
+        }
+        if let Some(mode) = self.mode {
+            raw.servo.mode = mode;
+        }
+        if let Some(solver) = self.solver {
+            raw.servo.solver = solver;
+        }
+        let touches_rt = self.fifo_priority.is_some() || self.cpus.is_some() || self.strict_rt;
+        if touches_rt && raw.realtime.is_none() {
+            raw.realtime = Some(raw::RawRealtime::default());
+        }
+        if let Some(rt) = raw.realtime.as_mut() {
+            if let Some(p) = self.fifo_priority {
+                rt.fifo_priority = p;
+                applied.push(("realtime.fifo_priority", "--fifo-priority"));
+            }
+            if let Some(cpus) = &self.cpus {
+                rt.cpus = cpus.clone();
+                applied.push(("realtime.cpus", "--cpu"));
+            }
+            rt.lock_memory &= !self.no_mlock;
+            rt.strict |= self.strict_rt;
+        }
+        applied
+    }
 }
 
 impl Config {
@@ -306,7 +286,7 @@ impl Config {
             reason,
         };
         let de = toml::Deserializer::parse(text).map_err(|e| err("(syntax)", describe(text, &e)))?;
-        let mut raw: RawConfig = serde_path_to_error::deserialize(de).map_err(|e| {
+        let mut raw: raw::RawConfig = serde_path_to_error::deserialize(de).map_err(|e| {
             let path = e.path().to_string();
             let key = if path == "." || path.is_empty() {
                 "(top level)".to_string()
@@ -315,18 +295,34 @@ impl Config {
             };
             err(&key, describe(text, e.inner()))
         })?;
-        if let Some(name) = &overrides.robot_name {
-            raw.robot.name = name.clone();
-        }
-        if let Some(rate) = overrides.rate_hz {
-            raw.servo.rate_hz = rate;
-        }
-        if let Some(mode) = &overrides.mode {
-            raw.servo.mode = mode.clone();
-        }
-        let mut config = validate(raw).map_err(|(key, reason)| err(&key, reason))?;
+        let applied = overrides.apply(&mut raw);
+        let mut config = validate::validate(raw).map_err(|(key, reason)| {
+            // A value that came from the command line is reported under its flag.
+            match applied.iter().find(|(k, _)| key.starts_with(k)) {
+                Some((_, flag)) => err(&format!("{flag} (overrides {key})"), reason),
+                None => err(&key, reason),
+            }
+        })?;
         config.source = file.to_string();
         Ok(config)
+    }
+
+    /// Where the configuration came from (a path, or the embedded default's name).
+    pub fn source(&self) -> &str {
+        &self.source
+    }
+    pub fn robot(&self) -> &RobotModel {
+        &self.robot
+    }
+    pub fn servo(&self) -> &ServoSettings {
+        &self.servo
+    }
+    /// Where the simulator starts (rad).
+    pub fn sim_initial(&self) -> &JointVec {
+        &self.sim_initial
+    }
+    pub fn realtime(&self) -> &RtOptions {
+        &self.realtime
     }
 }
 
@@ -340,305 +336,4 @@ fn describe(text: &str, e: &toml::de::Error) -> String {
         }
         None => message,
     }
-}
-
-type Invalid = (String, String);
-
-fn finite(key: &str, v: f64) -> Result<f64, Invalid> {
-    if v.is_finite() {
-        Ok(v)
-    } else {
-        Err((key.into(), format!("must be a finite number, got {v}")))
-    }
-}
-
-fn positive(key: &str, v: f64) -> Result<f64, Invalid> {
-    finite(key, v)?;
-    if v > 0.0 {
-        Ok(v)
-    } else {
-        Err((key.into(), format!("must be > 0, got {v}")))
-    }
-}
-
-fn non_negative(key: &str, v: f64) -> Result<f64, Invalid> {
-    finite(key, v)?;
-    if v >= 0.0 {
-        Ok(v)
-    } else {
-        Err((key.into(), format!("must be >= 0, got {v}")))
-    }
-}
-
-/// Names that become part of iceoryx2 service names: `[a-z0-9_-]{1,32}`.
-pub fn validate_name(name: &str) -> Result<(), String> {
-    if name.is_empty() || name.len() > 32 {
-        return Err(format!("must be 1 to 32 characters, got {}", name.len()));
-    }
-    if let Some(c) = name
-        .chars()
-        .find(|c| !matches!(c, 'a'..='z' | '0'..='9' | '_' | '-'))
-    {
-        return Err(format!(
-            "may only contain a-z, 0-9, '_' and '-', found {c:?} in {name:?}"
-        ));
-    }
-    Ok(())
-}
-
-fn validate(raw: RawConfig) -> Result<Config, Invalid> {
-    validate_name(&raw.robot.name).map_err(|r| ("robot.name".to_string(), r))?;
-
-    let n = raw.joints.len();
-    if n == 0 || n > MAX_DOF {
-        return Err((
-            "joints".into(),
-            format!("a chain needs 1 to {MAX_DOF} joints, got {n}"),
-        ));
-    }
-    let mut dh = Vec::with_capacity(n);
-    let mut lower = JointVec::zeros();
-    let mut upper = JointVec::zeros();
-    let mut velocity = JointVec::zeros();
-    let mut acceleration = JointVec::zeros();
-    let mut joint_names = Vec::with_capacity(n);
-    for (i, j) in raw.joints.iter().enumerate() {
-        let k = |field: &str| format!("joints[{i}].{field}");
-        if j.name.is_empty() {
-            return Err((k("name"), "must not be empty".into()));
-        }
-        if joint_names.contains(&j.name) {
-            return Err((k("name"), format!("duplicate joint name {:?}", j.name)));
-        }
-        joint_names.push(j.name.clone());
-        dh.push(DhJoint {
-            a: finite(&k("a"), j.a)?,
-            alpha: finite(&k("alpha"), j.alpha)?,
-            d: finite(&k("d"), j.d)?,
-            theta_offset: finite(&k("theta_offset"), j.theta_offset)?,
-        });
-        lower[i] = finite(&k("position_min"), j.position_min)?;
-        upper[i] = finite(&k("position_max"), j.position_max)?;
-        if lower[i] >= upper[i] {
-            return Err((
-                k("position_min"),
-                format!("must be < position_max ({}), got {}", upper[i], lower[i]),
-            ));
-        }
-        velocity[i] = positive(&k("velocity_limit"), j.velocity_limit)?;
-        acceleration[i] = positive(&k("acceleration_limit"), j.acceleration_limit)?;
-    }
-
-    let t = &raw.tool;
-    for (axis, v) in ["x", "y", "z"].iter().zip(t.translation) {
-        finite(&format!("tool.translation.{axis}"), v)?;
-    }
-    for (axis, v) in ["roll", "pitch", "yaw"].iter().zip(t.rotation_rpy) {
-        finite(&format!("tool.rotation_rpy.{axis}"), v)?;
-    }
-    let tool = Isometry3::from_parts(
-        Translation3::from(Vector3::from(t.translation)),
-        UnitQuaternion::from_euler_angles(t.rotation_rpy[0], t.rotation_rpy[1], t.rotation_rpy[2]),
-    );
-    let chain = Chain::new(&dh, tool).map_err(|e| ("joints".to_string(), e.to_string()))?;
-
-    let closed_form = match raw.robot.closed_form.as_str() {
-        "none" => None,
-        "irb1400" => Some(Irb1400Params::from_dh(&dh, 1e-9).ok_or_else(|| {
-            (
-                "robot.closed_form".to_string(),
-                "\"irb1400\" needs six joints with the IRB 1400's DH structure (alpha \
-                 +90/0/+90/-90/+90/0 deg, theta_offset 0/+90/0/0/0/0 deg, d2 = d3 = d5 = 0, \
-                 a4 = a5 = a6 = 0)"
-                    .to_string(),
-            )
-        })?),
-        other => {
-            return Err((
-                "robot.closed_form".into(),
-                format!("must be \"irb1400\" or \"none\", got {other:?}"),
-            ));
-        }
-    };
-
-    let s = &raw.servo;
-    let rate_hz = finite("servo.rate_hz", s.rate_hz)?;
-    if !(MIN_RATE_HZ..=MAX_RATE_HZ).contains(&rate_hz) {
-        return Err((
-            "servo.rate_hz".into(),
-            format!("must be within {MIN_RATE_HZ}..={MAX_RATE_HZ} Hz, got {rate_hz}"),
-        ));
-    }
-    let mode = LoopMode::parse(&s.mode).ok_or_else(|| {
-        (
-            "servo.mode".to_string(),
-            format!(
-                "must be \"clocked\", \"triggered\" or \"polling\", got {:?}",
-                s.mode
-            ),
-        )
-    })?;
-    let solver = match s.solver.as_str() {
-        "fast" => SolverKind::Fast,
-        "reference" => SolverKind::Reference,
-        other => {
-            return Err((
-                "servo.solver".into(),
-                format!("must be \"fast\" or \"reference\", got {other:?}"),
-            ));
-        }
-    };
-    let command_timeout = positive("servo.command_timeout", s.command_timeout)?;
-    let state_timeout = positive("servo.state_timeout", s.state_timeout)?;
-    let position_margin = non_negative("servo.position_margin", s.position_margin)?;
-    for i in 0..n {
-        if 2.0 * position_margin >= upper[i] - lower[i] {
-            return Err((
-                "servo.position_margin".into(),
-                format!(
-                    "must be less than half of joints[{i}]'s range ({} rad), got {position_margin}",
-                    upper[i] - lower[i]
-                ),
-            ));
-        }
-    }
-    let variant = match s.damping.variant.as_str() {
-        "uniform" => DampingVariant::Uniform,
-        "selective" => DampingVariant::Selective,
-        other => {
-            return Err((
-                "servo.damping.variant".into(),
-                format!("must be \"uniform\" or \"selective\", got {other:?}"),
-            ));
-        }
-    };
-    let damping = Damping {
-        eps: positive("servo.damping.eps", s.damping.eps)?,
-        lambda_max: positive("servo.damping.lambda_max", s.damping.lambda_max)?,
-        variant,
-    };
-    let i = &s.input;
-    let input = InputLimits {
-        max_linear_speed: positive("servo.input.max_linear_speed", i.max_linear_speed)?,
-        max_angular_speed: positive("servo.input.max_angular_speed", i.max_angular_speed)?,
-        position_tolerance: non_negative("servo.input.position_tolerance", i.position_tolerance)?,
-        max_jog_factor: positive("servo.input.max_jog_factor", i.max_jog_factor)?,
-        max_future_stamp: non_negative("servo.input.max_future_stamp", i.max_future_stamp)?,
-    };
-    if input.max_jog_factor < 1.0 {
-        return Err((
-            "servo.input.max_jog_factor".into(),
-            format!(
-                "must be >= 1 (a jog at the velocity limit is valid), got {}",
-                input.max_jog_factor
-            ),
-        ));
-    }
-
-    let sim_initial = match &raw.sim {
-        None => (lower + upper) * 0.5,
-        Some(sim) => {
-            if sim.initial_joints.len() != n {
-                return Err((
-                    "sim.initial_joints".into(),
-                    format!(
-                        "needs one value per joint ({n}), got {}",
-                        sim.initial_joints.len()
-                    ),
-                ));
-            }
-            let mut q = JointVec::zeros();
-            for (i, v) in sim.initial_joints.iter().enumerate() {
-                let key = format!("sim.initial_joints[{i}]");
-                q[i] = finite(&key, *v)?;
-                if q[i] < lower[i] || q[i] > upper[i] {
-                    return Err((
-                        key,
-                        format!(
-                            "must lie in joint {i}'s range [{}, {}], got {}",
-                            lower[i], upper[i], q[i]
-                        ),
-                    ));
-                }
-            }
-            q
-        }
-    };
-
-    let realtime = match &raw.realtime {
-        None => crate::sys::rt::RtOptions::default(),
-        Some(r) => {
-            if !(0..=99).contains(&r.fifo_priority) {
-                return Err((
-                    "realtime.fifo_priority".into(),
-                    format!(
-                        "must be 0 (off) or a SCHED_FIFO priority 1..=99, got {}",
-                        r.fifo_priority
-                    ),
-                ));
-            }
-            let mut cpus = Vec::new();
-            for (i, c) in r.cpus.iter().enumerate() {
-                if !(0..1024).contains(c) {
-                    return Err((
-                        format!("realtime.cpus[{i}]"),
-                        format!("must be a CPU number 0..1024, got {c}"),
-                    ));
-                }
-                cpus.push(*c as usize);
-            }
-            if !(0..=65536).contains(&r.prefault_stack_kib) {
-                return Err((
-                    "realtime.prefault_stack_kib".into(),
-                    format!("must be within 0..=65536, got {}", r.prefault_stack_kib),
-                ));
-            }
-            if !(0..=1_000_000_000).contains(&r.timer_slack_ns) {
-                return Err((
-                    "realtime.timer_slack_ns".into(),
-                    format!(
-                        "must be within 0..=1000000000 (0 leaves the default), got {}",
-                        r.timer_slack_ns
-                    ),
-                ));
-            }
-            crate::sys::rt::RtOptions {
-                lock_memory: r.lock_memory,
-                fifo_priority: (r.fifo_priority > 0).then_some(r.fifo_priority as i32),
-                cpus,
-                prefault_stack_kib: r.prefault_stack_kib as usize,
-                timer_slack_ns: (r.timer_slack_ns > 0).then_some(r.timer_slack_ns as u64),
-                strict: r.strict,
-            }
-        }
-    };
-
-    Ok(Config {
-        source: String::new(),
-        sim_initial,
-        realtime,
-        robot: RobotModel {
-            name: raw.robot.name,
-            joint_names,
-            chain,
-            closed_form,
-            limits: JointLimits {
-                dof: n,
-                lower,
-                upper,
-                velocity,
-                acceleration,
-                position_margin,
-            },
-        },
-        servo: ServoSettings {
-            rate_hz,
-            mode,
-            solver,
-            command_timeout,
-            state_timeout,
-            damping,
-            input,
-        },
-    })
 }

@@ -73,16 +73,3 @@ pub fn summarize(h: &Histogram<u64>) -> LatencySummary {
         max_ns: h.max(),
     }
 }
-
-/// One line: `name p50 .. p99 .. p99.9 .. max .. (n samples)`, in microseconds.
-pub fn format_summary(name: &str, s: &LatencySummary) -> String {
-    let us = |ns: u64| ns as f64 / 1000.0;
-    format!(
-        "{name}: p50 {:.1} us, p99 {:.1} us, p99.9 {:.1} us, max {:.1} us ({} samples)",
-        us(s.p50_ns),
-        us(s.p99_ns),
-        us(s.p999_ns),
-        us(s.max_ns),
-        s.count
-    )
-}

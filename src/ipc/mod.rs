@@ -20,6 +20,8 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use std::fmt::Debug;
 
+mod files;
+
 pub type Ipc = ipc::Service;
 pub type Pub<T> = Publisher<Ipc, T, ()>;
 pub type Sub<T> = Subscriber<Ipc, T, ()>;
@@ -250,30 +252,4 @@ impl ClientPorts {
 }
 
 pub use crate::sys::clock::monotonic_ns;
-
-/// Removes every file iceoryx2 (and the daemon's instance lock) created under `prefix`,
-/// once every process that used it is gone: what a demo, a bench or a test leaves.
-pub fn remove_prefix_files(prefix: &str) {
-    fn walk(dir: &std::path::Path, prefix: &str) {
-        let Ok(entries) = std::fs::read_dir(dir) else {
-            return;
-        };
-        for e in entries.flatten() {
-            let path = e.path();
-            if path.is_dir() {
-                walk(&path, prefix);
-            } else if e.file_name().to_string_lossy().starts_with(prefix) {
-                let _ = std::fs::remove_file(&path);
-            }
-        }
-    }
-    walk(std::path::Path::new("/dev/shm"), prefix);
-    walk(std::path::Path::new("/tmp/iceoryx2"), prefix);
-    // A node's directory is named by its id, not the prefix; once its files are gone it
-    // is empty, and rmdir (which refuses non-empty directories) removes only those.
-    if let Ok(entries) = std::fs::read_dir("/tmp/iceoryx2/nodes") {
-        for e in entries.flatten() {
-            let _ = std::fs::remove_dir(e.path());
-        }
-    }
-}
+pub use files::{count_prefix_files, remove_prefix_files, root_path};

@@ -58,14 +58,14 @@ pub fn analyze(
     twist: Option<&Twist>,
     wrench: Option<&Wrench>,
 ) -> Result<Analysis, SolveError> {
-    let robot = &config.robot;
+    let robot = &config.robot();
     let frames = robot.chain.frames(q);
     let jacobian = robot.chain.jacobian_from_frames(&frames);
-    let damping = &config.servo.damping;
+    let damping = &config.servo().damping;
     let v = twist.copied().unwrap_or_else(Twist::zeros);
     let solution = solve_svd(&jacobian, robot.dof(), &v, damping)?;
     let singularity = classify(robot, q, solution.sigma_min, damping);
-    let dt = 1.0 / config.servo.rate_hz;
+    let dt = 1.0 / config.servo().rate_hz;
     let limited = twist.map(|_| robot.limits.apply(q, &solution.qdot, None, dt));
     Ok(Analysis {
         rotation: frames.tool_rot,

@@ -21,8 +21,8 @@
 
 use crate::config::{Config, InputLimits, RobotModel, ServoSettings, SolverKind};
 use crate::contract::{
-    CHANNEL_JOG, CHANNEL_JOINT_STATE, CHANNEL_TWIST, FRAME_BASE, FRAME_TOOL, JointJogCommand, JointRates,
-    JointState, MAX_JOINTS, RejectReason, StatusCode, TwistCommand,
+    Channel, JointJogCommand, JointRates, JointState, MAX_JOINTS, RejectReason, StatusCode, TwistCommand,
+    TwistFrame,
 };
 use crate::kinematics::{Jacobian, JointVec, Twist, shift_reference_point, tool_twist_to_base};
 use crate::servo::analysis::classify;
@@ -57,7 +57,7 @@ enum Command {
     Twist {
         seq: u64,
         stamp_ns: u64,
-        frame: u32,
+        frame: TwistFrame,
         twist: Twist,
     },
     Jog {
@@ -85,7 +85,7 @@ pub struct StepOutput {
     /// A publisher restart was seen this tick (so the loop can log it once).
     pub restart_seen: bool,
     /// A message was rejected this tick.
-    pub rejected: Option<(u32, RejectReason)>,
+    pub rejected: Option<(Channel, RejectReason)>,
 }
 
 /// The accepted joint state: what the step needs of a [`JointState`] (80 bytes instead of
@@ -114,9 +114,9 @@ pub struct Servo {
     /// Last published rates, the reference for the acceleration limit.
     prev_qdot: JointVec,
     /// Last seq seen per channel, for restart detection.
-    last_seq: [Option<u64>; 3],
+    last_seq: [Option<u64>; Channel::COUNT],
     /// The newest message on the channel was rejected (cleared by the next good one).
-    invalid: [bool; 3],
+    invalid: [bool; Channel::COUNT],
     last_status: StatusCode,
     /// Warm start and fallback counters of the fast solve.
     pub fast: FastSolver,
@@ -131,7 +131,7 @@ pub struct Servo {
     last: JointRates,
     pub counters: StepCounters,
     /// Last rejection (channel, reason), for the status.
-    pub last_reject: Option<(u32, RejectReason)>,
+    pub last_reject: Option<(Channel, RejectReason)>,
 }
 
 fn secs_to_ns(s: f64) -> u64 {
@@ -140,10 +140,10 @@ fn secs_to_ns(s: f64) -> u64 {
 
 impl Servo {
     pub fn new(config: &Config) -> Self {
-        let s = config.servo;
+        let s = config.servo();
         Self {
-            robot: config.robot.clone(),
-            settings: s,
+            robot: config.robot().clone(),
+            settings: *s,
             dt: 1.0 / s.rate_hz,
             state_timeout_ns: secs_to_ns(s.state_timeout),
             command_timeout_ns: secs_to_ns(s.command_timeout),
@@ -155,7 +155,7 @@ impl Servo {
             invalid: [false; 3],
             last_status: StatusCode::NoCommand,
             fast: FastSolver::default(),
-            tool_offset: config.robot.chain.tool().translation.vector.norm() > 0.0,
+            tool_offset: config.robot().chain.tool().translation.vector.norm() > 0.0,
             jacobian: Jacobian::zeros(),
             out_seq: 0,
             last: JointRates::default(),
@@ -182,8 +182,8 @@ impl Servo {
         if let Some(js) = &inputs.joint_state {
             match self.check_joint_state(js, now_ns) {
                 Ok(()) => {
-                    restart_seen |= self.note_seq(0, js.seq);
-                    self.invalid[0] = false;
+                    restart_seen |= self.note_seq(Channel::JointState, js.seq);
+                    self.invalid[Channel::JointState.index()] = false;
                     let n = self.robot.dof();
                     // Fixed length and a mask, not a copy of `..n`: that would be a
                     // library memcpy call for 48 bytes.
@@ -194,7 +194,7 @@ impl Servo {
                         q,
                     });
                 }
-                Err(r) => rejected = Some(self.reject(0, r)),
+                Err(r) => rejected = Some(self.reject(Channel::JointState, r)),
             }
         }
         // Newest command of either kind wins; if both arrived this tick, the later stamp.
@@ -202,25 +202,25 @@ impl Servo {
         if let Some(t) = &inputs.twist {
             match self.check_twist(t, now_ns) {
                 Ok(cmd) => {
-                    restart_seen |= self.note_seq(1, t.seq);
+                    restart_seen |= self.note_seq(Channel::Twist, t.seq);
                     // A good command of either kind is the command in force: both command
                     // channels are healthy again from the servo's point of view.
-                    self.invalid[1] = false;
-                    self.invalid[2] = false;
+                    self.invalid[Channel::Twist.index()] = false;
+                    self.invalid[Channel::Jog.index()] = false;
                     candidates[0] = Some(cmd);
                 }
-                Err(r) => rejected = Some(self.reject(1, r)),
+                Err(r) => rejected = Some(self.reject(Channel::Twist, r)),
             }
         }
         if let Some(j) = &inputs.jog {
             match self.check_jog(j, now_ns) {
                 Ok(cmd) => {
-                    restart_seen |= self.note_seq(2, j.seq);
-                    self.invalid[1] = false;
-                    self.invalid[2] = false;
+                    restart_seen |= self.note_seq(Channel::Jog, j.seq);
+                    self.invalid[Channel::Twist.index()] = false;
+                    self.invalid[Channel::Jog.index()] = false;
                     candidates[1] = Some(cmd);
                 }
-                Err(r) => rejected = Some(self.reject(2, r)),
+                Err(r) => rejected = Some(self.reject(Channel::Jog, r)),
             }
         }
         match candidates {
@@ -293,7 +293,7 @@ impl Servo {
         let tool_frame_twist = matches!(
             self.command,
             Command::Twist {
-                frame: FRAME_TOOL,
+                frame: TwistFrame::Tool,
                 ..
             }
         );
@@ -308,7 +308,7 @@ impl Servo {
                 (Twist::zeros(), None)
             }
             Command::Twist { frame, twist, .. } => match (frame, tool_rot) {
-                (FRAME_TOOL, Some(r)) => (tool_twist_to_base(&r, &twist), None),
+                (TwistFrame::Tool, Some(r)) => (tool_twist_to_base(&r, &twist), None),
                 _ => (twist, None),
             },
             Command::Jog { qdot, .. } => (Twist::zeros(), Some(qdot)),
@@ -389,25 +389,25 @@ impl Servo {
         }
     }
 
-    fn reject(&mut self, channel: usize, reason: RejectReason) -> (u32, RejectReason) {
+    fn reject(&mut self, channel: Channel, reason: RejectReason) -> (Channel, RejectReason) {
         match channel {
-            0 => self.counters.rejected_joint_state += 1,
-            1 => self.counters.rejected_twist += 1,
-            _ => self.counters.rejected_jog += 1,
+            Channel::JointState => self.counters.rejected_joint_state += 1,
+            Channel::Twist => self.counters.rejected_twist += 1,
+            Channel::Jog => self.counters.rejected_jog += 1,
         }
-        self.invalid[channel] = true;
-        let code = [CHANNEL_JOINT_STATE, CHANNEL_TWIST, CHANNEL_JOG][channel];
-        self.last_reject = Some((code, reason));
-        (code, reason)
+        self.invalid[channel.index()] = true;
+        self.last_reject = Some((channel, reason));
+        (channel, reason)
     }
 
     /// Records `seq` for a channel; true when it went backwards (a publisher restart).
-    fn note_seq(&mut self, channel: usize, seq: u64) -> bool {
-        let restart = matches!(self.last_seq[channel], Some(last) if seq < last);
+    fn note_seq(&mut self, channel: Channel, seq: u64) -> bool {
+        let slot = &mut self.last_seq[channel.index()];
+        let restart = matches!(*slot, Some(last) if seq < last);
         if restart {
             self.counters.publisher_restarts += 1;
         }
-        self.last_seq[channel] = Some(seq);
+        *slot = Some(seq);
         restart
     }
 
@@ -454,9 +454,7 @@ impl Servo {
         if !t.linear.iter().chain(t.angular.iter()).all(|x| x.is_finite()) {
             return Err(RejectReason::NonFinite);
         }
-        if t.frame != FRAME_BASE && t.frame != FRAME_TOOL {
-            return Err(RejectReason::BadFrame);
-        }
+        let frame = TwistFrame::from_wire(t.frame).ok_or(RejectReason::BadFrame)?;
         self.check_stamp(t.stamp_ns, now_ns)?;
         let InputLimits {
             max_linear_speed,
@@ -478,7 +476,7 @@ impl Servo {
         Ok(Command::Twist {
             seq: t.seq,
             stamp_ns: t.stamp_ns,
-            frame: t.frame,
+            frame,
             twist,
         })
     }

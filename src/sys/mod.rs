@@ -1,2 +1,3 @@
 pub mod clock;
 pub mod rt;
+pub mod signals;

@@ -3,24 +3,7 @@
 //! fails is a warning by default; in strict mode the first failure is an error (exit 2).
 //! See docs/realtime.md for how to run for best timing.
 
-/// What to apply (config `[realtime]`, overridable on the command line).
-#[derive(Clone, Debug, PartialEq, Eq, Default)]
-pub struct RtOptions {
-    /// `mlockall(MCL_CURRENT | MCL_FUTURE)`: no page faults from swapped or lazily mapped
-    /// memory in the loop (shared-memory segments mapped later are locked too).
-    pub lock_memory: bool,
-    /// SCHED_FIFO priority 1..=99; `None` leaves the default scheduler.
-    pub fifo_priority: Option<i32>,
-    /// CPUs to pin the process to; empty = no pinning.
-    pub cpus: Vec<usize>,
-    /// Stack to touch at start (KiB) so the loop never faults a stack page in.
-    pub prefault_stack_kib: usize,
-    /// Timer slack (ns) for this thread: Linux defaults to 50 us, which delays every
-    /// absolute-deadline wake-up by up to that much. `None` leaves it.
-    pub timer_slack_ns: Option<u64>,
-    /// Any failure is fatal.
-    pub strict: bool,
-}
+pub use crate::config::RtOptions;
 
 /// One step that could not be applied.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]

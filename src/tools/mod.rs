@@ -1,4 +1,5 @@
 pub mod bench;
+pub mod child;
 pub mod demo;
 pub mod report;
 pub mod scenario;

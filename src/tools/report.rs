@@ -2,6 +2,7 @@
 //! Keys and units of the JSON form are public (README "analyze --json").
 
 use crate::config::Config;
+use crate::contract::LatencySummary;
 use crate::kinematics::JointVec;
 use crate::servo::analysis::Analysis;
 use serde_json::{Value, json};
@@ -13,7 +14,7 @@ fn joints(v: &JointVec, n: usize) -> Vec<f64> {
 
 /// `servoloop analyze --json`: one object, SI units, radians.
 pub fn analysis_json(config: &Config, q: &JointVec, a: &Analysis) -> Value {
-    let n = config.robot.dof();
+    let n = config.robot().dof();
     let k = crate::solver::singular_count(n);
     let rotation: Vec<Vec<f64>> = (0..3)
         .map(|r| (0..3).map(|c| a.rotation[(r, c)]).collect())
@@ -22,7 +23,7 @@ pub fn analysis_json(config: &Config, q: &JointVec, a: &Analysis) -> Value {
         .map(|r| (0..n).map(|c| a.jacobian[(r, c)]).collect())
         .collect();
     let mut out = json!({
-        "robot": config.robot.name,
+        "robot": config.robot().name,
         "joints": joints(q, n),
         "position": [a.position.x, a.position.y, a.position.z],
         "rotation": rotation,
@@ -30,7 +31,7 @@ pub fn analysis_json(config: &Config, q: &JointVec, a: &Analysis) -> Value {
         "singular_values": a.solution.singular_values[..k].to_vec(),
         "sigma_min": a.solution.sigma_min,
         "damping": a.solution.damping,
-        "eps": config.servo.damping.eps,
+        "eps": config.servo().damping.eps,
         "manipulability": a.solution.manipulability,
         "singularity": a.singularity.as_str(),
     });
@@ -56,13 +57,13 @@ fn row(values: impl Iterator<Item = f64>) -> String {
 
 /// `servoloop analyze` without `--json`.
 pub fn analysis_text(config: &Config, q: &JointVec, a: &Analysis) -> String {
-    let n = config.robot.dof();
+    let n = config.robot().dof();
     let k = crate::solver::singular_count(n);
     let mut s = String::new();
     let _ = writeln!(
         s,
         "robot {} ({n} joints), base frame, SI units",
-        config.robot.name
+        config.robot().name
     );
     let _ = writeln!(s, "joints (rad)        {}", row(q.iter().take(n).copied()));
     let _ = writeln!(s, "tool point (m)      {}", row(a.position.iter().copied()));
@@ -90,7 +91,9 @@ pub fn analysis_text(config: &Config, q: &JointVec, a: &Analysis) -> String {
     let _ = writeln!(
         s,
         "sigma_min           {:.6e}  (eps {}, damping lambda {:.6e})",
-        a.solution.sigma_min, config.servo.damping.eps, a.solution.damping
+        a.solution.sigma_min,
+        config.servo().damping.eps,
+        a.solution.damping
     );
     let _ = writeln!(s, "manipulability      {:.6e}", a.solution.manipulability);
     let _ = writeln!(s, "singularity         {}", a.singularity.as_str());
@@ -112,10 +115,10 @@ pub fn analysis_text(config: &Config, q: &JointVec, a: &Analysis) -> String {
 
 /// `servoloop check`: what the configuration says, in a few lines.
 pub fn robot_summary(config: &Config) -> String {
-    let r = &config.robot;
-    let sv = &config.servo;
+    let r = &config.robot();
+    let sv = &config.servo();
     let mut s = String::new();
-    let _ = writeln!(s, "{}: valid", config.source);
+    let _ = writeln!(s, "{}: valid", config.source());
     let _ = writeln!(
         s,
         "robot {}: {} revolute joints, closed form: {}",
@@ -196,4 +199,22 @@ pub fn contract_text(layouts: &[crate::contract::TypeLayout]) -> String {
         }
     }
     s
+}
+
+/// The header of a latency table whose first column, `title`, is `width` wide.
+pub fn latency_header(title: &str, width: usize) -> String {
+    format!(
+        "{title:<width$} {:>10} {:>10} {:>10} {:>10} {:>10}",
+        "count", "p50 us", "p99 us", "p99.9 us", "max us"
+    )
+}
+
+/// One row of a latency table: the one tabular rendering of a [`LatencySummary`] (its
+/// `Display` is the one-line form).
+pub fn latency_row(name: &str, width: usize, l: &LatencySummary) -> String {
+    let [p50, p99, p999, max] = l.percentiles_us();
+    format!(
+        "{name:<width$} {:>10} {p50:>10.1} {p99:>10.1} {p999:>10.1} {max:>10.1}",
+        l.count
+    )
 }

@@ -6,7 +6,7 @@
 //! [`Scenario::command_at`] function says what to publish at time `t` (pure).
 
 use crate::config::ConfigError;
-use crate::contract::{FRAME_BASE, FRAME_TOOL};
+use crate::contract::TwistFrame;
 use crate::kinematics::MAX_DOF;
 use serde::Deserialize;
 use std::path::Path;
@@ -71,7 +71,7 @@ struct RawSegment {
 #[derive(Clone, Debug, PartialEq)]
 pub enum SegmentKind {
     /// A constant twist of the tool point (m/s, rad/s) in `frame`.
-    Twist { frame: u32, twist: [f64; 6] },
+    Twist { frame: TwistFrame, twist: [f64; 6] },
     /// The tool point on a circle in a base-frame plane, constant orientation.
     Circle {
         radius: f64,
@@ -113,7 +113,7 @@ pub struct Scenario {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Command {
     Twist {
-        frame: u32,
+        frame: TwistFrame,
         twist: [f64; 6],
     },
     Jog {
@@ -178,8 +178,8 @@ impl Scenario {
             let kind = match s.kind.as_str() {
                 "twist" => {
                     let frame = match s.frame.as_deref().unwrap_or("base") {
-                        "base" => FRAME_BASE,
-                        "tool" => FRAME_TOOL,
+                        "base" => TwistFrame::Base,
+                        "tool" => TwistFrame::Tool,
                         other => {
                             return Err(err(
                                 key("frame"),
@@ -282,7 +282,7 @@ impl Scenario {
                 twist[axes.0] = -radius * w * (w * tau).sin();
                 twist[axes.1] = radius * w * (w * tau).cos();
                 Command::Twist {
-                    frame: FRAME_BASE,
+                    frame: TwistFrame::Base,
                     twist,
                 }
             }
@@ -291,12 +291,12 @@ impl Scenario {
                 velocity: *velocity,
             },
             SegmentKind::Hold => Command::Twist {
-                frame: FRAME_BASE,
+                frame: TwistFrame::Base,
                 twist: [0.0; 6],
             },
             SegmentKind::Silence => return None,
             SegmentKind::Nan => Command::Twist {
-                frame: FRAME_BASE,
+                frame: TwistFrame::Base,
                 twist: [f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0],
             },
             SegmentKind::WrongDof => Command::Jog {

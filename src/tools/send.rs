@@ -2,7 +2,7 @@
 //! fresh `seq` and stamps: a command source for trying the daemon from a shell (and a
 //! separate process that tests can kill).
 
-use crate::contract::{JointJogCommand, TwistCommand};
+use crate::contract::{JointJogCommand, MAX_JOINTS, TwistCommand, TwistFrame};
 use crate::ipc::{ClientPorts, IpcError, send};
 use crate::sys::clock::{Ticker, monotonic_ns};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -10,8 +10,10 @@ use std::time::Duration;
 
 #[derive(Clone, Debug)]
 pub enum SendCommand {
-    Twist { frame: u32, twist: [f64; 6] },
-    Jog { dof: u32, velocity: [f64; 8] },
+    /// vx, vy, vz (m/s), wx, wy, wz (rad/s), in `frame`.
+    Twist { frame: TwistFrame, twist: [f64; 6] },
+    /// Joint rates (rad/s), `dof` of them.
+    Jog { dof: u32, velocity: [f64; MAX_JOINTS] },
 }
 
 /// Publishes `cmd` at `rate_hz` until `shutdown` or `duration`. Returns messages sent.
@@ -40,7 +42,7 @@ pub fn run(
                 TwistCommand {
                     seq,
                     stamp_ns,
-                    frame: *frame,
+                    frame: frame.wire(),
                     reserved: 0,
                     linear: [twist[0], twist[1], twist[2]],
                     angular: [twist[3], twist[4], twist[5]],

@@ -96,14 +96,14 @@ pub struct SimModel {
 impl SimModel {
     pub fn new(config: &Config, initial: JointVec, lag: f64, delay_ticks: usize) -> Self {
         Self {
-            robot: config.robot.clone(),
+            robot: config.robot().clone(),
             q: initial,
             qdot: JointVec::zeros(),
             lag,
             delay_line: vec![JointVec::zeros(); delay_ticks],
             delay_pos: 0,
             last_cmd: None,
-            servo_dt: 1.0 / config.servo.rate_hz,
+            servo_dt: 1.0 / config.servo().rate_hz,
             violations: Violations::default(),
         }
     }
@@ -243,7 +243,7 @@ impl Noise {
 
 /// Runs the simulator until `shutdown` or the duration.
 pub fn run(config: &Config, opts: &SimOptions, shutdown: &AtomicBool) -> Result<SimSummary, IpcError> {
-    let robot = config.robot.name.as_str();
+    let robot = config.robot().name.as_str();
     let icfg = ipc::iceoryx_config(opts.prefix.as_deref())?;
     let node = ipc::create_node(&format!("servoloop-sim-{robot}"), &icfg)?;
     node.try_cleanup_dead_nodes();
@@ -260,7 +260,7 @@ pub fn run(config: &Config, opts: &SimOptions, shutdown: &AtomicBool) -> Result<
     let mut noise = Noise(opts.seed);
     let mut round_trip = crate::daemon::latency::new_histogram();
     let mut summary = SimSummary::default();
-    let n = config.robot.dof();
+    let n = config.robot().dof();
     let timeout_ns = (opts.command_timeout * 1e9) as u64;
     let mut cmd = JointVec::zeros();
     let mut last_rates_ns: Option<u64> = None;

@@ -1,9 +1,11 @@
 //! `servoloop stats`: a running daemon's status (counters and latency percentiles) from
 //! another process, refreshing in place. A client of the status service like any other.
 
+use crate::config::LoopMode;
 use crate::contract::{ServoStatus, StatusCode};
 use crate::daemon::latency::LATENCY_NAMES;
 use crate::ipc::{ClientPorts, IpcError, receive_newest};
+use crate::tools::report::{latency_header, latency_row};
 use std::fmt::Write as _;
 use std::io::Write as _;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -25,10 +27,7 @@ pub fn render(s: &ServoStatus) -> String {
         "servoloop status #{}  {} Hz {}  status {status} [{}]",
         s.seq,
         s.rate_hz,
-        ["clocked", "triggered", "polling"]
-            .get(s.mode as usize)
-            .copied()
-            .unwrap_or("?"),
+        LoopMode::from_wire_code(s.mode).map_or("?", LoopMode::as_str),
         active.join(" ")
     );
     let _ = writeln!(
@@ -46,22 +45,9 @@ pub fn render(s: &ServoStatus) -> String {
         "sigma_min {:.5}  damping {:.5}  scale {:.4}",
         s.sigma_min, s.damping, s.scale
     );
-    let _ = writeln!(
-        out,
-        "{:<10} {:>10} {:>10} {:>10} {:>10} {:>10}",
-        "latency", "count", "p50 us", "p99 us", "p99.9 us", "max us"
-    );
+    let _ = writeln!(out, "{}", latency_header("latency", 10));
     for (name, l) in LATENCY_NAMES.iter().zip(s.latency.iter()) {
-        let us = |v: u64| v as f64 / 1e3;
-        let _ = writeln!(
-            out,
-            "{name:<10} {:>10} {:>10.1} {:>10.1} {:>10.1} {:>10.1}",
-            l.count,
-            us(l.p50_ns),
-            us(l.p99_ns),
-            us(l.p999_ns),
-            us(l.max_ns)
-        );
+        let _ = writeln!(out, "{}", latency_row(name, 10, l));
     }
     out
 }

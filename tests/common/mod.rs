@@ -28,9 +28,9 @@ impl Rng {
     }
     /// A configuration inside the robot's joint ranges.
     pub fn joints_in_range(&mut self, config: &Config) -> JointVec {
-        let l = &config.robot.limits;
+        let l = &config.robot().limits;
         let mut q = JointVec::zeros();
-        for i in 0..config.robot.dof() {
+        for i in 0..config.robot().dof() {
             q[i] = self.uniform(l.lower[i], l.upper[i]);
         }
         q

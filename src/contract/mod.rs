@@ -9,10 +9,18 @@
 
 use iceoryx2::prelude::ZeroCopySend;
 
+mod layout;
+pub mod table;
+
+pub use layout::{FieldLayout, TypeLayout, layouts};
+
 /// Version of this contract; carried in [`ServoStatus::contract_version`].
 pub const CONTRACT_VERSION: u32 = 1;
 /// Joint arrays are this long on the wire, whatever the robot's `dof`.
 pub const MAX_JOINTS: usize = 8;
+// The servo writes a chain's joints straight into the wire arrays: they must be as long
+// as the longest chain the kinematics accepts.
+const _: () = assert!(MAX_JOINTS == crate::kinematics::MAX_DOF);
 
 /// Measured joint positions, published by the controller (or the simulator).
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
@@ -32,9 +40,37 @@ pub struct JointState {
     pub velocity: [f64; MAX_JOINTS],
 }
 
-/// Frame in which a [`TwistCommand`]'s vectors are expressed.
+/// Frame in which a [`TwistCommand`]'s vectors are expressed: the wire values.
 pub const FRAME_BASE: u32 = 0;
 pub const FRAME_TOOL: u32 = 1;
+
+/// [`TwistCommand::frame`] as a type (`send --frame`, scenarios, the servo step).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum TwistFrame {
+    /// The robot's base frame.
+    #[default]
+    Base,
+    /// The tool frame at the current configuration (rotated into the base frame by the
+    /// servo, with the forward kinematics of the joint state it answers).
+    Tool,
+}
+
+impl TwistFrame {
+    pub const fn wire(self) -> u32 {
+        match self {
+            Self::Base => FRAME_BASE,
+            Self::Tool => FRAME_TOOL,
+        }
+    }
+    pub const fn from_wire(v: u32) -> Option<Self> {
+        match v {
+            FRAME_BASE => Some(Self::Base),
+            FRAME_TOOL => Some(Self::Tool),
+            _ => None,
+        }
+    }
+}
 
 /// A Cartesian velocity setpoint of the tool point.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
@@ -111,6 +147,26 @@ pub struct LatencySummary {
     pub max_ns: u64,
 }
 
+impl LatencySummary {
+    /// (p50, p99, p99.9, max) in microseconds, the unit every rendering shows.
+    pub fn percentiles_us(&self) -> [f64; 4] {
+        [self.p50_ns, self.p99_ns, self.p999_ns, self.max_ns].map(|ns| ns as f64 / 1000.0)
+    }
+}
+
+/// `p50 1.2 us, p99 3.4 us, p99.9 5.6 us, max 7.8 us (n samples)`: the one-line form the
+/// logs and reports use.
+impl std::fmt::Display for LatencySummary {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let [p50, p99, p999, max] = self.percentiles_us();
+        write!(
+            f,
+            "p50 {p50:.1} us, p99 {p99:.1} us, p99.9 {p999:.1} us, max {max:.1} us ({} samples)",
+            self.count
+        )
+    }
+}
+
 /// Index of each histogram in [`ServoStatus::latency`].
 pub const LATENCY_WAKE: usize = 0;
 pub const LATENCY_COMPUTE: usize = 1;
@@ -118,10 +174,36 @@ pub const LATENCY_TICK: usize = 2;
 pub const LATENCY_INPUT_AGE: usize = 3;
 pub const LATENCY_COUNT: usize = 4;
 
-/// Input channels, for [`ServoStatus::last_reject_channel`].
-pub const CHANNEL_JOINT_STATE: u32 = 1;
-pub const CHANNEL_TWIST: u32 = 2;
-pub const CHANNEL_JOG: u32 = 3;
+/// Input channels, for [`ServoStatus::last_reject_channel`]: the wire values.
+pub const CHANNEL_JOINT_STATE: u32 = Channel::JointState as u32;
+pub const CHANNEL_TWIST: u32 = Channel::Twist as u32;
+pub const CHANNEL_JOG: u32 = Channel::Jog as u32;
+
+/// The servo's input channels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u32)]
+pub enum Channel {
+    JointState = 1,
+    Twist = 2,
+    Jog = 3,
+}
+
+impl Channel {
+    pub const ALL: [Channel; 3] = [Self::JointState, Self::Twist, Self::Jog];
+    pub const COUNT: usize = Self::ALL.len();
+    /// 0-based, for per-channel arrays.
+    pub const fn index(self) -> usize {
+        self as usize - 1
+    }
+    /// The topic the channel is read from.
+    pub const fn topic(self) -> &'static str {
+        match self {
+            Self::JointState => TOPIC_JOINT_STATE,
+            Self::Twist => TOPIC_TWIST_COMMAND,
+            Self::Jog => TOPIC_JOG_COMMAND,
+        }
+    }
+}
 
 /// Telemetry, published by the daemon at [`STATUS_PERIOD_NS`] intervals.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
@@ -253,36 +335,38 @@ pub enum RejectReason {
     BadFrame = 5,
 }
 
+impl RejectReason {
+    pub const ALL: [RejectReason; 5] = [
+        Self::NonFinite,
+        Self::WrongDof,
+        Self::OutOfRange,
+        Self::FutureStamp,
+        Self::BadFrame,
+    ];
+    /// The name clients show (upper snake case, like the status names).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::NonFinite => "NON_FINITE",
+            Self::WrongDof => "WRONG_DOF",
+            Self::OutOfRange => "OUT_OF_RANGE",
+            Self::FutureStamp => "FUTURE_STAMP",
+            Self::BadFrame => "BAD_FRAME",
+        }
+    }
+}
+
 /// Service names for robot `robot` (validated `[a-z0-9_-]{1,32}`).
 pub fn service_name(robot: &str, topic: &str) -> String {
     format!("servoloop/{robot}/{topic}")
 }
 
-/// Every service of robot `robot`: (name, payload type name, has an event of the same name).
+/// Every service of robot `robot`: (name, payload type name, has an event of the same
+/// name), from [`table::SERVICES`].
 pub fn service_topics(robot: &str) -> Vec<(String, &'static str, bool)> {
-    vec![
-        (
-            service_name(robot, TOPIC_JOINT_STATE),
-            "servoloop::JointState",
-            true,
-        ),
-        (
-            service_name(robot, TOPIC_TWIST_COMMAND),
-            "servoloop::TwistCommand",
-            false,
-        ),
-        (
-            service_name(robot, TOPIC_JOG_COMMAND),
-            "servoloop::JointJogCommand",
-            false,
-        ),
-        (
-            service_name(robot, TOPIC_JOINT_RATES),
-            "servoloop::JointRates",
-            true,
-        ),
-        (service_name(robot, TOPIC_STATUS), "servoloop::ServoStatus", false),
-    ]
+    table::SERVICES
+        .iter()
+        .map(|s| (service_name(robot, s.topic), s.type_name, s.has_event))
+        .collect()
 }
 
 pub const TOPIC_JOINT_STATE: &str = "joint_state";
@@ -290,147 +374,3 @@ pub const TOPIC_TWIST_COMMAND: &str = "twist_command";
 pub const TOPIC_JOG_COMMAND: &str = "jog_command";
 pub const TOPIC_JOINT_RATES: &str = "joint_rates";
 pub const TOPIC_STATUS: &str = "status";
-
-/// One field of a payload type, for the machine-readable layout dump.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
-pub struct FieldLayout {
-    pub name: &'static str,
-    pub offset: usize,
-    pub size: usize,
-    /// Element type: "u32", "u64", "f64" or a payload type name; `count` elements.
-    pub element: &'static str,
-    pub count: usize,
-}
-
-/// Size, alignment and fields of one payload type.
-#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
-pub struct TypeLayout {
-    pub rust_name: &'static str,
-    /// The iceoryx2 type name every client must use.
-    pub type_name: &'static str,
-    pub size: usize,
-    pub align: usize,
-    pub fields: Vec<FieldLayout>,
-}
-
-macro_rules! field {
-    ($t:ty, $f:ident, $elem:expr, $count:expr) => {{
-        let probe = <$t>::default();
-        FieldLayout {
-            name: stringify!($f),
-            offset: std::mem::offset_of!($t, $f),
-            size: std::mem::size_of_val(&probe.$f),
-            element: $elem,
-            count: $count,
-        }
-    }};
-}
-
-fn type_layout<T: ZeroCopySend>(rust_name: &'static str, fields: Vec<FieldLayout>) -> TypeLayout {
-    TypeLayout {
-        rust_name,
-        // SAFETY: `type_name` is unsafe only because a wrong name breaks cross-process type
-        // checks; reading it is harmless.
-        type_name: unsafe { <T as ZeroCopySend>::type_name() },
-        size: std::mem::size_of::<T>(),
-        align: std::mem::align_of::<T>(),
-        fields,
-    }
-}
-
-/// The layout of every payload type, from the compiler (offset_of!, size_of): the source
-/// of `servoloop contract --json`, which other-language clients check themselves against.
-pub fn layouts() -> Vec<TypeLayout> {
-    const J: usize = MAX_JOINTS;
-    vec![
-        type_layout::<JointState>(
-            "JointState",
-            vec![
-                field!(JointState, seq, "u64", 1),
-                field!(JointState, stamp_ns, "u64", 1),
-                field!(JointState, dof, "u32", 1),
-                field!(JointState, reserved, "u32", 1),
-                field!(JointState, position, "f64", J),
-                field!(JointState, velocity, "f64", J),
-            ],
-        ),
-        type_layout::<TwistCommand>(
-            "TwistCommand",
-            vec![
-                field!(TwistCommand, seq, "u64", 1),
-                field!(TwistCommand, stamp_ns, "u64", 1),
-                field!(TwistCommand, frame, "u32", 1),
-                field!(TwistCommand, reserved, "u32", 1),
-                field!(TwistCommand, linear, "f64", 3),
-                field!(TwistCommand, angular, "f64", 3),
-            ],
-        ),
-        type_layout::<JointJogCommand>(
-            "JointJogCommand",
-            vec![
-                field!(JointJogCommand, seq, "u64", 1),
-                field!(JointJogCommand, stamp_ns, "u64", 1),
-                field!(JointJogCommand, dof, "u32", 1),
-                field!(JointJogCommand, reserved, "u32", 1),
-                field!(JointJogCommand, velocity, "f64", J),
-            ],
-        ),
-        type_layout::<JointRates>(
-            "JointRates",
-            vec![
-                field!(JointRates, seq, "u64", 1),
-                field!(JointRates, stamp_ns, "u64", 1),
-                field!(JointRates, joint_state_seq, "u64", 1),
-                field!(JointRates, joint_state_stamp_ns, "u64", 1),
-                field!(JointRates, command_seq, "u64", 1),
-                field!(JointRates, dof, "u32", 1),
-                field!(JointRates, status, "u32", 1),
-                field!(JointRates, flags, "u32", 1),
-                field!(JointRates, reserved, "u32", 1),
-                field!(JointRates, velocity, "f64", J),
-                field!(JointRates, sigma_min, "f64", 1),
-                field!(JointRates, damping, "f64", 1),
-                field!(JointRates, scale, "f64", 1),
-            ],
-        ),
-        type_layout::<LatencySummary>(
-            "LatencySummary",
-            vec![
-                field!(LatencySummary, count, "u64", 1),
-                field!(LatencySummary, p50_ns, "u64", 1),
-                field!(LatencySummary, p99_ns, "u64", 1),
-                field!(LatencySummary, p999_ns, "u64", 1),
-                field!(LatencySummary, max_ns, "u64", 1),
-            ],
-        ),
-        type_layout::<ServoStatus>(
-            "ServoStatus",
-            vec![
-                field!(ServoStatus, seq, "u64", 1),
-                field!(ServoStatus, stamp_ns, "u64", 1),
-                field!(ServoStatus, contract_version, "u32", 1),
-                field!(ServoStatus, status, "u32", 1),
-                field!(ServoStatus, flags, "u32", 1),
-                field!(ServoStatus, dof, "u32", 1),
-                field!(ServoStatus, mode, "u32", 1),
-                field!(ServoStatus, last_reject_reason, "u32", 1),
-                field!(ServoStatus, last_reject_channel, "u32", 1),
-                field!(ServoStatus, reserved, "u32", 1),
-                field!(ServoStatus, rate_hz, "f64", 1),
-                field!(ServoStatus, ticks, "u64", 1),
-                field!(ServoStatus, missed_periods, "u64", 1),
-                field!(ServoStatus, rejected_joint_state, "u64", 1),
-                field!(ServoStatus, rejected_twist, "u64", 1),
-                field!(ServoStatus, rejected_jog, "u64", 1),
-                field!(ServoStatus, status_changes, "u64", 1),
-                field!(ServoStatus, publisher_restarts, "u64", 1),
-                field!(ServoStatus, last_joint_state_seq, "u64", 1),
-                field!(ServoStatus, last_command_seq, "u64", 1),
-                field!(ServoStatus, sigma_min, "f64", 1),
-                field!(ServoStatus, damping, "f64", 1),
-                field!(ServoStatus, scale, "f64", 1),
-                field!(ServoStatus, latency, "servoloop::LatencySummary", LATENCY_COUNT),
-            ],
-        ),
-    ]
-}

@@ -1,0 +1,378 @@
+//! The command line as types. Everything clap can check is checked here, at parse time,
+//! so a bad value exits 2 with clap's message before any configuration is read or any
+//! child process starts; what needs the configuration (a joint list's length, a rate
+//! override) is checked by `config` when the overrides are applied.
+//!
+//! The types live in the library, not in `main.rs`, because `demo`, `bench` and the tests
+//! spawn this binary with typed arguments: [`super::argv`] renders them, and a test parses
+//! the rendering back with [`Cli::try_parse_from`].
+
+use crate::config::{LoopMode, MAX_RATE_HZ, MIN_RATE_HZ};
+use crate::contract::TwistFrame;
+use clap::{Args, Parser, Subcommand};
+use std::path::PathBuf;
+
+/// `servoloop run`'s default `--summary-interval` (s).
+pub const DEFAULT_SUMMARY_INTERVAL_S: f64 = 10.0;
+/// `servoloop sim`'s default `--rate` (Hz).
+pub const DEFAULT_SIM_RATE_HZ: f64 = 1000.0;
+
+#[derive(Parser, Debug, Clone, PartialEq)]
+#[command(
+    name = "servoloop",
+    version,
+    about = "Real-time Cartesian servo for industrial arms"
+)]
+pub struct Cli {
+    /// Robot and servo configuration (TOML). Default: the embedded ABB IRB 1400.
+    #[arg(long, global = true, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand, Debug, Clone, PartialEq)]
+pub enum Command {
+    /// Run the servo daemon (iceoryx2 services servoloop/ROBOT/...).
+    Run(RunArgs),
+    /// Validate the configuration and print a robot summary.
+    Check,
+    /// Loopback simulator: publishes joint states, integrates the daemon's rates.
+    Sim(SimArgs),
+    /// Daemon + simulator + a scenario, then a report (the quickest way to see it work).
+    Demo(DemoArgs),
+    /// Publish one twist or jog command repeatedly (a command source from the shell).
+    Send(SendArgs),
+    /// Show a running daemon's live counters and latency percentiles, refreshing in place.
+    Stats(StatsArgs),
+    /// Measure the whole loop (daemon + simulator) against the machine's own floor.
+    Bench(BenchArgs),
+    /// The responder of the bench's ping-pong baselines (started by `bench`).
+    #[command(hide = true)]
+    BenchPong(BenchPongArgs),
+    /// Print the IPC contract's payload layouts (sizes, offsets, type names).
+    Contract(ContractArgs),
+    /// Kinematics and the damped solve at one configuration.
+    Analyze(AnalyzeArgs),
+}
+
+/// Which robot's services, on which iceoryx2 prefix: every subcommand that talks IPC.
+#[derive(Args, Debug, Clone, Default, PartialEq)]
+pub struct IpcArgs {
+    /// Robot name (service names servoloop/ROBOT/...); overrides robot.name.
+    #[arg(long, value_parser = robot_name)]
+    pub robot: Option<String>,
+    /// iceoryx2 prefix for every shared-memory file: isolates a daemon and its clients.
+    #[arg(long, value_name = "PREFIX", value_parser = iceoryx_prefix)]
+    pub iceoryx_prefix: Option<String>,
+}
+
+#[derive(Args, Debug, Clone, PartialEq)]
+pub struct RunArgs {
+    #[command(flatten)]
+    pub ipc: IpcArgs,
+    /// Loop rate in Hz; overrides servo.rate_hz.
+    #[arg(long, value_name = "HZ")]
+    pub rate: Option<f64>,
+    /// How the loop is driven; overrides servo.mode.
+    #[arg(long, value_enum)]
+    pub mode: Option<LoopMode>,
+    /// Stop after this many seconds (as on SIGTERM).
+    #[arg(long, value_name = "S", value_parser = seconds)]
+    pub duration: Option<f64>,
+    /// Seconds between periodic summaries in the log (0: only at exit).
+    #[arg(long, value_name = "S", value_parser = seconds, default_value_t = DEFAULT_SUMMARY_INTERVAL_S)]
+    pub summary_interval: f64,
+    /// SCHED_FIFO priority 1..=99 (0: off); overrides realtime.fifo_priority.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(i64).range(0..=99))]
+    pub fifo_priority: Option<i64>,
+    /// Pin the loop thread to these CPUs; overrides realtime.cpus.
+    #[arg(long, value_name = "CPU,...", value_delimiter = ',')]
+    pub cpu: Vec<usize>,
+    /// Do not lock memory (overrides realtime.lock_memory).
+    #[arg(long)]
+    pub no_mlock: bool,
+    /// Any real-time setup step that fails is fatal (exit code 2).
+    #[arg(long)]
+    pub strict_rt: bool,
+    /// Write each latency histogram as NAME.hgrm and all of them as an interval log
+    /// (servoloop.hlog) here, at each summary interval and at exit.
+    #[arg(long, value_name = "DIR")]
+    pub histogram_dir: Option<PathBuf>,
+}
+
+impl Default for RunArgs {
+    /// What `servoloop run` with no options means.
+    fn default() -> Self {
+        Self {
+            ipc: IpcArgs::default(),
+            rate: None,
+            mode: None,
+            duration: None,
+            summary_interval: DEFAULT_SUMMARY_INTERVAL_S,
+            fifo_priority: None,
+            cpu: Vec::new(),
+            no_mlock: false,
+            strict_rt: false,
+            histogram_dir: None,
+        }
+    }
+}
+
+/// How the simulated robot departs from ideal (shared by `sim` and `demo`).
+#[derive(Args, Debug, Clone, Default, PartialEq)]
+pub struct SimRobotArgs {
+    /// First-order actuator lag time constant (s).
+    #[arg(long, value_name = "S", value_parser = non_negative, default_value_t = 0.0)]
+    pub lag: f64,
+    /// Transport delay of the commands (s).
+    #[arg(long, value_name = "S", value_parser = non_negative, default_value_t = 0.0)]
+    pub delay: f64,
+    /// Standard deviation of position noise on the published joints (rad).
+    #[arg(long, value_name = "RAD", value_parser = non_negative, default_value_t = 0.0)]
+    pub noise: f64,
+}
+
+#[derive(Args, Debug, Clone, PartialEq)]
+pub struct SimArgs {
+    #[command(flatten)]
+    pub ipc: IpcArgs,
+    /// Joint-state publication rate (Hz).
+    #[arg(long, value_name = "HZ", value_parser = loop_rate, default_value_t = DEFAULT_SIM_RATE_HZ)]
+    pub rate: f64,
+    /// Publish one joint state per received JointRates (pairs with `run --mode triggered`).
+    #[arg(long)]
+    pub on_rates: bool,
+    #[command(flatten)]
+    pub robot_model: SimRobotArgs,
+    /// Start configuration q1,...,qn (rad); default sim.initial_joints.
+    #[arg(long, value_name = "Q1,...,QN", allow_hyphen_values = true, value_delimiter = ',', value_parser = number)]
+    pub initial: Option<Vec<f64>>,
+    /// Stop after this many seconds.
+    #[arg(long, value_name = "S", value_parser = seconds)]
+    pub duration: Option<f64>,
+    /// Print the summary as one JSON line on stdout at exit (`tools::sim::SimSummary`).
+    #[arg(long)]
+    pub summary_json: bool,
+    /// Seed of the position noise.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Write the round-trip histogram as round_trip.hgrm here at exit.
+    #[arg(long, value_name = "DIR")]
+    pub histogram_dir: Option<PathBuf>,
+    /// Pin the simulator to this CPU.
+    #[arg(long)]
+    pub cpu: Option<usize>,
+}
+
+impl Default for SimArgs {
+    /// What `servoloop sim` with no options means.
+    fn default() -> Self {
+        Self {
+            ipc: IpcArgs::default(),
+            rate: DEFAULT_SIM_RATE_HZ,
+            on_rates: false,
+            robot_model: SimRobotArgs::default(),
+            initial: None,
+            duration: None,
+            summary_json: false,
+            seed: 1,
+            histogram_dir: None,
+            cpu: None,
+        }
+    }
+}
+
+#[derive(Args, Debug, Clone, PartialEq)]
+pub struct DemoArgs {
+    /// A built-in scenario (tour, line, circle, tool_rotation, wrist_singularity, shoulder,
+    /// joint_limit, timeout, garbage) or a scenario file.
+    #[arg(long, default_value = "tour")]
+    pub scenario: String,
+    /// Daemon loop rate (Hz); overrides servo.rate_hz.
+    #[arg(long, value_name = "HZ")]
+    pub rate: Option<f64>,
+    /// Daemon mode; overrides servo.mode.
+    #[arg(long, value_enum)]
+    pub mode: Option<LoopMode>,
+    /// How ideal the simulated robot is.
+    #[command(flatten)]
+    pub robot_model: SimRobotArgs,
+    /// Print the report as JSON.
+    #[arg(long)]
+    pub json: bool,
+    /// No progress line on stderr.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+#[derive(Args, Debug, Clone, PartialEq)]
+pub struct SendArgs {
+    #[command(flatten)]
+    pub ipc: IpcArgs,
+    /// Tool-point twist vx,vy,vz,wx,wy,wz (m/s, rad/s), in the frame given by --frame.
+    #[arg(
+        long,
+        value_name = "VX,VY,VZ,WX,WY,WZ",
+        allow_hyphen_values = true,
+        value_parser = vector6,
+        conflicts_with = "jog",
+        required_unless_present = "jog"
+    )]
+    pub twist: Option<[f64; 6]>,
+    /// Frame of the twist's axes.
+    #[arg(long, value_enum, default_value_t = TwistFrame::Base)]
+    pub frame: TwistFrame,
+    /// Joint rates q1,...,qn (rad/s).
+    #[arg(long, value_name = "Q1,...,QN", allow_hyphen_values = true, value_delimiter = ',', value_parser = number)]
+    pub jog: Option<Vec<f64>>,
+    /// Publication rate (Hz).
+    #[arg(long, value_name = "HZ", value_parser = command_rate, default_value_t = 100.0)]
+    pub rate: f64,
+    /// Stop after this many seconds (default: until Ctrl-C).
+    #[arg(long, value_name = "S", value_parser = seconds)]
+    pub duration: Option<f64>,
+}
+
+#[derive(Args, Debug, Clone, PartialEq)]
+pub struct StatsArgs {
+    #[command(flatten)]
+    pub ipc: IpcArgs,
+    /// Print one status and exit (no screen refresh).
+    #[arg(long)]
+    pub once: bool,
+    /// Refresh interval (s).
+    #[arg(long, value_name = "S", value_parser = seconds, default_value_t = 0.5)]
+    pub interval: f64,
+    /// With --once: print the status as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Args, Debug, Clone, PartialEq)]
+pub struct BenchArgs {
+    /// Seconds per measurement (each baseline and the servo run).
+    #[arg(long, value_name = "S", value_parser = seconds, default_value_t = 5.0)]
+    pub duration: f64,
+    #[arg(long, value_name = "HZ", value_parser = loop_rate, default_value_t = 1000.0)]
+    pub rate: f64,
+    /// The daemon's mode (the baselines wake the same way).
+    #[arg(long, value_enum, default_value_t = LoopMode::Clocked)]
+    pub mode: LoopMode,
+    /// Pin the daemon (and the baselines' loop) to this CPU.
+    #[arg(long)]
+    pub cpu: Option<usize>,
+    /// Pin the simulator to this CPU.
+    #[arg(long)]
+    pub sim_cpu: Option<usize>,
+    /// SCHED_FIFO priority for the daemon.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(i64).range(0..=99))]
+    pub fifo_priority: Option<i64>,
+    /// Where the .hgrm files, the interval log and the SVG plot go.
+    #[arg(long, default_value = "bench-out")]
+    pub out: PathBuf,
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Args, Debug, Clone, Default, PartialEq)]
+pub struct BenchPongArgs {
+    #[arg(long, value_name = "PREFIX", value_parser = iceoryx_prefix)]
+    pub iceoryx_prefix: Option<String>,
+    #[arg(long)]
+    pub polling: bool,
+    #[arg(long)]
+    pub udp: Option<u16>,
+    #[arg(long)]
+    pub cpu: Option<usize>,
+}
+
+#[derive(Args, Debug, Clone, Default, PartialEq)]
+pub struct ContractArgs {
+    /// Machine-readable form, for clients in other languages to check themselves.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Args, Debug, Clone, PartialEq)]
+pub struct AnalyzeArgs {
+    /// Joint positions q1,...,qn (rad).
+    #[arg(long, value_name = "Q1,...,QN", allow_hyphen_values = true, value_delimiter = ',', value_parser = number)]
+    pub joints: Vec<f64>,
+    /// Tool-point twist vx,vy,vz,wx,wy,wz (m/s, rad/s, base frame).
+    #[arg(long, value_name = "VX,VY,VZ,WX,WY,WZ", allow_hyphen_values = true, value_parser = vector6)]
+    pub twist: Option<[f64; 6]>,
+    /// Tool wrench fx,fy,fz,mx,my,mz (N, N m about the tool point, base frame).
+    #[arg(long, value_name = "FX,FY,FZ,MX,MY,MZ", allow_hyphen_values = true, value_parser = vector6)]
+    pub wrench: Option<[f64; 6]>,
+    /// Print one JSON object instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+// ---------------------------------------------------------------------------------------
+// Value parsers: each returns the reason clap prints after "invalid value for --flag".
+
+fn number(s: &str) -> Result<f64, String> {
+    let v: f64 = s.trim().parse().map_err(|e| format!("{e}"))?;
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err(format!("must be a finite number, got {v}"))
+    }
+}
+
+fn non_negative(s: &str) -> Result<f64, String> {
+    let v = number(s)?;
+    if v >= 0.0 {
+        Ok(v)
+    } else {
+        Err(format!("must be >= 0, got {v}"))
+    }
+}
+
+/// A duration in seconds: finite, >= 0, below 1e9 s (so it fits a `Duration`).
+fn seconds(s: &str) -> Result<f64, String> {
+    let v = non_negative(s)?;
+    if v < 1e9 {
+        Ok(v)
+    } else {
+        Err(format!("must be a number of seconds below 1e9, got {v}"))
+    }
+}
+
+fn rate_within(s: &str, max: f64) -> Result<f64, String> {
+    let v = number(s)?;
+    if (MIN_RATE_HZ..=max).contains(&v) {
+        Ok(v)
+    } else {
+        Err(format!("must be within {MIN_RATE_HZ}..={max} Hz, got {v}"))
+    }
+}
+
+/// A loop rate: the same bounds as `servo.rate_hz`.
+fn loop_rate(s: &str) -> Result<f64, String> {
+    rate_within(s, MAX_RATE_HZ)
+}
+
+/// A command source's publication rate: faster than 10 kHz only floods the servo.
+fn command_rate(s: &str) -> Result<f64, String> {
+    rate_within(s, 10_000.0)
+}
+
+/// Six comma-separated finite numbers.
+fn vector6(s: &str) -> Result<[f64; 6], String> {
+    let values = s.split(',').map(number).collect::<Result<Vec<f64>, String>>()?;
+    values
+        .as_slice()
+        .try_into()
+        .map_err(|_| format!("expected 6 values, got {}", values.len()))
+}
+
+fn robot_name(s: &str) -> Result<String, String> {
+    crate::config::validate_name(s).map(|()| s.to_string())
+}
+
+fn iceoryx_prefix(s: &str) -> Result<String, String> {
+    crate::ipc::validate_prefix(s).map(|()| s.to_string())
+}

@@ -1,0 +1,110 @@
+//! Typed arguments -> the argv that `servoloop` parses back into the same value. The
+//! only place a flag of a spawned subcommand is spelled as a string; a test parses every
+//! rendering back with `Cli::try_parse_from` and compares, so a renamed flag fails there,
+//! not at run time in a child.
+
+use super::args::{BenchPongArgs, IpcArgs, RunArgs, SimArgs, SimRobotArgs};
+use std::path::Path;
+
+/// A subcommand this binary starts as a child of itself.
+pub trait ChildArgs {
+    /// The subcommand's name.
+    const SUBCOMMAND: &'static str;
+    /// Its options, in any order clap accepts.
+    fn push_options(&self, argv: &mut Vec<String>);
+}
+
+/// `[--config FILE] SUBCOMMAND OPTIONS...` (without the program name).
+pub fn argv<A: ChildArgs>(config: Option<&Path>, args: &A) -> Vec<String> {
+    let mut argv = Vec::new();
+    if let Some(c) = config {
+        argv.push("--config".into());
+        argv.push(c.display().to_string());
+    }
+    argv.push(A::SUBCOMMAND.into());
+    args.push_options(&mut argv);
+    argv
+}
+
+fn opt(argv: &mut Vec<String>, flag: &str, value: Option<impl ToString>) {
+    if let Some(v) = value {
+        argv.push(flag.into());
+        argv.push(v.to_string());
+    }
+}
+
+fn flag(argv: &mut Vec<String>, flag: &str, on: bool) {
+    if on {
+        argv.push(flag.into());
+    }
+}
+
+/// `a,b,c` (Rust's float formatting round-trips exactly).
+fn list<T: ToString>(values: &[T]) -> String {
+    values.iter().map(T::to_string).collect::<Vec<_>>().join(",")
+}
+
+impl IpcArgs {
+    fn push_options(&self, argv: &mut Vec<String>) {
+        opt(argv, "--robot", self.robot.as_ref());
+        opt(argv, "--iceoryx-prefix", self.iceoryx_prefix.as_ref());
+    }
+}
+
+impl SimRobotArgs {
+    fn push_options(&self, argv: &mut Vec<String>) {
+        opt(argv, "--lag", Some(self.lag));
+        opt(argv, "--delay", Some(self.delay));
+        opt(argv, "--noise", Some(self.noise));
+    }
+}
+
+impl ChildArgs for RunArgs {
+    const SUBCOMMAND: &'static str = "run";
+    fn push_options(&self, argv: &mut Vec<String>) {
+        self.ipc.push_options(argv);
+        opt(argv, "--rate", self.rate);
+        opt(argv, "--mode", self.mode);
+        opt(argv, "--duration", self.duration);
+        opt(argv, "--summary-interval", Some(self.summary_interval));
+        opt(argv, "--fifo-priority", self.fifo_priority);
+        opt(argv, "--cpu", (!self.cpu.is_empty()).then(|| list(&self.cpu)));
+        flag(argv, "--no-mlock", self.no_mlock);
+        flag(argv, "--strict-rt", self.strict_rt);
+        opt(
+            argv,
+            "--histogram-dir",
+            self.histogram_dir.as_ref().map(|p| p.display()),
+        );
+    }
+}
+
+impl ChildArgs for SimArgs {
+    const SUBCOMMAND: &'static str = "sim";
+    fn push_options(&self, argv: &mut Vec<String>) {
+        self.ipc.push_options(argv);
+        opt(argv, "--rate", Some(self.rate));
+        flag(argv, "--on-rates", self.on_rates);
+        self.robot_model.push_options(argv);
+        opt(argv, "--initial", self.initial.as_deref().map(list));
+        opt(argv, "--duration", self.duration);
+        flag(argv, "--summary-json", self.summary_json);
+        opt(argv, "--seed", Some(self.seed));
+        opt(
+            argv,
+            "--histogram-dir",
+            self.histogram_dir.as_ref().map(|p| p.display()),
+        );
+        opt(argv, "--cpu", self.cpu);
+    }
+}
+
+impl ChildArgs for BenchPongArgs {
+    const SUBCOMMAND: &'static str = "bench-pong";
+    fn push_options(&self, argv: &mut Vec<String>) {
+        opt(argv, "--iceoryx-prefix", self.iceoryx_prefix.as_ref());
+        flag(argv, "--polling", self.polling);
+        opt(argv, "--udp", self.udp);
+        opt(argv, "--cpu", self.cpu);
+    }
+}

@@ -1,0 +1,128 @@
+//! The command line: [`args`] (the clap types), [`argv`] (their rendering, for the
+//! children this binary starts), and here the step from parsed arguments to the typed
+//! options and validated [`Config`] the library runs with. `main.rs` only dispatches.
+//!
+//! Exit codes: 0 success, 1 runtime failure, 2 bad configuration or arguments. Every
+//! argument error is found before any child process starts: clap checks values at parse
+//! time, and overrides go through `config`'s validation before `demo` or `bench` spawn.
+
+pub mod args;
+pub mod argv;
+
+use crate::config::{Config, ConfigError, Overrides};
+use crate::daemon::DaemonOptions;
+use crate::kinematics::{JointVec, joint_vec};
+use crate::tools::send::SendCommand;
+use crate::tools::sim::SimOptions;
+use args::{IpcArgs, RunArgs, SendArgs, SimArgs};
+use std::path::Path;
+use std::time::Duration;
+
+/// A usage error found after clap (it needs the configuration): reported like clap's
+/// own, exit code 2.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct UsageError(pub String);
+
+/// A joint list of the robot's length (`--initial`, `--jog`, `--joints`).
+pub fn joint_list(flag: &str, values: &[f64], dof: usize) -> Result<JointVec, UsageError> {
+    if values.len() != dof {
+        return Err(UsageError(format!(
+            "--{flag}: expected {dof} values (one per joint), got {}",
+            values.len()
+        )));
+    }
+    Ok(joint_vec(values))
+}
+
+fn seconds(s: f64) -> Duration {
+    Duration::from_secs_f64(s)
+}
+
+impl IpcArgs {
+    /// The overrides every IPC subcommand applies: the robot name.
+    pub fn overrides(&self) -> Overrides {
+        Overrides {
+            robot_name: self.robot.clone(),
+            ..Overrides::default()
+        }
+    }
+
+    /// The configuration, with `--robot` applied (so `sim --robot r2` and `run --robot r2`
+    /// talk on the same services).
+    pub fn load_config(&self, path: Option<&Path>) -> Result<Config, ConfigError> {
+        Config::load(path, &self.overrides())
+    }
+}
+
+impl RunArgs {
+    /// Every configuration key `run` overrides.
+    pub fn overrides(&self) -> Overrides {
+        Overrides {
+            rate_hz: self.rate,
+            mode: self.mode,
+            fifo_priority: self.fifo_priority,
+            cpus: (!self.cpu.is_empty()).then(|| self.cpu.iter().map(|&c| c as i64).collect()),
+            no_mlock: self.no_mlock,
+            strict_rt: self.strict_rt,
+            ..self.ipc.overrides()
+        }
+    }
+
+    pub fn daemon_options(&self) -> DaemonOptions {
+        DaemonOptions {
+            prefix: self.ipc.iceoryx_prefix.clone(),
+            duration: self.duration.map(seconds),
+            summary_interval: Some(seconds(self.summary_interval)).filter(|d| !d.is_zero()),
+            histogram_dir: self.histogram_dir.clone(),
+        }
+    }
+}
+
+impl SimArgs {
+    pub fn sim_options(&self, config: &Config) -> Result<SimOptions, UsageError> {
+        let initial = match &self.initial {
+            Some(q) => joint_list("initial", q, config.robot().dof())?,
+            None => *config.sim_initial(),
+        };
+        let m = &self.robot_model;
+        Ok(SimOptions {
+            prefix: self.ipc.iceoryx_prefix.clone(),
+            rate_hz: self.rate,
+            on_rates: self.on_rates,
+            lag: m.lag,
+            delay: m.delay,
+            noise: m.noise,
+            initial,
+            duration: self.duration.map(seconds),
+            // A real controller stops on a dead servo; the state timeout is the servo's
+            // own notion of "too old", floored so a tiny one does not stop the sim at once.
+            command_timeout: config.servo().state_timeout.max(0.05),
+            seed: self.seed,
+            histogram_dir: self.histogram_dir.clone(),
+        })
+    }
+}
+
+impl SendArgs {
+    pub fn command(&self, config: &Config) -> Result<SendCommand, UsageError> {
+        match (&self.twist, &self.jog) {
+            (Some(twist), None) => Ok(SendCommand::Twist {
+                frame: self.frame,
+                twist: *twist,
+            }),
+            (None, Some(jog)) => {
+                let n = config.robot().dof();
+                let q = joint_list("jog", jog, n)?;
+                let mut velocity = [0.0; crate::contract::MAX_JOINTS];
+                velocity[..n].copy_from_slice(&q.as_slice()[..n]);
+                Ok(SendCommand::Jog {
+                    dof: n as u32,
+                    velocity,
+                })
+            }
+            // clap enforces exactly one of the two.
+            _ => Err(UsageError("send needs --twist or --jog".into())),
+        }
+    }
+}

@@ -1,0 +1,142 @@
+//! The file schema: what serde reads from the TOML, before any check. Unknown keys are
+//! errors (a typo must not silently fall back to a default). The field comments here are
+//! the configuration reference; README's table mirrors them.
+
+use super::{ClosedForm, LoopMode, SolverKind};
+use crate::solver::DampingVariant;
+use serde::Deserialize;
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawConfig {
+    pub robot: RawRobot,
+    #[serde(default)]
+    pub tool: RawTool,
+    /// One table per joint, base to tip: 1 to `MAX_DOF` joints.
+    pub joints: Vec<RawJoint>,
+    pub servo: RawServo,
+    #[serde(default)]
+    pub sim: Option<RawSim>,
+    /// Absent: no real-time setup at all (the daemon runs as an ordinary process).
+    #[serde(default)]
+    pub realtime: Option<RawRealtime>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawRealtime {
+    /// `mlockall(MCL_CURRENT | MCL_FUTURE)` before any port exists.
+    #[serde(default)]
+    pub lock_memory: bool,
+    /// 0 = off, 1..=99 = SCHED_FIFO priority of the loop thread.
+    #[serde(default)]
+    pub fifo_priority: i64,
+    /// CPUs the loop thread is pinned to; empty = no pinning.
+    #[serde(default)]
+    pub cpus: Vec<i64>,
+    /// Stack touched at start (KiB) so the loop never faults a stack page in.
+    #[serde(default)]
+    pub prefault_stack_kib: i64,
+    /// Timer slack of the loop thread (ns); 0 = leave the kernel's default (50 us).
+    #[serde(default)]
+    pub timer_slack_ns: i64,
+    /// Any real-time step that fails is fatal (exit 2) instead of a warning.
+    #[serde(default)]
+    pub strict: bool,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawSim {
+    /// Where `servoloop sim` starts (rad), one per joint, inside the ranges.
+    pub initial_joints: Vec<f64>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawRobot {
+    /// Service-name component: `[a-z0-9_-]{1,32}`.
+    pub name: String,
+    /// `irb1400`: the DH table has the IRB 1400's structure (checked) and its closed-form
+    /// Jacobian and singularity conditions apply. `none` (default): generic chain.
+    #[serde(default)]
+    pub closed_form: ClosedForm,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawTool {
+    /// Tool point in the flange frame (m).
+    #[serde(default)]
+    pub translation: [f64; 3],
+    /// Tool frame orientation in the flange frame: roll, pitch, yaw about fixed x, y, z (rad).
+    #[serde(default)]
+    pub rotation_rpy: [f64; 3],
+}
+
+/// Standard DH: `A_i = Rz(q_i + theta_offset) Tz(d) Tx(a) Rx(alpha)` (m, rad).
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawJoint {
+    /// Unique, non-empty.
+    pub name: String,
+    pub a: f64,
+    pub alpha: f64,
+    pub d: f64,
+    pub theta_offset: f64,
+    /// Joint range (rad): finite, min < max.
+    pub position_min: f64,
+    pub position_max: f64,
+    /// rad/s, > 0.
+    pub velocity_limit: f64,
+    /// rad/s^2, > 0.
+    pub acceleration_limit: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawServo {
+    /// Loop rate (Hz), `MIN_RATE_HZ..=MAX_RATE_HZ`.
+    pub rate_hz: f64,
+    /// How the loop is driven (see [`LoopMode`]).
+    #[serde(default)]
+    pub mode: LoopMode,
+    /// Which implementation of the damped solve (see [`SolverKind`]).
+    #[serde(default)]
+    pub solver: SolverKind,
+    /// A command older than this (s) decelerates to zero.
+    pub command_timeout: f64,
+    /// A joint state older than this (s) gives zero rates.
+    pub state_timeout: f64,
+    /// No motion toward a bound closer than this (rad); less than half of every range.
+    pub position_margin: f64,
+    pub damping: RawDamping,
+    pub input: RawInput,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawDamping {
+    /// `uniform` (one lambda, the text's eq. 2.75) or `selective` (each small singular
+    /// value its own lambda).
+    pub variant: DampingVariant,
+    /// Damping switches on below this sigma_min (> 0).
+    pub eps: f64,
+    /// Lambda at the singularity (> 0).
+    pub lambda_max: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawInput {
+    /// Twists faster than this (m/s) are rejected.
+    pub max_linear_speed: f64,
+    /// Twists turning faster than this (rad/s) are rejected.
+    pub max_angular_speed: f64,
+    /// Measured joints further than this outside their range are rejected (rad).
+    pub position_tolerance: f64,
+    /// Jog rates above this multiple of the velocity limit are rejected (>= 1).
+    pub max_jog_factor: f64,
+    /// Stamps further ahead than this (s) are rejected as coming from another clock.
+    pub max_future_stamp: f64,
+}

@@ -1,0 +1,300 @@
+//! Raw file schema -> [`Config`]: every check the rest of the program relies on, each
+//! failure a `(key path, reason)` pair that `Config::from_toml` turns into a [`ConfigError`].
+
+use super::raw::{RawConfig, RawJoint, RawRealtime, RawRobot, RawServo, RawSim, RawTool};
+use super::{ClosedForm, Config, InputLimits, RobotModel, RtOptions, ServoSettings};
+use super::{MAX_RATE_HZ, MIN_RATE_HZ};
+use crate::kinematics::irb1400::Irb1400Params;
+use crate::kinematics::limits::JointLimits;
+use crate::kinematics::{Chain, DhJoint, JointVec, MAX_DOF};
+use crate::solver::Damping;
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+
+pub(super) type Invalid = (String, String);
+
+fn finite(key: &str, v: f64) -> Result<f64, Invalid> {
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err((key.into(), format!("must be a finite number, got {v}")))
+    }
+}
+
+fn positive(key: &str, v: f64) -> Result<f64, Invalid> {
+    finite(key, v)?;
+    if v > 0.0 {
+        Ok(v)
+    } else {
+        Err((key.into(), format!("must be > 0, got {v}")))
+    }
+}
+
+fn non_negative(key: &str, v: f64) -> Result<f64, Invalid> {
+    finite(key, v)?;
+    if v >= 0.0 {
+        Ok(v)
+    } else {
+        Err((key.into(), format!("must be >= 0, got {v}")))
+    }
+}
+
+/// Names that become part of iceoryx2 service names: `[a-z0-9_-]{1,32}`.
+pub fn validate_name(name: &str) -> Result<(), String> {
+    if name.is_empty() || name.len() > 32 {
+        return Err(format!("must be 1 to 32 characters, got {}", name.len()));
+    }
+    if let Some(c) = name
+        .chars()
+        .find(|c| !matches!(c, 'a'..='z' | '0'..='9' | '_' | '-'))
+    {
+        return Err(format!(
+            "may only contain a-z, 0-9, '_' and '-', found {c:?} in {name:?}"
+        ));
+    }
+    Ok(())
+}
+
+/// The whole check, one section at a time.
+pub(super) fn validate(raw: RawConfig) -> Result<Config, Invalid> {
+    let mut robot = robot(&raw.robot, &raw.joints, &raw.tool)?;
+    let servo = servo(&raw.servo, &mut robot.limits)?;
+    let sim_initial = sim_initial(raw.sim.as_ref(), &robot.limits)?;
+    let realtime = realtime(raw.realtime.as_ref())?;
+    Ok(Config {
+        source: String::new(),
+        robot,
+        servo,
+        sim_initial,
+        realtime,
+    })
+}
+
+/// The chain, its tool and its limits (the position margin is set by [`servo`]).
+fn robot(r: &RawRobot, joints: &[RawJoint], t: &RawTool) -> Result<RobotModel, Invalid> {
+    validate_name(&r.name).map_err(|reason| ("robot.name".to_string(), reason))?;
+    let n = joints.len();
+    if n == 0 || n > MAX_DOF {
+        return Err((
+            "joints".into(),
+            format!("a chain needs 1 to {MAX_DOF} joints, got {n}"),
+        ));
+    }
+    let mut dh = Vec::with_capacity(n);
+    let mut limits = JointLimits {
+        dof: n,
+        lower: JointVec::zeros(),
+        upper: JointVec::zeros(),
+        velocity: JointVec::zeros(),
+        acceleration: JointVec::zeros(),
+        position_margin: 0.0,
+    };
+    let mut joint_names = Vec::with_capacity(n);
+    for (i, j) in joints.iter().enumerate() {
+        if joint_names.contains(&j.name) {
+            return Err((
+                format!("joints[{i}].name"),
+                format!("duplicate joint name {:?}", j.name),
+            ));
+        }
+        joint_names.push(j.name.clone());
+        dh.push(joint(i, j, &mut limits)?);
+    }
+    let tool = tool(t)?;
+    let chain = Chain::new(&dh, tool).map_err(|e| ("joints".to_string(), e.to_string()))?;
+    let closed_form = match r.closed_form {
+        ClosedForm::None => None,
+        ClosedForm::Irb1400 => Some(Irb1400Params::from_dh(&dh, 1e-9).ok_or_else(|| {
+            (
+                "robot.closed_form".to_string(),
+                "\"irb1400\" needs six joints with the IRB 1400's DH structure (alpha \
+                 +90/0/+90/-90/+90/0 deg, theta_offset 0/+90/0/0/0/0 deg, d2 = d3 = d5 = 0, \
+                 a4 = a5 = a6 = 0)"
+                    .to_string(),
+            )
+        })?),
+    };
+    Ok(RobotModel {
+        name: r.name.clone(),
+        joint_names,
+        chain,
+        closed_form,
+        limits,
+    })
+}
+
+/// Joint `i`: its DH row, and its limits written into `limits`.
+fn joint(i: usize, j: &RawJoint, limits: &mut JointLimits) -> Result<DhJoint, Invalid> {
+    let k = |field: &str| format!("joints[{i}].{field}");
+    if j.name.is_empty() {
+        return Err((k("name"), "must not be empty".into()));
+    }
+    let lower = finite(&k("position_min"), j.position_min)?;
+    let upper = finite(&k("position_max"), j.position_max)?;
+    if lower >= upper {
+        return Err((
+            k("position_min"),
+            format!("must be < position_max ({upper}), got {lower}"),
+        ));
+    }
+    limits.lower[i] = lower;
+    limits.upper[i] = upper;
+    limits.velocity[i] = positive(&k("velocity_limit"), j.velocity_limit)?;
+    limits.acceleration[i] = positive(&k("acceleration_limit"), j.acceleration_limit)?;
+    Ok(DhJoint {
+        a: finite(&k("a"), j.a)?,
+        alpha: finite(&k("alpha"), j.alpha)?,
+        d: finite(&k("d"), j.d)?,
+        theta_offset: finite(&k("theta_offset"), j.theta_offset)?,
+    })
+}
+
+fn tool(t: &RawTool) -> Result<Isometry3<f64>, Invalid> {
+    for (axis, v) in ["x", "y", "z"].iter().zip(t.translation) {
+        finite(&format!("tool.translation.{axis}"), v)?;
+    }
+    for (axis, v) in ["roll", "pitch", "yaw"].iter().zip(t.rotation_rpy) {
+        finite(&format!("tool.rotation_rpy.{axis}"), v)?;
+    }
+    let [roll, pitch, yaw] = t.rotation_rpy;
+    Ok(Isometry3::from_parts(
+        Translation3::from(Vector3::from(t.translation)),
+        UnitQuaternion::from_euler_angles(roll, pitch, yaw),
+    ))
+}
+
+/// The servo section; the position margin goes into `limits` (it shapes the braking).
+fn servo(s: &RawServo, limits: &mut JointLimits) -> Result<ServoSettings, Invalid> {
+    let rate_hz = finite("servo.rate_hz", s.rate_hz)?;
+    if !(MIN_RATE_HZ..=MAX_RATE_HZ).contains(&rate_hz) {
+        return Err((
+            "servo.rate_hz".into(),
+            format!("must be within {MIN_RATE_HZ}..={MAX_RATE_HZ} Hz, got {rate_hz}"),
+        ));
+    }
+    let position_margin = non_negative("servo.position_margin", s.position_margin)?;
+    for i in 0..limits.dof {
+        let range = limits.upper[i] - limits.lower[i];
+        if 2.0 * position_margin >= range {
+            return Err((
+                "servo.position_margin".into(),
+                format!("must be less than half of joints[{i}]'s range ({range} rad), got {position_margin}"),
+            ));
+        }
+    }
+    limits.position_margin = position_margin;
+    let damping = Damping {
+        eps: positive("servo.damping.eps", s.damping.eps)?,
+        lambda_max: positive("servo.damping.lambda_max", s.damping.lambda_max)?,
+        variant: s.damping.variant,
+    };
+    let i = &s.input;
+    let input = InputLimits {
+        max_linear_speed: positive("servo.input.max_linear_speed", i.max_linear_speed)?,
+        max_angular_speed: positive("servo.input.max_angular_speed", i.max_angular_speed)?,
+        position_tolerance: non_negative("servo.input.position_tolerance", i.position_tolerance)?,
+        max_jog_factor: positive("servo.input.max_jog_factor", i.max_jog_factor)?,
+        max_future_stamp: non_negative("servo.input.max_future_stamp", i.max_future_stamp)?,
+    };
+    if input.max_jog_factor < 1.0 {
+        return Err((
+            "servo.input.max_jog_factor".into(),
+            format!(
+                "must be >= 1 (a jog at the velocity limit is valid), got {}",
+                input.max_jog_factor
+            ),
+        ));
+    }
+    Ok(ServoSettings {
+        rate_hz,
+        mode: s.mode,
+        solver: s.solver,
+        command_timeout: positive("servo.command_timeout", s.command_timeout)?,
+        state_timeout: positive("servo.state_timeout", s.state_timeout)?,
+        damping,
+        input,
+    })
+}
+
+/// `sim.initial_joints`, or the middle of each range.
+fn sim_initial(sim: Option<&RawSim>, limits: &JointLimits) -> Result<JointVec, Invalid> {
+    let (lower, upper, n) = (&limits.lower, &limits.upper, limits.dof);
+    let Some(sim) = sim else {
+        return Ok((lower + upper) * 0.5);
+    };
+    if sim.initial_joints.len() != n {
+        return Err((
+            "sim.initial_joints".into(),
+            format!(
+                "needs one value per joint ({n}), got {}",
+                sim.initial_joints.len()
+            ),
+        ));
+    }
+    let mut q = JointVec::zeros();
+    for (i, v) in sim.initial_joints.iter().enumerate() {
+        let key = format!("sim.initial_joints[{i}]");
+        q[i] = finite(&key, *v)?;
+        if q[i] < lower[i] || q[i] > upper[i] {
+            return Err((
+                key,
+                format!(
+                    "must lie in joint {i}'s range [{}, {}], got {}",
+                    lower[i], upper[i], q[i]
+                ),
+            ));
+        }
+    }
+    Ok(q)
+}
+
+fn realtime(r: Option<&RawRealtime>) -> Result<RtOptions, Invalid> {
+    let Some(r) = r else {
+        return Ok(RtOptions::default());
+    };
+    if !(0..=99).contains(&r.fifo_priority) {
+        return Err((
+            "realtime.fifo_priority".into(),
+            format!(
+                "must be 0 (off) or a SCHED_FIFO priority 1..=99, got {}",
+                r.fifo_priority
+            ),
+        ));
+    }
+    let mut cpus = Vec::new();
+    for (i, c) in r.cpus.iter().enumerate() {
+        if !(0..MAX_CPU).contains(c) {
+            return Err((
+                format!("realtime.cpus[{i}]"),
+                format!("must be a CPU number 0..{MAX_CPU}, got {c}"),
+            ));
+        }
+        cpus.push(*c as usize);
+    }
+    if !(0..=65536).contains(&r.prefault_stack_kib) {
+        return Err((
+            "realtime.prefault_stack_kib".into(),
+            format!("must be within 0..=65536, got {}", r.prefault_stack_kib),
+        ));
+    }
+    if !(0..=1_000_000_000).contains(&r.timer_slack_ns) {
+        return Err((
+            "realtime.timer_slack_ns".into(),
+            format!(
+                "must be within 0..=1000000000 (0 leaves the default), got {}",
+                r.timer_slack_ns
+            ),
+        ));
+    }
+    Ok(RtOptions {
+        lock_memory: r.lock_memory,
+        fifo_priority: (r.fifo_priority > 0).then_some(r.fifo_priority as i32),
+        cpus,
+        prefault_stack_kib: r.prefault_stack_kib as usize,
+        timer_slack_ns: (r.timer_slack_ns > 0).then_some(r.timer_slack_ns as u64),
+        strict: r.strict,
+    })
+}
+
+/// CPU numbers a `cpu_set_t` can hold (glibc's `CPU_SETSIZE`): a larger one could never
+/// be pinned to. Whether the CPU exists on this machine is checked when pinning.
+const MAX_CPU: i64 = 1024;

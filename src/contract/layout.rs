@@ -1,0 +1,148 @@
+//! The payload layouts as data: sizes, alignments, field offsets and type names, for
+//! `servoloop contract` and for clients in other languages to check themselves against.
+
+use super::*;
+
+/// One field of a payload type, for the machine-readable layout dump.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub struct FieldLayout {
+    pub name: &'static str,
+    pub offset: usize,
+    pub size: usize,
+    /// Element type: "u32", "u64", "f64" or a payload type name; `count` elements.
+    pub element: &'static str,
+    pub count: usize,
+}
+
+/// Size, alignment and fields of one payload type.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+pub struct TypeLayout {
+    pub rust_name: &'static str,
+    /// The iceoryx2 type name every client must use.
+    pub type_name: &'static str,
+    pub size: usize,
+    pub align: usize,
+    pub fields: Vec<FieldLayout>,
+}
+
+macro_rules! field {
+    ($t:ty, $f:ident, $elem:expr, $count:expr) => {{
+        let probe = <$t>::default();
+        FieldLayout {
+            name: stringify!($f),
+            offset: std::mem::offset_of!($t, $f),
+            size: std::mem::size_of_val(&probe.$f),
+            element: $elem,
+            count: $count,
+        }
+    }};
+}
+
+fn type_layout<T: ZeroCopySend>(rust_name: &'static str, fields: Vec<FieldLayout>) -> TypeLayout {
+    TypeLayout {
+        rust_name,
+        // SAFETY: `type_name` is unsafe only because a wrong name breaks cross-process type
+        // checks; reading it is harmless.
+        type_name: unsafe { <T as ZeroCopySend>::type_name() },
+        size: std::mem::size_of::<T>(),
+        align: std::mem::align_of::<T>(),
+        fields,
+    }
+}
+
+/// The layout of every payload type, from the compiler (offset_of!, size_of): the source
+/// of `servoloop contract --json`, which other-language clients check themselves against.
+pub fn layouts() -> Vec<TypeLayout> {
+    const J: usize = MAX_JOINTS;
+    vec![
+        type_layout::<JointState>(
+            "JointState",
+            vec![
+                field!(JointState, seq, "u64", 1),
+                field!(JointState, stamp_ns, "u64", 1),
+                field!(JointState, dof, "u32", 1),
+                field!(JointState, reserved, "u32", 1),
+                field!(JointState, position, "f64", J),
+                field!(JointState, velocity, "f64", J),
+            ],
+        ),
+        type_layout::<TwistCommand>(
+            "TwistCommand",
+            vec![
+                field!(TwistCommand, seq, "u64", 1),
+                field!(TwistCommand, stamp_ns, "u64", 1),
+                field!(TwistCommand, frame, "u32", 1),
+                field!(TwistCommand, reserved, "u32", 1),
+                field!(TwistCommand, linear, "f64", 3),
+                field!(TwistCommand, angular, "f64", 3),
+            ],
+        ),
+        type_layout::<JointJogCommand>(
+            "JointJogCommand",
+            vec![
+                field!(JointJogCommand, seq, "u64", 1),
+                field!(JointJogCommand, stamp_ns, "u64", 1),
+                field!(JointJogCommand, dof, "u32", 1),
+                field!(JointJogCommand, reserved, "u32", 1),
+                field!(JointJogCommand, velocity, "f64", J),
+            ],
+        ),
+        type_layout::<JointRates>(
+            "JointRates",
+            vec![
+                field!(JointRates, seq, "u64", 1),
+                field!(JointRates, stamp_ns, "u64", 1),
+                field!(JointRates, joint_state_seq, "u64", 1),
+                field!(JointRates, joint_state_stamp_ns, "u64", 1),
+                field!(JointRates, command_seq, "u64", 1),
+                field!(JointRates, dof, "u32", 1),
+                field!(JointRates, status, "u32", 1),
+                field!(JointRates, flags, "u32", 1),
+                field!(JointRates, reserved, "u32", 1),
+                field!(JointRates, velocity, "f64", J),
+                field!(JointRates, sigma_min, "f64", 1),
+                field!(JointRates, damping, "f64", 1),
+                field!(JointRates, scale, "f64", 1),
+            ],
+        ),
+        type_layout::<LatencySummary>(
+            "LatencySummary",
+            vec![
+                field!(LatencySummary, count, "u64", 1),
+                field!(LatencySummary, p50_ns, "u64", 1),
+                field!(LatencySummary, p99_ns, "u64", 1),
+                field!(LatencySummary, p999_ns, "u64", 1),
+                field!(LatencySummary, max_ns, "u64", 1),
+            ],
+        ),
+        type_layout::<ServoStatus>(
+            "ServoStatus",
+            vec![
+                field!(ServoStatus, seq, "u64", 1),
+                field!(ServoStatus, stamp_ns, "u64", 1),
+                field!(ServoStatus, contract_version, "u32", 1),
+                field!(ServoStatus, status, "u32", 1),
+                field!(ServoStatus, flags, "u32", 1),
+                field!(ServoStatus, dof, "u32", 1),
+                field!(ServoStatus, mode, "u32", 1),
+                field!(ServoStatus, last_reject_reason, "u32", 1),
+                field!(ServoStatus, last_reject_channel, "u32", 1),
+                field!(ServoStatus, reserved, "u32", 1),
+                field!(ServoStatus, rate_hz, "f64", 1),
+                field!(ServoStatus, ticks, "u64", 1),
+                field!(ServoStatus, missed_periods, "u64", 1),
+                field!(ServoStatus, rejected_joint_state, "u64", 1),
+                field!(ServoStatus, rejected_twist, "u64", 1),
+                field!(ServoStatus, rejected_jog, "u64", 1),
+                field!(ServoStatus, status_changes, "u64", 1),
+                field!(ServoStatus, publisher_restarts, "u64", 1),
+                field!(ServoStatus, last_joint_state_seq, "u64", 1),
+                field!(ServoStatus, last_command_seq, "u64", 1),
+                field!(ServoStatus, sigma_min, "f64", 1),
+                field!(ServoStatus, damping, "f64", 1),
+                field!(ServoStatus, scale, "f64", 1),
+                field!(ServoStatus, latency, "servoloop::LatencySummary", LATENCY_COUNT),
+            ],
+        ),
+    ]
+}

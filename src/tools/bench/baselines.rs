@@ -1,0 +1,180 @@
+//! The machine's own floor, with the loop's wake-up mechanism and payload size (152 bytes,
+//! a JointState): a bare timer loop, an iceoryx2 ping-pong between two processes (event
+//! wake-ups or busy polling, like the daemon's modes), and a UDP loopback ping-pong.
+
+use super::{BenchError, BenchOptions};
+use crate::cli::args::BenchPongArgs;
+use crate::cli::argv::argv;
+use crate::contract::JointState;
+use crate::daemon::latency::new_histogram;
+use crate::ipc::{self, receive_newest};
+use crate::sys::clock::{Ticker, monotonic_ns};
+use crate::tools::child::Child;
+use hdrhistogram::Histogram;
+use std::net::UdpSocket;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// 152 bytes, the size of a JointState.
+const PAYLOAD: usize = std::mem::size_of::<JointState>();
+
+/// How long a stopped pong may take to exit.
+const STOP_TIMEOUT: Duration = Duration::from_secs(5);
+
+/// Baseline 1: a bare absolute-deadline timer loop, no work.
+pub fn timer_floor(rate_hz: f64, duration: Duration) -> Histogram<u64> {
+    let mut h = new_histogram();
+    let start = monotonic_ns();
+    let mut t = Ticker::new((1e9 / rate_hz) as u64, start);
+    let end = start + duration.as_nanos() as u64;
+    while monotonic_ns() < end {
+        let tick = t.wait();
+        h.saturating_record(tick.wake_ns.saturating_sub(tick.scheduled_ns).max(1));
+    }
+    h
+}
+
+/// The pong side of the ping-pong baselines (`servoloop bench-pong`): answers every ping
+/// with the same payload, waking the same way the servo does.
+pub fn pong_iceoryx(prefix: &str, polling: bool, shutdown: &AtomicBool) -> Result<(), BenchError> {
+    let cfg = ipc::iceoryx_config(Some(prefix))?;
+    let node = ipc::create_node("servoloop-bench-pong", &cfg)?;
+    let ping = ipc::subscriber::<JointState>(&node, "bench", "ping")?;
+    let ping_ev = ipc::listener(&node, "bench", "ping")?;
+    let pong = ipc::publisher::<JointState>(&node, "bench", "pong")?;
+    let pong_ev = ipc::notifier(&node, "bench", "pong")?;
+    while !shutdown.load(Ordering::Relaxed) {
+        if polling {
+            if !ping.has_samples().unwrap_or(false) {
+                std::hint::spin_loop();
+                continue;
+            }
+        } else {
+            let _ = ping_ev.timed_wait(|_| {}, Duration::from_millis(100));
+        }
+        if let (Some(s), _) = receive_newest(&ping) {
+            ipc::send(&pong, s)?;
+            let _ = pong_ev.notify();
+        }
+    }
+    Ok(())
+}
+
+pub fn pong_udp(port: u16, shutdown: &AtomicBool) -> Result<(), BenchError> {
+    let sock = UdpSocket::bind(("127.0.0.1", port))?;
+    sock.set_read_timeout(Some(Duration::from_millis(100)))?;
+    let mut buf = [0u8; 2048];
+    while !shutdown.load(Ordering::Relaxed) {
+        if let Ok((n, from)) = sock.recv_from(&mut buf) {
+            sock.send_to(&buf[..n], from)?;
+        }
+    }
+    Ok(())
+}
+
+fn spawn_pong(args: &BenchPongArgs) -> Result<Child, BenchError> {
+    Ok(Child::servoloop("bench-pong", &argv(None, args))?)
+}
+
+fn stop_pong(child: Child) -> Result<(), BenchError> {
+    let out = child.stop(STOP_TIMEOUT);
+    if out.success() {
+        Ok(())
+    } else {
+        Err(BenchError::Failed(format!(
+            "bench-pong exited with {:?}: {}",
+            out.code, out.stderr
+        )))
+    }
+}
+
+/// Baseline 2: iceoryx2 ping-pong round trip, one ping per period.
+pub(super) fn iceoryx_pingpong(
+    opts: &BenchOptions,
+    prefix: &str,
+    polling: bool,
+) -> Result<Histogram<u64>, BenchError> {
+    let cfg = ipc::iceoryx_config(Some(prefix))?;
+    let node = ipc::create_node("servoloop-bench-ping", &cfg)?;
+    let ping = ipc::publisher::<JointState>(&node, "bench", "ping")?;
+    let ping_ev = ipc::notifier(&node, "bench", "ping")?;
+    let pong = ipc::subscriber::<JointState>(&node, "bench", "pong")?;
+    let pong_ev = ipc::listener(&node, "bench", "pong")?;
+    let child = spawn_pong(&BenchPongArgs {
+        iceoryx_prefix: Some(prefix.into()),
+        polling,
+        udp: None,
+        cpu: opts.daemon_cpu,
+    })?;
+    let mut h = new_histogram();
+    let start = monotonic_ns();
+    let mut t = Ticker::new((1e9 / opts.rate_hz) as u64, start);
+    let end = start + opts.duration.as_nanos() as u64;
+    let mut seq = 0u64;
+    let ready_by = Instant::now() + Duration::from_secs(5);
+    while monotonic_ns() < end {
+        t.wait();
+        seq += 1;
+        let sent = monotonic_ns();
+        let ping_msg = JointState {
+            seq,
+            stamp_ns: sent,
+            ..Default::default()
+        };
+        ipc::send(&ping, ping_msg)?;
+        let _ = ping_ev.notify();
+        let deadline = sent + 100_000_000;
+        loop {
+            if let (Some(s), _) = receive_newest(&pong)
+                && s.seq == seq
+            {
+                h.saturating_record(monotonic_ns().saturating_sub(sent).max(1));
+                break;
+            }
+            if monotonic_ns() > deadline {
+                break; // lost (the pong not up yet): not a latency sample
+            }
+            if polling {
+                std::hint::spin_loop();
+            } else {
+                let _ = pong_ev.timed_wait(|_| {}, Duration::from_millis(10));
+            }
+        }
+        if h.is_empty() && Instant::now() > ready_by {
+            return Err(BenchError::Failed("the iceoryx2 pong never answered".into()));
+        }
+    }
+    stop_pong(child)?;
+    Ok(h)
+}
+
+/// Baseline 3: UDP loopback ping-pong round trip.
+pub(super) fn udp_pingpong(opts: &BenchOptions) -> Result<Histogram<u64>, BenchError> {
+    let sock = UdpSocket::bind("127.0.0.1:0")?;
+    let probe = UdpSocket::bind("127.0.0.1:0")?;
+    let port = probe.local_addr()?.port();
+    drop(probe);
+    let child = spawn_pong(&BenchPongArgs {
+        iceoryx_prefix: None,
+        polling: false,
+        udp: Some(port),
+        cpu: opts.daemon_cpu,
+    })?;
+    sock.connect(("127.0.0.1", port))?;
+    sock.set_read_timeout(Some(Duration::from_millis(100)))?;
+    let mut h = new_histogram();
+    let buf = [0u8; PAYLOAD];
+    let mut rx = [0u8; 2048];
+    let start = monotonic_ns();
+    let mut t = Ticker::new((1e9 / opts.rate_hz) as u64, start);
+    let end = start + opts.duration.as_nanos() as u64;
+    while monotonic_ns() < end {
+        t.wait();
+        let sent = monotonic_ns();
+        if sock.send(&buf).is_ok() && sock.recv(&mut rx).is_ok() {
+            h.saturating_record(monotonic_ns().saturating_sub(sent).max(1));
+        }
+    }
+    stop_pong(child)?;
+    Ok(h)
+}

@@ -1,0 +1,302 @@
+//! `servoloop demo`: the daemon and the simulator as separate processes (children of
+//! this binary, `tools::child`) on their own iceoryx2 prefix, a scenario played against
+//! them, and a report.
+//!
+//! The demo process is a client of the public contract like any other: it publishes the
+//! scenario's commands and watches joint_state, joint_rates and status ([`recorder`]).
+//! Beside the contract it reads one thing: the simulator's `--summary-json` line
+//! (`tools::sim::SimSummary`, documented in docs/benchmarks.md).
+
+mod recorder;
+mod report;
+
+pub use report::{DemoReport, SegmentReport};
+
+use crate::cli::args::{DemoArgs, IpcArgs, RunArgs, SimArgs, SimRobotArgs};
+use crate::cli::argv::argv;
+use crate::config::{Config, LoopMode};
+use crate::contract::{JointJogCommand, JointRates, StatusCode, TwistCommand};
+use crate::ipc::{ClientPorts, IpcError, Pub, Sub, receive_newest, send};
+use crate::sys::clock::{Ticker, monotonic_ns};
+use crate::tools::child::{Child, Output};
+use crate::tools::scenario::{Command, Scenario};
+use crate::tools::sim::SimSummary;
+use recorder::Recorder;
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// How long into a segment before velocity errors count (s): the acceleration ramp.
+pub const SETTLE_S: f64 = 0.3;
+
+#[derive(Clone, Debug)]
+pub struct DemoOptions {
+    pub scenario: Scenario,
+    /// Passed to both children (None: the embedded default).
+    pub config_path: Option<PathBuf>,
+    /// The daemon's overrides (already validated by the caller's `Config::load`).
+    pub rate_hz: Option<f64>,
+    pub mode: Option<LoopMode>,
+    /// How ideal the simulated robot is.
+    pub sim_robot: SimRobotArgs,
+    /// Progress line on stderr.
+    pub progress: bool,
+}
+
+impl DemoOptions {
+    pub fn new(a: &DemoArgs, scenario: Scenario, config_path: Option<&Path>) -> Self {
+        Self {
+            scenario,
+            config_path: config_path.map(Path::to_path_buf),
+            rate_hz: a.rate,
+            mode: a.mode,
+            sim_robot: a.robot_model.clone(),
+            progress: !a.quiet,
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum DemoError {
+    #[error("starting {what}: {source}")]
+    Spawn {
+        what: &'static str,
+        source: std::io::Error,
+    },
+    #[error("{0} did not come up within 10 s")]
+    NotReady(&'static str),
+    #[error("{what} exited with {code:?}: {stderr}")]
+    ChildFailed {
+        what: String,
+        code: Option<i32>,
+        stderr: String,
+    },
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+}
+
+/// Runs the demo and returns its report (the caller prints it and picks the exit code).
+/// `config` must be the configuration with the daemon's overrides applied.
+pub fn run(config: &Config, opts: &DemoOptions) -> Result<DemoReport, DemoError> {
+    let prefix = format!("sldemo{}_", std::process::id());
+    let result = run_on_prefix(config, opts, &prefix);
+    crate::ipc::remove_prefix_files(&prefix);
+    result
+}
+
+/// The demo's own ports: a command source and an observer of everything else.
+struct DemoPorts {
+    twist: Pub<TwistCommand>,
+    jog: Pub<JointJogCommand>,
+    joint_state: Sub<crate::contract::JointState>,
+    rates: Sub<JointRates>,
+    status: Sub<crate::contract::ServoStatus>,
+    _ports: ClientPorts,
+}
+
+impl DemoPorts {
+    fn new(robot: &str, prefix: &str) -> Result<Self, IpcError> {
+        let ports = ClientPorts::new("servoloop-demo", robot, Some(prefix))?;
+        Ok(Self {
+            twist: ports.twist_publisher()?,
+            jog: ports.jog_publisher()?,
+            joint_state: ports.joint_state_subscriber()?,
+            rates: ports.rates_subscriber()?,
+            status: ports.status_subscriber()?,
+            _ports: ports,
+        })
+    }
+}
+
+/// The two children's arguments, typed (rendered to argv by `cli::argv`).
+fn children_args(config: &Config, opts: &DemoOptions, prefix: &str) -> (RunArgs, SimArgs) {
+    let ipc = IpcArgs {
+        robot: None,
+        iceoryx_prefix: Some(prefix.to_string()),
+    };
+    let daemon = RunArgs {
+        ipc: ipc.clone(),
+        rate: opts.rate_hz,
+        mode: opts.mode,
+        summary_interval: 0.0,
+        ..RunArgs::default()
+    };
+    let n = config.robot().dof();
+    let initial = match &opts.scenario.initial_joints {
+        Some(q) => q.clone(),
+        None => config.sim_initial().iter().take(n).copied().collect(),
+    };
+    let sim = SimArgs {
+        ipc,
+        summary_json: true,
+        initial: Some(initial),
+        robot_model: opts.sim_robot.clone(),
+        ..SimArgs::default()
+    };
+    (daemon, sim)
+}
+
+fn spawn(what: &'static str, args: Vec<String>) -> Result<Child, DemoError> {
+    Child::servoloop(what, &args).map_err(|source| DemoError::Spawn { what, source })
+}
+
+fn failed(what: &str, out: Output) -> DemoError {
+    DemoError::ChildFailed {
+        what: what.to_string(),
+        code: out.code,
+        stderr: out.stderr,
+    }
+}
+
+/// Waits until the daemon answers a joint state (both children are up).
+fn wait_ready(ports: &DemoPorts, children: &mut [Option<Child>; 2]) -> Result<(), DemoError> {
+    let ready_by = Instant::now() + Duration::from_secs(10);
+    loop {
+        if let (Some(r), _) = receive_newest(&ports.rates)
+            && r.joint_state_seq > 0
+        {
+            return Ok(());
+        }
+        for slot in children.iter_mut() {
+            if let Some(child) = slot
+                && child.exited().is_some()
+            {
+                let child = slot.take().expect("checked above");
+                let name = child.name().to_string();
+                return Err(failed(&name, child.wait(Duration::from_secs(1))));
+            }
+        }
+        if Instant::now() > ready_by {
+            return Err(DemoError::NotReady("the daemon and simulator"));
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+fn run_on_prefix(config: &Config, opts: &DemoOptions, prefix: &str) -> Result<DemoReport, DemoError> {
+    let (dargs, sargs) = children_args(config, opts, prefix);
+    let cfg_path = opts.config_path.as_deref();
+    let ports = DemoPorts::new(&config.robot().name, prefix)?;
+    let mut children = [
+        Some(spawn("the daemon", argv(cfg_path, &dargs))?),
+        Some(spawn("the simulator", argv(cfg_path, &sargs))?),
+    ];
+    wait_ready(&ports, &mut children)?;
+    let mut rec = Recorder::new(config, &opts.scenario);
+    play(config, opts, &ports, &mut rec);
+    let [daemon, sim] = children.map(|c| c.expect("both alive after wait_ready"));
+    // Stop both: the daemon publishes its final zero, the simulator reports.
+    let dout = daemon.stop(Duration::from_secs(5));
+    if let (Some(s), _) = receive_newest(&ports.status) {
+        rec.status = Some(s);
+    }
+    let sout = sim.stop(Duration::from_secs(5));
+    if !dout.success() {
+        return Err(failed("the daemon", dout));
+    }
+    if !sout.success() {
+        return Err(failed("the simulator", sout));
+    }
+    let sim: Option<SimSummary> = sout
+        .stdout
+        .lines()
+        .rev()
+        .find_map(|l| serde_json::from_str(l).ok());
+    Ok(rec.finish(sim))
+}
+
+/// Plays the scenario: its commands at its rate, recording what comes back.
+fn play(config: &Config, opts: &DemoOptions, ports: &DemoPorts, rec: &mut Recorder) {
+    let sc = &opts.scenario;
+    let period_ns = (1e9 / sc.command_rate_hz).round() as u64;
+    let t0 = monotonic_ns();
+    let mut ticker = Ticker::new(period_ns, t0);
+    let mut seq = 0u64;
+    let total = sc.duration();
+    let mut progress = Progress::new(opts.progress, total);
+    loop {
+        let tick = ticker.wait();
+        let t = (tick.wake_ns - t0) as f64 * 1e-9;
+        if t >= total {
+            break;
+        }
+        seq += 1;
+        let stamp_ns = monotonic_ns();
+        match sc.command_at(t) {
+            Some(Command::Twist { frame, twist }) => {
+                let cmd = TwistCommand {
+                    seq,
+                    stamp_ns,
+                    frame: frame.wire(),
+                    reserved: 0,
+                    linear: [twist[0], twist[1], twist[2]],
+                    angular: [twist[3], twist[4], twist[5]],
+                };
+                let _ = send(&ports.twist, cmd);
+            }
+            Some(Command::Jog { dof_offset, velocity }) => {
+                let dof = config.robot().dof() as u32 + dof_offset;
+                let cmd = JointJogCommand {
+                    seq,
+                    stamp_ns,
+                    dof,
+                    reserved: 0,
+                    velocity,
+                };
+                let _ = send(&ports.jog, cmd);
+            }
+            None => {}
+        }
+        while let Ok(Some(s)) = ports.joint_state.receive() {
+            rec.joint_state(t0, s.payload());
+        }
+        if let (Some(r), _) = receive_newest(&ports.rates) {
+            rec.rates(t0, &r);
+        }
+        if let (Some(s), _) = receive_newest(&ports.status) {
+            rec.status = Some(s);
+        }
+        let segment = sc.segment_at(t).map(|(_, s)| s.name.as_str()).unwrap_or("");
+        progress.show(t, segment, rec.last_status);
+    }
+    progress.finish();
+}
+
+/// The progress line: rewritten in place on a terminal, one line a second into a log.
+struct Progress {
+    on: bool,
+    tty: bool,
+    total: f64,
+    next: f64,
+}
+
+impl Progress {
+    fn new(on: bool, total: f64) -> Self {
+        let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
+        Self {
+            on,
+            tty,
+            total,
+            next: 0.0,
+        }
+    }
+    fn show(&mut self, t: f64, segment: &str, status: Option<StatusCode>) {
+        if !self.on || t < self.next {
+            return;
+        }
+        self.next = t + if self.tty { 0.25 } else { 1.0 };
+        let st = status.map(StatusCode::name).unwrap_or("-");
+        let line = format!("[demo] {t:5.1}/{:.1} s  {segment:<24} {st:<18}", self.total);
+        if self.tty {
+            eprint!("\r{line}");
+            let _ = std::io::stderr().flush();
+        } else {
+            eprintln!("{line}");
+        }
+    }
+    fn finish(&self) {
+        if self.on && self.tty {
+            eprintln!();
+        }
+    }
+}

@@ -1,0 +1,241 @@
+//! Accumulates the demo's report from what it observes on the contract's services.
+
+use super::SETTLE_S;
+use super::report::{DemoReport, SegmentReport};
+use crate::config::Config;
+use crate::contract::{JointRates, JointState, ServoStatus, StatusCode, TwistFrame};
+use crate::daemon::latency::LATENCY_NAMES;
+use crate::kinematics::{JointVec, Twist, tool_twist_to_base};
+use crate::tools::scenario::{Command, Scenario, SegmentKind};
+use crate::tools::sim::SimSummary;
+
+/// Accumulates the report from what the demo observes.
+pub(super) struct Recorder<'a> {
+    config: &'a Config,
+    scenario: &'a Scenario,
+    report: DemoReport,
+    last_js: Option<(f64, JointVec)>,
+    /// Integrated commanded tool point per segment (base frame), the segment index, and
+    /// the commanded linear velocity at the previous sample (trapezoidal integration).
+    path_ref: Option<(usize, nalgebra::Vector3<f64>, nalgebra::Vector3<f64>)>,
+    vel_err: Vec<(f64, f64, u64)>,
+    /// Per segment, every (linear, angular) velocity error sample, for the medians.
+    vel_samples: Vec<Vec<(f64, f64)>>,
+    pub(super) last_status: Option<StatusCode>,
+    last_rates_stamp_ns: u64,
+    last_rates_seq: u64,
+    pub(super) status: Option<ServoStatus>,
+}
+
+impl<'a> Recorder<'a> {
+    pub(super) fn new(config: &'a Config, scenario: &'a Scenario) -> Self {
+        let segments = scenario
+            .segments
+            .iter()
+            .map(|s| SegmentReport {
+                name: s.name.clone(),
+                kind: format!("{:?}", s.kind)
+                    .split([' ', '{'])
+                    .next()
+                    .unwrap_or("")
+                    .to_lowercase(),
+                start_s: s.start,
+                duration_s: s.duration,
+                ..Default::default()
+            })
+            .collect();
+        Self {
+            config,
+            scenario,
+            report: DemoReport {
+                scenario: scenario.name.clone(),
+                duration_s: scenario.duration(),
+                segments,
+                ..Default::default()
+            },
+            last_js: None,
+            path_ref: None,
+            vel_err: vec![(0.0, 0.0, 0); scenario.segments.len()],
+            vel_samples: vec![Vec::new(); scenario.segments.len()],
+            last_status: None,
+            last_rates_stamp_ns: 0,
+            last_rates_seq: 0,
+            status: None,
+        }
+    }
+
+    pub(super) fn joint_state(&mut self, t0: u64, js: &JointState) {
+        let n = self.config.robot().dof();
+        let t = js.stamp_ns.saturating_sub(t0) as f64 * 1e-9;
+        let q = crate::kinematics::joint_vec(&js.position[..n]);
+        let qv: Vec<f64> = q.iter().take(n).copied().collect();
+        let chain = &self.config.robot().chain;
+        if let Some(p) = self.config.robot().closed_form {
+            let d = p.singularity_distances(&q);
+            let min = |a: Option<f64>, b: f64| Some(a.map_or(b, |a: f64| a.min(b)));
+            self.report.wrist_distance_min_m = min(self.report.wrist_distance_min_m, d.wrist);
+            self.report.shoulder_distance_min_m = min(self.report.shoulder_distance_min_m, d.shoulder);
+            self.report.elbow_distance_min_m = min(self.report.elbow_distance_min_m, d.elbow);
+        }
+        let Some((idx, seg)) = self.scenario.segment_at(t) else {
+            self.last_js = Some((t, q));
+            return;
+        };
+        let sr = &mut self.report.segments[idx];
+        if sr.joints_start.is_empty() {
+            sr.joints_start = qv.clone();
+        }
+        sr.joints_end = qv;
+        let frames = chain.frames(&q);
+        // Commanded base-frame twist at t, for twist-like segments.
+        let commanded: Option<Twist> = match self.scenario.command_at(t) {
+            Some(Command::Twist { frame, twist }) if !matches!(seg.kind, SegmentKind::Nan) => {
+                let v = Twist::from_row_slice(&twist);
+                Some(if frame == TwistFrame::Tool {
+                    tool_twist_to_base(&frames.tool_rot, &v)
+                } else {
+                    v
+                })
+            }
+            _ => None,
+        };
+        // Only judge tracking while the servo serves a fresh command on fresh data.
+        let serving = matches!(
+            self.last_status,
+            Some(StatusCode::Ok | StatusCode::Scaled | StatusCode::Damped | StatusCode::JointLimit)
+        ) && js.stamp_ns.saturating_sub(self.last_rates_stamp_ns) < 20_000_000;
+        if commanded.is_some() && !serving {
+            sr.untracked_samples += 1;
+            self.path_ref = None;
+        }
+        if let (Some(v), Some((tp, qp)), true) = (commanded, self.last_js, serving) {
+            let dt = t - tp;
+            if dt > 0.0 {
+                // Tool point path against the commanded path, integrated from the segment start.
+                let p = frames.tool_point;
+                let v_lin: nalgebra::Vector3<f64> = v.fixed_rows::<3>(0).into_owned();
+                let reference = match self.path_ref {
+                    Some((i, r, v_prev)) if i == idx => r + (v_prev + v_lin) * (0.5 * dt),
+                    _ => p,
+                };
+                self.path_ref = Some((idx, reference, v_lin));
+                let err = (p - reference).norm();
+                let e = sr.path_error_max_m.get_or_insert(0.0);
+                *e = e.max(err);
+                // Achieved velocity from consecutive samples.
+                if t - seg.start >= SETTLE_S {
+                    let qdot = (q - qp) / dt;
+                    let achieved = chain.jacobian_from_frames(&frames) * qdot;
+                    let d = achieved - v;
+                    let acc = &mut self.vel_err[idx];
+                    let (lin, ang) = (d.fixed_rows::<3>(0).norm(), d.fixed_rows::<3>(3).norm());
+                    acc.0 += lin * lin;
+                    acc.1 += ang * ang;
+                    acc.2 += 1;
+                    self.vel_samples[idx].push((lin, ang));
+                }
+            }
+        }
+        self.last_js = Some((t, q));
+    }
+
+    pub(super) fn rates(&mut self, t0: u64, r: &JointRates) {
+        if r.seq == self.last_rates_seq {
+            return;
+        }
+        self.last_rates_seq = r.seq;
+        self.last_rates_stamp_ns = r.stamp_ns;
+        let t = r.stamp_ns.saturating_sub(t0) as f64 * 1e-9;
+        let n = self.config.robot().dof();
+        let limits = &self.config.robot().limits;
+        for i in 0..n {
+            let v = r.velocity[i];
+            if !v.is_finite() {
+                self.report.non_finite_rates += 1;
+                continue;
+            }
+            let ratio = v.abs() / limits.velocity[i];
+            if ratio > self.report.max_rate_ratio {
+                self.report.max_rate_ratio = ratio;
+                self.report.max_rate_joint = i;
+            }
+        }
+        if r.sigma_min >= 0.0 {
+            let m = self.report.sigma_min_min.get_or_insert(f64::INFINITY);
+            *m = m.min(r.sigma_min);
+        }
+        let status = StatusCode::from_u32(r.status).unwrap_or(StatusCode::InvalidInput);
+        if self.last_status != Some(status) {
+            self.last_status = Some(status);
+            self.report
+                .status_transitions
+                .push((t, status.name().to_string()));
+        }
+        if let Some((idx, _)) = self.scenario.segment_at(t) {
+            let sr = &mut self.report.segments[idx];
+            let name = status.name().to_string();
+            if !sr.statuses.contains(&name) {
+                sr.statuses.push(name);
+            }
+            if r.sigma_min >= 0.0 {
+                let m = sr.sigma_min_min.get_or_insert(f64::INFINITY);
+                *m = m.min(r.sigma_min);
+            }
+        }
+    }
+
+    pub(super) fn finish(mut self, sim: Option<SimSummary>) -> DemoReport {
+        let median = |mut v: Vec<f64>| {
+            v.sort_by(f64::total_cmp);
+            v[v.len() / 2]
+        };
+        for ((sr, (lin, ang, count)), samples) in self
+            .report
+            .segments
+            .iter_mut()
+            .zip(self.vel_err.iter())
+            .zip(self.vel_samples.iter())
+        {
+            if *count > 0 {
+                sr.linear_velocity_error_rms = Some((lin / *count as f64).sqrt());
+                sr.angular_velocity_error_rms = Some((ang / *count as f64).sqrt());
+                sr.linear_velocity_error_median = Some(median(samples.iter().map(|s| s.0).collect()));
+                sr.angular_velocity_error_median = Some(median(samples.iter().map(|s| s.1).collect()));
+            }
+        }
+        if let Some(s) = &self.status {
+            self.report.rejected_joint_state = s.rejected_joint_state;
+            self.report.rejected_twist = s.rejected_twist;
+            self.report.rejected_jog = s.rejected_jog;
+            self.report.missed_periods = s.missed_periods;
+            self.report.ticks = s.ticks;
+            self.report.latency_ns = LATENCY_NAMES
+                .iter()
+                .zip(s.latency.iter())
+                .map(|(n, l)| (n.to_string(), *l))
+                .collect();
+        }
+        let r = &mut self.report;
+        if r.max_rate_ratio > 1.0 + 1e-9 {
+            r.failures.push(format!(
+                "joint {} rate at {:.4} x its limit",
+                r.max_rate_joint + 1,
+                r.max_rate_ratio
+            ));
+        }
+        if r.non_finite_rates > 0 {
+            r.failures
+                .push(format!("{} non-finite rates", r.non_finite_rates));
+        }
+        match &sim {
+            Some(s) if s.violations.total() > 0 => r.failures.push(format!(
+                "the simulator counted limit violations: {:?}",
+                s.violations
+            )),
+            None => r.failures.push("no summary from the simulator".into()),
+            _ => {}
+        }
+        r.sim = sim;
+        self.report
+    }
+}
