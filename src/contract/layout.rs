@@ -52,6 +52,7 @@ fn type_layout<T: ZeroCopySend>(rust_name: &'static str, fields: Vec<FieldLayout
 
 /// The layout of every payload type, from the compiler (offset_of!, size_of): the source
 /// of `servoloop contract --json`, which other-language clients check themselves against.
+/// Long because it is a table: one entry per field of every payload type.
 pub fn layouts() -> Vec<TypeLayout> {
     const J: usize = MAX_JOINTS;
     vec![

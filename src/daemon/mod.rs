@@ -23,10 +23,12 @@ use crate::contract::{
     LATENCY_COUNT, LatencySummary, TOPIC_JOG_COMMAND, TOPIC_JOINT_RATES, TOPIC_JOINT_STATE, TOPIC_STATUS,
     TOPIC_TWIST_COMMAND,
 };
-use crate::ipc::{self, IpcError};
+use crate::ipc::{self, Ipc, IpcError};
 use crate::servo::step::{Servo, StepCounters};
 use crate::solver::fast::FastStats;
 use crate::sys::clock::monotonic_ns;
+use iceoryx2::node::Node;
+use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::SemanticString as _;
 use latency::{LATENCY_NAMES, LatencySet};
 use lock::InstanceLock;
@@ -109,18 +111,7 @@ pub fn run(config: &Config, opts: &DaemonOptions, shutdown: &AtomicBool) -> Resu
         );
     }
     let mode = config.servo().mode;
-    let ports = Ports {
-        joint_state: ipc::subscriber(&node, robot, TOPIC_JOINT_STATE)?,
-        twist: ipc::subscriber(&node, robot, TOPIC_TWIST_COMMAND)?,
-        jog: ipc::subscriber(&node, robot, TOPIC_JOG_COMMAND)?,
-        rates: ipc::publisher(&node, robot, TOPIC_JOINT_RATES)?,
-        rates_event: ipc::notifier(&node, robot, TOPIC_JOINT_RATES)?,
-        status: ipc::publisher(&node, robot, TOPIC_STATUS)?,
-    };
-    let listener = match mode {
-        LoopMode::Triggered => Some(ipc::listener(&node, robot, TOPIC_JOINT_STATE)?),
-        LoopMode::Clocked | LoopMode::Polling => None,
-    };
+    let (ports, listener) = open_ports(&node, robot, mode)?;
     let mut servo = Servo::new(config);
     let mut latency = if opts.histogram_dir.is_some() {
         LatencySet::with_interval()
@@ -187,6 +178,27 @@ pub fn run(config: &Config, opts: &DaemonOptions, shutdown: &AtomicBool) -> Resu
     };
     log_summary("final", &summary);
     Ok(summary)
+}
+
+/// Every port the loop uses, and the joint-state listener in triggered mode.
+fn open_ports(
+    node: &Node<Ipc>,
+    robot: &str,
+    mode: LoopMode,
+) -> Result<(Ports, Option<Listener<Ipc>>), DaemonError> {
+    let ports = Ports {
+        joint_state: ipc::subscriber(node, robot, TOPIC_JOINT_STATE)?,
+        twist: ipc::subscriber(node, robot, TOPIC_TWIST_COMMAND)?,
+        jog: ipc::subscriber(node, robot, TOPIC_JOG_COMMAND)?,
+        rates: ipc::publisher(node, robot, TOPIC_JOINT_RATES)?,
+        rates_event: ipc::notifier(node, robot, TOPIC_JOINT_RATES)?,
+        status: ipc::publisher(node, robot, TOPIC_STATUS)?,
+    };
+    let listener = match mode {
+        LoopMode::Triggered => Some(ipc::listener(node, robot, TOPIC_JOINT_STATE)?),
+        LoopMode::Clocked | LoopMode::Polling => None,
+    };
+    Ok((ports, listener))
 }
 
 /// Real-time setup of the calling (loop) thread, before any port exists: `MCL_FUTURE`

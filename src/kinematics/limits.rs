@@ -83,6 +83,11 @@ impl JointLimits {
     /// Applies the limits. `q` is the measured position, `prev` the previous command (`None`:
     /// no previous command, so no acceleration limit), `dt` the tick period (s). Non-finite
     /// `desired` entries are treated as zero motion.
+    ///
+    /// One function on purpose: the three stages run in a fixed order on one set of
+    /// per-joint arrays (velocity scale, then acceleration scale, then position braking),
+    /// and the order is the contract the tests pin; split up, each piece would need the
+    /// others' intermediate state passed in and out on the hot path.
     pub fn apply(&self, q: &JointVec, desired: &JointVec, prev: Option<&JointVec>, dt: f64) -> LimitOutcome {
         let n = self.dof.min(MAX_DOF);
         let mut qdot = JointVec::zeros();

@@ -19,6 +19,7 @@
 //! finite input; non-finite input is an error value.
 
 pub mod fast;
+mod lanes;
 
 use crate::kinematics::{Jacobian, JointVec, MAX_DOF, Twist};
 use nalgebra::SVD;

@@ -167,77 +167,7 @@ impl Scenario {
             if !(s.duration.is_finite() && s.duration > 0.0) {
                 return Err(err(key("duration"), format!("must be > 0 s, got {}", s.duration)));
             }
-            let finite3 = |f: &str, v: Option<[f64; 3]>| -> Result<[f64; 3], ConfigError> {
-                let v = v.unwrap_or([0.0; 3]);
-                if v.iter().all(|x| x.is_finite()) {
-                    Ok(v)
-                } else {
-                    Err(err(key(f), "must be finite".into()))
-                }
-            };
-            let kind = match s.kind.as_str() {
-                "twist" => {
-                    let frame = match s.frame.as_deref().unwrap_or("base") {
-                        "base" => TwistFrame::Base,
-                        "tool" => TwistFrame::Tool,
-                        other => {
-                            return Err(err(
-                                key("frame"),
-                                format!("must be \"base\" or \"tool\", got {other:?}"),
-                            ));
-                        }
-                    };
-                    let l = finite3("linear", s.linear)?;
-                    let a = finite3("angular", s.angular)?;
-                    SegmentKind::Twist {
-                        frame,
-                        twist: [l[0], l[1], l[2], a[0], a[1], a[2]],
-                    }
-                }
-                "circle" => {
-                    let radius = s.radius.unwrap_or(0.0);
-                    let period = s.period.unwrap_or(0.0);
-                    if !(radius.is_finite() && radius > 0.0) {
-                        return Err(err(key("radius"), format!("must be > 0 m, got {radius}")));
-                    }
-                    if !(period.is_finite() && period > 0.0) {
-                        return Err(err(key("period"), format!("must be > 0 s, got {period}")));
-                    }
-                    let axes = match s.plane.as_deref().unwrap_or("xy") {
-                        "xy" => (0, 1),
-                        "xz" => (0, 2),
-                        "yz" => (1, 2),
-                        other => {
-                            return Err(err(key("plane"), format!("must be xy, xz or yz, got {other:?}")));
-                        }
-                    };
-                    SegmentKind::Circle { radius, period, axes }
-                }
-                "jog" => {
-                    let v = s.velocity.unwrap_or_default();
-                    if v.is_empty() || v.len() > MAX_DOF || !v.iter().all(|x| x.is_finite()) {
-                        return Err(err(
-                            key("velocity"),
-                            format!("needs 1 to {MAX_DOF} finite rates (rad/s)"),
-                        ));
-                    }
-                    let mut velocity = [0.0; MAX_DOF];
-                    velocity[..v.len()].copy_from_slice(&v);
-                    SegmentKind::Jog { velocity }
-                }
-                "hold" => SegmentKind::Hold,
-                "silence" => SegmentKind::Silence,
-                "nan" => SegmentKind::Nan,
-                "wrong_dof" => SegmentKind::WrongDof,
-                other => {
-                    return Err(err(
-                        key("kind"),
-                        format!(
-                            "must be one of twist, circle, jog, hold, silence, nan, wrong_dof; got {other:?}"
-                        ),
-                    ));
-                }
-            };
+            let kind = segment_kind(&s).map_err(|(k, reason)| err(key(k), reason))?;
             segments.push(Segment {
                 name: s.name,
                 start,
@@ -305,4 +235,74 @@ impl Scenario {
             },
         })
     }
+}
+
+/// A segment's error: the field (under `segments[i]`) and the reason.
+type Invalid = (&'static str, String);
+
+/// What a segment does, checked.
+fn segment_kind(s: &RawSegment) -> Result<SegmentKind, Invalid> {
+    let finite3 = |f: &'static str, v: Option<[f64; 3]>| -> Result<[f64; 3], Invalid> {
+        let v = v.unwrap_or([0.0; 3]);
+        if v.iter().all(|x| x.is_finite()) {
+            Ok(v)
+        } else {
+            Err((f, "must be finite".into()))
+        }
+    };
+    Ok(match s.kind.as_str() {
+        "twist" => {
+            let frame = match s.frame.as_deref().unwrap_or("base") {
+                "base" => TwistFrame::Base,
+                "tool" => TwistFrame::Tool,
+                other => {
+                    return Err(("frame", format!("must be \"base\" or \"tool\", got {other:?}")));
+                }
+            };
+            let l = finite3("linear", s.linear)?;
+            let a = finite3("angular", s.angular)?;
+            SegmentKind::Twist {
+                frame,
+                twist: [l[0], l[1], l[2], a[0], a[1], a[2]],
+            }
+        }
+        "circle" => {
+            let radius = s.radius.unwrap_or(0.0);
+            let period = s.period.unwrap_or(0.0);
+            if !(radius.is_finite() && radius > 0.0) {
+                return Err(("radius", format!("must be > 0 m, got {radius}")));
+            }
+            if !(period.is_finite() && period > 0.0) {
+                return Err(("period", format!("must be > 0 s, got {period}")));
+            }
+            let axes = match s.plane.as_deref().unwrap_or("xy") {
+                "xy" => (0, 1),
+                "xz" => (0, 2),
+                "yz" => (1, 2),
+                other => {
+                    return Err(("plane", format!("must be xy, xz or yz, got {other:?}")));
+                }
+            };
+            SegmentKind::Circle { radius, period, axes }
+        }
+        "jog" => {
+            let v = s.velocity.clone().unwrap_or_default();
+            if v.is_empty() || v.len() > MAX_DOF || !v.iter().all(|x| x.is_finite()) {
+                return Err(("velocity", format!("needs 1 to {MAX_DOF} finite rates (rad/s)")));
+            }
+            let mut velocity = [0.0; MAX_DOF];
+            velocity[..v.len()].copy_from_slice(&v);
+            SegmentKind::Jog { velocity }
+        }
+        "hold" => SegmentKind::Hold,
+        "silence" => SegmentKind::Silence,
+        "nan" => SegmentKind::Nan,
+        "wrong_dof" => SegmentKind::WrongDof,
+        other => {
+            return Err((
+                "kind",
+                format!("must be one of twist, circle, jog, hold, silence, nan, wrong_dof; got {other:?}"),
+            ));
+        }
+    })
 }

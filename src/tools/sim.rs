@@ -241,7 +241,48 @@ impl Noise {
     }
 }
 
-/// Runs the simulator until `shutdown` or the duration.
+/// The joint state the simulated encoders report: positions with noise of standard
+/// deviation `noise_sd` (rad), the model's velocities.
+fn measured(
+    model: &SimModel,
+    n: usize,
+    seq: u64,
+    stamp_ns: u64,
+    noise_sd: f64,
+    noise: &mut Noise,
+) -> JointState {
+    let mut position = [0.0; MAX_JOINTS];
+    let mut velocity = [0.0; MAX_JOINTS];
+    for i in 0..n {
+        let e = if noise_sd > 0.0 {
+            noise_sd * noise.gaussian()
+        } else {
+            0.0
+        };
+        position[i] = model.q[i] + e;
+        velocity[i] = model.qdot[i];
+    }
+    JointState {
+        seq,
+        stamp_ns,
+        dof: n as u32,
+        reserved: 0,
+        position,
+        velocity,
+    }
+}
+
+/// `DIR/round_trip.hgrm`, read back by `bench`.
+fn write_round_trip(dir: &std::path::Path, h: &hdrhistogram::Histogram<u64>) -> std::io::Result<()> {
+    use crate::daemon::histlog::{NS_PER_US, write_hgrm};
+    std::fs::create_dir_all(dir)?;
+    let mut f = std::fs::File::create(dir.join("round_trip.hgrm"))?;
+    write_hgrm(&mut f, h, NS_PER_US)
+}
+
+/// Runs the simulator until `shutdown` or the duration. One function on purpose: the
+/// cycle wait -> take the answer -> watchdog -> integrate -> publish reads best in order,
+/// and its state (the pending answer, the round-trip matcher) is shared by every step.
 pub fn run(config: &Config, opts: &SimOptions, shutdown: &AtomicBool) -> Result<SimSummary, IpcError> {
     let robot = config.robot().name.as_str();
     let icfg = ipc::iceoryx_config(opts.prefix.as_deref())?;
@@ -332,26 +373,8 @@ pub fn run(config: &Config, opts: &SimOptions, shutdown: &AtomicBool) -> Result<
         model.advance(&cmd, dt);
 
         seq += 1;
-        let mut position = [0.0; MAX_JOINTS];
-        let mut velocity = [0.0; MAX_JOINTS];
-        for i in 0..n {
-            position[i] = model.q[i]
-                + if opts.noise > 0.0 {
-                    opts.noise * noise.gaussian()
-                } else {
-                    0.0
-                };
-            velocity[i] = model.qdot[i];
-        }
         let stamp = monotonic_ns();
-        let js = JointState {
-            seq,
-            stamp_ns: stamp,
-            dof: n as u32,
-            reserved: 0,
-            position,
-            velocity,
-        };
+        let js = measured(&model, n, seq, stamp, opts.noise, &mut noise);
         if ipc::send(&js_pub, js).is_ok() {
             summary.published += 1;
             matcher.sent(seq, stamp);
@@ -362,12 +385,7 @@ pub fn run(config: &Config, opts: &SimOptions, shutdown: &AtomicBool) -> Result<
     summary.final_joints = model.q.iter().take(n).copied().collect();
     summary.round_trip = crate::daemon::latency::summarize(&round_trip);
     if let Some(dir) = &opts.histogram_dir {
-        let write = || -> std::io::Result<()> {
-            std::fs::create_dir_all(dir)?;
-            let mut f = std::fs::File::create(dir.join("round_trip.hgrm"))?;
-            crate::daemon::histlog::write_hgrm(&mut f, &round_trip, crate::daemon::histlog::NS_PER_US)
-        };
-        write().map_err(|e| IpcError {
+        write_round_trip(dir, &round_trip).map_err(|e| IpcError {
             what: format!("writing {}", dir.display()),
             detail: e.to_string(),
         })?;

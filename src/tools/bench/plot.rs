@@ -2,7 +2,8 @@
 //! plotter draws them.
 
 /// An SVG of percentile distributions: x = 1/(1-percentile) on a log axis (the usual
-/// HdrHistogram plot), y = latency in us on a log axis.
+/// HdrHistogram plot), y = latency in us on a log axis. One function: it is a drawing,
+/// top to bottom (frame, grid, axes, curves, legend), with shared scale closures.
 pub(super) fn svg_plot(title: &str, curves: &[(String, Vec<(f64, f64)>)]) -> String {
     use std::fmt::Write as _;
     let (w, h, ml, mr, mt, mb) = (900.0, 520.0, 70.0, 250.0, 40.0, 50.0);

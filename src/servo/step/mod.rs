@@ -19,12 +19,13 @@
 //!
 //! Invariant: no allocation, no clock, no I/O, no panic on any input.
 
-use crate::config::{Config, InputLimits, RobotModel, ServoSettings, SolverKind};
+use crate::config::{Config, RobotModel, ServoSettings, SolverKind};
 use crate::contract::{
-    Channel, JointJogCommand, JointRates, JointState, MAX_JOINTS, RejectReason, StatusCode, TwistCommand,
-    TwistFrame,
+    Channel, JointJogCommand, JointRates, JointState, RejectReason, StatusCode, TwistCommand, TwistFrame,
 };
 use crate::kinematics::{Jacobian, JointVec, Twist, shift_reference_point, tool_twist_to_base};
+mod input;
+
 use crate::servo::analysis::classify;
 use crate::solver::fast::FastSolver;
 use crate::solver::{SingularityClass, solve_svd};
@@ -290,52 +291,10 @@ impl Servo {
             Command::None => false,
             _ => now_ns.saturating_sub(command_stamp) > self.command_timeout_ns,
         };
-        let tool_frame_twist = matches!(
-            self.command,
-            Command::Twist {
-                frame: TwistFrame::Tool,
-                ..
-            }
-        );
-        let tool_rot = self.update_jacobian(&q, tool_frame_twist && !command_expired);
-        let (twist, desired_jog) = match self.command {
-            Command::None => {
-                flags |= StatusCode::NoCommand.flag();
-                (Twist::zeros(), None)
-            }
-            _ if command_expired => {
-                flags |= StatusCode::CommandTimeout.flag();
-                (Twist::zeros(), None)
-            }
-            Command::Twist { frame, twist, .. } => match (frame, tool_rot) {
-                (TwistFrame::Tool, Some(r)) => (tool_twist_to_base(&r, &twist), None),
-                _ => (twist, None),
-            },
-            Command::Jog { qdot, .. } => (Twist::zeros(), Some(qdot)),
-        };
-        // The solve runs every tick: sigma_min is reported whatever the command.
+        let (desired, sigma_min, lambda) = self.desired_rates(&q, command_expired, &mut flags);
         let damping = self.settings.damping;
-        let solved = match self.settings.solver {
-            SolverKind::Reference => {
-                solve_svd(&self.jacobian, n, &twist, &damping).map(|s| (s.qdot, s.sigma_min, s.damping))
-            }
-            SolverKind::Fast => self
-                .fast
-                .solve(&self.jacobian, n, &twist, &damping)
-                .map(|s| (s.qdot, s.sigma_min, s.damping)),
-        };
-        let (desired, sigma_min, lambda) = match (solved, desired_jog) {
-            (Ok((qdot, sigma, lambda)), None) => (qdot, sigma, lambda),
-            (Ok((_, sigma, _)), Some(jog)) => (jog, sigma, 0.0),
-            // Only reachable through a non-convergent SVD: hold still, say why.
-            (Err(_), _) => {
-                flags |= StatusCode::InvalidInput.flag();
-                (JointVec::zeros(), -1.0, 0.0)
-            }
-        };
-        let damping = &damping;
         let singularity = if sigma_min >= 0.0 {
-            classify(&self.robot, &q, sigma_min, damping)
+            classify(&self.robot, &q, sigma_min, &damping)
         } else {
             SingularityClass::None
         };
@@ -360,6 +319,63 @@ impl Servo {
         out.damping = lambda;
         out.scale = limited.velocity_scale;
         (out, singularity)
+    }
+
+    /// The rates the command asks for before any limit, with sigma_min and the damping
+    /// used: the damped solve of the twist (tool-frame twists rotated with this tick's
+    /// FK), or the jog as given. Sets `self.jacobian`. Inlined: it is the body of the hot
+    /// path, split out for reading only.
+    #[inline(always)]
+    fn desired_rates(
+        &mut self,
+        q: &JointVec,
+        command_expired: bool,
+        flags: &mut u32,
+    ) -> (JointVec, f64, f64) {
+        let n = self.robot.dof();
+        let tool_frame_twist = matches!(
+            self.command,
+            Command::Twist {
+                frame: TwistFrame::Tool,
+                ..
+            }
+        );
+        let tool_rot = self.update_jacobian(q, tool_frame_twist && !command_expired);
+        let (twist, desired_jog) = match self.command {
+            Command::None => {
+                *flags |= StatusCode::NoCommand.flag();
+                (Twist::zeros(), None)
+            }
+            _ if command_expired => {
+                *flags |= StatusCode::CommandTimeout.flag();
+                (Twist::zeros(), None)
+            }
+            Command::Twist { frame, twist, .. } => match (frame, tool_rot) {
+                (TwistFrame::Tool, Some(r)) => (tool_twist_to_base(&r, &twist), None),
+                _ => (twist, None),
+            },
+            Command::Jog { qdot, .. } => (Twist::zeros(), Some(qdot)),
+        };
+        // The solve runs every tick: sigma_min is reported whatever the command.
+        let damping = self.settings.damping;
+        let solved = match self.settings.solver {
+            SolverKind::Reference => {
+                solve_svd(&self.jacobian, n, &twist, &damping).map(|s| (s.qdot, s.sigma_min, s.damping))
+            }
+            SolverKind::Fast => self
+                .fast
+                .solve(&self.jacobian, n, &twist, &damping)
+                .map(|s| (s.qdot, s.sigma_min, s.damping)),
+        };
+        match (solved, desired_jog) {
+            (Ok((qdot, sigma, lambda)), None) => (qdot, sigma, lambda),
+            (Ok((_, sigma, _)), Some(jog)) => (jog, sigma, 0.0),
+            // Only reachable through a non-convergent SVD: hold still, say why.
+            (Err(_), _) => {
+                *flags |= StatusCode::InvalidInput.flag();
+                (JointVec::zeros(), -1.0, 0.0)
+            }
+        }
     }
 
     /// Sets `self.jacobian` to the Jacobian at `q` (base frame, tool point) and returns,
@@ -409,97 +425,6 @@ impl Servo {
         }
         *slot = Some(seq);
         restart
-    }
-
-    fn check_stamp(&self, stamp_ns: u64, now_ns: u64) -> Result<(), RejectReason> {
-        if stamp_ns > now_ns.saturating_add(self.max_future_ns) {
-            Err(RejectReason::FutureStamp)
-        } else {
-            Ok(())
-        }
-    }
-
-    fn check_dof(&self, dof: u32) -> Result<usize, RejectReason> {
-        let n = self.robot.dof();
-        if dof as usize == n && n <= MAX_JOINTS {
-            Ok(n)
-        } else {
-            Err(RejectReason::WrongDof)
-        }
-    }
-
-    fn check_joint_state(&self, js: &JointState, now_ns: u64) -> Result<(), RejectReason> {
-        if !js
-            .position
-            .iter()
-            .chain(js.velocity.iter())
-            .all(|x| x.is_finite())
-        {
-            return Err(RejectReason::NonFinite);
-        }
-        let n = self.check_dof(js.dof)?;
-        self.check_stamp(js.stamp_ns, now_ns)?;
-        let l = &self.robot.limits;
-        let tol = self.settings.input.position_tolerance;
-        for i in 0..n {
-            let p = js.position[i];
-            if p < l.lower[i] - tol || p > l.upper[i] + tol {
-                return Err(RejectReason::OutOfRange);
-            }
-        }
-        Ok(())
-    }
-
-    fn check_twist(&self, t: &TwistCommand, now_ns: u64) -> Result<Command, RejectReason> {
-        if !t.linear.iter().chain(t.angular.iter()).all(|x| x.is_finite()) {
-            return Err(RejectReason::NonFinite);
-        }
-        let frame = TwistFrame::from_wire(t.frame).ok_or(RejectReason::BadFrame)?;
-        self.check_stamp(t.stamp_ns, now_ns)?;
-        let InputLimits {
-            max_linear_speed,
-            max_angular_speed,
-            ..
-        } = self.settings.input;
-        let norm = |v: &[f64; 3]| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
-        if norm(&t.linear) > max_linear_speed || norm(&t.angular) > max_angular_speed {
-            return Err(RejectReason::OutOfRange);
-        }
-        let twist = Twist::new(
-            t.linear[0],
-            t.linear[1],
-            t.linear[2],
-            t.angular[0],
-            t.angular[1],
-            t.angular[2],
-        );
-        Ok(Command::Twist {
-            seq: t.seq,
-            stamp_ns: t.stamp_ns,
-            frame,
-            twist,
-        })
-    }
-
-    fn check_jog(&self, j: &JointJogCommand, now_ns: u64) -> Result<Command, RejectReason> {
-        if !j.velocity.iter().all(|x| x.is_finite()) {
-            return Err(RejectReason::NonFinite);
-        }
-        let n = self.check_dof(j.dof)?;
-        self.check_stamp(j.stamp_ns, now_ns)?;
-        let l = &self.robot.limits;
-        let mut qdot = JointVec::zeros();
-        for i in 0..n {
-            if j.velocity[i].abs() > l.velocity[i] * self.settings.input.max_jog_factor {
-                return Err(RejectReason::OutOfRange);
-            }
-            qdot[i] = j.velocity[i];
-        }
-        Ok(Command::Jog {
-            seq: j.seq,
-            stamp_ns: j.stamp_ns,
-            qdot,
-        })
     }
 
     /// The message to publish when the daemon stops: zero rates, the last status, and

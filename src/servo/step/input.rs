@@ -1,0 +1,100 @@
+//! Input validation: every message is checked here before the step uses it; a bad one
+//! becomes a [`RejectReason`], never a panic.
+
+use super::{Command, Servo};
+use crate::config::InputLimits;
+use crate::contract::{JointJogCommand, JointState, MAX_JOINTS, RejectReason, TwistCommand, TwistFrame};
+use crate::kinematics::{JointVec, Twist};
+
+impl Servo {
+    fn check_stamp(&self, stamp_ns: u64, now_ns: u64) -> Result<(), RejectReason> {
+        if stamp_ns > now_ns.saturating_add(self.max_future_ns) {
+            Err(RejectReason::FutureStamp)
+        } else {
+            Ok(())
+        }
+    }
+
+    fn check_dof(&self, dof: u32) -> Result<usize, RejectReason> {
+        let n = self.robot.dof();
+        if dof as usize == n && n <= MAX_JOINTS {
+            Ok(n)
+        } else {
+            Err(RejectReason::WrongDof)
+        }
+    }
+
+    pub(super) fn check_joint_state(&self, js: &JointState, now_ns: u64) -> Result<(), RejectReason> {
+        if !js
+            .position
+            .iter()
+            .chain(js.velocity.iter())
+            .all(|x| x.is_finite())
+        {
+            return Err(RejectReason::NonFinite);
+        }
+        let n = self.check_dof(js.dof)?;
+        self.check_stamp(js.stamp_ns, now_ns)?;
+        let l = &self.robot.limits;
+        let tol = self.settings.input.position_tolerance;
+        for i in 0..n {
+            let p = js.position[i];
+            if p < l.lower[i] - tol || p > l.upper[i] + tol {
+                return Err(RejectReason::OutOfRange);
+            }
+        }
+        Ok(())
+    }
+
+    pub(super) fn check_twist(&self, t: &TwistCommand, now_ns: u64) -> Result<Command, RejectReason> {
+        if !t.linear.iter().chain(t.angular.iter()).all(|x| x.is_finite()) {
+            return Err(RejectReason::NonFinite);
+        }
+        let frame = TwistFrame::from_wire(t.frame).ok_or(RejectReason::BadFrame)?;
+        self.check_stamp(t.stamp_ns, now_ns)?;
+        let InputLimits {
+            max_linear_speed,
+            max_angular_speed,
+            ..
+        } = self.settings.input;
+        let norm = |v: &[f64; 3]| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+        if norm(&t.linear) > max_linear_speed || norm(&t.angular) > max_angular_speed {
+            return Err(RejectReason::OutOfRange);
+        }
+        let twist = Twist::new(
+            t.linear[0],
+            t.linear[1],
+            t.linear[2],
+            t.angular[0],
+            t.angular[1],
+            t.angular[2],
+        );
+        Ok(Command::Twist {
+            seq: t.seq,
+            stamp_ns: t.stamp_ns,
+            frame,
+            twist,
+        })
+    }
+
+    pub(super) fn check_jog(&self, j: &JointJogCommand, now_ns: u64) -> Result<Command, RejectReason> {
+        if !j.velocity.iter().all(|x| x.is_finite()) {
+            return Err(RejectReason::NonFinite);
+        }
+        let n = self.check_dof(j.dof)?;
+        self.check_stamp(j.stamp_ns, now_ns)?;
+        let l = &self.robot.limits;
+        let mut qdot = JointVec::zeros();
+        for i in 0..n {
+            if j.velocity[i].abs() > l.velocity[i] * self.settings.input.max_jog_factor {
+                return Err(RejectReason::OutOfRange);
+            }
+            qdot[i] = j.velocity[i];
+        }
+        Ok(Command::Jog {
+            seq: j.seq,
+            stamp_ns: j.stamp_ns,
+            qdot,
+        })
+    }
+}
