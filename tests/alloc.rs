@@ -4,8 +4,6 @@
 //! The allocator counts only on threads that switched counting on, so tests running in
 //! parallel in this binary do not see each other's allocations.
 
-mod common;
-
 use servoloop::contract::{
     FRAME_BASE, FRAME_TOOL, JointJogCommand, JointRates, JointState, StatusCode, TwistCommand,
 };
@@ -250,8 +248,15 @@ fn the_step_and_histogram_recording_allocate_nothing() {
 #[test]
 fn ipc_calls_per_tick_allocate_as_documented() {
     use servoloop::ipc::{self, ClientPorts};
-    let prefix = common::ipc::unique_prefix("alloc");
-    let _g = common::ipc::PrefixGuard(prefix.clone());
+    // This binary's own prefix (pid: unique on the machine), its files removed at the end.
+    let prefix = format!("sltalloc{}_", std::process::id());
+    struct Cleanup<'a>(&'a str);
+    impl Drop for Cleanup<'_> {
+        fn drop(&mut self) {
+            servoloop::ipc::remove_prefix_files(self.0);
+        }
+    }
+    let _g = Cleanup(&prefix);
     let ports = ClientPorts::new("alloc-test", "irb1400", Some(&prefix)).unwrap();
     let js_pub = ports.joint_state_publisher().unwrap();
     let js_sub = ports.joint_state_subscriber().unwrap();
@@ -308,7 +313,7 @@ fn ipc_calls_per_tick_allocate_as_documented() {
 /// and no allocation (so no memory growth) after the first pass.
 #[test]
 fn soak_a_million_ticks() {
-    let config = common::irb1400();
+    let config = servoloop::config::Config::default_irb1400();
     let limits = config.robot().limits;
     let mut servo = Servo::new(&config);
     let mut stream = Stream { k: 0, js_seq: 0 };

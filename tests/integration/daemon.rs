@@ -1,8 +1,7 @@
 //! The daemon as a real process, driven by real iceoryx2 clients on an isolated prefix.
 
-mod common;
-
-use common::ipc::{Client, Daemon, PrefixGuard, unique_prefix};
+use crate::common::home;
+use crate::common::ipc::{Client, Daemon, PrefixGuard, unique_prefix};
 use nalgebra::{Matrix3, Vector6};
 use servoloop::contract::{FLAG_FINAL, FRAME_TOOL, JointRates, StatusCode};
 use servoloop::kinematics::{JointVec, joint_vec, tool_twist_to_base};
@@ -11,10 +10,6 @@ use std::time::{Duration, Instant};
 const T: Duration = Duration::from_secs(10);
 
 /// A comfortable configuration, far from singularities and limits.
-fn home() -> JointVec {
-    joint_vec(&[0.3, 0.2, -0.3, 0.4, 0.9, 0.2])
-}
-
 fn status_of(r: &JointRates) -> StatusCode {
     StatusCode::from_u32(r.status).expect("known status code")
 }
@@ -25,7 +20,7 @@ fn velocity(r: &JointRates) -> JointVec {
 
 /// Closed-form J (the second, independent implementation) at q.
 fn jacobian(q: &JointVec) -> nalgebra::Matrix6<f64> {
-    let c = common::irb1400();
+    let c = crate::common::irb1400();
     c.robot().closed_form.unwrap().jacobian(q)
 }
 
@@ -77,7 +72,7 @@ fn tool_frame_twist_is_rotated_into_the_base_frame() {
         },
         |r, _| r.command_seq > 0 && r.flags == 0,
     );
-    let cfg = common::irb1400();
+    let cfg = crate::common::irb1400();
     let (rot, _): (Matrix3<f64>, _) = cfg.robot().chain.forward(&home());
     let v_base = tool_twist_to_base(
         &rot,
@@ -125,7 +120,7 @@ fn command_timeout_decelerates_then_holds_zero() {
         },
         |r, _| r.flags == 0,
     );
-    let limits = common::irb1400().robot().limits;
+    let limits = crate::common::irb1400().robot().limits;
     let mut prev: Option<JointRates> = None;
     let mut max_ratio: f64 = 0.0;
     let start = Instant::now();

@@ -1,12 +1,10 @@
 //! The binary: configuration errors (file, key, reason, exit code 2), `check`, `analyze`.
 
-mod common;
-
 use std::path::PathBuf;
 use std::process::{Command, Output};
 
 fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_servoloop"))
+    crate::common::servoloop()
 }
 
 /// A config file in a per-test temporary directory (removed when the guard drops).
@@ -70,7 +68,7 @@ fn default_config_checks() {
 
 #[test]
 fn unknown_key_is_rejected() {
-    let t = common::default_toml_with(
+    let t = crate::common::default_toml_with(
         "velocity_limit = 1.9198621771937625  # 110 deg/s\nacceleration_limit = 8.0\n\n[[joints]]\nname = \"axis3\"",
         "velocity_limit = 1.9198621771937625\nvelocity_limt = 2.0\nacceleration_limit = 8.0\n\n[[joints]]\nname = \"axis3\"",
     );
@@ -80,7 +78,7 @@ fn unknown_key_is_rejected() {
         "joints[1].velocity_limt",
         "unknown field `velocity_limt`",
     );
-    let t = common::default_toml_with("[servo.damping]", "[servo.damping]\nlambda = 0.1");
+    let t = crate::common::default_toml_with("[servo.damping]", "[servo.damping]\nlambda = 0.1");
     assert_rejected(
         &t,
         "unknown_key2",
@@ -91,22 +89,23 @@ fn unknown_key_is_rejected() {
 
 #[test]
 fn non_finite_values_are_rejected() {
-    let t = common::default_toml_with("eps = 0.05", "eps = nan");
+    let t = crate::common::default_toml_with("eps = 0.05", "eps = nan");
     assert_rejected(&t, "nan", "servo.damping.eps", "must be a finite number, got NaN");
-    let t = common::default_toml_with("a = 0.600", "a = inf");
+    let t = crate::common::default_toml_with("a = 0.600", "a = inf");
     assert_rejected(&t, "inf", "joints[1].a", "must be a finite number, got inf");
-    let t = common::default_toml_with("translation = [0.0, 0.0, 0.0]", "translation = [0.0, -inf, 0.0]");
+    let t =
+        crate::common::default_toml_with("translation = [0.0, 0.0, 0.0]", "translation = [0.0, -inf, 0.0]");
     assert_rejected(&t, "inf_tool", "tool.translation.y", "finite");
 }
 
 #[test]
 fn non_positive_limits_are_rejected() {
-    let t = common::default_toml_with(
+    let t = crate::common::default_toml_with(
         "velocity_limit = 1.9198621771937625  # 110 deg/s\nacceleration_limit = 8.0\n\n[[joints]]\nname = \"axis4\"",
         "velocity_limit = -1\nacceleration_limit = 8.0\n\n[[joints]]\nname = \"axis4\"",
     );
     assert_rejected(&t, "neg_vel", "joints[2].velocity_limit", "must be > 0, got -1");
-    let t = common::default_toml_with(
+    let t = crate::common::default_toml_with(
         "acceleration_limit = 20.0\n\n[[joints]]\nname = \"axis5\"",
         "acceleration_limit = 0.0\n\n[[joints]]\nname = \"axis5\"",
     );
@@ -116,13 +115,13 @@ fn non_positive_limits_are_rejected() {
         "joints[3].acceleration_limit",
         "must be > 0, got 0",
     );
-    let t = common::default_toml_with("command_timeout = 0.1", "command_timeout = 0.0");
+    let t = crate::common::default_toml_with("command_timeout = 0.1", "command_timeout = 0.0");
     assert_rejected(&t, "timeout", "servo.command_timeout", "must be > 0");
 }
 
 #[test]
 fn lower_not_below_upper_is_rejected() {
-    let t = common::default_toml_with(
+    let t = crate::common::default_toml_with(
         "position_min = -2.007128639793479    # -115 deg",
         "position_min = 2.5",
     );
@@ -156,23 +155,23 @@ fn chain_length_is_checked() {
 #[test]
 fn rate_range_is_checked() {
     for (name, rate) in [("slow", "0.5"), ("fast", "25000.0")] {
-        let t = common::default_toml_with("rate_hz = 1000.0", &format!("rate_hz = {rate}"));
+        let t = crate::common::default_toml_with("rate_hz = 1000.0", &format!("rate_hz = {rate}"));
         assert_rejected(&t, name, "servo.rate_hz", "must be within 1..=20000 Hz");
     }
 }
 
 #[test]
 fn names_and_choices_are_checked() {
-    let t = common::default_toml_with("name = \"irb1400\"", "name = \"IRB 1400\"");
+    let t = crate::common::default_toml_with("name = \"irb1400\"", "name = \"IRB 1400\"");
     assert_rejected(&t, "name", "robot.name", "may only contain a-z, 0-9");
-    let t = common::default_toml_with("variant = \"uniform\"", "variant = \"medium\"");
+    let t = crate::common::default_toml_with("variant = \"uniform\"", "variant = \"medium\"");
     assert_rejected(
         &t,
         "variant",
         "servo.damping.variant",
         "unknown variant `medium`, expected `uniform` or `selective`",
     );
-    let t = common::default_toml_with("mode = \"clocked\"", "mode = \"bogus\"");
+    let t = crate::common::default_toml_with("mode = \"clocked\"", "mode = \"bogus\"");
     assert_rejected(
         &t,
         "mode",
@@ -180,7 +179,7 @@ fn names_and_choices_are_checked() {
         "unknown variant `bogus`, expected one of `clocked`, `triggered`, `polling`",
     );
     // The closed form is refused when the DH table does not have its structure.
-    let t = common::default_toml_with("alpha = -1.5707963267948966  # -90 deg", "alpha = 1.0");
+    let t = crate::common::default_toml_with("alpha = -1.5707963267948966  # -90 deg", "alpha = 1.0");
     assert_rejected(
         &t,
         "structure",
@@ -191,9 +190,9 @@ fn names_and_choices_are_checked() {
 
 #[test]
 fn syntax_and_missing_files_are_config_errors() {
-    let t = common::default_toml_with("rate_hz = 1000.0", "rate_hz = = 1000.0");
+    let t = crate::common::default_toml_with("rate_hz = 1000.0", "rate_hz = = 1000.0");
     assert_rejected(&t, "syntax", "(syntax)", "");
-    let t = common::default_toml_with("rate_hz = 1000.0", "rate_hz = \"fast\"");
+    let t = crate::common::default_toml_with("rate_hz = 1000.0", "rate_hz = \"fast\"");
     assert_rejected(&t, "type", "servo.rate_hz", "invalid type");
     let out = bin()
         .args(["check", "--config", "/nonexistent/servoloop.toml"])

@@ -18,9 +18,7 @@
 //!   plus the sensitivity to the lambda^2 difference above, |dqdot| <= |d lambda^2| |qdot| /
 //!   lambda_eff^2, which only matters where the two sides straddle eps.
 
-mod common;
-
-use common::Rng;
+use crate::common::Rng;
 use servoloop::kinematics::irb1400::pad;
 use servoloop::kinematics::{JointVec, Twist, joint_vec};
 use servoloop::solver::fast::{FastSolver, Tier};
@@ -33,7 +31,7 @@ struct Compare {
 }
 
 fn compare(f: &mut FastSolver, q: &JointVec, v: &Twist, cmp: &mut Compare) {
-    let c = common::irb1400();
+    let c = crate::common::irb1400();
     let d = c.servo().damping;
     let j_dh = c.robot().chain.jacobian(q);
     let j_cf = pad(&c.robot().closed_form.unwrap().jacobian(q));
@@ -89,7 +87,7 @@ fn new_cmp() -> Compare {
 /// the SVD tier) and then again one 1 kHz tick of motion later (warm: the cheap tiers).
 #[test]
 fn random_configurations_agree() {
-    let c = common::irb1400();
+    let c = crate::common::irb1400();
     let mut rng = Rng::new(40);
     let mut f = FastSolver::default();
     let mut cmp = new_cmp();
@@ -116,7 +114,7 @@ fn random_configurations_agree() {
 /// Configurations near and at each singularity.
 #[test]
 fn near_and_at_singularities_agree() {
-    let c = common::irb1400();
+    let c = crate::common::irb1400();
     let p = c.robot().closed_form.unwrap();
     let mut f = FastSolver::default();
     let mut cmp = new_cmp();
@@ -211,7 +209,7 @@ fn continuous_trajectories_agree_and_use_the_fast_tier() {
 /// The selective variant and other chain lengths always go to the SVD (stated limitation).
 #[test]
 fn selective_variant_uses_the_svd() {
-    let c = common::irb1400();
+    let c = crate::common::irb1400();
     let mut d = c.servo().damping;
     d.variant = servoloop::solver::DampingVariant::Selective;
     let q = joint_vec(&[0.3, 0.2, -0.3, 0.4, 0.9, 0.2]);

@@ -4,12 +4,9 @@
 //! Demo runs are serialised: each is three processes with 1 kHz loops, and two cores
 //! shared by several at once would measure the machine, not the servo.
 
-mod common;
-
-use common::ipc::{Client, Daemon, PrefixGuard, unique_prefix};
+use crate::common::ipc::{Client, Daemon, PrefixGuard, unique_prefix};
 use serde_json::Value;
 use servoloop::contract::StatusCode;
-use std::process::{Command, Stdio};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
@@ -17,7 +14,7 @@ static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 
 fn demo(scenario: &str) -> (Option<i32>, Value) {
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let out = Command::new(env!("CARGO_BIN_EXE_servoloop"))
+    let out = crate::common::servoloop()
         .args(["demo", "--scenario", scenario, "--json", "--quiet"])
         .env("RUST_LOG", "warn")
         .output()
@@ -154,7 +151,7 @@ fn the_shoulder_approach_is_damped() {
 fn the_joint_limit_is_never_crossed() {
     let (code, r) = demo("joint_limit");
     assert_clean("joint_limit", code, &r);
-    let upper = common::irb1400().robot().limits.upper[0];
+    let upper = crate::common::irb1400().robot().limits.upper[0];
     for name in ["jog into the bound", "twist past it"] {
         let s = segment(&r, name);
         assert!(
@@ -216,16 +213,8 @@ fn killing_the_simulator_gives_stale_and_zero_then_resumes() {
     let prefix = unique_prefix("simkill");
     let _g = PrefixGuard(prefix.clone());
     let _daemon = Daemon::spawn(&prefix, &[]);
-    let spawn_sim = || {
-        Command::new(env!("CARGO_BIN_EXE_servoloop"))
-            .args(["sim", "--iceoryx-prefix", &prefix])
-            .env("RUST_LOG", "warn")
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap()
-    };
-    let mut sim = spawn_sim();
+    let spawn_sim = || crate::common::spawn("simulator", &["sim", "--iceoryx-prefix", &prefix]);
+    let sim = spawn_sim();
     let mut c = Client::new(&prefix, "test-commander");
     let jog = [0.0, 0.0, 0.0, 0.0, 0.0, 0.2, 0.0, 0.0];
     let wait = |c: &mut Client, what: &str, pred: &dyn Fn(&servoloop::contract::JointRates) -> bool| {
@@ -249,19 +238,17 @@ fn killing_the_simulator_gives_stale_and_zero_then_resumes() {
     wait(&mut c, "motion", &|r| {
         r.status == StatusCode::Ok as u32 && r.velocity[5] > 0.19
     });
-    // SAFETY: signalling our own child.
-    unsafe { libc::kill(sim.id() as i32, libc::SIGKILL) };
-    let _ = sim.wait();
+    sim.signal(libc::SIGKILL);
+    let _ = sim.wait(Duration::from_secs(5));
     let (r, after) = wait(&mut c, "stale", &|r| {
         r.status == StatusCode::StaleJointState as u32
     });
     assert!(r.velocity.iter().all(|v| *v == 0.0), "zero rates when stale");
     // state_timeout is 0.05 s; allow the VM's scheduling spikes on top.
     assert!(after < Duration::from_millis(500), "stale after {after:?}");
-    let mut sim = spawn_sim();
+    let sim = spawn_sim();
     wait(&mut c, "resumed", &|r| {
         r.status == StatusCode::Ok as u32 && r.velocity[5] > 0.19
     });
-    let _ = sim.kill();
-    let _ = sim.wait();
+    drop(sim); // SIGKILL
 }

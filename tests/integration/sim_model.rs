@@ -1,7 +1,5 @@
 //! The simulator's pure model: integration, lag, delay, and the violations it counts.
 
-mod common;
-
 use servoloop::contract::{FLAG_FINAL, JointRates, StatusCode};
 use servoloop::kinematics::{JointVec, joint_vec};
 use servoloop::tools::sim::SimModel;
@@ -23,7 +21,7 @@ fn start() -> JointVec {
 
 #[test]
 fn ideal_robot_integrates_exactly() {
-    let c = common::irb1400();
+    let c = crate::common::irb1400();
     let mut m = SimModel::new(&c, start(), 0.0, 0);
     let cmd = m.check_command(&rates(1, [0.1, 0.0, 0.0, 0.0, 0.0, -0.2]));
     for _ in 0..1000 {
@@ -37,7 +35,7 @@ fn ideal_robot_integrates_exactly() {
 /// at dt = tau/100 is within 0.5% of that).
 #[test]
 fn lag_and_delay_shape_the_response() {
-    let c = common::irb1400();
+    let c = crate::common::irb1400();
     let mut m = SimModel::new(&c, start(), 0.1, 0);
     let cmd = joint_vec(&[1.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
     for _ in 0..100 {
@@ -58,7 +56,7 @@ fn lag_and_delay_shape_the_response() {
 
 #[test]
 fn violations_are_counted() {
-    let c = common::irb1400();
+    let c = crate::common::irb1400();
     let l = c.robot().limits;
     let mut m = SimModel::new(&c, start(), 0.0, 0);
     // Over the velocity limit (and clamped to it).

@@ -5,7 +5,7 @@
 use servoloop::contract::{FRAME_BASE, JointJogCommand, JointRates, JointState, ServoStatus, TwistCommand};
 use servoloop::ipc::{ClientPorts, Pub, Sub, monotonic_ns, receive_newest, send};
 use servoloop::kinematics::JointVec;
-use std::process::{Child, Command, Stdio};
+use servoloop::tools::child::Child;
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::{Duration, Instant};
 
@@ -19,41 +19,17 @@ pub fn unique_prefix(tag: &str) -> String {
     )
 }
 
-pub use servoloop::ipc::remove_prefix_files;
+pub use servoloop::ipc::{count_prefix_files, remove_prefix_files};
 
-/// Number of files that carry `prefix` (for the no-pile-up checks).
-pub fn count_prefix_files(prefix: &str) -> usize {
-    fn walk(dir: &std::path::Path, prefix: &str, n: &mut usize) {
-        let Ok(entries) = std::fs::read_dir(dir) else {
-            return;
-        };
-        for e in entries.flatten() {
-            let path = e.path();
-            if path.is_dir() {
-                walk(&path, prefix, n);
-            } else if e.file_name().to_string_lossy().starts_with(prefix) {
-                *n += 1;
-            }
-        }
-    }
-    let mut n = 0;
-    walk(std::path::Path::new("/dev/shm"), prefix, &mut n);
-    walk(std::path::Path::new("/tmp/iceoryx2"), prefix, &mut n);
-    n
-}
-
-pub fn daemon_command(prefix: &str, extra: &[&str]) -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_servoloop"));
-    c.args(["run", "--iceoryx-prefix", prefix]);
+/// `servoloop run` on `prefix` with `extra` options (and `--summary-interval 0` unless
+/// `extra` sets it: most tests want a quiet log).
+pub fn daemon_args(prefix: &str, extra: &[&str]) -> Vec<String> {
+    let mut args: Vec<String> = ["run", "--iceoryx-prefix", prefix].map(String::from).to_vec();
     if !extra.contains(&"--summary-interval") {
-        c.args(["--summary-interval", "0"]);
+        args.extend(["--summary-interval".into(), "0".into()]);
     }
-    c.args(extra)
-        .env("RUST_LOG", "warn")
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped());
-    c
+    args.extend(extra.iter().map(|a| a.to_string()));
+    args
 }
 
 /// A daemon process, killed when dropped.
@@ -63,43 +39,20 @@ pub struct Daemon {
 
 impl Daemon {
     pub fn spawn(prefix: &str, extra: &[&str]) -> Self {
+        let args = daemon_args(prefix, extra);
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
         Self {
-            child: daemon_command(prefix, extra)
-                .spawn()
-                .expect("spawn servoloop run"),
+            child: super::spawn("daemon", &args),
         }
-    }
-    pub fn pid(&self) -> i32 {
-        self.child.id() as i32
     }
     pub fn signal(&self, sig: i32) {
-        // SAFETY: sending a signal to our own child process.
-        unsafe { libc::kill(self.pid(), sig) };
+        self.child.signal(sig);
     }
-    /// Waits for exit; returns the exit code and stderr.
-    pub fn wait(mut self, timeout: Duration) -> (Option<i32>, String) {
-        let start = Instant::now();
-        loop {
-            if let Some(status) = self.child.try_wait().unwrap() {
-                let mut err = String::new();
-                if let Some(mut s) = self.child.stderr.take() {
-                    let _ = std::io::Read::read_to_string(&mut s, &mut err);
-                }
-                return (status.code(), err);
-            }
-            assert!(
-                start.elapsed() < timeout,
-                "daemon did not exit within {timeout:?}"
-            );
-            std::thread::sleep(Duration::from_millis(5));
-        }
-    }
-}
-
-impl Drop for Daemon {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
+    /// Waits for exit; returns the exit code and stderr. Panics after `timeout`.
+    pub fn wait(self, timeout: Duration) -> (Option<i32>, String) {
+        let out = self.child.wait(timeout);
+        assert!(!out.timed_out, "daemon did not exit within {timeout:?}");
+        (out.code, out.stderr)
     }
 }
 

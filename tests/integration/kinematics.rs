@@ -1,9 +1,7 @@
 //! Kinematics: the DH Jacobian against the closed form, finite differences, and the
 //! text's propagation formulas; determinant identities and singularity conditions.
 
-mod common;
-
-use common::{Rng, irb1400};
+use crate::common::{Rng, irb1400};
 use nalgebra::{Matrix3, Matrix6, Vector3};
 use servoloop::config::{Config, Overrides};
 use servoloop::kinematics::irb1400::{Irb1400Params, pad, reference_dh};
@@ -75,7 +73,7 @@ fn fill_padded_overwrites_the_whole_block() {
 
 #[test]
 fn tool_offset_shifts_reference_point() {
-    let text = common::default_toml_with(
+    let text = crate::common::default_toml_with(
         "translation = [0.0, 0.0, 0.0]",
         "translation = [0.05, -0.02, 0.15]",
     );
@@ -137,7 +135,7 @@ fn jacobian_equals_fk_derivative() {
 #[test]
 fn propagation_formulas_match_jacobian() {
     let with_tool = Config::from_toml(
-        &common::default_toml_with(
+        &crate::common::default_toml_with(
             "rotation_rpy = [0.0, 0.0, 0.0]",
             "rotation_rpy = [0.3, -0.2, 1.0]\ntranslation = [0.02, 0.01, 0.2]",
         )
@@ -200,7 +198,7 @@ fn propagation_and_derivative_on_a_generic_7_joint_chain() {
 /// checked) allows for cancellation in the 6x6 LU.
 #[test]
 fn determinant_identities_with_d6_zero() {
-    let text = common::default_toml_with("d = 0.085", "d = 0.0");
+    let text = crate::common::default_toml_with("d = 0.085", "d = 0.0");
     let c = Config::from_toml(&text, "d6zero.toml", &Overrides::default()).unwrap();
     let p = c.robot().closed_form.unwrap();
     assert_eq!(p.d6, 0.0);
@@ -275,7 +273,7 @@ fn singular_configurations_are_found_and_classified() {
 /// A generic chain reports `unknown` when near-singular and `none` otherwise.
 #[test]
 fn generic_chain_classes() {
-    let text = common::default_toml_with("closed_form = \"irb1400\"", "closed_form = \"none\"");
+    let text = crate::common::default_toml_with("closed_form = \"irb1400\"", "closed_form = \"none\"");
     let c = Config::from_toml(&text, "generic.toml", &Overrides::default()).unwrap();
     let (class, _) = class_and_sigma(&c, &joint_vec(&[0.4, 0.3, -0.2, 0.7, 0.0, -0.5]));
     assert_eq!(class, SingularityClass::Unknown);

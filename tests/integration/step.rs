@@ -1,7 +1,6 @@
 //! The servo step as a pure function, with a simulated clock and no IPC.
 
-mod common;
-
+use crate::common::home;
 use servoloop::contract::{
     FRAME_BASE, FRAME_TOOL, JointJogCommand, JointRates, JointState, RejectReason, StatusCode, TwistCommand,
 };
@@ -9,10 +8,6 @@ use servoloop::kinematics::{JointVec, Twist, joint_vec, tool_twist_to_base};
 use servoloop::servo::step::{Inputs, Servo};
 
 const TICK_NS: u64 = 1_000_000; // 1 kHz, the default rate
-
-fn home() -> JointVec {
-    joint_vec(&[0.3, 0.2, -0.3, 0.4, 0.9, 0.2])
-}
 
 fn js(seq: u64, stamp_ns: u64, q: &JointVec) -> JointState {
     let mut position = [0.0; 8];
@@ -69,7 +64,7 @@ struct Rig {
 impl Rig {
     fn new() -> Self {
         Self {
-            servo: Servo::new(&common::irb1400()),
+            servo: Servo::new(&crate::common::irb1400()),
             now: 1_000_000_000,
             js_seq: 0,
             q: home(),
@@ -102,7 +97,7 @@ impl Rig {
 
 #[test]
 fn no_joint_state_is_stale_and_zero() {
-    let mut s = Servo::new(&common::irb1400());
+    let mut s = Servo::new(&crate::common::irb1400());
     let out = s.step(&Inputs::default(), 5_000_000_000);
     assert_eq!(status(&out.rates), StatusCode::StaleJointState);
     assert!(out.rates.velocity.iter().all(|v| *v == 0.0));
@@ -123,7 +118,7 @@ fn no_command_holds_zero() {
 fn twist_ramps_up_then_reproduces_the_twist() {
     let mut rig = Rig::new();
     let v = [0.05, 0.02, -0.03, 0.1, 0.0, 0.05];
-    let limits = common::irb1400().robot().limits;
+    let limits = crate::common::irb1400().robot().limits;
     let mut prev = JointVec::zeros();
     let mut saw_scaled = false;
     for k in 1..=200u64 {
@@ -138,7 +133,7 @@ fn twist_ramps_up_then_reproduces_the_twist() {
     assert!(saw_scaled, "the start is acceleration-limited");
     let r = rig.tick(Some(twist(201, rig.now + TICK_NS, FRAME_BASE, v)), None);
     assert_eq!(status(&r), StatusCode::Ok);
-    let j = common::irb1400().robot().chain.jacobian(&home());
+    let j = crate::common::irb1400().robot().chain.jacobian(&home());
     assert!((j * vel(&r) - Twist::from_row_slice(&v)).norm() < 1e-9);
 }
 
@@ -147,7 +142,7 @@ fn tool_frame_twist_uses_the_current_orientation() {
     let mut rig = Rig::new();
     let v = [0.0, 0.01, 0.03, 0.0, 0.0, 0.2];
     let r = rig.ticks(300, |k, now| (Some(twist(k, now, FRAME_TOOL, v)), None));
-    let c = common::irb1400();
+    let c = crate::common::irb1400();
     let (rot, _) = c.robot().chain.forward(&home());
     let want = tool_twist_to_base(&rot, &Twist::from_row_slice(&v));
     assert!((c.robot().chain.jacobian(&home()) * vel(&r) - want).norm() < 1e-9);
@@ -162,7 +157,7 @@ fn newest_command_of_either_kind_wins() {
     assert!((r.velocity[0] - 0.1).abs() < 1e-12);
     let v = [0.0, 0.0, 0.0, 0.0, 0.0, 0.1];
     let r = rig.ticks(300, |k, now| (Some(twist(k, now, FRAME_BASE, v)), None));
-    let c = common::irb1400();
+    let c = crate::common::irb1400();
     assert!((c.robot().chain.jacobian(&home()) * vel(&r) - Twist::from_row_slice(&v)).norm() < 1e-9);
     // Both in one tick: the later stamp wins.
     let now = rig.now + TICK_NS;
@@ -181,7 +176,7 @@ fn command_timeout_decelerates_and_resumes() {
     let j = [1.5, 0.0, 0.0, 4.0, 0.0, 0.0];
     let last_cmd = rig.now + 500 * TICK_NS;
     rig.ticks(500, |k, now| (None, Some(jog(k, now, j))));
-    let limits = common::irb1400().robot().limits;
+    let limits = crate::common::irb1400().robot().limits;
     let mut prev = vel(rig.servo.last_output());
     let mut zero_at = None;
     for k in 0..1000u64 {
@@ -410,7 +405,7 @@ fn wrist_singularity_is_damped() {
     let r = rig.ticks(500, |k, now| (Some(twist(k, now, FRAME_BASE, v)), None));
     assert_ne!(r.flags & StatusCode::Damped.flag(), 0);
     assert!(r.damping > 0.0 && r.sigma_min < 1e-9);
-    let l = common::irb1400().robot().limits;
+    let l = crate::common::irb1400().robot().limits;
     for i in 0..6 {
         assert!(r.velocity[i].is_finite() && r.velocity[i].abs() <= l.velocity[i]);
     }
@@ -420,7 +415,7 @@ fn wrist_singularity_is_damped() {
 #[test]
 fn jog_into_a_limit_stops_at_the_margin() {
     let mut rig = Rig::new();
-    let l = common::irb1400().robot().limits;
+    let l = crate::common::irb1400().robot().limits;
     let j = [0.0, 0.0, 1.9, 0.0, 0.0, 0.0];
     let mut saw_limit = false;
     for k in 1..=3000u64 {

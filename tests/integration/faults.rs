@@ -2,19 +2,13 @@
 //! mid-stream, clients with the wrong payload type, both cores busy, real-time setup
 //! failures. (The simulator killed mid-motion is in tests/demo.rs.)
 
-mod common;
-
-use common::ipc::{Client, Daemon, PrefixGuard, count_prefix_files, unique_prefix};
+use crate::common::home;
+use crate::common::ipc::{Client, Daemon, PrefixGuard, count_prefix_files, unique_prefix};
 use iceoryx2::prelude::*;
 use servoloop::contract::{JointRates, StatusCode, TwistCommand};
-use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 const T: Duration = Duration::from_secs(10);
-
-fn home() -> servoloop::kinematics::JointVec {
-    servoloop::kinematics::joint_vec(&[0.3, 0.2, -0.3, 0.4, 0.9, 0.2])
-}
 
 /// 20 cycles of start, serve, SIGKILL: every new daemon cleans up its dead predecessor and
 /// serves, and the shared-memory files do not pile up.
@@ -53,8 +47,9 @@ fn command_publisher_killed_mid_stream() {
     let _d = Daemon::spawn(&prefix, &[]);
     let mut c = Client::new(&prefix, "test-controller");
     c.q = home();
-    let mut sender = Command::new(env!("CARGO_BIN_EXE_servoloop"))
-        .args([
+    let sender = crate::common::spawn(
+        "send",
+        &[
             "send",
             "--jog",
             "1.0,0,0,2.0,0,0",
@@ -62,22 +57,17 @@ fn command_publisher_killed_mid_stream() {
             "200",
             "--iceoryx-prefix",
             &prefix,
-        ])
-        .env("RUST_LOG", "warn")
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+        ],
+    );
     c.pump_until(
         T,
         "full jog speed",
         |_| {},
         |r, _| r.flags == 0 && r.velocity[0] == 1.0,
     );
-    // SAFETY: signalling our own child.
-    unsafe { libc::kill(sender.id() as i32, libc::SIGKILL) };
-    let _ = sender.wait();
-    let limits = common::irb1400().robot().limits;
+    sender.signal(libc::SIGKILL);
+    let _ = sender.wait(Duration::from_secs(5));
+    let limits = crate::common::irb1400().robot().limits;
     let mut prev: Option<JointRates> = None;
     let mut worst: f64 = 0.0;
     let r = c.pump_until(

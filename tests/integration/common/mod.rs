@@ -1,11 +1,11 @@
 //! Shared test helpers: a seeded RNG (tests must be reproducible), configurations, and
 //! (in `ipc`) the real-daemon harness.
-#![allow(dead_code)]
 
 pub mod ipc;
 
 use servoloop::config::Config;
-use servoloop::kinematics::{JointVec, MAX_DOF};
+use servoloop::kinematics::{JointVec, MAX_DOF, joint_vec};
+use std::process::Command;
 
 /// SplitMix64: tiny, seeded, good enough to sample configurations.
 pub struct Rng(u64);
@@ -62,4 +62,28 @@ pub fn default_toml_with(from: &str, to: &str) -> String {
         "pattern {from:?} must occur once in the default config"
     );
     text.replacen(from, to, 1)
+}
+
+/// A configuration away from every singularity and limit, used as the start of many tests.
+pub fn home() -> JointVec {
+    joint_vec(&[0.3, 0.2, -0.3, 0.4, 0.9, 0.2])
+}
+
+/// The binary under test, for one-shot runs (`.output()` drains both pipes).
+pub fn servoloop() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_servoloop"));
+    c.env("RUST_LOG", "warn");
+    c
+}
+
+/// The binary under test as a long-running child (pipes drained, killed on drop).
+pub fn spawn(name: &str, args: &[&str]) -> servoloop::tools::child::Child {
+    let args: Vec<String> = args.iter().map(|a| a.to_string()).collect();
+    servoloop::tools::child::Child::spawn(
+        name,
+        std::path::Path::new(env!("CARGO_BIN_EXE_servoloop")),
+        &args,
+        Some("warn"),
+    )
+    .unwrap_or_else(|e| panic!("spawning servoloop {name}: {e}"))
 }

@@ -2,13 +2,10 @@
 //! counts recorded, the daemon's files agree with its status, round trips are matched by
 //! `joint_state_seq` when samples are dropped, `servoloop stats` and `servoloop bench`.
 
-mod common;
-
-use common::ipc::{Client, Daemon, PrefixGuard, unique_prefix};
+use crate::common::ipc::{Client, Daemon, PrefixGuard, unique_prefix};
 use servoloop::daemon::histlog::{Interval, hgrm_counts, read_interval_log, write_hgrm, write_interval_log};
 use servoloop::daemon::latency::new_histogram;
 use servoloop::tools::sim::RoundTrip;
-use std::process::Command;
 use std::time::Duration;
 
 struct TempDir(std::path::PathBuf);
@@ -164,7 +161,7 @@ fn stats_shows_a_running_daemon() {
         |_| {},
         |r, _| r.joint_state_seq > 100,
     );
-    let out = Command::new(env!("CARGO_BIN_EXE_servoloop"))
+    let out = crate::common::servoloop()
         .args(["stats", "--once", "--json", "--iceoryx-prefix", &prefix])
         .output()
         .unwrap();
@@ -174,7 +171,7 @@ fn stats_shows_a_running_daemon() {
     for name in ["wake", "compute", "tick", "input_age"] {
         assert!(v["latency"][name]["count"].as_u64().is_some(), "{name}");
     }
-    let text = Command::new(env!("CARGO_BIN_EXE_servoloop"))
+    let text = crate::common::servoloop()
         .args(["stats", "--once", "--iceoryx-prefix", &prefix])
         .output()
         .unwrap();
@@ -185,7 +182,7 @@ fn stats_shows_a_running_daemon() {
 #[test]
 fn bench_json_has_every_metric_and_baseline() {
     let dir = TempDir::new("bench");
-    let out = Command::new(env!("CARGO_BIN_EXE_servoloop"))
+    let out = crate::common::servoloop()
         .args([
             "bench",
             "--duration",

@@ -1,9 +1,7 @@
 //! The adaptive DLS solver: exactness away from singularities, boundedness near them,
 //! continuity where damping switches on, and agreement with the normal equations.
 
-mod common;
-
-use common::{Rng, irb1400};
+use crate::common::{Rng, irb1400};
 use nalgebra::{Matrix6, SMatrix, Vector6};
 use servoloop::kinematics::{Jacobian, JointVec, Twist, joint_vec};
 use servoloop::solver::{Damping, DampingVariant, solve_svd};

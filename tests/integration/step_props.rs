@@ -5,8 +5,6 @@
 //! consecutive commands (except the designed hard stops: a stale joint state, and the
 //! position limit's hard-bound case, flagged JOINT_LIMIT).
 
-mod common;
-
 use proptest::prelude::*;
 use servoloop::contract::{JointJogCommand, JointRates, JointState, StatusCode, TwistCommand};
 use servoloop::servo::step::{Inputs, Servo};
@@ -27,7 +25,7 @@ fn wild() -> impl Strategy<Value = f64> {
 
 /// Joint positions: random in range, exactly singular, or exactly at a bound.
 fn joints() -> impl Strategy<Value = [f64; 8]> {
-    let c = common::irb1400();
+    let c = crate::common::irb1400();
     let (lo, hi) = (c.robot().limits.lower, c.robot().limits.upper);
     (
         proptest::collection::vec(0.0..1.0f64, 6),
@@ -75,7 +73,7 @@ proptest! {
 
     #[test]
     fn every_published_rate_is_safe(msgs in proptest::collection::vec((message(), 1u64..40), 20..200)) {
-        let config = common::irb1400();
+        let config = crate::common::irb1400();
         let l = config.robot().limits;
         let mut servo = Servo::new(&config);
         let mut now = 10_000_000_000u64;

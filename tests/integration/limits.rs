@@ -1,13 +1,11 @@
 //! Joint limits: property tests over arbitrary inputs, plus a closed-loop run into a bound.
 
-mod common;
-
 use proptest::prelude::*;
 use servoloop::kinematics::limits::JointLimits;
 use servoloop::kinematics::{JointVec, joint_vec};
 
 fn limits() -> JointLimits {
-    common::irb1400().robot().limits
+    crate::common::irb1400().robot().limits
 }
 
 const DT: f64 = 0.001;

@@ -1,0 +1,197 @@
+//! The typed command line: every argv the binary renders for its children parses back to
+//! the same value, and argument errors exit 2 before any child starts (through the real
+//! binary). Also the two bugs the layout issue found: `sim --robot` was ignored, and
+//! `demo --mode bogus` exited 1 from the child instead of 2.
+
+use crate::common::ipc::{PrefixGuard, unique_prefix};
+use crate::common::{servoloop, spawn};
+use clap::Parser as _;
+use servoloop::cli::args::{BenchPongArgs, Cli, Command, IpcArgs, RunArgs, SimArgs, SimRobotArgs};
+use servoloop::cli::argv::{ChildArgs, argv};
+use servoloop::config::LoopMode;
+use servoloop::ipc::{ClientPorts, receive_newest};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+fn parse_back<A: ChildArgs>(config: Option<&Path>, args: &A) -> Cli {
+    let mut full = vec!["servoloop".to_string()];
+    full.extend(argv(config, args));
+    Cli::try_parse_from(&full).unwrap_or_else(|e| panic!("{full:?} does not parse: {e}"))
+}
+
+fn every_run_option() -> RunArgs {
+    RunArgs {
+        ipc: IpcArgs {
+            robot: Some("r2".into()),
+            iceoryx_prefix: Some("pfx_".into()),
+        },
+        rate: Some(2500.5),
+        mode: Some(LoopMode::Triggered),
+        duration: Some(1.25),
+        summary_interval: 0.1 + 0.2, // not exactly representable: must still round-trip
+        fifo_priority: Some(80),
+        cpu: vec![1, 0],
+        no_mlock: true,
+        strict_rt: true,
+        histogram_dir: Some(PathBuf::from("/tmp/some dir/h")),
+    }
+}
+
+fn every_sim_option() -> SimArgs {
+    SimArgs {
+        ipc: IpcArgs {
+            robot: Some("r2".into()),
+            iceoryx_prefix: Some("pfx_".into()),
+        },
+        rate: 333.0,
+        on_rates: true,
+        robot_model: SimRobotArgs {
+            lag: 0.02,
+            delay: 0.003,
+            noise: 1e-5,
+        },
+        initial: Some(vec![-0.5, 0.25, 1e-17, -3.0, 0.0, 1.0 / 3.0]),
+        duration: Some(2.0),
+        summary_json: true,
+        seed: 42,
+        histogram_dir: Some(PathBuf::from("out")),
+        cpu: Some(1),
+    }
+}
+
+#[test]
+fn run_args_round_trip_through_the_parser() {
+    for (config, args) in [
+        (None, RunArgs::default()),
+        (Some(Path::new("cfg.toml")), every_run_option()),
+    ] {
+        let cli = parse_back(config, &args);
+        assert_eq!(cli.config.as_deref(), config);
+        assert_eq!(cli.command, Command::Run(args));
+    }
+}
+
+#[test]
+fn sim_args_round_trip_through_the_parser() {
+    for args in [SimArgs::default(), every_sim_option()] {
+        assert_eq!(parse_back(None, &args).command, Command::Sim(args));
+    }
+}
+
+#[test]
+fn bench_pong_args_round_trip_through_the_parser() {
+    for args in [
+        BenchPongArgs::default(),
+        BenchPongArgs {
+            iceoryx_prefix: Some("p_".into()),
+            polling: true,
+            udp: Some(40000),
+            cpu: Some(0),
+        },
+    ] {
+        assert_eq!(parse_back(None, &args).command, Command::BenchPong(args));
+    }
+}
+
+/// The `Default` of the typed arguments is what the binary means without options.
+#[test]
+fn defaults_match_the_parser() {
+    let run = Cli::try_parse_from(["servoloop", "run"]).unwrap();
+    assert_eq!(run.command, Command::Run(RunArgs::default()));
+    let sim = Cli::try_parse_from(["servoloop", "sim"]).unwrap();
+    assert_eq!(sim.command, Command::Sim(SimArgs::default()));
+}
+
+/// stderr of a run that must exit 2.
+fn exit_2(args: &[&str]) -> String {
+    let start = Instant::now();
+    let out = servoloop().args(args).output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+    // A demo that started its children would run for seconds; a usage error is immediate.
+    assert!(
+        start.elapsed() < Duration::from_secs(5),
+        "{args:?} took {:?}",
+        start.elapsed()
+    );
+    stderr
+}
+
+/// The line that says what was wrong (clap adds usage lines after it).
+fn first_line(s: &str) -> &str {
+    s.lines().next().unwrap_or("")
+}
+
+/// Forwarded values are checked like `run` checks them, with the same message, before
+/// any child starts.
+#[test]
+fn demo_and_bench_reject_bad_forwarded_values_like_run() {
+    let run = exit_2(&["run", "--mode", "bogus"]);
+    assert!(run.contains("invalid value 'bogus' for '--mode <MODE>'"), "{run}");
+    for cmd in ["demo", "bench"] {
+        let e = exit_2(&[cmd, "--mode", "bogus"]);
+        assert_eq!(first_line(&e), first_line(&run), "{cmd}");
+    }
+    // A rate out of range: `run` and `demo` get it from the configuration's check.
+    let run = exit_2(&["run", "--rate", "0"]);
+    assert!(
+        run.contains("--rate (overrides servo.rate_hz): must be within 1..=20000 Hz"),
+        "{run}"
+    );
+    assert_eq!(exit_2(&["demo", "--rate", "0"]), run);
+    // Values clap checks: the same message wherever the flag appears.
+    for (flag, value) in [("--lag", "-1"), ("--noise", "nan")] {
+        let sim = exit_2(&["sim", flag, value]);
+        let demo = exit_2(&["demo", flag, value]);
+        assert_eq!(first_line(&sim), first_line(&demo), "{flag}");
+    }
+    let e = exit_2(&["bench", "--rate", "30000"]);
+    assert!(e.contains("must be within 1..=20000 Hz"), "{e}");
+    let e = exit_2(&["run", "--fifo-priority", "100"]);
+    assert!(e.contains("--fifo-priority"), "{e}");
+    let e = exit_2(&["sim", "--robot", "Bad Name"]);
+    assert!(e.contains("may only contain a-z"), "{e}");
+    let e = exit_2(&["sim", "--initial", "0,0"]);
+    assert!(e.contains("--initial: expected 6 values"), "{e}");
+}
+
+/// `sim --robot r2` and `run --robot r2` talk on the same services: the daemon answers
+/// the simulator's joint states (before the fix the simulator always used `irb1400`).
+#[test]
+fn sim_robot_meets_run_robot() {
+    let prefix = unique_prefix("robot");
+    let _g = PrefixGuard(prefix.clone());
+    let _daemon = spawn(
+        "daemon",
+        &[
+            "run",
+            "--robot",
+            "r2",
+            "--iceoryx-prefix",
+            &prefix,
+            "--summary-interval",
+            "0",
+        ],
+    );
+    let _sim = spawn("sim", &["sim", "--robot", "r2", "--iceoryx-prefix", &prefix]);
+    let ports = ClientPorts::new("test-robot-r2", "r2", Some(&prefix)).unwrap();
+    let status = ports.status_subscriber().unwrap();
+    let start = Instant::now();
+    loop {
+        if let (Some(s), _) = receive_newest(&status)
+            && s.last_joint_state_seq > 100
+        {
+            break;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(15),
+            "the r2 daemon never answered the r2 simulator"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // And nothing talks on the default robot's services under this prefix.
+    let default = ClientPorts::new("test-robot-default", "irb1400", Some(&prefix)).unwrap();
+    let rates = default.rates_subscriber().unwrap();
+    std::thread::sleep(Duration::from_millis(100));
+    assert!(receive_newest(&rates).0.is_none());
+}
