@@ -15,11 +15,16 @@ from typing import Optional, Sequence
 import iceoryx2 as iox2
 
 __all__ = [
-    "MAX_JOINTS", "FRAME_BASE", "FRAME_TOOL", "FLAG_FINAL", "STATUS_NAMES",
+    "CONTRACT_VERSION", "MAX_JOINTS", "FRAME_BASE", "FRAME_TOOL", "FLAG_FINAL", "STATUS_NAMES",
+    "REJECT_REASONS", "CHANNELS", "MODES", "SERVICES", "TOPIC_JOINT_STATE", "TOPIC_TWIST_COMMAND",
+    "TOPIC_JOG_COMMAND", "TOPIC_JOINT_RATES", "TOPIC_STATUS",
     "JointState", "TwistCommand", "JointJogCommand", "JointRates", "LatencySummary",
     "ServoStatus", "Client", "service_name",
 ]
 
+# The contract's names and codes, mirrored from the Rust side's one table
+# (`servoloop contract --json`); tests/test_client.py compares every entry against it.
+CONTRACT_VERSION = 1
 MAX_JOINTS = 8
 FRAME_BASE = 0
 FRAME_TOOL = 1
@@ -28,6 +33,19 @@ STATUS_NAMES = {
     0: "OK", 1: "DAMPED", 2: "SCALED", 3: "JOINT_LIMIT", 4: "COMMAND_TIMEOUT",
     5: "STALE_JOINT_STATE", 6: "INVALID_INPUT", 7: "NO_COMMAND",
 }
+TOPIC_JOINT_STATE = "joint_state"
+TOPIC_TWIST_COMMAND = "twist_command"
+TOPIC_JOG_COMMAND = "jog_command"
+TOPIC_JOINT_RATES = "joint_rates"
+TOPIC_STATUS = "status"
+# ServoStatus.last_reject_reason (0 = none yet).
+REJECT_REASONS = {
+    1: "NON_FINITE", 2: "WRONG_DOF", 3: "OUT_OF_RANGE", 4: "FUTURE_STAMP", 5: "BAD_FRAME",
+}
+# ServoStatus.last_reject_channel -> the topic the message came on.
+CHANNELS = {1: TOPIC_JOINT_STATE, 2: TOPIC_TWIST_COMMAND, 3: TOPIC_JOG_COMMAND}
+# ServoStatus.mode.
+MODES = {0: "clocked", 1: "triggered", 2: "polling"}
 
 _u32, _u64, _f64 = ctypes.c_uint32, ctypes.c_uint64, ctypes.c_double
 _joints = _f64 * MAX_JOINTS
@@ -105,6 +123,16 @@ class ServoStatus(ctypes.Structure):
         return "servoloop::ServoStatus"
 
 
+# topic -> (payload type, has an event service of the same name).
+SERVICES = {
+    TOPIC_JOINT_STATE: (JointState, True),
+    TOPIC_TWIST_COMMAND: (TwistCommand, False),
+    TOPIC_JOG_COMMAND: (JointJogCommand, False),
+    TOPIC_JOINT_RATES: (JointRates, True),
+    TOPIC_STATUS: (ServoStatus, False),
+}
+
+
 def service_name(robot: str, topic: str) -> str:
     return f"servoloop/{robot}/{topic}"
 
@@ -159,7 +187,7 @@ class Client:
         msg = TwistCommand(seq=self._seq["twist"], stamp_ns=time.monotonic_ns(), frame=frame)
         msg.linear[:] = [float(v) for v in linear]
         msg.angular[:] = [float(v) for v in angular]
-        self._publish("twist_command", TwistCommand, msg)
+        self._publish(TOPIC_TWIST_COMMAND, TwistCommand, msg)
         return msg.seq
 
     def send_jog(self, velocity: Sequence[float]) -> int:
@@ -167,7 +195,7 @@ class Client:
         self._seq["jog"] += 1
         msg = JointJogCommand(seq=self._seq["jog"], stamp_ns=time.monotonic_ns(), dof=len(velocity))
         msg.velocity[: len(velocity)] = [float(v) for v in velocity]
-        self._publish("jog_command", JointJogCommand, msg)
+        self._publish(TOPIC_JOG_COMMAND, JointJogCommand, msg)
         return msg.seq
 
     # -- controller stand-in ----------------------------------------------------------
@@ -179,9 +207,9 @@ class Client:
         msg.position[: len(position)] = [float(v) for v in position]
         if velocity is not None:
             msg.velocity[: len(velocity)] = [float(v) for v in velocity]
-        self._publish("joint_state", JointState, msg)
+        self._publish(TOPIC_JOINT_STATE, JointState, msg)
         if notify:
-            self._port(("notifier", "joint_state"), lambda: self._event("joint_state").notifier_builder().create()).notify()
+            self._port(("notifier", TOPIC_JOINT_STATE), lambda: self._event(TOPIC_JOINT_STATE).notifier_builder().create()).notify()
         return msg.seq
 
     # -- monitor ----------------------------------------------------------------------
@@ -196,14 +224,14 @@ class Client:
 
     def latest_rates(self) -> Optional[JointRates]:
         """The newest JointRates received since the last call, or None."""
-        return self._newest("joint_rates", JointRates)
+        return self._newest(TOPIC_JOINT_RATES, JointRates)
 
     def latest_status(self) -> Optional[ServoStatus]:
-        return self._newest("status", ServoStatus)
+        return self._newest(TOPIC_STATUS, ServoStatus)
 
     def wait_for_rates(self, timeout_s: float) -> bool:
         """Waits for the joint_rates event; True if one arrived within `timeout_s`."""
-        listener = self._port(("listener", "joint_rates"),
-                              lambda: self._event("joint_rates").listener_builder().create())
+        listener = self._port(("listener", TOPIC_JOINT_RATES),
+                              lambda: self._event(TOPIC_JOINT_RATES).listener_builder().create())
         events = listener.timed_wait(iox2.Duration.from_micros(int(timeout_s * 1e6)))
         return bool(events)

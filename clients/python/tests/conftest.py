@@ -4,6 +4,7 @@ import pathlib
 import subprocess
 import time
 
+import iceoryx2 as iox2
 import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[3]
@@ -14,13 +15,23 @@ def servoloop_bin() -> str:
     return os.environ.get("SERVOLOOP_BIN", str(ROOT / "target" / "release" / "servoloop"))
 
 
+def _iceoryx2_dirs():
+    """Where iceoryx2's own default configuration puts its files: its root path (node and
+    service files, the daemon's instance lock) and its node directory. Shared memory
+    itself lives where POSIX shm_open puts it on Linux (/dev/shm), not an iceoryx2 setting."""
+    g = iox2.config.default().global_cfg
+    root = pathlib.Path(g.root_path.to_string())
+    nodes = pathlib.Path(g.node_dir.to_string())
+    return [pathlib.Path("/dev/shm"), root], nodes
+
+
 def remove_prefix_files(prefix: str) -> None:
-    for base in (pathlib.Path("/dev/shm"), pathlib.Path("/tmp/iceoryx2")):
+    bases, nodes = _iceoryx2_dirs()
+    for base in bases:
         if base.exists():
             for p in base.rglob(f"{prefix}*"):
                 if p.is_file():
                     p.unlink(missing_ok=True)
-    nodes = pathlib.Path("/tmp/iceoryx2/nodes")
     if nodes.exists():
         for d in nodes.iterdir():
             try:

@@ -1,9 +1,13 @@
 """The Python client against a real `servoloop run` daemon on its own iceoryx2 prefix."""
 
 import ctypes
+import importlib.metadata
 import json
 import math
+import pathlib
+import re
 import subprocess
+import sys
 import time
 import tomllib
 
@@ -57,9 +61,54 @@ def pump(client, until, timeout=10.0, each=None):
     raise AssertionError(f"timed out; last rates status {getattr(rates, 'status', None)}")
 
 
+def contract_dump():
+    return json.loads(subprocess.check_output([servoloop_bin(), "contract", "--json"]))
+
+
+def test_iceoryx2_versions_match():
+    """The daemon reports the iceoryx2 it was compiled with (the version iceoryx2 stamps
+    into every service); the binding installed here must be the same, or opening any
+    service fails with VersionMismatch."""
+    assert contract_dump()["iceoryx2_version"] == importlib.metadata.version("iceoryx2")
+
+
+def test_names_and_codes_match_the_rust_table():
+    dump = contract_dump()
+    assert dump["contract_version"] == sc.CONTRACT_VERSION
+    assert dump["max_joints"] == sc.MAX_JOINTS
+    assert dump["flag_final"] == sc.FLAG_FINAL
+    assert {f["name"]: f["code"] for f in dump["frames"]} == {"base": sc.FRAME_BASE, "tool": sc.FRAME_TOOL}
+    assert {s["code"]: s["name"] for s in dump["statuses"]} == sc.STATUS_NAMES
+    for s in dump["statuses"]:
+        assert s["flag"] == (0 if s["code"] == 0 else 1 << s["code"]), s
+    assert {r["code"]: r["name"] for r in dump["reject_reasons"]} == sc.REJECT_REASONS
+    assert {c["code"]: c["topic"] for c in dump["channels"]} == sc.CHANNELS
+    assert {m["code"]: m["name"] for m in dump["modes"]} == sc.MODES
+    services = {s["topic"]: (s["type_name"], s["has_event"]) for s in dump["services"]}
+    assert services == {t: (cls.type_name(), ev) for t, (cls, ev) in sc.SERVICES.items()}
+    for s in dump["services"]:
+        assert s["name"] == sc.service_name("irb1400", s["topic"])
+
+
+def test_python_floor_matches_what_the_code_needs():
+    """pyproject's requires-python is the larger of what the client's code needs (vermin's
+    static analysis) and what its one dependency, the iceoryx2 wheel, declares."""
+    pyproject = tomllib.loads((ROOT / "clients" / "python" / "pyproject.toml").read_text())
+    floor = pyproject["project"]["requires-python"]
+    out = subprocess.run(
+        [str(pathlib.Path(sys.executable).with_name("vermin")), "--no-tips", str(ROOT / "clients" / "python" / "servoloop_client")],
+        capture_output=True, text=True, check=True)
+    code_needs = re.search(r"Minimum required versions: ([0-9.]+)", out.stdout)
+    assert code_needs, out.stdout
+    dep = importlib.metadata.metadata("iceoryx2")["Requires-Python"]
+    dep_floor = re.search(r">=\s*([0-9.]+)", dep).group(1)
+    version = lambda v: tuple(int(x) for x in v.split("."))
+    needed = max(version(code_needs.group(1)), version(dep_floor))
+    assert floor == ">=" + ".".join(map(str, needed)), (floor, code_needs.group(1), dep)
+
+
 def test_layout_matches_the_rust_side():
-    dump = json.loads(subprocess.check_output([servoloop_bin(), "contract", "--json"]))
-    assert dump["iceoryx2_version"] == "0.10.0"
+    dump = contract_dump()
     classes = {c.type_name(): c for c in
                (sc.JointState, sc.TwistCommand, sc.JointJogCommand, sc.JointRates, sc.LatencySummary, sc.ServoStatus)}
     assert set(classes) == {t["type_name"] for t in dump["types"]}
