@@ -8,7 +8,7 @@
 //!
 //! Two more groups show that the fast path stays cheap where it matters most, in the damped
 //! region and across the singular set itself (it certifies sigma_min to an absolute width
-//! there instead of calling the SVD, see src/fast.rs):
+//! there instead of calling the SVD, see src/solver/fast.rs):
 //! - `step_damped/*`: the same path with axis 5 between 0.02 and 0.10 rad (sigma_min about
 //!   0.008-0.04, below eps = 0.05: damping on every tick);
 //! - `step_singular/*`: axis 5 swinging through zero (|q5| <= 0.03 rad; a quarter of the

@@ -42,7 +42,7 @@ fn check(config: Option<&Path>) -> anyhow::Result<()> {
 
 fn sim(a: SimArgs, config: Option<&Path>) -> anyhow::Result<()> {
     let config = a.ipc.load_config(config)?;
-    let opts = a.sim_options(&config)?;
+    let opts = sim::SimOptions::new(&a, &config)?;
     install_signal_handlers();
     let rt = servoloop::sys::rt::apply(&servoloop::sys::rt::RtOptions {
         cpus: a.cpu.into_iter().collect(),
@@ -112,7 +112,7 @@ fn bench_pong(a: BenchPongArgs) -> anyhow::Result<()> {
 
 fn send(a: SendArgs, config: Option<&Path>) -> anyhow::Result<()> {
     let config = a.ipc.load_config(config)?;
-    let cmd = a.command(&config)?;
+    let cmd = send::SendCommand::new(&a, &config)?;
     install_signal_handlers();
     let robot = &config.robot().name;
     let duration = a.duration.map(Duration::from_secs_f64);

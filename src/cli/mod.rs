@@ -1,6 +1,9 @@
 //! The command line: [`args`] (the clap types), [`argv`] (their rendering, for the
-//! children this binary starts), and here the step from parsed arguments to the typed
-//! options and validated [`Config`] the library runs with. `main.rs` only dispatches.
+//! children this binary starts), and here the step from parsed arguments to the
+//! overrides, daemon options and validated [`Config`] the library runs with (the tools'
+//! own options are built by the tools: `SimOptions::new`, `SendCommand::new`). It sits
+//! below `tools` (which spawn children with these types) and above `daemon`. `main.rs`
+//! only dispatches.
 //!
 //! Exit codes: 0 success, 1 runtime failure, 2 bad configuration or arguments. Every
 //! argument error is found before any child process starts: clap checks values at parse
@@ -12,9 +15,7 @@ pub mod argv;
 use crate::config::{Config, ConfigError, Overrides};
 use crate::daemon::DaemonOptions;
 use crate::kinematics::{JointVec, joint_vec};
-use crate::tools::send::SendCommand;
-use crate::tools::sim::SimOptions;
-use args::{IpcArgs, RunArgs, SendArgs, SimArgs};
+use args::{IpcArgs, RunArgs};
 use std::path::Path;
 use std::time::Duration;
 
@@ -75,54 +76,6 @@ impl RunArgs {
             duration: self.duration.map(seconds),
             summary_interval: Some(seconds(self.summary_interval)).filter(|d| !d.is_zero()),
             histogram_dir: self.histogram_dir.clone(),
-        }
-    }
-}
-
-impl SimArgs {
-    pub fn sim_options(&self, config: &Config) -> Result<SimOptions, UsageError> {
-        let initial = match &self.initial {
-            Some(q) => joint_list("initial", q, config.robot().dof())?,
-            None => *config.sim_initial(),
-        };
-        let m = &self.robot_model;
-        Ok(SimOptions {
-            prefix: self.ipc.iceoryx_prefix.clone(),
-            rate_hz: self.rate,
-            on_rates: self.on_rates,
-            lag: m.lag,
-            delay: m.delay,
-            noise: m.noise,
-            initial,
-            duration: self.duration.map(seconds),
-            // A real controller stops on a dead servo; the state timeout is the servo's
-            // own notion of "too old", floored so a tiny one does not stop the sim at once.
-            command_timeout: config.servo().state_timeout.max(0.05),
-            seed: self.seed,
-            histogram_dir: self.histogram_dir.clone(),
-        })
-    }
-}
-
-impl SendArgs {
-    pub fn command(&self, config: &Config) -> Result<SendCommand, UsageError> {
-        match (&self.twist, &self.jog) {
-            (Some(twist), None) => Ok(SendCommand::Twist {
-                frame: self.frame,
-                twist: *twist,
-            }),
-            (None, Some(jog)) => {
-                let n = config.robot().dof();
-                let q = joint_list("jog", jog, n)?;
-                let mut velocity = [0.0; crate::contract::MAX_JOINTS];
-                velocity[..n].copy_from_slice(&q.as_slice()[..n]);
-                Ok(SendCommand::Jog {
-                    dof: n as u32,
-                    velocity,
-                })
-            }
-            // clap enforces exactly one of the two.
-            _ => Err(UsageError("send needs --twist or --jog".into())),
         }
     }
 }

@@ -1,6 +1,6 @@
 //! The IPC contract, version 1: payload types, service names, QoS and status codes.
 //! This is public API; `docs/ipc-contract.md` documents it byte by byte and
-//! `tests/contract_layout.rs` pins every size, alignment and offset.
+//! `tests/integration/contract_layout.rs` pins every size, alignment and offset.
 //!
 //! All payloads are `#[repr(C)]`, fixed size, little-endian (the host order on every
 //! supported platform). Angles in rad, rates in rad/s, lengths in m, time stamps in
@@ -43,6 +43,21 @@ pub struct JointState {
 /// Frame in which a [`TwistCommand`]'s vectors are expressed: the wire values.
 pub const FRAME_BASE: u32 = 0;
 pub const FRAME_TOOL: u32 = 1;
+
+impl TwistCommand {
+    /// A command for the twist `[vx, vy, vz, wx, wy, wz]` (m/s, rad/s) in `frame`.
+    pub fn new(seq: u64, stamp_ns: u64, frame: TwistFrame, twist: [f64; 6]) -> Self {
+        let [vx, vy, vz, wx, wy, wz] = twist;
+        Self {
+            seq,
+            stamp_ns,
+            frame: frame.wire(),
+            reserved: 0,
+            linear: [vx, vy, vz],
+            angular: [wx, wy, wz],
+        }
+    }
+}
 
 /// [`TwistCommand::frame`] as a type (`send --frame`, scenarios, the servo step).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize, clap::ValueEnum)]

@@ -1,7 +1,9 @@
-//! Real-time setup of the calling thread/process, applied once at start: locked memory,
-//! minimal timer slack, CPU affinity, a pre-faulted stack, SCHED_FIFO. Each step that
-//! fails is a warning by default; in strict mode the first failure is an error (exit 2).
-//! See docs/realtime.md for how to run for best timing.
+//! Real-time setup, applied once at start: locked memory (the whole process), and for the
+//! calling thread only: minimal timer slack, CPU affinity (`sched_setaffinity(0)`), a
+//! pre-faulted stack, SCHED_FIFO (`sched_setscheduler(0)`). Threads the caller creates
+//! afterwards inherit its affinity and policy. Each step that fails is a warning by
+//! default; in strict mode the first failure is an error (exit 2). See docs/realtime.md
+//! for how to run for best timing.
 
 pub use crate::config::RtOptions;
 
@@ -60,7 +62,7 @@ fn prefault_stack(kib: usize) {
     }
 }
 
-/// Applies `opts` to the calling thread (and the process for memory locking and affinity).
+/// Applies `opts` to the calling thread (memory locking: to the whole process).
 /// In strict mode, returns the first failure.
 pub fn apply(opts: &RtOptions) -> Result<RtReport, RtError> {
     let mut report = RtReport::default();

@@ -2,6 +2,9 @@
 //! fresh `seq` and stamps: a command source for trying the daemon from a shell (and a
 //! separate process that tests can kill).
 
+use crate::cli::args::SendArgs;
+use crate::cli::{UsageError, joint_list};
+use crate::config::Config;
 use crate::contract::{JointJogCommand, MAX_JOINTS, TwistCommand, TwistFrame};
 use crate::ipc::{ClientPorts, IpcError, send};
 use crate::sys::clock::{Ticker, monotonic_ns};
@@ -14,6 +17,30 @@ pub enum SendCommand {
     Twist { frame: TwistFrame, twist: [f64; 6] },
     /// Joint rates (rad/s), `dof` of them.
     Jog { dof: u32, velocity: [f64; MAX_JOINTS] },
+}
+
+impl SendCommand {
+    /// From `servoloop send`'s arguments (clap guarantees exactly one of the two).
+    pub fn new(a: &SendArgs, config: &Config) -> Result<Self, UsageError> {
+        match (&a.twist, &a.jog) {
+            (Some(twist), None) => Ok(Self::Twist {
+                frame: a.frame,
+                twist: *twist,
+            }),
+            (None, Some(jog)) => {
+                let n = config.robot().dof();
+                let q = joint_list("jog", jog, n)?;
+                let mut velocity = [0.0; MAX_JOINTS];
+                velocity[..n].copy_from_slice(&q.as_slice()[..n]);
+                Ok(Self::Jog {
+                    dof: n as u32,
+                    velocity,
+                })
+            }
+            // clap enforces exactly one of the two.
+            _ => Err(UsageError("send needs --twist or --jog".into())),
+        }
+    }
 }
 
 /// Publishes `cmd` at `rate_hz` until `shutdown` or `duration`. Returns messages sent.
@@ -37,17 +64,9 @@ pub fn run(
         seq += 1;
         let stamp_ns = monotonic_ns();
         match cmd {
-            SendCommand::Twist { frame, twist } => send(
-                &twist_pub,
-                TwistCommand {
-                    seq,
-                    stamp_ns,
-                    frame: frame.wire(),
-                    reserved: 0,
-                    linear: [twist[0], twist[1], twist[2]],
-                    angular: [twist[3], twist[4], twist[5]],
-                },
-            )?,
+            SendCommand::Twist { frame, twist } => {
+                send(&twist_pub, TwistCommand::new(seq, stamp_ns, *frame, *twist))?
+            }
             SendCommand::Jog { dof, velocity } => send(
                 &jog_pub,
                 JointJogCommand {

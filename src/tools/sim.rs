@@ -8,6 +8,8 @@
 //!
 //! [`SimModel`] is the pure part (tested without IPC); [`run`] is the loop around it.
 
+use crate::cli::args::SimArgs;
+use crate::cli::{UsageError, joint_list};
 use crate::config::{Config, RobotModel};
 use crate::contract::{
     FLAG_FINAL, JointRates, JointState, MAX_JOINTS, StatusCode, TOPIC_JOINT_RATES, TOPIC_JOINT_STATE,
@@ -41,6 +43,32 @@ pub struct SimOptions {
     pub seed: u64,
     /// Write the round-trip histogram here at exit (round_trip.hgrm).
     pub histogram_dir: Option<std::path::PathBuf>,
+}
+
+impl SimOptions {
+    /// From `servoloop sim`'s arguments and the (validated) configuration.
+    pub fn new(a: &SimArgs, config: &Config) -> Result<Self, UsageError> {
+        let initial = match &a.initial {
+            Some(q) => joint_list("initial", q, config.robot().dof())?,
+            None => *config.sim_initial(),
+        };
+        let m = &a.robot_model;
+        Ok(Self {
+            prefix: a.ipc.iceoryx_prefix.clone(),
+            rate_hz: a.rate,
+            on_rates: a.on_rates,
+            lag: m.lag,
+            delay: m.delay,
+            noise: m.noise,
+            initial,
+            duration: a.duration.map(Duration::from_secs_f64),
+            // A real controller stops on a dead servo; the state timeout is the servo's
+            // own notion of "too old", floored so a tiny one does not stop the sim at once.
+            command_timeout: config.servo().state_timeout.max(0.05),
+            seed: a.seed,
+            histogram_dir: a.histogram_dir.clone(),
+        })
+    }
 }
 
 /// Counted limit violations: each is a command the servo should never have sent.

@@ -14,6 +14,7 @@ mod fast_solver;
 mod faults;
 mod histograms;
 mod kinematics;
+mod layers;
 mod limits;
 mod sim_model;
 mod solver;

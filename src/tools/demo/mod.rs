@@ -224,15 +224,7 @@ fn play(config: &Config, opts: &DemoOptions, ports: &DemoPorts, rec: &mut Record
         let stamp_ns = monotonic_ns();
         match sc.command_at(t) {
             Some(Command::Twist { frame, twist }) => {
-                let cmd = TwistCommand {
-                    seq,
-                    stamp_ns,
-                    frame: frame.wire(),
-                    reserved: 0,
-                    linear: [twist[0], twist[1], twist[2]],
-                    angular: [twist[3], twist[4], twist[5]],
-                };
-                let _ = send(&ports.twist, cmd);
+                let _ = send(&ports.twist, TwistCommand::new(seq, stamp_ns, frame, twist));
             }
             Some(Command::Jog { dof_offset, velocity }) => {
                 let dof = config.robot().dof() as u32 + dof_offset;
