@@ -121,11 +121,10 @@ impl std::fmt::Display for DemoReport {
         if let Some(sim) = &r.sim {
             writeln!(
                 f,
-                "simulator: {} ticks, violations {}, round trip p50 {:.1} us p99 {:.1} us",
+                "simulator: {} ticks, violations {}, round trip {}",
                 sim.ticks,
                 sim.violations.total(),
-                sim.round_trip.p50_ns as f64 / 1e3,
-                sim.round_trip.p99_ns as f64 / 1e3
+                sim.round_trip
             )?;
         }
         if r.failures.is_empty() {
