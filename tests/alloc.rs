@@ -169,10 +169,14 @@ fn check_output(r: &JointRates, prev: &JointRates, limits: &servoloop::kinematic
 }
 
 /// 100,000 ticks of the step function (solver, limits, watchdogs), histogram recording and
-/// the hand-over of interval histograms to the writer thread, after a warm-up, allocate
+/// the hand-over of the histograms to the telemetry side (here a consumer thread that
+/// folds them into cumulative histograms, as the daemon's does), after a warm-up, allocate
 /// nothing on the loop's thread. Both solver implementations.
 #[test]
 fn the_step_and_histogram_recording_allocate_nothing() {
+    use servoloop::daemon::handover::{Handover, LoopSide, Snapshot, TelemetrySide};
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
     for solver in [
         servoloop::config::SolverKind::Fast,
         servoloop::config::SolverKind::Reference,
@@ -185,11 +189,25 @@ fn the_step_and_histogram_recording_allocate_nothing() {
             servoloop::config::Config::from_toml(servoloop::config::DEFAULT_CONFIG_TOML, "alloc", &overrides)
                 .unwrap();
         let mut servo = Servo::new(&config);
-        let mut latency = LatencySet::with_interval();
-        let dir = std::env::temp_dir().join(format!("servoloop-alloc-{}-{solver:?}", std::process::id()));
-        let mut exporter =
-            servoloop::daemon::histlog::Exporter::start(&dir, &servoloop::daemon::latency::LATENCY_NAMES, 0)
-                .unwrap();
+        let shared = Arc::new(Handover::new());
+        let mut hist = LoopSide::new(shared.clone());
+        let stop = Arc::new(AtomicBool::new(false));
+        let taken = Arc::new(AtomicU64::new(0));
+        let consumer = {
+            let (stop, taken) = (stop.clone(), taken.clone());
+            std::thread::spawn(move || {
+                let mut side = TelemetrySide::new(shared);
+                let mut cumulative = LatencySet::default();
+                while !stop.load(Ordering::Relaxed) {
+                    if side.take(|l, _| cumulative.add(l)).is_some() {
+                        taken.fetch_add(1, Ordering::Relaxed);
+                    } else {
+                        std::thread::sleep(std::time::Duration::from_micros(200));
+                    }
+                }
+                cumulative
+            })
+        };
         let mut stream = Stream { k: 0, js_seq: 0 };
         let mut now = 1_000_000_000u64;
         // Warm-up: one pass through every phase.
@@ -206,36 +224,136 @@ fn the_step_and_histogram_recording_allocate_nothing() {
         let inputs: Vec<Inputs> = (0..n)
             .map(|i| stream.inputs(now + (i as u64 + 1) * TICK_NS))
             .collect();
-        let (allocs, bytes, _) = count(|| {
+        let (allocs, bytes, handed) = count(|| {
+            let mut handed = 0u64;
             for inp in &inputs {
                 now += TICK_NS;
                 let out = servo.step(inp, now);
+                let latency = &mut hist.active().latency;
                 latency.record(0, out.rates.seq % 1000 + 1);
                 latency.record(1, 350);
                 latency.record(3, now % 77_777);
-                // The status's percentile refresh, as the loop does every 20 ms.
-                if out.rates.seq.is_multiple_of(20) {
-                    std::hint::black_box(latency.summary((out.rates.seq / 20 % 4) as usize));
-                }
-                // Every 10,000 ticks the interval goes to the writer thread, as in the loop.
-                if out.rates.seq.is_multiple_of(10_000)
-                    && let Some(hist) = latency.interval.as_mut()
-                {
-                    exporter.offer(hist, now - 10_000 * TICK_NS, now);
-                    for h in hist.iter_mut() {
-                        h.reset();
-                    }
+                // Every 100 ticks the histograms go over, as the loop does (100 ms at 1 kHz).
+                if out.rates.seq.is_multiple_of(100) && hist.try_hand_over(Snapshot::default()) {
+                    handed += 1;
                 }
             }
+            handed
         });
-        let interval = latency.interval.take().unwrap();
-        exporter.finish(&interval, now, now).unwrap();
-        let _ = std::fs::remove_dir_all(&dir);
+        hist.hand_over_last(Snapshot::default());
+        while taken.load(Ordering::Relaxed) < handed + 1 {
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
+        stop.store(true, Ordering::Relaxed);
+        let cumulative = consumer.join().unwrap();
         assert_eq!(
             (allocs, bytes),
             (0, 0),
             "{solver:?}: {allocs} allocations ({bytes} bytes) in {n} ticks"
         );
+        // The hand-over really happened, and lost nothing: every recorded value arrived.
+        assert!(handed > 0, "{solver:?}: no hand-over");
+        assert_eq!(cumulative.hist[1].len(), n as u64, "{solver:?}");
+    }
+}
+
+/// The real loop (`daemon::Daemon`, real iceoryx2 ports, the telemetry thread running) with
+/// `servoloop run`'s default options plus a histogram directory, fed by a controller and a
+/// command source on other threads, for longer than the default 10 s summary interval:
+/// the loop thread allocates exactly one block per published sample (iceoryx2's loan, see
+/// the next test), one per JointRates and one per status message, and nothing else: no
+/// summary, log line or file write allocates on it.
+#[test]
+fn the_real_loop_with_default_options_allocates_only_iceoryx2_loans() {
+    use servoloop::cli::args::RunArgs;
+    use servoloop::daemon::Daemon;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let prefix = format!("sltallocloop{}_", std::process::id());
+    let _g = Cleanup(prefix.clone());
+    let dir = std::env::temp_dir().join(format!("servoloop-alloc-loop-{}", std::process::id()));
+    let mut args = RunArgs::default();
+    args.ipc.iceoryx_prefix = Some(prefix.clone());
+    args.histogram_dir = Some(dir.clone());
+    let opts = args.daemon_options();
+    assert_eq!(
+        opts.summary_interval,
+        Some(std::time::Duration::from_secs(10)),
+        "the default"
+    );
+    let config = servoloop::config::Config::default_irb1400();
+    let mut daemon = Daemon::start(&config, &opts).unwrap();
+    let stop = AtomicBool::new(false);
+    let never = AtomicBool::new(false);
+    std::thread::scope(|s| {
+        s.spawn(|| feed(&prefix, &stop));
+        // Warm-up: the feeder connects, the first status and hand-overs happen.
+        let t0 = std::time::Instant::now();
+        while t0.elapsed() < std::time::Duration::from_secs(1) {
+            daemon.tick(&never);
+        }
+        let (ticks0, status0) = daemon.counts();
+        let (allocs, _, ()) = count(|| {
+            let t1 = std::time::Instant::now();
+            while t1.elapsed() < std::time::Duration::from_millis(10_500) {
+                daemon.tick(&never);
+            }
+        });
+        let (ticks1, status1) = daemon.counts();
+        stop.store(true, Ordering::Relaxed);
+        let samples = (ticks1 - ticks0) + (status1 - status0);
+        assert!(ticks1 - ticks0 > 5_000, "{} ticks", ticks1 - ticks0);
+        assert_eq!(
+            allocs, samples,
+            "{allocs} allocations for {samples} published samples"
+        );
+    });
+    let summary = daemon.finish().unwrap();
+    assert!(summary.counters.ticks > 5_000);
+    // The default summary interval wrote interval-log entries meanwhile (off the loop).
+    let log = std::fs::read(dir.join("servoloop.hlog")).unwrap();
+    let entries = servoloop::daemon::histlog::read_interval_log(&log).unwrap();
+    assert!(entries.len() >= 8, "{} entries", entries.len());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Removes a prefix's files when dropped.
+struct Cleanup(String);
+impl Drop for Cleanup {
+    fn drop(&mut self) {
+        servoloop::ipc::remove_prefix_files(&self.0);
+    }
+}
+
+/// A controller (joint states at 1 kHz, notified) and a command source (a small twist) on
+/// `prefix` until `stop`.
+fn feed(prefix: &str, stop: &std::sync::atomic::AtomicBool) {
+    use servoloop::ipc::{ClientPorts, monotonic_ns, send};
+    let ports = ClientPorts::new("alloc-feeder", "irb1400", Some(prefix)).unwrap();
+    let js = ports.joint_state_publisher().unwrap();
+    let twist = ports.twist_publisher().unwrap();
+    let mut seq = 0;
+    let mut position = [0.0; MAX_DOF];
+    position[..6].copy_from_slice(&[0.3, 0.2, -0.3, 0.4, 0.9, 0.2]);
+    while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+        seq += 1;
+        let now = monotonic_ns();
+        let state = JointState {
+            seq,
+            stamp_ns: now,
+            dof: 6,
+            reserved: 0,
+            position,
+            velocity: [0.0; MAX_DOF],
+        };
+        let _ = send(&js, state);
+        let cmd = TwistCommand::new(
+            seq,
+            now,
+            servoloop::contract::TwistFrame::Base,
+            [0.01, 0.0, 0.0, 0.0, 0.0, 0.0],
+        );
+        let _ = send(&twist, cmd);
+        std::thread::sleep(std::time::Duration::from_millis(1));
     }
 }
 
@@ -250,13 +368,7 @@ fn ipc_calls_per_tick_allocate_as_documented() {
     use servoloop::ipc::{self, ClientPorts};
     // This binary's own prefix (pid: unique on the machine), its files removed at the end.
     let prefix = format!("sltalloc{}_", std::process::id());
-    struct Cleanup<'a>(&'a str);
-    impl Drop for Cleanup<'_> {
-        fn drop(&mut self) {
-            servoloop::ipc::remove_prefix_files(self.0);
-        }
-    }
-    let _g = Cleanup(&prefix);
+    let _g = Cleanup(prefix.clone());
     let ports = ClientPorts::new("alloc-test", "irb1400", Some(&prefix)).unwrap();
     let js_pub = ports.joint_state_publisher().unwrap();
     let js_sub = ports.joint_state_subscriber().unwrap();

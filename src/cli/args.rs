@@ -9,6 +9,7 @@
 
 use crate::config::{LoopMode, MAX_RATE_HZ, MIN_RATE_HZ};
 use crate::contract::TwistFrame;
+use crate::daemon::histlog::DEFAULT_LOG_MAX_BYTES;
 use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
 
@@ -99,6 +100,11 @@ pub struct RunArgs {
     /// (servoloop.hlog) here, at each summary interval and at exit.
     #[arg(long, value_name = "DIR")]
     pub histogram_dir: Option<PathBuf>,
+    /// With --histogram-dir: rotate the interval log to servoloop.hlog.1 at this size
+    /// (bytes), so at most twice this is on disk.
+    #[arg(long, value_name = "BYTES", default_value_t = DEFAULT_LOG_MAX_BYTES,
+          value_parser = clap::value_parser!(u64).range(4096..))]
+    pub histogram_log_max_bytes: u64,
 }
 
 impl Default for RunArgs {
@@ -115,6 +121,7 @@ impl Default for RunArgs {
             no_mlock: false,
             strict_rt: false,
             histogram_dir: None,
+            histogram_log_max_bytes: DEFAULT_LOG_MAX_BYTES,
         }
     }
 }

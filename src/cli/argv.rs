@@ -76,6 +76,11 @@ impl ChildArgs for RunArgs {
             "--histogram-dir",
             self.histogram_dir.as_ref().map(|p| p.display()),
         );
+        opt(
+            argv,
+            "--histogram-log-max-bytes",
+            Some(self.histogram_log_max_bytes),
+        );
     }
 }
 

@@ -76,6 +76,7 @@ impl RunArgs {
             duration: self.duration.map(seconds),
             summary_interval: Some(seconds(self.summary_interval)).filter(|d| !d.is_zero()),
             histogram_dir: self.histogram_dir.clone(),
+            histogram_log_max_bytes: self.histogram_log_max_bytes,
         }
     }
 }

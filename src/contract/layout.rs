@@ -143,6 +143,11 @@ pub fn layouts() -> Vec<TypeLayout> {
                 field!(ServoStatus, damping, "f64", 1),
                 field!(ServoStatus, scale, "f64", 1),
                 field!(ServoStatus, latency, "servoloop::LatencySummary", LATENCY_COUNT),
+                field!(ServoStatus, rejected_foreign_source, "u64", 1),
+                field!(ServoStatus, source_takeovers, "u64", 1),
+                field!(ServoStatus, send_failures, "u64", 1),
+                field!(ServoStatus, notify_failures, "u64", 1),
+                field!(ServoStatus, receive_failures, "u64", 1),
             ],
         ),
     ]

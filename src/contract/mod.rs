@@ -1,4 +1,4 @@
-//! The IPC contract, version 1: payload types, service names, QoS and status codes.
+//! The IPC contract, version 2: payload types, service names, QoS and status codes.
 //! This is public API; `docs/ipc-contract.md` documents it byte by byte and
 //! `tests/integration/contract_layout.rs` pins every size, alignment and offset.
 //!
@@ -15,7 +15,7 @@ pub mod table;
 pub use layout::{FieldLayout, TypeLayout, layouts};
 
 /// Version of this contract; carried in [`ServoStatus::contract_version`].
-pub const CONTRACT_VERSION: u32 = 1;
+pub const CONTRACT_VERSION: u32 = 2;
 /// Joint arrays are this long on the wire, whatever the robot's `dof`.
 pub const MAX_JOINTS: usize = 8;
 // The servo writes a chain's joints straight into the wire arrays: they must be as long
@@ -259,6 +259,18 @@ pub struct ServoStatus {
     pub scale: f64,
     /// Since start: wake latency, compute time, tick time, input age (see `LATENCY_*`).
     pub latency: [LatencySummary; LATENCY_COUNT],
+    // Contract version 2 (appended: version-1 readers that check the size fail loudly).
+    /// Command samples from a publisher other than the one in control of that command
+    /// kind (rejected, see docs/ipc-contract.md "Command sources").
+    pub rejected_foreign_source: u64,
+    /// Times control of a command kind passed to another publisher.
+    pub source_takeovers: u64,
+    /// Samples the daemon could not publish (loan or send failed), rates and status.
+    pub send_failures: u64,
+    /// Event notifications that failed (the `joint_rates` event).
+    pub notify_failures: u64,
+    /// Receive calls that failed on an input channel.
+    pub receive_failures: u64,
 }
 
 /// How often the status is published.
@@ -283,14 +295,20 @@ pub enum StatusCode {
     InvalidInput = 6,
     /// No command received yet: holding zero.
     NoCommand = 7,
+    /// A second publisher is sending commands of a kind another publisher controls: its
+    /// samples are rejected (contract version 2).
+    SourceConflict = 8,
 }
 
 /// Most severe first: no trustworthy robot state beats everything; then garbage on an
-/// input (a bug to fix on the client side); then the two "not moving because no valid
-/// command" states; then the limits that shape an otherwise valid motion.
-pub const SEVERITY_ORDER: [StatusCode; 8] = [
+/// input (a bug to fix on the client side); then a second command source fighting the one
+/// in control (a deployment bug: two programs think they drive the arm); then the two
+/// "not moving because no valid command" states; then the limits that shape an otherwise
+/// valid motion.
+pub const SEVERITY_ORDER: [StatusCode; 9] = [
     StatusCode::StaleJointState,
     StatusCode::InvalidInput,
+    StatusCode::SourceConflict,
     StatusCode::CommandTimeout,
     StatusCode::NoCommand,
     StatusCode::JointLimit,
@@ -330,6 +348,7 @@ impl StatusCode {
             StatusCode::StaleJointState => "STALE_JOINT_STATE",
             StatusCode::InvalidInput => "INVALID_INPUT",
             StatusCode::NoCommand => "NO_COMMAND",
+            StatusCode::SourceConflict => "SOURCE_CONFLICT",
         }
     }
 }

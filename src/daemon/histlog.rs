@@ -4,9 +4,13 @@
 //! - `servoloop.hlog`: an HdrHistogram interval log (V2 deflate encoding, one tagged entry
 //!   per histogram and interval), written with the hdrhistogram crate's writer.
 //!
-//! The daemon hands interval histograms to a writer thread ([`Exporter`]); the loop never
-//! waits for it and does no file I/O itself.
+//! [`HistogramFiles`] is used by the daemon's telemetry thread (never by the loop): the
+//! interval log is appended, one entry per histogram and interval, as intervals arrive (an
+//! interval log is append-only by design), and rotated to `servoloop.hlog.1` when it
+//! passes a size cap, so the disk never fills; the cumulative `.hgrm` files are rewritten
+//! (their size does not grow with time). Memory is constant: nothing is kept per interval.
 
+use super::latency::LatencySet;
 use hdrhistogram::Histogram;
 use hdrhistogram::serialization::interval_log::{
     IntervalLogIterator, IntervalLogWriterBuilder, LogEntry, Tag,
@@ -14,8 +18,6 @@ use hdrhistogram::serialization::interval_log::{
 use hdrhistogram::serialization::{Deserializer, V2DeflateSerializer};
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU8, Ordering};
-use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 /// Recorded values are ns; files show microseconds.
@@ -79,31 +81,108 @@ pub fn hgrm_counts(text: &str) -> Option<(u64, u64)> {
     Some((total, last_row))
 }
 
-/// One interval: its start (since the log's base) and length, and a histogram per name.
-#[derive(Clone)]
-pub struct Interval {
-    pub start: Duration,
-    pub length: Duration,
-    pub hist: Vec<Histogram<u64>>,
+/// The interval log's file name in the histogram directory.
+pub const INTERVAL_LOG: &str = "servoloop.hlog";
+/// Where a full interval log goes when it is rotated (the previous one is replaced).
+pub const INTERVAL_LOG_ROTATED: &str = "servoloop.hlog.1";
+/// Default cap of the interval log (bytes): about 60,000 intervals of the four histograms
+/// (at the default 10 s interval, a week), so at most twice this on disk.
+pub const DEFAULT_LOG_MAX_BYTES: u64 = 64 << 20;
+
+fn log_error(e: impl std::fmt::Debug) -> std::io::Error {
+    std::io::Error::other(format!("{e:?}"))
 }
 
-/// Writes an interval log with one entry per (interval, histogram), tagged by name.
-pub fn write_interval_log(path: &Path, names: &[&str], intervals: &[Interval]) -> std::io::Result<()> {
-    let mut buf = Vec::new();
-    {
-        let mut serializer = V2DeflateSerializer::new();
-        let mut builder = IntervalLogWriterBuilder::new();
-        builder.add_comment("servoloop latency histograms, values in ns");
-        builder.with_max_value_divisor(NS_PER_US);
-        let mut w = builder.begin_log_with(&mut buf, &mut serializer)?;
-        for iv in intervals {
-            for (name, h) in names.iter().zip(iv.hist.iter()) {
-                w.write_histogram(h, iv.start, iv.length, Tag::new(name))
-                    .map_err(|e| std::io::Error::other(format!("{e:?}")))?;
-            }
-        }
+/// Appends one entry per histogram, tagged by name, to an interval log without a header
+/// (the header is written once, when the file is created).
+pub fn append_interval(
+    out: &mut impl std::io::Write,
+    serializer: &mut V2DeflateSerializer,
+    names: &[&str],
+    set: &LatencySet,
+    start: Duration,
+    length: Duration,
+) -> std::io::Result<()> {
+    let mut w = IntervalLogWriterBuilder::new().begin_log_with(out, serializer)?;
+    for (name, h) in names.iter().zip(set.hist.iter()) {
+        w.write_histogram(h, start, length, Tag::new(name))
+            .map_err(log_error)?;
     }
-    std::fs::write(path, buf)
+    Ok(())
+}
+
+/// Starts an interval log: its header only.
+pub fn begin_interval_log(out: &mut impl std::io::Write) -> std::io::Result<()> {
+    let mut serializer = V2DeflateSerializer::new();
+    let mut builder = IntervalLogWriterBuilder::new();
+    builder.add_comment("servoloop latency histograms, values (and the max column) in ns");
+    builder.begin_log_with(out, &mut serializer)?;
+    Ok(())
+}
+
+/// The histogram directory of a daemon, written by its telemetry thread.
+pub struct HistogramFiles {
+    dir: PathBuf,
+    names: &'static [&'static str],
+    log: std::fs::File,
+    log_bytes: u64,
+    max_log_bytes: u64,
+    serializer: V2DeflateSerializer,
+    /// Times the interval log was rotated.
+    pub rotations: u64,
+}
+
+impl HistogramFiles {
+    /// Creates `dir` and a fresh interval log in it (a previous run's log is replaced).
+    pub fn create(dir: &Path, names: &'static [&'static str], max_log_bytes: u64) -> std::io::Result<Self> {
+        std::fs::create_dir_all(dir)?;
+        let mut files = Self {
+            dir: dir.to_path_buf(),
+            names,
+            log: std::fs::File::create(dir.join(INTERVAL_LOG))?,
+            log_bytes: 0,
+            max_log_bytes: max_log_bytes.max(1),
+            serializer: V2DeflateSerializer::new(),
+            rotations: 0,
+        };
+        files.start_log()?;
+        Ok(files)
+    }
+
+    fn start_log(&mut self) -> std::io::Result<()> {
+        let mut buf = Vec::new();
+        begin_interval_log(&mut buf)?;
+        self.log.write_all(&buf)?;
+        self.log_bytes = buf.len() as u64;
+        Ok(())
+    }
+
+    /// Appends one interval (`start` counted from the log's base time), rotating the log
+    /// first when it has reached its cap.
+    pub fn append(&mut self, set: &LatencySet, start: Duration, length: Duration) -> std::io::Result<()> {
+        if self.log_bytes >= self.max_log_bytes {
+            std::fs::rename(self.dir.join(INTERVAL_LOG), self.dir.join(INTERVAL_LOG_ROTATED))?;
+            self.log = std::fs::File::create(self.dir.join(INTERVAL_LOG))?;
+            self.start_log()?;
+            self.rotations += 1;
+        }
+        // One write per interval: the entry is complete in the file or not there at all.
+        let mut buf = Vec::with_capacity(4096);
+        append_interval(&mut buf, &mut self.serializer, self.names, set, start, length)?;
+        self.log.write_all(&buf)?;
+        self.log_bytes += buf.len() as u64;
+        Ok(())
+    }
+
+    /// Rewrites `NAME.hgrm` from the cumulative histograms (values in us).
+    pub fn write_hgrm(&self, cumulative: &LatencySet) -> std::io::Result<()> {
+        for (name, h) in self.names.iter().zip(cumulative.hist.iter()) {
+            let mut text = Vec::with_capacity(16 * 1024);
+            write_hgrm(&mut text, h, NS_PER_US)?;
+            std::fs::write(self.dir.join(format!("{name}.hgrm")), text)?;
+        }
+        Ok(())
+    }
 }
 
 /// Reads an interval log back: (tag, start, histogram) per entry.
@@ -132,135 +211,4 @@ fn base64_decode(s: &str) -> Result<Vec<u8>, String> {
     base64::engine::general_purpose::STANDARD
         .decode(s)
         .map_err(|e| e.to_string())
-}
-
-const EMPTY: u8 = 0;
-const FULL: u8 = 1;
-const FINAL: u8 = 2;
-
-struct Slot {
-    hist: Vec<Histogram<u64>>,
-    start_ns: u64,
-    end_ns: u64,
-}
-
-struct Shared {
-    /// EMPTY: the loop may fill the slot. FULL/FINAL: the writer owns it. The lock below is
-    /// therefore never contended: the loop only try-locks it in EMPTY, the writer only
-    /// locks it in FULL or FINAL.
-    state: AtomicU8,
-    slot: Mutex<Slot>,
-}
-
-/// The writer thread for `--histogram-dir`.
-pub struct Exporter {
-    shared: Arc<Shared>,
-    thread: Option<std::thread::JoinHandle<std::io::Result<()>>>,
-    /// Intervals the loop could not hand over because the writer was still busy.
-    pub skipped: u64,
-}
-
-impl Exporter {
-    /// Starts the writer. `base_ns` is the CLOCK_MONOTONIC time the logs count from.
-    pub fn start(dir: &Path, names: &'static [&'static str], base_ns: u64) -> std::io::Result<Self> {
-        std::fs::create_dir_all(dir)?;
-        let shared = Arc::new(Shared {
-            state: AtomicU8::new(EMPTY),
-            slot: Mutex::new(Slot {
-                hist: names
-                    .iter()
-                    .map(|_| crate::daemon::latency::new_histogram())
-                    .collect(),
-                start_ns: 0,
-                end_ns: 0,
-            }),
-        });
-        let dir: PathBuf = dir.to_path_buf();
-        let s = shared.clone();
-        let thread = std::thread::Builder::new()
-            .name("servoloop-hist".into())
-            .spawn(move || {
-                let mut cumulative: Vec<Histogram<u64>> = names
-                    .iter()
-                    .map(|_| crate::daemon::latency::new_histogram())
-                    .collect();
-                let mut intervals: Vec<Interval> = Vec::new();
-                loop {
-                    let state = s.state.load(Ordering::Acquire);
-                    if state == EMPTY {
-                        std::thread::sleep(Duration::from_millis(20));
-                        continue;
-                    }
-                    {
-                        let slot = s.slot.lock().unwrap_or_else(|e| e.into_inner());
-                        for (c, h) in cumulative.iter_mut().zip(slot.hist.iter()) {
-                            let _ = c.add(h);
-                        }
-                        intervals.push(Interval {
-                            start: Duration::from_nanos(slot.start_ns.saturating_sub(base_ns)),
-                            length: Duration::from_nanos(slot.end_ns.saturating_sub(slot.start_ns)),
-                            hist: slot.hist.clone(),
-                        });
-                    }
-                    for (name, h) in names.iter().zip(cumulative.iter()) {
-                        let mut f =
-                            std::io::BufWriter::new(std::fs::File::create(dir.join(format!("{name}.hgrm")))?);
-                        write_hgrm(&mut f, h, NS_PER_US)?;
-                        f.flush()?;
-                    }
-                    write_interval_log(&dir.join("servoloop.hlog"), names, &intervals)?;
-                    s.state.store(EMPTY, Ordering::Release);
-                    if state == FINAL {
-                        return Ok(());
-                    }
-                }
-            })?;
-        Ok(Self {
-            shared,
-            thread: Some(thread),
-            skipped: 0,
-        })
-    }
-
-    /// Loop side: copies the interval histograms into the slot if the writer is idle.
-    /// Never blocks and never allocates (same-sized histograms, no resize). Returns
-    /// whether it was handed over (the caller resets its interval histograms either way).
-    pub fn offer(&mut self, hist: &[Histogram<u64>], start_ns: u64, end_ns: u64) -> bool {
-        self.offer_as(hist, start_ns, end_ns, FULL)
-    }
-
-    fn offer_as(&mut self, hist: &[Histogram<u64>], start_ns: u64, end_ns: u64, state: u8) -> bool {
-        if self.shared.state.load(Ordering::Acquire) != EMPTY {
-            self.skipped += 1;
-            return false;
-        }
-        let Ok(mut slot) = self.shared.slot.try_lock() else {
-            self.skipped += 1;
-            return false;
-        };
-        for (dst, src) in slot.hist.iter_mut().zip(hist.iter()) {
-            dst.reset();
-            let _ = dst.add(src);
-        }
-        slot.start_ns = start_ns;
-        slot.end_ns = end_ns;
-        drop(slot);
-        self.shared.state.store(state, Ordering::Release);
-        true
-    }
-
-    /// At exit: hands over the last interval (waiting for the writer, which is fine here)
-    /// and waits until the files are written.
-    pub fn finish(mut self, hist: &[Histogram<u64>], start_ns: u64, end_ns: u64) -> std::io::Result<()> {
-        while self.shared.state.load(Ordering::Acquire) != EMPTY {
-            std::thread::sleep(Duration::from_millis(5));
-        }
-        self.offer_as(hist, start_ns, end_ns, FINAL);
-        match self.thread.take() {
-            Some(t) => t
-                .join()
-                .unwrap_or_else(|_| Err(std::io::Error::other("histogram writer panicked"))),
-            None => Ok(()),
-        }
-    }
 }

@@ -18,46 +18,53 @@ pub fn new_histogram() -> Histogram<u64> {
     h
 }
 
-/// The loop's histograms, indexed by `LATENCY_*`: since start, and optionally per
-/// interval (for the interval log; reset by whoever exports them).
+/// One histogram per stage, indexed by `LATENCY_*`.
 pub struct LatencySet {
     pub hist: [Histogram<u64>; LATENCY_COUNT],
-    pub interval: Option<[Histogram<u64>; LATENCY_COUNT]>,
 }
 
 impl Default for LatencySet {
     fn default() -> Self {
         Self {
             hist: std::array::from_fn(|_| new_histogram()),
-            interval: None,
         }
     }
 }
 
 impl LatencySet {
-    /// With per-interval histograms too (pre-allocated like the others).
-    pub fn with_interval() -> Self {
-        Self {
-            interval: Some(std::array::from_fn(|_| new_histogram())),
-            ..Self::default()
-        }
-    }
-
     /// Records one value (ns). Allocation-free: the histograms never resize.
     #[inline]
     pub fn record(&mut self, which: usize, ns: u64) {
         if let Some(h) = self.hist.get_mut(which) {
             h.saturating_record(ns.max(1));
         }
-        if let Some(h) = self.interval.as_mut().and_then(|i| i.get_mut(which)) {
-            h.saturating_record(ns.max(1));
+    }
+
+    /// p50/p99/p99.9/max of one histogram. O(buckets): the telemetry thread computes
+    /// these, never the loop.
+    pub fn summary(&self, which: usize) -> LatencySummary {
+        self.hist.get(which).map(summarize).unwrap_or_default()
+    }
+
+    pub fn summaries(&self) -> [LatencySummary; LATENCY_COUNT] {
+        std::array::from_fn(|i| self.summary(i))
+    }
+
+    /// Adds every histogram of `other` into this one (same bounds: never allocates).
+    pub fn add(&mut self, other: &LatencySet) {
+        for (a, b) in self.hist.iter_mut().zip(other.hist.iter()) {
+            let _ = a.add(b);
         }
     }
 
-    /// p50/p99/p99.9/max of one histogram. O(buckets): call it off the per-tick path or
-    /// rarely (the daemon refreshes one histogram per status message).
-    pub fn summary(&self, which: usize) -> LatencySummary {
-        self.hist.get(which).map(summarize).unwrap_or_default()
+    pub fn reset(&mut self) {
+        for h in self.hist.iter_mut() {
+            h.reset();
+        }
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.hist.iter().all(|h| h.is_empty())
     }
 }
 

@@ -1,20 +1,27 @@
 //! `servoloop run`: the fixed-rate loop around the pure [`Servo::step`].
 //!
 //! Per tick: wait ([`wake`]: absolute deadline, the joint-state event, or busy-polling),
-//! drain every input keeping the newest, step, publish JointRates and notify, record
-//! latencies, and every `STATUS_PERIOD_NS` publish the status ([`tick`]). Every port,
-//! histogram and buffer is created before the first tick; the loop takes no locks of its
-//! own and allocates nothing of its own (iceoryx2 0.10's `loan_uninit` allocates 48 bytes
-//! per sample: see docs/realtime.md). Known gap, stated in ARCHITECTURE.md: the periodic
-//! summary (`--summary-interval`) is still formatted and logged on the loop thread.
+//! drain every input keeping the newest (of the command source in control,
+//! `servo::arbiter`), step, publish JointRates and notify, record latencies, every
+//! `STATUS_PERIOD_NS` publish the status, and hand the histograms to the telemetry
+//! thread ([`tick`], [`handover`]). Every port, histogram and buffer is created before the
+//! first tick. In steady state the loop thread formats nothing, logs nothing, touches no
+//! file, takes no lock and allocates nothing of its own (iceoryx2 0.10's `loan_uninit`
+//! allocates 48 bytes per sample: see docs/realtime.md); the telemetry thread
+//! ([`telemetry`], normal priority, every CPU) does all of that.
+//!
+//! Threads: the calling thread is the loop (the real-time setup applies to it alone); one
+//! telemetry thread, started before the real-time setup.
 //!
 //! Time and shutdown are injected: the loop reads CLOCK_MONOTONIC through
 //! `sys::clock::monotonic_ns` and stops when the `shutdown` flag is set (by SIGINT/SIGTERM
 //! in the binary, by the test that runs it in a thread) or the optional duration has passed.
 
+pub mod handover;
 pub mod histlog;
 pub mod latency;
 mod lock;
+mod telemetry;
 mod tick;
 mod wake;
 
@@ -27,28 +34,49 @@ use crate::ipc::{self, Ipc, IpcError};
 use crate::servo::step::{Servo, StepCounters};
 use crate::solver::fast::FastStats;
 use crate::sys::clock::monotonic_ns;
+use handover::{Handover, IoCounters, LoopSide, Summaries, TelemetrySide};
 use iceoryx2::node::Node;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::SemanticString as _;
-use latency::{LATENCY_NAMES, LatencySet};
 use lock::InstanceLock;
 use std::path::PathBuf;
+use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
-use tick::{LoopState, Ports, log_summary};
+use telemetry::{Telemetry, TelemetryOptions, log_summary, summary_of};
+use tick::{LoopState, Ports};
 use wake::Wake;
 
+/// The histograms go to the telemetry thread at least this often, so the status's
+/// percentiles are at most about this old.
+const HANDOVER_NS: u64 = 100_000_000;
+
 /// Options that are not part of the robot configuration.
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug)]
 pub struct DaemonOptions {
     /// iceoryx2 prefix isolating this daemon and its clients (validated).
     pub prefix: Option<String>,
     /// Stop after this long (as on SIGTERM).
     pub duration: Option<Duration>,
-    /// Interval of the periodic summary through tracing (None: only at exit).
+    /// Interval of the periodic summary in the log and of the interval-log entries
+    /// (None: only at exit).
     pub summary_interval: Option<Duration>,
-    /// Write `.hgrm` files and an interval log here, at each summary interval and at exit.
+    /// Write `.hgrm` files and an interval log here.
     pub histogram_dir: Option<PathBuf>,
+    /// The interval log is rotated (to `servoloop.hlog.1`) when it reaches this size.
+    pub histogram_log_max_bytes: u64,
+}
+
+impl Default for DaemonOptions {
+    fn default() -> Self {
+        Self {
+            prefix: None,
+            duration: None,
+            summary_interval: None,
+            histogram_dir: None,
+            histogram_log_max_bytes: histlog::DEFAULT_LOG_MAX_BYTES,
+        }
+    }
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -73,8 +101,8 @@ pub enum DaemonError {
 }
 
 impl DaemonError {
-    /// Errors of the user's making (a second daemon, a real-time setup refused in strict
-    /// mode): the binary exits 2 for these, 1 for the others.
+    /// Errors of the user's making (a second daemon, a real-time setup refused): the
+    /// binary exits 2 for these, 1 for the others.
     pub fn is_usage(&self) -> bool {
         matches!(self, Self::AlreadyRunning { .. } | Self::Realtime(_))
     }
@@ -84,6 +112,7 @@ impl DaemonError {
 #[derive(Clone, Debug, Default)]
 pub struct RunSummary {
     pub counters: StepCounters,
+    pub io: IoCounters,
     pub missed_periods: u64,
     pub latency: [LatencySummary; LATENCY_COUNT],
     pub dead_nodes_cleaned: u64,
@@ -92,16 +121,178 @@ pub struct RunSummary {
     pub solver_tiers: FastStats,
 }
 
+/// A started daemon: every port, histogram and thread exists; [`Daemon::tick`] runs the
+/// loop one wake-up at a time on the calling thread.
+pub struct Daemon {
+    ports: Ports,
+    servo: Servo,
+    state: LoopState,
+    hist: LoopSide,
+    summaries: Arc<Summaries>,
+    wake: Wake,
+    telemetry: Telemetry,
+    end_ns: Option<u64>,
+    dead_nodes_cleaned: u64,
+    histogram_dir: Option<PathBuf>,
+    // Dropped last: the services outlive nothing that uses them.
+    _node: Node<Ipc>,
+    _lock: InstanceLock,
+}
+
+impl Daemon {
+    /// Takes the instance lock, starts the telemetry thread, applies the real-time setup
+    /// to the calling thread (which becomes the loop), opens every port.
+    pub fn start(config: &Config, opts: &DaemonOptions) -> Result<Self, DaemonError> {
+        let robot = config.robot().name.as_str();
+        let icfg = ipc::iceoryx_config(opts.prefix.as_deref())?;
+        let prefix = String::from_utf8_lossy(icfg.global.prefix.as_bytes()).into_owned();
+        let lock = InstanceLock::acquire(&icfg, &prefix, robot)?;
+        let start = monotonic_ns();
+        let shared = Arc::new(Handover::new());
+        let summaries = Arc::new(Summaries::default());
+        let summary_interval_ns = opts.summary_interval.map(|d| (d.as_nanos() as u64).max(1));
+        let handover_ns = summary_interval_ns.map_or(HANDOVER_NS, |i| i.min(HANDOVER_NS));
+        let telemetry_opts = TelemetryOptions {
+            base_ns: start,
+            summary_interval_ns,
+            histogram_dir: opts.histogram_dir.clone(),
+            log_max_bytes: opts.histogram_log_max_bytes,
+            poll: Duration::from_nanos((handover_ns / 4).clamp(500_000, 20_000_000)),
+        };
+        let hist_err = |source| DaemonError::Histograms {
+            path: opts
+                .histogram_dir
+                .as_ref()
+                .map(|p| p.display().to_string())
+                .unwrap_or_default(),
+            source,
+        };
+        // Before the real-time setup, so it inherits none of it.
+        let telemetry = Telemetry::spawn(
+            TelemetrySide::new(shared.clone()),
+            summaries.clone(),
+            telemetry_opts,
+        )
+        .map_err(hist_err)?;
+        let mut hist = LoopSide::new(shared);
+        let (node, ports, listener, cleaned) = match open(config, &icfg) {
+            Ok(opened) => opened,
+            Err(e) => {
+                // Stop the telemetry thread before reporting the error.
+                hist.hand_over_last(handover::Snapshot::default());
+                let _ = telemetry.join();
+                return Err(e);
+            }
+        };
+        let mode = config.servo().mode;
+        let servo = Servo::new(config);
+        let state = LoopState::new(config, servo.command_timeout_ns(), handover_ns, start);
+        let period_ns = (1e9 / config.servo().rate_hz).round() as u64;
+        let state_timeout_ns = (config.servo().state_timeout * 1e9) as u64;
+        tracing::info!(
+            robot,
+            rate_hz = config.servo().rate_hz,
+            mode = mode.as_str(),
+            prefix = %prefix,
+            config = %config.source(),
+            "servoloop daemon started"
+        );
+        Ok(Self {
+            wake: Wake::new(mode, period_ns, start, state_timeout_ns, listener),
+            end_ns: opts.duration.map(|d| start.saturating_add(d.as_nanos() as u64)),
+            ports,
+            servo,
+            state,
+            hist,
+            summaries,
+            telemetry,
+            dead_nodes_cleaned: cleaned.cleanups,
+            histogram_dir: opts.histogram_dir.clone(),
+            _node: node,
+            _lock: lock,
+        })
+    }
+
+    /// Waits for the next wake-up and runs one tick. False when the loop should stop
+    /// (`shutdown` set, or the duration over).
+    pub fn tick(&mut self, shutdown: &AtomicBool) -> bool {
+        if shutdown.load(Ordering::Relaxed) || self.end_ns.is_some_and(|e| monotonic_ns() >= e) {
+            return false;
+        }
+        let latency = &mut self.hist.active().latency;
+        let Some(woke) = self
+            .wake
+            .wait(&self.ports, latency, &mut self.state.missed_periods, shutdown)
+        else {
+            return false;
+        };
+        tick::tick(
+            &self.ports,
+            &mut self.servo,
+            &mut self.state,
+            &mut self.hist,
+            &self.summaries,
+            woke,
+        );
+        true
+    }
+
+    /// Ticks and status messages so far (for tests that count what the loop did).
+    pub fn counts(&self) -> (u64, u64) {
+        (self.servo.counters.ticks, self.state.status_messages())
+    }
+
+    /// Final zero command, the last interval to the telemetry thread, the final status
+    /// with the final percentiles, the summary.
+    pub fn finish(mut self) -> Result<RunSummary, DaemonError> {
+        let final_rates = self.servo.final_rates(monotonic_ns());
+        let _ = ipc::send(&self.ports.rates, final_rates);
+        let _ = self.ports.rates_event.notify();
+        let now = monotonic_ns();
+        self.hist.hand_over_last(self.state.snapshot(&self.servo, now));
+        let done = self.telemetry.join().map_err(|source| DaemonError::Histograms {
+            path: self
+                .histogram_dir
+                .as_ref()
+                .map(|p| p.display().to_string())
+                .unwrap_or_default(),
+            source,
+        })?;
+        self.summaries.store(&done.latency);
+        self.state
+            .publish_status(&self.ports, &self.servo, &self.summaries, monotonic_ns());
+        let mut summary = summary_of(&self.state.snapshot(&self.servo, now), done.latency);
+        summary.dead_nodes_cleaned = self.dead_nodes_cleaned;
+        log_summary("final", &summary);
+        if done.rotations > 0 {
+            tracing::info!(rotations = done.rotations, "the interval log was rotated");
+        }
+        Ok(summary)
+    }
+}
+
 /// Runs the daemon until `shutdown` is set or `opts.duration` passes.
 pub fn run(config: &Config, opts: &DaemonOptions, shutdown: &AtomicBool) -> Result<RunSummary, DaemonError> {
-    let robot = config.robot().name.as_str();
-    let icfg = ipc::iceoryx_config(opts.prefix.as_deref())?;
-    let prefix = String::from_utf8_lossy(icfg.global.prefix.as_bytes()).into_owned();
-    let _lock = InstanceLock::acquire(&icfg, &prefix, robot)?;
-    realtime_setup(config.realtime())?;
+    let mut daemon = Daemon::start(config, opts)?;
+    while daemon.tick(shutdown) {}
+    daemon.finish()
+}
 
-    let node = ipc::create_node(&format!("servoloop-daemon-{robot}"), &icfg)?;
-    // A previous daemon or client killed with SIGKILL leaves its node and port slots behind.
+/// The opened parts of a daemon: its node, its ports, the triggered-mode listener and
+/// the number of dead nodes removed.
+type Opened = (
+    Node<Ipc>,
+    Ports,
+    Option<Listener<Ipc>>,
+    iceoryx2::node::CleanupState,
+);
+
+/// The real-time setup of the calling thread, the node (after removing dead nodes that
+/// processes killed with SIGKILL left behind) and every port.
+fn open(config: &Config, icfg: &iceoryx2::config::Config) -> Result<Opened, DaemonError> {
+    realtime_setup(config.realtime())?;
+    let robot = config.robot().name.as_str();
+    let node = ipc::create_node(&format!("servoloop-daemon-{robot}"), icfg)?;
     let cleaned = node.try_cleanup_dead_nodes();
     if cleaned.cleanups > 0 || cleaned.failed_cleanups > 0 {
         tracing::info!(
@@ -110,74 +301,8 @@ pub fn run(config: &Config, opts: &DaemonOptions, shutdown: &AtomicBool) -> Resu
             "removed dead iceoryx2 nodes"
         );
     }
-    let mode = config.servo().mode;
-    let (ports, listener) = open_ports(&node, robot, mode)?;
-    let mut servo = Servo::new(config);
-    let mut latency = if opts.histogram_dir.is_some() {
-        LatencySet::with_interval()
-    } else {
-        LatencySet::default()
-    };
-    let start = monotonic_ns();
-    let hist_err = |source| DaemonError::Histograms {
-        path: opts
-            .histogram_dir
-            .as_ref()
-            .map(|p| p.display().to_string())
-            .unwrap_or_default(),
-        source,
-    };
-    let mut exporter = match &opts.histogram_dir {
-        Some(dir) => Some(histlog::Exporter::start(dir, &LATENCY_NAMES, start).map_err(hist_err)?),
-        None => None,
-    };
-    let summary_interval_ns = opts.summary_interval.map(|d| d.as_nanos() as u64);
-    let mut loop_state = LoopState::new(config, summary_interval_ns, start);
-    tracing::info!(
-        robot,
-        rate_hz = config.servo().rate_hz,
-        mode = mode.as_str(),
-        prefix = %prefix,
-        config = %config.source(),
-        "servoloop daemon started"
-    );
-
-    let end = opts.duration.map(|d| start.saturating_add(d.as_nanos() as u64));
-    let period_ns = (1e9 / config.servo().rate_hz).round() as u64;
-    let state_timeout_ns = (config.servo().state_timeout * 1e9) as u64;
-    let mut wake = Wake::new(mode, period_ns, start, state_timeout_ns, listener);
-    while !shutdown.load(Ordering::Relaxed) && end.is_none_or(|e| monotonic_ns() < e) {
-        let Some(woke) = wake.wait(&ports, &mut latency, &mut loop_state.missed_periods, shutdown) else {
-            break;
-        };
-        tick::tick(
-            &ports,
-            &mut servo,
-            &mut latency,
-            &mut loop_state,
-            woke,
-            exporter.as_mut(),
-        );
-    }
-
-    // Final zero-rate command, then the report.
-    let final_rates = servo.final_rates(monotonic_ns());
-    let _ = ipc::send(&ports.rates, final_rates);
-    let _ = ports.rates_event.notify();
-    loop_state.publish_status(&ports, &servo, &latency, monotonic_ns(), true);
-    if let (Some(e), Some(interval)) = (exporter, latency.interval.as_ref()) {
-        e.finish(interval, loop_state.interval_start_ns, monotonic_ns())
-            .map_err(hist_err)?;
-    }
-    let summary = RunSummary {
-        counters: servo.counters,
-        missed_periods: loop_state.missed_periods,
-        latency: std::array::from_fn(|i| latency.summary(i)),
-        dead_nodes_cleaned: cleaned.cleanups,
-        solver_tiers: servo.fast.stats,
-    };
-    log_summary("final", &summary);
-    Ok(summary)
+    let (ports, listener) = open_ports(&node, robot, config.servo().mode)?;
+    Ok((node, ports, listener, cleaned))
 }
 
 /// Every port the loop uses, and the joint-state listener in triggered mode.

@@ -1,14 +1,16 @@
-//! One tick of the loop: receive, step, publish, record; and the status message.
+//! One tick of the loop: receive (with command-source arbitration), step, publish, record,
+//! hand the histograms over; and the status message. Nothing here formats, logs, locks,
+//! allocates (beyond iceoryx2's per-sample loan) or touches a file: what is worth logging
+//! is counted and handed to the telemetry thread.
 
-use super::RunSummary;
-use super::histlog::Exporter;
-use super::latency::{LATENCY_NAMES, LatencySet};
+use super::handover::{IoCounters, LoopSide, Snapshot, Summaries};
 use crate::config::{Config, LoopMode};
 use crate::contract::{
-    CONTRACT_VERSION, Channel, JointJogCommand, JointRates, JointState, LATENCY_COMPUTE, LATENCY_COUNT,
+    CONTRACT_VERSION, JointJogCommand, JointRates, JointState, LATENCY_COMPUTE, LATENCY_COUNT,
     LATENCY_INPUT_AGE, LATENCY_TICK, LatencySummary, STATUS_PERIOD_NS, ServoStatus, TwistCommand,
 };
 use crate::ipc::{self, Ipc, Pub, Sub};
+use crate::servo::arbiter::{SourceArbiter, Verdict};
 use crate::servo::step::{Inputs, Servo};
 use crate::sys::clock::monotonic_ns;
 use iceoryx2::port::notifier::Notifier;
@@ -26,68 +28,80 @@ pub(super) struct Ports {
 /// The loop's own bookkeeping beside the servo state.
 pub(super) struct LoopState {
     pub missed_periods: u64,
+    pub io: IoCounters,
     status_seq: u64,
     next_status_ns: u64,
-    /// The status carries one freshly computed latency summary per message, round-robin,
-    /// so the O(buckets) percentile walk costs one histogram per 20 ms, not four per tick.
+    /// The newest percentiles the telemetry thread computed, for the status.
     pub latency_cache: [LatencySummary; LATENCY_COUNT],
-    next_latency: usize,
-    summary_interval_ns: Option<u64>,
-    next_summary_ns: u64,
-    /// Rejections already reported in the log, per channel: the first is logged at once,
-    /// the rest only as counts in the periodic summary.
-    logged_first_reject: [bool; Channel::COUNT],
-    /// Start of the current histogram interval (ns).
+    /// The histograms go to the telemetry thread this often (ns).
+    handover_ns: u64,
+    next_handover_ns: u64,
+    /// Start of the interval being recorded (ns).
     pub interval_start_ns: u64,
+    /// One source in control per command kind.
+    twist_source: SourceArbiter,
+    jog_source: SourceArbiter,
     mode: LoopMode,
     rate_hz: f64,
     dof: u32,
 }
 
 impl LoopState {
-    pub(super) fn new(config: &Config, summary_interval_ns: Option<u64>, start_ns: u64) -> Self {
+    pub(super) fn new(config: &Config, command_timeout_ns: u64, handover_ns: u64, start_ns: u64) -> Self {
         Self {
             missed_periods: 0,
+            io: IoCounters::default(),
             status_seq: 0,
             next_status_ns: 0,
             latency_cache: Default::default(),
-            next_latency: 0,
-            summary_interval_ns,
-            next_summary_ns: start_ns + summary_interval_ns.unwrap_or(u64::MAX / 2),
-            logged_first_reject: [false; Channel::COUNT],
+            handover_ns,
+            next_handover_ns: start_ns + handover_ns,
             interval_start_ns: start_ns,
+            twist_source: SourceArbiter::new(command_timeout_ns),
+            jog_source: SourceArbiter::new(command_timeout_ns),
             mode: config.servo().mode,
             rate_hz: config.servo().rate_hz,
             dof: config.robot().dof() as u32,
         }
     }
 
-    /// Publishes the status; `all` refreshes every latency summary (at exit), otherwise
-    /// one, round-robin.
-    pub(super) fn publish_status(
-        &mut self,
-        ports: &Ports,
-        servo: &Servo,
-        latency: &LatencySet,
-        now: u64,
-        all: bool,
-    ) {
-        if all {
-            for i in 0..LATENCY_COUNT {
-                self.latency_cache[i] = latency.summary(i);
-            }
-        } else {
-            self.latency_cache[self.next_latency] = latency.summary(self.next_latency);
-            self.next_latency = (self.next_latency + 1) % LATENCY_COUNT;
+    /// Status messages published so far.
+    pub(super) fn status_messages(&self) -> u64 {
+        self.status_seq
+    }
+
+    /// Every counter as of `now`, for the telemetry thread.
+    pub(super) fn snapshot(&self, servo: &Servo, now: u64) -> Snapshot {
+        Snapshot {
+            start_ns: self.interval_start_ns,
+            end_ns: now,
+            counters: servo.counters,
+            io: self.io,
+            missed_periods: self.missed_periods,
+            solver_tiers: servo.fast.stats,
+            last_reject: servo.last_reject,
+            last: false,
         }
+    }
+
+    /// Publishes the status with the newest percentiles in `summaries`.
+    pub(super) fn publish_status(&mut self, ports: &Ports, servo: &Servo, summaries: &Summaries, now: u64) {
+        summaries.load_into(&mut self.latency_cache);
         self.status_seq += 1;
+        let status = self.status(servo, now);
+        if ipc::send(&ports.status, status).is_err() {
+            self.io.send_failures += 1;
+        }
+    }
+
+    fn status(&self, servo: &Servo, now: u64) -> ServoStatus {
         let c = &servo.counters;
         let last = servo.last_output();
         let (reject_channel, reject_reason) = servo
             .last_reject
             .map(|(ch, r)| (ch as u32, r as u32))
             .unwrap_or((0, 0));
-        let status = ServoStatus {
+        ServoStatus {
             seq: self.status_seq,
             stamp_ns: now,
             contract_version: CONTRACT_VERSION,
@@ -112,31 +126,67 @@ impl LoopState {
             damping: last.damping,
             scale: last.scale,
             latency: self.latency_cache,
-        };
-        let _ = ipc::send(&ports.status, status);
+            rejected_foreign_source: c.rejected_foreign_source,
+            source_takeovers: self.io.source_takeovers,
+            send_failures: self.io.send_failures,
+            notify_failures: self.io.notify_failures,
+            receive_failures: self.io.receive_failures,
+        }
     }
 }
 
-/// The run's figures, logged at each summary interval and at exit.
-pub(super) fn log_summary(label: &str, s: &RunSummary) {
-    let c = &s.counters;
-    tracing::info!(
-        ticks = c.ticks,
-        missed_periods = s.missed_periods,
-        rejected_joint_state = c.rejected_joint_state,
-        rejected_twist = c.rejected_twist,
-        rejected_jog = c.rejected_jog,
-        status_changes = c.status_changes,
-        publisher_restarts = c.publisher_restarts,
-        fast_solver_predicted = s.solver_tiers.predicted,
-        fast_solver_iterated = s.solver_tiers.iterated,
-        fast_solver_svd = s.solver_tiers.svd,
-        "{label} summary"
-    );
-    for (name, l) in LATENCY_NAMES.iter().zip(s.latency.iter()) {
-        if l.count > 0 {
-            tracing::info!("{label} {name}: {l}");
+/// The newest command of one kind from the source in control; counts the others.
+fn receive_command<T: Copy + std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + 'static>(
+    sub: &Sub<T>,
+    arbiter: &mut SourceArbiter,
+    stamp: impl Fn(&T) -> u64,
+    now: u64,
+    io: &mut IoCounters,
+    foreign: &mut u32,
+) -> Option<T> {
+    let mut newest = None;
+    let received = ipc::receive_each(sub, |source, msg| match arbiter.offer(source, stamp(msg), now) {
+        Verdict::Accept => newest = Some(*msg),
+        Verdict::TookOver => {
+            io.source_takeovers += 1;
+            newest = Some(*msg);
         }
+        Verdict::Foreign => *foreign += 1,
+    });
+    if received.is_err() {
+        io.receive_failures += 1;
+    }
+    newest
+}
+
+/// Everything that arrived since the previous tick.
+fn receive(ports: &Ports, ls: &mut LoopState, servo: &mut Servo, now: u64) -> Inputs {
+    let (joint_state, received) = ipc::receive_newest(&ports.joint_state);
+    if received.is_err() {
+        ls.io.receive_failures += 1;
+    }
+    let mut foreign = 0;
+    let twist = receive_command(
+        &ports.twist,
+        &mut ls.twist_source,
+        |t| t.stamp_ns,
+        now,
+        &mut ls.io,
+        &mut foreign,
+    );
+    let jog = receive_command(
+        &ports.jog,
+        &mut ls.jog_source,
+        |j| j.stamp_ns,
+        now,
+        &mut ls.io,
+        &mut foreign,
+    );
+    servo.reject_foreign(foreign, now);
+    Inputs {
+        joint_state,
+        twist,
+        jog,
     }
 }
 
@@ -144,26 +194,24 @@ pub(super) fn log_summary(label: &str, s: &RunSummary) {
 pub(super) fn tick(
     ports: &Ports,
     servo: &mut Servo,
-    latency: &mut LatencySet,
     ls: &mut LoopState,
+    hist: &mut LoopSide,
+    summaries: &Summaries,
     wake: u64,
-    exporter: Option<&mut Exporter>,
 ) {
-    let (joint_state, e1) = ipc::receive_newest(&ports.joint_state);
-    let (twist, e2) = ipc::receive_newest(&ports.twist);
-    let (jog, e3) = ipc::receive_newest(&ports.jog);
-    let inputs = Inputs {
-        joint_state,
-        twist,
-        jog,
-    };
+    let inputs = receive(ports, ls, servo, wake);
     let t_in = monotonic_ns();
     let out = servo.step(&inputs, wake);
     let t_out = monotonic_ns();
-    let _ = ipc::send(&ports.rates, out.rates);
-    let _ = ports.rates_event.notify();
+    if ipc::send(&ports.rates, out.rates).is_err() {
+        ls.io.send_failures += 1;
+    }
+    if ports.rates_event.notify().is_err() {
+        ls.io.notify_failures += 1;
+    }
     let t_sent = monotonic_ns();
 
+    let latency = &mut hist.active().latency;
     latency.record(LATENCY_COMPUTE, t_out - t_in);
     latency.record(LATENCY_TICK, t_sent.saturating_sub(wake));
     if out.rates.joint_state_stamp_ns != 0 {
@@ -172,51 +220,16 @@ pub(super) fn tick(
             t_sent.saturating_sub(out.rates.joint_state_stamp_ns),
         );
     }
-
-    // Rare events only: nothing below fires in steady state.
-    if out.restart_seen {
-        tracing::info!(
-            seq = out.rates.joint_state_seq,
-            "an input's seq went backwards: publisher restarted"
-        );
-    }
-    if let Some((channel, reason)) = out.rejected
-        && !ls.logged_first_reject[channel.index()]
-    {
-        ls.logged_first_reject[channel.index()] = true;
-        tracing::warn!(
-            channel = channel.topic(),
-            %reason,
-            "rejected an input message (further ones are only counted)"
-        );
-    }
-    for e in [e1, e2, e3].into_iter().filter_map(Result::err) {
-        tracing::debug!(%e, "receive failed");
-    }
     if t_sent >= ls.next_status_ns {
         ls.next_status_ns = t_sent + STATUS_PERIOD_NS;
-        ls.publish_status(ports, servo, latency, t_sent, false);
+        ls.publish_status(ports, servo, summaries, t_sent);
     }
-    if let Some(interval) = ls.summary_interval_ns
-        && t_sent >= ls.next_summary_ns
-    {
-        ls.next_summary_ns = t_sent + interval;
-        if let (Some(e), Some(hist)) = (exporter, latency.interval.as_mut()) {
-            // Hands the interval to the writer thread without waiting; the copy is
-            // allocation-free. Then the interval starts over either way.
-            e.offer(hist, ls.interval_start_ns, t_sent);
-            for h in hist.iter_mut() {
-                h.reset();
-            }
+    if t_sent >= ls.next_handover_ns {
+        ls.next_handover_ns = t_sent + ls.handover_ns;
+        // Without waiting: if the telemetry thread is still busy, this interval just goes
+        // on (nothing is lost).
+        if hist.try_hand_over(ls.snapshot(servo, t_sent)) {
             ls.interval_start_ns = t_sent;
         }
-        let summary = RunSummary {
-            counters: servo.counters,
-            missed_periods: ls.missed_periods,
-            latency: ls.latency_cache,
-            dead_nodes_cleaned: 0,
-            solver_tiers: servo.fast.stats,
-        };
-        log_summary("periodic", &summary);
     }
 }

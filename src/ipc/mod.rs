@@ -209,6 +209,27 @@ pub fn receive_newest<T: Debug + Copy + ZeroCopySend + 'static>(
     }
 }
 
+/// Drains a subscriber, calling `f(publisher id, payload)` for every sample, oldest first
+/// per publisher (with the latest-value QoS: at most one sample per publisher). Returns how
+/// many there were, or the receive error that ended the drain (after the samples before
+/// it were passed to `f`). The publisher id is iceoryx2's `UniquePublisherId::value()`.
+pub fn receive_each<T: Debug + Copy + ZeroCopySend + 'static>(
+    s: &Sub<T>,
+    mut f: impl FnMut(u128, &T),
+) -> Result<usize, IpcError> {
+    let mut n = 0;
+    loop {
+        match s.receive() {
+            Ok(Some(sample)) => {
+                n += 1;
+                f(sample.header().publisher_id().value(), sample.payload());
+            }
+            Ok(None) => return Ok(n),
+            Err(e) => return Err(ipc_err("receiving", e)),
+        }
+    }
+}
+
 /// The client side of the contract for one robot: what a controller co-process or a
 /// command source opens. Each port is created on demand by the constructors below.
 pub struct ClientPorts {

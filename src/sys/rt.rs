@@ -94,6 +94,15 @@ pub fn apply(opts: &RtOptions) -> Result<RtReport, RtError> {
             fail(&mut report, "timer slack", last_os_error())?;
         }
     }
+    let cpus = configured_cpus();
+    if let Some(c) = opts.cpus.iter().find(|c| **c >= cpus) {
+        // A CPU that does not exist is a configuration mistake, not a missing privilege:
+        // an error even without strict mode.
+        return Err(RtError {
+            step: format!("affinity {:?}", opts.cpus),
+            reason: format!("CPU {c} does not exist on this machine (CPUs 0..={})", cpus - 1),
+        });
+    }
     if !opts.cpus.is_empty() {
         // SAFETY: a zeroed cpu_set_t is valid; CPU_SET bounds-checks against its size.
         let rc = unsafe {
@@ -131,4 +140,40 @@ pub fn apply(opts: &RtOptions) -> Result<RtReport, RtError> {
         }
     }
     Ok(report)
+}
+
+/// CPUs this machine has (configured, online or not): valid affinity numbers are below it.
+pub fn configured_cpus() -> usize {
+    // SAFETY: sysconf is a plain query.
+    let n = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_CONF) };
+    (n.max(1) as usize).min(libc::CPU_SETSIZE as usize)
+}
+
+/// Puts the calling thread on normal scheduling: SCHED_OTHER, on every CPU of the machine.
+/// For the daemon's helper threads, so that they never compete with the loop on its CPU or
+/// at its priority, whatever they inherited.
+pub fn normal_thread() -> Result<(), RtError> {
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: plain syscall on the calling thread.
+    if unsafe { libc::sched_setscheduler(0, libc::SCHED_OTHER, &param) } != 0 {
+        return Err(RtError {
+            step: "SCHED_OTHER".into(),
+            reason: last_os_error(),
+        });
+    }
+    // SAFETY: a zeroed cpu_set_t is valid; every index is below CPU_SETSIZE.
+    let rc = unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        for c in 0..configured_cpus() {
+            libc::CPU_SET(c, &mut set);
+        }
+        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)
+    };
+    if rc != 0 {
+        return Err(RtError {
+            step: "affinity (all CPUs)".into(),
+            reason: last_os_error(),
+        });
+    }
+    Ok(())
 }

@@ -2,7 +2,7 @@
 //! another process, refreshing in place. A client of the status service like any other.
 
 use crate::config::LoopMode;
-use crate::contract::{ServoStatus, StatusCode};
+use crate::contract::{SEVERITY_ORDER, ServoStatus, StatusCode};
 use crate::daemon::latency::LATENCY_NAMES;
 use crate::ipc::{ClientPorts, IpcError, receive_newest};
 use crate::tools::report::{latency_header, latency_row};
@@ -17,10 +17,10 @@ pub fn render(s: &ServoStatus) -> String {
     let status = StatusCode::from_u32(s.status)
         .map(StatusCode::name)
         .unwrap_or("?");
-    let active: Vec<&str> = (1..8)
-        .filter(|c| s.flags & (1 << c) != 0)
-        .filter_map(StatusCode::from_u32)
-        .map(StatusCode::name)
+    let active: Vec<&str> = SEVERITY_ORDER
+        .iter()
+        .filter(|c| s.flags & c.flag() != 0)
+        .map(|c| c.name())
         .collect();
     let _ = writeln!(
         out,

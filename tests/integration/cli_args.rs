@@ -34,6 +34,7 @@ fn every_run_option() -> RunArgs {
         no_mlock: true,
         strict_rt: true,
         histogram_dir: Some(PathBuf::from("/tmp/some dir/h")),
+        histogram_log_max_bytes: 1 << 20,
     }
 }
 

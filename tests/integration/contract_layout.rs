@@ -66,7 +66,7 @@ fn servo_status_layout() {
         (size_of::<LatencySummary>(), align_of::<LatencySummary>()),
         (40, 8)
     );
-    assert_eq!((size_of::<ServoStatus>(), align_of::<ServoStatus>()), (312, 8));
+    assert_eq!((size_of::<ServoStatus>(), align_of::<ServoStatus>()), (352, 8));
     let offsets = [
         offset_of!(ServoStatus, seq),
         offset_of!(ServoStatus, stamp_ns),
@@ -92,12 +92,17 @@ fn servo_status_layout() {
         offset_of!(ServoStatus, damping),
         offset_of!(ServoStatus, scale),
         offset_of!(ServoStatus, latency),
+        offset_of!(ServoStatus, rejected_foreign_source),
+        offset_of!(ServoStatus, source_takeovers),
+        offset_of!(ServoStatus, send_failures),
+        offset_of!(ServoStatus, notify_failures),
+        offset_of!(ServoStatus, receive_failures),
     ];
     assert_eq!(
         offsets,
         [
             0, 8, 16, 20, 24, 28, 32, 36, 40, 44, 48, 56, 64, 72, 80, 88, 96, 104, 112, 120, 128, 136, 144,
-            152
+            152, 312, 320, 328, 336, 344
         ]
     );
 }

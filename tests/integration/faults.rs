@@ -200,23 +200,24 @@ fn under_load_the_counters_stay_consistent() {
     );
 }
 
-/// --strict-rt: a setup step that cannot be applied is fatal, exit code 2; without it, a
-/// warning and the daemon runs.
+/// A CPU the machine does not have, or a priority out of range, is a usage error (exit 2,
+/// naming it) with or without --strict-rt. (The warn-and-continue path of a step that
+/// fails for lack of privilege cannot be provoked here: the tests run as root.)
 #[test]
-fn strict_realtime_failures_are_fatal() {
+fn impossible_realtime_settings_exit_2() {
     let prefix = unique_prefix("strict");
     let _g = PrefixGuard(prefix.clone());
-    let d = Daemon::spawn(&prefix, &["--cpu", "1000", "--strict-rt", "--duration", "5"]);
-    let (code, stderr) = d.wait(T);
-    assert_eq!(code, Some(2), "{stderr}");
-    assert!(stderr.contains("real-time setup: affinity [1000]"), "{stderr}");
-    let d = Daemon::spawn(&prefix, &["--cpu", "1000", "--duration", "0.3"]);
-    let (code, stderr) = d.wait(T);
-    assert_eq!(code, Some(0), "{stderr}");
-    assert!(
-        stderr.contains("FAILED") || stderr.contains("continuing"),
-        "warned: {stderr}"
-    );
+    for extra in [&["--cpu", "1000", "--strict-rt"][..], &["--cpu", "1000"]] {
+        let mut args = extra.to_vec();
+        args.extend(["--duration", "5"]);
+        let d = Daemon::spawn(&prefix, &args);
+        let (code, stderr) = d.wait(T);
+        assert_eq!(code, Some(2), "{extra:?}: {stderr}");
+        assert!(
+            stderr.contains("real-time setup: affinity [1000]: CPU 1000 does not exist on this machine"),
+            "{stderr}"
+        );
+    }
     let d = Daemon::spawn(&prefix, &["--fifo-priority", "150"]);
     let (code, _) = d.wait(T);
     assert_eq!(code, Some(2));

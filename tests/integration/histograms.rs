@@ -3,8 +3,11 @@
 //! `joint_state_seq` when samples are dropped, `servoloop stats` and `servoloop bench`.
 
 use crate::common::ipc::{Client, Daemon, PrefixGuard, unique_prefix};
-use servoloop::daemon::histlog::{Interval, hgrm_counts, read_interval_log, write_hgrm, write_interval_log};
-use servoloop::daemon::latency::new_histogram;
+use servoloop::daemon::histlog::{
+    DEFAULT_LOG_MAX_BYTES, HistogramFiles, INTERVAL_LOG, INTERVAL_LOG_ROTATED, hgrm_counts,
+    read_interval_log, write_hgrm,
+};
+use servoloop::daemon::latency::{LATENCY_NAMES, LatencySet, new_histogram};
 use servoloop::tools::sim::RoundTrip;
 use std::time::Duration;
 
@@ -38,22 +41,21 @@ fn hgrm_and_interval_log_parse_back_to_the_same_counts() {
     write_hgrm(&mut text, &a, 1000.0).unwrap();
     let text = String::from_utf8(text).unwrap();
     assert_eq!(hgrm_counts(&text), Some((10_000, 10_000)));
-    let path = dir.0.join("x.hlog");
-    let intervals = vec![
-        Interval {
-            start: Duration::from_secs(0),
-            length: Duration::from_secs(1),
-            hist: vec![a.clone(), b.clone()],
-        },
-        Interval {
-            start: Duration::from_secs(1),
-            length: Duration::from_secs(1),
-            hist: vec![b.clone(), a.clone()],
-        },
-    ];
-    write_interval_log(&path, &["a", "b"], &intervals).unwrap();
-    let back = read_interval_log(&std::fs::read(&path).unwrap()).unwrap();
-    assert_eq!(back.len(), 4);
+    // Two intervals appended to a log, the histograms swapped in the second.
+    let mut files = HistogramFiles::create(&dir.0, &LATENCY_NAMES, DEFAULT_LOG_MAX_BYTES).unwrap();
+    let mut set = LatencySet::default();
+    set.hist[0] = a.clone();
+    set.hist[1] = b.clone();
+    files
+        .append(&set, Duration::from_secs(0), Duration::from_secs(1))
+        .unwrap();
+    set.hist[0] = b.clone();
+    set.hist[1] = a.clone();
+    files
+        .append(&set, Duration::from_secs(1), Duration::from_secs(1))
+        .unwrap();
+    let back = read_interval_log(&std::fs::read(dir.0.join(INTERVAL_LOG)).unwrap()).unwrap();
+    assert_eq!(back.len(), 8);
     let counts: Vec<(String, u64, u64)> = back
         .iter()
         .map(|(t, s, h)| (t.clone(), s.as_secs(), h.len()))
@@ -61,14 +63,51 @@ fn hgrm_and_interval_log_parse_back_to_the_same_counts() {
     assert_eq!(
         counts,
         [
-            ("a".into(), 0, 10_000),
-            ("b".into(), 0, b.len()),
-            ("a".into(), 1, b.len()),
-            ("b".into(), 1, 10_000)
+            ("wake".into(), 0, 10_000),
+            ("compute".into(), 0, b.len()),
+            ("tick".into(), 0, 0),
+            ("input_age".into(), 0, 0),
+            ("wake".into(), 1, b.len()),
+            ("compute".into(), 1, 10_000),
+            ("tick".into(), 1, 0),
+            ("input_age".into(), 1, 0),
         ]
     );
     // The values survive too, not only the counts.
     assert_eq!(back[0].2.value_at_quantile(0.99), a.value_at_quantile(0.99));
+}
+
+/// The interval log is rotated at its cap: the disk holds at most two logs, every entry of
+/// each readable, and no interval is split between them.
+#[test]
+fn interval_log_rotates_at_its_cap() {
+    let dir = TempDir::new("rotate");
+    let cap = 20_000;
+    let mut files = HistogramFiles::create(&dir.0, &LATENCY_NAMES, cap).unwrap();
+    let mut set = LatencySet::default();
+    for k in 0..300u64 {
+        set.record(0, 1000 + k);
+        files
+            .append(&set, Duration::from_millis(k), Duration::from_millis(1))
+            .unwrap();
+    }
+    assert!(files.rotations >= 2, "{} rotations", files.rotations);
+    for name in [INTERVAL_LOG, INTERVAL_LOG_ROTATED] {
+        let bytes = std::fs::read(dir.0.join(name)).unwrap();
+        // A log is closed at the first append past the cap: at most one entry over it.
+        assert!(bytes.len() < 2 * cap as usize, "{name}: {} bytes", bytes.len());
+        let entries = read_interval_log(&bytes).unwrap();
+        assert!(
+            !entries.is_empty() && entries.len().is_multiple_of(LATENCY_NAMES.len()),
+            "{name}"
+        );
+    }
+    let names: Vec<_> = std::fs::read_dir(&dir.0)
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name())
+        .collect();
+    assert_eq!(names.len(), 2, "{names:?}");
 }
 
 /// A real daemon with --histogram-dir: its files agree with each other and with its final

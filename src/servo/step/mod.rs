@@ -48,6 +48,9 @@ pub struct StepCounters {
     pub rejected_jog: u64,
     pub status_changes: u64,
     pub publisher_restarts: u64,
+    /// Command samples from a publisher other than the one in control (see
+    /// `servo::arbiter`; the loop arbitrates and reports them with `reject_foreign`).
+    pub rejected_foreign_source: u64,
 }
 
 /// The command in force.
@@ -108,6 +111,9 @@ pub struct Servo {
     dt: f64,
     state_timeout_ns: u64,
     command_timeout_ns: u64,
+    /// When the last foreign command sample arrived (ns): SOURCE_CONFLICT is flagged until
+    /// `command_timeout` after it.
+    last_foreign_ns: Option<u64>,
     max_future_ns: u64,
     /// Last accepted joint state.
     joint_state: Option<AcceptedState>,
@@ -148,6 +154,7 @@ impl Servo {
             dt: 1.0 / s.rate_hz,
             state_timeout_ns: secs_to_ns(s.state_timeout),
             command_timeout_ns: secs_to_ns(s.command_timeout),
+            last_foreign_ns: None,
             max_future_ns: secs_to_ns(s.input.max_future_stamp),
             joint_state: None,
             command: Command::None,
@@ -172,6 +179,22 @@ impl Servo {
 
     pub fn robot(&self) -> &RobotModel {
         &self.robot
+    }
+
+    /// Records `count` command samples rejected at `now_ns` because another publisher is in
+    /// control of their command kind (the loop's `SourceArbiter` decided): counted, and
+    /// SOURCE_CONFLICT is flagged until `command_timeout` after the last of them. Call it
+    /// before the `step` of the same tick.
+    pub fn reject_foreign(&mut self, count: u32, now_ns: u64) {
+        if count > 0 {
+            self.counters.rejected_foreign_source += u64::from(count);
+            self.last_foreign_ns = Some(now_ns);
+        }
+    }
+
+    /// The command timeout (ns), which also bounds how long a silent source keeps control.
+    pub fn command_timeout_ns(&self) -> u64 {
+        self.command_timeout_ns
     }
 
     /// One tick. `now_ns` is CLOCK_MONOTONIC (or a simulated clock in tests).
@@ -257,6 +280,12 @@ impl Servo {
         let mut flags = 0u32;
         if self.invalid.iter().any(|x| *x) {
             flags |= StatusCode::InvalidInput.flag();
+        }
+        if self
+            .last_foreign_ns
+            .is_some_and(|t| now_ns.saturating_sub(t) <= self.command_timeout_ns)
+        {
+            flags |= StatusCode::SourceConflict.flag();
         }
         let (command_seq, command_stamp) = self.command.seq_stamp();
         let mut out = JointRates {
