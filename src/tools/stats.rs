@@ -42,6 +42,16 @@ pub fn render(s: &ServoStatus) -> String {
     );
     let _ = writeln!(
         out,
+        "command sources: foreign samples rejected {}  takeovers {}",
+        s.rejected_foreign_source, s.source_takeovers
+    );
+    let _ = writeln!(
+        out,
+        "failures: send {}  notify {}  receive {}",
+        s.send_failures, s.notify_failures, s.receive_failures
+    );
+    let _ = writeln!(
+        out,
         "sigma_min {:.5}  damping {:.5}  scale {:.4}",
         s.sigma_min, s.damping, s.scale
     );
@@ -114,6 +124,10 @@ pub fn status_json(s: &ServoStatus) -> serde_json::Value {
         "rejected_twist": s.rejected_twist, "rejected_jog": s.rejected_jog,
         "status_changes": s.status_changes, "publisher_restarts": s.publisher_restarts,
         "sigma_min": s.sigma_min, "damping": s.damping, "scale": s.scale, "rate_hz": s.rate_hz,
+        "contract_version": s.contract_version,
+        "rejected_foreign_source": s.rejected_foreign_source, "source_takeovers": s.source_takeovers,
+        "send_failures": s.send_failures, "notify_failures": s.notify_failures,
+        "receive_failures": s.receive_failures,
         "latency": lat,
     })
 }

@@ -18,5 +18,6 @@ mod layers;
 mod limits;
 mod sim_model;
 mod solver;
+mod sources;
 mod step;
 mod step_props;

@@ -24,14 +24,14 @@ __all__ = [
 
 # The contract's names and codes, mirrored from the Rust side's one table
 # (`servoloop contract --json`); tests/test_client.py compares every entry against it.
-CONTRACT_VERSION = 1
+CONTRACT_VERSION = 2
 MAX_JOINTS = 8
 FRAME_BASE = 0
 FRAME_TOOL = 1
 FLAG_FINAL = 1 << 31
 STATUS_NAMES = {
     0: "OK", 1: "DAMPED", 2: "SCALED", 3: "JOINT_LIMIT", 4: "COMMAND_TIMEOUT",
-    5: "STALE_JOINT_STATE", 6: "INVALID_INPUT", 7: "NO_COMMAND",
+    5: "STALE_JOINT_STATE", 6: "INVALID_INPUT", 7: "NO_COMMAND", 8: "SOURCE_CONFLICT",
 }
 TOPIC_JOINT_STATE = "joint_state"
 TOPIC_TWIST_COMMAND = "twist_command"
@@ -116,7 +116,10 @@ class ServoStatus(ctypes.Structure):
                 ("rejected_twist", _u64), ("rejected_jog", _u64), ("status_changes", _u64),
                 ("publisher_restarts", _u64), ("last_joint_state_seq", _u64),
                 ("last_command_seq", _u64), ("sigma_min", _f64), ("damping", _f64),
-                ("scale", _f64), ("latency", LatencySummary * 4)]
+                ("scale", _f64), ("latency", LatencySummary * 4),
+                # contract version 2
+                ("rejected_foreign_source", _u64), ("source_takeovers", _u64),
+                ("send_failures", _u64), ("notify_failures", _u64), ("receive_failures", _u64)]
 
     @staticmethod
     def type_name() -> str:

@@ -60,8 +60,10 @@ impl Daemon {
 pub struct Client {
     pub ports: ClientPorts,
     pub joint_state: Pub<JointState>,
-    pub twist: Pub<TwistCommand>,
-    pub jog: Pub<JointJogCommand>,
+    /// None for a controller-only client (no command publishers: each command service
+    /// allows two).
+    pub twist: Option<Pub<TwistCommand>>,
+    pub jog: Option<Pub<JointJogCommand>>,
     pub rates: Sub<JointRates>,
     pub status: Sub<ServoStatus>,
     pub js_seq: u64,
@@ -74,12 +76,21 @@ pub struct Client {
 }
 
 impl Client {
+    /// A controller and a command source.
     pub fn new(prefix: &str, node_name: &str) -> Self {
+        let mut c = Self::controller(prefix, node_name);
+        c.twist = Some(c.ports.twist_publisher().unwrap());
+        c.jog = Some(c.ports.jog_publisher().unwrap());
+        c
+    }
+
+    /// A controller only: joint states out, rates and status in.
+    pub fn controller(prefix: &str, node_name: &str) -> Self {
         let ports = ClientPorts::new(node_name, "irb1400", Some(prefix)).expect("client node");
         Self {
             joint_state: ports.joint_state_publisher().unwrap(),
-            twist: ports.twist_publisher().unwrap(),
-            jog: ports.jog_publisher().unwrap(),
+            twist: None,
+            jog: None,
             rates: ports.rates_subscriber().unwrap(),
             status: ports.status_subscriber().unwrap(),
             ports,
@@ -117,7 +128,7 @@ impl Client {
             linear,
             angular,
         };
-        send(&self.twist, t).unwrap();
+        send(self.twist.as_ref().expect("a command client"), t).unwrap();
         self.cmd_seq
     }
 
@@ -134,7 +145,7 @@ impl Client {
             reserved: 0,
             velocity,
         };
-        send(&self.jog, j).unwrap();
+        send(self.jog.as_ref().expect("a command client"), j).unwrap();
         self.cmd_seq
     }
 
