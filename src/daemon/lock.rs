@@ -1,13 +1,20 @@
-//! One daemon per robot and prefix.
+//! One daemon per robot and prefix: an exclusive `flock` on a file under the iceoryx2 root
+//! path. The kernel drops the lock when the process dies, even by SIGKILL, so a stale file
+//! never blocks a start; a clean exit removes the file.
+//!
+//! Removing a lock file races with a daemon that opened it just before: it would lock an
+//! unlinked file while a third daemon creates a new one. So after locking, a daemon checks
+//! that the path still names the file it locked (same device and inode), and starts over
+//! if not; and a daemon unlinks the file while it still holds the lock.
 
 use super::DaemonError;
 use std::os::fd::AsRawFd;
+use std::os::unix::fs::MetadataExt as _;
+use std::path::PathBuf;
 
-/// One daemon per robot and prefix: an exclusive `flock` on a file under the iceoryx2
-/// root path. The kernel drops it when the process dies, even by SIGKILL, so a restart
-/// after a crash is never blocked by a stale lock.
 pub(super) struct InstanceLock {
-    _file: std::fs::File,
+    file: std::fs::File,
+    path: PathBuf,
 }
 
 impl InstanceLock {
@@ -24,28 +31,44 @@ impl InstanceLock {
             source,
         };
         std::fs::create_dir_all(&dir).map_err(lock_err)?;
-        let file = std::fs::OpenOptions::new()
-            .read(true)
-            .write(true)
-            .create(true)
-            .truncate(false)
-            .open(&path)
-            .map_err(lock_err)?;
-        // SAFETY: flock on a descriptor we own.
-        let rc = unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
-        if rc != 0 {
-            let pid = std::fs::read_to_string(&path)
-                .unwrap_or_default()
-                .trim()
-                .to_string();
-            return Err(DaemonError::AlreadyRunning {
-                robot: robot.to_string(),
-                pid: if pid.is_empty() { "unknown".into() } else { pid },
-                lock: shown,
-            });
+        loop {
+            let file = std::fs::OpenOptions::new()
+                .read(true)
+                .write(true)
+                .create(true)
+                .truncate(false)
+                .open(&path)
+                .map_err(lock_err)?;
+            // SAFETY: flock on a descriptor we own.
+            let rc = unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
+            if rc != 0 {
+                let pid = std::fs::read_to_string(&path)
+                    .unwrap_or_default()
+                    .trim()
+                    .to_string();
+                return Err(DaemonError::AlreadyRunning {
+                    robot: robot.to_string(),
+                    pid: if pid.is_empty() { "unknown".into() } else { pid },
+                    lock: shown,
+                });
+            }
+            let locked = file.metadata().map_err(lock_err)?;
+            let current = std::fs::metadata(&path);
+            if !current.is_ok_and(|m| m.dev() == locked.dev() && m.ino() == locked.ino()) {
+                continue; // the previous holder removed it meanwhile: lock the new one
+            }
+            let _ = file.set_len(0);
+            let _ = std::io::Write::write_all(&mut &file, std::process::id().to_string().as_bytes());
+            return Ok(Self { file, path });
         }
-        let _ = file.set_len(0);
-        let _ = std::io::Write::write_all(&mut &file, std::process::id().to_string().as_bytes());
-        Ok(Self { _file: file })
+    }
+}
+
+impl Drop for InstanceLock {
+    /// At a clean exit: remove the file while still holding the lock (then unlock by
+    /// closing it).
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.path);
+        let _ = &self.file;
     }
 }

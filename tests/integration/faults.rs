@@ -222,3 +222,172 @@ fn impossible_realtime_settings_exit_2() {
     let (code, _) = d.wait(T);
     assert_eq!(code, Some(2));
 }
+
+/// The instance lock file: removed at a clean exit; left by SIGKILL, and then no obstacle
+/// to the next start (the kernel dropped the lock with the process).
+#[test]
+fn lock_file_is_removed_at_exit_and_a_stale_one_never_blocks() {
+    let prefix = unique_prefix("lockfile");
+    let _g = PrefixGuard(prefix.clone());
+    let lock = servoloop::ipc::root_path(&servoloop::ipc::iceoryx_config(Some(&prefix)).unwrap())
+        .join(format!("{prefix}servoloop_irb1400.lock"));
+    let serve = |d: &Daemon| {
+        let mut c = Client::controller(&prefix, "test-lock");
+        c.q = home();
+        c.pump_until(T, "serving", |_| {}, |r, _| r.joint_state_seq > 10);
+        assert!(lock.exists(), "lock file while running");
+        let pid = std::fs::read_to_string(&lock).unwrap();
+        assert_eq!(pid.trim(), d.child.id().to_string());
+    };
+    let d = Daemon::spawn(&prefix, &[]);
+    serve(&d);
+    d.signal(libc::SIGKILL);
+    let _ = d.wait(T);
+    assert!(lock.exists(), "SIGKILL leaves the file behind");
+    let d = Daemon::spawn(&prefix, &[]);
+    serve(&d);
+    d.signal(libc::SIGTERM);
+    let (code, stderr) = d.wait(T);
+    assert_eq!(code, Some(0), "{stderr}");
+    assert!(!lock.exists(), "a clean exit removes the lock file");
+}
+
+/// Threads of the daemon and their scheduling (`/proc/PID/task`): (tid, name, policy,
+/// allowed CPUs).
+fn threads(pid: u32) -> Vec<(u32, String, u32, String)> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(format!("/proc/{pid}/task")).unwrap().flatten() {
+        let tid: u32 = e.file_name().to_string_lossy().parse().unwrap();
+        let stat = std::fs::read_to_string(e.path().join("stat")).unwrap();
+        let name = stat[stat.find('(').unwrap() + 1..stat.rfind(')').unwrap()].to_string();
+        // Fields after the name, 1-based from field 3: policy is field 41.
+        let fields: Vec<&str> = stat[stat.rfind(')').unwrap() + 2..].split_whitespace().collect();
+        let policy: u32 = fields[41 - 3].parse().unwrap();
+        let status = std::fs::read_to_string(e.path().join("status")).unwrap();
+        let cpus = status
+            .lines()
+            .find_map(|l| l.strip_prefix("Cpus_allowed_list:"))
+            .unwrap()
+            .trim()
+            .to_string();
+        out.push((tid, name, policy, cpus));
+    }
+    out
+}
+
+/// With `--fifo-priority 80 --cpu 1`, only the loop thread runs SCHED_FIFO on CPU 1; every
+/// other thread of the daemon (the telemetry thread, and any iceoryx2 might start) runs
+/// SCHED_OTHER on every CPU.
+#[test]
+fn only_the_loop_thread_is_real_time() {
+    let cpus = servoloop::sys::rt::configured_cpus();
+    if cpus < 2 {
+        // --cpu 1 needs a second CPU; say so instead of passing silently.
+        panic!("this test needs 2 CPUs, the machine has {cpus}");
+    }
+    let prefix = unique_prefix("threads");
+    let _g = PrefixGuard(prefix.clone());
+    let d = Daemon::spawn(
+        &prefix,
+        &[
+            "--fifo-priority",
+            "80",
+            "--cpu",
+            "1",
+            "--histogram-dir",
+            "/tmp/servoloop-threads-test",
+        ],
+    );
+    let mut c = Client::controller(&prefix, "test-threads");
+    c.q = home();
+    c.pump_until(T, "serving", |_| {}, |r, _| r.joint_state_seq > 50);
+    let pid = d.child.id();
+    let all = format!("0-{}", cpus - 1);
+    let threads = threads(pid);
+    assert!(threads.len() >= 2, "{threads:?}");
+    for (tid, name, policy, allowed) in &threads {
+        if *tid == pid {
+            assert_eq!(
+                (*policy, allowed.as_str()),
+                (libc::SCHED_FIFO as u32, "1"),
+                "loop thread {name}"
+            );
+        } else {
+            assert_eq!(
+                (*policy, allowed.as_str()),
+                (libc::SCHED_OTHER as u32, all.as_str()),
+                "thread {tid} {name}"
+            );
+        }
+    }
+    assert!(threads.iter().any(|t| t.1 == "servoloop-telem"), "{threads:?}");
+    drop(d);
+    let _ = std::fs::remove_dir_all("/tmp/servoloop-threads-test");
+}
+
+/// The loop thread's read/write-class system calls (`syscr`, `syscw` in
+/// /proc/PID/task/TID/io): every write to a file, a pipe or the terminal, and every read of
+/// one, is counted there; shared-memory access and the clock are not system calls of
+/// either class, and iceoryx2's event notification (a socket `sendto`) is not counted.
+fn loop_io(pid: u32) -> (u64, u64) {
+    let io = std::fs::read_to_string(format!("/proc/{pid}/task/{pid}/io")).unwrap();
+    let field = |k: &str| -> u64 {
+        io.lines()
+            .find_map(|l| l.strip_prefix(k))
+            .unwrap()
+            .trim()
+            .parse()
+            .unwrap()
+    };
+    (field("syscr:"), field("syscw:"))
+}
+
+/// `servoloop run` with its default options (a 10 s summary interval, the log at info),
+/// histograms on, served by a controller for 12 s: the periodic summary is logged and the
+/// interval log written meanwhile, and the loop thread makes no read or write system
+/// call at all in that time: the telemetry thread does all of it.
+#[test]
+fn the_loop_thread_does_no_io_with_the_default_options() {
+    let prefix = unique_prefix("loopio");
+    let _g = PrefixGuard(prefix.clone());
+    let dir = std::env::temp_dir().join(format!("servoloop-loopio-{}", std::process::id()));
+    let d = servoloop::tools::child::Child::spawn(
+        "daemon",
+        std::path::Path::new(env!("CARGO_BIN_EXE_servoloop")),
+        &[
+            "run".into(),
+            "--iceoryx-prefix".into(),
+            prefix.clone(),
+            "--histogram-dir".into(),
+            dir.display().to_string(),
+        ],
+        Some("info"),
+    )
+    .unwrap();
+    let mut c = Client::controller(&prefix, "test-loopio");
+    c.q = home();
+    c.pump_until(T, "serving", |_| {}, |r, _| r.joint_state_seq > 100);
+    let pid = d.id();
+    let before = loop_io(pid);
+    let start = std::time::Instant::now();
+    while start.elapsed() < Duration::from_secs(12) {
+        c.publish_joint_state();
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let after = loop_io(pid);
+    // The counter does count this thread's writes: it logged its start-up lines.
+    assert!(before.1 > 0, "no write counted at start-up: {before:?}");
+    let out = d.stop(T);
+    assert_eq!(out.code, Some(0), "{}", out.stderr);
+    assert!(
+        out.stderr.contains("periodic summary"),
+        "no periodic summary: {}",
+        out.stderr
+    );
+    let log =
+        servoloop::daemon::histlog::read_interval_log(&std::fs::read(dir.join("servoloop.hlog")).unwrap())
+            .unwrap();
+    assert!(log.len() >= 4, "interval log entries: {}", log.len());
+    assert_eq!(after, before, "loop thread (syscr, syscw) before and after 12 s");
+    let _ = std::fs::remove_dir_all(&dir);
+}
