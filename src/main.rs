@@ -62,15 +62,12 @@ fn stats(a: StatsArgs, config: Option<&Path>) -> anyhow::Result<()> {
     install_signal_handlers();
     let interval = Duration::from_secs_f64(a.interval);
     let robot = &config.robot().name;
-    stats::run(
-        robot,
-        a.ipc.iceoryx_prefix.as_deref(),
-        a.once,
-        a.json,
-        interval,
-        &SHUTDOWN,
-    )
-    .context("stats")?;
+    let prefix = a.ipc.iceoryx_prefix.as_deref();
+    match a.prometheus {
+        Some(addr) => servoloop::tools::metrics::serve(robot, prefix, &addr.to_string(), &SHUTDOWN)
+            .context("stats --prometheus")?,
+        None => stats::run(robot, prefix, a.once, a.json, interval, &SHUTDOWN).context("stats")?,
+    }
     Ok(())
 }
 

@@ -254,6 +254,10 @@ pub struct StatsArgs {
     /// With --once: print the status as JSON.
     #[arg(long)]
     pub json: bool,
+    /// Instead of showing the status, serve it as Prometheus metrics (OpenMetrics text)
+    /// at http://ADDR:PORT/metrics until stopped.
+    #[arg(long, value_name = "ADDR:PORT", conflicts_with_all = ["once", "json"])]
+    pub prometheus: Option<std::net::SocketAddr>,
 }
 
 #[derive(Args, Debug, Clone, PartialEq)]

@@ -1,6 +1,7 @@
 pub mod bench;
 pub mod child;
 pub mod demo;
+pub mod metrics;
 pub mod report;
 pub mod scenario;
 pub mod send;

@@ -133,7 +133,7 @@ fn two_send_processes_the_first_keeps_control() {
     // The first stops: the second takes over.
     first.signal(libc::SIGKILL);
     let killed = Instant::now();
-    let r = c.pump_until(
+    c.pump_until(
         Duration::from_secs(10),
         "the second in control",
         |_| {},

@@ -1,0 +1,112 @@
+"""`servoloop stats --prometheus` scraped over real HTTP and parsed with the Prometheus
+project's own Python parser (prometheus_client.openmetrics), against a real daemon."""
+
+import os
+import socket
+import subprocess
+import time
+import urllib.request
+
+from prometheus_client.openmetrics.parser import text_string_to_metric_families
+
+import servoloop_client as sc
+from conftest import servoloop_bin
+
+HOME = [0.3, 0.2, -0.3, 0.4, 0.9, 0.2]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def scrape(url: str, timeout: float = 10.0) -> tuple:
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            with urllib.request.urlopen(url, timeout=2) as r:
+                return r.headers["Content-Type"], r.read().decode()
+        except OSError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.05)
+
+
+def test_metrics_page_parses_and_matches_the_status(daemon, prefix):
+    client = sc.Client(iceoryx_prefix=prefix)
+    # Serve the daemon for a while, with one bad twist (NaN) to count.
+    for k in range(300):
+        client.publish_joint_state(HOME)
+        if k == 100:
+            client.send_twist([float("nan"), 0.0, 0.0], [0.0, 0.0, 0.0])
+        time.sleep(0.001)
+    port = free_port()
+    metrics = subprocess.Popen(
+        [servoloop_bin(), "stats", "--iceoryx-prefix", prefix, "--prometheus", f"127.0.0.1:{port}"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env={**os.environ, "RUST_LOG": "warn"})
+    try:
+        # Keep the daemon fresh while scraping.
+        status = None
+        for _ in range(200):
+            client.publish_joint_state(HOME)
+            status = client.latest_status() or status
+            time.sleep(0.001)
+        content_type, page = scrape(f"http://127.0.0.1:{port}/metrics")
+        assert status is not None
+    finally:
+        metrics.terminate()
+        metrics.wait(timeout=10)
+    assert content_type.startswith("application/openmetrics-text")
+    families = {f.name: f for f in text_string_to_metric_families(page)}
+
+    def value(name, **labels):
+        for s in families[name].samples:
+            if all(s.labels.get(k) == v for k, v in labels.items()) and s.name.endswith(("_total", name)):
+                return s.value
+        raise KeyError((name, labels))
+
+    assert families["servoloop_ticks"].type == "counter"
+    assert value("servoloop_ticks") > 100
+    assert value("servoloop_up") == 1.0
+    assert value("servoloop_contract_version") == sc.CONTRACT_VERSION
+    assert value("servoloop_rejected_messages", channel="twist_command") == 1
+    assert value("servoloop_rejected_messages", channel="joint_state") == 0
+    for name in ["servoloop_rejected_foreign_source", "servoloop_send_failures",
+                 "servoloop_notify_failures", "servoloop_receive_failures", "servoloop_missed_periods"]:
+        assert families[name].type == "counter", name
+    for name in ["servoloop_status_code", "servoloop_sigma_min", "servoloop_damping", "servoloop_scale"]:
+        assert families[name].type == "gauge", name
+    # A scrape and a status read moments apart: sigma_min at HOME does not move.
+    assert abs(value("servoloop_sigma_min") - status.sigma_min) < 1e-9
+    active = {s.labels["status"]: s.value for s in families["servoloop_status_active"].samples}
+    assert set(active) == set(sc.STATUS_NAMES.values()) - {"OK"}
+    lat = families["servoloop_latency_seconds"]
+    assert lat.type == "summary"
+    stages = {s.labels["stage"] for s in lat.samples}
+    assert stages == {"wake", "compute", "tick", "input_age"}
+    for stage in stages:
+        q = {s.labels["quantile"]: s.value for s in lat.samples
+             if s.labels.get("stage") == stage and "quantile" in s.labels}
+        assert list(q) == ["0.5", "0.99", "0.999", "1.0"], (stage, q)
+        assert 0 < q["0.5"] <= q["0.99"] <= q["0.999"] <= q["1.0"] < 60, (stage, q)
+        count = [s.value for s in lat.samples if s.name.endswith("_count") and s.labels["stage"] == stage]
+        assert count and count[0] > 100, stage
+
+
+def test_metrics_without_a_daemon_say_down(prefix):
+    port = free_port()
+    metrics = subprocess.Popen(
+        [servoloop_bin(), "stats", "--iceoryx-prefix", prefix, "--prometheus", f"127.0.0.1:{port}"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env={**os.environ, "RUST_LOG": "warn"})
+    try:
+        _, page = scrape(f"http://127.0.0.1:{port}/metrics")
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/other", timeout=2) as r:
+            raise AssertionError(f"expected 404, got {r.status}")
+    except urllib.error.HTTPError as e:
+        assert e.code == 404
+    finally:
+        metrics.terminate()
+        metrics.wait(timeout=10)
+    families = {f.name: f for f in text_string_to_metric_families(page)}
+    assert [s.value for s in families["servoloop_up"].samples] == [0.0]

@@ -1,0 +1,247 @@
+//! `servoloop stats --prometheus ADDR:PORT`: a running daemon's status service as a
+//! Prometheus scrape target (OpenMetrics text, `GET /metrics`). Its own process, a client
+//! of the status service like any other: the daemon never serves HTTP.
+//!
+//! Counters and gauges are encoded by the Prometheus project's Rust client
+//! (`prometheus-client`); it has no summary type, so the latency percentiles (a summary per
+//! stage, quantiles 0.5, 0.99, 0.999 and 1 = max, with `_count`) are written here in the
+//! same format, before the closing `# EOF`.
+
+use crate::config::LoopMode;
+use crate::contract::{LATENCY_COUNT, SEVERITY_ORDER, ServoStatus, StatusCode};
+use crate::daemon::latency::LATENCY_NAMES;
+use crate::ipc::{ClientPorts, IpcError, receive_newest};
+use prometheus_client::encoding::text::encode;
+use prometheus_client::metrics::counter::Counter;
+use prometheus_client::metrics::family::Family;
+use prometheus_client::metrics::gauge::Gauge;
+use prometheus_client::registry::Registry;
+use std::fmt::Write as _;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+/// The OpenMetrics content type Prometheus negotiates.
+pub const CONTENT_TYPE: &str = "application/openmetrics-text; version=1.0.0; charset=utf-8";
+
+#[derive(Debug, thiserror::Error)]
+pub enum MetricsError {
+    #[error("serving http on {addr}: {reason}")]
+    Http { addr: String, reason: String },
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+}
+
+type Labels = Vec<(String, String)>;
+
+fn counter(registry: &mut Registry, name: &str, help: &str, value: u64) {
+    let c: Counter = Counter::default();
+    c.inc_by(value);
+    registry.register(name, help, c);
+}
+
+fn gauge(registry: &mut Registry, name: &str, help: &str, value: f64) {
+    let g: Gauge<f64, AtomicU64> = Gauge::default();
+    g.set(value);
+    registry.register(name, help, g);
+}
+
+fn labelled_counter(registry: &mut Registry, name: &str, help: &str, key: &str, values: &[(&str, u64)]) {
+    let family = Family::<Labels, Counter>::default();
+    for (label, v) in values {
+        family
+            .get_or_create(&vec![(key.to_string(), label.to_string())])
+            .inc_by(*v);
+    }
+    registry.register(name, help, family);
+}
+
+/// The page for one status (`age`: how old it is; `None`: no status received yet).
+pub fn render(status: Option<&ServoStatus>, age: Duration) -> String {
+    let mut r = Registry::with_prefix("servoloop");
+    let up = status.is_some_and(|_| age < Duration::from_secs(1));
+    gauge(
+        &mut r,
+        "up",
+        "1 while the daemon's status is fresh (under 1 s old)",
+        f64::from(up as u8),
+    );
+    let mut out = String::new();
+    let Some(s) = status else {
+        let _ = encode(&mut out, &r);
+        return out;
+    };
+    gauge(
+        &mut r,
+        "status_age_seconds",
+        "Age of the newest status message (s)",
+        age.as_secs_f64(),
+    );
+    counters(&mut r, s);
+    gauges(&mut r, s);
+    let _ = encode(&mut out, &r);
+    let eof = out.rfind("# EOF").unwrap_or(out.len());
+    out.insert_str(eof, &latency_summaries(s));
+    out
+}
+
+fn counters(r: &mut Registry, s: &ServoStatus) {
+    counter(r, "ticks", "Loop ticks since start", s.ticks);
+    counter(
+        r,
+        "missed_periods",
+        "Periods the clocked loop woke too late to serve",
+        s.missed_periods,
+    );
+    labelled_counter(
+        r,
+        "rejected_messages",
+        "Input messages rejected as invalid, per channel",
+        "channel",
+        &[
+            ("joint_state", s.rejected_joint_state),
+            ("twist_command", s.rejected_twist),
+            ("jog_command", s.rejected_jog),
+        ],
+    );
+    counter(
+        r,
+        "rejected_foreign_source",
+        "Command samples rejected because another publisher is in control",
+        s.rejected_foreign_source,
+    );
+    counter(
+        r,
+        "source_takeovers",
+        "Times control of a command kind passed to another publisher",
+        s.source_takeovers,
+    );
+    counter(
+        r,
+        "send_failures",
+        "Rates or status samples the daemon could not publish",
+        s.send_failures,
+    );
+    counter(
+        r,
+        "notify_failures",
+        "Failed joint_rates notifications",
+        s.notify_failures,
+    );
+    counter(
+        r,
+        "receive_failures",
+        "Failed receives on an input channel",
+        s.receive_failures,
+    );
+    counter(
+        r,
+        "status_changes",
+        "Times the status code changed",
+        s.status_changes,
+    );
+    counter(
+        r,
+        "publisher_restarts",
+        "Times an input's seq went backwards",
+        s.publisher_restarts,
+    );
+}
+
+fn gauges(r: &mut Registry, s: &ServoStatus) {
+    gauge(
+        r,
+        "status_code",
+        "The most severe active status code (docs/ipc-contract.md)",
+        f64::from(s.status),
+    );
+    let active = Family::<Labels, Gauge<f64, AtomicU64>>::default();
+    for c in SEVERITY_ORDER.iter().filter(|c| **c != StatusCode::Ok) {
+        let on = s.flags & c.flag() != 0;
+        active
+            .get_or_create(&vec![("status".into(), c.name().into())])
+            .set(f64::from(on as u8));
+    }
+    r.register("status_active", "1 for each active status condition", active);
+    gauge(
+        r,
+        "sigma_min",
+        "Smallest singular value of the Jacobian (mixed m/rad units)",
+        s.sigma_min,
+    );
+    gauge(r, "damping", "Damping lambda in use (0: undamped)", s.damping);
+    gauge(
+        r,
+        "scale",
+        "Common velocity scale applied by the limits (1: none)",
+        s.scale,
+    );
+    gauge(r, "rate_hz", "Configured loop rate (Hz)", s.rate_hz);
+    gauge(
+        r,
+        "contract_version",
+        "IPC contract version the daemon speaks",
+        f64::from(s.contract_version),
+    );
+    let mode = Family::<Labels, Gauge<f64, AtomicU64>>::default();
+    let name = LoopMode::from_wire_code(s.mode).map_or("unknown", LoopMode::as_str);
+    mode.get_or_create(&vec![("mode".into(), name.into())]).set(1.0);
+    r.register("mode", "The loop's wake-up mode (label)", mode);
+}
+
+/// One summary per stage, in seconds, as OpenMetrics text.
+fn latency_summaries(s: &ServoStatus) -> String {
+    let mut out = String::new();
+    let name = "servoloop_latency_seconds";
+    let _ = writeln!(
+        out,
+        "# HELP {name} Loop stage latencies since start (quantile 1 is the max)."
+    );
+    let _ = writeln!(out, "# TYPE {name} summary");
+    for (stage, l) in LATENCY_NAMES.iter().zip(s.latency.iter()).take(LATENCY_COUNT) {
+        let [p50, p99, p999, max] = l.percentiles_us().map(|us| us * 1e-6);
+        for (q, v) in [("0.5", p50), ("0.99", p99), ("0.999", p999), ("1.0", max)] {
+            let _ = writeln!(out, "{name}{{stage=\"{stage}\",quantile=\"{q}\"}} {v:e}");
+        }
+        let _ = writeln!(out, "{name}_count{{stage=\"{stage}\"}} {}", l.count);
+    }
+    out
+}
+
+/// Serves `/metrics` on `addr` until `shutdown`, from robot `robot`'s status service.
+pub fn serve(
+    robot: &str,
+    prefix: Option<&str>,
+    addr: &str,
+    shutdown: &AtomicBool,
+) -> Result<(), MetricsError> {
+    let http = |reason: String| MetricsError::Http {
+        addr: addr.to_string(),
+        reason,
+    };
+    let server = tiny_http::Server::http(addr).map_err(|e| http(e.to_string()))?;
+    let ports = ClientPorts::new("servoloop-metrics", robot, prefix)?;
+    let sub = ports.status_subscriber()?;
+    let mut newest: Option<(ServoStatus, Instant)> = None;
+    tracing::info!(robot, addr, "serving Prometheus metrics at http://{addr}/metrics");
+    while !shutdown.load(Ordering::Relaxed) {
+        let request = server
+            .recv_timeout(Duration::from_millis(100))
+            .map_err(|e| http(e.to_string()))?;
+        if let (Some(s), _) = receive_newest(&sub) {
+            newest = Some((s, Instant::now()));
+        }
+        let Some(request) = request else { continue };
+        let response = if request.url() == "/metrics" || request.url().starts_with("/metrics?") {
+            let page = render(
+                newest.as_ref().map(|(s, _)| s),
+                newest.map_or(Duration::MAX, |(_, t)| t.elapsed()),
+            );
+            let header = tiny_http::Header::from_bytes("Content-Type", CONTENT_TYPE).expect("static header");
+            tiny_http::Response::from_string(page).with_header(header)
+        } else {
+            tiny_http::Response::from_string("servoloop: GET /metrics\n").with_status_code(404)
+        };
+        let _ = request.respond(response);
+    }
+    Ok(())
+}
