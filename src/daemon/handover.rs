@@ -147,8 +147,8 @@ impl TelemetrySide {
     }
 
     /// Runs `f` on the handed interval, if there is one, then resets it and frees it for
-    /// the loop. Returns the interval's snapshot.
-    pub fn take(&mut self, f: impl FnOnce(&LatencySet, &Snapshot)) -> Option<Snapshot> {
+    /// the loop. Returns the interval's snapshot and what `f` returned.
+    pub fn take<R>(&mut self, f: impl FnOnce(&LatencySet, &Snapshot) -> R) -> Option<(Snapshot, R)> {
         let idx = self.shared.handed.swap(NONE, Ordering::Acquire);
         if idx == NONE {
             return None;
@@ -156,11 +156,11 @@ impl TelemetrySide {
         // SAFETY: the loop handed this interval over (`handed`, Acquire above) and will not
         // touch it until `spare_free` is set below.
         let interval = unsafe { &mut *self.shared.intervals[idx as usize].get() };
-        f(&interval.latency, &interval.snapshot);
+        let r = f(&interval.latency, &interval.snapshot);
         let snapshot = interval.snapshot;
         interval.latency.reset();
         self.shared.spare_free.store(true, Ordering::Release);
-        Some(snapshot)
+        Some((snapshot, r))
     }
 }
 

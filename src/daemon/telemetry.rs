@@ -11,7 +11,7 @@ use super::RunSummary;
 use super::handover::{Snapshot, Summaries, TelemetrySide};
 use super::histlog::HistogramFiles;
 use super::latency::{LATENCY_NAMES, LatencySet};
-use crate::contract::{Channel, LATENCY_COUNT, LatencySummary};
+use crate::contract::{Channel, LATENCY_COUNT, LatencySummary, STATUS_PERIOD_NS};
 use crate::servo::step::StepCounters;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -186,25 +186,23 @@ impl Worker {
     }
 
     fn run(mut self, mut side: TelemetrySide, summaries: &Summaries) -> std::io::Result<Final> {
+        let mut published_ns = 0;
         loop {
-            let (cumulative, file_interval, with_files) = (
-                &mut self.cumulative,
-                &mut self.file_interval,
-                self.files.is_some(),
-            );
-            let taken = side.take(|latency, _| {
-                cumulative.add(latency);
-                if with_files {
-                    file_interval.add(latency);
-                }
-            });
-            let Some(snapshot) = taken else {
+            let Some((snapshot, written)) = side.take(|latency, s| self.fold(latency, s)) else {
                 std::thread::sleep(self.opts.poll);
                 continue;
             };
-            summaries.store(&self.cumulative.summaries());
+            written?;
+            // The status carries the percentiles; it is published every STATUS_PERIOD_NS,
+            // so computing them more often than that is wasted (O(buckets) each).
+            if snapshot.last || snapshot.end_ns.saturating_sub(published_ns) >= STATUS_PERIOD_NS {
+                published_ns = snapshot.end_ns;
+                summaries.store(&self.cumulative.summaries());
+            }
             self.events.log(&snapshot);
-            self.interval_end(&snapshot)?;
+            if self.summary_due(&snapshot) {
+                log_summary("periodic", &summary_of(&snapshot, self.cumulative.summaries()));
+            }
             if snapshot.last {
                 return Ok(Final {
                     latency: self.cumulative.summaries(),
@@ -214,24 +212,46 @@ impl Worker {
         }
     }
 
-    /// The periodic summary and the files, when due.
-    fn interval_end(&mut self, s: &Snapshot) -> std::io::Result<()> {
-        let due = self.opts.summary_interval_ns.is_some() && s.end_ns >= self.next_summary_ns;
+    /// Whether the periodic summary (and an interval-log entry) is due at `s`.
+    fn due(&self, s: &Snapshot) -> bool {
+        self.opts.summary_interval_ns.is_some() && s.end_ns >= self.next_summary_ns
+    }
+
+    /// Moves the summary schedule on; true when the summary is due now.
+    fn summary_due(&mut self, s: &Snapshot) -> bool {
+        let due = self.due(s);
         if due {
-            self.next_summary_ns = s.end_ns + self.opts.summary_interval_ns.unwrap_or(0);
-            log_summary("periodic", &summary_of(s, self.cumulative.summaries()));
+            let interval = self.opts.summary_interval_ns.unwrap_or(1);
+            self.next_summary_ns = super::tick::next_on_grid(self.next_summary_ns, interval, s.end_ns);
         }
+        due
+    }
+
+    /// Folds a handed interval into the cumulative histograms and, when an interval-log
+    /// entry is due, writes it: straight from the handed interval when it is the whole
+    /// entry (the hand-over period equals the summary interval: no copy), else from the
+    /// accumulated one.
+    fn fold(&mut self, latency: &LatencySet, s: &Snapshot) -> std::io::Result<()> {
+        self.cumulative.add(latency);
+        let due = self.due(s) || s.last;
+        let base = self.opts.base_ns;
         let Some(files) = self.files.as_mut() else {
             return Ok(());
         };
-        if due || s.last {
-            let base = self.opts.base_ns;
-            let start = Duration::from_nanos(self.file_interval_start_ns.saturating_sub(base));
-            let length = Duration::from_nanos(s.end_ns.saturating_sub(self.file_interval_start_ns));
+        if !due {
+            self.file_interval.add(latency);
+            return Ok(());
+        }
+        let start = Duration::from_nanos(self.file_interval_start_ns.saturating_sub(base));
+        let length = Duration::from_nanos(s.end_ns.saturating_sub(self.file_interval_start_ns));
+        if self.file_interval.is_empty() {
+            files.append(latency, start, length)?;
+        } else {
+            self.file_interval.add(latency);
             files.append(&self.file_interval, start, length)?;
             self.file_interval.reset();
-            self.file_interval_start_ns = s.end_ns;
         }
+        self.file_interval_start_ns = s.end_ns;
         if s.last || s.end_ns >= self.next_hgrm_ns {
             self.next_hgrm_ns = s.end_ns + HGRM_PERIOD_NS;
             files.write_hgrm(&self.cumulative)?;

@@ -225,11 +225,24 @@ pub(super) fn tick(
         ls.publish_status(ports, servo, summaries, t_sent);
     }
     if t_sent >= ls.next_handover_ns {
-        ls.next_handover_ns = t_sent + ls.handover_ns;
+        // On a fixed grid (no drift by a tick per period); after a stall, the next point
+        // of the grid that is still ahead.
+        ls.next_handover_ns = next_on_grid(ls.next_handover_ns, ls.handover_ns, t_sent);
         // Without waiting: if the telemetry thread is still busy, this interval just goes
         // on (nothing is lost).
         if hist.try_hand_over(ls.snapshot(servo, t_sent)) {
             ls.interval_start_ns = t_sent;
         }
+    }
+}
+
+/// The first point `last + k * period` (k >= 1) after `now`.
+pub(super) fn next_on_grid(last: u64, period: u64, now: u64) -> u64 {
+    let period = period.max(1);
+    let next = last.saturating_add(period);
+    if next > now {
+        next
+    } else {
+        next + ((now - next) / period + 1) * period
     }
 }

@@ -4,6 +4,7 @@
 //! other. The allocation-counting test is its own binary (tests/alloc.rs): its global
 //! allocator would count every other test's allocations.
 
+mod aging;
 mod cli;
 mod cli_args;
 mod common;
