@@ -4,54 +4,20 @@
 use std::collections::BTreeSet;
 use std::path::Path;
 
-/// Each module and what it may import. Mirrors ARCHITECTURE.md's picture.
-const ALLOWED: &[(&str, &[&str])] = &[
-    ("kinematics", &[]),
-    ("solver", &["kinematics"]),
-    ("config", &["kinematics", "solver"]),
-    ("contract", &["kinematics", "config"]),
-    ("servo", &["kinematics", "solver", "config", "contract"]),
-    ("sys", &["config"]),
-    ("ipc", &["contract", "sys"]),
-    (
-        "daemon",
-        &[
-            "kinematics",
-            "solver",
-            "config",
-            "contract",
-            "servo",
-            "sys",
-            "ipc",
-        ],
-    ),
-    (
-        "cli",
-        &[
-            "kinematics",
-            "solver",
-            "config",
-            "contract",
-            "servo",
-            "sys",
-            "ipc",
-            "daemon",
-        ],
-    ),
-    (
-        "tools",
-        &[
-            "kinematics",
-            "solver",
-            "config",
-            "contract",
-            "servo",
-            "sys",
-            "ipc",
-            "daemon",
-            "cli",
-        ],
-    ),
+/// The library's top-level modules, lowest layer first: each may import only modules
+/// before it. Mirrors ARCHITECTURE.md's picture (`sys` and `ipc` share a row there; `sys`
+/// comes first because `ipc` uses its clock).
+const LAYERS: &[&str] = &[
+    "kinematics",
+    "solver",
+    "config",
+    "contract",
+    "servo",
+    "sys",
+    "ipc",
+    "daemon",
+    "cli",
+    "tools",
 ];
 
 fn sources(dir: &Path, out: &mut Vec<std::path::PathBuf>) {
@@ -98,7 +64,8 @@ fn imports(module: &str) -> BTreeSet<String> {
 fn imports_point_down_the_layers() {
     // The scanner sees imports at all (tools start children with cli's types).
     assert!(imports("tools").contains("cli"));
-    for (module, allowed) in ALLOWED {
+    for (i, module) in LAYERS.iter().enumerate() {
+        let allowed = &LAYERS[..i];
         for import in imports(module) {
             assert!(
                 allowed.contains(&import.as_str()),
@@ -116,6 +83,6 @@ fn every_module_is_placed() {
         .lines()
         .filter_map(|l| l.strip_prefix("pub mod ")?.strip_suffix(';'))
         .collect();
-    let placed: BTreeSet<&str> = ALLOWED.iter().map(|(m, _)| *m).collect();
+    let placed: BTreeSet<&str> = LAYERS.iter().copied().collect();
     assert_eq!(declared, placed);
 }
