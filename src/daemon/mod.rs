@@ -312,6 +312,8 @@ fn open_ports(
     mode: LoopMode,
 ) -> Result<(Ports, Option<Listener<Ipc>>), DaemonError> {
     let ports = Ports {
+        twist_service: ipc::latest_value_service(node, robot, TOPIC_TWIST_COMMAND)?,
+        jog_service: ipc::latest_value_service(node, robot, TOPIC_JOG_COMMAND)?,
         joint_state: ipc::subscriber(node, robot, TOPIC_JOINT_STATE)?,
         twist: ipc::subscriber(node, robot, TOPIC_TWIST_COMMAND)?,
         jog: ipc::subscriber(node, robot, TOPIC_JOG_COMMAND)?,

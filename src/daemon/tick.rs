@@ -9,7 +9,7 @@ use crate::contract::{
     CONTRACT_VERSION, JointJogCommand, JointRates, JointState, LATENCY_COMPUTE, LATENCY_COUNT,
     LATENCY_INPUT_AGE, LATENCY_TICK, LatencySummary, STATUS_PERIOD_NS, ServoStatus, TwistCommand,
 };
-use crate::ipc::{self, Ipc, Pub, Sub};
+use crate::ipc::{self, Ipc, Pub, PubSubService, Sub};
 use crate::servo::arbiter::{SourceArbiter, Verdict};
 use crate::servo::step::{Inputs, Servo};
 use crate::sys::clock::monotonic_ns;
@@ -17,6 +17,9 @@ use iceoryx2::port::notifier::Notifier;
 
 /// Every port the loop uses, created before the first tick.
 pub(super) struct Ports {
+    /// The command services, to see whether a publisher is still connected.
+    pub twist_service: PubSubService<TwistCommand>,
+    pub jog_service: PubSubService<JointJogCommand>,
     pub joint_state: Sub<JointState>,
     pub twist: Sub<TwistCommand>,
     pub jog: Sub<JointJogCommand>,
@@ -135,8 +138,11 @@ impl LoopState {
     }
 }
 
-/// The newest command of one kind from the source in control; counts the others.
+/// The newest command of one kind from the source in control; counts the others. A
+/// sample from another source while one is in control is checked once against the
+/// service's publishers: if the one in control has disconnected, the sender takes over.
 fn receive_command<T: Copy + std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + 'static>(
+    service: &PubSubService<T>,
     sub: &Sub<T>,
     arbiter: &mut SourceArbiter,
     stamp: impl Fn(&T) -> u64,
@@ -145,13 +151,23 @@ fn receive_command<T: Copy + std::fmt::Debug + iceoryx2::prelude::ZeroCopySend +
     foreign: &mut u32,
 ) -> Option<T> {
     let mut newest = None;
-    let received = ipc::receive_each(sub, |source, msg| match arbiter.offer(source, stamp(msg), now) {
-        Verdict::Accept => newest = Some(*msg),
-        Verdict::TookOver => {
-            io.source_takeovers += 1;
-            newest = Some(*msg);
+    let received = ipc::receive_each(sub, |source, msg| {
+        let mut verdict = arbiter.offer(source, stamp(msg), now);
+        if verdict == Verdict::Foreign
+            && let Some(owner) = arbiter.owner()
+            && !ipc::publisher_connected(service, owner)
+        {
+            arbiter.forget_owner();
+            verdict = arbiter.offer(source, stamp(msg), now);
         }
-        Verdict::Foreign => *foreign += 1,
+        match verdict {
+            Verdict::Accept => newest = Some(*msg),
+            Verdict::TookOver => {
+                io.source_takeovers += 1;
+                newest = Some(*msg);
+            }
+            Verdict::Foreign => *foreign += 1,
+        }
     });
     if received.is_err() {
         io.receive_failures += 1;
@@ -167,6 +183,7 @@ fn receive(ports: &Ports, ls: &mut LoopState, servo: &mut Servo, now: u64) -> In
     }
     let mut foreign = 0;
     let twist = receive_command(
+        &ports.twist_service,
         &ports.twist,
         &mut ls.twist_source,
         |t| t.stamp_ns,
@@ -175,6 +192,7 @@ fn receive(ports: &Ports, ls: &mut LoopState, servo: &mut Servo, now: u64) -> In
         &mut foreign,
     );
     let jog = receive_command(
+        &ports.jog_service,
         &ports.jog,
         &mut ls.jog_source,
         |j| j.stamp_ns,

@@ -25,6 +25,8 @@ mod files;
 pub type Ipc = ipc::Service;
 pub type Pub<T> = Publisher<Ipc, T, ()>;
 pub type Sub<T> = Subscriber<Ipc, T, ()>;
+/// A latest-value publish-subscribe service (what [`latest_value_service`] opens).
+pub type PubSubService<T> = iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, T, ()>;
 
 /// An IPC failure: which step failed and iceoryx2's own word for it.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -228,6 +230,26 @@ pub fn receive_each<T: Debug + Copy + ZeroCopySend + 'static>(
             Err(e) => return Err(ipc_err("receiving", e)),
         }
     }
+}
+
+/// Whether the publisher `id` (`UniquePublisherId::value()`) is still registered with
+/// `service`: false once it was dropped, or its process was cleaned up after dying.
+/// Iterates the service's publisher table in shared memory; allocation-free.
+pub fn publisher_connected<T: Debug + Copy + ZeroCopySend + 'static>(
+    service: &PubSubService<T>,
+    id: u128,
+) -> bool {
+    use iceoryx2::service::port_factory::PortFactory as _;
+    let mut found = false;
+    service.dynamic_config().list_publishers(|p| {
+        found = p.publisher_id.value() == id;
+        if found {
+            CallbackProgression::Stop
+        } else {
+            CallbackProgression::Continue
+        }
+    });
+    found
 }
 
 /// The client side of the contract for one robot: what a controller co-process or a

@@ -5,8 +5,10 @@
 //! other publisher are rejected and counted, and its own commands stay in force. It is
 //! live while its newest sample is no older than `command_timeout` (judged on the sample's
 //! stamp, clamped to the daemon's clock so a stamp from the future cannot keep it alive
-//! longer). After that, the next publisher to send takes over. Pure: time enters as
-//! `now_ns`, sources as iceoryx2's 128-bit publisher ids.
+//! longer), and while it is connected: when the loop learns that its publisher is gone
+//! ([`SourceArbiter::forget_owner`]), the next sample of another source takes over at
+//! once. After that, the next publisher to send takes over. Pure: time enters as `now_ns`,
+//! sources as iceoryx2's 128-bit publisher ids.
 
 /// The publisher a sample came from (iceoryx2's `UniquePublisherId::value()`).
 pub type SourceId = u128;
@@ -27,6 +29,8 @@ pub enum Verdict {
 #[derive(Clone, Copy, Debug)]
 pub struct SourceArbiter {
     owner: Option<SourceId>,
+    /// Some source had control before (so the next one is a takeover).
+    had_owner: bool,
     /// The owner's newest sample stamp, clamped to the clock (ns).
     last_ns: u64,
     timeout_ns: u64,
@@ -36,6 +40,7 @@ impl SourceArbiter {
     pub fn new(timeout_ns: u64) -> Self {
         Self {
             owner: None,
+            had_owner: false,
             last_ns: 0,
             timeout_ns,
         }
@@ -58,12 +63,20 @@ impl SourceArbiter {
             previous => {
                 self.owner = Some(source);
                 self.last_ns = seen;
-                if previous.is_none() {
+                if previous.is_none() && !self.had_owner {
                     Verdict::Accept
                 } else {
                     Verdict::TookOver
                 }
             }
+        }
+    }
+
+    /// The source in control disconnected (its publisher is gone from the service): the
+    /// next sample from anyone takes over, without waiting for the timeout.
+    pub fn forget_owner(&mut self) {
+        if self.owner.take().is_some() {
+            self.had_owner = true;
         }
     }
 }

@@ -36,6 +36,17 @@ fn a_silent_source_loses_control_after_the_command_timeout() {
 }
 
 #[test]
+fn a_disconnected_source_hands_over_at_once() {
+    let mut a = SourceArbiter::new(TIMEOUT);
+    a.offer(1, 1000 * MS, 1000 * MS);
+    assert_eq!(a.offer(2, 1001 * MS, 1001 * MS), Verdict::Foreign);
+    a.forget_owner();
+    assert_eq!(a.offer(2, 1002 * MS, 1002 * MS), Verdict::TookOver);
+    assert_eq!(a.owner(), Some(2));
+    assert_eq!(a.offer(1, 1003 * MS, 1003 * MS), Verdict::Foreign);
+}
+
+#[test]
 fn stamps_from_the_future_buy_no_extra_time() {
     let mut a = SourceArbiter::new(TIMEOUT);
     // A stamp an hour ahead counts as "now".
@@ -130,17 +141,18 @@ fn two_send_processes_the_first_keeps_control() {
         "{}",
         third.stderr
     );
-    // The first stops: the second takes over.
-    first.signal(libc::SIGKILL);
-    let killed = Instant::now();
+    // The first stops cleanly (SIGTERM: its publisher leaves the service): the second takes
+    // over at its next sample, without waiting for the timeout.
+    first.signal(libc::SIGTERM);
+    let stopped = Instant::now();
     c.pump_until(
         Duration::from_secs(10),
         "the second in control",
         |_| {},
         |r, s| vx(r) < -0.019 && s.is_some_and(|s| s.source_takeovers == 1),
     );
-    let took = killed.elapsed();
-    eprintln!("the second source in control {took:?} after the first was killed");
+    let took = stopped.elapsed();
+    eprintln!("the second source in control {took:?} after the first stopped (SIGTERM)");
     // The flag stays up to command_timeout after the last rejected sample, then clears.
     let r = c.pump_until(
         Duration::from_secs(2),
@@ -149,9 +161,32 @@ fn two_send_processes_the_first_keeps_control() {
         |r, _| r.flags & StatusCode::SourceConflict.flag() == 0,
     );
     assert!(vx(&r) < -0.019);
-    // command_timeout (0.1 s) + the ramp from +0.02 to -0.02 m/s under the acceleration
-    // limits (well under 0.2 s here) + scheduling: a generous bound, the exact rule is
-    // tested on the arbiter above.
+    // The ramp from +0.02 to -0.02 m/s under the acceleration limits and scheduling: a
+    // generous bound; the exact rule is tested on the arbiter above.
     assert!(took < Duration::from_secs(2), "took {took:?}");
-    drop(second);
+    // A new first source is now the foreign one; the second keeps control until it is
+    // killed (SIGKILL: its publisher stays registered, so control passes on the timeout).
+    let first = send(&prefix, "0.02");
+    c.pump_until(
+        Duration::from_secs(10),
+        "the new source rejected",
+        |_| {},
+        |r, s| {
+            vx(r) < -0.019
+                && r.flags & StatusCode::SourceConflict.flag() != 0
+                && s.is_some_and(|s| s.source_takeovers == 1)
+        },
+    );
+    second.signal(libc::SIGKILL);
+    let killed = Instant::now();
+    c.pump_until(
+        Duration::from_secs(10),
+        "the new source in control",
+        |_| {},
+        |r, s| vx(r) > 0.019 && s.is_some_and(|s| s.source_takeovers == 2),
+    );
+    let took = killed.elapsed();
+    eprintln!("the new source in control {took:?} after the second was killed (SIGKILL)");
+    assert!(took < Duration::from_secs(2), "took {took:?}");
+    drop(first);
 }
