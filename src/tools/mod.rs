@@ -1,3 +1,5 @@
+//! The tools around the daemon: clients of the same contract as any user's program.
+
 pub mod bench;
 pub mod child;
 pub mod demo;
