@@ -3,7 +3,8 @@
 # 1. cargo test over every target (unit, property, integration tests with real daemon
 #    processes on isolated iceoryx2 prefixes; benches and examples are built and smoke-run).
 # 2. The Python client's suite (pytest) against the real daemon, in a virtual environment
-#    this script creates and fills from PyPI (iceoryx2==0.10.0, numpy, pytest).
+#    this script creates and fills from PyPI (clients/python/requirements-test.txt:
+#    iceoryx2==0.10.0, numpy, pytest, vermin, prometheus-client).
 # The last line is the total over all suites, "N passed, M failed".
 set -euo pipefail
 cd "$(dirname "$0")/.."
