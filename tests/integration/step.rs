@@ -439,3 +439,18 @@ fn status_changes_are_counted() {
     rig.ticks(5, |k, now| (None, Some(jog(k, now, [0.0; 6]))));
     assert_eq!(rig.servo.counters.status_changes, before + 1, "NO_COMMAND -> OK");
 }
+
+/// The final message is zero, flagged FLAG_FINAL, and becomes the last output, so the
+/// daemon's final status reports it too.
+#[test]
+fn final_rates_are_zero_flagged_and_the_last_output() {
+    let mut rig = Rig::new();
+    let v = [0.05, 0.0, 0.0, 0.0, 0.0, 0.0];
+    let moving = rig.ticks(300, |k, now| (Some(twist(k, now, FRAME_BASE, v)), None));
+    assert!(vel(&moving).norm() > 0.0);
+    let fin = rig.servo.final_rates(rig.now + TICK_NS);
+    assert!(fin.velocity.iter().all(|x| *x == 0.0));
+    assert_ne!(fin.flags & servoloop::contract::FLAG_FINAL, 0);
+    assert_eq!(fin.seq, moving.seq + 1);
+    assert_eq!(*rig.servo.last_output(), fin);
+}

@@ -1,3 +1,4 @@
+import gc
 import itertools
 import os
 import pathlib
@@ -44,6 +45,9 @@ def remove_prefix_files(prefix: str) -> None:
 def prefix():
     p = f"slpy{os.getpid()}x{next(_counter)}_"
     yield p
+    # Clients that sit in reference cycles still hold iceoryx2 nodes on the prefix: free
+    # them first, or iceoryx2 finds its files gone when they are collected at exit.
+    gc.collect()
     remove_prefix_files(p)
 
 

@@ -463,7 +463,8 @@ impl Servo {
         self.prev_qdot = JointVec::zeros();
         let (command_seq, _) = self.command.seq_stamp();
         let (js_seq, js_stamp) = self.joint_state.map(|j| (j.seq, j.stamp_ns)).unwrap_or((0, 0));
-        JointRates {
+        // Also the last output: the final status reports what was published last.
+        self.last = JointRates {
             seq: self.out_seq,
             stamp_ns: now_ns,
             joint_state_seq: js_seq,
@@ -475,6 +476,7 @@ impl Servo {
             sigma_min: -1.0,
             scale: 1.0,
             ..JointRates::default()
-        }
+        };
+        self.last
     }
 }
