@@ -57,8 +57,9 @@ fn benches(c: &mut Criterion) {
     });
 }
 
-/// One status percentile refresh (p50/p99/p99.9/max of one histogram): the daemon does
-/// one per status message, inside its loop.
+/// One percentile summary (p50/p99/p99.9/max of one histogram): the daemon's telemetry
+/// thread computes four at most once per 20 ms status period, off the loop (before issue
+/// 17, the loop itself did one per status message).
 fn latency_summary(c: &mut Criterion) {
     let mut h = servoloop::daemon::latency::new_histogram();
     // Mostly 1-50 us with a tail to 10 ms, a million samples.
