@@ -338,3 +338,32 @@ fn triggered_mode_answers_each_sample() {
     }
     assert_eq!(answered, 50);
 }
+
+/// Rejections are logged by the telemetry thread once per channel (the first, with its
+/// reason), however many arrive; the rest only count.
+#[test]
+fn the_first_rejection_per_channel_is_logged_once() {
+    let (_g, d, mut c) = setup("logonce", &[]);
+    let bad = [f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0];
+    c.pump_until(
+        T,
+        "many rejected twists",
+        |c| {
+            c.publish_base_twist(bad);
+        },
+        |_, s| s.is_some_and(|s| s.rejected_twist >= 200),
+    );
+    d.signal(libc::SIGTERM);
+    let (code, stderr) = d.wait(T);
+    assert_eq!(code, Some(0), "{stderr}");
+    let logged: Vec<&str> = stderr
+        .lines()
+        .filter(|l| l.contains("rejected an input message"))
+        .collect();
+    assert_eq!(logged.len(), 1, "{stderr}");
+    assert!(
+        logged[0].contains("twist_command") && logged[0].contains("NaN"),
+        "{}",
+        logged[0]
+    );
+}
