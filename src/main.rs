@@ -44,11 +44,7 @@ fn sim(a: SimArgs, config: Option<&Path>) -> anyhow::Result<()> {
     let config = a.ipc.load_config(config)?;
     let opts = sim::SimOptions::new(&a, &config)?;
     install_signal_handlers();
-    let rt = servoloop::sys::rt::apply(&servoloop::sys::rt::RtOptions {
-        cpus: a.cpu.into_iter().collect(),
-        timer_slack_ns: Some(1),
-        ..Default::default()
-    })?;
+    let rt = servoloop::sys::rt::apply(&servoloop::sys::rt::RtOptions::tool(a.cpu))?;
     tracing::info!("simulator real-time setup: {}", rt.summary());
     let summary = sim::run(&config, &opts, &SHUTDOWN).context("simulator")?;
     if a.summary_json {
@@ -91,11 +87,7 @@ fn bench(a: BenchArgs, config: Option<&Path>) -> anyhow::Result<()> {
 
 fn bench_pong(a: BenchPongArgs) -> anyhow::Result<()> {
     install_signal_handlers();
-    let _ = servoloop::sys::rt::apply(&servoloop::sys::rt::RtOptions {
-        cpus: a.cpu.into_iter().collect(),
-        timer_slack_ns: Some(1),
-        ..Default::default()
-    });
+    let _ = servoloop::sys::rt::apply(&servoloop::sys::rt::RtOptions::tool(a.cpu));
     match a.udp {
         Some(port) => bench::pong_udp(port, &SHUTDOWN),
         None => bench::pong_iceoryx(

@@ -182,6 +182,18 @@ pub struct RtOptions {
     pub strict: bool,
 }
 
+impl RtOptions {
+    /// What servoloop's tool processes (the simulator, the bench's baselines and pong)
+    /// apply to themselves: the minimal timer slack, and pinning when asked for.
+    pub fn tool(cpu: Option<usize>) -> Self {
+        Self {
+            cpus: cpu.into_iter().collect(),
+            timer_slack_ns: Some(1),
+            ..Self::default()
+        }
+    }
+}
+
 /// The whole validated configuration. Read-only: built only by [`Config::load`] and
 /// [`Config::from_toml`], which validate everything, command-line overrides included.
 #[derive(Clone, Debug, PartialEq)]

@@ -36,8 +36,8 @@ pub struct IoCounters {
 /// What the loop knew at the end of an interval: every counter the telemetry thread logs.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Snapshot {
-    /// The interval's start and end (CLOCK_MONOTONIC ns).
-    pub start_ns: u64,
+    /// The interval's end (CLOCK_MONOTONIC ns); the telemetry thread knows where each of
+    /// its interval-log entries starts.
     pub end_ns: u64,
     pub counters: StepCounters,
     pub io: IoCounters,

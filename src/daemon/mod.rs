@@ -101,6 +101,14 @@ pub enum DaemonError {
 }
 
 impl DaemonError {
+    /// An I/O error of the histogram directory `dir`.
+    fn histograms(dir: Option<&std::path::Path>) -> impl Fn(std::io::Error) -> Self + '_ {
+        move |source| Self::Histograms {
+            path: dir.map(|p| p.display().to_string()).unwrap_or_default(),
+            source,
+        }
+    }
+
     /// Errors of the user's making (a second daemon, a real-time setup refused): the
     /// binary exits 2 for these, 1 for the others.
     pub fn is_usage(&self) -> bool {
@@ -159,14 +167,7 @@ impl Daemon {
             log_max_bytes: opts.histogram_log_max_bytes,
             poll: Duration::from_nanos((handover_ns / 4).clamp(500_000, 20_000_000)),
         };
-        let hist_err = |source| DaemonError::Histograms {
-            path: opts
-                .histogram_dir
-                .as_ref()
-                .map(|p| p.display().to_string())
-                .unwrap_or_default(),
-            source,
-        };
+        let hist_err = DaemonError::histograms(opts.histogram_dir.as_deref());
         // Before the real-time setup, so it inherits none of it.
         let telemetry = Telemetry::spawn(
             TelemetrySide::new(shared.clone()),
@@ -250,14 +251,10 @@ impl Daemon {
         let _ = self.ports.rates_event.notify();
         let now = monotonic_ns();
         self.hist.hand_over_last(self.state.snapshot(&self.servo, now));
-        let done = self.telemetry.join().map_err(|source| DaemonError::Histograms {
-            path: self
-                .histogram_dir
-                .as_ref()
-                .map(|p| p.display().to_string())
-                .unwrap_or_default(),
-            source,
-        })?;
+        let done = self
+            .telemetry
+            .join()
+            .map_err(DaemonError::histograms(self.histogram_dir.as_deref()))?;
         self.summaries.store(&done.latency);
         self.state
             .publish_status(&self.ports, &self.servo, &self.summaries, monotonic_ns());

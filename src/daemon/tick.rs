@@ -39,8 +39,6 @@ pub(super) struct LoopState {
     /// The histograms go to the telemetry thread this often (ns).
     handover_ns: u64,
     next_handover_ns: u64,
-    /// Start of the interval being recorded (ns).
-    pub interval_start_ns: u64,
     /// One source in control per command kind.
     twist_source: SourceArbiter,
     jog_source: SourceArbiter,
@@ -59,7 +57,6 @@ impl LoopState {
             latency_cache: Default::default(),
             handover_ns,
             next_handover_ns: start_ns + handover_ns,
-            interval_start_ns: start_ns,
             twist_source: SourceArbiter::new(command_timeout_ns),
             jog_source: SourceArbiter::new(command_timeout_ns),
             mode: config.servo().mode,
@@ -76,7 +73,6 @@ impl LoopState {
     /// Every counter as of `now`, for the telemetry thread.
     pub(super) fn snapshot(&self, servo: &Servo, now: u64) -> Snapshot {
         Snapshot {
-            start_ns: self.interval_start_ns,
             end_ns: now,
             counters: servo.counters,
             io: self.io,
@@ -248,9 +244,7 @@ pub(super) fn tick(
         ls.next_handover_ns = next_on_grid(ls.next_handover_ns, ls.handover_ns, t_sent);
         // Without waiting: if the telemetry thread is still busy, this interval just goes
         // on (nothing is lost).
-        if hist.try_hand_over(ls.snapshot(servo, t_sent)) {
-            ls.interval_start_ns = t_sent;
-        }
+        let _ = hist.try_hand_over(ls.snapshot(servo, t_sent));
     }
 }
 

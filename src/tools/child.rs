@@ -3,7 +3,7 @@
 //! writes more than a pipe buffer never blocks), stop it with SIGTERM, and collect its
 //! exit status and output. Used by `demo`, `bench` and the integration tests.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, ExitStatus, Stdio};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -42,15 +42,6 @@ fn drain(pipe: Option<impl std::io::Read + Send + 'static>) -> Option<JoinHandle
     }))
 }
 
-/// The binary the children run: this executable, unless `SERVOLOOP_BIN` names another
-/// (tests and benches, whose own executable is the test harness, set it).
-pub fn servoloop_exe() -> std::io::Result<PathBuf> {
-    match std::env::var_os("SERVOLOOP_BIN") {
-        Some(p) => Ok(PathBuf::from(p)),
-        None => std::env::current_exe(),
-    }
-}
-
 impl Child {
     /// Starts `exe args`, named `name` in messages, with `RUST_LOG` as given (or the
     /// caller's, or `warn`), stdin closed and both output pipes drained.
@@ -74,9 +65,10 @@ impl Child {
         })
     }
 
-    /// [`Child::spawn`] of [`servoloop_exe`].
+    /// [`Child::spawn`] of this very executable (`demo` and `bench` start their daemon and
+    /// simulator this way; tests name the binary with `Child::spawn`).
     pub fn servoloop(name: &str, args: &[String]) -> std::io::Result<Self> {
-        Self::spawn(name, &servoloop_exe()?, args, None)
+        Self::spawn(name, &std::env::current_exe()?, args, None)
     }
 
     pub fn name(&self) -> &str {

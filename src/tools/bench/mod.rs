@@ -103,11 +103,7 @@ pub struct BenchReport {
 type Curve = (String, Vec<(f64, f64)>);
 
 fn pin(cpu: Option<usize>) {
-    let _ = crate::sys::rt::apply(&crate::sys::rt::RtOptions {
-        cpus: cpu.into_iter().collect(),
-        timer_slack_ns: Some(1),
-        ..Default::default()
-    });
+    let _ = crate::sys::rt::apply(&crate::sys::rt::RtOptions::tool(cpu));
 }
 
 fn cpu_ns(pid: u32) -> Option<u64> {
