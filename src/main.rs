@@ -10,10 +10,9 @@ use servoloop::cli::args::{
     AnalyzeArgs, BenchArgs, BenchPongArgs, Cli, Command, ContractArgs, DemoArgs, RunArgs, SendArgs, SimArgs,
     StatsArgs,
 };
-use servoloop::config::{Config, ConfigError, Overrides};
+use servoloop::config::{Config, ConfigError, ConfigSource, Overrides};
 use servoloop::sys::signals::{SHUTDOWN, install_signal_handlers};
 use servoloop::tools::{bench, demo, report, scenario::Scenario, send, sim, stats};
-use std::path::Path;
 use std::process::ExitCode;
 use std::time::Duration;
 
@@ -22,7 +21,7 @@ use std::time::Duration;
 #[error("the demo failed: {0}")]
 struct DemoFailed(String);
 
-fn run(a: RunArgs, config: Option<&Path>) -> anyhow::Result<()> {
+fn run(a: RunArgs, config: &ConfigSource) -> anyhow::Result<()> {
     let config = Config::load(config, &a.overrides())?;
     install_signal_handlers();
     match servoloop::daemon::run(&config, &a.daemon_options(), &SHUTDOWN) {
@@ -32,7 +31,7 @@ fn run(a: RunArgs, config: Option<&Path>) -> anyhow::Result<()> {
     }
 }
 
-fn check(config: Option<&Path>) -> anyhow::Result<()> {
+fn check(config: &ConfigSource) -> anyhow::Result<()> {
     print!(
         "{}",
         report::robot_summary(&Config::load(config, &Overrides::default())?)
@@ -40,7 +39,7 @@ fn check(config: Option<&Path>) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn sim(a: SimArgs, config: Option<&Path>) -> anyhow::Result<()> {
+fn sim(a: SimArgs, config: &ConfigSource) -> anyhow::Result<()> {
     let config = a.ipc.load_config(config)?;
     let opts = sim::SimOptions::new(&a, &config)?;
     install_signal_handlers();
@@ -53,7 +52,7 @@ fn sim(a: SimArgs, config: Option<&Path>) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn stats(a: StatsArgs, config: Option<&Path>) -> anyhow::Result<()> {
+fn stats(a: StatsArgs, config: &ConfigSource) -> anyhow::Result<()> {
     let config = a.ipc.load_config(config)?;
     install_signal_handlers();
     let interval = Duration::from_secs_f64(a.interval);
@@ -67,7 +66,7 @@ fn stats(a: StatsArgs, config: Option<&Path>) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn bench(a: BenchArgs, config: Option<&Path>) -> anyhow::Result<()> {
+fn bench(a: BenchArgs, config: &ConfigSource) -> anyhow::Result<()> {
     let overrides = Overrides {
         rate_hz: Some(a.rate),
         mode: Some(a.mode),
@@ -99,7 +98,7 @@ fn bench_pong(a: BenchPongArgs) -> anyhow::Result<()> {
     .context("bench pong")
 }
 
-fn send(a: SendArgs, config: Option<&Path>) -> anyhow::Result<()> {
+fn send(a: SendArgs, config: &ConfigSource) -> anyhow::Result<()> {
     let config = a.ipc.load_config(config)?;
     let cmd = send::SendCommand::new(&a, &config)?;
     install_signal_handlers();
@@ -110,7 +109,7 @@ fn send(a: SendArgs, config: Option<&Path>) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn demo(a: DemoArgs, config_path: Option<&Path>) -> anyhow::Result<()> {
+fn demo(a: DemoArgs, config_path: &ConfigSource) -> anyhow::Result<()> {
     let scenario = Scenario::load(&a.scenario)?;
     // The daemon's overrides are validated here, before any child starts.
     let overrides = Overrides {
@@ -132,7 +131,7 @@ fn demo(a: DemoArgs, config_path: Option<&Path>) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn contract(a: ContractArgs, config: Option<&Path>) -> anyhow::Result<()> {
+fn contract(a: ContractArgs, config: &ConfigSource) -> anyhow::Result<()> {
     let config = Config::load(config, &Overrides::default())?;
     if a.json {
         println!(
@@ -145,7 +144,7 @@ fn contract(a: ContractArgs, config: Option<&Path>) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn analyze(a: AnalyzeArgs, config: Option<&Path>) -> anyhow::Result<()> {
+fn analyze(a: AnalyzeArgs, config: &ConfigSource) -> anyhow::Result<()> {
     use servoloop::kinematics::{Twist, Wrench};
     let config = Config::load(config, &Overrides::default())?;
     let q = servoloop::cli::joint_list("joints", &a.joints, config.robot().dof())?;
@@ -162,7 +161,8 @@ fn analyze(a: AnalyzeArgs, config: Option<&Path>) -> anyhow::Result<()> {
 }
 
 fn dispatch(cli: Cli) -> anyhow::Result<()> {
-    let config = cli.config.as_deref();
+    let source = cli.source();
+    let config = &source;
     match cli.command {
         Command::Run(a) => run(a, config),
         Command::Check => check(config),

@@ -26,10 +26,31 @@ pub const DEFAULT_SIM_RATE_HZ: f64 = 1000.0;
 )]
 pub struct Cli {
     /// Robot and servo configuration (TOML). Default: the embedded ABB IRB 1400.
-    #[arg(long, global = true, value_name = "FILE")]
+    #[arg(long, global = true, value_name = "FILE", conflicts_with = "urdf")]
     pub config: Option<PathBuf>,
+    /// The robot from a URDF file, with default servo settings (config/urdf_defaults.toml).
+    #[arg(long, global = true, value_name = "FILE")]
+    pub urdf: Option<PathBuf>,
+    /// With --urdf: the chain's first link (default: the URDF's root link).
+    #[arg(long, global = true, value_name = "LINK", requires = "urdf")]
+    pub base_link: Option<String>,
+    /// With --urdf: the chain's last link (default: the unique leaf below the base).
+    #[arg(long, global = true, value_name = "LINK", requires = "urdf")]
+    pub tip_link: Option<String>,
     #[command(subcommand)]
     pub command: Command,
+}
+
+impl Cli {
+    /// Where the configuration comes from.
+    pub fn source(&self) -> crate::config::ConfigSource {
+        crate::config::ConfigSource {
+            config: self.config.clone(),
+            urdf: self.urdf.clone(),
+            base_link: self.base_link.clone(),
+            tip_link: self.tip_link.clone(),
+        }
+    }
 }
 
 #[derive(Subcommand, Debug, Clone, PartialEq)]

@@ -4,7 +4,7 @@
 //! not at run time in a child.
 
 use super::args::{BenchPongArgs, IpcArgs, RunArgs, SimArgs, SimRobotArgs};
-use std::path::Path;
+use crate::config::ConfigSource;
 
 /// A subcommand this binary starts as a child of itself.
 pub trait ChildArgs {
@@ -14,13 +14,14 @@ pub trait ChildArgs {
     fn push_options(&self, argv: &mut Vec<String>);
 }
 
-/// `[--config FILE] SUBCOMMAND OPTIONS...` (without the program name).
-pub fn argv<A: ChildArgs>(config: Option<&Path>, args: &A) -> Vec<String> {
+/// `[--config FILE | --urdf FILE [--base-link L] [--tip-link L]] SUBCOMMAND OPTIONS...`
+/// (without the program name).
+pub fn argv<A: ChildArgs>(source: &ConfigSource, args: &A) -> Vec<String> {
     let mut argv = Vec::new();
-    if let Some(c) = config {
-        argv.push("--config".into());
-        argv.push(c.display().to_string());
-    }
+    opt(&mut argv, "--config", source.config.as_ref().map(|c| c.display()));
+    opt(&mut argv, "--urdf", source.urdf.as_ref().map(|c| c.display()));
+    opt(&mut argv, "--base-link", source.base_link.as_ref());
+    opt(&mut argv, "--tip-link", source.tip_link.as_ref());
     argv.push(A::SUBCOMMAND.into());
     args.push_options(&mut argv);
     argv

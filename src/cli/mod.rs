@@ -12,11 +12,11 @@
 pub mod args;
 pub mod argv;
 
-use crate::config::{Config, ConfigError, Overrides};
+use crate::config::{Config, ConfigError, ConfigSource, Overrides};
 use crate::daemon::DaemonOptions;
 use crate::kinematics::{JointVec, joint_vec};
 use args::{IpcArgs, RunArgs};
-use std::path::Path;
+
 use std::time::Duration;
 
 /// A usage error found after clap (it needs the configuration): reported like clap's
@@ -51,8 +51,8 @@ impl IpcArgs {
 
     /// The configuration, with `--robot` applied (so `sim --robot r2` and `run --robot r2`
     /// talk on the same services).
-    pub fn load_config(&self, path: Option<&Path>) -> Result<Config, ConfigError> {
-        Config::load(path, &self.overrides())
+    pub fn load_config(&self, source: &ConfigSource) -> Result<Config, ConfigError> {
+        Config::load(source, &self.overrides())
     }
 }
 

@@ -10,14 +10,15 @@
 //! Units are SI throughout: m, rad, s, rad/s, rad/s^2.
 
 mod raw;
+pub mod urdf;
 mod validate;
 
 use crate::kinematics::irb1400::Irb1400Params;
 use crate::kinematics::limits::JointLimits;
-use crate::kinematics::{Chain, JointVec};
+use crate::kinematics::{Chain, DhJoint, JointVec};
 use crate::solver::Damping;
 use serde::Deserialize;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 pub use validate::validate_name;
 
@@ -25,6 +26,48 @@ pub use validate::validate_name;
 pub const DEFAULT_CONFIG_TOML: &str = include_str!("../../config/irb1400.toml");
 /// How the embedded default is named in messages.
 pub const DEFAULT_CONFIG_NAME: &str = "<embedded config/irb1400.toml>";
+/// The servo, simulator and real-time settings of a robot given by `--urdf` alone.
+pub const URDF_DEFAULTS_TOML: &str = include_str!("../../config/urdf_defaults.toml");
+/// The robot name in `URDF_DEFAULTS_TOML`, replaced by the URDF's own `<robot name>`.
+const URDF_NAME_PLACEHOLDER: &str = "from-urdf";
+
+/// The acceleration limit's default rule for a URDF joint without one (URDF 1.0 has no
+/// acceleration): full speed in this time (s), `a = v / ACCELERATION_RAMP_S`. 0.25 s is
+/// what the IRB 1400's configuration uses (about 0.24 s): gentle for teleoperation, well
+/// inside what industrial and collaborative drives do.
+pub const ACCELERATION_RAMP_S: f64 = 0.25;
+
+/// Where the configuration comes from: the command line's `--config`, or `--urdf` with
+/// its links, or neither (the embedded IRB 1400).
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct ConfigSource {
+    /// `--config FILE`: a TOML file (which may name a URDF in `[robot] urdf`).
+    pub config: Option<PathBuf>,
+    /// `--urdf FILE`: a URDF with default servo settings (`URDF_DEFAULTS_TOML`).
+    pub urdf: Option<PathBuf>,
+    /// `--base-link`, `--tip-link` (with `--urdf`).
+    pub base_link: Option<String>,
+    pub tip_link: Option<String>,
+}
+
+impl ConfigSource {
+    /// A TOML file.
+    pub fn toml(path: impl Into<PathBuf>) -> Self {
+        Self {
+            config: Some(path.into()),
+            ..Self::default()
+        }
+    }
+    /// A URDF file with default servo settings.
+    pub fn urdf(path: impl Into<PathBuf>, base_link: Option<&str>, tip_link: Option<&str>) -> Self {
+        Self {
+            urdf: Some(path.into()),
+            base_link: base_link.map(str::to_string),
+            tip_link: tip_link.map(str::to_string),
+            ..Self::default()
+        }
+    }
+}
 
 /// Lowest and highest loop rates accepted (Hz).
 pub const MIN_RATE_HZ: f64 = 1.0;
@@ -122,6 +165,64 @@ pub struct RobotModel {
     /// Present when the chain has the IRB 1400's structure and the file asks for it.
     pub closed_form: Option<Irb1400Params>,
     pub limits: JointLimits,
+    /// Where the kinematics came from (what `check` reports).
+    pub model: ModelSource,
+    /// Which rule gave each joint's limits, in joint order.
+    pub limit_sources: Vec<JointLimitSources>,
+}
+
+/// The kinematic model's origin.
+#[derive(Clone, Debug, PartialEq)]
+pub enum ModelSource {
+    /// `[[joints]]`: a standard DH table.
+    Dh(Vec<DhJoint>),
+    Urdf(UrdfInfo),
+}
+
+/// What `check` says of a URDF model.
+#[derive(Clone, Debug, PartialEq)]
+pub struct UrdfInfo {
+    pub file: String,
+    pub base_link: String,
+    pub tip_link: String,
+    /// Fixed joints on the chain, folded into the link transforms.
+    pub folded: Vec<String>,
+    /// Joints off the chain (fingers, sensors): not servoed.
+    pub ignored: Vec<String>,
+}
+
+/// Where one limit value came from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LimitSource {
+    /// The TOML's `[[joints]]` table (DH models).
+    Toml,
+    /// The URDF's `<limit>`.
+    Urdf,
+    /// `[joint_limits.NAME]` in the TOML.
+    Override,
+    /// No value anywhere: the stated default rule (`ACCELERATION_RAMP_S`).
+    DefaultRule,
+    /// A continuous joint: no position bound.
+    Unbounded,
+}
+
+impl LimitSource {
+    pub fn describe(self) -> String {
+        match self {
+            Self::Toml => "config [[joints]]".into(),
+            Self::Urdf => "URDF <limit>".into(),
+            Self::Override => "config [joint_limits]".into(),
+            Self::DefaultRule => format!("default: full speed in {ACCELERATION_RAMP_S} s"),
+            Self::Unbounded => "continuous joint: unbounded".into(),
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct JointLimitSources {
+    pub position: LimitSource,
+    pub velocity: LimitSource,
+    pub acceleration: LimitSource,
 }
 
 impl RobotModel {
@@ -159,6 +260,29 @@ pub struct ServoSettings {
     pub state_timeout: f64,
     pub damping: Damping,
     pub input: InputLimits,
+    /// Which of `[vx vy vz wx wy wz]` (base or tool frame, as the command says) the servo
+    /// tracks; the others are left free (`servo.task_mask`).
+    pub task_mask: [bool; 6],
+    pub nullspace: Nullspace,
+}
+
+/// The secondary task in the null space of the primary one (`servo.nullspace`): joint
+/// rates `gain * weight_i * (target_i - q_i)` (rad/s), projected so the tracked twist is
+/// unchanged, applied only while a twist command is in force.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Nullspace {
+    /// 1/s; 0 = off.
+    pub gain: f64,
+    /// rad (m for prismatic joints): a posture, or the middle of each bounded range.
+    pub target: JointVec,
+    /// 1 for the joints the task moves, 0 for the rest (unbounded joints under centring).
+    pub weight: JointVec,
+}
+
+impl Nullspace {
+    pub fn is_on(&self) -> bool {
+        self.gain > 0.0
+    }
 }
 
 /// Real-time setup of the loop thread (`[realtime]`, overridable on the command line;
@@ -269,18 +393,33 @@ impl Overrides {
 }
 
 impl Config {
-    /// Loads a file, or the embedded default when `path` is `None`.
-    pub fn load(path: Option<&Path>, overrides: &Overrides) -> Result<Self, ConfigError> {
-        match path {
-            None => Self::from_toml(DEFAULT_CONFIG_TOML, DEFAULT_CONFIG_NAME, overrides),
-            Some(p) => {
+    /// Loads a TOML file, or a URDF with default settings, or the embedded default.
+    pub fn load(source: &ConfigSource, overrides: &Overrides) -> Result<Self, ConfigError> {
+        match (&source.config, &source.urdf) {
+            (Some(_), Some(_)) => Err(ConfigError {
+                file: "(command line)".into(),
+                key: "--urdf".into(),
+                reason: "conflicts with --config: name the URDF in the TOML's [robot] urdf".into(),
+            }),
+            (None, None) => Self::from_toml(DEFAULT_CONFIG_TOML, DEFAULT_CONFIG_NAME, overrides),
+            (Some(p), None) => {
                 let name = p.display().to_string();
                 let text = std::fs::read_to_string(p).map_err(|e| ConfigError {
                     file: name.clone(),
                     key: "(file)".into(),
                     reason: format!("cannot read: {e}"),
                 })?;
-                Self::from_toml(&text, &name, overrides)
+                let dir = p.parent().unwrap_or(Path::new(""));
+                let raw = parse_raw(&text, &name)?;
+                finish(raw, &name, dir, overrides, false)
+            }
+            (None, Some(u)) => {
+                let name = format!("<--urdf {} with config/urdf_defaults.toml>", u.display());
+                let mut raw = parse_raw(URDF_DEFAULTS_TOML, &name)?;
+                raw.robot.urdf = Some(u.display().to_string());
+                raw.robot.base_link = source.base_link.clone();
+                raw.robot.tip_link = source.tip_link.clone();
+                finish(raw, &name, Path::new(""), overrides, true)
             }
         }
     }
@@ -291,32 +430,10 @@ impl Config {
             .expect("embedded default config is valid")
     }
 
+    /// TOML text named `file`; a `[robot] urdf` path is relative to the current directory.
     pub fn from_toml(text: &str, file: &str, overrides: &Overrides) -> Result<Self, ConfigError> {
-        let err = |key: &str, reason: String| ConfigError {
-            file: file.to_string(),
-            key: key.to_string(),
-            reason,
-        };
-        let de = toml::Deserializer::parse(text).map_err(|e| err("(syntax)", describe(text, &e)))?;
-        let mut raw: raw::RawConfig = serde_path_to_error::deserialize(de).map_err(|e| {
-            let path = e.path().to_string();
-            let key = if path == "." || path.is_empty() {
-                "(top level)".to_string()
-            } else {
-                path
-            };
-            err(&key, describe(text, e.inner()))
-        })?;
-        let applied = overrides.apply(&mut raw);
-        let mut config = validate::validate(raw).map_err(|(key, reason)| {
-            // A value that came from the command line is reported under its flag.
-            match applied.iter().find(|(k, _)| key.starts_with(k)) {
-                Some((_, flag)) => err(&format!("{flag} (overrides {key})"), reason),
-                None => err(&key, reason),
-            }
-        })?;
-        config.source = file.to_string();
-        Ok(config)
+        let raw = parse_raw(text, file)?;
+        finish(raw, file, Path::new(""), overrides, false)
     }
 
     /// Where the configuration came from (a path, or the embedded default's name).
@@ -336,6 +453,110 @@ impl Config {
     pub fn realtime(&self) -> &RtOptions {
         &self.realtime
     }
+}
+
+fn parse_raw(text: &str, file: &str) -> Result<raw::RawConfig, ConfigError> {
+    let err = |key: &str, reason: String| ConfigError {
+        file: file.to_string(),
+        key: key.to_string(),
+        reason,
+    };
+    let de = toml::Deserializer::parse(text).map_err(|e| err("(syntax)", describe(text, &e)))?;
+    serde_path_to_error::deserialize(de).map_err(|e| {
+        let path = e.path().to_string();
+        let key = if path == "." || path.is_empty() {
+            "(top level)".to_string()
+        } else {
+            path
+        };
+        err(&key, describe(text, e.inner()))
+    })
+}
+
+/// Overrides, the URDF (read relative to `dir`), then every check. `name_from_urdf`: the
+/// robot is named after the URDF's `<robot name>` (unless `--robot` names it).
+fn finish(
+    mut raw: raw::RawConfig,
+    file: &str,
+    dir: &Path,
+    overrides: &Overrides,
+    name_from_urdf: bool,
+) -> Result<Config, ConfigError> {
+    let err = |key: &str, reason: String| ConfigError {
+        file: file.to_string(),
+        key: key.to_string(),
+        reason,
+    };
+    let applied = overrides.apply(&mut raw);
+    let urdf = match &raw.robot.urdf {
+        None => None,
+        Some(rel) => {
+            if !raw.joints.is_empty() {
+                return Err(err(
+                    "joints",
+                    "a DH table and robot.urdf both describe the kinematics: keep one".into(),
+                ));
+            }
+            let path = dir.join(rel);
+            let shown = path.display().to_string();
+            let text = std::fs::read_to_string(&path).map_err(|e| ConfigError {
+                file: shown.clone(),
+                key: "(file)".into(),
+                reason: format!("cannot read the URDF (robot.urdf = {rel:?}): {e}"),
+            })?;
+            let chain = urdf::chain(
+                &text,
+                raw.robot.base_link.as_deref(),
+                raw.robot.tip_link.as_deref(),
+            )
+            .map_err(|e| ConfigError {
+                file: shown.clone(),
+                key: e.element,
+                reason: e.reason,
+            })?;
+            if name_from_urdf && overrides.robot_name.is_none() && raw.robot.name == URDF_NAME_PLACEHOLDER {
+                raw.robot.name = service_name(&chain.robot_name);
+            }
+            Some((shown, chain))
+        }
+    };
+    if urdf.is_none() && !raw.joint_limits.is_empty() {
+        return Err(err(
+            "joint_limits",
+            "per-joint limit tables apply to URDF models; a DH table has its limits in [[joints]]".into(),
+        ));
+    }
+    let mut config = validate::validate(raw, urdf.as_ref()).map_err(|e| match e.file {
+        Some(f) => ConfigError {
+            file: f,
+            key: e.key,
+            reason: e.reason,
+        },
+        // A value that came from the command line is reported under its flag.
+        None => match applied.iter().find(|(k, _)| e.key.starts_with(k)) {
+            Some((_, flag)) => err(&format!("{flag} (overrides {})", e.key), e.reason),
+            None => err(&e.key, e.reason),
+        },
+    })?;
+    config.source = file.to_string();
+    Ok(config)
+}
+
+/// A URDF robot name as a service-name component: lower case, `[a-z0-9_-]`, at most 32.
+fn service_name(urdf_name: &str) -> String {
+    let s: String = urdf_name
+        .to_lowercase()
+        .chars()
+        .map(|c| {
+            if matches!(c, 'a'..='z' | '0'..='9' | '_' | '-') {
+                c
+            } else {
+                '_'
+            }
+        })
+        .take(32)
+        .collect();
+    if s.is_empty() { "robot".into() } else { s }
 }
 
 /// One-line form of a toml/serde error: its message and the line it points at.

@@ -12,8 +12,14 @@ pub(super) struct RawConfig {
     pub robot: RawRobot,
     #[serde(default)]
     pub tool: RawTool,
-    /// One table per joint, base to tip: 1 to `MAX_DOF` joints.
+    /// One table per joint, base to tip: 1 to `MAX_DOF` joints, a standard DH table.
+    /// Absent when `robot.urdf` gives the kinematics.
+    #[serde(default)]
     pub joints: Vec<RawJoint>,
+    /// Per-joint limits keyed by joint name, over what the URDF gives (URDF models only):
+    /// `[joint_limits.panda_joint1] acceleration_limit = 15.0`.
+    #[serde(default)]
+    pub joint_limits: std::collections::BTreeMap<String, RawJointLimits>,
     pub servo: RawServo,
     #[serde(default)]
     pub sim: Option<RawSim>,
@@ -61,6 +67,30 @@ pub(super) struct RawRobot {
     /// Jacobian and singularity conditions apply. `none` (default): generic chain.
     #[serde(default)]
     pub closed_form: ClosedForm,
+    /// The kinematics and limits from a URDF file instead of `[[joints]]` (a path relative
+    /// to this TOML file).
+    #[serde(default)]
+    pub urdf: Option<String>,
+    /// The chain's first link; default: the URDF's root link.
+    #[serde(default)]
+    pub base_link: Option<String>,
+    /// The chain's last link (the flange the tool is mounted on); default: the unique leaf
+    /// below the base.
+    #[serde(default)]
+    pub tip_link: Option<String>,
+}
+
+/// Limits of one URDF joint that replace or complete the URDF's `<limit>`; every key is
+/// optional. Units: rad (m for prismatic joints), /s, /s^2.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawJointLimits {
+    pub position_min: Option<f64>,
+    pub position_max: Option<f64>,
+    pub velocity_limit: Option<f64>,
+    /// Not in URDF 1.0: without it the default rule applies (full speed in
+    /// `ACCELERATION_RAMP_S`), or URDF 1.2's `<limit acceleration>` when present.
+    pub acceleration_limit: Option<f64>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -112,6 +142,25 @@ pub(super) struct RawServo {
     pub position_margin: f64,
     pub damping: RawDamping,
     pub input: RawInput,
+    /// Secondary motion in the null space of the task (redundant arms, or a masked task).
+    #[serde(default)]
+    pub nullspace: Option<RawNullspace>,
+    /// Which of `[vx vy vz wx wy wz]` the servo must track; the others are left free.
+    /// Default: all six.
+    #[serde(default)]
+    pub task_mask: Option<[bool; 6]>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawNullspace {
+    /// 1/s: the secondary joint rate is `gain * (target - q)`, projected into the null
+    /// space. 0 switches it off.
+    pub gain: f64,
+    /// Target configuration (rad), one per joint; absent: the middle of each bounded range
+    /// (unbounded joints are left alone).
+    #[serde(default)]
+    pub posture: Option<Vec<f64>>,
 }
 
 #[derive(Debug, Deserialize)]

@@ -1,16 +1,38 @@
 //! Raw file schema -> [`Config`]: every check the rest of the program relies on, each
 //! failure a `(key path, reason)` pair that `Config::from_toml` turns into a [`ConfigError`].
 
-use super::raw::{RawConfig, RawJoint, RawRealtime, RawRobot, RawServo, RawSim, RawTool};
-use super::{ClosedForm, Config, InputLimits, RobotModel, RtOptions, ServoSettings};
+use super::raw::{RawConfig, RawJoint, RawJointLimits, RawRealtime, RawRobot, RawServo, RawSim, RawTool};
+use super::urdf::UrdfChain;
+use super::{ACCELERATION_RAMP_S, ClosedForm, Config, InputLimits, RobotModel, RtOptions, ServoSettings};
+use super::{JointLimitSources, LimitSource, ModelSource, Nullspace, UrdfInfo};
 use super::{MAX_RATE_HZ, MIN_RATE_HZ};
 use crate::kinematics::irb1400::Irb1400Params;
 use crate::kinematics::limits::JointLimits;
 use crate::kinematics::{Chain, DhJoint, JointVec, MAX_DOF};
 use crate::solver::Damping;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use std::collections::BTreeMap;
 
 pub(super) type Invalid = (String, String);
+
+/// A failed check: the key and reason, and the file when it is not the TOML itself (a
+/// URDF joint without a velocity limit is the URDF's problem).
+#[derive(Debug)]
+pub(super) struct ValidateError {
+    pub file: Option<String>,
+    pub key: String,
+    pub reason: String,
+}
+
+impl From<Invalid> for ValidateError {
+    fn from((key, reason): Invalid) -> Self {
+        Self {
+            file: None,
+            key,
+            reason,
+        }
+    }
+}
 
 fn finite(key: &str, v: f64) -> Result<f64, Invalid> {
     if v.is_finite() {
@@ -55,9 +77,12 @@ pub fn validate_name(name: &str) -> Result<(), String> {
 }
 
 /// The whole check, one section at a time.
-pub(super) fn validate(raw: RawConfig) -> Result<Config, Invalid> {
-    let mut robot = robot(&raw.robot, &raw.joints, &raw.tool)?;
-    let servo = servo(&raw.servo, &mut robot.limits)?;
+pub(super) fn validate(raw: RawConfig, urdf: Option<&(String, UrdfChain)>) -> Result<Config, ValidateError> {
+    let mut robot = match urdf {
+        None => robot(&raw.robot, &raw.joints, &raw.tool)?,
+        Some((file, chain)) => urdf_robot(&raw.robot, file, chain, &raw.joint_limits, &raw.tool)?,
+    };
+    let servo = servo(&raw.servo, &mut robot)?;
     let sim_initial = sim_initial(raw.sim.as_ref(), &robot.limits)?;
     let realtime = realtime(raw.realtime.as_ref())?;
     Ok(Config {
@@ -100,7 +125,7 @@ fn robot(r: &RawRobot, joints: &[RawJoint], t: &RawTool) -> Result<RobotModel, I
         dh.push(joint(i, j, &mut limits)?);
     }
     let tool = tool(t)?;
-    let chain = Chain::new(&dh, tool).map_err(|e| ("joints".to_string(), e.to_string()))?;
+    let chain = Chain::from_dh(&dh, tool).map_err(|e| ("joints".to_string(), e.to_string()))?;
     let closed_form = match r.closed_form {
         ClosedForm::None => None,
         ClosedForm::Irb1400 => Some(Irb1400Params::from_dh(&dh, 1e-9).ok_or_else(|| {
@@ -113,12 +138,152 @@ fn robot(r: &RawRobot, joints: &[RawJoint], t: &RawTool) -> Result<RobotModel, I
             )
         })?),
     };
+    let sources = JointLimitSources {
+        position: LimitSource::Toml,
+        velocity: LimitSource::Toml,
+        acceleration: LimitSource::Toml,
+    };
     Ok(RobotModel {
         name: r.name.clone(),
         joint_names,
         chain,
         closed_form,
         limits,
+        model: ModelSource::Dh(dh),
+        limit_sources: vec![sources; n],
+    })
+}
+
+/// A URDF chain, its limits completed by `[joint_limits]` and the default rule.
+fn urdf_robot(
+    r: &RawRobot,
+    file: &str,
+    u: &UrdfChain,
+    overrides: &BTreeMap<String, RawJointLimits>,
+    t: &RawTool,
+) -> Result<RobotModel, ValidateError> {
+    validate_name(&r.name).map_err(|reason| ("robot.name".to_string(), reason))?;
+    if r.closed_form != ClosedForm::None {
+        return Err((
+            "robot.closed_form".to_string(),
+            "closed forms apply to DH tables ([[joints]]), not to URDF models".to_string(),
+        )
+            .into());
+    }
+    for name in overrides.keys() {
+        if !u.joints.iter().any(|j| &j.name == name) {
+            let movable: Vec<&str> = u.joints.iter().map(|j| j.name.as_str()).collect();
+            return Err((
+                format!("joint_limits.{name}"),
+                format!(
+                    "no movable joint of that name on the chain {:?} -> {:?} (its joints: {movable:?})",
+                    u.base_link, u.tip_link
+                ),
+            )
+                .into());
+        }
+    }
+    let n = u.joints.len();
+    let mut limits = JointLimits {
+        dof: n,
+        lower: JointVec::zeros(),
+        upper: JointVec::zeros(),
+        velocity: JointVec::zeros(),
+        acceleration: JointVec::zeros(),
+        position_margin: 0.0,
+    };
+    let mut sources = Vec::with_capacity(n);
+    for (i, j) in u.joints.iter().enumerate() {
+        let empty = RawJointLimits::default();
+        let o = overrides.get(&j.name).unwrap_or(&empty);
+        let k = |field: &str| format!("joint_limits.{}.{field}", j.name);
+        let mut src = JointLimitSources {
+            position: if j.continuous {
+                LimitSource::Unbounded
+            } else {
+                LimitSource::Urdf
+            },
+            velocity: LimitSource::Urdf,
+            acceleration: LimitSource::Urdf,
+        };
+        let (mut lower, mut upper) = (j.lower, j.upper);
+        if let Some(v) = o.position_min {
+            lower = finite(&k("position_min"), v)?;
+            src.position = LimitSource::Override;
+        }
+        if let Some(v) = o.position_max {
+            upper = finite(&k("position_max"), v)?;
+            src.position = LimitSource::Override;
+        }
+        if lower >= upper {
+            let key = if src.position == LimitSource::Override {
+                k("position_min")
+            } else {
+                format!("joint {:?}", j.name)
+            };
+            let err = ValidateError {
+                file: (src.position != LimitSource::Override).then(|| file.to_string()),
+                key,
+                reason: format!(
+                    "the position range [{lower}, {upper}] is empty: the servo needs lower < upper"
+                ),
+            };
+            return Err(err);
+        }
+        let velocity = match (o.velocity_limit, j.velocity) {
+            (Some(v), _) => {
+                src.velocity = LimitSource::Override;
+                positive(&k("velocity_limit"), v)?
+            }
+            (None, Some(v)) => v,
+            (None, None) => {
+                return Err(ValidateError {
+                    file: Some(file.to_string()),
+                    key: format!("joint {:?}", j.name),
+                    reason: format!(
+                        "<limit velocity> must be positive (absent or 0 here); or set joint_limits.{}.velocity_limit in the TOML",
+                        j.name
+                    ),
+                });
+            }
+        };
+        let acceleration = match (o.acceleration_limit, j.acceleration) {
+            (Some(a), _) => {
+                src.acceleration = LimitSource::Override;
+                positive(&k("acceleration_limit"), a)?
+            }
+            (None, Some(a)) => a,
+            (None, None) => {
+                src.acceleration = LimitSource::DefaultRule;
+                velocity / ACCELERATION_RAMP_S
+            }
+        };
+        limits.lower[i] = lower;
+        limits.upper[i] = upper;
+        limits.velocity[i] = velocity;
+        limits.acceleration[i] = acceleration;
+        sources.push(src);
+    }
+    let specs: Vec<_> = u.joints.iter().map(|j| j.spec).collect();
+    let chain = Chain::new(&specs, u.tip, tool(t)?).map_err(|e| ValidateError {
+        file: Some(file.to_string()),
+        key: "(chain)".into(),
+        reason: e.to_string(),
+    })?;
+    Ok(RobotModel {
+        name: r.name.clone(),
+        joint_names: u.joints.iter().map(|j| j.name.clone()).collect(),
+        chain,
+        closed_form: None,
+        limits,
+        model: ModelSource::Urdf(UrdfInfo {
+            file: file.to_string(),
+            base_link: u.base_link.clone(),
+            tip_link: u.tip_link.clone(),
+            folded: u.folded.clone(),
+            ignored: u.ignored.clone(),
+        }),
+        limit_sources: sources,
     })
 }
 
@@ -163,7 +328,9 @@ fn tool(t: &RawTool) -> Result<Isometry3<f64>, Invalid> {
 }
 
 /// The servo section; the position margin goes into `limits` (it shapes the braking).
-fn servo(s: &RawServo, limits: &mut JointLimits) -> Result<ServoSettings, Invalid> {
+fn servo(s: &RawServo, robot: &mut RobotModel) -> Result<ServoSettings, Invalid> {
+    let nullspace = nullspace(s, &robot.limits)?;
+    let limits = &mut robot.limits;
     let rate_hz = finite("servo.rate_hz", s.rate_hz)?;
     if !(MIN_RATE_HZ..=MAX_RATE_HZ).contains(&rate_hz) {
         return Err((
@@ -174,7 +341,7 @@ fn servo(s: &RawServo, limits: &mut JointLimits) -> Result<ServoSettings, Invali
     let position_margin = non_negative("servo.position_margin", s.position_margin)?;
     for i in 0..limits.dof {
         let range = limits.upper[i] - limits.lower[i];
-        if 2.0 * position_margin >= range {
+        if range.is_finite() && 2.0 * position_margin >= range {
             return Err((
                 "servo.position_margin".into(),
                 format!("must be less than half of joints[{i}]'s range ({range} rad), got {position_margin}"),
@@ -204,7 +371,16 @@ fn servo(s: &RawServo, limits: &mut JointLimits) -> Result<ServoSettings, Invali
             ),
         ));
     }
+    let task_mask = s.task_mask.unwrap_or([true; 6]);
+    if !task_mask.iter().any(|t| *t) {
+        return Err((
+            "servo.task_mask".into(),
+            "must track at least one of vx vy vz wx wy wz".into(),
+        ));
+    }
     Ok(ServoSettings {
+        task_mask,
+        nullspace,
         rate_hz,
         mode: s.mode,
         solver: s.solver,
@@ -215,11 +391,64 @@ fn servo(s: &RawServo, limits: &mut JointLimits) -> Result<ServoSettings, Invali
     })
 }
 
+/// `servo.nullspace`: off when absent; a posture (one value per joint, inside the ranges)
+/// or the middle of each bounded range.
+fn nullspace(s: &RawServo, limits: &JointLimits) -> Result<Nullspace, Invalid> {
+    let n = limits.dof;
+    let mut ns = Nullspace {
+        gain: 0.0,
+        target: JointVec::zeros(),
+        weight: JointVec::zeros(),
+    };
+    let Some(raw) = &s.nullspace else {
+        return Ok(ns);
+    };
+    ns.gain = non_negative("servo.nullspace.gain", raw.gain)?;
+    match &raw.posture {
+        Some(p) => {
+            if p.len() != n {
+                return Err((
+                    "servo.nullspace.posture".into(),
+                    format!("needs one value per joint ({n}), got {}", p.len()),
+                ));
+            }
+            for (i, v) in p.iter().enumerate() {
+                let key = format!("servo.nullspace.posture[{i}]");
+                let v = finite(&key, *v)?;
+                if v < limits.lower[i] || v > limits.upper[i] {
+                    return Err((
+                        key,
+                        format!(
+                            "must lie in joint {i}'s range [{}, {}], got {v}",
+                            limits.lower[i], limits.upper[i]
+                        ),
+                    ));
+                }
+                ns.target[i] = v;
+                ns.weight[i] = 1.0;
+            }
+        }
+        None => {
+            for i in 0..n {
+                if limits.lower[i].is_finite() && limits.upper[i].is_finite() {
+                    ns.target[i] = 0.5 * (limits.lower[i] + limits.upper[i]);
+                    ns.weight[i] = 1.0;
+                }
+            }
+        }
+    }
+    Ok(ns)
+}
+
 /// `sim.initial_joints`, or the middle of each range.
 fn sim_initial(sim: Option<&RawSim>, limits: &JointLimits) -> Result<JointVec, Invalid> {
     let (lower, upper, n) = (&limits.lower, &limits.upper, limits.dof);
     let Some(sim) = sim else {
-        return Ok((lower + upper) * 0.5);
+        // The middle of each range; 0 for an unbounded (continuous) joint.
+        return Ok(JointVec::from_fn(|i, _| {
+            let mid = 0.5 * (lower[i] + upper[i]);
+            if mid.is_finite() { mid } else { 0.0 }
+        }));
     };
     if sim.initial_joints.len() != n {
         return Err((

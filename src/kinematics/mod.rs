@@ -1,21 +1,34 @@
-//! Kinematics of a serial chain of revolute joints described by a standard
-//! Denavit-Hartenberg table.
+//! Kinematics of a serial chain of 1 to `MAX_DOF` revolute or prismatic joints, in the
+//! URDF convention: each joint has a fixed origin (a pose in the frame of the link before
+//! it) and a unit axis in its own frame. A standard Denavit-Hartenberg table is one way
+//! to build the same [`Chain`] ([`Chain::from_dh`]); a URDF file is another (`config`),
+//! so nothing downstream depends on where a model came from.
 //!
-//! Conventions (see `docs/` and the reference page `irb1400.md`):
-//! - standard (distal) DH: `A_i = Rz(q_i + offset_i) Tz(d_i) Tx(a_i) Rx(alpha_i)`,
-//!   joint `i` turns about `z_{i-1}`;
-//! - every vector returned here is expressed in the **base frame** unless a name says
-//!   otherwise; lengths in m, angles in rad;
-//! - the Jacobian is the geometric one of the **tool point** (the origin of the tool
-//!   frame), rows `[vx vy vz wx wy wz]`, so `V = J * qdot`.
+//! Conventions:
+//! - joint `i` (0-based) moves about (revolute) or along (prismatic) its axis; the frames
+//!   of the links between servo joints, fixed URDF joints included, are folded into the
+//!   next joint's origin, and those after the last servo joint into the tip transform;
+//! - standard (distal) DH rows `A_i = Rz(q_i + offset_i) Tz(d_i) Tx(a_i) Rx(alpha_i)`
+//!   become joint `i` about `z_{i-1}`, the rest of row `i` folded into joint `i+1`'s origin;
+//! - every vector returned here is expressed in the **base frame** (the base link's frame
+//!   for a URDF) unless a name says otherwise; lengths in m, angles in rad;
+//! - the Jacobian is the geometric one of the **tool point** (the tip link's origin plus
+//!   the configured tool offset), rows `[vx vy vz wx wy wz]`, so `V = J * qdot`; a
+//!   revolute column is `[a x (p_tool - p_joint); a]`, a prismatic one `[a; 0]`.
 //!
-//! Invariant: nothing here allocates, reads a clock or does I/O. All sizes are fixed
-//! (`MAX_DOF` columns); columns and entries past `dof` are zero.
+//! Every joint's axis is stored as the local z axis: at build time each origin is
+//! post-multiplied by a fixed rotation taking z onto the axis (and the next origin
+//! pre-multiplied by its inverse), so the per-tick work is a rotation about z, two
+//! columns' worth of arithmetic, whatever the model's axes.
+//!
+//! Invariant: nothing here allocates, reads a clock or does I/O (building a chain is done
+//! once, at configuration time). All sizes are fixed (`MAX_DOF` columns); columns and
+//! entries past `dof` are zero.
 
 pub mod irb1400;
 pub mod limits;
 
-use nalgebra::{Isometry3, Matrix3, SMatrix, SVector, Vector3, Vector6};
+use nalgebra::{Isometry3, Matrix3, SMatrix, SVector, Translation3, UnitQuaternion, Vector3, Vector6};
 
 /// Largest chain the crate supports. Fixed so that every hot-path type lives on the stack.
 pub const MAX_DOF: usize = 8;
@@ -55,89 +68,258 @@ impl DhJoint {
         );
         (r, Vector3::new(self.a * ct, self.a * st, self.d))
     }
+
+    /// The constant part of the row, `Rz(offset) Tz(d) Tx(a) Rx(alpha)`: `A_i(0)`.
+    pub fn fixed_part(&self) -> Isometry3<f64> {
+        let (r, p) = self.rot_trans(0.0);
+        pose(&r, &p)
+    }
 }
 
-/// Error building a chain: only its length can be wrong (values are checked by `config`).
+/// What a joint does.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum JointKind {
+    /// Turns about its axis (rad). URDF `revolute` and `continuous` (a continuous joint is a
+    /// revolute joint without position bounds; the bounds live in `limits`).
+    Revolute,
+    /// Slides along its axis (m).
+    Prismatic,
+}
+
+/// One joint as a model describes it (URDF `<joint>`): where its frame sits in the frame
+/// of the link before it, and its axis in its own frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct JointSpec {
+    /// Pose of the joint frame in the previous link's frame (URDF `<origin xyz rpy>`, with
+    /// any fixed joints before it already composed in).
+    pub origin: Isometry3<f64>,
+    /// Unit axis in the joint frame (URDF `<axis xyz>`).
+    pub axis: Vector3<f64>,
+    pub kind: JointKind,
+}
+
+/// Error building a chain: its length, or an axis that is not a direction (values are
+/// otherwise checked by `config`, which names the file and element).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
 pub enum ChainError {
     #[error("a chain needs 1 to {MAX_DOF} joints, got {0}")]
     BadLength(usize),
+    #[error("joint {0}'s axis is zero or not finite")]
+    BadAxis(usize),
 }
 
 /// Frames of one configuration, computed once and shared by FK, J and the propagations.
 ///
-/// Rotations are kept as matrices (not quaternions) because every consumer multiplies
-/// vectors with them and the matrix form is exact and cheap.
+/// Only what the Jacobian needs per joint (its axis and a point on it) is kept: 48 bytes a
+/// joint instead of a whole frame.
 #[derive(Clone, Copy, Debug)]
 pub struct ChainFrames {
-    /// `rot[i]`, `origin[i]`: frame `i` in the base frame, `i = 0..=dof` (0 is the base).
-    pub rot: [Matrix3<f64>; MAX_DOF + 1],
-    pub origin: [Vector3<f64>; MAX_DOF + 1],
+    /// `axis[i]`: unit axis of joint `i` in the base frame.
+    pub axis: [Vector3<f64>; MAX_DOF],
+    /// `point[i]`: the origin of joint `i`'s frame (a point on its axis), base frame.
+    pub point: [Vector3<f64>; MAX_DOF],
+    /// The tip link's frame (the flange) in the base frame.
+    pub flange_rot: Matrix3<f64>,
+    pub flange: Vector3<f64>,
     /// Tool frame in the base frame.
     pub tool_rot: Matrix3<f64>,
     pub tool_point: Vector3<f64>,
 }
 
-/// A serial chain of revolute joints plus a fixed tool transform on the last frame.
+/// A rigid transform as a rotation matrix and a translation: the form every tick
+/// multiplies with (exact and cheaper than a quaternion for repeated vector products).
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Rigid {
+    rot: Matrix3<f64>,
+    trans: Vector3<f64>,
+}
+
+impl Rigid {
+    fn identity() -> Self {
+        Self {
+            rot: Matrix3::identity(),
+            trans: Vector3::zeros(),
+        }
+    }
+    fn from_iso(iso: &Isometry3<f64>) -> Self {
+        Self {
+            rot: iso.rotation.to_rotation_matrix().into_inner(),
+            trans: iso.translation.vector,
+        }
+    }
+    fn rotate_first(rot: &Matrix3<f64>, next: &Rigid) -> Rigid {
+        Rigid {
+            rot: rot * next.rot,
+            trans: rot * next.trans,
+        }
+    }
+}
+
+fn pose(r: &Matrix3<f64>, p: &Vector3<f64>) -> Isometry3<f64> {
+    let rot = nalgebra::Rotation3::from_matrix_unchecked(*r);
+    Isometry3::from_parts(Translation3::from(*p), UnitQuaternion::from_rotation_matrix(&rot))
+}
+
+/// A rotation whose z column is the unit vector `a`. Exact (entries 0 and +-1) when `a` is
+/// a signed coordinate axis, which is what almost every model uses.
+fn frame_with_z(a: &Vector3<f64>) -> Matrix3<f64> {
+    let e = [Vector3::x(), Vector3::y(), Vector3::z()];
+    for (k, ek) in e.iter().enumerate() {
+        for sign in [1.0, -1.0] {
+            if *a == ek * sign {
+                // x' and y' from the cyclic successors, so that x' x y' = a exactly.
+                let (x, y) = (e[(k + 1) % 3] * sign, e[(k + 2) % 3]);
+                return Matrix3::from_columns(&[x, y, *a]);
+            }
+        }
+    }
+    // The coordinate axis least aligned with `a`, made orthogonal to it.
+    let k = (0..3)
+        .min_by(|&i, &j| a[i].abs().total_cmp(&a[j].abs()))
+        .unwrap_or(0);
+    let x = (e[k] - a * a[k]).normalize();
+    let y = a.cross(&x);
+    Matrix3::from_columns(&[x, y, *a])
+}
+
+/// A serial chain plus a fixed tool transform on its tip link.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Chain {
-    joints: [DhJoint; MAX_DOF],
+    /// `fixed[i]`: pose of joint `i`'s canonical frame (z = the joint axis) in the moving
+    /// frame of joint `i - 1` (or the base, for `i = 0`).
+    fixed: [Rigid; MAX_DOF],
+    kinds: [JointKind; MAX_DOF],
     dof: usize,
-    /// Tool frame in the last DH frame (the flange). Identity: tool point = flange.
+    /// Pose of the tip link (the flange) in the last joint's moving frame.
+    tip: Rigid,
+    /// The joints as given, for reports and for re-export.
+    specs: [JointSpec; MAX_DOF],
+    tip_spec: Isometry3<f64>,
+    /// Tool frame in the tip link's frame. Identity: tool point = flange.
     tool: Isometry3<f64>,
-    /// The tool rotation as a matrix, cached because FK multiplies with it every call.
-    tool_rot: Matrix3<f64>,
+    tool_rigid: Rigid,
 }
 
 impl Chain {
-    pub fn new(joints: &[DhJoint], tool: Isometry3<f64>) -> Result<Self, ChainError> {
+    /// A chain from joint specifications (base to tip), the tip link's pose in the last
+    /// joint's frame, and the tool in the tip link's frame. Axes are normalised.
+    pub fn new(joints: &[JointSpec], tip: Isometry3<f64>, tool: Isometry3<f64>) -> Result<Self, ChainError> {
         if joints.is_empty() || joints.len() > MAX_DOF {
             return Err(ChainError::BadLength(joints.len()));
         }
-        let mut table = [DhJoint {
-            a: 0.0,
-            alpha: 0.0,
-            d: 0.0,
-            theta_offset: 0.0,
+        let mut fixed = [Rigid::identity(); MAX_DOF];
+        let mut specs = [JointSpec {
+            origin: Isometry3::identity(),
+            axis: Vector3::z(),
+            kind: JointKind::Revolute,
         }; MAX_DOF];
-        table[..joints.len()].copy_from_slice(joints);
+        let mut kinds = [JointKind::Revolute; MAX_DOF];
+        // The inverse of the previous joint's canonicalising rotation, applied first.
+        let mut pending = Matrix3::identity();
+        for (i, j) in joints.iter().enumerate() {
+            let norm = j.axis.norm();
+            if !(norm.is_finite() && norm > 0.0) {
+                return Err(ChainError::BadAxis(i));
+            }
+            // Exactly unit axes stay bit-identical (so coordinate axes stay exact).
+            let axis = if norm == 1.0 { j.axis } else { j.axis / norm };
+            let c = frame_with_z(&axis);
+            let origin = Rigid::rotate_first(&pending, &Rigid::from_iso(&j.origin));
+            fixed[i] = Rigid {
+                rot: origin.rot * c,
+                trans: origin.trans,
+            };
+            pending = c.transpose();
+            kinds[i] = j.kind;
+            specs[i] = JointSpec { axis, ..*j };
+        }
         Ok(Self {
-            joints: table,
+            fixed,
+            kinds,
             dof: joints.len(),
+            tip: Rigid::rotate_first(&pending, &Rigid::from_iso(&tip)),
+            specs,
+            tip_spec: tip,
             tool,
-            tool_rot: tool.rotation.to_rotation_matrix().into_inner(),
+            tool_rigid: Rigid::from_iso(&tool),
         })
+    }
+
+    /// The chain of a standard DH table of revolute joints, with a tool on the last frame.
+    pub fn from_dh(rows: &[DhJoint], tool: Isometry3<f64>) -> Result<Self, ChainError> {
+        if rows.is_empty() || rows.len() > MAX_DOF {
+            return Err(ChainError::BadLength(rows.len()));
+        }
+        let mut joints = [JointSpec {
+            origin: Isometry3::identity(),
+            axis: Vector3::z(),
+            kind: JointKind::Revolute,
+        }; MAX_DOF];
+        for i in 1..rows.len() {
+            joints[i].origin = rows[i - 1].fixed_part();
+        }
+        let tip = rows[rows.len() - 1].fixed_part();
+        Self::new(&joints[..rows.len()], tip, tool)
     }
 
     pub fn dof(&self) -> usize {
         self.dof
     }
 
-    pub fn joints(&self) -> &[DhJoint] {
-        &self.joints[..self.dof]
+    /// The joints as given (origins, axes normalised, kinds).
+    pub fn joints(&self) -> &[JointSpec] {
+        &self.specs[..self.dof]
     }
 
-    /// Tool frame in the flange frame.
+    /// Pose of the tip link (the flange) in the last joint's frame.
+    pub fn tip(&self) -> &Isometry3<f64> {
+        &self.tip_spec
+    }
+
+    pub fn kind(&self, i: usize) -> JointKind {
+        self.kinds[i]
+    }
+
+    /// Tool frame in the tip link's (the flange's) frame.
     pub fn tool(&self) -> &Isometry3<f64> {
         &self.tool
     }
 
     /// All frames of configuration `q` in the base frame.
+    #[inline]
     pub fn frames(&self, q: &JointVec) -> ChainFrames {
-        let mut rot = [Matrix3::identity(); MAX_DOF + 1];
-        let mut origin = [Vector3::zeros(); MAX_DOF + 1];
+        let mut axis = [Vector3::zeros(); MAX_DOF];
+        let mut point = [Vector3::zeros(); MAX_DOF];
+        let mut rot = Matrix3::identity();
+        let mut pos = Vector3::zeros();
         for i in 0..self.dof {
-            let (r, p) = self.joints[i].rot_trans(q[i]);
-            origin[i + 1] = origin[i] + rot[i] * p;
-            rot[i + 1] = rot[i] * r;
+            let f = &self.fixed[i];
+            pos += rot * f.trans;
+            rot *= f.rot;
+            let z = rot.column(2).into_owned();
+            axis[i] = z;
+            point[i] = pos;
+            match self.kinds[i] {
+                JointKind::Revolute => {
+                    // rot * Rz(q): only the x and y columns change.
+                    let (s, c) = q[i].sin_cos();
+                    let x = rot.column(0).into_owned();
+                    let y = rot.column(1).into_owned();
+                    rot.set_column(0, &(x * c + y * s));
+                    rot.set_column(1, &(y * c - x * s));
+                }
+                JointKind::Prismatic => pos += z * q[i],
+            }
         }
-        let flange_rot = rot[self.dof];
-        let flange = origin[self.dof];
+        let flange = pos + rot * self.tip.trans;
+        let flange_rot = rot * self.tip.rot;
         ChainFrames {
-            rot,
-            origin,
-            tool_rot: flange_rot * self.tool_rot,
-            tool_point: flange + flange_rot * self.tool.translation.vector,
+            axis,
+            point,
+            flange_rot,
+            flange,
+            tool_rot: flange_rot * self.tool_rigid.rot,
+            tool_point: flange + flange_rot * self.tool_rigid.trans,
         }
     }
 
@@ -148,16 +330,30 @@ impl Chain {
     }
 
     /// Geometric Jacobian from precomputed frames.
+    #[inline]
     pub fn jacobian_from_frames(&self, f: &ChainFrames) -> Jacobian {
         let mut j = Jacobian::zeros();
-        for i in 0..self.dof {
-            // Joint i+1 (1-based) turns about z_i; column i.
-            let z = f.rot[i].column(2).into_owned();
-            let lin = z.cross(&(f.tool_point - f.origin[i]));
-            j.fixed_view_mut::<3, 1>(0, i).copy_from(&lin);
-            j.fixed_view_mut::<3, 1>(3, i).copy_from(&z);
-        }
+        self.fill_jacobian(f, &mut j);
         j
+    }
+
+    /// Writes the first `dof` columns of the Jacobian into `j` (the rest untouched): the
+    /// servo step keeps its Jacobian in place, so it is not zeroed every tick.
+    #[inline]
+    pub fn fill_jacobian(&self, f: &ChainFrames, j: &mut Jacobian) {
+        for i in 0..self.dof {
+            let z = f.axis[i];
+            let lin = match self.kinds[i] {
+                JointKind::Revolute => z.cross(&(f.tool_point - f.point[i])),
+                JointKind::Prismatic => z,
+            };
+            let ang = match self.kinds[i] {
+                JointKind::Revolute => z,
+                JointKind::Prismatic => Vector3::zeros(),
+            };
+            j.fixed_view_mut::<3, 1>(0, i).copy_from(&lin);
+            j.fixed_view_mut::<3, 1>(3, i).copy_from(&ang);
+        }
     }
 
     /// Geometric Jacobian of the tool point in the base frame.
@@ -166,52 +362,79 @@ impl Chain {
     }
 
     /// Static map from a tool wrench (force at the tool point and moment about it, base
-    /// frame) to the joint torques that hold it: `tau = J^T F` (text's eqs. 2.56-2.60).
+    /// frame) to the joint torques (N m) or forces (N) that hold it: `tau = J^T F`.
     pub fn joint_torques(&self, q: &JointVec, wrench: &Wrench) -> JointVec {
         self.jacobian(q).transpose() * wrench
     }
 
-    /// Link-to-link velocity propagation (text's eqs. 2.50-2.53), outward from a base at
-    /// rest, in each link's own frame. Returns the tool-point twist in the base frame.
-    /// An independent check of `jacobian`: the result equals `J * qdot`.
+    /// Link-to-link velocity propagation, outward from a base at rest, in each link's own
+    /// frame (the recursion of Craig's eqs. 5.45-5.48, for revolute and prismatic joints).
+    /// Returns the tool-point twist in the base frame. An independent check of
+    /// `jacobian`: the result equals `J * qdot`.
     pub fn propagate_velocity(&self, q: &JointVec, qdot: &JointVec) -> Twist {
-        let mut w = Vector3::zeros(); // angular velocity of frame i, in frame i
-        let mut v = Vector3::zeros(); // linear velocity of origin i, in frame i
-        let z = Vector3::z();
+        let mut w = Vector3::zeros(); // angular velocity of the current frame, in it
+        let mut v = Vector3::zeros(); // linear velocity of its origin, in it
         let mut r_base = Matrix3::identity();
+        let z = Vector3::z();
+        let to_child = |w: &Vector3<f64>, v: &Vector3<f64>, f: &Rigid| {
+            let r_t = f.rot.transpose();
+            (r_t * w, r_t * (v + w.cross(&f.trans)))
+        };
         for i in 0..self.dof {
-            let (r, p) = self.joints[i].rot_trans(q[i]);
-            // Joint i+1 turns about z of frame i (standard DH index mapping).
-            let w_prev_plus = w + qdot[i] * z;
-            v = r.transpose() * (v + w_prev_plus.cross(&p));
-            w = r.transpose() * w_prev_plus;
-            r_base *= r;
+            let f = &self.fixed[i];
+            (w, v) = to_child(&w, &v, f);
+            r_base *= f.rot;
+            match self.kinds[i] {
+                JointKind::Revolute => {
+                    w += qdot[i] * z;
+                    let rz = nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), q[i]).into_inner();
+                    (w, v) = (rz.transpose() * w, rz.transpose() * v);
+                    r_base *= rz;
+                }
+                JointKind::Prismatic => {
+                    // The moving frame sits q along z and slides at qdot.
+                    v += qdot[i] * z + w.cross(&(q[i] * z));
+                }
+            }
         }
-        // Rigid tool: no joint, only the lever arm to the tool point.
-        let p = self.tool.translation.vector;
-        let v_tool = v + w.cross(&p);
-        let v_base = r_base * v_tool;
-        let w_base = r_base * w;
+        (w, v) = to_child(&w, &v, &self.tip);
+        r_base *= self.tip.rot;
+        (w, v) = to_child(&w, &v, &self.tool_rigid);
+        r_base *= self.tool_rigid.rot;
+        let (v_base, w_base) = (r_base * v, r_base * w);
         Twist::new(v_base.x, v_base.y, v_base.z, w_base.x, w_base.y, w_base.z)
     }
 
-    /// Static force propagation (text's eqs. 2.56-2.60), inward from a tool wrench
-    /// (base frame, moment about the tool point). Returns the joint torques, `J^T F`.
+    /// Static force propagation (Craig's eqs. 5.80-5.82), inward from a tool wrench (base
+    /// frame, moment about the tool point). Returns the joint torques or forces, `J^T F`.
     pub fn propagate_wrench(&self, q: &JointVec, wrench: &Wrench) -> JointVec {
         let frames = self.frames(q);
-        // Express the wrench in the flange frame and move the moment to the flange origin.
-        let r_flange = frames.rot[self.dof];
-        let f_base = Vector3::new(wrench[0], wrench[1], wrench[2]);
-        let m_base = Vector3::new(wrench[3], wrench[4], wrench[5]);
-        let mut f = r_flange.transpose() * f_base;
-        let mut n = r_flange.transpose() * m_base + self.tool.translation.vector.cross(&f);
+        // The wrench in the tool frame, at the tool point.
+        let r_tool = frames.tool_rot.transpose();
+        let mut f = r_tool * Vector3::new(wrench[0], wrench[1], wrench[2]);
+        let mut n = r_tool * Vector3::new(wrench[3], wrench[4], wrench[5]);
+        // From a child frame to its parent: f_p = R f_c, n_p = R n_c + p x f_p.
+        let to_parent = |f: &Vector3<f64>, n: &Vector3<f64>, t: &Rigid| {
+            let fp = t.rot * f;
+            (fp, t.rot * n + t.trans.cross(&fp))
+        };
+        (f, n) = to_parent(&f, &n, &self.tool_rigid);
+        (f, n) = to_parent(&f, &n, &self.tip);
         let mut tau = JointVec::zeros();
         for i in (0..self.dof).rev() {
-            let (r, p) = self.joints[i].rot_trans(q[i]);
-            // From frame i+1 to frame i: f_i = R f_{i+1}, n_i = R n_{i+1} + p x f_i.
-            f = r * f;
-            n = r * n + p.cross(&f);
-            tau[i] = n.z; // joint i+1 turns about z_i
+            match self.kinds[i] {
+                JointKind::Revolute => {
+                    let rz = nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), q[i]).into_inner();
+                    (f, n) = (rz * f, rz * n);
+                    tau[i] = n.z;
+                }
+                JointKind::Prismatic => {
+                    let p = q[i] * Vector3::z();
+                    n += p.cross(&f);
+                    tau[i] = f.z;
+                }
+            }
+            (f, n) = to_parent(&f, &n, &self.fixed[i]);
         }
         tau
     }

@@ -6,7 +6,9 @@
 
 use crate::config::{Config, RobotModel};
 use crate::kinematics::{Jacobian, JointVec, Twist, Wrench};
-use crate::solver::{Damping, DlsSolution, SingularityClass, SolveError, solve_svd};
+use crate::solver::{
+    Damping, DlsSolution, SingularityClass, SolveError, solve_svd_task, task_singular_count,
+};
 use nalgebra::{Matrix3, Vector3};
 
 /// Which singular set `q` is near. Near means `sigma_min < eps` (damping is on). For an
@@ -49,6 +51,11 @@ pub struct Analysis {
     pub velocity_scale: Option<f64>,
     /// `J^T F` for the given wrench (N m).
     pub joint_torques: Option<JointVec>,
+    /// The null-space task's rates at `q` (rad/s), projected so the tracked twist is
+    /// unchanged; `None` when `servo.nullspace` is off.
+    pub nullspace_rates: Option<JointVec>,
+    /// Dimension of the task's null space: joints minus tracked singular values.
+    pub nullspace_dimension: usize,
 }
 
 /// Analyses `q` with an optional base-frame twist and wrench.
@@ -59,14 +66,32 @@ pub fn analyze(
     wrench: Option<&Wrench>,
 ) -> Result<Analysis, SolveError> {
     let robot = &config.robot();
+    let servo = config.servo();
+    let n = robot.dof();
     let frames = robot.chain.frames(q);
     let jacobian = robot.chain.jacobian_from_frames(&frames);
-    let damping = &config.servo().damping;
+    let damping = &servo.damping;
+    // The task's Jacobian and twist: the untracked rows of a task mask zeroed.
+    let mask = servo.task_mask;
+    let tasks = mask.iter().filter(|t| **t).count();
+    let j_task = Jacobian::from_fn(|r, c| if mask[r] { jacobian[(r, c)] } else { 0.0 });
     let v = twist.copied().unwrap_or_else(Twist::zeros);
-    let solution = solve_svd(&jacobian, robot.dof(), &v, damping)?;
+    let v = Twist::from_fn(|i, _| if mask[i] { v[i] } else { 0.0 });
+    let solution = solve_svd_task(&j_task, n, tasks, &v, damping)?;
     let singularity = classify(robot, q, solution.sigma_min, damping);
-    let dt = 1.0 / config.servo().rate_hz;
-    let limited = twist.map(|_| robot.limits.apply(q, &solution.qdot, None, dt));
+    let ns = &servo.nullspace;
+    let nullspace_rates = if ns.is_on() {
+        let z = (ns.target - q).component_mul(&ns.weight) * ns.gain;
+        Some(z - solve_svd_task(&j_task, n, tasks, &(j_task * z), damping)?.qdot)
+    } else {
+        None
+    };
+    let dt = 1.0 / servo.rate_hz;
+    let limited = twist.map(|_| {
+        let sec = nullspace_rates.unwrap_or_else(JointVec::zeros);
+        let share = robot.limits.secondary_share(&solution.qdot, &sec, None, dt);
+        robot.limits.apply(q, &(solution.qdot + sec * share), None, dt)
+    });
     Ok(Analysis {
         rotation: frames.tool_rot,
         position: frames.tool_point,
@@ -77,5 +102,7 @@ pub fn analyze(
         joint_rates: limited.map(|l| l.qdot),
         velocity_scale: limited.map(|l| l.velocity_scale),
         joint_torques: wrench.map(|w| jacobian.transpose() * w),
+        nullspace_rates,
+        nullspace_dimension: n - task_singular_count(n, tasks),
     })
 }

@@ -1,7 +1,15 @@
-//! The fast damped solve: the same outputs as `solver::solve_svd` (uniform variant,
-//! six-joint chains) without a full SVD.
+//! The fast damped solve: the same outputs as `solver::solve_svd` (uniform variant, any
+//! chain of 1 to `MAX_DOF` joints, any task mask) without a full SVD.
 //!
-//! `G = J^T J` (6x6). `sigma_min^2 = lambda_min(G)`. Everything below rests on one
+//! `G` is a 6x6 Gram matrix with `sigma_min^2 = lambda_min(G)`: `J^T J` when the chain has
+//! no more joints than tracked task rows (`n <= m`: the six-joint arms, shorter chains
+//! padded), `J J^T` when it has more (`n > m`: redundant arms, or a masked task). Unused
+//! coordinates (joints past `n` for `J^T J`, masked rows for `J J^T`) have zero rows and
+//! columns in `G`; their diagonal is padded with `trace(G) + 1`, above every true
+//! eigenvalue, so the smallest eigenvalue of the padded matrix is the chain's own and the
+//! padded coordinates of every solve are zero. With `J J^T` the damped solve is
+//! `(G + lambda^2 I) y = V`, `qdot = J^T y`: the minimum-norm damped least squares, the
+//! same as the SVD's. Everything below rests on one
 //! certificate: for a trial value `mu` that is a Rayleigh quotient of `G` (so
 //! `mu >= lambda_min`), factor `G - (mu - w) I` as LDL^T; if every pivot is positive, by
 //! Sylvester's law of inertia every eigenvalue exceeds `mu - w`, so
@@ -45,7 +53,7 @@
 //! moves `qdot` by at most `DELTA (lambda_max / eps)^2` relative (1e-10 with the defaults).
 //!
 //! The selective variant has no cheap form (it damps each singular direction separately)
-//! and always uses the SVD; so do chains with other than six joints.
+//! and always uses the SVD.
 //!
 //! Cost: on the development machine the whole servo step with this solver takes about
 //! 215-260 ns, 12-14x less than with the reference; through the damped region about the
@@ -58,8 +66,8 @@
 // are constant by design: that is how the triangular index patterns are selected.
 #![allow(clippy::absurd_extreme_comparisons)]
 
-use crate::kinematics::{Jacobian, JointVec, Twist};
-use crate::solver::{Damping, DampingVariant, SolveError, solve_svd};
+use crate::kinematics::{Jacobian, JointVec, MAX_DOF, Twist};
+use crate::solver::{Damping, DampingVariant, SolveError, solve_svd_task};
 
 /// Relative width of the certified interval for `lambda_min(G) = sigma_min^2`: it gives
 /// `sigma_min` to 5e-11 relative (the tests ask for 1e-9; the margin keeps `qdot` inside
@@ -220,6 +228,62 @@ fn gram(j: &Jacobian, v: &Twist) -> (Sym6, V6) {
     (g, jtv)
 }
 
+/// `G = J J^T` (packed) over the first `dof` columns: a sum of the columns' outer products
+/// (columns are contiguous in nalgebra's column-major storage).
+#[inline(always)]
+fn gram_rows(j: &Jacobian, dof: usize) -> Sym6 {
+    let d = j.as_slice();
+    let mut g = [F2::zero(); 11];
+    for c in 0..dof.min(MAX_DOF) {
+        let col = &d[6 * c..6 * c + 6];
+        // Packed entries in pairs: (2p, 2p + 1), products of column entries.
+        let pair = |e: usize| -> (f64, f64) {
+            let (i0, k0) = UNPACK[e];
+            let (i1, k1) = UNPACK[(e + 1).min(20)];
+            (col[i0] * col[k0], col[i1] * col[k1])
+        };
+        for (p, gp) in g.iter_mut().enumerate() {
+            let (a, b) = pair(2 * p);
+            *gp = gp.add(F2::new(a, b));
+        }
+    }
+    let mut out = [0.0; 21];
+    for p in 0..10 {
+        out[2 * p] = g[p].lane0();
+        out[2 * p + 1] = g[p].lane1();
+    }
+    out[20] = g[10].lane0();
+    out
+}
+
+/// `(i, k)` of each packed index.
+const UNPACK: [(usize, usize); 21] = {
+    let mut t = [(0, 0); 21];
+    let mut i = 0;
+    while i < 6 {
+        let mut k = 0;
+        while k <= i {
+            t[i * (i + 1) / 2 + k] = (i, k);
+            k += 1;
+        }
+        i += 1;
+    }
+    t
+};
+
+/// `J^T x` over the first `dof` columns.
+#[inline(always)]
+fn jt_times(j: &Jacobian, dof: usize, x: &V6) -> JointVec {
+    let d = j.as_slice();
+    JointVec::from_fn(|c, _| {
+        if c < dof {
+            dot(x, &std::array::from_fn(|r| d[6 * c + r]))
+        } else {
+            0.0
+        }
+    })
+}
+
 #[inline(always)]
 fn dot(a: &V6, b: &V6) -> f64 {
     (a[0] * b[0] + a[1] * b[1]) + (a[2] * b[2] + a[3] * b[3]) + (a[4] * b[4] + a[5] * b[5])
@@ -256,6 +320,10 @@ fn trace(g: &Sym6) -> f64 {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct FastSolution {
     pub qdot: JointVec,
+    /// The secondary joint rates projected into the (damped) null space of the task,
+    /// `z - DLS(J z)`, when a secondary motion `z` was given; zero otherwise. Adding it to
+    /// `qdot` leaves `J qdot` unchanged (exactly where undamped).
+    pub secondary: JointVec,
     pub sigma_min: f64,
     pub damping: f64,
     /// Which tier produced it.
@@ -277,16 +345,138 @@ pub struct FastStats {
     pub svd: u64,
 }
 
+/// Which Gram matrix a solve works on (module doc).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Form {
+    /// `J^T J`: at most as many joints as tracked rows; eigenvectors in joint space.
+    Cols,
+    /// `J J^T`: more joints than tracked rows; eigenvectors in task space.
+    Rows,
+}
+
+/// One solve's problem: the padded Gram matrix, its right-hand side, and how a solution
+/// of the 6x6 system maps back to joint rates.
+struct Problem<'a> {
+    j: &'a Jacobian,
+    dof: usize,
+    form: Form,
+    g: Sym6,
+    rhs: V6,
+    /// The padding on each diagonal entry (0 on the chain's own coordinates).
+    pad: V6,
+    padded: bool,
+    /// Trace of the unpadded `G`: the scale of its rounding.
+    trace: f64,
+}
+
+impl<'a> Problem<'a> {
+    #[inline(always)]
+    fn new(j: &'a Jacobian, dof: usize, mask: &[bool; 6], v: &Twist) -> Self {
+        let tasks = mask.iter().filter(|m| **m).count();
+        let form = if dof > tasks { Form::Rows } else { Form::Cols };
+        let all_rows = tasks == 6;
+        let (mut g, rhs) = match form {
+            // Columns past `dof` and masked rows of `j` are zero, so these are the
+            // chain's own J^T J and J^T V.
+            Form::Cols => gram(j, v),
+            Form::Rows => (
+                gram_rows(j, dof),
+                std::array::from_fn(|i| if mask[i] { v[i] } else { 0.0 }),
+            ),
+        };
+        let trace = trace(&g);
+        let pad_value = trace + 1.0;
+        let pad: V6 = std::array::from_fn(|i| {
+            let unused = match form {
+                Form::Cols => i >= dof,
+                Form::Rows => !mask[i],
+            };
+            if unused { pad_value } else { 0.0 }
+        });
+        let padded = match form {
+            Form::Cols => dof < 6,
+            Form::Rows => !all_rows,
+        };
+        if padded {
+            unroll6!(i => {
+                g[at(i, i)] += pad[i];
+            });
+        }
+        Self {
+            j,
+            dof,
+            form,
+            g,
+            rhs,
+            pad,
+            padded,
+            trace,
+        }
+    }
+
+    /// `x^T G x` (of the padded `G`), from J: cheaper than from G, and without the Gram
+    /// matrix's rounding.
+    #[inline(always)]
+    fn quad(&self, x: &V6) -> f64 {
+        let base = match self.form {
+            Form::Cols => jx_norm_sq(self.j, x),
+            Form::Rows => jtx_norm_sq(self.j, self.dof, x),
+        };
+        if self.padded {
+            base + (0..6).map(|i| self.pad[i] * x[i] * x[i]).sum::<f64>()
+        } else {
+            base
+        }
+    }
+
+    /// The right-hand side for a task-space vector `t` (whose masked rows are zero).
+    #[inline(always)]
+    fn rhs_of(&self, t: &Twist) -> V6 {
+        match self.form {
+            Form::Cols => {
+                let x: V6 = std::array::from_fn(|i| t[i]);
+                let r = jt_times(self.j, self.dof.min(6), &x);
+                std::array::from_fn(|i| r[i])
+            }
+            Form::Rows => std::array::from_fn(|i| t[i]),
+        }
+    }
+
+    /// Joint rates from the solution `y` of `(G + lambda^2 I) y = rhs`.
+    #[inline(always)]
+    fn qdot(&self, y: &V6) -> JointVec {
+        match self.form {
+            Form::Cols => JointVec::from_fn(|i, _| if i < 6 && i < self.dof { y[i] } else { 0.0 }),
+            Form::Rows => jt_times(self.j, self.dof, y),
+        }
+    }
+}
+
+/// `|J^T x|^2` over the first `dof` columns.
+#[inline(always)]
+fn jtx_norm_sq(j: &Jacobian, dof: usize, x: &V6) -> f64 {
+    let d = j.as_slice();
+    let mut sum = 0.0;
+    for c in 0..dof.min(MAX_DOF) {
+        let col: V6 = std::array::from_fn(|r| d[6 * c + r]);
+        let p = dot(&col, x);
+        sum += p * p;
+    }
+    sum
+}
+
 /// The fast solver's state: the eigenvector history for the next prediction.
 #[derive(Clone, Copy, Debug)]
 pub struct FastSolver {
-    /// Unit eigenvectors of `lambda_min(J^T J)` from the last three calls, a ring with the
+    /// Unit eigenvectors of `lambda_min(G)` from the last three calls, a ring with the
     /// newest at `head`, each sign-aligned with the one before, for the prediction. A ring,
     /// not a shifted list: the shifting cost more than the prediction.
     history: [V6; 3],
     head: usize,
     /// How many of `history` come from consecutive ticks without a restart (1..=3).
     run: u8,
+    /// The form (and so the space) the history's vectors belong to.
+    form: Form,
     pub stats: FastStats,
 }
 
@@ -299,6 +489,7 @@ impl Default for FastSolver {
             history: [[w; 6]; 3],
             head: 0,
             run: 1,
+            form: Form::Cols,
             stats: FastStats::default(),
         }
     }
@@ -318,15 +509,40 @@ impl FastSolver {
         v: &Twist,
         damping: &Damping,
     ) -> Result<FastSolution, SolveError> {
-        if dof != 6 || damping.variant == DampingVariant::Selective {
-            return self.svd(j, dof, v, damping);
+        self.solve_masked(j, dof, &[true; 6], v, damping, None)
+    }
+
+    /// [`Self::solve`] for a task of the rows `mask` selects; the other rows of `j` must be
+    /// zero (the servo step zeroes them). The same result as `solve_svd_task`. With a
+    /// `secondary` joint motion, also its projection into the null space (one more solve
+    /// with the same factor).
+    pub fn solve_masked(
+        &mut self,
+        j: &Jacobian,
+        dof: usize,
+        mask: &[bool; 6],
+        v: &Twist,
+        damping: &Damping,
+        secondary: Option<&JointVec>,
+    ) -> Result<FastSolution, SolveError> {
+        let tasks = mask.iter().filter(|m| **m).count();
+        if damping.variant == DampingVariant::Selective || dof == 0 || dof > MAX_DOF || tasks == 0 {
+            return self.svd(j, dof, mask, v, damping, secondary);
         }
         // A non-finite J poisons G and fails every check below, ending in the SVD, which
-        // reports it; a non-finite twist would not (J^T v only enters the solve).
+        // reports it; a non-finite twist would not (it only enters the solve).
         if !v.as_slice().iter().all(|x| x.is_finite()) {
             return Err(SolveError::NonFinite);
         }
-        let (g, jtv) = gram(j, v);
+        let p = Problem::new(j, dof, mask, v);
+        if p.form != self.form {
+            // The history lives in the other space: start cold.
+            *self = Self {
+                form: p.form,
+                stats: self.stats,
+                ..Self::default()
+            };
+        }
 
         // Tier 1: predicted eigenvector, certified in the same pass as the solve factor.
         // Quadratic extrapolation (error O(dq^3)) once three ticks of history exist: near a
@@ -335,14 +551,14 @@ impl FastSolver {
         // enters the Rayleigh quotient and the right-hand side of one inverse-iteration
         // step, whose result is normalised.
         let h = &self.history;
-        let (l, p, p2) = (&h[self.head], &h[(self.head + 2) % 3], &h[(self.head + 1) % 3]);
+        let (l, pv, p2) = (&h[self.head], &h[(self.head + 2) % 3], &h[(self.head + 1) % 3]);
         let x = match self.run {
-            3 => std::array::from_fn(|i| 3.0 * (l[i] - p[i]) + p2[i]),
-            2 => std::array::from_fn(|i| 2.0 * l[i] - p[i]),
+            3 => std::array::from_fn(|i| 3.0 * (l[i] - pv[i]) + p2[i]),
+            2 => std::array::from_fn(|i| 2.0 * l[i] - pv[i]),
             _ => *l,
         };
-        let mu0 = jx_norm_sq(j, &x) / dot(&x, &x);
-        if let Some(s) = self.certified(&g, &jtv, &x, mu0, damping, Tier::Predicted) {
+        let mu0 = p.quad(&x) / dot(&x, &x);
+        if let Some(s) = self.certified(&p, &x, mu0, damping, Tier::Predicted, secondary) {
             self.stats.predicted += 1;
             return Ok(s);
         }
@@ -353,10 +569,10 @@ impl FastSolver {
         // G is positive semi-definite, converging by lambda_min / lambda_2 per step: fast
         // exactly near a singularity, where lane 0's shift tends to overshoot.
         let mut x = *self.last();
-        let mu_last = jx_norm_sq(j, &x);
-        let floor = ROUNDING_MARGIN * f64::EPSILON * trace(&g);
+        let mu_last = p.quad(&x);
+        let floor = ROUNDING_MARGIN * f64::EPSILON * p.trace;
         let shifts = [mu_last * (1.0 - SHIFT), -floor];
-        let (f, ok) = LdlPair::factor(&g, shifts);
+        let (f, ok) = LdlPair::factor(&p.g, shifts);
         let lane = if ok[0] {
             Some(0)
         } else if ok[1] {
@@ -382,13 +598,13 @@ impl FastSolver {
             // Start the history afresh: the jump that sent us here breaks the linear trend.
             self.run = 1;
             // The certified quantity is the Rayleigh quotient of the final x itself.
-            let mu = jx_norm_sq(j, &x);
-            if let Some(s) = self.certified(&g, &jtv, &x, mu, damping, Tier::Iterated) {
+            let mu = p.quad(&x);
+            if let Some(s) = self.certified(&p, &x, mu, damping, Tier::Iterated, secondary) {
                 self.stats.iterated += 1;
                 return Ok(s);
             }
         }
-        self.svd(j, dof, v, damping)
+        self.svd(j, dof, mask, v, damping, secondary)
     }
 
     /// The inertia check at `mu` and the damped solve, factored together; on success also
@@ -396,12 +612,12 @@ impl FastSolver {
     #[inline]
     fn certified(
         &mut self,
-        g: &Sym6,
-        jtv: &V6,
+        p: &Problem<'_>,
         x: &V6,
         mu: f64,
         damping: &Damping,
         tier: Tier,
+        secondary: Option<&JointVec>,
     ) -> Option<FastSolution> {
         if !mu.is_finite() {
             return None;
@@ -409,17 +625,17 @@ impl FastSolver {
         // The inertia check proves an interval only if its width is well above the rounding
         // in G and in the factorisation, a few eps ||G|| (||G|| <= trace G): DELTA relative,
         // but never narrower than that floor (which wins near a singularity).
-        let width = (DELTA * mu).max(ROUNDING_MARGIN * f64::EPSILON * trace(g));
+        let width = (DELTA * mu).max(ROUNDING_MARGIN * f64::EPSILON * p.trace);
         let sigma_min = mu.sqrt();
         let lambda_sq = damping.lambda_sq(sigma_min);
-        let (f, ok) = LdlPair::factor(g, [mu - width, -lambda_sq]);
+        let (f, ok) = LdlPair::factor(&p.g, [mu - width, -lambda_sq]);
         if !(ok[0] && ok[1]) {
             return None;
         }
         // Lane 0: one step of inverse iteration shifted within `width` of the eigenvalue, the
         // new eigenvector to working precision, for the next prediction. Lane 1: the
         // damped solve.
-        let [y, q] = f.solve([x, jtv]);
+        let [y, q] = f.solve([x, &p.rhs]);
         let mut next = normalized(&y);
         if dot(&next, self.last()) < 0.0 {
             next = next.map(|c| -c); // keep the sign continuous for the extrapolation
@@ -427,34 +643,57 @@ impl FastSolver {
         self.head = (self.head + 1) % 3;
         self.history[self.head] = next;
         self.run = (self.run + 1).min(3);
-        let qdot = JointVec::from_fn(|i, _| if i < 6 { q[i] } else { 0.0 });
+        let secondary = match secondary {
+            Some(z) => {
+                let rhs = p.rhs_of(&(p.j * z));
+                let [_, y] = f.solve([&rhs, &rhs]);
+                z - p.qdot(&y)
+            }
+            None => JointVec::zeros(),
+        };
         Some(FastSolution {
-            qdot,
+            qdot: p.qdot(&q),
+            secondary,
             sigma_min,
             damping: lambda_sq.sqrt(),
             tier,
         })
     }
 
-    /// Tier 3: the reference SVD, re-seeding the history from its smallest right singular
-    /// vector.
+    /// Tier 3: the reference SVD, re-seeding the history from its smallest singular vector
+    /// (right for `J^T J`, left for `J J^T`).
     #[cold]
     #[inline(never)]
     fn svd(
         &mut self,
         j: &Jacobian,
         dof: usize,
+        mask: &[bool; 6],
         v: &Twist,
         damping: &Damping,
+        secondary: Option<&JointVec>,
     ) -> Result<FastSolution, SolveError> {
         self.stats.svd += 1;
-        let s = solve_svd(j, dof, v, damping)?;
-        if let Some(w) = s.min_right_vector {
+        let tasks = mask.iter().filter(|m| **m).count();
+        let v_task = Twist::from_fn(|i, _| if mask[i] { v[i] } else { 0.0 });
+        let s = solve_svd_task(j, dof, tasks, &v_task, damping)?;
+        let form = if dof > tasks { Form::Rows } else { Form::Cols };
+        let seed = match form {
+            Form::Cols => s.min_right_vector,
+            Form::Rows => Some(s.min_left_vector),
+        };
+        if let Some(w) = seed {
+            self.form = form;
             self.history[self.head] = w;
             self.run = 1;
         }
+        let secondary = match secondary {
+            Some(z) => z - solve_svd_task(j, dof, tasks, &(j * z), damping)?.qdot,
+            None => JointVec::zeros(),
+        };
         Ok(FastSolution {
             qdot: s.qdot,
+            secondary,
             sigma_min: s.sigma_min,
             damping: s.damping,
             tier: Tier::Svd,

@@ -61,6 +61,12 @@ pub fn singular_count(dof: usize) -> usize {
     dof.min(6)
 }
 
+/// Number of singular values of a Jacobian with `tasks` tracked rows (the others zeroed
+/// by a task mask) and `dof` columns.
+pub fn task_singular_count(dof: usize, tasks: usize) -> usize {
+    dof.min(tasks).min(6)
+}
+
 /// The result of one damped solve.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct DlsSolution {
@@ -74,8 +80,12 @@ pub struct DlsSolution {
     /// Yoshikawa's manipulability, the product of the singular values.
     pub manipulability: f64,
     /// The right singular vector of `sigma_min` (first six joints), which seeds the fast
-    /// solver's warm start; `None` for chains of other than six joints.
+    /// solver's warm start for chains of up to six joints; `None` for longer chains.
     pub min_right_vector: Option<[f64; 6]>,
+    /// The left singular vector of `sigma_min`: the task-space direction (base frame, rows
+    /// `[vx vy vz wx wy wz]`) closest to being lost. Seeds the warm start of chains of
+    /// more than six joints.
+    pub min_left_vector: [f64; 6],
 }
 
 /// Why a solve produced nothing. Small and `Copy`: it travels on the hot path.
@@ -91,12 +101,25 @@ pub enum SolveError {
 /// input into an error instead of an endless loop.
 const SVD_MAX_ITER: usize = 200;
 
-/// The reference solver: full SVD of the (padded) Jacobian, then damped inversion.
+/// The reference solver: full SVD of the (padded) Jacobian, then damped inversion. For
+/// more than six joints the result is the minimum-norm one (undamped: `J^+ V`).
 pub fn solve_svd(j: &Jacobian, dof: usize, v: &Twist, damping: &Damping) -> Result<DlsSolution, SolveError> {
+    solve_svd_task(j, dof, 6, v, damping)
+}
+
+/// [`solve_svd`] for a Jacobian of which only `tasks` rows are tracked: the others are
+/// zero (a task mask), so only `min(dof, tasks)` singular values are the task's own.
+pub fn solve_svd_task(
+    j: &Jacobian,
+    dof: usize,
+    tasks: usize,
+    v: &Twist,
+    damping: &Damping,
+) -> Result<DlsSolution, SolveError> {
     if !j.iter().all(|x| x.is_finite()) || !v.iter().all(|x| x.is_finite()) {
         return Err(SolveError::NonFinite);
     }
-    let k = singular_count(dof);
+    let k = task_singular_count(dof, tasks).max(1);
     let svd = SVD::try_new_unordered(*j, true, true, f64::EPSILON, SVD_MAX_ITER)
         .ok_or(SolveError::SvdNoConvergence)?;
     let (Some(u), Some(v_t)) = (svd.u.as_ref(), svd.v_t.as_ref()) else {
@@ -132,10 +155,14 @@ pub fn solve_svd(j: &Jacobian, dof: usize, v: &Twist, damping: &Damping) -> Resu
         *x = 0.0;
     }
     let manipulability = singular_values.iter().take(k).product();
-    let min_right_vector = (dof == 6).then(|| {
+    let min_right_vector = (dof <= 6).then(|| {
         let row = v_t.row(order[k - 1]);
         std::array::from_fn(|c| row[c])
     });
+    let min_left_vector = {
+        let col = u.column(order[k - 1]);
+        std::array::from_fn(|r| col[r])
+    };
     Ok(DlsSolution {
         qdot,
         singular_values,
@@ -143,6 +170,7 @@ pub fn solve_svd(j: &Jacobian, dof: usize, v: &Twist, damping: &Damping) -> Resu
         damping: uniform_lambda_sq.sqrt(),
         manipulability,
         min_right_vector,
+        min_left_vector,
     })
 }
 

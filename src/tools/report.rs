@@ -15,7 +15,8 @@ fn joints(v: &JointVec, n: usize) -> Vec<f64> {
 /// `servoloop analyze --json`: one object, SI units, radians.
 pub fn analysis_json(config: &Config, q: &JointVec, a: &Analysis) -> Value {
     let n = config.robot().dof();
-    let k = crate::solver::singular_count(n);
+    let mask = config.servo().task_mask;
+    let k = crate::solver::task_singular_count(n, mask.iter().filter(|t| **t).count());
     let rotation: Vec<Vec<f64>> = (0..3)
         .map(|r| (0..3).map(|c| a.rotation[(r, c)]).collect())
         .collect();
@@ -34,6 +35,9 @@ pub fn analysis_json(config: &Config, q: &JointVec, a: &Analysis) -> Value {
         "eps": config.servo().damping.eps,
         "manipulability": a.solution.manipulability,
         "singularity": a.singularity.as_str(),
+        "lost_direction": a.solution.min_left_vector.to_vec(),
+        "task_mask": mask.to_vec(),
+        "nullspace_dimension": a.nullspace_dimension,
     });
     let obj = out.as_object_mut().expect("object literal");
     if let Some(r) = &a.dls_rates {
@@ -48,6 +52,9 @@ pub fn analysis_json(config: &Config, q: &JointVec, a: &Analysis) -> Value {
     if let Some(t) = &a.joint_torques {
         obj.insert("joint_torques".into(), json!(joints(t, n)));
     }
+    if let Some(r) = &a.nullspace_rates {
+        obj.insert("nullspace_rates".into(), json!(joints(r, n)));
+    }
     out
 }
 
@@ -58,7 +65,8 @@ fn row(values: impl Iterator<Item = f64>) -> String {
 /// `servoloop analyze` without `--json`.
 pub fn analysis_text(config: &Config, q: &JointVec, a: &Analysis) -> String {
     let n = config.robot().dof();
-    let k = crate::solver::singular_count(n);
+    let mask = config.servo().task_mask;
+    let k = crate::solver::task_singular_count(n, mask.iter().filter(|t| **t).count());
     let mut s = String::new();
     let _ = writeln!(
         s,
@@ -110,46 +118,132 @@ pub fn analysis_text(config: &Config, q: &JointVec, a: &Analysis) -> String {
     if let Some(t) = &a.joint_torques {
         let _ = writeln!(s, "joint torques (N m) {}", row(t.iter().take(n).copied()));
     }
+    let _ = writeln!(
+        s,
+        "lost direction      {}  (task space, base frame: the twist closest to being lost)",
+        row(a.solution.min_left_vector.iter().copied())
+    );
+    if let Some(r) = &a.nullspace_rates {
+        let _ = writeln!(s, "null-space (rad/s)  {}", row(r.iter().take(n).copied()));
+    }
     s
 }
 
-/// `servoloop check`: what the configuration says, in a few lines.
+/// `servoloop check`: what the configuration says, in a few lines: the model and where
+/// it came from, each joint's kinematics and limits with the rule that gave each limit,
+/// the joints a URDF has off the chain.
 pub fn robot_summary(config: &Config) -> String {
+    use crate::config::ModelSource;
+    use crate::kinematics::JointKind;
     let r = &config.robot();
     let sv = &config.servo();
     let mut s = String::new();
     let _ = writeln!(s, "{}: valid", config.source());
+    let kinds = |k: JointKind| (0..r.dof()).filter(|&i| r.chain.kind(i) == k).count();
     let _ = writeln!(
         s,
-        "robot {}: {} revolute joints, closed form: {}",
+        "robot {}: {} joints ({} revolute, {} prismatic), closed form: {}",
         r.name,
         r.dof(),
+        kinds(JointKind::Revolute),
+        kinds(JointKind::Prismatic),
         if r.closed_form.is_some() {
             "irb1400"
         } else {
             "none"
         }
     );
+    match &r.model {
+        ModelSource::Dh(rows) => {
+            let _ = writeln!(s, "model: standard DH table");
+            let _ = writeln!(
+                s,
+                "{:<8} {:>8} {:>8} {:>8} {:>8}",
+                "joint", "a m", "alpha", "d m", "offset"
+            );
+            for (i, j) in rows.iter().enumerate() {
+                let _ = writeln!(
+                    s,
+                    "{:<8} {:>8.4} {:>8.4} {:>8.4} {:>8.4}",
+                    r.joint_names[i], j.a, j.alpha, j.d, j.theta_offset
+                );
+            }
+        }
+        ModelSource::Urdf(u) => {
+            let _ = writeln!(
+                s,
+                "model: URDF {}, chain {:?} -> {:?}",
+                u.file, u.base_link, u.tip_link
+            );
+            let list = |v: &[String]| {
+                if v.is_empty() {
+                    "none".to_string()
+                } else {
+                    v.join(", ")
+                }
+            };
+            let _ = writeln!(s, "fixed joints folded into the chain: {}", list(&u.folded));
+            let _ = writeln!(s, "joints off the chain, ignored: {}", list(&u.ignored));
+            let _ = writeln!(
+                s,
+                "{:<20} {:<9} {:<28} {:<28}",
+                "joint", "kind", "origin xyz (m)", "axis"
+            );
+            for (i, j) in r.chain.joints().iter().enumerate() {
+                let p = j.origin.translation.vector;
+                let _ = writeln!(
+                    s,
+                    "{:<20} {:<9} [{:>7.4}, {:>7.4}, {:>7.4}]   [{:>6.3}, {:>6.3}, {:>6.3}]",
+                    r.joint_names[i],
+                    format!("{:?}", j.kind).to_lowercase(),
+                    p.x,
+                    p.y,
+                    p.z,
+                    j.axis.x,
+                    j.axis.y,
+                    j.axis.z
+                );
+            }
+        }
+    }
     let _ = writeln!(
         s,
-        "{:<8} {:>8} {:>8} {:>8} {:>8} {:>9} {:>9} {:>9} {:>9}",
-        "joint", "a m", "alpha", "d m", "offset", "min rad", "max rad", "vmax r/s", "amax r/s2"
+        "{:<20} {:>9} {:>9} {:>9} {:>9}  limits from",
+        "joint", "min", "max", "vmax /s", "amax /s2"
     );
-    for (i, j) in r.chain.joints().iter().enumerate() {
-        let l = &r.limits;
+    let l = &r.limits;
+    for i in 0..r.dof() {
+        let src = &r.limit_sources[i];
         let _ = writeln!(
             s,
-            "{:<8} {:>8.4} {:>8.4} {:>8.4} {:>8.4} {:>9.4} {:>9.4} {:>9.4} {:>9.4}",
+            "{:<20} {:>9.4} {:>9.4} {:>9.4} {:>9.4}  position: {}; velocity: {}; acceleration: {}",
             r.joint_names[i],
-            j.a,
-            j.alpha,
-            j.d,
-            j.theta_offset,
             l.lower[i],
             l.upper[i],
             l.velocity[i],
-            l.acceleration[i]
+            l.acceleration[i],
+            src.position.describe(),
+            src.velocity.describe(),
+            src.acceleration.describe(),
         );
+    }
+    if sv.nullspace.is_on() {
+        let _ = writeln!(
+            s,
+            "null-space task: gain {} 1/s, target {}",
+            sv.nullspace.gain,
+            row(sv.nullspace.target.iter().take(r.dof()).copied())
+        );
+    }
+    if sv.task_mask != [true; 6] {
+        let names = ["vx", "vy", "vz", "wx", "wy", "wz"];
+        let tracked: Vec<&str> = names
+            .iter()
+            .zip(sv.task_mask)
+            .filter(|(_, t)| *t)
+            .map(|(n, _)| *n)
+            .collect();
+        let _ = writeln!(s, "task mask: tracks {} only", tracked.join(" "));
     }
     let t = r.chain.tool().translation.vector;
     let _ = writeln!(

@@ -62,7 +62,7 @@ fn default_config_checks() {
     let out = bin().arg("check").output().unwrap();
     assert!(out.status.success());
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(stdout.contains("robot irb1400: 6 revolute joints"), "{stdout}");
+    assert!(stdout.contains("robot irb1400: 6 joints (6 revolute"), "{stdout}");
     assert!(stdout.contains("[0.9550, -0.0000, 1.1950]") || stdout.contains("[0.9550, 0.0000, 1.1950]"));
 }
 

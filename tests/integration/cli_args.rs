@@ -8,14 +8,22 @@ use crate::common::{servoloop, spawn};
 use clap::Parser as _;
 use servoloop::cli::args::{BenchPongArgs, Cli, Command, IpcArgs, RunArgs, SimArgs, SimRobotArgs};
 use servoloop::cli::argv::{ChildArgs, argv};
-use servoloop::config::LoopMode;
+use servoloop::config::{ConfigSource, LoopMode};
 use servoloop::ipc::{ClientPorts, receive_newest};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 fn parse_back<A: ChildArgs>(config: Option<&Path>, args: &A) -> Cli {
+    let source = match config {
+        Some(p) => ConfigSource::toml(p),
+        None => ConfigSource::default(),
+    };
+    parse_back_from(&source, args)
+}
+
+fn parse_back_from<A: ChildArgs>(source: &ConfigSource, args: &A) -> Cli {
     let mut full = vec!["servoloop".to_string()];
-    full.extend(argv(config, args));
+    full.extend(argv(source, args));
     Cli::try_parse_from(&full).unwrap_or_else(|e| panic!("{full:?} does not parse: {e}"))
 }
 
@@ -70,6 +78,15 @@ fn run_args_round_trip_through_the_parser() {
         assert_eq!(cli.config.as_deref(), config);
         assert_eq!(cli.command, Command::Run(args));
     }
+}
+
+/// A URDF source (with both links) reaches the children as it was given.
+#[test]
+fn urdf_source_round_trips_through_the_parser() {
+    let source = ConfigSource::urdf("robots/my arm.urdf", Some("base_link"), Some("tool0"));
+    let cli = parse_back_from(&source, &every_run_option());
+    assert_eq!(cli.source(), source);
+    assert_eq!(cli.command, Command::Run(every_run_option()));
 }
 
 #[test]

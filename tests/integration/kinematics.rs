@@ -21,7 +21,10 @@ fn params() -> Irb1400Params {
 fn default_config_holds_the_reference_dh_table() {
     let c = irb1400();
     let reference = reference_dh();
-    for (got, want) in c.robot().chain.joints().iter().zip(reference.iter()) {
+    let servoloop::config::ModelSource::Dh(rows) = &c.robot().model else {
+        panic!("the default robot is a DH table");
+    };
+    for (got, want) in rows.iter().zip(reference.iter()) {
         assert!((got.a - want.a).abs() < 1e-15);
         assert!((got.alpha - want.alpha).abs() < 1e-15);
         assert!((got.d - want.d).abs() < 1e-15);
@@ -83,7 +86,7 @@ fn tool_offset_shifts_reference_point() {
     for _ in 0..1000 {
         let q = rng.angles(6);
         let f = c.robot().chain.frames(&q);
-        let flange = f.origin[6];
+        let flange = f.flange;
         let shifted = shift_reference_point(&pad(&p.jacobian(&q)), &(f.tool_point - flange));
         let dh = c.robot().chain.jacobian_from_frames(&f);
         assert!((dh - shifted).abs().max() < 1e-12);
@@ -176,7 +179,7 @@ fn propagation_and_derivative_on_a_generic_7_joint_chain() {
             theta_offset: rng.uniform(-1.0, 1.0),
         })
         .collect();
-    let chain = Chain::new(&joints, nalgebra::Isometry3::translation(0.0, 0.0, 0.1)).unwrap();
+    let chain = Chain::from_dh(&joints, nalgebra::Isometry3::translation(0.0, 0.0, 0.1)).unwrap();
     for _ in 0..500 {
         let q = rng.angles(7);
         let qd = rng.angles(7);

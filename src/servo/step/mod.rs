@@ -28,7 +28,7 @@ mod input;
 
 use crate::servo::analysis::classify;
 use crate::solver::fast::FastSolver;
-use crate::solver::{SingularityClass, solve_svd};
+use crate::solver::{SingularityClass, solve_svd_task};
 use nalgebra::Matrix3;
 
 /// The newest message of each kind received since the previous tick.
@@ -129,6 +129,8 @@ pub struct Servo {
     pub fast: FastSolver,
     /// The tool point is not the flange: the closed-form Jacobian must be shifted (needs FK).
     tool_offset: bool,
+    /// A task mask leaves some rows untracked: they are zeroed in the Jacobian every tick.
+    masked: bool,
     /// This tick's Jacobian (base frame, tool point). A field, not a local, so that its
     /// 384 bytes are not zeroed (a memset call) every tick: each tick overwrites the first
     /// `dof` columns, the rest stay zero.
@@ -164,6 +166,7 @@ impl Servo {
             last_status: StatusCode::NoCommand,
             fast: FastSolver::default(),
             tool_offset: config.robot().chain.tool().translation.vector.norm() > 0.0,
+            masked: s.task_mask != [true; 6],
             jacobian: Jacobian::zeros(),
             out_seq: 0,
             last: JointRates::default(),
@@ -320,7 +323,7 @@ impl Servo {
             Command::None => false,
             _ => now_ns.saturating_sub(command_stamp) > self.command_timeout_ns,
         };
-        let (desired, sigma_min, lambda) = self.desired_rates(&q, command_expired, &mut flags);
+        let (desired, secondary, sigma_min, lambda) = self.desired_rates(&q, command_expired, &mut flags);
         let damping = self.settings.damping;
         let singularity = if sigma_min >= 0.0 {
             classify(&self.robot, &q, sigma_min, &damping)
@@ -330,10 +333,28 @@ impl Servo {
         if lambda > 0.0 && matches!(self.command, Command::Twist { .. }) && !command_expired {
             flags |= StatusCode::Damped.flag();
         }
-        let limited = self
-            .robot
-            .limits
-            .apply(&q, &desired, Some(&self.prev_qdot), self.dt);
+        let limits = &self.robot.limits;
+        let limited = match secondary {
+            None => limits.apply(&q, &desired, Some(&self.prev_qdot), self.dt),
+            Some(sec) => {
+                // The secondary motion gives way first: only the share of it that fits the
+                // velocity and acceleration limits beside the primary is added, and none
+                // of it if it makes the position stage cut a joint the primary alone
+                // would not.
+                let share = limits.secondary_share(&desired, &sec, Some(&self.prev_qdot), self.dt);
+                let with = limits.apply(&q, &(desired + sec * share), Some(&self.prev_qdot), self.dt);
+                if with.position_limited != 0 && share > 0.0 {
+                    let without = limits.apply(&q, &desired, Some(&self.prev_qdot), self.dt);
+                    if without.position_limited.count_ones() < with.position_limited.count_ones() {
+                        without
+                    } else {
+                        with
+                    }
+                } else {
+                    with
+                }
+            }
+        };
         if limited.velocity_scale < 1.0 || limited.acceleration_scale < 1.0 {
             flags |= StatusCode::Scaled.flag();
         }
@@ -350,17 +371,18 @@ impl Servo {
         (out, singularity)
     }
 
-    /// The rates the command asks for before any limit, with sigma_min and the damping
-    /// used: the damped solve of the twist (tool-frame twists rotated with this tick's
-    /// FK), or the jog as given. Sets `self.jacobian`. Inlined: it is the body of the hot
-    /// path, split out for reading only.
+    /// The rates the command asks for before any limit, the null-space task's projected
+    /// rates (when it is on and a twist is in force), sigma_min and the damping used: the
+    /// damped solve of the twist (tool-frame twists rotated with this tick's FK; the
+    /// untracked rows of a task mask zeroed), or the jog as given. Sets `self.jacobian`.
+    /// Inlined: it is the body of the hot path, split out for reading only.
     #[inline(always)]
     fn desired_rates(
         &mut self,
         q: &JointVec,
         command_expired: bool,
         flags: &mut u32,
-    ) -> (JointVec, f64, f64) {
+    ) -> (JointVec, Option<JointVec>, f64, f64) {
         let n = self.robot.dof();
         let tool_frame_twist = matches!(
             self.command,
@@ -370,6 +392,14 @@ impl Servo {
             }
         );
         let tool_rot = self.update_jacobian(q, tool_frame_twist && !command_expired);
+        let mask = self.settings.task_mask;
+        if self.masked {
+            for (r, tracked) in mask.iter().enumerate() {
+                if !tracked {
+                    self.jacobian.row_mut(r).fill(0.0);
+                }
+            }
+        }
         let (twist, desired_jog) = match self.command {
             Command::None => {
                 *flags |= StatusCode::NoCommand.flag();
@@ -385,24 +415,38 @@ impl Servo {
             },
             Command::Jog { qdot, .. } => (Twist::zeros(), Some(qdot)),
         };
+        // The secondary task moves the arm only while a twist is being tracked: with no
+        // command, a jog or a timeout the arm holds still.
+        let ns = &self.settings.nullspace;
+        let z = (ns.is_on() && !command_expired && matches!(self.command, Command::Twist { .. }))
+            .then(|| (ns.target - q).component_mul(&ns.weight) * ns.gain);
         // The solve runs every tick: sigma_min is reported whatever the command.
         let damping = self.settings.damping;
+        let j = &self.jacobian;
         let solved = match self.settings.solver {
             SolverKind::Reference => {
-                solve_svd(&self.jacobian, n, &twist, &damping).map(|s| (s.qdot, s.sigma_min, s.damping))
+                let tasks = mask.iter().filter(|t| **t).count();
+                let v = Twist::from_fn(|i, _| if mask[i] { twist[i] } else { 0.0 });
+                solve_svd_task(j, n, tasks, &v, &damping).and_then(|s| {
+                    let secondary = match &z {
+                        Some(z) => z - solve_svd_task(j, n, tasks, &(j * z), &damping)?.qdot,
+                        None => JointVec::zeros(),
+                    };
+                    Ok((s.qdot, secondary, s.sigma_min, s.damping))
+                })
             }
             SolverKind::Fast => self
                 .fast
-                .solve(&self.jacobian, n, &twist, &damping)
-                .map(|s| (s.qdot, s.sigma_min, s.damping)),
+                .solve_masked(j, n, &mask, &twist, &damping, z.as_ref())
+                .map(|s| (s.qdot, s.secondary, s.sigma_min, s.damping)),
         };
         match (solved, desired_jog) {
-            (Ok((qdot, sigma, lambda)), None) => (qdot, sigma, lambda),
-            (Ok((_, sigma, _)), Some(jog)) => (jog, sigma, 0.0),
+            (Ok((qdot, secondary, sigma, lambda)), None) => (qdot, z.map(|_| secondary), sigma, lambda),
+            (Ok((_, _, sigma, _)), Some(jog)) => (jog, None, sigma, 0.0),
             // Only reachable through a non-convergent SVD: hold still, say why.
             (Err(_), _) => {
                 *flags |= StatusCode::InvalidInput.flag();
-                (JointVec::zeros(), -1.0, 0.0)
+                (JointVec::zeros(), None, -1.0, 0.0)
             }
         }
     }
@@ -422,13 +466,13 @@ impl Servo {
                 }
                 let f = self.robot.chain.frames(q);
                 if self.tool_offset {
-                    *j = shift_reference_point(j, &(f.tool_point - f.origin[self.robot.dof()]));
+                    *j = shift_reference_point(j, &(f.tool_point - f.flange));
                 }
                 Some(f.tool_rot)
             }
             _ => {
                 let f = self.robot.chain.frames(q);
-                *j = self.robot.chain.jacobian_from_frames(&f);
+                self.robot.chain.fill_jacobian(&f, j);
                 Some(f.tool_rot)
             }
         }

@@ -73,7 +73,10 @@ pub fn pong_udp(port: u16, shutdown: &AtomicBool) -> Result<(), BenchError> {
 }
 
 fn spawn_pong(args: &BenchPongArgs) -> Result<Child, BenchError> {
-    Ok(Child::servoloop("bench-pong", &argv(None, args))?)
+    Ok(Child::servoloop(
+        "bench-pong",
+        &argv(&crate::config::ConfigSource::default(), args),
+    )?)
 }
 
 fn stop_pong(child: Child) -> Result<(), BenchError> {

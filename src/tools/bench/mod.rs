@@ -19,7 +19,7 @@ pub use baselines::{pong_iceoryx, pong_udp, timer_floor};
 
 use crate::cli::args::{BenchArgs, IpcArgs, RunArgs, SimArgs};
 use crate::cli::argv::argv;
-use crate::config::{Config, LoopMode};
+use crate::config::{Config, ConfigSource, LoopMode};
 use crate::contract::{LatencySummary, ServoStatus, TOPIC_STATUS};
 use crate::daemon::histlog::{NS_PER_US, read_interval_log, write_hgrm};
 use crate::daemon::latency::{LATENCY_NAMES, new_histogram, summarize};
@@ -29,7 +29,7 @@ use crate::tools::report::{latency_header, latency_row};
 use crate::tools::sim::SimSummary;
 use hdrhistogram::Histogram;
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 #[derive(Clone, Debug)]
@@ -41,15 +41,15 @@ pub struct BenchOptions {
     pub sim_cpu: Option<usize>,
     pub fifo_priority: Option<i64>,
     pub out_dir: PathBuf,
-    /// Passed to the children (None: the embedded default).
-    pub config_path: Option<PathBuf>,
+    /// Passed to the children.
+    pub source: ConfigSource,
     pub robot: String,
 }
 
 impl BenchOptions {
     /// From the command line; `config` is the configuration with the bench's overrides,
     /// already validated (so a bad value never reaches a child).
-    pub fn new(a: &BenchArgs, config_path: Option<&Path>, config: &Config) -> Self {
+    pub fn new(a: &BenchArgs, source: &ConfigSource, config: &Config) -> Self {
         Self {
             duration: Duration::from_secs_f64(a.duration),
             rate_hz: a.rate,
@@ -58,7 +58,7 @@ impl BenchOptions {
             sim_cpu: a.sim_cpu,
             fifo_priority: a.fifo_priority,
             out_dir: a.out.clone(),
-            config_path: config_path.map(Path::to_path_buf),
+            source: source.clone(),
             robot: config.robot().name.clone(),
         }
     }
@@ -201,7 +201,7 @@ impl Bench<'_> {
     /// Runs daemon and simulator for the duration; returns the simulator's stdout.
     fn servo(&mut self, prefix: &str) -> Result<String, BenchError> {
         let (dargs, sargs) = self.children_args(prefix);
-        let config = self.opts.config_path.as_deref();
+        let config = &self.opts.source;
         let daemon = Child::servoloop("daemon", &argv(config, &dargs))?;
         let sim = Child::servoloop("simulator", &argv(config, &sargs))?;
         let cfg = ipc::iceoryx_config(Some(prefix))?;

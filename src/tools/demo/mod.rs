@@ -14,7 +14,7 @@ pub use report::{DemoReport, SegmentReport};
 
 use crate::cli::args::{DemoArgs, IpcArgs, RunArgs, SimArgs, SimRobotArgs};
 use crate::cli::argv::argv;
-use crate::config::{Config, LoopMode};
+use crate::config::{Config, ConfigSource, LoopMode};
 use crate::contract::{JointJogCommand, JointRates, StatusCode, TwistCommand};
 use crate::ipc::{ClientPorts, IpcError, Pub, Sub, receive_newest, send};
 use crate::sys::clock::{Ticker, monotonic_ns};
@@ -23,7 +23,7 @@ use crate::tools::scenario::{Command, Scenario};
 use crate::tools::sim::SimSummary;
 use recorder::Recorder;
 use std::io::Write as _;
-use std::path::{Path, PathBuf};
+
 use std::time::{Duration, Instant};
 
 /// How long into a segment before velocity errors count (s): the acceleration ramp.
@@ -32,8 +32,8 @@ pub const SETTLE_S: f64 = 0.3;
 #[derive(Clone, Debug)]
 pub struct DemoOptions {
     pub scenario: Scenario,
-    /// Passed to both children (None: the embedded default).
-    pub config_path: Option<PathBuf>,
+    /// Passed to both children.
+    pub source: ConfigSource,
     /// The daemon's overrides (already validated by the caller's `Config::load`).
     pub rate_hz: Option<f64>,
     pub mode: Option<LoopMode>,
@@ -44,10 +44,10 @@ pub struct DemoOptions {
 }
 
 impl DemoOptions {
-    pub fn new(a: &DemoArgs, scenario: Scenario, config_path: Option<&Path>) -> Self {
+    pub fn new(a: &DemoArgs, scenario: Scenario, source: &ConfigSource) -> Self {
         Self {
             scenario,
-            config_path: config_path.map(Path::to_path_buf),
+            source: source.clone(),
             rate_hz: a.rate,
             mode: a.mode,
             sim_robot: a.robot_model.clone(),
@@ -175,7 +175,7 @@ fn wait_ready(ports: &DemoPorts, children: &mut [Option<Child>; 2]) -> Result<()
 
 fn run_on_prefix(config: &Config, opts: &DemoOptions, prefix: &str) -> Result<DemoReport, DemoError> {
     let (dargs, sargs) = children_args(config, opts, prefix);
-    let cfg_path = opts.config_path.as_deref();
+    let cfg_path = &opts.source;
     let ports = DemoPorts::new(&config.robot().name, prefix)?;
     let mut children = [
         Some(spawn("the daemon", argv(cfg_path, &dargs))?),

@@ -87,3 +87,48 @@ pub fn spawn(name: &str, args: &[&str]) -> servoloop::tools::child::Child {
     )
     .unwrap_or_else(|e| panic!("spawning servoloop {name}: {e}"))
 }
+
+/// The shipped robots as URDF models (config/robots/NAME.toml), beside the default.
+pub const SHIPPED: [&str; 4] = ["ur5e", "panda", "iiwa14", "irb1400"];
+
+/// A shipped robot's configuration, loaded from the repository's file.
+pub fn shipped(name: &str) -> Config {
+    shipped_with(name, &servoloop::config::Overrides::default())
+}
+
+pub fn shipped_with(name: &str, overrides: &servoloop::config::Overrides) -> Config {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("config/robots/{name}.toml"));
+    Config::load(&servoloop::config::ConfigSource::toml(path), overrides)
+        .unwrap_or_else(|e| panic!("config/robots/{name}.toml: {e}"))
+}
+
+/// A shipped robot with its TOML text edited (`from` replaced by `to`, exactly once), in
+/// a temporary copy beside the URDF.
+pub fn shipped_toml_with(name: &str, from: &str, to: &str) -> Config {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/robots");
+    let text = std::fs::read_to_string(dir.join(format!("{name}.toml"))).unwrap();
+    assert_eq!(
+        text.matches(from).count(),
+        1,
+        "pattern {from:?} must occur once in {name}.toml"
+    );
+    let edited = text.replacen(from, to, 1);
+    let tmp = std::env::temp_dir().join(format!("servoloop-test-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&tmp).unwrap();
+    let urdf = dir.join(format!("{name}.urdf"));
+    let edited = edited.replace(
+        &format!("urdf = \"{name}.urdf\""),
+        &format!("urdf = {:?}", urdf.display().to_string()),
+    );
+    let path = tmp.join(format!(
+        "{name}-{:x}.toml",
+        Rng::new(from.len() as u64 ^ to.len() as u64).next_u64()
+    ));
+    std::fs::write(&path, edited).unwrap();
+    let c = Config::load(
+        &servoloop::config::ConfigSource::toml(&path),
+        &servoloop::config::Overrides::default(),
+    );
+    let _ = std::fs::remove_file(&path);
+    c.unwrap_or_else(|e| panic!("{name}.toml edited: {e}"))
+}

@@ -1,0 +1,308 @@
+//! URDF -> the servo's chain: the path from a base link to a tip link, its movable joints
+//! in path order, fixed joints folded into the transforms, and the limits URDF carries.
+//!
+//! Parsing is `urdf-rs`'s; everything the servo relies on is checked here, and each
+//! problem is one [`UrdfError`] naming the element (`joint "name"` or `link "name"`) and
+//! the reason, which `config` turns into a `ConfigError` naming the URDF file (exit 2).
+//! Visual, collision, inertial, gazebo and transmission elements are not read.
+
+use crate::kinematics::{JointKind, JointSpec, MAX_DOF};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use std::collections::{BTreeMap, BTreeSet};
+
+/// One problem in a URDF: the element it is about and why.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct UrdfError {
+    /// `joint "name"`, `link "name"` or `(file)` / `(xml)`.
+    pub element: String,
+    pub reason: String,
+}
+
+fn joint_err(name: &str, reason: impl Into<String>) -> UrdfError {
+    UrdfError {
+        element: format!("joint {name:?}"),
+        reason: reason.into(),
+    }
+}
+
+fn link_err(name: &str, reason: impl Into<String>) -> UrdfError {
+    UrdfError {
+        element: format!("link {name:?}"),
+        reason: reason.into(),
+    }
+}
+
+/// A movable joint on the path, with the limits the URDF gives.
+#[derive(Clone, Debug, PartialEq)]
+pub struct UrdfJoint {
+    pub name: String,
+    pub spec: JointSpec,
+    /// `continuous`: no position bound.
+    pub continuous: bool,
+    /// `<limit lower upper>` (rad or m); infinite for continuous joints.
+    pub lower: f64,
+    pub upper: f64,
+    /// `<limit velocity>` (rad/s or m/s); `None` when absent or not positive (an override
+    /// in the TOML must then give one).
+    pub velocity: Option<f64>,
+    /// `<limit acceleration>` of URDF 1.2, when finite and positive.
+    pub acceleration: Option<f64>,
+}
+
+/// The chain a URDF describes between two links.
+#[derive(Clone, Debug, PartialEq)]
+pub struct UrdfChain {
+    /// `<robot name>`.
+    pub robot_name: String,
+    pub base_link: String,
+    pub tip_link: String,
+    pub joints: Vec<UrdfJoint>,
+    /// Pose of the tip link in the last movable joint's frame (fixed joints composed).
+    pub tip: Isometry3<f64>,
+    /// Fixed joints on the path (folded into the transforms).
+    pub folded: Vec<String>,
+    /// Joints not on the path (fingers, sensors, other branches).
+    pub ignored: Vec<String>,
+}
+
+fn finite3(name: &str, what: &str, v: &[f64; 3]) -> Result<Vector3<f64>, UrdfError> {
+    if v.iter().all(|x| x.is_finite()) {
+        Ok(Vector3::from(*v))
+    } else {
+        Err(joint_err(name, format!("{what} must be finite, got {v:?}")))
+    }
+}
+
+fn origin(j: &urdf_rs::Joint) -> Result<Isometry3<f64>, UrdfError> {
+    let xyz = finite3(&j.name, "origin xyz", &j.origin.xyz.0)?;
+    let rpy = finite3(&j.name, "origin rpy", &j.origin.rpy.0)?;
+    // URDF rpy: roll about fixed x, then pitch about fixed y, then yaw about fixed z,
+    // R = Rz(yaw) Ry(pitch) Rx(roll): nalgebra's `from_euler_angles` is exactly that.
+    Ok(Isometry3::from_parts(
+        Translation3::from(xyz),
+        UnitQuaternion::from_euler_angles(rpy.x, rpy.y, rpy.z),
+    ))
+}
+
+/// Parses URDF text and extracts the chain `base -> tip`. `None` for `base` is the root
+/// link; `None` for `tip` is the unique leaf below the base.
+pub fn chain(text: &str, base: Option<&str>, tip: Option<&str>) -> Result<UrdfChain, UrdfError> {
+    let robot = urdf_rs::read_from_string(text).map_err(|e| UrdfError {
+        element: "(xml)".into(),
+        reason: format!("not a readable URDF: {}", e.to_string().replace('\n', " ")),
+    })?;
+    let mut links = BTreeSet::new();
+    for l in &robot.links {
+        if !links.insert(l.name.as_str()) {
+            return Err(link_err(&l.name, "defined twice"));
+        }
+    }
+    // child link -> index of the joint that has it as child; parent link -> its joints.
+    let mut parent_of: BTreeMap<&str, usize> = BTreeMap::new();
+    let mut children: BTreeMap<&str, Vec<usize>> = BTreeMap::new();
+    let mut joint_names = BTreeSet::new();
+    for (k, j) in robot.joints.iter().enumerate() {
+        if !joint_names.insert(j.name.as_str()) {
+            return Err(joint_err(&j.name, "defined twice"));
+        }
+        for (role, link) in [("parent", &j.parent.link), ("child", &j.child.link)] {
+            if !links.contains(link.as_str()) {
+                return Err(joint_err(
+                    &j.name,
+                    format!("its {role} link {link:?} does not exist"),
+                ));
+            }
+        }
+        if let Some(&other) = parent_of.get(j.child.link.as_str()) {
+            return Err(link_err(
+                &j.child.link,
+                format!(
+                    "is the child of two joints ({:?} and {:?}): a URDF is a tree",
+                    robot.joints[other].name, j.name
+                ),
+            ));
+        }
+        parent_of.insert(&j.child.link, k);
+        children.entry(&j.parent.link).or_default().push(k);
+    }
+    // A cycle: walking up from any link revisits a link.
+    for start in &links {
+        let mut seen = BTreeSet::new();
+        let mut link = *start;
+        while let Some(&k) = parent_of.get(link) {
+            if !seen.insert(link) {
+                return Err(link_err(link, "lies on a cycle of joints"));
+            }
+            link = &robot.joints[k].parent.link;
+        }
+    }
+    let base = match base {
+        Some(b) => {
+            if !links.contains(b) {
+                return Err(link_err(b, "base link does not exist"));
+            }
+            b.to_string()
+        }
+        None => {
+            let roots: Vec<&str> = links
+                .iter()
+                .copied()
+                .filter(|l| !parent_of.contains_key(l))
+                .collect();
+            match roots.as_slice() {
+                [r] => r.to_string(),
+                _ => {
+                    return Err(UrdfError {
+                        element: "(robot)".into(),
+                        reason: format!("has {} root links {roots:?}: give --base-link", roots.len()),
+                    });
+                }
+            }
+        }
+    };
+    let tip = match tip {
+        Some(t) => {
+            if !links.contains(t) {
+                return Err(link_err(t, "tip link does not exist"));
+            }
+            t.to_string()
+        }
+        None => {
+            let mut leaves = Vec::new();
+            let mut stack = vec![base.as_str()];
+            while let Some(l) = stack.pop() {
+                match children.get(l) {
+                    Some(ks) => stack.extend(ks.iter().map(|&k| robot.joints[k].child.link.as_str())),
+                    None => leaves.push(l),
+                }
+            }
+            leaves.sort_unstable();
+            match leaves.as_slice() {
+                [t] if *t != base => t.to_string(),
+                [_] => return Err(link_err(&base, "has no joints below it")),
+                _ => {
+                    return Err(link_err(
+                        &base,
+                        format!("the tree below it branches: give --tip-link, one of {leaves:?}"),
+                    ));
+                }
+            }
+        }
+    };
+    // The path, tip to base.
+    let mut path = Vec::new();
+    let mut link = tip.as_str();
+    while link != base {
+        let Some(&k) = parent_of.get(link) else {
+            return Err(link_err(&tip, format!("is not below the base link {base:?}")));
+        };
+        path.push(k);
+        link = &robot.joints[k].parent.link;
+    }
+    path.reverse();
+    if path.is_empty() {
+        return Err(link_err(&tip, "is the base link itself: the chain has no joints"));
+    }
+    let mut joints = Vec::new();
+    let mut folded = Vec::new();
+    // Fixed transforms since the last movable joint.
+    let mut pending = Isometry3::identity();
+    for &k in &path {
+        let j = &robot.joints[k];
+        let o = origin(j)?;
+        let kind = match &j.joint_type {
+            urdf_rs::JointType::Fixed => {
+                pending *= o;
+                folded.push(j.name.clone());
+                continue;
+            }
+            urdf_rs::JointType::Revolute | urdf_rs::JointType::Continuous => JointKind::Revolute,
+            urdf_rs::JointType::Prismatic => JointKind::Prismatic,
+            other => {
+                return Err(joint_err(
+                    &j.name,
+                    format!(
+                        "type {other:?} is not supported on the chain (revolute, continuous, prismatic or fixed)"
+                    ),
+                ));
+            }
+        };
+        if j.mimic.is_some() {
+            return Err(joint_err(
+                &j.name,
+                "a mimic joint on the chain is not supported (the servo commands every joint on it)",
+            ));
+        }
+        let axis = finite3(&j.name, "axis", &j.axis.xyz.0)?;
+        if axis.norm() == 0.0 {
+            return Err(joint_err(&j.name, "axis is zero"));
+        }
+        let continuous = j.joint_type == urdf_rs::JointType::Continuous;
+        let l = &j.limit;
+        let (lower, upper) = if continuous {
+            (f64::NEG_INFINITY, f64::INFINITY)
+        } else {
+            for (what, v) in [("lower", l.lower), ("upper", l.upper)] {
+                if !v.is_finite() {
+                    return Err(joint_err(
+                        &j.name,
+                        format!("<limit {what}> must be finite, got {v}"),
+                    ));
+                }
+            }
+            if l.lower > l.upper {
+                return Err(joint_err(
+                    &j.name,
+                    format!("<limit> lower ({}) is above upper ({})", l.lower, l.upper),
+                ));
+            }
+            (l.lower, l.upper)
+        };
+        if l.velocity.is_nan() || l.velocity < 0.0 {
+            return Err(joint_err(
+                &j.name,
+                format!("<limit velocity> must be positive, got {}", l.velocity),
+            ));
+        }
+        joints.push(UrdfJoint {
+            name: j.name.clone(),
+            spec: JointSpec {
+                origin: pending * o,
+                axis,
+                kind,
+            },
+            continuous,
+            lower,
+            upper,
+            velocity: (l.velocity > 0.0 && l.velocity.is_finite()).then_some(l.velocity),
+            acceleration: (l.acceleration > 0.0 && l.acceleration.is_finite()).then_some(l.acceleration),
+        });
+        pending = Isometry3::identity();
+        if joints.len() > MAX_DOF {
+            return Err(joint_err(
+                &j.name,
+                format!("more than {MAX_DOF} movable joints between {base:?} and {tip:?}"),
+            ));
+        }
+    }
+    if joints.is_empty() {
+        return Err(link_err(
+            &tip,
+            format!("only fixed joints lie between {base:?} and it"),
+        ));
+    }
+    let on_path: BTreeSet<usize> = path.iter().copied().collect();
+    let ignored = (0..robot.joints.len())
+        .filter(|k| !on_path.contains(k))
+        .map(|k| robot.joints[k].name.clone())
+        .collect();
+    Ok(UrdfChain {
+        robot_name: robot.name,
+        base_link: base,
+        tip_link: tip,
+        joints,
+        tip: pending,
+        folded,
+        ignored,
+    })
+}
