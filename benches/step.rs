@@ -15,7 +15,7 @@
 //!   ticks have sigma_min below ~5e-3).
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use servoloop::config::{Config, Overrides, SolverKind};
+use servoloop::config::{Config, ConfigSource, Overrides, SolverKind};
 use servoloop::contract::{FRAME_BASE, JointState, TwistCommand};
 use servoloop::servo::step::{Inputs, Servo};
 use std::hint::black_box;
@@ -41,62 +41,126 @@ fn path(n: usize, wrist: impl Fn(f64) -> f64) -> Vec<[f64; 8]> {
         .collect()
 }
 
-fn servo(kind: SolverKind) -> Servo {
+/// The default robot, or a shipped one (`config/robots/NAME.toml`), with the solver
+/// `kind`; `nullspace: false` switches the shipped null-space task off, so the step is the
+/// same work as the default robot's (a tracked twist, nothing else).
+fn config(robot: Option<&str>, kind: SolverKind, nullspace: bool) -> Config {
     let overrides = Overrides {
         solver: Some(kind),
         ..Overrides::default()
     };
-    let config = Config::from_toml(servoloop::config::DEFAULT_CONFIG_TOML, "bench", &overrides).unwrap();
-    Servo::new(&config)
+    match robot {
+        None => Config::from_toml(servoloop::config::DEFAULT_CONFIG_TOML, "bench", &overrides).unwrap(),
+        Some(name) => {
+            let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/robots");
+            let text = std::fs::read_to_string(dir.join(format!("{name}.toml"))).unwrap();
+            let urdf = dir.join(format!("{name}.urdf")).display().to_string();
+            let mut text = text.replace(&format!("urdf = \"{name}.urdf\""), &format!("urdf = {urdf:?}"));
+            if !nullspace {
+                text = text.replace("\ngain = 1.0\n", "\ngain = 0.0\n");
+            }
+            Config::from_toml(&text, name, &overrides).unwrap()
+        }
+    }
 }
 
-fn bench_group(c: &mut Criterion, group_name: &str, positions: &[[f64; 8]]) {
+/// A smooth path around a shipped robot's simulator start pose (0.2-0.3 rad swings, inside
+/// every range), the same kind of motion as `path`.
+fn robot_path(c: &Config, n: usize) -> Vec<[f64; 8]> {
+    let q0 = c.sim_initial();
+    let dof = c.robot().dof();
+    (0..n)
+        .map(|k| {
+            let t = k as f64 * 1e-3;
+            std::array::from_fn(|i| {
+                if i < dof {
+                    q0[i] + 0.25 * (0.5 * t * (1.0 + 0.3 * i as f64) + i as f64).sin()
+                } else {
+                    0.0
+                }
+            })
+        })
+        .collect()
+}
+
+fn bench_one(
+    group: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>,
+    name: &str,
+    config: &Config,
+    positions: &[[f64; 8]],
+) {
+    let mut s = Servo::new(config);
+    let dof = config.robot().dof() as u32;
+    let mut k = 0usize;
+    let mut now = 1_000_000_000u64;
+    group.bench_function(name, |b| {
+        b.iter(|| {
+            k += 1;
+            now += TICK_NS;
+            let position = positions[k % positions.len()];
+            let inputs = Inputs {
+                joint_state: Some(JointState {
+                    seq: k as u64,
+                    stamp_ns: now,
+                    dof,
+                    reserved: 0,
+                    position,
+                    velocity: [0.0; 8],
+                }),
+                twist: Some(TwistCommand {
+                    seq: k as u64,
+                    stamp_ns: now,
+                    frame: FRAME_BASE,
+                    reserved: 0,
+                    linear: [0.05, -0.02, 0.03],
+                    angular: [0.0, 0.1, 0.2],
+                }),
+                jog: None,
+            };
+            // By reference: moving the 160-byte output into black_box would add a
+            // memcpy call that is the harness's, not the step's.
+            let out = s.step(black_box(&inputs), now);
+            black_box(&out);
+        })
+    });
+}
+
+fn bench_group(c: &mut Criterion, group_name: &str, positions: &[[f64; 8]], robots: bool) {
     let mut group = c.benchmark_group(group_name);
     for (name, kind) in [("reference", SolverKind::Reference), ("fast", SolverKind::Fast)] {
-        let mut s = servo(kind);
-        let mut k = 0usize;
-        let mut now = 1_000_000_000u64;
-        group.bench_function(name, |b| {
-            b.iter(|| {
-                k += 1;
-                now += TICK_NS;
-                let position = positions[k % positions.len()];
-                let inputs = Inputs {
-                    joint_state: Some(JointState {
-                        seq: k as u64,
-                        stamp_ns: now,
-                        dof: 6,
-                        reserved: 0,
-                        position,
-                        velocity: [0.0; 8],
-                    }),
-                    twist: Some(TwistCommand {
-                        seq: k as u64,
-                        stamp_ns: now,
-                        frame: FRAME_BASE,
-                        reserved: 0,
-                        linear: [0.05, -0.02, 0.03],
-                        angular: [0.0, 0.1, 0.2],
-                    }),
-                    jog: None,
-                };
-                // By reference: moving the 160-byte output into black_box would add a
-                // memcpy call that is the harness's, not the step's.
-                let out = s.step(black_box(&inputs), now);
-                black_box(&out);
-            })
-        });
+        bench_one(&mut group, name, &config(None, kind, false), positions);
+    }
+    if robots {
+        // Every chain through the general kinematics (no closed form), the same work per
+        // tick as `fast` (a tracked twist); and the Panda with its shipped null-space task
+        // on (`fast_panda_nullspace`: a second solve, the projection and the share).
+        for (name, robot, kind, nullspace) in [
+            ("fast_ur5e", "ur5e", SolverKind::Fast, false),
+            ("fast_panda", "panda", SolverKind::Fast, false),
+            ("fast_iiwa14", "iiwa14", SolverKind::Fast, false),
+            ("reference_panda", "panda", SolverKind::Reference, false),
+            ("fast_panda_nullspace", "panda", SolverKind::Fast, true),
+        ] {
+            let c = config(Some(robot), kind, nullspace);
+            bench_one(&mut group, name, &c, &robot_path(&c, 2000));
+        }
     }
     group.finish();
 }
 
 fn bench_step(c: &mut Criterion) {
-    bench_group(c, "step", &path(2000, |t| 0.9 + 0.4 * (0.5 * t).sin()));
-    bench_group(c, "step_damped", &path(2000, |t| 0.06 + 0.04 * (3.0 * t).sin()));
+    bench_group(c, "step", &path(2000, |t| 0.9 + 0.4 * (0.5 * t).sin()), true);
+    bench_group(
+        c,
+        "step_damped",
+        &path(2000, |t| 0.06 + 0.04 * (3.0 * t).sin()),
+        false,
+    );
     bench_group(
         c,
         "step_singular",
         &path(2000, |t| 0.03 * (std::f64::consts::TAU * 0.5 * t).sin()),
+        false,
     );
 }
 
