@@ -15,7 +15,7 @@
 //!   ticks have sigma_min below ~5e-3).
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use servoloop::config::{Config, ConfigSource, Overrides, SolverKind};
+use servoloop::config::{Config, Overrides, SolverKind};
 use servoloop::contract::{FRAME_BASE, JointState, TwistCommand};
 use servoloop::servo::step::{Inputs, Servo};
 use std::hint::black_box;

@@ -110,7 +110,6 @@ fn send(a: SendArgs, config: &ConfigSource) -> anyhow::Result<()> {
 }
 
 fn demo(a: DemoArgs, config_path: &ConfigSource) -> anyhow::Result<()> {
-    let scenario = Scenario::load(&a.scenario)?;
     // The daemon's overrides are validated here, before any child starts.
     let overrides = Overrides {
         rate_hz: a.rate,
@@ -118,6 +117,8 @@ fn demo(a: DemoArgs, config_path: &ConfigSource) -> anyhow::Result<()> {
         ..Overrides::default()
     };
     let config = Config::load(config_path, &overrides)?;
+    let name = a.scenario.as_deref().or(config.demo_scenario()).unwrap_or("tour");
+    let scenario = Scenario::load(name)?;
     let opts = demo::DemoOptions::new(&a, scenario, config_path);
     let report = demo::run(&config, &opts).context("demo")?;
     if a.json {

@@ -214,9 +214,10 @@ impl Default for SimArgs {
 #[derive(Args, Debug, Clone, PartialEq)]
 pub struct DemoArgs {
     /// A built-in scenario (tour, line, circle, tool_rotation, wrist_singularity, shoulder,
-    /// joint_limit, timeout, garbage) or a scenario file.
-    #[arg(long, default_value = "tour")]
-    pub scenario: String,
+    /// joint_limit, timeout, garbage, ur5e_tour, panda_tour, iiwa14_tour) or a scenario
+    /// file. Default: the configuration's `demo.scenario`, else tour.
+    #[arg(long)]
+    pub scenario: Option<String>,
     /// Daemon loop rate (Hz); overrides servo.rate_hz.
     #[arg(long, value_name = "HZ")]
     pub rate: Option<f64>,

@@ -330,6 +330,8 @@ pub struct Config {
     sim_initial: JointVec,
     /// Real-time setup of the daemon (`[realtime]`; none of it without the section).
     realtime: RtOptions,
+    /// `demo.scenario`, a path already made relative to the working directory.
+    demo_scenario: Option<String>,
 }
 
 /// Command-line values that replace configuration keys. They are applied to the raw file
@@ -453,6 +455,10 @@ impl Config {
     pub fn realtime(&self) -> &RtOptions {
         &self.realtime
     }
+    /// `servoloop demo`'s default scenario (`demo.scenario`): a built-in name or a path.
+    pub fn demo_scenario(&self) -> Option<&str> {
+        self.demo_scenario.as_deref()
+    }
 }
 
 fn parse_raw(text: &str, file: &str) -> Result<raw::RawConfig, ConfigError> {
@@ -526,6 +532,14 @@ fn finish(
             "per-joint limit tables apply to URDF models; a DH table has its limits in [[joints]]".into(),
         ));
     }
+    let demo_scenario = raw.demo.as_ref().map(|d| {
+        let s = &d.scenario;
+        if s.contains('/') || s.ends_with(".toml") {
+            dir.join(s).display().to_string()
+        } else {
+            s.clone()
+        }
+    });
     let mut config = validate::validate(raw, urdf.as_ref()).map_err(|e| match e.file {
         Some(f) => ConfigError {
             file: f,
@@ -539,6 +553,7 @@ fn finish(
         },
     })?;
     config.source = file.to_string();
+    config.demo_scenario = demo_scenario;
     Ok(config)
 }
 

@@ -26,6 +26,16 @@ pub(super) struct RawConfig {
     /// Absent: no real-time setup at all (the daemon runs as an ordinary process).
     #[serde(default)]
     pub realtime: Option<RawRealtime>,
+    #[serde(default)]
+    pub demo: Option<RawDemo>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawDemo {
+    /// `servoloop demo`'s scenario when `--scenario` is not given: a built-in name, or a
+    /// path (containing `/` or ending in `.toml`) relative to this file.
+    pub scenario: String,
 }
 
 #[derive(Debug, Default, Deserialize)]

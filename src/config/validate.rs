@@ -91,6 +91,7 @@ pub(super) fn validate(raw: RawConfig, urdf: Option<&(String, UrdfChain)>) -> Re
         servo,
         sim_initial,
         realtime,
+        demo_scenario: None,
     })
 }
 

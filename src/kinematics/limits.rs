@@ -86,68 +86,45 @@ impl JointLimits {
     /// makes the primary one scale. The acceleration band is relative to the previous
     /// command, which held last tick's share: the share can then only ramp (by `amax dt`
     /// per tick), never jump. When no share satisfies every bound (the primary itself
-    /// changes too fast), the share in `[0, 1]` that breaks them least, so the limits that
-    /// follow scale as little as possible.
+    /// changes too fast: the limits that follow will scale it), `last` (the previous
+    /// tick's share), so the secondary motion stays continuous through the scaling.
     pub fn secondary_share(
         &self,
         primary: &JointVec,
         secondary: &JointVec,
         prev: Option<&JointVec>,
         dt: f64,
+        last: f64,
     ) -> f64 {
-        let n = self.dof.min(MAX_DOF);
-        let band = |i: usize| {
+        // The feasible shares: an interval, the intersection of one per joint.
+        let (mut s_lo, mut s_hi) = (f64::NEG_INFINITY, f64::INFINITY);
+        for i in 0..self.dof.min(MAX_DOF) {
+            let (p, s) = (primary[i], secondary[i]);
+            if !(p.is_finite() && s.is_finite()) {
+                return 0.0;
+            }
             let (mut lo, mut hi) = (-self.velocity[i], self.velocity[i]);
             if let Some(prev) = prev {
                 let step = self.acceleration[i] * dt;
                 lo = lo.max(prev[i] - step);
                 hi = hi.min(prev[i] + step);
             }
-            (lo, hi)
-        };
-        // The feasible shares: an interval, the intersection of one per joint.
-        let (mut s_lo, mut s_hi) = (f64::NEG_INFINITY, f64::INFINITY);
-        for i in 0..n {
-            let (p, s) = (primary[i], secondary[i]);
-            if !(p.is_finite() && s.is_finite()) {
-                return 0.0;
-            }
-            let (lo, hi) = band(i);
             if s == 0.0 {
                 if p < lo || p > hi {
-                    (s_lo, s_hi) = (1.0, 0.0); // empty
+                    return last.clamp(0.0, 1.0);
                 }
                 continue;
             }
-            let (a, b) = ((lo - p) / s, (hi - p) / s);
+            let inv = 1.0 / s;
+            let (a, b) = ((lo - p) * inv, (hi - p) * inv);
             s_lo = s_lo.max(a.min(b));
             s_hi = s_hi.min(a.max(b));
         }
-        if s_lo <= s_hi {
-            // Feasible: the largest feasible share in [0, 1], or the nearest end.
-            return s_hi.clamp(0.0, 1.0).max(s_lo.clamp(0.0, 1.0));
+        if s_lo > s_hi {
+            return last.clamp(0.0, 1.0);
         }
-        // Infeasible: minimise the largest violation, a convex piecewise-linear function
-        // of the share (ternary search; this branch is rare and bounded).
-        let violation = |x: f64| {
-            (0..n)
-                .map(|i| {
-                    let v = primary[i] + x * secondary[i];
-                    let (lo, hi) = band(i);
-                    (lo - v).max(v - hi).max(0.0)
-                })
-                .fold(0.0, f64::max)
-        };
-        let (mut a, mut b) = (0.0, 1.0);
-        for _ in 0..40 {
-            let (m1, m2) = (a + (b - a) / 3.0, b - (b - a) / 3.0);
-            if violation(m1) <= violation(m2) {
-                b = m2;
-            } else {
-                a = m1;
-            }
-        }
-        0.5 * (a + b)
+        // Feasible: the largest feasible share in [0, 1], or the nearest end.
+        s_hi.clamp(0.0, 1.0).max(s_lo.clamp(0.0, 1.0))
     }
 
     /// Applies the limits. `q` is the measured position, `prev` the previous command (`None`:

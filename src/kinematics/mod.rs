@@ -182,12 +182,60 @@ fn frame_with_z(a: &Vector3<f64>) -> Matrix3<f64> {
     Matrix3::from_columns(&[x, y, *a])
 }
 
+/// A rotation matrix within `tol` (entrywise) of a signed permutation: which column of
+/// the identity each column is and its sign. Quarter turns are what almost every model's
+/// fixed rotations are (rpy of +-pi/2, DH alphas of +-90 deg), but `cos(pi/2)` is 6e-17,
+/// not 0: they are made exact, a change of the model below 1e-14, and a frame product
+/// with one is then a column shuffle instead of 27 multiplications.
+fn as_signed_perm(m: &Matrix3<f64>, tol: f64) -> Option<SignedPerm> {
+    let mut cols = [(0usize, 0.0f64); 3];
+    for (k, col) in cols.iter_mut().enumerate() {
+        let c = m.column(k);
+        let mut found = None;
+        for r in 0..3 {
+            if (c[r].abs() - 1.0).abs() <= tol && (0..3).all(|o| o == r || c[o].abs() <= tol) {
+                found = Some((r, c[r].signum()));
+            }
+        }
+        *col = found?;
+    }
+    let mut used = [false; 3];
+    for (r, _) in cols {
+        if used[r] {
+            return None;
+        }
+        used[r] = true;
+    }
+    Some(SignedPerm { cols })
+}
+
+/// Column `k` of the rotation is `sign * e_row`: `cols[k] = (row, sign)`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct SignedPerm {
+    cols: [(usize, f64); 3],
+}
+
+impl SignedPerm {
+    fn matrix(&self) -> Matrix3<f64> {
+        let mut m = Matrix3::zeros();
+        for (k, (r, sign)) in self.cols.iter().enumerate() {
+            m[(*r, k)] = *sign;
+        }
+        m
+    }
+}
+
+/// Entrywise tolerance for treating a fixed rotation as an exact quarter-turn product.
+const PERM_TOL: f64 = 1e-14;
+
 /// A serial chain plus a fixed tool transform on its tip link.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Chain {
     /// `fixed[i]`: pose of joint `i`'s canonical frame (z = the joint axis) in the moving
     /// frame of joint `i - 1` (or the base, for `i = 0`).
     fixed: [Rigid; MAX_DOF],
+    /// `fixed[i].rot` as a signed permutation, when it is one (then exactly).
+    fixed_perm: [Option<SignedPerm>; MAX_DOF],
     kinds: [JointKind; MAX_DOF],
     dof: usize,
     /// Pose of the tip link (the flange) in the last joint's moving frame.
@@ -208,6 +256,7 @@ impl Chain {
             return Err(ChainError::BadLength(joints.len()));
         }
         let mut fixed = [Rigid::identity(); MAX_DOF];
+        let mut fixed_perm = [None; MAX_DOF];
         let mut specs = [JointSpec {
             origin: Isometry3::identity(),
             axis: Vector3::z(),
@@ -229,17 +278,27 @@ impl Chain {
                 rot: origin.rot * c,
                 trans: origin.trans,
             };
+            fixed_perm[i] = as_signed_perm(&fixed[i].rot, PERM_TOL);
+            if let Some(p) = fixed_perm[i] {
+                fixed[i].rot = p.matrix();
+            }
             pending = c.transpose();
             kinds[i] = j.kind;
             specs[i] = JointSpec { axis, ..*j };
         }
+        let tip_spec = tip;
+        let mut tip = Rigid::rotate_first(&pending, &Rigid::from_iso(&tip));
+        if let Some(p) = as_signed_perm(&tip.rot, PERM_TOL) {
+            tip.rot = p.matrix();
+        }
         Ok(Self {
             fixed,
+            fixed_perm,
             kinds,
             dof: joints.len(),
-            tip: Rigid::rotate_first(&pending, &Rigid::from_iso(&tip)),
+            tip,
             specs,
-            tip_spec: tip,
+            tip_spec,
             tool,
             tool_rigid: Rigid::from_iso(&tool),
         })
@@ -285,32 +344,58 @@ impl Chain {
         &self.tool
     }
 
-    /// All frames of configuration `q` in the base frame.
+    /// The Jacobian at `q` written into the first `dof` columns of `j` (the rest untouched),
+    /// and the tool rotation: `frames` and `fill_jacobian` fused, for the servo step, so
+    /// no 576-byte frame record is returned and copied per tick.
     #[inline]
+    pub fn jacobian_into(&self, q: &JointVec, j: &mut Jacobian) -> Matrix3<f64> {
+        let f = self.frames(q);
+        self.fill_jacobian(&f, j);
+        f.tool_rot
+    }
+
+    /// All frames of configuration `q` in the base frame.
+    #[inline(always)]
     pub fn frames(&self, q: &JointVec) -> ChainFrames {
         let mut axis = [Vector3::zeros(); MAX_DOF];
         let mut point = [Vector3::zeros(); MAX_DOF];
-        let mut rot = Matrix3::identity();
-        let mut pos = Vector3::zeros();
+        // The running frame as three column arrays: plain arithmetic the compiler keeps in
+        // registers (nalgebra's dynamic column access did not).
+        let mut c: [[f64; 3]; 3] = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+        let mut pos = [0.0; 3];
+        let mv = |c: &[[f64; 3]; 3], v: &Vector3<f64>| -> [f64; 3] {
+            std::array::from_fn(|r| c[0][r] * v[0] + c[1][r] * v[1] + c[2][r] * v[2])
+        };
         for i in 0..self.dof {
             let f = &self.fixed[i];
-            pos += rot * f.trans;
-            rot *= f.rot;
-            let z = rot.column(2).into_owned();
-            axis[i] = z;
-            point[i] = pos;
+            let t = mv(&c, &f.trans);
+            pos = [pos[0] + t[0], pos[1] + t[1], pos[2] + t[2]];
+            c = match &self.fixed_perm[i] {
+                Some(p) => std::array::from_fn(|k| {
+                    let (src, sign) = p.cols[k];
+                    let col = c[src];
+                    [col[0] * sign, col[1] * sign, col[2] * sign]
+                }),
+                None => std::array::from_fn(|k| mv(&c, &f.rot.column(k).into_owned())),
+            };
+            let z = c[2];
+            axis[i] = Vector3::from(z);
+            point[i] = Vector3::from(pos);
             match self.kinds[i] {
                 JointKind::Revolute => {
                     // rot * Rz(q): only the x and y columns change.
-                    let (s, c) = q[i].sin_cos();
-                    let x = rot.column(0).into_owned();
-                    let y = rot.column(1).into_owned();
-                    rot.set_column(0, &(x * c + y * s));
-                    rot.set_column(1, &(y * c - x * s));
+                    let (s, co) = q[i].sin_cos();
+                    let (x, y) = (c[0], c[1]);
+                    c[0] = std::array::from_fn(|r| x[r] * co + y[r] * s);
+                    c[1] = std::array::from_fn(|r| y[r] * co - x[r] * s);
                 }
-                JointKind::Prismatic => pos += z * q[i],
+                JointKind::Prismatic => {
+                    pos = std::array::from_fn(|r| pos[r] + z[r] * q[i]);
+                }
             }
         }
+        let rot = Matrix3::from_columns(&[Vector3::from(c[0]), Vector3::from(c[1]), Vector3::from(c[2])]);
+        let pos = Vector3::from(pos);
         let flange = pos + rot * self.tip.trans;
         let flange_rot = rot * self.tip.rot;
         ChainFrames {

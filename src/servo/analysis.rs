@@ -89,7 +89,7 @@ pub fn analyze(
     let dt = 1.0 / servo.rate_hz;
     let limited = twist.map(|_| {
         let sec = nullspace_rates.unwrap_or_else(JointVec::zeros);
-        let share = robot.limits.secondary_share(&solution.qdot, &sec, None, dt);
+        let share = robot.limits.secondary_share(&solution.qdot, &sec, None, dt, 0.0);
         robot.limits.apply(q, &(solution.qdot + sec * share), None, dt)
     });
     Ok(Analysis {

@@ -228,60 +228,61 @@ fn gram(j: &Jacobian, v: &Twist) -> (Sym6, V6) {
     (g, jtv)
 }
 
-/// `G = J J^T` (packed) over the first `dof` columns: a sum of the columns' outer products
-/// (columns are contiguous in nalgebra's column-major storage).
+/// `G = J J^T` (packed). Columns past `dof` are zero, so the sum runs over all
+/// `MAX_DOF` of them: each row of J as four two-wide column pairs, each entry four
+/// two-wide products and one lane sum (two entries per lane sum).
 #[inline(always)]
-fn gram_rows(j: &Jacobian, dof: usize) -> Sym6 {
+fn gram_rows(j: &Jacobian) -> Sym6 {
     let d = j.as_slice();
-    let mut g = [F2::zero(); 11];
-    for c in 0..dof.min(MAX_DOF) {
-        let col = &d[6 * c..6 * c + 6];
-        // Packed entries in pairs: (2p, 2p + 1), products of column entries.
-        let pair = |e: usize| -> (f64, f64) {
-            let (i0, k0) = UNPACK[e];
-            let (i1, k1) = UNPACK[(e + 1).min(20)];
-            (col[i0] * col[k0], col[i1] * col[k1])
-        };
-        for (p, gp) in g.iter_mut().enumerate() {
-            let (a, b) = pair(2 * p);
-            *gp = gp.add(F2::new(a, b));
-        }
-    }
-    let mut out = [0.0; 21];
+    // Row r, columns (2p, 2p + 1): entries at 6 (2p) + r and 6 (2p + 1) + r.
+    let rows: [[F2; MAX_DOF / 2]; 6] =
+        std::array::from_fn(|r| std::array::from_fn(|p| F2::new(d[12 * p + r], d[12 * p + 6 + r])));
+    let rdot = |x: &[F2; MAX_DOF / 2], y: &[F2; MAX_DOF / 2]| {
+        x[0].mul(y[0])
+            .add(x[1].mul(y[1]))
+            .add(x[2].mul(y[2]).add(x[3].mul(y[3])))
+    };
+    let mut partial = [F2::zero(); 21];
+    unroll6!(a => {
+        unroll6!(b => {
+            if b <= a {
+                partial[at(a, b)] = rdot(&rows[a], &rows[b]);
+            }
+        });
+    });
+    let mut g = [0.0; 21];
     for p in 0..10 {
-        out[2 * p] = g[p].lane0();
-        out[2 * p + 1] = g[p].lane1();
+        let s = F2::lane_sums(partial[2 * p], partial[2 * p + 1]);
+        g[2 * p] = s.lane0();
+        g[2 * p + 1] = s.lane1();
     }
-    out[20] = g[10].lane0();
-    out
+    g[20] = F2::lane_sums(partial[20], partial[20]).lane0();
+    g
 }
 
-/// `(i, k)` of each packed index.
-const UNPACK: [(usize, usize); 21] = {
-    let mut t = [(0, 0); 21];
-    let mut i = 0;
-    while i < 6 {
-        let mut k = 0;
-        while k <= i {
-            t[i * (i + 1) / 2 + k] = (i, k);
-            k += 1;
-        }
-        i += 1;
-    }
-    t
-};
+// `gram_rows` reads the columns in pairs.
+const _: () = assert!(MAX_DOF.is_multiple_of(2));
 
-/// `J^T x` over the first `dof` columns.
+/// `J^T x` over all `MAX_DOF` columns (those past `dof` are zero): each column's dot
+/// product with `x` as three two-wide products over the row pairs, two columns per lane
+/// sum (the same pattern as `gram`).
 #[inline(always)]
-fn jt_times(j: &Jacobian, dof: usize, x: &V6) -> JointVec {
+fn jt_times(j: &Jacobian, x: &V6) -> JointVec {
     let d = j.as_slice();
-    JointVec::from_fn(|c, _| {
-        if c < dof {
-            dot(x, &std::array::from_fn(|r| d[6 * c + r]))
-        } else {
-            0.0
-        }
-    })
+    let xx = [F2::new(x[0], x[1]), F2::new(x[2], x[3]), F2::new(x[4], x[5])];
+    let col = |c: usize| {
+        F2::new(d[6 * c], d[6 * c + 1])
+            .mul(xx[0])
+            .add(F2::new(d[6 * c + 2], d[6 * c + 3]).mul(xx[1]))
+            .add(F2::new(d[6 * c + 4], d[6 * c + 5]).mul(xx[2]))
+    };
+    let mut out = JointVec::zeros();
+    for p in 0..MAX_DOF / 2 {
+        let s = F2::lane_sums(col(2 * p), col(2 * p + 1));
+        out[2 * p] = s.lane0();
+        out[2 * p + 1] = s.lane1();
+    }
+    out
 }
 
 #[inline(always)]
@@ -320,10 +321,6 @@ fn trace(g: &Sym6) -> f64 {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct FastSolution {
     pub qdot: JointVec,
-    /// The secondary joint rates projected into the (damped) null space of the task,
-    /// `z - DLS(J z)`, when a secondary motion `z` was given; zero otherwise. Adding it to
-    /// `qdot` leaves `J qdot` unchanged (exactly where undamped).
-    pub secondary: JointVec,
     pub sigma_min: f64,
     pub damping: f64,
     /// Which tier produced it.
@@ -354,14 +351,12 @@ enum Form {
     Rows,
 }
 
-/// One solve's problem: the padded Gram matrix, its right-hand side, and how a solution
-/// of the 6x6 system maps back to joint rates.
+/// One solve's problem beside its padded Gram matrix and right-hand side (kept apart, as
+/// the caller's locals: moving 27 numbers into a struct cost the hot path a copy): how a
+/// solution of the 6x6 system maps back to joint rates.
 struct Problem<'a> {
     j: &'a Jacobian,
-    dof: usize,
     form: Form,
-    g: Sym6,
-    rhs: V6,
     /// The padding on each diagonal entry (0 on the chain's own coordinates).
     pad: V6,
     padded: bool,
@@ -370,44 +365,46 @@ struct Problem<'a> {
 }
 
 impl<'a> Problem<'a> {
+    /// The Gram matrix and right-hand side of `form`.
     #[inline(always)]
-    fn new(j: &'a Jacobian, dof: usize, mask: &[bool; 6], v: &Twist) -> Self {
-        let tasks = mask.iter().filter(|m| **m).count();
-        let form = if dof > tasks { Form::Rows } else { Form::Cols };
-        let all_rows = tasks == 6;
-        let (mut g, rhs) = match form {
+    fn gram(form: Form, j: &Jacobian, mask: &[bool; 6], v: &Twist) -> (Sym6, V6) {
+        match form {
             // Columns past `dof` and masked rows of `j` are zero, so these are the
             // chain's own J^T J and J^T V.
             Form::Cols => gram(j, v),
             Form::Rows => (
-                gram_rows(j, dof),
+                gram_rows(j),
                 std::array::from_fn(|i| if mask[i] { v[i] } else { 0.0 }),
             ),
-        };
-        let trace = trace(&g);
-        let pad_value = trace + 1.0;
-        let pad: V6 = std::array::from_fn(|i| {
-            let unused = match form {
-                Form::Cols => i >= dof,
-                Form::Rows => !mask[i],
-            };
-            if unused { pad_value } else { 0.0 }
-        });
+        }
+    }
+
+    /// Pads `g` (module doc).
+    #[inline(always)]
+    fn new(j: &'a Jacobian, dof: usize, mask: &[bool; 6], form: Form, g: &mut Sym6) -> Self {
+        let all_rows = mask.iter().all(|m| *m);
+        let trace = trace(g);
         let padded = match form {
             Form::Cols => dof < 6,
             Form::Rows => !all_rows,
         };
+        let mut pad = [0.0; 6];
         if padded {
-            unroll6!(i => {
-                g[at(i, i)] += pad[i];
-            });
+            let pad_value = trace + 1.0;
+            for (i, p) in pad.iter_mut().enumerate() {
+                let unused = match form {
+                    Form::Cols => i >= dof,
+                    Form::Rows => !mask[i],
+                };
+                if unused {
+                    *p = pad_value;
+                    g[at(i, i)] += pad_value;
+                }
+            }
         }
         Self {
             j,
-            dof,
             form,
-            g,
-            rhs,
             pad,
             padded,
             trace,
@@ -420,7 +417,7 @@ impl<'a> Problem<'a> {
     fn quad(&self, x: &V6) -> f64 {
         let base = match self.form {
             Form::Cols => jx_norm_sq(self.j, x),
-            Form::Rows => jtx_norm_sq(self.j, self.dof, x),
+            Form::Rows => jtx_norm_sq(self.j, x),
         };
         if self.padded {
             base + (0..6).map(|i| self.pad[i] * x[i] * x[i]).sum::<f64>()
@@ -434,8 +431,9 @@ impl<'a> Problem<'a> {
     fn rhs_of(&self, t: &Twist) -> V6 {
         match self.form {
             Form::Cols => {
+                // Columns past six are zero in this form (n <= 6).
                 let x: V6 = std::array::from_fn(|i| t[i]);
-                let r = jt_times(self.j, self.dof.min(6), &x);
+                let r = jt_times(self.j, &x);
                 std::array::from_fn(|i| r[i])
             }
             Form::Rows => std::array::from_fn(|i| t[i]),
@@ -446,23 +444,18 @@ impl<'a> Problem<'a> {
     #[inline(always)]
     fn qdot(&self, y: &V6) -> JointVec {
         match self.form {
-            Form::Cols => JointVec::from_fn(|i, _| if i < 6 && i < self.dof { y[i] } else { 0.0 }),
-            Form::Rows => jt_times(self.j, self.dof, y),
+            // Padded coordinates of `y` are exactly 0 (their rows of G and of the
+            // right-hand side are zero off the diagonal).
+            Form::Cols => JointVec::from_fn(|i, _| if i < 6 { y[i] } else { 0.0 }),
+            Form::Rows => jt_times(self.j, y),
         }
     }
 }
 
-/// `|J^T x|^2` over the first `dof` columns.
+/// `|J^T x|^2`.
 #[inline(always)]
-fn jtx_norm_sq(j: &Jacobian, dof: usize, x: &V6) -> f64 {
-    let d = j.as_slice();
-    let mut sum = 0.0;
-    for c in 0..dof.min(MAX_DOF) {
-        let col: V6 = std::array::from_fn(|r| d[6 * c + r]);
-        let p = dot(&col, x);
-        sum += p * p;
-    }
-    sum
+fn jtx_norm_sq(j: &Jacobian, x: &V6) -> f64 {
+    jt_times(j, x).norm_squared()
 }
 
 /// The fast solver's state: the eigenvector history for the next prediction.
@@ -477,6 +470,11 @@ pub struct FastSolver {
     run: u8,
     /// The form (and so the space) the history's vectors belong to.
     form: Form,
+    /// The last solve's secondary joint rates projected into the (damped) null space of
+    /// the task, `z - DLS(J z)`, when a secondary motion `z` was given (untouched
+    /// otherwise). Adding it to `qdot` leaves `J qdot` unchanged (exactly where undamped).
+    /// A field, not part of the result: a larger result costs the hot path a copy.
+    pub secondary: JointVec,
     pub stats: FastStats,
 }
 
@@ -490,6 +488,7 @@ impl Default for FastSolver {
             head: 0,
             run: 1,
             form: Form::Cols,
+            secondary: JointVec::zeros(),
             stats: FastStats::default(),
         }
     }
@@ -534,12 +533,15 @@ impl FastSolver {
         if !v.as_slice().iter().all(|x| x.is_finite()) {
             return Err(SolveError::NonFinite);
         }
-        let p = Problem::new(j, dof, mask, v);
+        let form = if dof > tasks { Form::Rows } else { Form::Cols };
+        let (mut g, rhs) = Problem::gram(form, j, mask, v);
+        let p = Problem::new(j, dof, mask, form, &mut g);
         if p.form != self.form {
             // The history lives in the other space: start cold.
             *self = Self {
                 form: p.form,
                 stats: self.stats,
+                secondary: self.secondary,
                 ..Self::default()
             };
         }
@@ -558,7 +560,7 @@ impl FastSolver {
             _ => *l,
         };
         let mu0 = p.quad(&x) / dot(&x, &x);
-        if let Some(s) = self.certified(&p, &x, mu0, damping, Tier::Predicted, secondary) {
+        if let Some(s) = self.certified(&p, &g, &rhs, &x, mu0, damping, Tier::Predicted, secondary) {
             self.stats.predicted += 1;
             return Ok(s);
         }
@@ -572,7 +574,7 @@ impl FastSolver {
         let mu_last = p.quad(&x);
         let floor = ROUNDING_MARGIN * f64::EPSILON * p.trace;
         let shifts = [mu_last * (1.0 - SHIFT), -floor];
-        let (f, ok) = LdlPair::factor(&p.g, shifts);
+        let (f, ok) = LdlPair::factor(&g, shifts);
         let lane = if ok[0] {
             Some(0)
         } else if ok[1] {
@@ -599,7 +601,7 @@ impl FastSolver {
             self.run = 1;
             // The certified quantity is the Rayleigh quotient of the final x itself.
             let mu = p.quad(&x);
-            if let Some(s) = self.certified(&p, &x, mu, damping, Tier::Iterated, secondary) {
+            if let Some(s) = self.certified(&p, &g, &rhs, &x, mu, damping, Tier::Iterated, secondary) {
                 self.stats.iterated += 1;
                 return Ok(s);
             }
@@ -610,9 +612,12 @@ impl FastSolver {
     /// The inertia check at `mu` and the damped solve, factored together; on success also
     /// refreshes the eigenvector history. `None` when the check fails.
     #[inline]
+    #[allow(clippy::too_many_arguments)]
     fn certified(
         &mut self,
         p: &Problem<'_>,
+        g: &Sym6,
+        rhs: &V6,
         x: &V6,
         mu: f64,
         damping: &Damping,
@@ -628,14 +633,14 @@ impl FastSolver {
         let width = (DELTA * mu).max(ROUNDING_MARGIN * f64::EPSILON * p.trace);
         let sigma_min = mu.sqrt();
         let lambda_sq = damping.lambda_sq(sigma_min);
-        let (f, ok) = LdlPair::factor(&p.g, [mu - width, -lambda_sq]);
+        let (f, ok) = LdlPair::factor(g, [mu - width, -lambda_sq]);
         if !(ok[0] && ok[1]) {
             return None;
         }
         // Lane 0: one step of inverse iteration shifted within `width` of the eigenvalue, the
         // new eigenvector to working precision, for the next prediction. Lane 1: the
         // damped solve.
-        let [y, q] = f.solve([x, &p.rhs]);
+        let [y, q] = f.solve([x, rhs]);
         let mut next = normalized(&y);
         if dot(&next, self.last()) < 0.0 {
             next = next.map(|c| -c); // keep the sign continuous for the extrapolation
@@ -643,17 +648,13 @@ impl FastSolver {
         self.head = (self.head + 1) % 3;
         self.history[self.head] = next;
         self.run = (self.run + 1).min(3);
-        let secondary = match secondary {
-            Some(z) => {
-                let rhs = p.rhs_of(&(p.j * z));
-                let [_, y] = f.solve([&rhs, &rhs]);
-                z - p.qdot(&y)
-            }
-            None => JointVec::zeros(),
-        };
+        if let Some(z) = secondary {
+            let rhs = p.rhs_of(&(p.j * z));
+            let [_, y] = f.solve([&rhs, &rhs]);
+            self.secondary = z - p.qdot(&y);
+        }
         Some(FastSolution {
             qdot: p.qdot(&q),
-            secondary,
             sigma_min,
             damping: lambda_sq.sqrt(),
             tier,
@@ -687,13 +688,11 @@ impl FastSolver {
             self.history[self.head] = w;
             self.run = 1;
         }
-        let secondary = match secondary {
-            Some(z) => z - solve_svd_task(j, dof, tasks, &(j * z), damping)?.qdot,
-            None => JointVec::zeros(),
-        };
+        if let Some(z) = secondary {
+            self.secondary = z - solve_svd_task(j, dof, tasks, &(j * z), damping)?.qdot;
+        }
         Ok(FastSolution {
             qdot: s.qdot,
-            secondary,
             sigma_min: s.sigma_min,
             damping: s.damping,
             tier: Tier::Svd,

@@ -31,6 +31,16 @@ pub const BUILTIN: &[(&str, &str)] = &[
     ),
     ("timeout", include_str!("../../config/scenarios/timeout.toml")),
     ("garbage", include_str!("../../config/scenarios/garbage.toml")),
+    // The shipped robots' own tours (their TOMLs' `[demo] scenario`).
+    ("ur5e_tour", include_str!("../../config/scenarios/ur5e_tour.toml")),
+    (
+        "panda_tour",
+        include_str!("../../config/scenarios/panda_tour.toml"),
+    ),
+    (
+        "iiwa14_tour",
+        include_str!("../../config/scenarios/iiwa14_tour.toml"),
+    ),
 ];
 
 #[derive(Debug, Deserialize)]

@@ -252,3 +252,53 @@ fn killing_the_simulator_gives_stale_and_zero_then_resumes() {
     });
     drop(sim); // SIGKILL
 }
+
+/// Each shipped robot's own demo (its `[demo] scenario`, no `--scenario` given) passes:
+/// no limit broken, every rate finite, the line followed, and the pass near one of that
+/// arm's singularities taken damped (sigma_min below eps: the UR5e's wrist, the Panda's
+/// stretched elbow, the iiwa's wrist).
+#[test]
+fn every_shipped_robot_demo_passes_near_its_singularity() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    for (robot, singular_segment) in [
+        ("ur5e", "wrist pass"),
+        ("panda", "stretch up"),
+        ("iiwa14", "wrist pass"),
+    ] {
+        let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+        let out = crate::common::servoloop()
+            .arg("--config")
+            .arg(root.join(format!("config/robots/{robot}.toml")))
+            .args(["demo", "--json", "--quiet"])
+            .output()
+            .unwrap();
+        let r: Value = serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
+            panic!(
+                "{robot}: no JSON report ({e}); stderr {}",
+                String::from_utf8_lossy(&out.stderr)
+            )
+        });
+        assert_eq!(
+            r["scenario"],
+            format!("{robot}_tour"),
+            "{robot}: the robot's own scenario by default"
+        );
+        assert_clean(robot, out.status.code(), &r);
+        let sigma = f(&r["sigma_min_min"]);
+        assert!(
+            sigma < 0.05,
+            "{robot}: closest sigma_min {sigma} is not near a singularity (eps 0.05)"
+        );
+        assert!(
+            statuses(segment(&r, singular_segment)).contains(&"DAMPED".to_string()),
+            "{robot}: {singular_segment} not damped"
+        );
+        // The line before it is tracked (same tolerance reasoning as the IRB 1400's line).
+        let line = segment(&r, "line +x");
+        assert!(
+            f(&line["path_error_max_m"]) < 2.6e-3,
+            "{robot}: line {}",
+            line["path_error_max_m"]
+        );
+    }
+}

@@ -131,6 +131,11 @@ pub struct Servo {
     tool_offset: bool,
     /// A task mask leaves some rows untracked: they are zeroed in the Jacobian every tick.
     masked: bool,
+    /// This tick's null-space rates (valid when `desired_rates` says so). A field, for
+    /// the same reason as `jacobian`.
+    secondary: JointVec,
+    /// The share of the secondary motion published last tick (0 when none was).
+    last_share: f64,
     /// This tick's Jacobian (base frame, tool point). A field, not a local, so that its
     /// 384 bytes are not zeroed (a memset call) every tick: each tick overwrites the first
     /// `dof` columns, the rest stay zero.
@@ -167,6 +172,8 @@ impl Servo {
             fast: FastSolver::default(),
             tool_offset: config.robot().chain.tool().translation.vector.norm() > 0.0,
             masked: s.task_mask != [true; 6],
+            secondary: JointVec::zeros(),
+            last_share: 0.0,
             jacobian: Jacobian::zeros(),
             out_seq: 0,
             last: JointRates::default(),
@@ -323,7 +330,8 @@ impl Servo {
             Command::None => false,
             _ => now_ns.saturating_sub(command_stamp) > self.command_timeout_ns,
         };
-        let (desired, secondary, sigma_min, lambda) = self.desired_rates(&q, command_expired, &mut flags);
+        let (desired, with_secondary, sigma_min, lambda) =
+            self.desired_rates(&q, command_expired, &mut flags);
         let damping = self.settings.damping;
         let singularity = if sigma_min >= 0.0 {
             classify(&self.robot, &q, sigma_min, &damping)
@@ -334,25 +342,27 @@ impl Servo {
             flags |= StatusCode::Damped.flag();
         }
         let limits = &self.robot.limits;
-        let limited = match secondary {
-            None => limits.apply(&q, &desired, Some(&self.prev_qdot), self.dt),
-            Some(sec) => {
-                // The secondary motion gives way first: only the share of it that fits the
-                // velocity and acceleration limits beside the primary is added, and none
-                // of it if it makes the position stage cut a joint the primary alone
-                // would not.
-                let share = limits.secondary_share(&desired, &sec, Some(&self.prev_qdot), self.dt);
-                let with = limits.apply(&q, &(desired + sec * share), Some(&self.prev_qdot), self.dt);
-                if with.position_limited != 0 && share > 0.0 {
-                    let without = limits.apply(&q, &desired, Some(&self.prev_qdot), self.dt);
-                    if without.position_limited.count_ones() < with.position_limited.count_ones() {
-                        without
-                    } else {
-                        with
-                    }
+        let limited = if !with_secondary {
+            self.last_share = 0.0;
+            limits.apply(&q, &desired, Some(&self.prev_qdot), self.dt)
+        } else {
+            // The secondary motion gives way first: only the share of it that fits the
+            // velocity and acceleration limits beside the primary is added, and none of it
+            // if it makes the position stage cut a joint the primary alone would not.
+            let sec = self.secondary;
+            let share =
+                limits.secondary_share(&desired, &sec, Some(&self.prev_qdot), self.dt, self.last_share);
+            self.last_share = share;
+            let with = limits.apply(&q, &(desired + sec * share), Some(&self.prev_qdot), self.dt);
+            if with.position_limited != 0 && share > 0.0 {
+                let without = limits.apply(&q, &desired, Some(&self.prev_qdot), self.dt);
+                if without.position_limited.count_ones() < with.position_limited.count_ones() {
+                    without
                 } else {
                     with
                 }
+            } else {
+                with
             }
         };
         if limited.velocity_scale < 1.0 || limited.acceleration_scale < 1.0 {
@@ -382,7 +392,7 @@ impl Servo {
         q: &JointVec,
         command_expired: bool,
         flags: &mut u32,
-    ) -> (JointVec, Option<JointVec>, f64, f64) {
+    ) -> (JointVec, bool, f64, f64) {
         let n = self.robot.dof();
         let tool_frame_twist = matches!(
             self.command,
@@ -428,25 +438,27 @@ impl Servo {
                 let tasks = mask.iter().filter(|t| **t).count();
                 let v = Twist::from_fn(|i, _| if mask[i] { twist[i] } else { 0.0 });
                 solve_svd_task(j, n, tasks, &v, &damping).and_then(|s| {
-                    let secondary = match &z {
-                        Some(z) => z - solve_svd_task(j, n, tasks, &(j * z), &damping)?.qdot,
-                        None => JointVec::zeros(),
-                    };
-                    Ok((s.qdot, secondary, s.sigma_min, s.damping))
+                    if let Some(z) = &z {
+                        self.secondary = z - solve_svd_task(j, n, tasks, &(j * z), &damping)?.qdot;
+                    }
+                    Ok((s.qdot, s.sigma_min, s.damping))
                 })
             }
-            SolverKind::Fast => self
-                .fast
-                .solve_masked(j, n, &mask, &twist, &damping, z.as_ref())
-                .map(|s| (s.qdot, s.secondary, s.sigma_min, s.damping)),
+            SolverKind::Fast => {
+                let s = self.fast.solve_masked(j, n, &mask, &twist, &damping, z.as_ref());
+                if z.is_some() {
+                    self.secondary = self.fast.secondary;
+                }
+                s.map(|s| (s.qdot, s.sigma_min, s.damping))
+            }
         };
         match (solved, desired_jog) {
-            (Ok((qdot, secondary, sigma, lambda)), None) => (qdot, z.map(|_| secondary), sigma, lambda),
-            (Ok((_, _, sigma, _)), Some(jog)) => (jog, None, sigma, 0.0),
+            (Ok((qdot, sigma, lambda)), None) => (qdot, z.is_some(), sigma, lambda),
+            (Ok((_, sigma, _)), Some(jog)) => (jog, false, sigma, 0.0),
             // Only reachable through a non-convergent SVD: hold still, say why.
             (Err(_), _) => {
                 *flags |= StatusCode::InvalidInput.flag();
-                (JointVec::zeros(), None, -1.0, 0.0)
+                (JointVec::zeros(), false, -1.0, 0.0)
             }
         }
     }
@@ -470,11 +482,7 @@ impl Servo {
                 }
                 Some(f.tool_rot)
             }
-            _ => {
-                let f = self.robot.chain.frames(q);
-                self.robot.chain.fill_jacobian(&f, j);
-                Some(f.tool_rot)
-            }
+            _ => Some(self.robot.chain.jacobian_into(q, j)),
         }
     }
 
