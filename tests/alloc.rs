@@ -465,3 +465,65 @@ fn soak_a_million_ticks() {
     );
     assert!(c.publisher_restarts >= 1);
 }
+
+/// The step of every shipped URDF robot (general kinematics, the `J J^T` form, the Panda's
+/// and the iiwa's null-space task on) allocates nothing either.
+#[test]
+fn the_step_of_every_shipped_robot_allocates_nothing() {
+    use servoloop::contract::{JointState, TwistCommand};
+    for robot in ["ur5e", "panda", "iiwa14", "irb1400"] {
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("config/robots/{robot}.toml"));
+        let config = servoloop::config::Config::load(
+            &servoloop::config::ConfigSource::toml(path),
+            &servoloop::config::Overrides::default(),
+        )
+        .unwrap();
+        let mut servo = Servo::new(&config);
+        let dof = config.robot().dof();
+        let q0 = *config.sim_initial();
+        let inputs = |k: u64| {
+            let t = k as f64 * 1e-3;
+            let position = std::array::from_fn(|i| {
+                if i < dof {
+                    q0[i] + 0.2 * (0.5 * t + i as f64).sin()
+                } else {
+                    0.0
+                }
+            });
+            Inputs {
+                joint_state: Some(JointState {
+                    seq: k,
+                    stamp_ns: 1_000_000_000 + k * TICK_NS,
+                    dof: dof as u32,
+                    reserved: 0,
+                    position,
+                    velocity: [0.0; 8],
+                }),
+                twist: Some(TwistCommand {
+                    seq: k,
+                    stamp_ns: 1_000_000_000 + k * TICK_NS,
+                    frame: (k / 5000 % 2) as u32, // base and tool frames in turn
+                    reserved: 0,
+                    linear: [0.05, -0.02, 0.03],
+                    angular: [0.0, 0.1, 0.2],
+                }),
+                jog: None,
+            }
+        };
+        for k in 1..=20_000 {
+            servo.step(&inputs(k), 1_000_000_000 + k * TICK_NS);
+        }
+        let batch: Vec<Inputs> = (20_001..=40_000).map(inputs).collect();
+        let (allocs, bytes, _) = count(|| {
+            for (k, inp) in (20_001..=40_000u64).zip(&batch) {
+                servo.step(inp, 1_000_000_000 + k * TICK_NS);
+            }
+        });
+        assert_eq!(
+            (allocs, bytes),
+            (0, 0),
+            "{robot}: {allocs} allocations ({bytes} bytes) in 20,000 ticks"
+        );
+    }
+}
