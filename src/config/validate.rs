@@ -106,14 +106,7 @@ fn robot(r: &RawRobot, joints: &[RawJoint], t: &RawTool) -> Result<RobotModel, I
         ));
     }
     let mut dh = Vec::with_capacity(n);
-    let mut limits = JointLimits {
-        dof: n,
-        lower: JointVec::zeros(),
-        upper: JointVec::zeros(),
-        velocity: JointVec::zeros(),
-        acceleration: JointVec::zeros(),
-        position_margin: 0.0,
-    };
+    let mut limits = JointLimits::unset(n);
     let mut joint_names = Vec::with_capacity(n);
     for (i, j) in joints.iter().enumerate() {
         if joint_names.contains(&j.name) {
@@ -185,14 +178,7 @@ fn urdf_robot(
         }
     }
     let n = u.joints.len();
-    let mut limits = JointLimits {
-        dof: n,
-        lower: JointVec::zeros(),
-        upper: JointVec::zeros(),
-        velocity: JointVec::zeros(),
-        acceleration: JointVec::zeros(),
-        position_margin: 0.0,
-    };
+    let mut limits = JointLimits::unset(n);
     let mut sources = Vec::with_capacity(n);
     for (i, j) in u.joints.iter().enumerate() {
         let empty = RawJointLimits::default();

@@ -53,6 +53,18 @@ pub struct LimitOutcome {
 }
 
 impl JointLimits {
+    /// `n` joints with every bound zero and no margin, for a configuration to fill in.
+    pub fn unset(n: usize) -> Self {
+        Self {
+            dof: n,
+            lower: JointVec::zeros(),
+            upper: JointVec::zeros(),
+            velocity: JointVec::zeros(),
+            acceleration: JointVec::zeros(),
+            position_margin: 0.0,
+        }
+    }
+
     /// Largest speed toward a bound `dist` away (rad) such that, slowing by `amax * dt`
     /// per tick from the next tick on, the joint stops before the bound. Moving at
     /// `v = x * amax dt` now and `v - amax dt`, `v - 2 amax dt`, ... while positive covers

@@ -205,22 +205,7 @@ fn gram(j: &Jacobian, v: &Twist) -> (Sym6, V6) {
     let cols: [[F2; 3]; 6] = std::array::from_fn(|c| pairs(&d[6 * c..6 * c + 6]));
     let vv = pairs(v.as_slice());
     let pdot = |x: &[F2; 3], y: &[F2; 3]| x[0].mul(y[0]).add(x[1].mul(y[1])).add(x[2].mul(y[2]));
-    let mut partial = [F2::zero(); 21];
-    unroll6!(a => {
-        unroll6!(b => {
-            if b <= a {
-                partial[at(a, b)] = pdot(&cols[a], &cols[b]);
-            }
-        });
-    });
-    let mut g = [0.0; 21];
-    for p in 0..10 {
-        let s = F2::lane_sums(partial[2 * p], partial[2 * p + 1]);
-        g[2 * p] = s.lane0();
-        g[2 * p + 1] = s.lane1();
-    }
-    let last = F2::lane_sums(partial[20], partial[20]);
-    g[20] = last.lane0();
+    let g = packed_gram(&cols, pdot);
     let mut jtv = [0.0; 6];
     for p in 0..3 {
         let s = F2::lane_sums(pdot(&cols[2 * p], &vv), pdot(&cols[2 * p + 1], &vv));
@@ -231,8 +216,7 @@ fn gram(j: &Jacobian, v: &Twist) -> (Sym6, V6) {
 }
 
 /// `G = J J^T` (packed). Columns past `dof` are zero, so the sum runs over all
-/// `MAX_DOF` of them: each row of J as four two-wide column pairs, each entry four
-/// two-wide products and one lane sum (two entries per lane sum).
+/// `MAX_DOF` of them: each row of J as four two-wide column pairs.
 #[inline(always)]
 fn gram_rows(j: &Jacobian) -> Sym6 {
     let d = j.as_slice();
@@ -244,11 +228,19 @@ fn gram_rows(j: &Jacobian) -> Sym6 {
             .add(x[1].mul(y[1]))
             .add(x[2].mul(y[2]).add(x[3].mul(y[3])))
     };
+    packed_gram(&rows, rdot)
+}
+
+/// The packed Gram matrix of six vectors held as two-wide pieces: `G_ab = v_a . v_b`, with
+/// `pdot` the lane-wise partial product, then the two lanes summed, two entries at a time
+/// (consecutive entries are consecutive in packed storage).
+#[inline(always)]
+fn packed_gram<const K: usize>(v: &[[F2; K]; 6], pdot: impl Fn(&[F2; K], &[F2; K]) -> F2) -> Sym6 {
     let mut partial = [F2::zero(); 21];
     unroll6!(a => {
         unroll6!(b => {
             if b <= a {
-                partial[at(a, b)] = rdot(&rows[a], &rows[b]);
+                partial[at(a, b)] = pdot(&v[a], &v[b]);
             }
         });
     });

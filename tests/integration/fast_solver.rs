@@ -20,14 +20,14 @@
 
 use crate::common::Rng;
 use servoloop::kinematics::irb1400::pad;
-use servoloop::kinematics::{JointVec, Twist, joint_vec};
-use servoloop::solver::fast::{FastSolver, Tier};
-use servoloop::solver::solve_svd;
+use servoloop::kinematics::{Jacobian, JointVec, Twist, joint_vec};
+use servoloop::solver::fast::{FastSolution, FastSolver, Tier};
+use servoloop::solver::{Damping, DlsSolution, solve_svd};
 
-struct Compare {
-    worst_sigma: f64,
-    worst_qdot: f64,
-    tiers: [u64; 3],
+pub(crate) struct Compare {
+    pub worst_sigma: f64,
+    pub worst_qdot: f64,
+    pub tiers: [u64; 3],
 }
 
 fn compare(f: &mut FastSolver, q: &JointVec, v: &Twist, cmp: &mut Compare) {
@@ -38,44 +38,61 @@ fn compare(f: &mut FastSolver, q: &JointVec, v: &Twist, cmp: &mut Compare) {
     let dj = (j_dh - j_cf).norm();
     let r = solve_svd(&j_dh, 6, v, &d).unwrap();
     let s = f.solve(&j_cf, 6, v, &d).unwrap();
-    cmp.tiers[match s.tier {
-        Tier::Predicted => 0,
-        Tier::Iterated => 1,
-        Tier::Svd => 2,
-    }] += 1;
-
-    let sigma_err = (s.sigma_min - r.sigma_min).abs();
-    // Near a singularity the certified width in sigma^2 is the rounding floor
-    // w = 16 eps trace(G) (src/fast.rs), so |d sigma| <= w / (sigma_f + sigma) <=
-    // min(w / sigma, sqrt(w)).
-    let w = 16.0 * f64::EPSILON * j_cf.norm_squared();
-    let sigma_bound = 1e-9 * r.sigma_min + dj + (w / r.sigma_min).min(w.sqrt()) + 1e-15;
-    assert!(
-        sigma_err <= sigma_bound,
-        "q {q:?}: sigma {} vs {} (bound {sigma_bound:e})",
-        s.sigma_min,
-        r.sigma_min
-    );
-    cmp.worst_sigma = cmp.worst_sigma.max(sigma_err / r.sigma_min.max(1e-300));
-
-    let lsq_err = (s.damping * s.damping - r.damping * r.damping).abs();
-    assert!(
-        lsq_err <= 2e-9 * d.lambda_max * d.lambda_max + 1e-18,
-        "q {q:?}: lambda^2 differs by {lsq_err:e}"
-    );
-
-    let scale = r.qdot.norm().max(1e-12);
-    let lambda_eff_sq = (r.sigma_min * r.sigma_min).max(r.damping * r.damping).max(1e-12);
-    let qdot_bound = 1e-9 * scale + lsq_err * scale / lambda_eff_sq + 1e-6 * dj * scale / lambda_eff_sq;
-    let qdot_err = (s.qdot - r.qdot).norm();
-    assert!(
-        qdot_err <= qdot_bound,
-        "q {q:?}: |dqdot| {qdot_err:e} > {qdot_bound:e}"
-    );
-    cmp.worst_qdot = cmp.worst_qdot.max(qdot_err / scale);
+    cmp.check(&s, &r, &j_cf, dj, &d, &format!("q {q:?}"));
 }
 
-fn new_cmp() -> Compare {
+impl Compare {
+    /// Checks one fast solution `s` against the reference `r` with the module doc's
+    /// tolerances; `j` is the fast side's Jacobian, `dj` the Frobenius distance between
+    /// the two sides' Jacobians (0 when both use the same one).
+    pub(crate) fn check(
+        &mut self,
+        s: &FastSolution,
+        r: &DlsSolution,
+        j: &Jacobian,
+        dj: f64,
+        d: &Damping,
+        what: &str,
+    ) {
+        self.tiers[match s.tier {
+            Tier::Predicted => 0,
+            Tier::Iterated => 1,
+            Tier::Svd => 2,
+        }] += 1;
+        let sigma_err = (s.sigma_min - r.sigma_min).abs();
+        // Near a singularity the certified width in sigma^2 is the rounding floor
+        // w = 16 eps trace(G) (src/solver/fast.rs), so |d sigma| <= w / (sigma_f + sigma) <=
+        // min(w / sigma, sqrt(w)).
+        let w = 16.0 * f64::EPSILON * j.norm_squared();
+        let sigma_bound = 1e-9 * r.sigma_min + dj + (w / r.sigma_min).min(w.sqrt()) + 1e-15;
+        assert!(
+            sigma_err <= sigma_bound,
+            "{what}: sigma {} vs {} (bound {sigma_bound:e})",
+            s.sigma_min,
+            r.sigma_min
+        );
+        self.worst_sigma = self.worst_sigma.max(sigma_err / r.sigma_min.max(1e-300));
+
+        let lsq_err = (s.damping * s.damping - r.damping * r.damping).abs();
+        assert!(
+            lsq_err <= 2e-9 * d.lambda_max * d.lambda_max + 1e-18,
+            "{what}: lambda^2 differs by {lsq_err:e}"
+        );
+
+        let scale = r.qdot.norm().max(1e-12);
+        let lambda_eff_sq = (r.sigma_min * r.sigma_min).max(r.damping * r.damping).max(1e-12);
+        let qdot_bound = 1e-9 * scale + lsq_err * scale / lambda_eff_sq + 1e-6 * dj * scale / lambda_eff_sq;
+        let qdot_err = (s.qdot - r.qdot).norm();
+        assert!(
+            qdot_err <= qdot_bound,
+            "{what}: |dqdot| {qdot_err:e} > {qdot_bound:e} (tier {:?})",
+            s.tier
+        );
+        self.worst_qdot = self.worst_qdot.max(qdot_err / scale);
+    }
+}
+
+pub(crate) fn new_cmp() -> Compare {
     Compare {
         worst_sigma: 0.0,
         worst_qdot: 0.0,

@@ -1,8 +1,8 @@
 //! Kinematics: the DH Jacobian against the closed form, finite differences, and the
 //! text's propagation formulas; determinant identities and singularity conditions.
 
-use crate::common::{Rng, irb1400};
-use nalgebra::{Matrix3, Matrix6, Vector3};
+use crate::common::{Rng, irb1400, vee};
+use nalgebra::{Matrix6, Vector3};
 use servoloop::config::{Config, Overrides};
 use servoloop::kinematics::irb1400::{Irb1400Params, pad, reference_dh};
 use servoloop::kinematics::{Chain, JointVec, Twist, joint_vec, shift_reference_point};
@@ -91,15 +91,6 @@ fn tool_offset_shifts_reference_point() {
         let dh = c.robot().chain.jacobian_from_frames(&f);
         assert!((dh - shifted).abs().max() < 1e-12);
     }
-}
-
-fn vee(m: &Matrix3<f64>) -> Vector3<f64> {
-    // Angular velocity from a (numerically almost) skew-symmetric matrix.
-    Vector3::new(
-        m[(2, 1)] - m[(1, 2)],
-        m[(0, 2)] - m[(2, 0)],
-        m[(1, 0)] - m[(0, 1)],
-    ) * 0.5
 }
 
 /// Linear rows = d(FK position)/dq; angular rows = vee(dR/dq R^T). Central differences with

@@ -4,23 +4,16 @@
 //! against the SVD on every shipped robot (random, near-singular, trajectories), on a
 //! shorter chain and on a masked task; the null-space task.
 
-use crate::common::{Rng, SHIPPED, shipped, shipped_toml_with};
-use nalgebra::{Matrix3, Vector3};
+use crate::common::{Rng, SHIPPED, shipped, shipped_toml_with, vee};
+use crate::fast_solver::{Compare, new_cmp};
+use nalgebra::Vector3;
 use servoloop::config::Config;
 use servoloop::contract::{JointState, StatusCode, TwistCommand};
 use servoloop::kinematics::irb1400::reference_dh;
 use servoloop::kinematics::{Chain, Jacobian, JointVec, Twist, joint_vec};
 use servoloop::servo::step::{Inputs, Servo};
-use servoloop::solver::fast::{FastSolver, Tier};
+use servoloop::solver::fast::FastSolver;
 use servoloop::solver::{Damping, solve_svd_task};
-
-fn vee(m: &Matrix3<f64>) -> Vector3<f64> {
-    Vector3::new(
-        m[(2, 1)] - m[(1, 2)],
-        m[(0, 2)] - m[(2, 0)],
-        m[(1, 0)] - m[(0, 1)],
-    ) * 0.5
-}
 
 /// Central differences of FK, h = 1e-6: truncation ~ h^2 |p'''| ~ 1e-12 (arms of ~1 m),
 /// rounding ~ 1e-16 / h = 1e-10, so 1e-8 has two orders of margin and still catches a
@@ -201,16 +194,8 @@ fn prismatic_continuous_and_skewed_axes() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-struct Worst {
-    sigma: f64,
-    qdot: f64,
-    tiers: [u64; 3],
-}
-
-/// The fast solve against `solve_svd_task` with the tolerances of `fast_solver.rs` (same
-/// Jacobian on both sides here, so no closed-form term): sigma_min 1e-9 relative plus the
-/// certified rounding floor `min(w / sigma, sqrt(w))`, `w = 16 eps trace(G)`; lambda^2 to
-/// 2e-9 lambda_max^2; qdot 1e-9 relative plus its sensitivity to the lambda^2 difference.
+/// The fast solve against `solve_svd_task`, with `fast_solver.rs`'s tolerances (the same
+/// Jacobian on both sides here, so no closed-form term).
 fn compare(
     f: &mut FastSolver,
     j: &Jacobian,
@@ -218,46 +203,17 @@ fn compare(
     mask: &[bool; 6],
     v: &Twist,
     d: &Damping,
-    w: &mut Worst,
+    w: &mut Compare,
 ) {
     let tasks = mask.iter().filter(|m| **m).count();
     let vm = Twist::from_fn(|i, _| if mask[i] { v[i] } else { 0.0 });
     let r = solve_svd_task(j, dof, tasks, &vm, d).unwrap();
     let s = f.solve_masked(j, dof, mask, v, d, None).unwrap();
-    w.tiers[match s.tier {
-        Tier::Predicted => 0,
-        Tier::Iterated => 1,
-        Tier::Svd => 2,
-    }] += 1;
-    let floor = 16.0 * f64::EPSILON * j.norm_squared();
-    let sigma_bound = 1e-9 * r.sigma_min + (floor / r.sigma_min).min(floor.sqrt()) + 1e-15;
-    let sigma_err = (s.sigma_min - r.sigma_min).abs();
-    assert!(
-        sigma_err <= sigma_bound,
-        "sigma {} vs {} (bound {sigma_bound:e})",
-        s.sigma_min,
-        r.sigma_min
-    );
-    w.sigma = w.sigma.max(sigma_err / r.sigma_min.max(1e-300));
-    let lsq_err = (s.damping * s.damping - r.damping * r.damping).abs();
-    assert!(
-        lsq_err <= 2e-9 * d.lambda_max * d.lambda_max + 1e-18,
-        "lambda^2 differs by {lsq_err:e}"
-    );
-    let scale = r.qdot.norm().max(1e-12);
-    let lambda_eff_sq = (r.sigma_min * r.sigma_min).max(r.damping * r.damping).max(1e-12);
-    let bound = 1e-9 * scale + lsq_err * scale / lambda_eff_sq;
-    let err = (s.qdot - r.qdot).norm();
-    assert!(err <= bound, "|dqdot| {err:e} > {bound:e} (tier {:?})", s.tier);
-    w.qdot = w.qdot.max(err / scale);
+    w.check(&s, &r, j, 0.0, d, "robot");
 }
 
-fn worst() -> Worst {
-    Worst {
-        sigma: 0.0,
-        qdot: 0.0,
-        tiers: [0; 3],
-    }
+fn worst() -> Compare {
+    new_cmp()
 }
 
 /// The configuration along joint `k` (through `q`) where sigma_min is smallest: a
@@ -352,7 +308,7 @@ fn fast_solve_agrees_with_the_svd_on_every_shipped_robot() {
         let total: u64 = path.tiers.iter().sum();
         eprintln!(
             "{name}: random worst sigma {:.1e} qdot {:.1e} tiers {:?}; near-singular worst qdot {:.1e} tiers {:?}; path tiers {:?}",
-            w.sigma, w.qdot, w.tiers, near.qdot, near.tiers, path.tiers
+            w.worst_sigma, w.worst_qdot, w.tiers, near.worst_qdot, near.tiers, path.tiers
         );
         assert!(
             path.tiers[0] as f64 >= 0.9 * total as f64,
@@ -403,7 +359,7 @@ fn fast_solve_agrees_on_short_chains_and_masked_tasks() {
     assert!(m.tiers[0] + m.tiers[1] > 12_000, "masked: {:?}", m.tiers);
     eprintln!(
         "five joints: worst qdot {:.1e} {:?}; masked: worst qdot {:.1e} {:?}",
-        w.qdot, w.tiers, m.qdot, m.tiers
+        w.worst_qdot, w.tiers, m.worst_qdot, m.tiers
     );
 }
 

@@ -150,6 +150,16 @@ fn every_bad_urdf_exits_2_naming_the_element() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// `servoloop --config DIR/arm.toml check`.
+fn check_toml(dir: &std::path::Path) -> std::process::Output {
+    servoloop()
+        .arg("--config")
+        .arg(dir.join("arm.toml"))
+        .arg("check")
+        .output()
+        .unwrap()
+}
+
 /// A URDF problem reached through a TOML names the URDF file; a `[joint_limits]` key for
 /// a joint that is not on the chain names the TOML key.
 #[test]
@@ -173,12 +183,7 @@ fn urdf_errors_through_a_toml_name_the_right_file() {
         1,
     );
     std::fs::write(dir.join("arm.toml"), &defaults).unwrap();
-    let out = servoloop()
-        .arg("--config")
-        .arg(dir.join("arm.toml"))
-        .arg("check")
-        .output()
-        .unwrap();
+    let out = check_toml(&dir);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{stderr}");
     assert!(
@@ -192,12 +197,7 @@ fn urdf_errors_through_a_toml_name_the_right_file() {
         1,
     );
     std::fs::write(dir.join("arm.toml"), &fixed).unwrap();
-    let out = servoloop()
-        .arg("--config")
-        .arg(dir.join("arm.toml"))
-        .arg("check")
-        .output()
-        .unwrap();
+    let out = check_toml(&dir);
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(
@@ -210,12 +210,7 @@ fn urdf_errors_through_a_toml_name_the_right_file() {
         1,
     );
     std::fs::write(dir.join("arm.toml"), &typo).unwrap();
-    let out = servoloop()
-        .arg("--config")
-        .arg(dir.join("arm.toml"))
-        .arg("check")
-        .output()
-        .unwrap();
+    let out = check_toml(&dir);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{stderr}");
     assert!(

@@ -132,3 +132,12 @@ pub fn shipped_toml_with(name: &str, from: &str, to: &str) -> Config {
     let _ = std::fs::remove_file(&path);
     c.unwrap_or_else(|e| panic!("{name}.toml edited: {e}"))
 }
+
+/// Angular velocity from a (numerically almost) skew-symmetric matrix, `[w]x -> w`.
+pub fn vee(m: &nalgebra::Matrix3<f64>) -> nalgebra::Vector3<f64> {
+    nalgebra::Vector3::new(
+        m[(2, 1)] - m[(1, 2)],
+        m[(0, 2)] - m[(2, 0)],
+        m[(1, 0)] - m[(0, 1)],
+    ) * 0.5
+}
