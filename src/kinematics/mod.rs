@@ -225,6 +225,35 @@ impl SignedPerm {
     }
 }
 
+/// How a fixed rotation is applied per tick: the two quarter turns about x that DH alphas
+/// and URDF rpy of +-pi/2 give as fixed patterns (the frame's columns stay in registers),
+/// other signed permutations as a column shuffle, anything else as a matrix product.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum FixedRot {
+    Identity,
+    /// Rx(+90 deg): columns (c0, c2, -c1).
+    XPlus90,
+    /// Rx(-90 deg): columns (c0, -c2, c1).
+    XMinus90,
+    Perm(SignedPerm),
+    General,
+}
+
+impl FixedRot {
+    fn of(m: &Matrix3<f64>) -> (Self, Matrix3<f64>) {
+        let Some(p) = as_signed_perm(m, PERM_TOL) else {
+            return (Self::General, *m);
+        };
+        let kind = match p.cols {
+            [(0, 1.0), (1, 1.0), (2, 1.0)] => Self::Identity,
+            [(0, 1.0), (2, 1.0), (1, -1.0)] => Self::XPlus90,
+            [(0, 1.0), (2, -1.0), (1, 1.0)] => Self::XMinus90,
+            _ => Self::Perm(p),
+        };
+        (kind, p.matrix())
+    }
+}
+
 /// Entrywise tolerance for treating a fixed rotation as an exact quarter-turn product.
 const PERM_TOL: f64 = 1e-14;
 
@@ -234,8 +263,8 @@ pub struct Chain {
     /// `fixed[i]`: pose of joint `i`'s canonical frame (z = the joint axis) in the moving
     /// frame of joint `i - 1` (or the base, for `i = 0`).
     fixed: [Rigid; MAX_DOF],
-    /// `fixed[i].rot` as a signed permutation, when it is one (then exactly).
-    fixed_perm: [Option<SignedPerm>; MAX_DOF],
+    /// How `fixed[i].rot` is applied (quarter turns exactly, as column patterns).
+    fixed_kind: [FixedRot; MAX_DOF],
     kinds: [JointKind; MAX_DOF],
     dof: usize,
     /// Pose of the tip link (the flange) in the last joint's moving frame.
@@ -246,6 +275,9 @@ pub struct Chain {
     /// Tool frame in the tip link's frame. Identity: tool point = flange.
     tool: Isometry3<f64>,
     tool_rigid: Rigid,
+    /// The tool frame in the last joint's moving frame (`tip` then `tool`), precomputed:
+    /// the servo step needs the tool point, not the flange.
+    tool_in_last: Rigid,
 }
 
 impl Chain {
@@ -256,7 +288,7 @@ impl Chain {
             return Err(ChainError::BadLength(joints.len()));
         }
         let mut fixed = [Rigid::identity(); MAX_DOF];
-        let mut fixed_perm = [None; MAX_DOF];
+        let mut fixed_kind = [FixedRot::Identity; MAX_DOF];
         let mut specs = [JointSpec {
             origin: Isometry3::identity(),
             axis: Vector3::z(),
@@ -278,10 +310,7 @@ impl Chain {
                 rot: origin.rot * c,
                 trans: origin.trans,
             };
-            fixed_perm[i] = as_signed_perm(&fixed[i].rot, PERM_TOL);
-            if let Some(p) = fixed_perm[i] {
-                fixed[i].rot = p.matrix();
-            }
+            (fixed_kind[i], fixed[i].rot) = FixedRot::of(&fixed[i].rot);
             pending = c.transpose();
             kinds[i] = j.kind;
             specs[i] = JointSpec { axis, ..*j };
@@ -293,7 +322,7 @@ impl Chain {
         }
         Ok(Self {
             fixed,
-            fixed_perm,
+            fixed_kind,
             kinds,
             dof: joints.len(),
             tip,
@@ -301,6 +330,10 @@ impl Chain {
             tip_spec,
             tool,
             tool_rigid: Rigid::from_iso(&tool),
+            tool_in_last: Rigid {
+                rot: tip.rot * Rigid::from_iso(&tool).rot,
+                trans: tip.trans + tip.rot * Rigid::from_iso(&tool).trans,
+            },
         })
     }
 
@@ -345,13 +378,29 @@ impl Chain {
     }
 
     /// The Jacobian at `q` written into the first `dof` columns of `j` (the rest untouched),
-    /// and the tool rotation: `frames` and `fill_jacobian` fused, for the servo step, so
+    /// and, when `need_rot`, the tool rotation: `frames` and `fill_jacobian` fused, for the servo step, so
     /// no 576-byte frame record is returned and copied per tick.
     #[inline]
-    pub fn jacobian_into(&self, q: &JointVec, j: &mut Jacobian) -> Matrix3<f64> {
-        let f = self.frames(q);
-        self.fill_jacobian(&f, j);
-        f.tool_rot
+    pub fn jacobian_into(&self, q: &JointVec, j: &mut Jacobian, need_rot: bool) -> Option<Matrix3<f64>> {
+        // The walk leaves each joint's point in the linear rows and its axis in the angular
+        // rows of its column; once the tool point is known, one pass makes them the
+        // Jacobian's entries.
+        let (rot, pos) = self.walk(q, |i, z, p| {
+            let col = &mut j.as_mut_slice()[6 * i..6 * i + 6];
+            col.copy_from_slice(&[p[0], p[1], p[2], z[0], z[1], z[2]]);
+        });
+        let tool_point = pos + rot * self.tool_in_last.trans;
+        for i in 0..self.dof {
+            let col = &mut j.as_mut_slice()[6 * i..6 * i + 6];
+            let z = Vector3::new(col[3], col[4], col[5]);
+            let p = Vector3::new(col[0], col[1], col[2]);
+            let (lin, ang) = match self.kinds[i] {
+                JointKind::Revolute => (z.cross(&(tool_point - p)), z),
+                JointKind::Prismatic => (z, Vector3::zeros()),
+            };
+            col.copy_from_slice(&[lin.x, lin.y, lin.z, ang.x, ang.y, ang.z]);
+        }
+        need_rot.then(|| rot * self.tool_in_last.rot)
     }
 
     /// All frames of configuration `q` in the base frame.
@@ -359,28 +408,53 @@ impl Chain {
     pub fn frames(&self, q: &JointVec) -> ChainFrames {
         let mut axis = [Vector3::zeros(); MAX_DOF];
         let mut point = [Vector3::zeros(); MAX_DOF];
-        // The running frame as three column arrays: plain arithmetic the compiler keeps in
-        // registers (nalgebra's dynamic column access did not).
+        let (rot, pos) = self.walk(q, |i, z, p| {
+            axis[i] = Vector3::from(*z);
+            point[i] = Vector3::from(*p);
+        });
+        let (flange_rot, flange) = (rot * self.tip.rot, pos + rot * self.tip.trans);
+        ChainFrames {
+            axis,
+            point,
+            flange_rot,
+            flange,
+            tool_rot: flange_rot * self.tool_rigid.rot,
+            tool_point: flange + flange_rot * self.tool_rigid.trans,
+        }
+    }
+
+    /// The chain walked base to tip at `q`: `at_joint(i, axis, point)` for each joint (its
+    /// axis and a point on it, base frame); returns the last joint's moving frame. The
+    /// running frame is three column arrays: plain arithmetic kept in registers.
+    #[inline(always)]
+    fn walk(
+        &self,
+        q: &JointVec,
+        mut at_joint: impl FnMut(usize, &[f64; 3], &[f64; 3]),
+    ) -> (Matrix3<f64>, Vector3<f64>) {
         let mut c: [[f64; 3]; 3] = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
         let mut pos = [0.0; 3];
         let mv = |c: &[[f64; 3]; 3], v: &Vector3<f64>| -> [f64; 3] {
             std::array::from_fn(|r| c[0][r] * v[0] + c[1][r] * v[1] + c[2][r] * v[2])
         };
+        let neg = |v: [f64; 3]| [-v[0], -v[1], -v[2]];
         for i in 0..self.dof {
             let f = &self.fixed[i];
             let t = mv(&c, &f.trans);
             pos = [pos[0] + t[0], pos[1] + t[1], pos[2] + t[2]];
-            c = match &self.fixed_perm[i] {
-                Some(p) => std::array::from_fn(|k| {
+            c = match &self.fixed_kind[i] {
+                FixedRot::Identity => c,
+                FixedRot::XPlus90 => [c[0], c[2], neg(c[1])],
+                FixedRot::XMinus90 => [c[0], neg(c[2]), c[1]],
+                FixedRot::Perm(p) => std::array::from_fn(|k| {
                     let (src, sign) = p.cols[k];
                     let col = c[src];
                     [col[0] * sign, col[1] * sign, col[2] * sign]
                 }),
-                None => std::array::from_fn(|k| mv(&c, &f.rot.column(k).into_owned())),
+                FixedRot::General => std::array::from_fn(|k| mv(&c, &f.rot.column(k).into_owned())),
             };
             let z = c[2];
-            axis[i] = Vector3::from(z);
-            point[i] = Vector3::from(pos);
+            at_joint(i, &z, &pos);
             match self.kinds[i] {
                 JointKind::Revolute => {
                     // rot * Rz(q): only the x and y columns change.
@@ -395,17 +469,7 @@ impl Chain {
             }
         }
         let rot = Matrix3::from_columns(&[Vector3::from(c[0]), Vector3::from(c[1]), Vector3::from(c[2])]);
-        let pos = Vector3::from(pos);
-        let flange = pos + rot * self.tip.trans;
-        let flange_rot = rot * self.tip.rot;
-        ChainFrames {
-            axis,
-            point,
-            flange_rot,
-            flange,
-            tool_rot: flange_rot * self.tool_rigid.rot,
-            tool_point: flange + flange_rot * self.tool_rigid.trans,
-        }
+        (rot, Vector3::from(pos))
     }
 
     /// Forward kinematics: the tool frame's rotation and the tool point, base frame.

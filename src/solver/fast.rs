@@ -59,7 +59,7 @@
 //! 230-260 ns for the IRB 1400 (closed-form Jacobian), 12-14x less than with the reference;
 //! through the damped region about the same, and across the singular set itself too,
 //! since the SVD only answers cold starts and jumps. Through the general kinematics:
-//! ~310 ns for the UR5e, ~365 ns for the 7-joint Panda, 8-9x less than its reference
+//! ~285 ns for the UR5e, ~345 ns for the 7-joint Panda, 8-9x less than its reference
 //! (docs/benchmarks.md; `benches/step.rs`).
 //!
 //! Invariant: no allocation, no clock, no I/O; fixed-size arrays only.

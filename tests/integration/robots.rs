@@ -549,3 +549,31 @@ fn task_mask_tracks_only_the_selected_rows() {
     assert!(ticks > 900, "{ticks} unscaled ticks");
     assert!(worst < 1e-9, "tracked rows off by {worst:e}");
 }
+
+/// The servo step's in-place Jacobian (`Chain::jacobian_into`, which parks each joint's
+/// point and axis in its column during the walk) is the Jacobian, bit for bit, and leaves
+/// the columns past `dof` alone.
+#[test]
+fn the_in_place_jacobian_is_the_jacobian() {
+    for name in SHIPPED {
+        let c = shipped(name);
+        let chain = &c.robot().chain;
+        let mut rng = Rng::new(106);
+        let mut j = Jacobian::from_element(7.0);
+        for _ in 0..1000 {
+            let q = rng.joints_in_range(&c);
+            let rot = chain.jacobian_into(&q, &mut j, true).unwrap();
+            let want = chain.jacobian(&q);
+            for col in 0..8 {
+                for row in 0..6 {
+                    let expect = if col < chain.dof() { want[(row, col)] } else { 7.0 };
+                    assert_eq!(j[(row, col)], expect, "{name} ({row}, {col})");
+                }
+            }
+            // The tool rotation from the precomputed tip-and-tool transform: the same
+            // rotation up to the rounding of one product order (1e-15).
+            assert!((rot - chain.forward(&q).0).abs().max() < 1e-15, "{name}");
+            assert!(chain.jacobian_into(&q, &mut j, false).is_none());
+        }
+    }
+}

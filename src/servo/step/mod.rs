@@ -482,7 +482,7 @@ impl Servo {
                 }
                 Some(f.tool_rot)
             }
-            _ => Some(self.robot.chain.jacobian_into(q, j)),
+            _ => self.robot.chain.jacobian_into(q, j, need_rot),
         }
     }
 
