@@ -219,3 +219,45 @@ fn urdf_errors_through_a_toml_name_the_right_file() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// URDF 1.2's `<limit acceleration>` is the acceleration limit when the TOML gives none
+/// (and `check` says it came from the URDF); URDF 1.0 files get the default rule.
+#[test]
+fn urdf_1_2_acceleration_limits_are_read() {
+    let dir = std::env::temp_dir().join(format!("servoloop-urdf12-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let text = chain(
+        2,
+        at(
+            2,
+            "|<limit lower=\"-1\" upper=\"1\" velocity=\"2\" acceleration=\"4.5\" effort=\"1\"/>",
+        ),
+    )
+    .replacen("<robot name=\"t\">", "<robot name=\"t\" version=\"1.2\">", 1);
+    let path = dir.join("v12.urdf");
+    std::fs::write(&path, text).unwrap();
+    let c = servoloop::config::Config::load(
+        &servoloop::config::ConfigSource::urdf(&path, None, None),
+        &servoloop::config::Overrides::default(),
+    )
+    .unwrap();
+    let l = &c.robot().limits;
+    assert_eq!(l.acceleration[1], 4.5, "j2 from <limit acceleration>");
+    assert_eq!(
+        l.acceleration[0],
+        1.0 / 0.25,
+        "j1 (no acceleration given) by the rule"
+    );
+    let out = servoloop()
+        .arg("--urdf")
+        .arg(&path)
+        .arg("check")
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        stdout.contains("velocity: URDF <limit>; acceleration: URDF <limit>"),
+        "{stdout}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
