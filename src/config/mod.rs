@@ -133,7 +133,7 @@ pub enum SolverKind {
     /// warm-started inverse iteration with a trust check, SVD fallback.
     #[default]
     Fast,
-    /// DH Jacobian and a full SVD every tick (`solver::solve_svd`).
+    /// The chain's Jacobian and a full SVD every tick (`solver::solve_svd`).
     Reference,
 }
 

@@ -551,8 +551,9 @@ fn task_mask_tracks_only_the_selected_rows() {
 }
 
 /// The servo step's in-place Jacobian (`Chain::jacobian_into`, which parks each joint's
-/// point and axis in its column during the walk) is the Jacobian, bit for bit, and leaves
-/// the columns past `dof` alone.
+/// point and axis in its column during the walk) is the Jacobian, bit for bit for the
+/// shipped robots (their tool offset is zero, so both compute the tool point with the same
+/// operations), and leaves the columns past `dof` alone.
 #[test]
 fn the_in_place_jacobian_is_the_jacobian() {
     for name in SHIPPED {

@@ -466,7 +466,8 @@ impl Servo {
     /// Sets `self.jacobian` to the Jacobian at `q` (base frame, tool point) and returns,
     /// when `need_rot`, the tool rotation. The fast solver uses the closed form when the
     /// robot has one and computes FK only when it must (a tool offset, or a tool-frame
-    /// twist); the reference always uses the DH chain and FK. In place because the
+    /// twist); the reference, and every robot without a closed form, use the general
+    /// chain (the Jacobian written in place during the walk). In place because the
     /// Jacobian is 384 bytes: returning it costs a memcpy call per tick.
     fn update_jacobian(&mut self, q: &JointVec, need_rot: bool) -> Option<Matrix3<f64>> {
         let j = &mut self.jacobian;
