@@ -378,7 +378,7 @@ impl Chain {
     }
 
     /// The Jacobian at `q` written into the first `dof` columns of `j` (the rest untouched),
-    /// and, when `need_rot`, the tool rotation: `frames` and `fill_jacobian` fused, for the servo step, so
+    /// and, when `need_rot`, the tool rotation: `frames` and `jacobian_from_frames` fused, for the servo step, so
     /// no 576-byte frame record is returned and copied per tick.
     #[inline]
     pub fn jacobian_into(&self, q: &JointVec, j: &mut Jacobian, need_rot: bool) -> Option<Matrix3<f64>> {
@@ -394,10 +394,7 @@ impl Chain {
             let col = &mut j.as_mut_slice()[6 * i..6 * i + 6];
             let z = Vector3::new(col[3], col[4], col[5]);
             let p = Vector3::new(col[0], col[1], col[2]);
-            let (lin, ang) = match self.kinds[i] {
-                JointKind::Revolute => (z.cross(&(tool_point - p)), z),
-                JointKind::Prismatic => (z, Vector3::zeros()),
-            };
+            let (lin, ang) = self.column(i, &z, &p, &tool_point);
             col.copy_from_slice(&[lin.x, lin.y, lin.z, ang.x, ang.y, ang.z]);
         }
         need_rot.then(|| rot * self.tool_in_last.rot)
@@ -482,26 +479,28 @@ impl Chain {
     #[inline]
     pub fn jacobian_from_frames(&self, f: &ChainFrames) -> Jacobian {
         let mut j = Jacobian::zeros();
-        self.fill_jacobian(f, &mut j);
+        for i in 0..self.dof {
+            let (lin, ang) = self.column(i, &f.axis[i], &f.point[i], &f.tool_point);
+            j.fixed_view_mut::<3, 1>(0, i).copy_from(&lin);
+            j.fixed_view_mut::<3, 1>(3, i).copy_from(&ang);
+        }
         j
     }
 
-    /// Writes the first `dof` columns of the Jacobian into `j` (the rest untouched): the
-    /// servo step keeps its Jacobian in place, so it is not zeroed every tick.
-    #[inline]
-    pub fn fill_jacobian(&self, f: &ChainFrames, j: &mut Jacobian) {
-        for i in 0..self.dof {
-            let z = f.axis[i];
-            let lin = match self.kinds[i] {
-                JointKind::Revolute => z.cross(&(f.tool_point - f.point[i])),
-                JointKind::Prismatic => z,
-            };
-            let ang = match self.kinds[i] {
-                JointKind::Revolute => z,
-                JointKind::Prismatic => Vector3::zeros(),
-            };
-            j.fixed_view_mut::<3, 1>(0, i).copy_from(&lin);
-            j.fixed_view_mut::<3, 1>(3, i).copy_from(&ang);
+    /// Column `i` of the Jacobian, (linear, angular) rows, from joint `i`'s axis and a point
+    /// on it and the tool point (base frame): `[a x (p_tool - p); a]` revolute, `[a; 0]`
+    /// prismatic. The one place the formula is written.
+    #[inline(always)]
+    fn column(
+        &self,
+        i: usize,
+        z: &Vector3<f64>,
+        p: &Vector3<f64>,
+        tool_point: &Vector3<f64>,
+    ) -> (Vector3<f64>, Vector3<f64>) {
+        match self.kinds[i] {
+            JointKind::Revolute => (z.cross(&(tool_point - p)), *z),
+            JointKind::Prismatic => (*z, Vector3::zeros()),
         }
     }
 
