@@ -316,6 +316,58 @@ fn the_real_loop_with_default_options_allocates_only_iceoryx2_loans() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// The real loop in predictive mode (the spin, the warm-up replay of the step on a second
+/// `Servo`, the predictor and its quantiles, the event fallback): the loop thread still
+/// allocates one block per published sample and nothing else. 3 s after a 1 s warm-up:
+/// the predictor is learned (it predicts after a few samples) and its quantiles have been
+/// recomputed many times (every 8 samples).
+#[test]
+fn the_predictive_loop_allocates_only_iceoryx2_loans() {
+    use servoloop::config::{Config, LoopMode, Overrides};
+    use servoloop::daemon::{Daemon, DaemonOptions};
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let prefix = format!("sltallocpred{}_", std::process::id());
+    let _g = Cleanup(prefix.clone());
+    let overrides = Overrides {
+        mode: Some(LoopMode::Predictive),
+        ..Overrides::default()
+    };
+    let config =
+        Config::from_toml(servoloop::config::DEFAULT_CONFIG_TOML, "irb1400.toml", &overrides).unwrap();
+    let opts = DaemonOptions {
+        prefix: Some(prefix.clone()),
+        ..DaemonOptions::default()
+    };
+    let mut daemon = Daemon::start(&config, &opts).unwrap();
+    let stop = AtomicBool::new(false);
+    let never = AtomicBool::new(false);
+    std::thread::scope(|s| {
+        s.spawn(|| feed(&prefix, &stop));
+        let t0 = std::time::Instant::now();
+        while t0.elapsed() < std::time::Duration::from_secs(1) {
+            daemon.tick(&never);
+        }
+        let (ticks0, status0) = daemon.counts();
+        let (allocs, _, ()) = count(|| {
+            let t1 = std::time::Instant::now();
+            while t1.elapsed() < std::time::Duration::from_secs(3) {
+                daemon.tick(&never);
+            }
+        });
+        let (ticks1, status1) = daemon.counts();
+        stop.store(true, Ordering::Relaxed);
+        let samples = (ticks1 - ticks0) + (status1 - status0);
+        // One tick per joint state (about 1 kHz from the feeder's 1 ms sleeps).
+        assert!(ticks1 - ticks0 > 1_500, "{} ticks", ticks1 - ticks0);
+        assert_eq!(
+            allocs, samples,
+            "{allocs} allocations for {samples} published samples"
+        );
+    });
+    let summary = daemon.finish().unwrap();
+    assert!(summary.latency[servoloop::contract::LATENCY_PREDICTION_ERROR].count > 1_000);
+}
+
 /// Removes a prefix's files when dropped.
 struct Cleanup(String);
 impl Drop for Cleanup {
@@ -324,12 +376,13 @@ impl Drop for Cleanup {
     }
 }
 
-/// A controller (joint states at 1 kHz, notified) and a command source (a small twist) on
+/// A controller (joint states about every millisecond, notified) and a command source (a small twist) on
 /// `prefix` until `stop`.
 fn feed(prefix: &str, stop: &std::sync::atomic::AtomicBool) {
     use servoloop::ipc::{ClientPorts, monotonic_ns, send};
     let ports = ClientPorts::new("alloc-feeder", "irb1400", Some(prefix)).unwrap();
     let js = ports.joint_state_publisher().unwrap();
+    let js_event = ports.joint_state_notifier().unwrap();
     let twist = ports.twist_publisher().unwrap();
     let mut seq = 0;
     let mut position = [0.0; MAX_DOF];
@@ -346,6 +399,7 @@ fn feed(prefix: &str, stop: &std::sync::atomic::AtomicBool) {
             velocity: [0.0; MAX_DOF],
         };
         let _ = send(&js, state);
+        let _ = js_event.notify();
         let cmd = TwistCommand::new(
             seq,
             now,

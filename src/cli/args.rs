@@ -99,6 +99,13 @@ pub struct RunArgs {
     /// How the loop is driven; overrides servo.mode.
     #[arg(long, value_enum)]
     pub mode: Option<LoopMode>,
+    /// Clocked mode: lock the ticks' phase to the joint-state arrivals (servo.phase_lock).
+    #[arg(long)]
+    pub phase_lock: bool,
+    /// Predictive mode: the most busy-polling per tick (s); overrides
+    /// servo.max_spin.
+    #[arg(long, value_name = "S", value_parser = seconds)]
+    pub max_spin: Option<f64>,
     /// Stop after this many seconds (as on SIGTERM).
     #[arg(long, value_name = "S", value_parser = seconds)]
     pub duration: Option<f64>,
@@ -135,6 +142,8 @@ impl Default for RunArgs {
             ipc: IpcArgs::default(),
             rate: None,
             mode: None,
+            phase_lock: false,
+            max_spin: None,
             duration: None,
             summary_interval: DEFAULT_SUMMARY_INTERVAL_S,
             fifo_priority: None,
@@ -171,6 +180,15 @@ pub struct SimArgs {
     /// Publish one joint state per received JointRates (pairs with `run --mode triggered`).
     #[arg(long)]
     pub on_rates: bool,
+    /// Wait for the answer to each joint state by busy-polling for up to this long (us)
+    /// before blocking on the event (`ipc::AnswerWait`); 0: block at once.
+    #[arg(long, value_name = "US", default_value_t = 0)]
+    pub spin_us: u64,
+    /// Publish on time to the microsecond, as a controller whose cycle a hardware clock
+    /// drives: sleep until this long (us) before each deadline, then busy-wait to it
+    /// (this much CPU per cycle). 0: sleep to the deadline (the OS timer's jitter).
+    #[arg(long, value_name = "US", default_value_t = 0)]
+    pub cycle_spin_us: u64,
     #[command(flatten)]
     pub robot_model: SimRobotArgs,
     /// Start configuration q1,...,qn (rad); default sim.initial_joints.
@@ -200,6 +218,8 @@ impl Default for SimArgs {
             ipc: IpcArgs::default(),
             rate: DEFAULT_SIM_RATE_HZ,
             on_rates: false,
+            spin_us: 0,
+            cycle_spin_us: 0,
             robot_model: SimRobotArgs::default(),
             initial: None,
             duration: None,
@@ -292,6 +312,19 @@ pub struct BenchArgs {
     /// The daemon's mode (the baselines wake the same way).
     #[arg(long, value_enum, default_value_t = LoopMode::Clocked)]
     pub mode: LoopMode,
+    /// Clocked mode with the phase lock (servo.phase_lock).
+    #[arg(long)]
+    pub phase_lock: bool,
+    /// The simulator's spin for each answer before it blocks on the event (us). Default:
+    /// nine tenths of a period in polling and predictive runs (the client side waits as
+    /// fast as the servo), 0 otherwise.
+    #[arg(long, value_name = "US")]
+    pub sim_spin_us: Option<u64>,
+    /// The simulator publishes on time to the microsecond, as a controller whose cycle a
+    /// hardware clock drives, by busy-waiting this long (us) before each deadline (`sim
+    /// --cycle-spin-us`); 0: it sleeps to each deadline, with the OS timer's jitter.
+    #[arg(long, value_name = "US", default_value_t = 200)]
+    pub sim_cycle_spin_us: u64,
     /// Pin the daemon (and the baselines' loop) to this CPU.
     #[arg(long)]
     pub cpu: Option<usize>,

@@ -66,6 +66,8 @@ impl ChildArgs for RunArgs {
         self.ipc.push_options(argv);
         opt(argv, "--rate", self.rate);
         opt(argv, "--mode", self.mode);
+        flag(argv, "--phase-lock", self.phase_lock);
+        opt(argv, "--max-spin", self.max_spin);
         opt(argv, "--duration", self.duration);
         opt(argv, "--summary-interval", Some(self.summary_interval));
         opt(argv, "--fifo-priority", self.fifo_priority);
@@ -91,6 +93,8 @@ impl ChildArgs for SimArgs {
         self.ipc.push_options(argv);
         opt(argv, "--rate", Some(self.rate));
         flag(argv, "--on-rates", self.on_rates);
+        opt(argv, "--spin-us", Some(self.spin_us));
+        opt(argv, "--cycle-spin-us", Some(self.cycle_spin_us));
         self.robot_model.push_options(argv);
         opt(argv, "--initial", self.initial.as_deref().map(list));
         opt(argv, "--duration", self.duration);

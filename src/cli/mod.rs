@@ -62,6 +62,8 @@ impl RunArgs {
         Overrides {
             rate_hz: self.rate,
             mode: self.mode,
+            phase_lock: self.phase_lock,
+            max_spin: self.max_spin,
             fifo_priority: self.fifo_priority,
             cpus: (!self.cpu.is_empty()).then(|| self.cpu.iter().map(|&c| c as i64).collect()),
             no_mlock: self.no_mlock,

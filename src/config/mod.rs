@@ -93,10 +93,13 @@ pub enum LoopMode {
     Triggered,
     /// Busy-polls the joint-state buffer and answers each sample at once (burns a core).
     Polling,
+    /// Learns when joint states arrive, sleeps until just before the next one, busy-polls
+    /// briefly around it, then blocks on the event (contract version 3).
+    Predictive,
 }
 
 impl LoopMode {
-    pub const ALL: [LoopMode; 3] = [Self::Clocked, Self::Triggered, Self::Polling];
+    pub const ALL: [LoopMode; 4] = [Self::Clocked, Self::Triggered, Self::Polling, Self::Predictive];
 
     /// The name in the config file and on the command line.
     pub fn as_str(self) -> &'static str {
@@ -104,6 +107,7 @@ impl LoopMode {
             Self::Clocked => "clocked",
             Self::Triggered => "triggered",
             Self::Polling => "polling",
+            Self::Predictive => "predictive",
         }
     }
     /// `ServoStatus::mode`.
@@ -112,6 +116,7 @@ impl LoopMode {
             Self::Clocked => 0,
             Self::Triggered => 1,
             Self::Polling => 2,
+            Self::Predictive => 3,
         }
     }
     pub fn from_wire_code(code: u32) -> Option<Self> {
@@ -264,6 +269,12 @@ pub struct ServoSettings {
     /// tracks; the others are left free (`servo.task_mask`).
     pub task_mask: [bool; 6],
     pub nullspace: Nullspace,
+    /// Clocked mode only: the ticks' phase follows the predicted joint-state arrivals
+    /// (`servo.phase_lock`).
+    pub phase_lock: bool,
+    /// Predictive mode: the most the loop busy-polls per tick (s,
+    /// `servo.max_spin`), the bound on its CPU use beyond the tick itself.
+    pub max_spin: f64,
 }
 
 /// The secondary task in the null space of the primary one (`servo.nullspace`): joint
@@ -344,6 +355,10 @@ pub struct Overrides {
     pub rate_hz: Option<f64>,
     /// `--mode`: `servo.mode`.
     pub mode: Option<LoopMode>,
+    /// `--phase-lock`: `servo.phase_lock = true`.
+    pub phase_lock: bool,
+    /// `--max-spin`: `servo.max_spin`.
+    pub max_spin: Option<f64>,
     /// `servo.solver` (benchmarks and tests compare the two).
     pub solver: Option<SolverKind>,
     /// `--fifo-priority`: `realtime.fifo_priority` (0 = off).
@@ -370,6 +385,14 @@ impl Overrides {
         }
         if let Some(mode) = self.mode {
             raw.servo.mode = mode;
+        }
+        if self.phase_lock {
+            raw.servo.phase_lock = true;
+            applied.push(("servo.phase_lock", "--phase-lock"));
+        }
+        if let Some(s) = self.max_spin {
+            raw.servo.max_spin = Some(s);
+            applied.push(("servo.max_spin", "--max-spin"));
         }
         if let Some(solver) = self.solver {
             raw.servo.solver = solver;

@@ -159,6 +159,14 @@ pub(super) struct RawServo {
     /// Default: all six.
     #[serde(default)]
     pub task_mask: Option<[bool; 6]>,
+    /// Clocked mode only: lock the ticks' phase to the predicted joint-state arrivals, so
+    /// each tick runs just after a fresh sample (the rate stays `rate_hz`). Default false.
+    #[serde(default)]
+    pub phase_lock: bool,
+    /// Predictive mode: at most this much busy-polling per tick (s),
+    /// > 0 and at most one period. Default: a tenth of the period.
+    #[serde(default)]
+    pub max_spin: Option<f64>,
 }
 
 #[derive(Debug, Deserialize)]

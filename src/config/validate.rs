@@ -5,7 +5,7 @@ use super::raw::{RawConfig, RawJoint, RawJointLimits, RawRealtime, RawRobot, Raw
 use super::urdf::UrdfChain;
 use super::{ACCELERATION_RAMP_S, ClosedForm, Config, InputLimits, RobotModel, RtOptions, ServoSettings};
 use super::{JointLimitSources, LimitSource, ModelSource, Nullspace, UrdfInfo};
-use super::{MAX_RATE_HZ, MIN_RATE_HZ};
+use super::{LoopMode, MAX_RATE_HZ, MIN_RATE_HZ};
 use crate::kinematics::irb1400::Irb1400Params;
 use crate::kinematics::limits::JointLimits;
 use crate::kinematics::{Chain, DhJoint, JointVec, MAX_DOF};
@@ -365,7 +365,29 @@ fn servo(s: &RawServo, robot: &mut RobotModel) -> Result<ServoSettings, Invalid>
             "must track at least one of vx vy vz wx wy wz".into(),
         ));
     }
+    if s.phase_lock && s.mode != LoopMode::Clocked {
+        return Err((
+            "servo.phase_lock".into(),
+            format!("applies to the clocked mode only, not to mode {}", s.mode),
+        ));
+    }
+    let period = 1.0 / rate_hz;
+    let max_spin = match s.max_spin {
+        Some(v) => {
+            let v = positive("servo.max_spin", v)?;
+            if v > period {
+                return Err((
+                    "servo.max_spin".into(),
+                    format!("must be at most one period (1 / rate_hz = {period} s), got {v}"),
+                ));
+            }
+            v
+        }
+        None => 0.1 * period,
+    };
     Ok(ServoSettings {
+        phase_lock: s.phase_lock,
+        max_spin,
         task_mask,
         nullspace,
         rate_hz,

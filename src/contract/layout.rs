@@ -148,6 +148,13 @@ pub fn layouts() -> Vec<TypeLayout> {
                 field!(ServoStatus, send_failures, "u64", 1),
                 field!(ServoStatus, notify_failures, "u64", 1),
                 field!(ServoStatus, receive_failures, "u64", 1),
+                field!(ServoStatus, joint_state_period, "f64", 1),
+                field!(ServoStatus, clock_drift_ppm, "f64", 1),
+                field!(ServoStatus, arrivals_on_time, "u64", 1),
+                field!(ServoStatus, arrivals_early, "u64", 1),
+                field!(ServoStatus, arrivals_late, "u64", 1),
+                field!(ServoStatus, phase_lock, "u32", 1),
+                field!(ServoStatus, reserved2, "u32", 1),
             ],
         ),
     ]

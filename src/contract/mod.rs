@@ -1,4 +1,4 @@
-//! The IPC contract, version 2: payload types, service names, QoS and status codes.
+//! The IPC contract, version 3: payload types, service names, QoS and status codes.
 //! This is public API; `docs/ipc-contract.md` documents it byte by byte and
 //! `tests/integration/contract_layout.rs` pins every size, alignment and offset.
 //!
@@ -15,7 +15,7 @@ pub mod table;
 pub use layout::{FieldLayout, TypeLayout, layouts};
 
 /// Version of this contract; carried in [`ServoStatus::contract_version`].
-pub const CONTRACT_VERSION: u32 = 2;
+pub const CONTRACT_VERSION: u32 = 3;
 /// Joint arrays are this long on the wire, whatever the robot's `dof`.
 pub const MAX_JOINTS: usize = 8;
 // The servo writes a chain's joints straight into the wire arrays: they must be as long
@@ -187,7 +187,16 @@ pub const LATENCY_WAKE: usize = 0;
 pub const LATENCY_COMPUTE: usize = 1;
 pub const LATENCY_TICK: usize = 2;
 pub const LATENCY_INPUT_AGE: usize = 3;
-pub const LATENCY_COUNT: usize = 4;
+/// Predictive mode and the phase lock: |stamp - predicted stamp| of each joint state
+/// (contract version 3).
+pub const LATENCY_PREDICTION_ERROR: usize = 4;
+/// Predictive mode: busy-polling time per tick (contract version 3).
+pub const LATENCY_SPIN: usize = 5;
+pub const LATENCY_COUNT: usize = 6;
+/// The histograms' names, in `LATENCY_*` index order (the interval log's tags, the
+/// metrics' stage labels, `contract --json`'s `latency`).
+pub const LATENCY_NAMES: [&str; LATENCY_COUNT] =
+    ["wake", "compute", "tick", "input_age", "prediction_error", "spin"];
 
 /// Input channels, for [`ServoStatus::last_reject_channel`]: the wire values.
 pub const CHANNEL_JOINT_STATE: u32 = Channel::JointState as u32;
@@ -233,7 +242,7 @@ pub struct ServoStatus {
     pub status: u32,
     pub flags: u32,
     pub dof: u32,
-    /// 0 clocked, 1 triggered, 2 polling.
+    /// 0 clocked, 1 triggered, 2 polling, 3 predictive (version 3).
     pub mode: u32,
     /// Why the last rejected message was rejected (a [`RejectReason`], 0 = none yet) and on
     /// which channel (`CHANNEL_*`).
@@ -257,7 +266,8 @@ pub struct ServoStatus {
     pub sigma_min: f64,
     pub damping: f64,
     pub scale: f64,
-    /// Since start: wake latency, compute time, tick time, input age (see `LATENCY_*`).
+    /// Since start: wake latency, compute time, tick time, input age, and (version 3)
+    /// prediction error and spin time (see `LATENCY_*`).
     pub latency: [LatencySummary; LATENCY_COUNT],
     // Contract version 2 (appended: version-1 readers that check the size fail loudly).
     /// Command samples from a publisher other than the one in control of that command
@@ -271,6 +281,21 @@ pub struct ServoStatus {
     pub notify_failures: u64,
     /// Receive calls that failed on an input channel.
     pub receive_failures: u64,
+    // Contract version 3 (appended, and `latency` grew from four entries to six).
+    /// The joint-state period the daemon learned from the arrivals (s); 0 until learned,
+    /// and in the modes that do not learn it (predictive mode and the phase lock do).
+    pub joint_state_period: f64,
+    /// The controller's clock against the loop's (ppm), `(joint_state_period * rate_hz - 1)
+    /// * 1e6`: meaningful when the controller runs at the loop's rate; 0 until learned.
+    pub clock_drift_ppm: f64,
+    /// Joint states the spin caught as they arrived, that were there before the spin
+    /// began, and that came after its window ended (predictive mode and the phase lock).
+    pub arrivals_on_time: u64,
+    pub arrivals_early: u64,
+    pub arrivals_late: u64,
+    /// 1 when the clocked loop's phase is locked to the arrivals (`servo.phase_lock`).
+    pub phase_lock: u32,
+    pub reserved2: u32,
 }
 
 /// How often the status is published.

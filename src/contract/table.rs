@@ -98,6 +98,7 @@ pub fn contract_json(robot: &str) -> Value {
         "flag_final": FLAG_FINAL,
         "frames": [{ "code": FRAME_BASE, "name": "base" }, { "code": FRAME_TOOL, "name": "tool" }],
         "modes": modes(),
+        "latency": LATENCY_NAMES,
         "channels": channels,
         "statuses": statuses,
         "reject_reasons": reasons,

@@ -9,8 +9,7 @@ use hdrhistogram::Histogram;
 /// Highest trackable value: a minute. A stall longer than that is recorded as a minute.
 pub const MAX_TRACKABLE_NS: u64 = 60_000_000_000;
 
-/// Human names of the histograms, in `LATENCY_*` index order.
-pub const LATENCY_NAMES: [&str; LATENCY_COUNT] = ["wake", "compute", "tick", "input_age"];
+pub use crate::contract::LATENCY_NAMES;
 
 pub fn new_histogram() -> Histogram<u64> {
     let mut h = Histogram::new_with_bounds(1, MAX_TRACKABLE_NS, 3).expect("static bounds are valid");

@@ -21,6 +21,7 @@ pub mod handover;
 pub mod histlog;
 pub mod latency;
 mod lock;
+pub mod predict;
 mod telemetry;
 mod tick;
 mod wake;
@@ -31,7 +32,7 @@ use crate::contract::{
     TOPIC_TWIST_COMMAND,
 };
 use crate::ipc::{self, Ipc, IpcError};
-use crate::servo::step::{Servo, StepCounters};
+use crate::servo::step::{Inputs, Servo, StepCounters};
 use crate::solver::fast::FastStats;
 use crate::sys::clock::monotonic_ns;
 use handover::{Handover, IoCounters, LoopSide, Summaries, TelemetrySide};
@@ -45,7 +46,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 use telemetry::{Telemetry, TelemetryOptions, log_summary, summary_of};
 use tick::{LoopState, Ports};
-use wake::Wake;
+use wake::{Wake, WakeSettings};
 
 /// The histograms go to the telemetry thread at least this often, so the status's
 /// percentiles are at most about this old.
@@ -134,6 +135,11 @@ pub struct RunSummary {
 pub struct Daemon {
     ports: Ports,
     servo: Servo,
+    /// A second servo that replays the previous tick's inputs while the predictive wait
+    /// spins, so the step's code and the model are in cache when the sample arrives. Its
+    /// outputs are dropped.
+    warm: Servo,
+    last_inputs: Inputs,
     state: LoopState,
     hist: LoopSide,
     summaries: Arc<Summaries>,
@@ -187,6 +193,7 @@ impl Daemon {
         };
         let mode = config.servo().mode;
         let servo = Servo::new(config);
+        let warm = servo.clone();
         let state = LoopState::new(config, servo.command_timeout_ns(), handover_ns, start);
         let period_ns = (1e9 / config.servo().rate_hz).round() as u64;
         let state_timeout_ns = (config.servo().state_timeout * 1e9) as u64;
@@ -198,8 +205,18 @@ impl Daemon {
             config = %config.source(),
             "servoloop daemon started"
         );
+        let wake = WakeSettings {
+            mode,
+            phase_lock: config.servo().phase_lock,
+            period_ns,
+            start_ns: start,
+            state_timeout_ns,
+            max_spin_ns: (config.servo().max_spin * 1e9) as u64,
+        };
         Ok(Self {
-            wake: Wake::new(mode, period_ns, start, state_timeout_ns, listener),
+            wake: Wake::new(&wake, listener),
+            warm,
+            last_inputs: Inputs::default(),
             end_ns: opts.duration.map(|d| start.saturating_add(d.as_nanos() as u64)),
             ports,
             servo,
@@ -221,13 +238,20 @@ impl Daemon {
             return false;
         }
         let latency = &mut self.hist.active().latency;
-        let Some(woke) = self
-            .wake
-            .wait(&self.ports, latency, &mut self.state.missed_periods, shutdown)
-        else {
+        let (warm, replay) = (&mut self.warm, &self.last_inputs);
+        let mut warm_up = || {
+            let _ = std::hint::black_box(warm.step(replay, monotonic_ns()));
+        };
+        let Some(woke) = self.wake.wait(
+            &self.ports,
+            latency,
+            &mut self.state.missed_periods,
+            shutdown,
+            &mut warm_up,
+        ) else {
             return false;
         };
-        tick::tick(
+        self.last_inputs = tick::tick(
             &self.ports,
             &mut self.servo,
             &mut self.state,
@@ -235,6 +259,17 @@ impl Daemon {
             &self.summaries,
             woke,
         );
+        let sample = self.last_inputs.joint_state.map(|s| (s.seq, s.stamp_ns));
+        self.wake.observe(sample, &mut self.hist.active().latency);
+        if let Some(a) = self.wake.anticipation() {
+            let c = a.predictor.counts;
+            self.state.wake.joint_state_period_s = a.predictor.period_ns().unwrap_or(0.0) * 1e-9;
+            (
+                self.state.wake.on_time,
+                self.state.wake.early,
+                self.state.wake.late,
+            ) = (c.exact, c.early, c.late);
+        }
         true
     }
 
@@ -319,7 +354,7 @@ fn open_ports(
         status: ipc::publisher(node, robot, TOPIC_STATUS)?,
     };
     let listener = match mode {
-        LoopMode::Triggered => Some(ipc::listener(node, robot, TOPIC_JOINT_STATE)?),
+        LoopMode::Triggered | LoopMode::Predictive => Some(ipc::listener(node, robot, TOPIC_JOINT_STATE)?),
         LoopMode::Clocked | LoopMode::Polling => None,
     };
     Ok((ports, listener))

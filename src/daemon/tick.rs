@@ -28,8 +28,19 @@ pub(super) struct Ports {
     pub status: Pub<ServoStatus>,
 }
 
+/// What the wake strategy learned, for the status (copied after each tick: a few words).
+#[derive(Clone, Copy, Debug, Default)]
+pub(super) struct WakeInfo {
+    pub joint_state_period_s: f64,
+    pub on_time: u64,
+    pub early: u64,
+    pub late: u64,
+    pub phase_lock: bool,
+}
+
 /// The loop's own bookkeeping beside the servo state.
 pub(super) struct LoopState {
+    pub wake: WakeInfo,
     pub missed_periods: u64,
     pub io: IoCounters,
     status_seq: u64,
@@ -50,6 +61,10 @@ pub(super) struct LoopState {
 impl LoopState {
     pub(super) fn new(config: &Config, command_timeout_ns: u64, handover_ns: u64, start_ns: u64) -> Self {
         Self {
+            wake: WakeInfo {
+                phase_lock: config.servo().phase_lock,
+                ..WakeInfo::default()
+            },
             missed_periods: 0,
             io: IoCounters::default(),
             status_seq: 0,
@@ -130,6 +145,17 @@ impl LoopState {
             send_failures: self.io.send_failures,
             notify_failures: self.io.notify_failures,
             receive_failures: self.io.receive_failures,
+            joint_state_period: self.wake.joint_state_period_s,
+            clock_drift_ppm: if self.wake.joint_state_period_s > 0.0 {
+                (self.wake.joint_state_period_s * self.rate_hz - 1.0) * 1e6
+            } else {
+                0.0
+            },
+            arrivals_on_time: self.wake.on_time,
+            arrivals_early: self.wake.early,
+            arrivals_late: self.wake.late,
+            phase_lock: self.wake.phase_lock as u32,
+            reserved2: 0,
         }
     }
 }
@@ -204,7 +230,8 @@ fn receive(ports: &Ports, ls: &mut LoopState, servo: &mut Servo, now: u64) -> In
     }
 }
 
-/// One tick after the wake-up at `wake` (ns).
+/// One tick after the wake-up at `wake` (ns). Returns what it received (the arrival
+/// predictor needs the joint state's seq; the cache warm-up replays the inputs).
 pub(super) fn tick(
     ports: &Ports,
     servo: &mut Servo,
@@ -212,7 +239,7 @@ pub(super) fn tick(
     hist: &mut LoopSide,
     summaries: &Summaries,
     wake: u64,
-) {
+) -> Inputs {
     let inputs = receive(ports, ls, servo, wake);
     let t_in = monotonic_ns();
     let out = servo.step(&inputs, wake);
@@ -246,6 +273,7 @@ pub(super) fn tick(
         // on (nothing is lost).
         let _ = hist.try_hand_over(ls.snapshot(servo, t_sent));
     }
+    inputs
 }
 
 /// The first point `last + k * period` (k >= 1) after `now`.

@@ -1,14 +1,336 @@
-//! How the loop waits for its next tick: one strategy per [`LoopMode`].
+//! How the loop waits for its next tick: one strategy per [`LoopMode`], and the phase
+//! lock of the clocked mode.
+//!
+//! Predictive mode and the phase lock share [`Anticipation`]: the arrival predictor
+//! (`daemon::predict`) and the measured lateness of the loop's own sleeps; predictive
+//! mode adds a bounded spin (the phase lock never spins: see [`PhaseLock`]). A predictive
+//! wait sleeps (absolute-deadline `clock_nanosleep`) until the guard
+//! before the next expected arrival, minus the sleep's own usual lateness; busy-polls the
+//! joint-state buffer until the sample arrives or the window after the expected time ends
+//! (at most `max_spin` of polling per tick; the step is replayed once meanwhile to warm
+//! the caches); then blocks on the joint-state event until the next expected arrival, so
+//! a late sample still wakes it at once. After
+//! [`SILENT_WINDOWS`] empty windows in a row the controller counts as silent: the loop
+//! stops predicting and only blocks on the event (no CPU), with the watchdog deadline, so
+//! staleness is still published on time.
 
+use super::predict::{ArrivalPredictor, RecentQuantile, Seen};
 use super::tick::Ports;
 use crate::config::LoopMode;
-use crate::contract::LATENCY_WAKE;
+use crate::contract::{LATENCY_PREDICTION_ERROR, LATENCY_SPIN, LATENCY_WAKE};
 use crate::daemon::latency::LatencySet;
 use crate::ipc::Ipc;
-use crate::sys::clock::{Ticker, monotonic_ns};
+use crate::sys::clock::{Ticker, monotonic_ns, sleep_until};
 use iceoryx2::port::listener::Listener;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
+
+/// Empty spin windows in a row after which the controller counts as silent.
+pub const SILENT_WINDOWS: u32 = 3;
+/// Added to the guard and the window (ns): the spin's own resolution and the first poll.
+pub const SPIN_MARGIN_NS: u64 = 2_000;
+/// How much of the sleeps' lateness the plan allows for. The loop wakes `lead` before the
+/// guard, where `lead` is this quantile of the recent lateness, but at most the spin
+/// budget (less the guard) above the [`OVERSHOOT_FLOOR`] quantile: the budget then covers
+/// the wake-ups from the earliest usual one to this quantile. A wake-up later than that
+/// finds the sample there (answered at once, just not the moment it came); one earlier
+/// than that spends the budget before the sample comes (answered on its event).
+pub const OVERSHOOT_COVERAGE: f64 = 0.9;
+/// The quantile of the sleeps' lateness taken as the earliest usual wake-up.
+pub const OVERSHOOT_FLOOR: f64 = 0.05;
+/// The phase lock moves the tick grid by at most this fraction of a period per tick.
+pub const MAX_SLEW: f64 = 0.125;
+
+/// What the loop does before the next arrival.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Plan {
+    /// The predicted arrival (ns).
+    pub expected_ns: u64,
+    /// Sleep until here (ns): the guard and the sleep's usual lateness before `expected`.
+    pub sleep_until_ns: u64,
+    /// Spin at most until here (ns): the window after `expected`.
+    pub window_end_ns: u64,
+}
+
+/// The predictor and the spin around it, shared by predictive mode and the phase lock.
+pub struct Anticipation {
+    pub predictor: ArrivalPredictor,
+    /// How late the loop's sleeps end (ns): a high and a low quantile.
+    overshoot: RecentQuantile,
+    overshoot_floor: RecentQuantile,
+    max_spin_ns: u64,
+    /// Consecutive windows that ended with no sample.
+    empty_windows: u32,
+    /// When the last sample arrived (ns), and how that was seen: for `observe` after the tick.
+    pending: Option<(u64, Seen)>,
+    /// The seq of the newest sample: the next one is planned from its predicted arrival,
+    /// not from when it was seen (a late sighting must not skip the next sample).
+    last_seq: u64,
+    /// The end of the newest window that ended empty (ns).
+    last_window_end_ns: u64,
+    /// Polling time in this wait (ns).
+    spin_ns: u64,
+}
+
+impl Anticipation {
+    pub fn new(max_spin_ns: u64) -> Self {
+        Self {
+            predictor: ArrivalPredictor::new(),
+            overshoot: RecentQuantile::new(OVERSHOOT_COVERAGE),
+            overshoot_floor: RecentQuantile::new(OVERSHOOT_FLOOR),
+            max_spin_ns: max_spin_ns.max(1),
+            empty_windows: 0,
+            pending: None,
+            last_seq: 0,
+            last_window_end_ns: 0,
+            spin_ns: 0,
+        }
+    }
+
+    /// True while the controller counts as silent (the loop only blocks).
+    pub fn silent(&self) -> bool {
+        self.empty_windows >= SILENT_WINDOWS
+    }
+
+    /// The plan for the next arrival after `now` that is still ahead of its window: none
+    /// while learning or while the controller is silent.
+    pub fn plan(&self, now: u64) -> Option<Plan> {
+        if self.silent() {
+            return None;
+        }
+        let period = self.predictor.period_ns()? as u64;
+        let guard = (self.predictor.early_ns() + SPIN_MARGIN_NS).min(self.max_spin_ns);
+        let window = self.predictor.late_ns() + SPIN_MARGIN_NS;
+        // The arrival of the sample after the newest one, or the first later one whose
+        // window has not ended yet.
+        let next = self.predictor.predicted(self.last_seq + 1)? as u64;
+        let after = next
+            .saturating_sub(period / 2)
+            .max(self.last_window_end_ns)
+            .max(now.saturating_sub(window));
+        let (_, expected) = self.predictor.next_after(after)?;
+        Some(Plan {
+            expected_ns: expected,
+            sleep_until_ns: expected.saturating_sub(guard + self.lead()),
+            window_end_ns: expected + window,
+        })
+    }
+
+    /// How long before the guard the loop asks to wake (ns): see [`OVERSHOOT_COVERAGE`].
+    fn lead(&self) -> u64 {
+        let guard = (self.predictor.early_ns() + SPIN_MARGIN_NS).min(self.max_spin_ns);
+        let cap = self.overshoot_floor.value() + self.max_spin_ns.saturating_sub(guard);
+        self.overshoot.value().min(cap)
+    }
+
+    /// Records how late a sleep for `target` ended (woke at `woke`).
+    fn slept(&mut self, target: u64, woke: u64, latency: &mut LatencySet) {
+        let late = woke.saturating_sub(target);
+        self.overshoot.push(late);
+        self.overshoot_floor.push(late);
+        latency.record(LATENCY_WAKE, late);
+    }
+
+    /// Busy-polls the joint-state buffer until a sample is there (`Ok`: its arrival time
+    /// and how it was seen) or `until`, at most `max_spin` after the start (`Err`: when the
+    /// spin ended). `warm` runs once after the first poll: the step's code and data back
+    /// in cache before the sample.
+    fn spin(
+        &mut self,
+        ports: &Ports,
+        until: u64,
+        stop: &AtomicBool,
+        warm: &mut dyn FnMut(),
+    ) -> Result<(u64, Seen), u64> {
+        let start = monotonic_ns();
+        let until = until.min(start + self.max_spin_ns);
+        if ready(ports) {
+            return Ok((start, Seen::Early));
+        }
+        warm();
+        loop {
+            let t = monotonic_ns();
+            if ready(ports) {
+                self.spin_ns += t - start;
+                return Ok((t, Seen::Exact));
+            }
+            if t >= until || stop.load(Ordering::Relaxed) {
+                self.spin_ns += t - start;
+                return Err(t);
+            }
+            std::hint::spin_loop();
+        }
+    }
+
+    /// The spin for `plan` ended with no sample. Its window is over even if the budget
+    /// cut the spin short.
+    fn window_ended(&mut self, plan: &Plan) {
+        self.empty_windows += 1;
+        self.last_window_end_ns = plan.window_end_ns;
+    }
+
+    fn arrived(&mut self, t: u64, seen: Seen) {
+        self.pending = Some((t, seen));
+    }
+
+    /// After the tick: the sample it received (seq and stamp, if one arrived), the
+    /// prediction error and the spin time recorded.
+    pub fn observe(&mut self, sample: Option<(u64, u64)>, latency: &mut LatencySet) {
+        latency.record(LATENCY_SPIN, self.spin_ns);
+        self.spin_ns = 0;
+        let Some((t, seen)) = self.pending.take() else {
+            return;
+        };
+        let Some((seq, stamp)) = sample else {
+            return;
+        };
+        self.empty_windows = 0;
+        self.last_seq = seq;
+        if let Some(e) = self.predictor.observe(seq, stamp, t, seen) {
+            latency.record(LATENCY_PREDICTION_ERROR, e.unsigned_abs());
+        }
+    }
+}
+
+fn ready(ports: &Ports) -> bool {
+    ports.joint_state.has_samples().unwrap_or(false)
+}
+
+/// Blocks on the joint-state event for at most `ns`, then consumes what else arrived (the
+/// tick answers the newest sample anyway).
+fn block(listener: &Listener<Ipc>, ns: u64) {
+    crate::ipc::wait_event(listener, ns.max(1));
+}
+
+/// How the last wait of a predictive tick ended, to tell how an arrival was seen.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Last {
+    Start,
+    Slept,
+    WindowEnded,
+    Blocked,
+}
+
+/// The predictive wait (see the module's text).
+pub(super) struct Predictive {
+    pub a: Anticipation,
+    listener: Listener<Ipc>,
+    watchdog_ns: u64,
+    last_tick_ns: u64,
+}
+
+impl Predictive {
+    fn wait(
+        &mut self,
+        ports: &Ports,
+        latency: &mut LatencySet,
+        stop: &AtomicBool,
+        warm: &mut dyn FnMut(),
+    ) -> Option<u64> {
+        // The events of samples the previous tick answered (no wait: off the latency path).
+        let _ = self.listener.try_wait(|_| {});
+        let watchdog_at = self.last_tick_ns + self.watchdog_ns;
+        let mut last = Last::Start;
+        let woke = loop {
+            if stop.load(Ordering::Relaxed) {
+                return None;
+            }
+            let now = monotonic_ns();
+            if ready(ports) {
+                let seen = match last {
+                    Last::Start | Last::Slept if self.a.plan(now).is_some() => Seen::Early,
+                    Last::WindowEnded => Seen::Late,
+                    _ => Seen::Unpredicted,
+                };
+                self.a.arrived(now, seen);
+                break now;
+            }
+            if now >= watchdog_at {
+                break now; // staleness on time
+            }
+            let Some(plan) = self.a.plan(now) else {
+                // Learning, or the controller is silent: block (no CPU) until the watchdog.
+                block(&self.listener, watchdog_at - now);
+                last = if last == Last::Start { Last::Blocked } else { last };
+                continue;
+            };
+            if now < plan.sleep_until_ns {
+                let target = plan.sleep_until_ns.min(watchdog_at);
+                if last == Last::WindowEnded {
+                    // A late sample may still come: wait on its event, not the clock.
+                    block(&self.listener, target - now);
+                    continue;
+                }
+                sleep_until(target);
+                self.a.slept(target, monotonic_ns(), latency);
+                last = Last::Slept;
+                continue;
+            }
+            match self
+                .a
+                .spin(ports, plan.window_end_ns.min(watchdog_at), stop, warm)
+            {
+                Ok((t, seen)) => {
+                    self.a.arrived(t, seen);
+                    break t;
+                }
+                Err(_) => {
+                    self.a.window_ended(&plan);
+                    last = Last::WindowEnded;
+                }
+            }
+        };
+        self.last_tick_ns = woke;
+        Some(woke)
+    }
+}
+
+/// The clocked mode's ticker with its phase locked to the predicted arrivals: each
+/// period's deadline is slewed (at most [`MAX_SLEW`] of a period per tick) so the loop
+/// wakes just after the next expected sample: the predicted arrival, plus the window
+/// (the late quantile), less the earliest usual lateness of its own wake-ups. The tick
+/// then finds the fresh sample there, unless the wake-up came earlier than usual or the
+/// sample later: then it answers the previous one, as the plain clocked mode would. No
+/// spinning: the phase lock costs no CPU, and a tick never waits for a sample (a spin
+/// after an early wake-up was tried: a wake-up before the sample then finds the previous
+/// one there half the time and answers it, which locks the loop a period behind).
+/// Silent controller: a plain ticker at the same rate.
+pub(super) struct PhaseLock {
+    pub a: Anticipation,
+    ticker: Ticker,
+}
+
+impl PhaseLock {
+    fn wait(&mut self, latency: &mut LatencySet, missed_periods: &mut u64, stop: &AtomicBool) -> Option<u64> {
+        let period = self.ticker.period_ns();
+        let deadline = self.ticker.next_deadline_ns();
+        if let Some(plan) = self.a.plan(deadline.saturating_sub(period / 2)) {
+            let target = plan.window_end_ns.saturating_sub(self.a.overshoot_floor.value());
+            let offset = wrap(target as i64 - deadline as i64, period as i64);
+            let max = (MAX_SLEW * period as f64) as i64;
+            self.ticker.shift(offset.clamp(-max, max));
+        }
+        let tick = self.ticker.wait();
+        if stop.load(Ordering::Relaxed) {
+            return None;
+        }
+        *missed_periods += tick.missed;
+        self.a.slept(tick.scheduled_ns, tick.wake_ns, latency);
+        let seen = if self.a.plan(tick.wake_ns).is_some() {
+            Seen::Early
+        } else {
+            Seen::Unpredicted
+        };
+        self.a.arrived(tick.wake_ns, seen);
+        Some(tick.wake_ns)
+    }
+}
+
+/// `x` modulo `m`, in `(-m/2, m/2]`.
+fn wrap(x: i64, m: i64) -> i64 {
+    let r = x.rem_euclid(m);
+    if r > m / 2 { r - m } else { r }
+}
 
 /// The wake-up strategy, built once before the first tick.
 // One value per daemon, built once and never moved: boxing the listener would buy nothing.
@@ -16,6 +338,8 @@ use std::time::Duration;
 pub(super) enum Wake {
     /// Absolute deadlines at the configured rate.
     Clocked(Ticker),
+    /// Clocked, its phase following the controller's.
+    PhaseLocked(PhaseLock),
     /// The joint-state event, or the watchdog deadline so staleness is still published
     /// when samples stop.
     Triggered {
@@ -24,39 +348,75 @@ pub(super) enum Wake {
     },
     /// Busy-poll the joint-state buffer (one core, lowest latency), with the same watchdog.
     Polling { watchdog_ns: u64 },
+    /// Sleep, spin briefly around the predicted arrival, then block on the event.
+    Predictive(Predictive),
+}
+
+/// What [`Wake::new`] needs beside the mode.
+pub(super) struct WakeSettings {
+    pub mode: LoopMode,
+    pub phase_lock: bool,
+    pub period_ns: u64,
+    pub start_ns: u64,
+    pub state_timeout_ns: u64,
+    pub max_spin_ns: u64,
 }
 
 impl Wake {
-    /// `listener` is needed (and only used) in triggered mode.
-    pub(super) fn new(
-        mode: LoopMode,
-        period_ns: u64,
-        start_ns: u64,
-        state_timeout_ns: u64,
-        listener: Option<Listener<Ipc>>,
-    ) -> Self {
+    /// `listener` is needed (and only used) in triggered and predictive mode.
+    pub(super) fn new(s: &WakeSettings, listener: Option<Listener<Ipc>>) -> Self {
         // Never wait less than 1 ms for a sample: a tiny state timeout must not make the
         // event wait spin.
-        let watchdog_ns = state_timeout_ns.max(1_000_000);
-        match (mode, listener) {
+        let watchdog_ns = s.state_timeout_ns.max(1_000_000);
+        match (s.mode, listener) {
             (LoopMode::Triggered, Some(listener)) => Self::Triggered {
                 listener,
                 watchdog: Duration::from_nanos(watchdog_ns),
             },
+            (LoopMode::Predictive, Some(listener)) => Self::Predictive(Predictive {
+                a: Anticipation::new(s.max_spin_ns),
+                listener,
+                watchdog_ns,
+                last_tick_ns: s.start_ns,
+            }),
             (LoopMode::Polling, _) => Self::Polling { watchdog_ns },
-            _ => Self::Clocked(Ticker::new(period_ns, start_ns)),
+            (LoopMode::Clocked, _) if s.phase_lock => Self::PhaseLocked(PhaseLock {
+                a: Anticipation::new(s.max_spin_ns),
+                ticker: Ticker::new(s.period_ns, s.start_ns),
+            }),
+            _ => Self::Clocked(Ticker::new(s.period_ns, s.start_ns)),
+        }
+    }
+
+    /// The predictor, in the modes that have one.
+    pub(super) fn anticipation(&self) -> Option<&Anticipation> {
+        match self {
+            Self::Predictive(p) => Some(&p.a),
+            Self::PhaseLocked(p) => Some(&p.a),
+            _ => None,
+        }
+    }
+
+    /// After the tick: the joint state it received (seq, stamp), if any.
+    pub(super) fn observe(&mut self, sample: Option<(u64, u64)>, latency: &mut LatencySet) {
+        match self {
+            Self::Predictive(p) => p.a.observe(sample, latency),
+            Self::PhaseLocked(p) => p.a.observe(sample, latency),
+            _ => {}
         }
     }
 
     /// Waits for the next tick and returns its wake-up time (ns), or `None` when
     /// `shutdown` was set meanwhile. Records the wake latency and counts missed periods
-    /// (clocked mode: the other modes have no schedule to miss).
+    /// (clocked mode: the other modes have no schedule to miss). `warm` runs once per
+    /// spin, before the sample is expected.
     pub(super) fn wait(
         &mut self,
         ports: &Ports,
         latency: &mut LatencySet,
         missed_periods: &mut u64,
         shutdown: &AtomicBool,
+        warm: &mut dyn FnMut(),
     ) -> Option<u64> {
         let stop = || shutdown.load(Ordering::Relaxed);
         match self {
@@ -69,19 +429,17 @@ impl Wake {
                 *missed_periods += tick.missed;
                 Some(tick.wake_ns)
             }
+            Self::PhaseLocked(p) => p.wait(latency, missed_periods, shutdown),
+            Self::Predictive(p) => p.wait(ports, latency, shutdown, warm),
             Self::Triggered { listener, watchdog } => {
-                let _ = listener.timed_wait(|_| {}, *watchdog);
-                // Consume what else arrived, so the next wait blocks (the tick answers the
-                // newest sample anyway).
-                let _ = listener.try_wait(|_| {});
+                // Consumes what else arrived too, so the next wait blocks (the tick answers
+                // the newest sample anyway).
+                crate::ipc::wait_event(listener, watchdog.as_nanos() as u64);
                 (!stop()).then(monotonic_ns)
             }
             Self::Polling { watchdog_ns } => {
                 let deadline = monotonic_ns() + *watchdog_ns;
-                while !stop()
-                    && !ports.joint_state.has_samples().unwrap_or(false)
-                    && monotonic_ns() < deadline
-                {
+                while !stop() && !ready(ports) && monotonic_ns() < deadline {
                     std::hint::spin_loop();
                 }
                 (!stop()).then(monotonic_ns)

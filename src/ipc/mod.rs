@@ -292,6 +292,93 @@ impl ClientPorts {
     pub fn rates_listener(&self) -> Result<Listener<Ipc>, IpcError> {
         listener(&self.node, &self.robot, TOPIC_JOINT_RATES)
     }
+    /// A controller's wait for the rates that answer its joint states (see [`AnswerWait`]).
+    pub fn answer_wait(&self, spin: std::time::Duration) -> Result<AnswerWait, IpcError> {
+        Ok(AnswerWait {
+            rates: self.rates_subscriber()?,
+            event: self.rates_listener()?,
+            spin_ns: spin.as_nanos() as u64,
+        })
+    }
+}
+
+/// Blocks until `listener` has an event or `timeout_ns` passes, then consumes its events;
+/// true if there was one. Precise to the timer's resolution: iceoryx2 0.10's own
+/// `timed_wait` times out through `SO_RCVTIMEO`, in whole scheduler ticks (measured here,
+/// CONFIG_HZ=250: any timeout under 8 ms lasts 8 ms), so this waits on the listener's
+/// socket with `ppoll` instead, whose timeout is a high-resolution timer.
+pub fn wait_event(listener: &Listener<Ipc>, timeout_ns: u64) -> bool {
+    use iceoryx2::prelude::FileDescriptorBased as _;
+    // SAFETY: the descriptor stays owned by the listener, which outlives this call; it is
+    // only polled, never closed or read here.
+    let fd = unsafe { listener.file_descriptor().native_handle() };
+    let mut pfd = libc::pollfd {
+        fd,
+        events: libc::POLLIN,
+        revents: 0,
+    };
+    let ts = libc::timespec {
+        tv_sec: (timeout_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (timeout_ns % 1_000_000_000) as libc::c_long,
+    };
+    // SAFETY: one pollfd we own, a timespec we own, no signal mask.
+    let ready = unsafe { libc::ppoll(&mut pfd, 1, &ts, std::ptr::null()) } > 0;
+    let mut any = false;
+    let _ = listener.try_wait(|_| any = true);
+    ready || any
+}
+
+/// Busy-polls `sub` until it has a sample or `until_ns` (CLOCK_MONOTONIC) passes; true if
+/// a sample is there. The fast half of a spin-then-block wait.
+pub fn spin_until_ready<T: Debug + Copy + ZeroCopySend + 'static>(sub: &Sub<T>, until_ns: u64) -> bool {
+    loop {
+        if sub.has_samples().unwrap_or(false) {
+            return true;
+        }
+        if monotonic_ns() >= until_ns {
+            return false;
+        }
+        std::hint::spin_loop();
+    }
+}
+
+/// The controller side's "wait for the rates that answer my joint state": busy-polls the
+/// rates buffer for up to `spin` (one core busy meanwhile: the CPU cost is that spin per
+/// cycle, at most), then blocks on the `joint_rates` event (no CPU) until the timeout.
+/// Spinning skips the event wake-up of the return leg (tens of microseconds on a VM);
+/// `spin` zero is a plain event wait. See docs/ipc-contract.md, "Waiting for the answer".
+pub struct AnswerWait {
+    rates: Sub<JointRates>,
+    event: Listener<Ipc>,
+    spin_ns: u64,
+}
+
+impl AnswerWait {
+    /// The newest JointRates once one answers joint state `seq` or a later one
+    /// (`joint_state_seq >= seq`), or `None` at the timeout. Older answers are consumed.
+    pub fn wait_for(&mut self, seq: u64, timeout: std::time::Duration) -> Option<JointRates> {
+        let start = monotonic_ns();
+        let end = start.saturating_add(timeout.as_nanos() as u64);
+        let spin_end = start.saturating_add(self.spin_ns).min(end);
+        loop {
+            let now = monotonic_ns();
+            let ready = if now < spin_end {
+                spin_until_ready(&self.rates, spin_end)
+            } else {
+                wait_event(&self.event, end.saturating_sub(now).max(1));
+                true
+            };
+            if ready
+                && let (Some(r), _) = receive_newest(&self.rates)
+                && r.joint_state_seq >= seq
+            {
+                return Some(r);
+            }
+            if monotonic_ns() >= end {
+                return None;
+            }
+        }
+    }
 }
 
 pub use crate::sys::clock::monotonic_ns;

@@ -68,12 +68,34 @@ impl Ticker {
         self.next_ns
     }
 
+    /// Moves the next deadline by `delta_ns` (the phase lock slews the grid toward the
+    /// controller's arrivals, a bounded step per period; the rate stays the configured one).
+    pub fn shift(&mut self, delta_ns: i64) {
+        self.next_ns = self.next_ns.saturating_add_signed(delta_ns);
+    }
+
+    /// Like [`Ticker::wait`], but sleeps only until `spin_ns` before the deadline and
+    /// busy-waits the rest: a wake-up on time to the microsecond, for `spin_ns` of CPU.
+    pub fn wait_precise(&mut self, spin_ns: u64) -> Tick {
+        let scheduled = self.next_ns;
+        sleep_until(scheduled.saturating_sub(spin_ns));
+        while monotonic_ns() < scheduled {
+            std::hint::spin_loop();
+        }
+        self.settle(scheduled)
+    }
+
     /// Sleeps to the next deadline. A wake-up one or more periods late counts those
     /// periods as missed and moves the next deadline past `wake`, so the loop does not
     /// burst to catch up.
     pub fn wait(&mut self) -> Tick {
         let scheduled = self.next_ns;
         sleep_until(scheduled);
+        self.settle(scheduled)
+    }
+
+    /// After waking for `scheduled`: missed periods, the next deadline.
+    fn settle(&mut self, scheduled: u64) -> Tick {
         let wake = monotonic_ns();
         let mut missed = 0;
         if wake >= scheduled + self.period_ns {

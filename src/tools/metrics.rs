@@ -115,6 +115,17 @@ fn counters(r: &mut Registry, s: &ServoStatus) {
         "Times control of a command kind passed to another publisher",
         s.source_takeovers,
     );
+    labelled_counter(
+        r,
+        "joint_state_arrivals",
+        "Joint states by how the predictive wait saw them arrive (contract v3)",
+        "seen",
+        &[
+            ("on_time", s.arrivals_on_time),
+            ("early", s.arrivals_early),
+            ("late", s.arrivals_late),
+        ],
+    );
     counter(
         r,
         "send_failures",
@@ -176,6 +187,18 @@ fn gauges(r: &mut Registry, s: &ServoStatus) {
         s.scale,
     );
     gauge(r, "rate_hz", "Configured loop rate (Hz)", s.rate_hz);
+    gauge(
+        r,
+        "joint_state_period_seconds",
+        "Joint-state period learned from the samples (0: not learned; contract v3)",
+        s.joint_state_period,
+    );
+    gauge(
+        r,
+        "clock_drift_ppm",
+        "The controller's clock against the loop's (ppm; contract v3)",
+        s.clock_drift_ppm,
+    );
     gauge(
         r,
         "contract_version",

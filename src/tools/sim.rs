@@ -28,6 +28,12 @@ pub struct SimOptions {
     pub rate_hz: f64,
     /// Publish one joint state per received JointRates (for the daemon's triggered mode).
     pub on_rates: bool,
+    /// After each joint state, busy-poll for its answer this long (ns) before blocking on
+    /// the rates event (`ipc::spin_until_ready`, as `ipc::AnswerWait` does); 0 = block.
+    pub spin_ns: u64,
+    /// Busy-wait this long (ns) before each publication deadline instead of sleeping
+    /// through it (a controller cycle on time to the microsecond); 0 = sleep.
+    pub cycle_spin_ns: u64,
     /// First-order actuator time constant (s); 0 = ideal.
     pub lag: f64,
     /// Transport delay of the commands (s); 0 = none.
@@ -57,6 +63,8 @@ impl SimOptions {
             prefix: a.ipc.iceoryx_prefix.clone(),
             rate_hz: a.rate,
             on_rates: a.on_rates,
+            spin_ns: a.spin_us.saturating_mul(1000),
+            cycle_spin_ns: a.cycle_spin_us.saturating_mul(1000),
             lag: m.lag,
             delay: m.delay,
             noise: m.noise,
@@ -324,6 +332,8 @@ pub fn run(config: &Config, opts: &SimOptions, shutdown: &AtomicBool) -> Result<
     let rates_listener = ipc::listener(&node, robot, TOPIC_JOINT_RATES)?;
 
     let period_ns = (1e9 / opts.rate_hz).round() as u64;
+    // Never busy-wait more than half of each cycle: at 10 kHz, 200 us would be all of it.
+    let cycle_spin_ns = opts.cycle_spin_ns.min(period_ns / 2);
     let delay_ticks = (opts.delay * opts.rate_hz).round() as usize;
     let mut model = SimModel::new(config, opts.initial, opts.lag, delay_ticks);
     let mut noise = Noise(opts.seed);
@@ -337,6 +347,7 @@ pub fn run(config: &Config, opts: &SimOptions, shutdown: &AtomicBool) -> Result<
     let mut matcher = RoundTrip::new(1024);
     let mut pending: Option<JointRates> = None;
     let mut seq = 0u64;
+    let mut last_stamp = 0u64;
 
     let start = monotonic_ns();
     let end = opts.duration.map(|d| start + d.as_nanos() as u64);
@@ -363,8 +374,16 @@ pub fn run(config: &Config, opts: &SimOptions, shutdown: &AtomicBool) -> Result<
                 *pending = Some(r);
             }
         };
+        if opts.spin_ns > 0 && seq > 0 {
+            // Catch the answer to the last sample without an event wake-up, never past
+            // the next deadline.
+            let until = (last_stamp + opts.spin_ns).min(ticker.next_deadline_ns());
+            if ipc::spin_until_ready(&rates_sub, until) {
+                take(&mut pending);
+            }
+        }
         if opts.on_rates {
-            let _ = rates_listener.timed_wait(|_| {}, Duration::from_nanos(period_ns));
+            ipc::wait_event(&rates_listener, period_ns);
             take(&mut pending);
         } else {
             // Wait for answers until shortly before the next deadline, then sleep to it
@@ -374,13 +393,28 @@ pub fn run(config: &Config, opts: &SimOptions, shutdown: &AtomicBool) -> Result<
                 let now = monotonic_ns();
                 let deadline = ticker.next_deadline_ns();
                 let answered = pending.is_some_and(|r: JointRates| r.joint_state_seq == seq);
-                if answered || now + GUARD_NS >= deadline || shutdown.load(Ordering::Relaxed) {
+                let guard = GUARD_NS.min(period_ns / 4).max(cycle_spin_ns);
+                if answered || now + guard >= deadline || shutdown.load(Ordering::Relaxed) {
                     break;
                 }
-                let _ = rates_listener.timed_wait(|_| {}, Duration::from_nanos(deadline - GUARD_NS - now));
+                ipc::wait_event(&rates_listener, deadline - guard - now);
                 take(&mut pending);
             }
-            ticker.wait();
+            if cycle_spin_ns > 0 {
+                // Busy-wait to the deadline, taking answers as they come (their round
+                // trip measured when they arrive, not at the next cycle).
+                let deadline = ticker.next_deadline_ns();
+                crate::sys::clock::sleep_until(deadline.saturating_sub(cycle_spin_ns));
+                while monotonic_ns() < deadline {
+                    if rates_sub.has_samples().unwrap_or(false) {
+                        take(&mut pending);
+                    }
+                    std::hint::spin_loop();
+                }
+                ticker.wait_precise(0);
+            } else {
+                ticker.wait();
+            }
             take(&mut pending);
         }
         let now = monotonic_ns();
@@ -408,6 +442,7 @@ pub fn run(config: &Config, opts: &SimOptions, shutdown: &AtomicBool) -> Result<
             matcher.sent(seq, stamp);
         }
         let _ = js_event.notify();
+        last_stamp = stamp;
     }
     summary.violations = model.violations.clone();
     summary.final_joints = model.q.iter().take(n).copied().collect();

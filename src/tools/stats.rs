@@ -55,9 +55,21 @@ pub fn render(s: &ServoStatus) -> String {
         "sigma_min {:.5}  damping {:.5}  scale {:.4}",
         s.sigma_min, s.damping, s.scale
     );
-    let _ = writeln!(out, "{}", latency_header("latency", 10));
+    if s.joint_state_period > 0.0 || s.phase_lock != 0 {
+        let _ = writeln!(
+            out,
+            "joint states: period {:.3} ms (drift {:+.0} ppm)  on time {}  early {}  late {}{}",
+            s.joint_state_period * 1e3,
+            s.clock_drift_ppm,
+            s.arrivals_on_time,
+            s.arrivals_early,
+            s.arrivals_late,
+            if s.phase_lock != 0 { "  phase-locked" } else { "" }
+        );
+    }
+    let _ = writeln!(out, "{}", latency_header("latency", 16));
     for (name, l) in LATENCY_NAMES.iter().zip(s.latency.iter()) {
-        let _ = writeln!(out, "{}", latency_row(name, 10, l));
+        let _ = writeln!(out, "{}", latency_row(name, 16, l));
     }
     out
 }
@@ -128,6 +140,10 @@ pub fn status_json(s: &ServoStatus) -> serde_json::Value {
         "rejected_foreign_source": s.rejected_foreign_source, "source_takeovers": s.source_takeovers,
         "send_failures": s.send_failures, "notify_failures": s.notify_failures,
         "receive_failures": s.receive_failures,
+        "mode": s.mode, "joint_state_period": s.joint_state_period,
+        "clock_drift_ppm": s.clock_drift_ppm, "arrivals_on_time": s.arrivals_on_time,
+        "arrivals_early": s.arrivals_early, "arrivals_late": s.arrivals_late,
+        "phase_lock": s.phase_lock != 0,
         "latency": lat,
     })
 }

@@ -34,7 +34,9 @@ fn every_run_option() -> RunArgs {
             iceoryx_prefix: Some("pfx_".into()),
         },
         rate: Some(2500.5),
-        mode: Some(LoopMode::Triggered),
+        mode: Some(LoopMode::Clocked),
+        phase_lock: true,
+        max_spin: Some(0.0001 + 0.0002),
         duration: Some(1.25),
         summary_interval: 0.1 + 0.2, // not exactly representable: must still round-trip
         fifo_priority: Some(80),
@@ -54,6 +56,8 @@ fn every_sim_option() -> SimArgs {
         },
         rate: 333.0,
         on_rates: true,
+        spin_us: 250,
+        cycle_spin_us: 150,
         robot_model: SimRobotArgs {
             lag: 0.02,
             delay: 0.003,

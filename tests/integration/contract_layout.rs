@@ -66,7 +66,7 @@ fn servo_status_layout() {
         (size_of::<LatencySummary>(), align_of::<LatencySummary>()),
         (40, 8)
     );
-    assert_eq!((size_of::<ServoStatus>(), align_of::<ServoStatus>()), (352, 8));
+    assert_eq!((size_of::<ServoStatus>(), align_of::<ServoStatus>()), (480, 8));
     let offsets = [
         offset_of!(ServoStatus, seq),
         offset_of!(ServoStatus, stamp_ns),
@@ -97,12 +97,19 @@ fn servo_status_layout() {
         offset_of!(ServoStatus, send_failures),
         offset_of!(ServoStatus, notify_failures),
         offset_of!(ServoStatus, receive_failures),
+        offset_of!(ServoStatus, joint_state_period),
+        offset_of!(ServoStatus, clock_drift_ppm),
+        offset_of!(ServoStatus, arrivals_on_time),
+        offset_of!(ServoStatus, arrivals_early),
+        offset_of!(ServoStatus, arrivals_late),
+        offset_of!(ServoStatus, phase_lock),
+        offset_of!(ServoStatus, reserved2),
     ];
     assert_eq!(
         offsets,
         [
             0, 8, 16, 20, 24, 28, 32, 36, 40, 44, 48, 56, 64, 72, 80, 88, 96, 104, 112, 120, 128, 136, 144,
-            152, 312, 320, 328, 336, 344
+            152, 392, 400, 408, 416, 424, 432, 440, 448, 456, 464, 472, 476
         ]
     );
 }

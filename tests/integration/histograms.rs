@@ -55,7 +55,8 @@ fn hgrm_and_interval_log_parse_back_to_the_same_counts() {
         .append(&set, Duration::from_secs(1), Duration::from_secs(1))
         .unwrap();
     let back = read_interval_log(&std::fs::read(dir.0.join(INTERVAL_LOG)).unwrap()).unwrap();
-    assert_eq!(back.len(), 8);
+    // One entry per histogram (LATENCY_NAMES, six since contract version 3) and interval.
+    assert_eq!(back.len(), 2 * LATENCY_NAMES.len());
     let counts: Vec<(String, u64, u64)> = back
         .iter()
         .map(|(t, s, h)| (t.clone(), s.as_secs(), h.len()))
@@ -67,10 +68,14 @@ fn hgrm_and_interval_log_parse_back_to_the_same_counts() {
             ("compute".into(), 0, b.len()),
             ("tick".into(), 0, 0),
             ("input_age".into(), 0, 0),
+            ("prediction_error".into(), 0, 0),
+            ("spin".into(), 0, 0),
             ("wake".into(), 1, b.len()),
             ("compute".into(), 1, 10_000),
             ("tick".into(), 1, 0),
             ("input_age".into(), 1, 0),
+            ("prediction_error".into(), 1, 0),
+            ("spin".into(), 1, 0),
         ]
     );
     // The values survive too, not only the counts.

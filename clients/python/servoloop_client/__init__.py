@@ -19,12 +19,12 @@ __all__ = [
     "REJECT_REASONS", "CHANNELS", "MODES", "SERVICES", "TOPIC_JOINT_STATE", "TOPIC_TWIST_COMMAND",
     "TOPIC_JOG_COMMAND", "TOPIC_JOINT_RATES", "TOPIC_STATUS",
     "JointState", "TwistCommand", "JointJogCommand", "JointRates", "LatencySummary",
-    "ServoStatus", "Client", "service_name",
+    "ServoStatus", "Client", "service_name", "LATENCY_NAMES",
 ]
 
 # The contract's names and codes, mirrored from the Rust side's one table
 # (`servoloop contract --json`); tests/test_client.py compares every entry against it.
-CONTRACT_VERSION = 2
+CONTRACT_VERSION = 3
 MAX_JOINTS = 8
 FRAME_BASE = 0
 FRAME_TOOL = 1
@@ -45,7 +45,9 @@ REJECT_REASONS = {
 # ServoStatus.last_reject_channel -> the topic the message came on.
 CHANNELS = {1: TOPIC_JOINT_STATE, 2: TOPIC_TWIST_COMMAND, 3: TOPIC_JOG_COMMAND}
 # ServoStatus.mode.
-MODES = {0: "clocked", 1: "triggered", 2: "polling"}
+MODES = {0: "clocked", 1: "triggered", 2: "polling", 3: "predictive"}
+# ServoStatus.latency, in index order (version 3: six entries).
+LATENCY_NAMES = ["wake", "compute", "tick", "input_age", "prediction_error", "spin"]
 
 _u32, _u64, _f64 = ctypes.c_uint32, ctypes.c_uint64, ctypes.c_double
 _joints = _f64 * MAX_JOINTS
@@ -116,10 +118,14 @@ class ServoStatus(ctypes.Structure):
                 ("rejected_twist", _u64), ("rejected_jog", _u64), ("status_changes", _u64),
                 ("publisher_restarts", _u64), ("last_joint_state_seq", _u64),
                 ("last_command_seq", _u64), ("sigma_min", _f64), ("damping", _f64),
-                ("scale", _f64), ("latency", LatencySummary * 4),
+                ("scale", _f64), ("latency", LatencySummary * 6),
                 # contract version 2
                 ("rejected_foreign_source", _u64), ("source_takeovers", _u64),
-                ("send_failures", _u64), ("notify_failures", _u64), ("receive_failures", _u64)]
+                ("send_failures", _u64), ("notify_failures", _u64), ("receive_failures", _u64),
+                # contract version 3
+                ("joint_state_period", _f64), ("clock_drift_ppm", _f64),
+                ("arrivals_on_time", _u64), ("arrivals_early", _u64), ("arrivals_late", _u64),
+                ("phase_lock", _u32), ("reserved2", _u32)]
 
     @staticmethod
     def type_name() -> str:
@@ -231,6 +237,32 @@ class Client:
 
     def latest_status(self) -> Optional[ServoStatus]:
         return self._newest(TOPIC_STATUS, ServoStatus)
+
+    def wait_for_answer(self, joint_state_seq: int, timeout_s: float,
+                        spin_s: float = 0.0) -> Optional[JointRates]:
+        """The newest JointRates once one answers joint state `joint_state_seq` (or a later
+        one), or None after `timeout_s`. Busy-polls the rates buffer for up to `spin_s`
+        first (a core busy meanwhile), then blocks on the joint_rates event: spinning skips
+        the event wake-up of the return leg. Python's own overhead is several
+        microseconds per poll, so a Python controller gains less than a Rust one
+        (`ipc::AnswerWait`)."""
+        sub = self._port(("sub", TOPIC_JOINT_RATES),
+                         lambda: self._service(TOPIC_JOINT_RATES, JointRates).subscriber_builder().create())
+        start = time.monotonic_ns()
+        end = start + int(timeout_s * 1e9)
+        spin_end = min(end, start + int(spin_s * 1e9))
+        while True:
+            now = time.monotonic_ns()
+            if now < spin_end:
+                if not sub.has_samples():
+                    continue
+            elif now < end:
+                self.wait_for_rates((end - now) / 1e9)
+            newest = self.latest_rates()
+            if newest is not None and newest.joint_state_seq >= joint_state_seq:
+                return newest
+            if time.monotonic_ns() >= end:
+                return None
 
     def wait_for_rates(self, timeout_s: float) -> bool:
         """Waits for the joint_rates event; True if one arrived within `timeout_s`."""

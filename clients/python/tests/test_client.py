@@ -4,6 +4,7 @@ import ctypes
 import importlib.metadata
 import json
 import math
+import os
 import pathlib
 import re
 import subprocess
@@ -84,6 +85,7 @@ def test_names_and_codes_match_the_rust_table():
     assert {r["code"]: r["name"] for r in dump["reject_reasons"]} == sc.REJECT_REASONS
     assert {c["code"]: c["topic"] for c in dump["channels"]} == sc.CHANNELS
     assert {m["code"]: m["name"] for m in dump["modes"]} == sc.MODES
+    assert dump["latency"] == sc.LATENCY_NAMES
     services = {s["topic"]: (s["type_name"], s["has_event"]) for s in dump["services"]}
     assert services == {t: (cls.type_name(), ev) for t, (cls, ev) in sc.SERVICES.items()}
     for s in dump["services"]:
@@ -157,3 +159,40 @@ def test_jog_and_waiting_for_the_rates_event(daemon, prefix):
     pump(client, lambda r, s: abs(r.velocity[0] - 0.1) < 1e-12 and r.flags == 0, each=lambda: client.send_jog(jog))
     client.publish_joint_state(HOME)
     assert client.wait_for_rates(1.0), "the daemon notifies joint_rates every tick"
+
+
+def test_a_predictive_daemon_answers_each_joint_state_and_the_answer_wait_gets_it(prefix):
+    """Contract version 3: a daemon in predictive mode reports mode 3 and answers every
+    joint state of a 500 Hz controller stand-in; `wait_for_answer` (spin, then event)
+    returns the rates naming that sample. No timing is asserted: the answer must come
+    within the 0.5 s timeout, far beyond any latency."""
+    proc = subprocess.Popen(
+        [servoloop_bin(), "run", "--iceoryx-prefix", prefix, "--summary-interval", "0",
+         "--mode", "predictive"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env={**os.environ, "RUST_LOG": "warn"},
+    )
+    try:
+        time.sleep(0.2)
+        assert proc.poll() is None, proc.stderr.read().decode()
+        client = sc.Client(iceoryx_prefix=prefix)
+        answered = 0
+        for _ in range(200):
+            seq = client.publish_joint_state(HOME)
+            rates = client.wait_for_answer(seq, timeout_s=0.5, spin_s=0.0002)
+            assert rates is not None, f"no answer to joint state {seq}"
+            assert rates.joint_state_seq == seq
+            answered += 1
+            time.sleep(0.002)
+        status = None
+        deadline = time.time() + 2
+        while status is None and time.time() < deadline:
+            status = client.latest_status()
+            time.sleep(0.02)
+        assert status is not None and status.contract_version == 3
+        assert sc.MODES[status.mode] == "predictive"
+        assert answered == 200
+        # The period was learned from the samples (2 ms sleep plus the round trip).
+        assert 0.0015 < status.joint_state_period < 0.01, status.joint_state_period
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)

@@ -73,10 +73,14 @@ def test_metrics_page_parses_and_matches_the_status(daemon, prefix):
     assert value("servoloop_rejected_messages", channel="twist_command") == 1
     assert value("servoloop_rejected_messages", channel="joint_state") == 0
     for name in ["servoloop_rejected_foreign_source", "servoloop_send_failures",
-                 "servoloop_notify_failures", "servoloop_receive_failures", "servoloop_missed_periods"]:
+                 "servoloop_notify_failures", "servoloop_receive_failures", "servoloop_missed_periods",
+                 "servoloop_joint_state_arrivals"]:
         assert families[name].type == "counter", name
-    for name in ["servoloop_status_code", "servoloop_sigma_min", "servoloop_damping", "servoloop_scale"]:
+    for name in ["servoloop_status_code", "servoloop_sigma_min", "servoloop_damping", "servoloop_scale",
+                 "servoloop_joint_state_period_seconds", "servoloop_clock_drift_ppm"]:
         assert families[name].type == "gauge", name
+    # A clocked daemon does not learn the joint-state period (contract v3).
+    assert value("servoloop_joint_state_period_seconds") == status.joint_state_period == 0.0
     # A scrape and a status read moments apart: sigma_min at HOME does not move.
     assert abs(value("servoloop_sigma_min") - status.sigma_min) < 1e-9
     active = {s.labels["status"]: s.value for s in families["servoloop_status_active"].samples}
@@ -84,13 +88,17 @@ def test_metrics_page_parses_and_matches_the_status(daemon, prefix):
     lat = families["servoloop_latency_seconds"]
     assert lat.type == "summary"
     stages = {s.labels["stage"] for s in lat.samples}
-    assert stages == {"wake", "compute", "tick", "input_age"}
+    assert stages == set(sc.LATENCY_NAMES)
     for stage in stages:
         q = {s.labels["quantile"]: s.value for s in lat.samples
              if s.labels.get("stage") == stage and "quantile" in s.labels}
         assert list(q) == ["0.5", "0.99", "0.999", "1.0"], (stage, q)
-        assert 0 < q["0.5"] <= q["0.99"] <= q["0.999"] <= q["1.0"] < 60, (stage, q)
         count = [s.value for s in lat.samples if s.name.endswith("_count") and s.labels["stage"] == stage]
+        if stage in ("prediction_error", "spin"):
+            # Recorded by predictive mode and the phase lock only: empty in this clocked run.
+            assert count == [0] and set(q.values()) == {0.0}, (stage, q)
+            continue
+        assert 0 < q["0.5"] <= q["0.99"] <= q["0.999"] <= q["1.0"] < 60, (stage, q)
         assert count and count[0] > 100, stage
 
 

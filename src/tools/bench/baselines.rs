@@ -21,17 +21,20 @@ const PAYLOAD: usize = std::mem::size_of::<JointState>();
 /// How long a stopped pong may take to exit.
 const STOP_TIMEOUT: Duration = Duration::from_secs(5);
 
-/// Baseline 1: a bare absolute-deadline timer loop, no work.
-pub fn timer_floor(rate_hz: f64, duration: Duration) -> Histogram<u64> {
+/// Baseline 1: a bare absolute-deadline timer loop, no work. Returns the wake latencies
+/// and the periods it missed (woke a whole period late or more).
+pub fn timer_floor(rate_hz: f64, duration: Duration) -> (Histogram<u64>, u64) {
     let mut h = new_histogram();
+    let mut missed = 0;
     let start = monotonic_ns();
     let mut t = Ticker::new((1e9 / rate_hz) as u64, start);
     let end = start + duration.as_nanos() as u64;
     while monotonic_ns() < end {
         let tick = t.wait();
+        missed += tick.missed;
         h.saturating_record(tick.wake_ns.saturating_sub(tick.scheduled_ns).max(1));
     }
-    h
+    (h, missed)
 }
 
 /// The pong side of the ping-pong baselines (`servoloop bench-pong`): answers every ping
@@ -50,7 +53,7 @@ pub fn pong_iceoryx(prefix: &str, polling: bool, shutdown: &AtomicBool) -> Resul
                 continue;
             }
         } else {
-            let _ = ping_ev.timed_wait(|_| {}, Duration::from_millis(100));
+            ipc::wait_event(&ping_ev, 100_000_000);
         }
         if let (Some(s), _) = receive_newest(&ping) {
             ipc::send(&pong, s)?;
@@ -91,12 +94,52 @@ fn stop_pong(child: Child) -> Result<(), BenchError> {
     }
 }
 
-/// Baseline 2: iceoryx2 ping-pong round trip, one ping per period.
+/// CPU time of the calling thread (ns).
+fn thread_cpu_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes into the timespec we own.
+    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// Measures the CPU use (fraction of one core) of the calling thread and of `child` from
+/// now to [`CpuMeter::done`].
+struct CpuMeter {
+    wall: Instant,
+    own: u64,
+    child: Option<u64>,
+}
+
+impl CpuMeter {
+    fn start(child: &Child) -> Self {
+        Self {
+            wall: Instant::now(),
+            own: thread_cpu_ns(),
+            child: super::cpu_ns(child.id()),
+        }
+    }
+    /// (this thread, the child).
+    fn done(&self, child: &Child) -> (f64, f64) {
+        let wall = self.wall.elapsed().as_nanos().max(1) as f64;
+        let own = thread_cpu_ns().saturating_sub(self.own) as f64 / wall;
+        let pong = match (self.child, super::cpu_ns(child.id())) {
+            (Some(a), Some(b)) => b.saturating_sub(a) as f64 / wall,
+            _ => f64::NAN,
+        };
+        (own, pong)
+    }
+}
+
+/// Baseline 2: iceoryx2 ping-pong round trip, one ping per period; and the CPU use of the
+/// ping and the pong sides.
 pub(super) fn iceoryx_pingpong(
     opts: &BenchOptions,
     prefix: &str,
     polling: bool,
-) -> Result<Histogram<u64>, BenchError> {
+) -> Result<(Histogram<u64>, (f64, f64)), BenchError> {
     let cfg = ipc::iceoryx_config(Some(prefix))?;
     let node = ipc::create_node("servoloop-bench-ping", &cfg)?;
     let ping = ipc::publisher::<JointState>(&node, "bench", "ping")?;
@@ -110,6 +153,7 @@ pub(super) fn iceoryx_pingpong(
         cpu: opts.daemon_cpu,
     })?;
     let mut h = new_histogram();
+    let meter = CpuMeter::start(&child);
     let start = monotonic_ns();
     let mut t = Ticker::new((1e9 / opts.rate_hz) as u64, start);
     let end = start + opts.duration.as_nanos() as u64;
@@ -140,19 +184,20 @@ pub(super) fn iceoryx_pingpong(
             if polling {
                 std::hint::spin_loop();
             } else {
-                let _ = pong_ev.timed_wait(|_| {}, Duration::from_millis(10));
+                ipc::wait_event(&pong_ev, 10_000_000);
             }
         }
         if h.is_empty() && Instant::now() > ready_by {
             return Err(BenchError::Failed("the iceoryx2 pong never answered".into()));
         }
     }
+    let cpu = meter.done(&child);
     stop_pong(child)?;
-    Ok(h)
+    Ok((h, cpu))
 }
 
-/// Baseline 3: UDP loopback ping-pong round trip.
-pub(super) fn udp_pingpong(opts: &BenchOptions) -> Result<Histogram<u64>, BenchError> {
+/// Baseline 3: UDP loopback ping-pong round trip, and the CPU use of both sides.
+pub(super) fn udp_pingpong(opts: &BenchOptions) -> Result<(Histogram<u64>, (f64, f64)), BenchError> {
     let sock = UdpSocket::bind("127.0.0.1:0")?;
     let probe = UdpSocket::bind("127.0.0.1:0")?;
     let port = probe.local_addr()?.port();
@@ -168,6 +213,7 @@ pub(super) fn udp_pingpong(opts: &BenchOptions) -> Result<Histogram<u64>, BenchE
     let mut h = new_histogram();
     let buf = [0u8; PAYLOAD];
     let mut rx = [0u8; 2048];
+    let meter = CpuMeter::start(&child);
     let start = monotonic_ns();
     let mut t = Ticker::new((1e9 / opts.rate_hz) as u64, start);
     let end = start + opts.duration.as_nanos() as u64;
@@ -178,6 +224,7 @@ pub(super) fn udp_pingpong(opts: &BenchOptions) -> Result<Histogram<u64>, BenchE
             h.saturating_record(monotonic_ns().saturating_sub(sent).max(1));
         }
     }
+    let cpu = meter.done(&child);
     stop_pong(child)?;
-    Ok(h)
+    Ok((h, cpu))
 }

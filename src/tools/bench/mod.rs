@@ -37,6 +37,12 @@ pub struct BenchOptions {
     pub duration: Duration,
     pub rate_hz: f64,
     pub mode: LoopMode,
+    /// Clocked mode with the phase lock.
+    pub phase_lock: bool,
+    /// The simulator's spin for each answer (us).
+    pub sim_spin_us: u64,
+    /// The simulator's busy-wait before each publication (us).
+    pub sim_cycle_spin_us: u64,
     pub daemon_cpu: Option<usize>,
     pub sim_cpu: Option<usize>,
     pub fifo_priority: Option<i64>,
@@ -54,6 +60,17 @@ impl BenchOptions {
             duration: Duration::from_secs_f64(a.duration),
             rate_hz: a.rate,
             mode: a.mode,
+            phase_lock: a.phase_lock,
+            // The servo's fast modes are measured with a client that waits as fast: the
+            // busy-poll baseline's ping spins for its pong too. Never past its next cycle.
+            sim_cycle_spin_us: a.sim_cycle_spin_us,
+            sim_spin_us: a.sim_spin_us.unwrap_or(
+                if matches!(a.mode, LoopMode::Polling | LoopMode::Predictive) {
+                    (0.9e6 / a.rate) as u64
+                } else {
+                    0
+                },
+            ),
             daemon_cpu: a.cpu,
             sim_cpu: a.sim_cpu,
             fifo_priority: a.fifo_priority,
@@ -94,8 +111,17 @@ pub struct BenchReport {
     pub ratios: BTreeMap<String, Ratio>,
     /// Daemon CPU time (user + system) per tick (ns).
     pub daemon_cpu_ns_per_tick: f64,
+    /// CPU use as a fraction of one core (user + system time over wall time): `daemon`
+    /// and `simulator` over the servo run's steady part, and each baseline's two sides
+    /// (`<baseline>.ping`, `<baseline>.pong`).
+    pub cpu: BTreeMap<String, f64>,
+    pub phase_lock: bool,
     pub missed_periods: u64,
+    /// Periods the bare timer loop missed in the same time: the machine's own share.
+    pub timer_missed_periods: u64,
     pub ticks: u64,
+    /// Joint states the simulator published (at `rate_hz` for `duration_s`, if it kept up).
+    pub sim_published: u64,
     pub files: Vec<String>,
 }
 
@@ -106,7 +132,7 @@ fn pin(cpu: Option<usize>) {
     let _ = crate::sys::rt::apply(&crate::sys::rt::RtOptions::tool(cpu));
 }
 
-fn cpu_ns(pid: u32) -> Option<u64> {
+pub(super) fn cpu_ns(pid: u32) -> Option<u64> {
     let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
     let rest = &stat[stat.rfind(')')? + 2..];
     let f: Vec<&str> = rest.split_whitespace().collect();
@@ -162,12 +188,25 @@ impl Bench<'_> {
         })
         .join()
         .map_err(|_| BenchError::Failed("timer floor thread panicked".into()))?;
+        let (floor, missed) = floor;
+        self.report.timer_missed_periods = missed;
         self.baseline("timer", "timer loop (wake)", &floor)?;
-        let polling = self.opts.mode == LoopMode::Polling;
-        let ice = baselines::iceoryx_pingpong(self.opts, prefix, polling)?;
-        self.baseline("iceoryx2_pingpong", "iceoryx2 ping-pong", &ice)?;
-        let udp = baselines::udp_pingpong(self.opts)?;
-        self.baseline("udp_pingpong", "UDP ping-pong", &udp)
+        // Both transport floors, whatever the mode: the event wake-up and busy polling.
+        let (ev, cpu) = baselines::iceoryx_pingpong(self.opts, prefix, false)?;
+        self.baseline("iceoryx2_pingpong", "iceoryx2 event ping-pong", &ev)?;
+        self.cpu("iceoryx2_pingpong", cpu);
+        let (poll, cpu) = baselines::iceoryx_pingpong(self.opts, prefix, true)?;
+        self.baseline("iceoryx2_busy_poll", "iceoryx2 busy-poll ping-pong", &poll)?;
+        self.cpu("iceoryx2_busy_poll", cpu);
+        let (udp, cpu) = baselines::udp_pingpong(self.opts)?;
+        self.baseline("udp_pingpong", "UDP ping-pong", &udp)?;
+        self.cpu("udp_pingpong", cpu);
+        Ok(())
+    }
+
+    fn cpu(&mut self, key: &str, (ping, pong): (f64, f64)) {
+        self.report.cpu.insert(format!("{key}.ping"), ping);
+        self.report.cpu.insert(format!("{key}.pong"), pong);
     }
 
     /// The children's arguments, typed (rendered to argv by `cli::argv`).
@@ -181,6 +220,7 @@ impl Bench<'_> {
             ipc: ipc.clone(),
             rate: Some(o.rate_hz),
             mode: Some(o.mode),
+            phase_lock: o.phase_lock,
             summary_interval: 0.0,
             fifo_priority: o.fifo_priority,
             cpu: o.daemon_cpu.into_iter().collect(),
@@ -191,6 +231,8 @@ impl Bench<'_> {
             ipc,
             rate: o.rate_hz,
             summary_json: true,
+            spin_us: o.sim_spin_us,
+            cycle_spin_us: o.sim_cycle_spin_us,
             histogram_dir: Some(o.out_dir.join("sim")),
             cpu: o.sim_cpu,
             ..SimArgs::default()
@@ -211,17 +253,31 @@ impl Bench<'_> {
         // status after 0.5 s to the last one.
         let mut last: Option<ServoStatus> = None;
         let mut first: Option<(ServoStatus, u64)> = None;
+        let mut sim_first: Option<(Instant, u64)> = None;
         let t_start = Instant::now();
         while t_start.elapsed() < self.opts.duration {
             if let (Some(s), _) = receive_newest(&status) {
                 if first.is_none() && t_start.elapsed() > Duration::from_millis(500) {
                     first = cpu_ns(daemon.id()).map(|c| (s, c));
+                    sim_first = cpu_ns(sim.id()).map(|c| (Instant::now(), c));
                 }
                 last = Some(s);
             }
             std::thread::sleep(Duration::from_millis(20));
         }
         let cpu_end = cpu_ns(daemon.id());
+        let t_end = Instant::now();
+        if let (Some((t0, c0)), Some(c1)) = (sim_first, cpu_ns(sim.id())) {
+            let wall = t_end.duration_since(t0).as_nanos().max(1) as f64;
+            self.report
+                .cpu
+                .insert("simulator".into(), c1.saturating_sub(c0) as f64 / wall);
+            if let (Some((_, d0)), Some(d1)) = (first, cpu_end) {
+                self.report
+                    .cpu
+                    .insert("daemon".into(), d1.saturating_sub(d0) as f64 / wall);
+            }
+        }
         let sim_out = stop_child(sim)?;
         stop_child(daemon)?;
         if let Some(s) = last {
@@ -269,6 +325,7 @@ impl Bench<'_> {
             .find_map(|l| serde_json::from_str(l).ok())
             .ok_or_else(|| BenchError::Failed("no summary from the simulator".into()))?;
         self.report.metrics.insert("round_trip".into(), sim.round_trip);
+        self.report.sim_published = sim.published;
         let rt_file = sdir.join("round_trip.hgrm");
         let rt_curve = curve_from_hgrm(&std::fs::read_to_string(&rt_file)?);
         self.curves.push(("servo: round trip (sim)".into(), rt_curve));
@@ -289,6 +346,7 @@ impl Bench<'_> {
         let pairs: &[(&str, &str, &str)] = &[
             ("wake", "wake", "timer"),
             ("round_trip", "round_trip", "iceoryx2_pingpong"),
+            ("round_trip_vs_busy_poll", "round_trip", "iceoryx2_busy_poll"),
             ("input_age", "input_age", "iceoryx2_pingpong"),
             ("round_trip_vs_udp", "round_trip", "udp_pingpong"),
         ];
@@ -321,6 +379,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport, BenchError> {
         opts,
         report: BenchReport {
             mode: opts.mode,
+            phase_lock: opts.phase_lock,
             rate_hz: opts.rate_hz,
             duration_s: opts.duration.as_secs_f64(),
             ..Default::default()
@@ -335,7 +394,20 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport, BenchError> {
     result?;
     bench.ratios();
     let plot = opts.out_dir.join("latency.svg");
-    let title = format!("servoloop bench: {} at {} Hz", opts.mode, opts.rate_hz);
+    let cpu: Vec<String> = bench
+        .report
+        .cpu
+        .iter()
+        .filter(|(k, _)| !k.ends_with(".ping"))
+        .map(|(k, v)| format!("{} {:.0}%", k.trim_end_matches(".pong"), v * 100.0))
+        .collect();
+    let title = format!(
+        "servoloop bench: {}{} at {} Hz; CPU of one core: {}",
+        opts.mode,
+        if opts.phase_lock { " (phase-locked)" } else { "" },
+        opts.rate_hz,
+        cpu.join(", ")
+    );
     std::fs::write(&plot, plot::svg_plot(&title, &bench.curves))?;
     bench.report.files.push(plot.display().to_string());
     Ok(bench.report)
@@ -347,8 +419,11 @@ impl std::fmt::Display for BenchReport {
         let r = self;
         writeln!(
             f,
-            "servoloop bench: mode {}, {} Hz, {:.1} s",
-            r.mode, r.rate_hz, r.duration_s
+            "servoloop bench: mode {}{}, {} Hz, {:.1} s",
+            r.mode,
+            if r.phase_lock { " (phase-locked)" } else { "" },
+            r.rate_hz,
+            r.duration_s
         )?;
         writeln!(f, "{}   ratio p50 / p99 (baseline)", latency_header("", 28))?;
         for (kind, map) in [("metric", &r.metrics), ("baseline", &r.baselines)] {
@@ -360,6 +435,13 @@ impl std::fmt::Display for BenchReport {
                 writeln!(f, "{}{ratio}", latency_row(&format!("{kind}: {name}"), 28, row))?;
             }
         }
+        if let Some(x) = r.ratios.get("round_trip_vs_busy_poll") {
+            writeln!(
+                f,
+                "round trip vs busy-poll ping-pong: p50 {:.2}, p99 {:.2}",
+                x.p50, x.p99
+            )?;
+        }
         if let Some(x) = r.ratios.get("round_trip_vs_udp") {
             writeln!(
                 f,
@@ -369,11 +451,19 @@ impl std::fmt::Display for BenchReport {
         }
         writeln!(
             f,
-            "daemon CPU time per tick: {:.1} us; ticks {}, missed periods {}",
+            "daemon CPU time per tick: {:.1} us; ticks {}, missed periods {} (bare timer loop: {}); joint states published {}",
             r.daemon_cpu_ns_per_tick / 1e3,
             r.ticks,
-            r.missed_periods
+            r.missed_periods,
+            r.timer_missed_periods,
+            r.sim_published
         )?;
+        let cpu: Vec<String> = r
+            .cpu
+            .iter()
+            .map(|(k, v)| format!("{k} {:.1}%", v * 100.0))
+            .collect();
+        writeln!(f, "CPU (% of one core): {}", cpu.join(", "))?;
         writeln!(f, "files: {}", r.files.join(", "))
     }
 }

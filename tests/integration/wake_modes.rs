@@ -1,0 +1,192 @@
+//! Predictive mode and the phase-locked clocked mode through real processes: every joint
+//! state answered, staleness published on time, no CPU while the controller is silent.
+//! No timing assertions beyond the contract's own timeouts: what is measured here is
+//! counts, and CPU time from /proc (a property of the wait strategy, not of the machine's
+//! speed: a loop that spins shows whole percents, one that blocks shows almost nothing).
+
+use crate::common::home;
+use crate::common::ipc::{Client, Daemon, PrefixGuard, unique_prefix};
+use servoloop::contract::{ServoStatus, StatusCode};
+use servoloop::ipc::receive_newest;
+use servoloop::sys::clock::{Ticker, monotonic_ns};
+use std::time::{Duration, Instant};
+
+const T: Duration = Duration::from_secs(10);
+
+/// User + system CPU time of the loop thread of daemon `pid` (ns): its main thread,
+/// /proc/PID/task/PID/stat. The loop thread alone, because that is where the wait
+/// strategy runs; the telemetry thread's steady polling is the same in every mode.
+fn cpu_ns(pid: u32) -> u64 {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/task/{pid}/stat")).unwrap();
+    let rest = &stat[stat.rfind(')').unwrap() + 2..];
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks: u64 = f[11].parse::<u64>().unwrap() + f[12].parse::<u64>().unwrap();
+    // SAFETY: a plain query.
+    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as u64;
+    ticks * 1_000_000_000 / hz
+}
+
+fn newest_status(c: &Client, within: Duration) -> ServoStatus {
+    let start = Instant::now();
+    let mut last = None;
+    while start.elapsed() < within {
+        if let (Some(s), _) = receive_newest(&c.status) {
+            last = Some(s);
+        }
+        if last.is_some() && start.elapsed() > Duration::from_millis(60) {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    last.expect("a status")
+}
+
+/// A controller at `period_ns` for `n` samples; each sample's answer awaited with
+/// `ipc::AnswerWait` (spin, then the event). Returns how many answers named their sample.
+fn control(c: &mut Client, period_ns: u64, n: u64, spin: Duration) -> u64 {
+    let mut wait = c.ports.answer_wait(spin).unwrap();
+    let notifier = c.ports.joint_state_notifier().unwrap();
+    let mut ticker = Ticker::new(period_ns, monotonic_ns());
+    let mut named = 0;
+    for _ in 0..n {
+        ticker.wait();
+        c.publish_joint_state();
+        notifier.notify().unwrap();
+        // Every answer up to the one for this sample: a clocked daemon answers each
+        // sample at least once when it ticks faster than the samples come.
+        let want = c.js_seq;
+        let deadline = Instant::now() + Duration::from_secs(1);
+        while Instant::now() < deadline {
+            match wait.wait_for(want, Duration::from_millis(100)) {
+                Some(r) if r.joint_state_seq == want => {
+                    named += 1;
+                    break;
+                }
+                Some(_) => break, // a later sample already (only if we fell behind)
+                None => {}
+            }
+        }
+    }
+    named
+}
+
+/// Stops publishing (call it right after the last sample) and returns (how long after the
+/// last sample's stamp the first STALE_JOINT_STATE was published, the loop thread's CPU
+/// use over the next `quiet` as a fraction of one core, ticks during `quiet`).
+fn go_silent(c: &mut Client, pid: u32, quiet: Duration) -> (Duration, f64, u64) {
+    let stopped = Instant::now();
+    c.last_rates = None;
+    let stale_after = loop {
+        assert!(stopped.elapsed() < T, "no STALE_JOINT_STATE within {T:?}");
+        c.poll();
+        if let Some(r) = c.last_rates
+            && r.status == StatusCode::StaleJointState as u32
+        {
+            // When the daemon published it, after the last sample's stamp.
+            break Duration::from_nanos(r.stamp_ns - r.joint_state_stamp_ns);
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    };
+    let s0 = newest_status(c, T);
+    let (t0, c0) = (Instant::now(), cpu_ns(pid));
+    std::thread::sleep(quiet);
+    let (t1, c1) = (Instant::now(), cpu_ns(pid));
+    let s1 = newest_status(c, T);
+    let cpu = (c1 - c0) as f64 / (t1 - t0).as_nanos() as f64;
+    (stale_after, cpu, s1.ticks - s0.ticks)
+}
+
+/// Predictive mode: a 1 kHz controller (with the client side's fast wait) gets an answer
+/// naming each of its 600 samples; the daemon learned the period (the fit over its
+/// history averages the test's own OS-timer jitter to well under 1%; 5% would still catch
+/// a period off by a missed or doubled sample); after the controller stops, STALE comes
+/// after `state_timeout` (0.05 s) and within its watchdog (the same 0.05 s) plus the
+/// status period and the client's polling (0.15 s in all); and the silent daemon uses
+/// loop thread uses under 1% of a core over 2 s (it blocks on the event: one that spun its 0.1 ms
+/// budget every millisecond would use 10%).
+#[test]
+fn predictive_mode_answers_each_sample_and_rests_when_the_controller_stops() {
+    let prefix = unique_prefix("predictive");
+    let _g = PrefixGuard(prefix.clone());
+    let daemon = Daemon::spawn(&prefix, &["--mode", "predictive"]);
+    let mut c = Client::controller(&prefix, "controller");
+    c.q = home();
+    c.pump_until(T, "first rates", |_| {}, |r, _| r.joint_state_seq > 0);
+    let named = control(&mut c, 1_000_000, 600, Duration::from_micros(300));
+    let (stale_after, cpu, ticks) = go_silent(&mut c, daemon.child.id(), Duration::from_secs(2));
+    assert_eq!(named, 600, "every joint state answered by name");
+    let s = newest_status(&c, T);
+    assert_eq!(s.contract_version, 3);
+    assert_eq!(s.mode, 3, "predictive");
+    assert!(
+        (s.joint_state_period - 1e-3).abs() < 5e-5,
+        "learned period {} s",
+        s.joint_state_period
+    );
+    // Each sample after the first few (learned from before predictions begin) is counted
+    // as caught by the spin, there before it, or after its window.
+    let counted = s.arrivals_on_time + s.arrivals_early + s.arrivals_late;
+    assert!(counted >= 590, "{counted} arrivals counted");
+    assert!(
+        stale_after >= Duration::from_millis(45) && stale_after < Duration::from_millis(150),
+        "STALE after {stale_after:?}"
+    );
+    assert!(
+        cpu < 0.01,
+        "silent predictive daemon used {:.2}% of a core",
+        cpu * 100.0
+    );
+    // Still ticking (the watchdog's ticks publish the staleness), about 20 a second.
+    assert!(ticks >= 20, "{ticks} ticks in 2 s of silence");
+}
+
+/// The phase-locked clocked mode at 1 kHz with a 500 Hz controller: every sample named by
+/// an answer; the ticks go on at the configured rate when the controller stops (the
+/// phase lock never spins: its CPU while silent is the plain ticker's); STALE on time.
+/// The CPU bound of the silent phase is checked at 25 Hz: a plain ticker's own cost is
+/// per tick (on this kind of machine, a nested VM, about 1% of a core at 100 Hz in the
+/// kernel's accounting, whose resolution over 2 s is 0.5%), and what is tested is that
+/// the phase lock adds nothing to it once the samples stop.
+#[test]
+fn phase_locked_mode_answers_each_sample_and_keeps_its_rate_when_the_controller_stops() {
+    let prefix = unique_prefix("phaselock");
+    let _g = PrefixGuard(prefix.clone());
+    let daemon = Daemon::spawn(&prefix, &["--mode", "clocked", "--phase-lock"]);
+    let mut c = Client::controller(&prefix, "controller");
+    c.q = home();
+    c.pump_until(T, "first rates", |_| {}, |r, _| r.joint_state_seq > 0);
+    let named = control(&mut c, 2_000_000, 300, Duration::ZERO);
+    let (stale_after, _, ticks) = go_silent(&mut c, daemon.child.id(), Duration::from_secs(2));
+    assert_eq!(named, 300, "every joint state answered by name");
+    let s = newest_status(&c, T);
+    assert_eq!((s.mode, s.phase_lock), (0, 1), "clocked, phase-locked");
+    assert!(
+        (s.joint_state_period - 2e-3).abs() < 1e-4,
+        "learned period {} s",
+        s.joint_state_period
+    );
+    assert!(
+        stale_after >= Duration::from_millis(45) && stale_after < Duration::from_millis(150),
+        "STALE after {stale_after:?}"
+    );
+    // 2000 ticks in 2 s, less what the status-sampling window and missed periods take:
+    // within 10%.
+    assert!((1800..=2200).contains(&ticks), "{ticks} ticks in 2 s");
+    drop(daemon);
+
+    let prefix = unique_prefix("phaselock25");
+    let _g2 = PrefixGuard(prefix.clone());
+    let daemon = Daemon::spawn(&prefix, &["--mode", "clocked", "--phase-lock", "--rate", "25"]);
+    let mut c = Client::controller(&prefix, "controller");
+    c.q = home();
+    c.pump_until(T, "first rates", |_| {}, |r, _| r.joint_state_seq > 0);
+    // A 10 Hz controller: every sample named by one of the 25 Hz ticks.
+    assert_eq!(control(&mut c, 100_000_000, 20, Duration::ZERO), 20);
+    let (_, cpu, ticks) = go_silent(&mut c, daemon.child.id(), Duration::from_secs(2));
+    assert!(
+        cpu < 0.01,
+        "silent phase-locked daemon used {:.2}% of a core",
+        cpu * 100.0
+    );
+    assert!((45..=55).contains(&ticks), "{ticks} ticks in 2 s at 25 Hz");
+}
