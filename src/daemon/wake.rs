@@ -52,9 +52,12 @@ pub struct Plan {
     pub window_end_ns: u64,
 }
 
-/// The predictor and the spin around it, shared by predictive mode and the phase lock.
+/// The predictor and the measured lateness of the loop's sleeps, shared by predictive mode
+/// and the phase lock, and the spin predictive mode adds.
 pub struct Anticipation {
     pub predictor: ArrivalPredictor,
+    /// Predictive mode spins (and records its spin time per tick); the phase lock does not.
+    spins: bool,
     /// How late the loop's sleeps end (ns): a high and a low quantile.
     overshoot: RecentQuantile,
     overshoot_floor: RecentQuantile,
@@ -73,9 +76,10 @@ pub struct Anticipation {
 }
 
 impl Anticipation {
-    pub fn new(max_spin_ns: u64) -> Self {
+    pub fn new(max_spin_ns: u64, spins: bool) -> Self {
         Self {
             predictor: ArrivalPredictor::new(),
+            spins,
             overshoot: RecentQuantile::new(OVERSHOOT_COVERAGE),
             overshoot_floor: RecentQuantile::new(OVERSHOOT_FLOOR),
             max_spin_ns: max_spin_ns.max(1),
@@ -176,7 +180,9 @@ impl Anticipation {
     /// After the tick: the sample it received (seq and stamp, if one arrived), the
     /// prediction error and the spin time recorded.
     pub fn observe(&mut self, sample: Option<(u64, u64)>, latency: &mut LatencySet) {
-        latency.record(LATENCY_SPIN, self.spin_ns);
+        if self.spins {
+            latency.record(LATENCY_SPIN, self.spin_ns);
+        }
         self.spin_ns = 0;
         let Some((t, seen)) = self.pending.take() else {
             return;
@@ -374,14 +380,14 @@ impl Wake {
                 watchdog: Duration::from_nanos(watchdog_ns),
             },
             (LoopMode::Predictive, Some(listener)) => Self::Predictive(Predictive {
-                a: Anticipation::new(s.max_spin_ns),
+                a: Anticipation::new(s.max_spin_ns, true),
                 listener,
                 watchdog_ns,
                 last_tick_ns: s.start_ns,
             }),
             (LoopMode::Polling, _) => Self::Polling { watchdog_ns },
             (LoopMode::Clocked, _) if s.phase_lock => Self::PhaseLocked(PhaseLock {
-                a: Anticipation::new(s.max_spin_ns),
+                a: Anticipation::new(s.max_spin_ns, false),
                 ticker: Ticker::new(s.period_ns, s.start_ns),
             }),
             _ => Self::Clocked(Ticker::new(s.period_ns, s.start_ns)),
