@@ -12,6 +12,7 @@ use servoloop::kinematics::MAX_DOF;
 use servoloop::servo::step::{Inputs, Servo};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
+use std::time::Duration;
 
 struct Counting;
 
@@ -267,7 +268,6 @@ fn the_step_and_histogram_recording_allocate_nothing() {
 fn the_real_loop_with_default_options_allocates_only_iceoryx2_loans() {
     use servoloop::cli::args::RunArgs;
     use servoloop::daemon::Daemon;
-    use std::sync::atomic::{AtomicBool, Ordering};
     let prefix = format!("sltallocloop{}_", std::process::id());
     let _g = Cleanup(prefix.clone());
     let dir = std::env::temp_dir().join(format!("servoloop-alloc-loop-{}", std::process::id()));
@@ -282,31 +282,12 @@ fn the_real_loop_with_default_options_allocates_only_iceoryx2_loans() {
     );
     let config = servoloop::config::Config::default_irb1400();
     let mut daemon = Daemon::start(&config, &opts).unwrap();
-    let stop = AtomicBool::new(false);
-    let never = AtomicBool::new(false);
-    std::thread::scope(|s| {
-        s.spawn(|| feed(&prefix, &stop));
-        // Warm-up: the feeder connects, the first status and hand-overs happen.
-        let t0 = std::time::Instant::now();
-        while t0.elapsed() < std::time::Duration::from_secs(1) {
-            daemon.tick(&never);
-        }
-        let (ticks0, status0) = daemon.counts();
-        let (allocs, _, ()) = count(|| {
-            let t1 = std::time::Instant::now();
-            while t1.elapsed() < std::time::Duration::from_millis(10_500) {
-                daemon.tick(&never);
-            }
-        });
-        let (ticks1, status1) = daemon.counts();
-        stop.store(true, Ordering::Relaxed);
-        let samples = (ticks1 - ticks0) + (status1 - status0);
-        assert!(ticks1 - ticks0 > 5_000, "{} ticks", ticks1 - ticks0);
-        assert_eq!(
-            allocs, samples,
-            "{allocs} allocations for {samples} published samples"
-        );
-    });
+    let (allocs, samples, ticks) = loop_allocations(&mut daemon, &prefix, Duration::from_millis(10_500));
+    assert!(ticks > 5_000, "{ticks} ticks");
+    assert_eq!(
+        allocs, samples,
+        "{allocs} allocations for {samples} published samples"
+    );
     let summary = daemon.finish().unwrap();
     assert!(summary.counters.ticks > 5_000);
     // The default summary interval wrote interval-log entries meanwhile (off the loop).
@@ -325,7 +306,6 @@ fn the_real_loop_with_default_options_allocates_only_iceoryx2_loans() {
 fn the_predictive_loop_allocates_only_iceoryx2_loans() {
     use servoloop::config::{Config, LoopMode, Overrides};
     use servoloop::daemon::{Daemon, DaemonOptions};
-    use std::sync::atomic::{AtomicBool, Ordering};
     let prefix = format!("sltallocpred{}_", std::process::id());
     let _g = Cleanup(prefix.clone());
     let overrides = Overrides {
@@ -339,33 +319,46 @@ fn the_predictive_loop_allocates_only_iceoryx2_loans() {
         ..DaemonOptions::default()
     };
     let mut daemon = Daemon::start(&config, &opts).unwrap();
+    let (allocs, samples, ticks) = loop_allocations(&mut daemon, &prefix, Duration::from_secs(3));
+    // One tick per joint state (about 1 kHz from the feeder's 1 ms sleeps).
+    assert!(ticks > 1_500, "{ticks} ticks");
+    assert_eq!(
+        allocs, samples,
+        "{allocs} allocations for {samples} published samples"
+    );
+    let summary = daemon.finish().unwrap();
+    assert!(summary.latency[servoloop::contract::LATENCY_PREDICTION_ERROR].count > 1_000);
+}
+
+/// Runs `daemon`'s loop on this thread, fed by [`feed`] on another, for a 1 s warm-up (the
+/// feeder connects, the first status and hand-overs happen), then counts this thread's
+/// allocations for `window`. Returns (allocations, samples published meanwhile: ticks plus
+/// status messages, ticks).
+fn loop_allocations(
+    daemon: &mut servoloop::daemon::Daemon,
+    prefix: &str,
+    window: Duration,
+) -> (u64, u64, u64) {
+    use std::sync::atomic::{AtomicBool, Ordering};
     let stop = AtomicBool::new(false);
     let never = AtomicBool::new(false);
     std::thread::scope(|s| {
-        s.spawn(|| feed(&prefix, &stop));
+        s.spawn(|| feed(prefix, &stop));
         let t0 = std::time::Instant::now();
-        while t0.elapsed() < std::time::Duration::from_secs(1) {
+        while t0.elapsed() < Duration::from_secs(1) {
             daemon.tick(&never);
         }
         let (ticks0, status0) = daemon.counts();
         let (allocs, _, ()) = count(|| {
             let t1 = std::time::Instant::now();
-            while t1.elapsed() < std::time::Duration::from_secs(3) {
+            while t1.elapsed() < window {
                 daemon.tick(&never);
             }
         });
         let (ticks1, status1) = daemon.counts();
         stop.store(true, Ordering::Relaxed);
-        let samples = (ticks1 - ticks0) + (status1 - status0);
-        // One tick per joint state (about 1 kHz from the feeder's 1 ms sleeps).
-        assert!(ticks1 - ticks0 > 1_500, "{} ticks", ticks1 - ticks0);
-        assert_eq!(
-            allocs, samples,
-            "{allocs} allocations for {samples} published samples"
-        );
-    });
-    let summary = daemon.finish().unwrap();
-    assert!(summary.latency[servoloop::contract::LATENCY_PREDICTION_ERROR].count > 1_000);
+        (allocs, (ticks1 - ticks0) + (status1 - status0), ticks1 - ticks0)
+    })
 }
 
 /// Removes a prefix's files when dropped.
