@@ -3,7 +3,7 @@
 //! and restarts, and a publisher restart. Pure: no clock, no IPC.
 
 use crate::common::Rng;
-use servoloop::daemon::predict::{ArrivalPredictor, HISTORY, RecentQuantile, Seen};
+use servoloop::daemon::predict::{ArrivalPredictor, RecentQuantile, Seen};
 
 const MS: u64 = 1_000_000;
 /// An arbitrary CLOCK_MONOTONIC origin (a machine up for about three hours).
@@ -47,10 +47,11 @@ fn jitter_averages_out_of_the_phase_and_sets_the_guard() {
     let stamp = |s: u64| (T0 as i64 + (s * MS) as i64 + jitter[s as usize]) as u64;
     let mut p = ArrivalPredictor::new();
     feed(&mut p, 1..=4000, stamp, 2_000);
-    // The slope spans HISTORY samples: end-point jitter of 100 us at most gives
-    // 100 us / 1023 periods, about 98 ns; allow 150 ns.
+    // A least-squares slope over 1024 samples whose stamps are uniform within +-50 us
+    // (standard deviation 28.9 us): its standard error is 28.9 us * sqrt(12 / 1024^3),
+    // about 3 ns (3 ppm of the period). Allow 30 ns, ten of those.
     let period = p.period_ns().unwrap();
-    assert!((period - MS as f64).abs() < 150.0, "period {period}");
+    assert!((period - MS as f64).abs() < 30.0, "period {period}");
     // The phase tracker averages the jitter: its prediction of the next grid point is
     // within 25 us (the tracker's standard deviation is 50 us / sqrt(3) * sqrt(ALPHA /
     // (2 - ALPHA)), about 7.3 us; 25 us is over three of those).
@@ -180,5 +181,4 @@ fn recent_quantile_is_the_rank_of_the_last_values() {
     }
     assert_eq!(q.value(), 1000);
     assert_eq!(q.len(), 64);
-    let _ = HISTORY;
 }
