@@ -238,9 +238,12 @@ impl Daemon {
             return false;
         }
         let latency = &mut self.hist.active().latency;
-        let (warm, replay) = (&mut self.warm, &self.last_inputs);
+        let (warm, replay, ports) = (&mut self.warm, &self.last_inputs, &self.ports);
         let mut warm_up = || {
             let _ = std::hint::black_box(warm.step(replay, monotonic_ns()));
+            // The command channels' receive path too (looking, not taking).
+            let _ = std::hint::black_box(ports.twist.has_samples());
+            let _ = std::hint::black_box(ports.jog.has_samples());
         };
         let Some(woke) = self.wake.wait(
             &self.ports,

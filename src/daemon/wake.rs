@@ -7,8 +7,8 @@
 //! wait sleeps (absolute-deadline `clock_nanosleep`) until the guard
 //! before the next expected arrival, minus the sleep's own usual lateness; busy-polls the
 //! joint-state buffer until the sample arrives or the window after the expected time ends
-//! (at most `max_spin` of polling per tick; the step is replayed once meanwhile to warm
-//! the caches); then blocks on the joint-state event until the next expected arrival, so
+//! (at most `max_spin` of polling per tick; the step is replayed and the command
+//! subscribers looked at once meanwhile, to warm the caches); then blocks on the joint-state event until the next expected arrival, so
 //! a late sample still wakes it at once. After
 //! [`SILENT_WINDOWS`] empty windows in a row the controller counts as silent: the loop
 //! stops predicting and only blocks on the event (no CPU), with the watchdog deadline, so
