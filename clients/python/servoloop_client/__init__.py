@@ -245,7 +245,9 @@ class Client:
         first (a core busy meanwhile), then blocks on the joint_rates event: spinning skips
         the event wake-up of the return leg. Python's own overhead is several
         microseconds per poll, so a Python controller gains less than a Rust one
-        (`ipc::AnswerWait`)."""
+        (`ipc::AnswerWait`). The event wait after the spin is the binding's `timed_wait`,
+        whose timeout is whole scheduler ticks (8 ms on a CONFIG_HZ=250 kernel): a
+        notification ends it at once, but a `timeout_s` under that lasts that long."""
         sub = self._port(("sub", TOPIC_JOINT_RATES),
                          lambda: self._service(TOPIC_JOINT_RATES, JointRates).subscriber_builder().create())
         start = time.monotonic_ns()
@@ -265,7 +267,9 @@ class Client:
                 return None
 
     def wait_for_rates(self, timeout_s: float) -> bool:
-        """Waits for the joint_rates event; True if one arrived within `timeout_s`."""
+        """Waits for the joint_rates event; True if one arrived within `timeout_s`. The
+        timeout is whole scheduler ticks (the binding's `timed_wait`: 8 ms on a
+        CONFIG_HZ=250 kernel); a notification ends the wait at once."""
         listener = self._port(("listener", TOPIC_JOINT_RATES),
                               lambda: self._event(TOPIC_JOINT_RATES).listener_builder().create())
         events = listener.timed_wait(iox2.Duration.from_micros(int(timeout_s * 1e6)))
