@@ -25,7 +25,7 @@
 //! - **Arrival**: predicted stamp plus the median delay (arrival minus stamp) of the
 //!   recent samples seen exactly ([`Seen::Exact`]).
 //! - **Guard and window**: the [`COVERAGE`] quantile of the recent early and late errors
-//!   of the stamps ([`RecentQuantile`], the last [`ERRORS`] samples).
+//!   of the stamps ([`RecentQuantiles`], the last [`ERRORS`] samples).
 
 /// Intervals in the period's median.
 pub const INTERVALS: usize = 15;
@@ -46,6 +46,11 @@ pub const MAX_PERIOD_NS: u64 = 1_000_000_000;
 /// Intervals needed before the predictor predicts.
 pub const MIN_INTERVALS: usize = 4;
 
+/// Indices of the delay's quantiles.
+const DELAY_MEDIAN: usize = 0;
+const DELAY_LO: usize = 1;
+const DELAY_HI: usize = 2;
+
 /// How the loop saw a sample arrive.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Seen {
@@ -59,28 +64,28 @@ pub enum Seen {
     Unpredicted,
 }
 
-/// The recent values of one quantity and a quantile of them, recomputed every
+/// The recent values of one quantity and `N` quantiles of them, recomputed every
 /// `ERRORS / 8` values (a sort of 64 numbers on the stack: no allocation, about a
-/// microsecond, one tick in eight).
+/// microsecond, one tick in eight). One ring however many quantiles are read from it.
 #[derive(Clone, Debug)]
-pub struct RecentQuantile {
+pub struct RecentQuantiles<const N: usize> {
     ring: [u64; ERRORS],
     len: usize,
     next: usize,
     since_update: usize,
-    quantile: f64,
-    value: u64,
+    quantiles: [f64; N],
+    values: [u64; N],
 }
 
-impl RecentQuantile {
-    pub fn new(quantile: f64) -> Self {
+impl<const N: usize> RecentQuantiles<N> {
+    pub fn new(quantiles: [f64; N]) -> Self {
         Self {
             ring: [0; ERRORS],
             len: 0,
             next: 0,
             since_update: 0,
-            quantile: quantile.clamp(0.0, 1.0),
-            value: 0,
+            quantiles: quantiles.map(|q| q.clamp(0.0, 1.0)),
+            values: [0; N],
         }
     }
 
@@ -101,13 +106,15 @@ impl RecentQuantile {
         let mut sorted = self.ring;
         let s = &mut sorted[..self.len];
         s.sort_unstable();
-        let rank = ((self.quantile * self.len as f64).ceil() as usize).clamp(1, self.len);
-        self.value = s[rank - 1];
+        for (value, q) in self.values.iter_mut().zip(self.quantiles) {
+            let rank = ((q * s.len() as f64).ceil() as usize).clamp(1, s.len());
+            *value = s[rank - 1];
+        }
     }
 
-    /// The quantile of the values so far (0 before the first).
-    pub fn value(&self) -> u64 {
-        self.value
+    /// Quantile `i` (in the order given to `new`) of the values so far (0 before the first).
+    pub fn value(&self, i: usize) -> u64 {
+        self.values[i]
     }
 
     pub fn len(&self) -> usize {
@@ -119,7 +126,7 @@ impl RecentQuantile {
     }
 
     pub fn clear(&mut self) {
-        *self = Self::new(self.quantile);
+        *self = Self::new(self.quantiles);
     }
 }
 
@@ -154,13 +161,11 @@ pub struct ArrivalPredictor {
     anchor_ns: f64,
     anchor_seq: u64,
     /// How early (`predicted - stamp`) and how late (`stamp - predicted`) samples came.
-    early: RecentQuantile,
-    late: RecentQuantile,
+    early: RecentQuantiles<1>,
+    late: RecentQuantiles<1>,
     /// Arrival minus stamp of the samples seen exactly: the median, and the spread
-    /// around it (1 - COVERAGE and COVERAGE quantiles).
-    delay: RecentQuantile,
-    delay_lo: RecentQuantile,
-    delay_hi: RecentQuantile,
+    /// around it (`DELAY_*`: the median, the 1 - COVERAGE and COVERAGE quantiles).
+    delay: RecentQuantiles<3>,
     pub counts: PredictorCounts,
 }
 
@@ -184,11 +189,9 @@ impl ArrivalPredictor {
             period_ns: 0.0,
             anchor_ns: 0.0,
             anchor_seq: 0,
-            early: RecentQuantile::new(COVERAGE),
-            late: RecentQuantile::new(COVERAGE),
-            delay: RecentQuantile::new(0.5),
-            delay_lo: RecentQuantile::new(1.0 - COVERAGE),
-            delay_hi: RecentQuantile::new(COVERAGE),
+            early: RecentQuantiles::new([COVERAGE]),
+            late: RecentQuantiles::new([COVERAGE]),
+            delay: RecentQuantiles::new([0.5, 1.0 - COVERAGE, COVERAGE]),
             counts: PredictorCounts::default(),
         }
     }
@@ -209,34 +212,46 @@ impl ArrivalPredictor {
     /// delay, once learned.
     pub fn predicted(&self, seq: u64) -> Option<f64> {
         let p = self.period_ns()?;
-        Some(self.anchor_ns + (seq as f64 - self.anchor_seq as f64) * p + self.delay.value() as f64)
+        Some(
+            self.anchor_ns
+                + (seq as f64 - self.anchor_seq as f64) * p
+                + self.delay.value(DELAY_MEDIAN) as f64,
+        )
     }
 
     /// The first predicted arrival strictly after `t_ns`, and its seq.
     pub fn next_after(&self, t_ns: u64) -> Option<(u64, u64)> {
         let p = self.period_ns()?;
-        let first = self.anchor_ns + self.delay.value() as f64;
+        let first = self.anchor_ns + self.delay.value(DELAY_MEDIAN) as f64;
         let k = (((t_ns as f64 - first) / p).floor() + 1.0).max(1.0);
         Some((self.anchor_seq + k as u64, (first + k * p).max(0.0) as u64))
     }
 
     /// The usual delay from stamp to arrival (ns): the median over recent exact sightings.
     pub fn delay_ns(&self) -> u64 {
-        self.delay.value()
+        self.delay.value(DELAY_MEDIAN)
     }
 
     /// How long before the predicted arrival the spin should begin (ns): the recent
     /// early stamp errors' [`COVERAGE`] quantile, plus how much sooner than usual after
     /// its stamp a sample may arrive (the median delay less its low quantile).
     pub fn early_ns(&self) -> u64 {
-        self.early.value() + self.delay.value().saturating_sub(self.delay_lo.value())
+        self.early.value(0)
+            + self
+                .delay
+                .value(DELAY_MEDIAN)
+                .saturating_sub(self.delay.value(DELAY_LO))
     }
 
     /// How long after the predicted arrival the spin should go on (ns): the late stamp
     /// errors' quantile, plus how much later than usual after its stamp a sample may
     /// arrive.
     pub fn late_ns(&self) -> u64 {
-        self.late.value() + self.delay_hi.value().saturating_sub(self.delay.value())
+        self.late.value(0)
+            + self
+                .delay
+                .value(DELAY_HI)
+                .saturating_sub(self.delay.value(DELAY_MEDIAN))
     }
 
     /// One sample: `seq`, stamped `stamp_ns`, seen at `seen_ns`, `seen` telling whether
@@ -255,10 +270,7 @@ impl ArrivalPredictor {
         match seen {
             Seen::Exact => {
                 self.counts.exact += 1;
-                let d = seen_ns.saturating_sub(stamp_ns);
-                self.delay.push(d);
-                self.delay_lo.push(d);
-                self.delay_hi.push(d);
+                self.delay.push(seen_ns.saturating_sub(stamp_ns));
             }
             Seen::Early => self.counts.early += 1,
             Seen::Late => self.counts.late += 1,

@@ -14,7 +14,7 @@
 //! stops predicting and only blocks on the event (no CPU), with the watchdog deadline, so
 //! staleness is still published on time.
 
-use super::predict::{ArrivalPredictor, RecentQuantile, Seen};
+use super::predict::{ArrivalPredictor, RecentQuantiles, Seen};
 use super::tick::Ports;
 use crate::config::LoopMode;
 use crate::contract::{LATENCY_PREDICTION_ERROR, LATENCY_SPIN, LATENCY_WAKE};
@@ -38,6 +38,9 @@ pub const SPIN_MARGIN_NS: u64 = 2_000;
 pub const OVERSHOOT_COVERAGE: f64 = 0.9;
 /// The quantile of the sleeps' lateness taken as the earliest usual wake-up.
 pub const OVERSHOOT_FLOOR: f64 = 0.05;
+/// Indices of the lateness quantiles in [`Anticipation`].
+const LATE_FLOOR: usize = 0;
+const LATE_HIGH: usize = 1;
 /// The phase lock moves the tick grid by at most this fraction of a period per tick.
 pub const MAX_SLEW: f64 = 0.125;
 
@@ -58,9 +61,9 @@ pub struct Anticipation {
     pub predictor: ArrivalPredictor,
     /// Predictive mode spins (and records its spin time per tick); the phase lock does not.
     spins: bool,
-    /// How late the loop's sleeps end (ns): a high and a low quantile.
-    overshoot: RecentQuantile,
-    overshoot_floor: RecentQuantile,
+    /// How late the loop's sleeps end (ns): the [`OVERSHOOT_FLOOR`] and
+    /// [`OVERSHOOT_COVERAGE`] quantiles (`LATE_FLOOR`, `LATE_HIGH`).
+    overshoot: RecentQuantiles<2>,
     max_spin_ns: u64,
     /// Consecutive windows that ended with no sample.
     empty_windows: u32,
@@ -80,8 +83,7 @@ impl Anticipation {
         Self {
             predictor: ArrivalPredictor::new(),
             spins,
-            overshoot: RecentQuantile::new(OVERSHOOT_COVERAGE),
-            overshoot_floor: RecentQuantile::new(OVERSHOOT_FLOOR),
+            overshoot: RecentQuantiles::new([OVERSHOOT_FLOOR, OVERSHOOT_COVERAGE]),
             max_spin_ns: max_spin_ns.max(1),
             empty_windows: 0,
             pending: None,
@@ -115,23 +117,21 @@ impl Anticipation {
         let (_, expected) = self.predictor.next_after(after)?;
         Some(Plan {
             expected_ns: expected,
-            sleep_until_ns: expected.saturating_sub(guard + self.lead()),
+            sleep_until_ns: expected.saturating_sub(guard + self.lead(guard)),
             window_end_ns: expected + window,
         })
     }
 
     /// How long before the guard the loop asks to wake (ns): see [`OVERSHOOT_COVERAGE`].
-    fn lead(&self) -> u64 {
-        let guard = (self.predictor.early_ns() + SPIN_MARGIN_NS).min(self.max_spin_ns);
-        let cap = self.overshoot_floor.value() + self.max_spin_ns.saturating_sub(guard);
-        self.overshoot.value().min(cap)
+    fn lead(&self, guard: u64) -> u64 {
+        let cap = self.overshoot.value(LATE_FLOOR) + self.max_spin_ns.saturating_sub(guard);
+        self.overshoot.value(LATE_HIGH).min(cap)
     }
 
     /// Records how late a sleep for `target` ended (woke at `woke`).
     fn slept(&mut self, target: u64, woke: u64, latency: &mut LatencySet) {
         let late = woke.saturating_sub(target);
         self.overshoot.push(late);
-        self.overshoot_floor.push(late);
         latency.record(LATENCY_WAKE, late);
     }
 
@@ -311,7 +311,9 @@ impl PhaseLock {
         let period = self.ticker.period_ns();
         let deadline = self.ticker.next_deadline_ns();
         if let Some(plan) = self.a.plan(deadline.saturating_sub(period / 2)) {
-            let target = plan.window_end_ns.saturating_sub(self.a.overshoot_floor.value());
+            let target = plan
+                .window_end_ns
+                .saturating_sub(self.a.overshoot.value(LATE_FLOOR));
             let offset = wrap(target as i64 - deadline as i64, period as i64);
             let max = (MAX_SLEW * period as f64) as i64;
             self.ticker.shift(offset.clamp(-max, max));

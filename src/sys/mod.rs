@@ -1,5 +1,6 @@
-//! Operating-system interfaces: the clock, the real-time setup, signals.
+//! Operating-system interfaces: the clock, the real-time setup, signals, CPU time.
 
 pub mod clock;
+pub mod cputime;
 pub mod rt;
 pub mod signals;

@@ -3,7 +3,7 @@
 //! and restarts, and a publisher restart. Pure: no clock, no IPC.
 
 use crate::common::Rng;
-use servoloop::daemon::predict::{ArrivalPredictor, RecentQuantile, Seen};
+use servoloop::daemon::predict::{ArrivalPredictor, RecentQuantiles, Seen};
 
 const MS: u64 = 1_000_000;
 /// An arbitrary CLOCK_MONOTONIC origin (a machine up for about three hours).
@@ -168,17 +168,17 @@ fn the_same_sample_twice_is_ignored() {
 
 #[test]
 fn recent_quantile_is_the_rank_of_the_last_values() {
-    let mut q = RecentQuantile::new(0.95);
-    assert_eq!(q.value(), 0);
+    let mut q = RecentQuantiles::new([0.95, 0.5]);
+    assert_eq!((q.value(0), q.value(1)), (0, 0));
     for v in 1..=64u64 {
         q.push(v);
     }
-    // ceil(0.95 * 64) = 61st smallest of 1..=64.
-    assert_eq!(q.value(), 61);
+    // ceil(0.95 * 64) = 61st and ceil(0.5 * 64) = 32nd smallest of 1..=64.
+    assert_eq!((q.value(0), q.value(1)), (61, 32));
     // Old values leave the ring: 64 more of 1000 make it 1000.
     for _ in 0..64 {
         q.push(1000);
     }
-    assert_eq!(q.value(), 1000);
+    assert_eq!((q.value(0), q.value(1)), (1000, 1000));
     assert_eq!(q.len(), 64);
 }

@@ -17,13 +17,7 @@ const T: Duration = Duration::from_secs(10);
 /// /proc/PID/task/PID/stat. The loop thread alone, because that is where the wait
 /// strategy runs; the telemetry thread's steady polling is the same in every mode.
 fn cpu_ns(pid: u32) -> u64 {
-    let stat = std::fs::read_to_string(format!("/proc/{pid}/task/{pid}/stat")).unwrap();
-    let rest = &stat[stat.rfind(')').unwrap() + 2..];
-    let f: Vec<&str> = rest.split_whitespace().collect();
-    let ticks: u64 = f[11].parse::<u64>().unwrap() + f[12].parse::<u64>().unwrap();
-    // SAFETY: a plain query.
-    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as u64;
-    ticks * 1_000_000_000 / hz
+    servoloop::sys::cputime::cpu_time_ns(pid, Some(pid)).expect("the daemon's loop thread")
 }
 
 fn newest_status(c: &Client, within: Duration) -> ServoStatus {

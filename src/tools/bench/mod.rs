@@ -132,14 +132,9 @@ fn pin(cpu: Option<usize>) {
     let _ = crate::sys::rt::apply(&crate::sys::rt::RtOptions::tool(cpu));
 }
 
+/// A child's CPU time so far (ns).
 pub(super) fn cpu_ns(pid: u32) -> Option<u64> {
-    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
-    let rest = &stat[stat.rfind(')')? + 2..];
-    let f: Vec<&str> = rest.split_whitespace().collect();
-    let (utime, stime): (u64, u64) = (f.get(11)?.parse().ok()?, f.get(12)?.parse().ok()?);
-    // SAFETY: sysconf is a plain query.
-    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) }.max(1) as u64;
-    Some((utime + stime) * 1_000_000_000 / hz)
+    crate::sys::cputime::cpu_time_ns(pid, None)
 }
 
 fn curve(h: &Histogram<u64>) -> Vec<(f64, f64)> {
