@@ -6,6 +6,11 @@
 //! follow a smooth path (a 1 kHz servo sees consecutive, nearby configurations), 2,000
 //! samples long, cycled; both variants see exactly the same sequence.
 //!
+//! The jerk-limited output stage and pose tracking, side by side with `step/fast` (the
+//! default robot without its jerk limits: the acceleration stage alone): `step/fast_jerk`
+//! (its jerk limits on, as shipped) and `step/fast_pose` (jerk limits on, and a pose
+//! target instead of the twist: forward kinematics, the pose error, the feedforward).
+//!
 //! Two more groups show that the fast path stays cheap where it matters most, in the damped
 //! region and across the singular set itself (it certifies sigma_min to an absolute width
 //! there instead of calling the SVD, see src/solver/fast.rs):
@@ -16,7 +21,7 @@
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use servoloop::config::{Config, Overrides, SolverKind};
-use servoloop::contract::{FRAME_BASE, JointState, TwistCommand};
+use servoloop::contract::{FRAME_BASE, JointState, PoseCommand, TwistCommand};
 use servoloop::servo::step::{Inputs, Servo};
 use std::hint::black_box;
 
@@ -45,12 +50,31 @@ fn path(n: usize, wrist: impl Fn(f64) -> f64) -> Vec<[f64; 8]> {
 /// `kind`; `nullspace: false` switches the shipped null-space task off, so the step is the
 /// same work as the default robot's (a tracked twist, nothing else).
 fn config(robot: Option<&str>, kind: SolverKind, nullspace: bool) -> Config {
+    config_jerk(robot, kind, nullspace, false)
+}
+
+/// As `config`; `jerk: false` strips the robot's jerk limits (the baseline every figure
+/// before the jerk stage was measured on).
+fn config_jerk(robot: Option<&str>, kind: SolverKind, nullspace: bool, jerk: bool) -> Config {
     let overrides = Overrides {
         solver: Some(kind),
         ..Overrides::default()
     };
     match robot {
-        None => Config::from_toml(servoloop::config::DEFAULT_CONFIG_TOML, "bench", &overrides).unwrap(),
+        None => {
+            let text = servoloop::config::DEFAULT_CONFIG_TOML;
+            let text: String = if jerk {
+                text.to_string()
+            } else {
+                text.lines()
+                    .filter(|l| !l.starts_with("jerk_limit"))
+                    .collect::<Vec<_>>()
+                    .join("\n")
+            };
+            let c = Config::from_toml(&text, "bench", &overrides).unwrap();
+            assert_eq!(c.robot().limits.jerk_limited(), jerk);
+            c
+        }
         Some(name) => {
             let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/robots");
             let text = std::fs::read_to_string(dir.join(format!("{name}.toml"))).unwrap();
@@ -58,6 +82,13 @@ fn config(robot: Option<&str>, kind: SolverKind, nullspace: bool) -> Config {
             let mut text = text.replace(&format!("urdf = \"{name}.urdf\""), &format!("urdf = {urdf:?}"));
             if !nullspace {
                 text = text.replace("\ngain = 1.0\n", "\ngain = 0.0\n");
+            }
+            if !jerk {
+                text = text
+                    .lines()
+                    .filter(|l| !l.starts_with("jerk_limit"))
+                    .collect::<Vec<_>>()
+                    .join("\n");
             }
             Config::from_toml(&text, name, &overrides).unwrap()
         }
@@ -89,6 +120,25 @@ fn bench_one(
     config: &Config,
     positions: &[[f64; 8]],
 ) {
+    bench_command(group, name, config, positions, false);
+}
+
+/// One step per iteration; `pose`: a pose target 2 cm from the path's first tool pose
+/// instead of the twist (same validation and solve; FK and the pose error on top).
+fn bench_command(
+    group: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>,
+    name: &str,
+    config: &Config,
+    positions: &[[f64; 8]],
+    pose: bool,
+) {
+    let f = config.robot().chain.frames(&servoloop::kinematics::joint_vec(
+        &positions[0][..config.robot().dof()],
+    ));
+    let r = nalgebra::UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(
+        f.tool_rot,
+    ));
+    let target = [f.tool_point.x + 0.02, f.tool_point.y, f.tool_point.z];
     let mut s = Servo::new(config);
     let dof = config.robot().dof() as u32;
     let mut k = 0usize;
@@ -107,7 +157,7 @@ fn bench_one(
                     position,
                     velocity: [0.0; 8],
                 }),
-                twist: Some(TwistCommand {
+                twist: (!pose).then_some(TwistCommand {
                     seq: k as u64,
                     stamp_ns: now,
                     frame: FRAME_BASE,
@@ -116,6 +166,14 @@ fn bench_one(
                     angular: [0.0, 0.1, 0.2],
                 }),
                 jog: None,
+                pose: pose.then_some(PoseCommand {
+                    seq: k as u64,
+                    stamp_ns: now,
+                    frame: 0,
+                    reserved: 0,
+                    position: target,
+                    orientation: [r.i, r.j, r.k, r.w],
+                }),
             };
             // By reference: moving the 160-byte output into black_box would add a
             // memcpy call that is the harness's, not the step's.
@@ -127,10 +185,15 @@ fn bench_one(
 
 fn bench_group(c: &mut Criterion, group_name: &str, positions: &[[f64; 8]], robots: bool) {
     let mut group = c.benchmark_group(group_name);
+    // Without jerk limits: the same work as before they existed (see `fast_jerk`).
     for (name, kind) in [("reference", SolverKind::Reference), ("fast", SolverKind::Fast)] {
         bench_one(&mut group, name, &config(None, kind, false), positions);
     }
     if robots {
+        // The output stage and pose tracking, beside `fast` (which has no jerk limits).
+        let jerk = config_jerk(None, SolverKind::Fast, false, true);
+        bench_command(&mut group, "fast_jerk", &jerk, positions, false);
+        bench_command(&mut group, "fast_pose", &jerk, positions, true);
         // Every chain through the general kinematics (no closed form), the same work per
         // tick as `fast` (a tracked twist); and the Panda with its shipped null-space task
         // on (`fast_panda_nullspace`: a second solve, the projection and the share).

@@ -4,7 +4,7 @@
 #    processes on isolated iceoryx2 prefixes; benches and examples are built and smoke-run).
 # 2. The Python client's suite (pytest) against the real daemon, in a virtual environment
 #    this script creates and fills from PyPI (clients/python/requirements-test.txt:
-#    iceoryx2==0.10.0, numpy, pytest, vermin, prometheus-client).
+#    iceoryx2==0.10.0, numpy, pytest, vermin, prometheus-client, ruckig, pin).
 # The last line is the total over all suites, "N passed, M failed".
 set -euo pipefail
 cd "$(dirname "$0")/.."

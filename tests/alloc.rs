@@ -5,7 +5,7 @@
 //! parallel in this binary do not see each other's allocations.
 
 use servoloop::contract::{
-    FRAME_BASE, FRAME_TOOL, JointJogCommand, JointRates, JointState, StatusCode, TwistCommand,
+    FRAME_BASE, FRAME_TOOL, JointJogCommand, JointRates, JointState, PoseCommand, StatusCode, TwistCommand,
 };
 use servoloop::daemon::latency::LatencySet;
 use servoloop::kinematics::MAX_DOF;
@@ -134,10 +134,34 @@ impl Stream {
             reserved: 0,
             velocity: [0.5, -0.5, 0.3, 2.0, -2.0, 3.0, 0.0, 0.0],
         });
+        // Pose targets in phases 3 and 4 (4 has no twists: the pose is the command in force),
+        // every tenth one unreachable or with a bad quaternion (rejected).
+        let pose = ((phase == 3 || phase == 4) && k % 10 == 3).then(|| PoseCommand {
+            seq: k,
+            stamp_ns: now,
+            frame: 0,
+            reserved: 0,
+            position: if k % 100 == 3 {
+                [5.0, 0.0, 0.0]
+            } else {
+                [0.9, 0.1 * (0.4 * t).sin(), 0.9]
+            },
+            orientation: if k % 100 == 13 {
+                [0.0, 0.0, 0.0, 2.0]
+            } else {
+                [
+                    0.0,
+                    std::f64::consts::FRAC_1_SQRT_2,
+                    0.0,
+                    std::f64::consts::FRAC_1_SQRT_2,
+                ]
+            },
+        });
         Inputs {
             joint_state,
             twist,
             jog,
+            pose,
         }
     }
 }
@@ -505,7 +529,7 @@ fn soak_a_million_ticks() {
     assert!(c.status_changes == status_changes || c.status_changes == status_changes + 1);
     // Rejections: each tick rejects at most one message per channel; the total the servo
     // counts is at least the ticks that reported one.
-    let rejected = c.rejected_joint_state + c.rejected_twist + c.rejected_jog;
+    let rejected = c.rejected_joint_state + c.rejected_twist + c.rejected_jog + c.rejected_pose;
     assert!(
         rejected >= rejections && rejections > 1000,
         "rejected {rejected}, ticks with a rejection {rejections}"
@@ -529,6 +553,11 @@ fn the_step_of_every_shipped_robot_allocates_nothing() {
         let mut servo = Servo::new(&config);
         let dof = config.robot().dof();
         let q0 = *config.sim_initial();
+        let f = config.robot().chain.frames(&q0);
+        let r = nalgebra::UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(
+            f.tool_rot,
+        ));
+        let start = (f.tool_point, [r.i, r.j, r.k, r.w]);
         let inputs = |k: u64| {
             let t = k as f64 * 1e-3;
             let position = std::array::from_fn(|i| {
@@ -556,6 +585,16 @@ fn the_step_of_every_shipped_robot_allocates_nothing() {
                     angular: [0.0, 0.1, 0.2],
                 }),
                 jog: None,
+                // The tool's start pose, 2 cm up, in every third block of 5000 ticks (the
+                // newest command wins: pose and twist in turn).
+                pose: (k / 5000 % 3 == 2).then(|| PoseCommand {
+                    seq: k,
+                    stamp_ns: 1_000_000_000 + k * TICK_NS + 1,
+                    frame: 0,
+                    reserved: 0,
+                    position: [start.0[0], start.0[1], start.0[2] + 0.02],
+                    orientation: start.1,
+                }),
             }
         };
         for k in 1..=20_000 {

@@ -265,16 +265,20 @@ pub struct SendArgs {
         value_name = "VX,VY,VZ,WX,WY,WZ",
         allow_hyphen_values = true,
         value_parser = vector6,
-        conflicts_with = "jog",
-        required_unless_present = "jog"
+        conflicts_with_all = ["jog", "pose"],
+        required_unless_present_any = ["jog", "pose"]
     )]
     pub twist: Option<[f64; 6]>,
     /// Frame of the twist's axes.
     #[arg(long, value_enum, default_value_t = TwistFrame::Base)]
     pub frame: TwistFrame,
     /// Joint rates q1,...,qn (rad/s).
-    #[arg(long, value_name = "Q1,...,QN", allow_hyphen_values = true, value_delimiter = ',', value_parser = number)]
+    #[arg(long, value_name = "Q1,...,QN", allow_hyphen_values = true, value_delimiter = ',', value_parser = number,
+          conflicts_with = "pose")]
     pub jog: Option<Vec<f64>>,
+    /// Target pose x,y,z (m), qx,qy,qz,qw (unit quaternion), of the tool in the base frame.
+    #[arg(long, value_name = "X,Y,Z,QX,QY,QZ,QW", allow_hyphen_values = true, value_parser = pose7)]
+    pub pose: Option<[f64; 7]>,
     /// Publication rate (Hz).
     #[arg(long, value_name = "HZ", value_parser = command_rate, default_value_t = 100.0)]
     pub rate: f64,
@@ -433,6 +437,21 @@ fn vector6(s: &str) -> Result<[f64; 6], String> {
         .as_slice()
         .try_into()
         .map_err(|_| format!("expected 6 values, got {}", values.len()))
+}
+
+fn pose7(s: &str) -> Result<[f64; 7], String> {
+    let values = s.split(',').map(number).collect::<Result<Vec<f64>, String>>()?;
+    let pose: [f64; 7] = values
+        .as_slice()
+        .try_into()
+        .map_err(|_| format!("expected 7 values (x,y,z,qx,qy,qz,qw), got {}", values.len()))?;
+    let norm = pose[3..].iter().map(|x| x * x).sum::<f64>().sqrt();
+    if (norm - 1.0).abs() > 1e-3 {
+        return Err(format!(
+            "qx,qy,qz,qw must be a unit quaternion, its norm is {norm}"
+        ));
+    }
+    Ok(pose)
 }
 
 fn robot_name(s: &str) -> Result<String, String> {

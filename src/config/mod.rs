@@ -209,6 +209,8 @@ pub enum LimitSource {
     DefaultRule,
     /// A continuous joint: no position bound.
     Unbounded,
+    /// No value, and none needed (a jerk limit is optional).
+    Absent,
 }
 
 impl LimitSource {
@@ -219,6 +221,7 @@ impl LimitSource {
             Self::Override => "config [joint_limits]".into(),
             Self::DefaultRule => format!("default: full speed in {ACCELERATION_RAMP_S} s"),
             Self::Unbounded => "continuous joint: unbounded".into(),
+            Self::Absent => "none".into(),
         }
     }
 }
@@ -228,6 +231,7 @@ pub struct JointLimitSources {
     pub position: LimitSource,
     pub velocity: LimitSource,
     pub acceleration: LimitSource,
+    pub jerk: LimitSource,
 }
 
 impl RobotModel {
@@ -275,6 +279,28 @@ pub struct ServoSettings {
     /// Predictive mode: the most the loop busy-polls per tick (s,
     /// `servo.max_spin`), the bound on its CPU use beyond the tick itself.
     pub max_spin: f64,
+    pub pose: PoseSettings,
+}
+
+/// Pose tracking (`servo.pose`): how a pose error becomes a twist, when the target counts
+/// as reached, and which targets are out of reach.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PoseSettings {
+    /// 1/s: the linear velocity is `gain_linear * position error` (base frame).
+    pub gain_linear: f64,
+    /// 1/s: the angular velocity is `gain_angular * rotation error` (axis-angle, base frame).
+    pub gain_angular: f64,
+    /// Caps on the twist's linear (m/s) and angular (rad/s) speed.
+    pub max_linear_speed: f64,
+    pub max_angular_speed: f64,
+    /// ARRIVED within these (m, rad).
+    pub tolerance_linear: f64,
+    pub tolerance_angular: f64,
+    /// Targets further than this from the base origin (m) are rejected: the chain's reach
+    /// (the sum of its link lengths, an upper bound) plus `servo.pose.reach_margin`.
+    pub max_distance: f64,
+    /// `servo.pose.feedforward`: the target's estimated velocity is added to the twist.
+    pub feedforward: bool,
 }
 
 /// The secondary task in the null space of the primary one (`servo.nullspace`): joint

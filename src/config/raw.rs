@@ -101,6 +101,8 @@ pub(super) struct RawJointLimits {
     /// Not in URDF 1.0: without it the default rule applies (full speed in
     /// `ACCELERATION_RAMP_S`), or URDF 1.2's `<limit acceleration>` when present.
     pub acceleration_limit: Option<f64>,
+    /// rad/s^3 (m/s^3), > 0: on every joint or on none (see `joints[].jerk_limit`).
+    pub jerk_limit: Option<f64>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -131,6 +133,10 @@ pub(super) struct RawJoint {
     pub velocity_limit: f64,
     /// rad/s^2, > 0.
     pub acceleration_limit: f64,
+    /// rad/s^3, > 0. Optional, but on every joint or on none: the output stage shapes the
+    /// whole rate vector on one time law (docs/output-stage.md).
+    #[serde(default)]
+    pub jerk_limit: Option<f64>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -167,6 +173,38 @@ pub(super) struct RawServo {
     /// > 0 and at most one period. Default: a tenth of the period.
     #[serde(default)]
     pub max_spin: Option<f64>,
+    /// Pose tracking (`pose_command`); absent: the defaults of each key.
+    #[serde(default)]
+    pub pose: RawPose,
+}
+
+/// How a pose target becomes a twist: `v = gain_linear * (p* - p)` capped at
+/// `max_linear_speed`, `w = gain_angular * axis-angle(R* R^T)` capped at
+/// `max_angular_speed` (base frame). Every key optional.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawPose {
+    /// 1/s, > 0. Default 5 (the error falls by e in 0.2 s). Higher tracks a moving target
+    /// closer but overshoots a step on a sluggish drive: with a 20 ms actuator lag, 5 does
+    /// not overshoot and 10 overshoots a 5 cm step by 4 mm (tests/integration/pose.rs).
+    pub gain_linear: Option<f64>,
+    /// 1/s, > 0. Default 5.
+    pub gain_angular: Option<f64>,
+    /// m/s, > 0. Default 0.5.
+    pub max_linear_speed: Option<f64>,
+    /// rad/s, > 0. Default 1.5.
+    pub max_angular_speed: Option<f64>,
+    /// ARRIVED within this distance (m), > 0. Default 0.001.
+    pub tolerance_linear: Option<f64>,
+    /// ARRIVED within this rotation angle (rad), > 0. Default 0.01.
+    pub tolerance_angular: Option<f64>,
+    /// Targets further from the base origin than the chain's reach (the sum of its link
+    /// lengths) plus this (m, >= 0) are rejected. Default 0.1.
+    pub reach_margin: Option<f64>,
+    /// Add the target's own velocity, estimated from consecutive targets (low-passed), to
+    /// the twist, and extrapolate the target by it to the tick's time: a moving target is
+    /// tracked without the lag `speed / gain`. A fixed target has none. Default true.
+    pub feedforward: Option<bool>,
 }
 
 #[derive(Debug, Deserialize)]

@@ -4,7 +4,7 @@
 use super::raw::{RawConfig, RawJoint, RawJointLimits, RawRealtime, RawRobot, RawServo, RawSim, RawTool};
 use super::urdf::UrdfChain;
 use super::{ACCELERATION_RAMP_S, ClosedForm, Config, InputLimits, RobotModel, RtOptions, ServoSettings};
-use super::{JointLimitSources, LimitSource, ModelSource, Nullspace, UrdfInfo};
+use super::{JointLimitSources, LimitSource, ModelSource, Nullspace, PoseSettings, UrdfInfo};
 use super::{LoopMode, MAX_RATE_HZ, MIN_RATE_HZ};
 use crate::kinematics::irb1400::Irb1400Params;
 use crate::kinematics::limits::JointLimits;
@@ -132,10 +132,17 @@ fn robot(r: &RawRobot, joints: &[RawJoint], t: &RawTool) -> Result<RobotModel, I
             )
         })?),
     };
+    all_or_no_jerk(&limits, |i| format!("joints[{i}].jerk_limit"))?;
+    let jerk_source = if limits.jerk_limited() {
+        LimitSource::Toml
+    } else {
+        LimitSource::Absent
+    };
     let sources = JointLimitSources {
         position: LimitSource::Toml,
         velocity: LimitSource::Toml,
         acceleration: LimitSource::Toml,
+        jerk: jerk_source,
     };
     Ok(RobotModel {
         name: r.name.clone(),
@@ -192,6 +199,7 @@ fn urdf_robot(
             },
             velocity: LimitSource::Urdf,
             acceleration: LimitSource::Urdf,
+            jerk: LimitSource::Absent,
         };
         let (mut lower, mut upper) = (j.lower, j.upper);
         if let Some(v) = o.position_min {
@@ -249,8 +257,14 @@ fn urdf_robot(
         limits.upper[i] = upper;
         limits.velocity[i] = velocity;
         limits.acceleration[i] = acceleration;
+        if let Some(jerk) = o.jerk_limit {
+            limits.jerk[i] = positive(&k("jerk_limit"), jerk)?;
+            src.jerk = LimitSource::Override;
+        }
         sources.push(src);
     }
+    let names: Vec<&str> = u.joints.iter().map(|j| j.name.as_str()).collect();
+    all_or_no_jerk(&limits, |i| format!("joint_limits.{}.jerk_limit", names[i]))?;
     let specs: Vec<_> = u.joints.iter().map(|j| j.spec).collect();
     let chain = Chain::new(&specs, u.tip, tool(t)?).map_err(|e| ValidateError {
         file: Some(file.to_string()),
@@ -274,6 +288,25 @@ fn urdf_robot(
     })
 }
 
+/// Jerk limits shape the whole rate vector on one time law: every joint has one or none.
+fn all_or_no_jerk(limits: &JointLimits, key: impl Fn(usize) -> String) -> Result<(), Invalid> {
+    let n = limits.dof;
+    let set = (0..n).filter(|&i| limits.jerk[i] > 0.0).count();
+    if set == 0 || set == n {
+        return Ok(());
+    }
+    let missing = (0..n).find(|&i| limits.jerk[i] == 0.0).unwrap_or(0);
+    let given = (0..n).find(|&i| limits.jerk[i] > 0.0).unwrap_or(0);
+    Err((
+        key(missing),
+        format!(
+            "missing: jerk limits shape the whole rate vector on one time law, so they must be \
+             set on every joint or on none ({} has one)",
+            key(given)
+        ),
+    ))
+}
+
 /// Joint `i`: its DH row, and its limits written into `limits`.
 fn joint(i: usize, j: &RawJoint, limits: &mut JointLimits) -> Result<DhJoint, Invalid> {
     let k = |field: &str| format!("joints[{i}].{field}");
@@ -292,6 +325,9 @@ fn joint(i: usize, j: &RawJoint, limits: &mut JointLimits) -> Result<DhJoint, In
     limits.upper[i] = upper;
     limits.velocity[i] = positive(&k("velocity_limit"), j.velocity_limit)?;
     limits.acceleration[i] = positive(&k("acceleration_limit"), j.acceleration_limit)?;
+    if let Some(jerk) = j.jerk_limit {
+        limits.jerk[i] = positive(&k("jerk_limit"), jerk)?;
+    }
     Ok(DhJoint {
         a: finite(&k("a"), j.a)?,
         alpha: finite(&k("alpha"), j.alpha)?,
@@ -314,9 +350,29 @@ fn tool(t: &RawTool) -> Result<Isometry3<f64>, Invalid> {
     ))
 }
 
+/// `servo.pose`, each key or its default.
+fn pose(s: &RawServo, robot: &RobotModel) -> Result<PoseSettings, Invalid> {
+    let p = &s.pose;
+    let get = |key: &str, v: Option<f64>, default: f64| {
+        positive(&format!("servo.pose.{key}"), v.unwrap_or(default))
+    };
+    let margin = non_negative("servo.pose.reach_margin", p.reach_margin.unwrap_or(0.1))?;
+    Ok(PoseSettings {
+        gain_linear: get("gain_linear", p.gain_linear, 5.0)?,
+        gain_angular: get("gain_angular", p.gain_angular, 5.0)?,
+        max_linear_speed: get("max_linear_speed", p.max_linear_speed, 0.5)?,
+        max_angular_speed: get("max_angular_speed", p.max_angular_speed, 1.5)?,
+        tolerance_linear: get("tolerance_linear", p.tolerance_linear, 1e-3)?,
+        tolerance_angular: get("tolerance_angular", p.tolerance_angular, 0.01)?,
+        max_distance: robot.chain.reach(&robot.limits.lower, &robot.limits.upper) + margin,
+        feedforward: p.feedforward.unwrap_or(true),
+    })
+}
+
 /// The servo section; the position margin goes into `limits` (it shapes the braking).
 fn servo(s: &RawServo, robot: &mut RobotModel) -> Result<ServoSettings, Invalid> {
     let nullspace = nullspace(s, &robot.limits)?;
+    let pose = pose(s, robot)?;
     let limits = &mut robot.limits;
     let rate_hz = finite("servo.rate_hz", s.rate_hz)?;
     if !(MIN_RATE_HZ..=MAX_RATE_HZ).contains(&rate_hz) {
@@ -386,6 +442,7 @@ fn servo(s: &RawServo, robot: &mut RobotModel) -> Result<ServoSettings, Invalid>
         None => 0.1 * period,
     };
     Ok(ServoSettings {
+        pose,
         phase_lock: s.phase_lock,
         max_spin,
         task_mask,

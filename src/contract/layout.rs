@@ -88,6 +88,17 @@ pub fn layouts() -> Vec<TypeLayout> {
                 field!(JointJogCommand, velocity, "f64", J),
             ],
         ),
+        type_layout::<PoseCommand>(
+            "PoseCommand",
+            vec![
+                field!(PoseCommand, seq, "u64", 1),
+                field!(PoseCommand, stamp_ns, "u64", 1),
+                field!(PoseCommand, frame, "u32", 1),
+                field!(PoseCommand, reserved, "u32", 1),
+                field!(PoseCommand, position, "f64", 3),
+                field!(PoseCommand, orientation, "f64", 4),
+            ],
+        ),
         type_layout::<JointRates>(
             "JointRates",
             vec![
@@ -155,6 +166,10 @@ pub fn layouts() -> Vec<TypeLayout> {
                 field!(ServoStatus, arrivals_late, "u64", 1),
                 field!(ServoStatus, phase_lock, "u32", 1),
                 field!(ServoStatus, reserved2, "u32", 1),
+                field!(ServoStatus, rejected_pose, "u64", 1),
+                field!(ServoStatus, hard_stops, "u64", 1),
+                field!(ServoStatus, pose_error_linear, "f64", 1),
+                field!(ServoStatus, pose_error_angular, "f64", 1),
             ],
         ),
     ]

@@ -1,4 +1,4 @@
-//! The IPC contract, version 3: payload types, service names, QoS and status codes.
+//! The IPC contract, version 4: payload types, service names, QoS and status codes.
 //! This is public API; `docs/ipc-contract.md` documents it byte by byte and
 //! `tests/integration/contract_layout.rs` pins every size, alignment and offset.
 //!
@@ -15,7 +15,7 @@ pub mod table;
 pub use layout::{FieldLayout, TypeLayout, layouts};
 
 /// Version of this contract; carried in [`ServoStatus::contract_version`].
-pub const CONTRACT_VERSION: u32 = 3;
+pub const CONTRACT_VERSION: u32 = 4;
 /// Joint arrays are this long on the wire, whatever the robot's `dof`.
 pub const MAX_JOINTS: usize = 8;
 // The servo writes a chain's joints straight into the wire arrays: they must be as long
@@ -118,6 +118,30 @@ pub struct JointJogCommand {
     pub velocity: [f64; MAX_JOINTS],
 }
 
+/// [`PoseCommand::frame`]: the only frame a pose target may be given in (contract
+/// version 4; other values are rejected with `BAD_FRAME`).
+pub const POSE_FRAME_BASE: u32 = 0;
+
+/// A target pose of the tool (contract version 4): the servo turns the error between the
+/// tool's current pose and this one into a twist every tick.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("servoloop::PoseCommand")]
+#[repr(C)]
+pub struct PoseCommand {
+    pub seq: u64,
+    /// When the target was issued (CLOCK_MONOTONIC ns); its age drives the timeout: the
+    /// sender must keep publishing it, as with twists.
+    pub stamp_ns: u64,
+    /// [`POSE_FRAME_BASE`]: `position` and `orientation` are in the robot's base frame.
+    pub frame: u32,
+    pub reserved: u32,
+    /// Target tool-point position (m), base frame.
+    pub position: [f64; 3],
+    /// Target tool orientation, a unit quaternion `[x, y, z, w]` (the tool frame's axes in
+    /// the base frame); a norm off by more than 1e-3 is rejected.
+    pub orientation: [f64; 4],
+}
+
 /// The daemon's answer: joint-rate commands for the controller.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[type_name("servoloop::JointRates")]
@@ -202,6 +226,8 @@ pub const LATENCY_NAMES: [&str; LATENCY_COUNT] =
 pub const CHANNEL_JOINT_STATE: u32 = Channel::JointState as u32;
 pub const CHANNEL_TWIST: u32 = Channel::Twist as u32;
 pub const CHANNEL_JOG: u32 = Channel::Jog as u32;
+/// Contract version 4.
+pub const CHANNEL_POSE: u32 = Channel::Pose as u32;
 
 /// The servo's input channels.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -210,10 +236,11 @@ pub enum Channel {
     JointState = 1,
     Twist = 2,
     Jog = 3,
+    Pose = 4,
 }
 
 impl Channel {
-    pub const ALL: [Channel; 3] = [Self::JointState, Self::Twist, Self::Jog];
+    pub const ALL: [Channel; 4] = [Self::JointState, Self::Twist, Self::Jog, Self::Pose];
     pub const COUNT: usize = Self::ALL.len();
     /// 0-based, for per-channel arrays.
     pub const fn index(self) -> usize {
@@ -225,6 +252,7 @@ impl Channel {
             Self::JointState => TOPIC_JOINT_STATE,
             Self::Twist => TOPIC_TWIST_COMMAND,
             Self::Jog => TOPIC_JOG_COMMAND,
+            Self::Pose => TOPIC_POSE_COMMAND,
         }
     }
 }
@@ -296,6 +324,17 @@ pub struct ServoStatus {
     /// 1 when the clocked loop's phase is locked to the arrivals (`servo.phase_lock`).
     pub phase_lock: u32,
     pub reserved2: u32,
+    // Contract version 4 (appended).
+    /// Pose commands rejected (see `last_reject_reason`).
+    pub rejected_pose: u64,
+    /// Ticks where the rates dropped to zero at once from a nonzero value, outside the
+    /// acceleration and jerk limits: a stale joint state (docs/output-stage.md).
+    pub hard_stops: u64,
+    /// While a pose command is in force: the distance from the tool point to the target
+    /// (m) and the rotation angle between the tool orientation and the target's (rad),
+    /// as of the latest tick; -1 and -1 otherwise.
+    pub pose_error_linear: f64,
+    pub pose_error_angular: f64,
 }
 
 /// How often the status is published.
@@ -323,6 +362,9 @@ pub enum StatusCode {
     /// A second publisher is sending commands of a kind another publisher controls: its
     /// samples are rejected (contract version 2).
     SourceConflict = 8,
+    /// A pose command is in force and the tool is within `servo.pose.tolerance_linear` and
+    /// `tolerance_angular` of it (contract version 4).
+    Arrived = 9,
 }
 
 /// Most severe first: no trustworthy robot state beats everything; then garbage on an
@@ -330,7 +372,7 @@ pub enum StatusCode {
 /// in control (a deployment bug: two programs think they drive the arm); then the two
 /// "not moving because no valid command" states; then the limits that shape an otherwise
 /// valid motion.
-pub const SEVERITY_ORDER: [StatusCode; 9] = [
+pub const SEVERITY_ORDER: [StatusCode; 10] = [
     StatusCode::StaleJointState,
     StatusCode::InvalidInput,
     StatusCode::SourceConflict,
@@ -339,6 +381,7 @@ pub const SEVERITY_ORDER: [StatusCode; 9] = [
     StatusCode::JointLimit,
     StatusCode::Scaled,
     StatusCode::Damped,
+    StatusCode::Arrived,
     StatusCode::Ok,
 ];
 
@@ -374,6 +417,7 @@ impl StatusCode {
             StatusCode::InvalidInput => "INVALID_INPUT",
             StatusCode::NoCommand => "NO_COMMAND",
             StatusCode::SourceConflict => "SOURCE_CONFLICT",
+            StatusCode::Arrived => "ARRIVED",
         }
     }
 }
@@ -390,17 +434,25 @@ pub enum RejectReason {
     OutOfRange = 3,
     #[error("the stamp lies in the future (another clock?)")]
     FutureStamp = 4,
-    #[error("unknown twist frame")]
+    #[error("unknown twist or pose frame")]
     BadFrame = 5,
+    /// Contract version 4.
+    #[error("the orientation is not a unit quaternion (norm off by more than 1e-3)")]
+    BadQuaternion = 6,
+    /// Contract version 4.
+    #[error("the target position lies beyond the robot's reach")]
+    Unreachable = 7,
 }
 
 impl RejectReason {
-    pub const ALL: [RejectReason; 5] = [
+    pub const ALL: [RejectReason; 7] = [
         Self::NonFinite,
         Self::WrongDof,
         Self::OutOfRange,
         Self::FutureStamp,
         Self::BadFrame,
+        Self::BadQuaternion,
+        Self::Unreachable,
     ];
     /// The name clients show (upper snake case, like the status names).
     pub fn name(self) -> &'static str {
@@ -410,6 +462,8 @@ impl RejectReason {
             Self::OutOfRange => "OUT_OF_RANGE",
             Self::FutureStamp => "FUTURE_STAMP",
             Self::BadFrame => "BAD_FRAME",
+            Self::BadQuaternion => "BAD_QUATERNION",
+            Self::Unreachable => "UNREACHABLE",
         }
     }
 }
@@ -431,5 +485,6 @@ pub fn service_topics(robot: &str) -> Vec<(String, &'static str, bool)> {
 pub const TOPIC_JOINT_STATE: &str = "joint_state";
 pub const TOPIC_TWIST_COMMAND: &str = "twist_command";
 pub const TOPIC_JOG_COMMAND: &str = "jog_command";
+pub const TOPIC_POSE_COMMAND: &str = "pose_command";
 pub const TOPIC_JOINT_RATES: &str = "joint_rates";
 pub const TOPIC_STATUS: &str = "status";

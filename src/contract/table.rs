@@ -16,7 +16,7 @@ pub struct Service {
     pub has_event: bool,
 }
 
-pub const SERVICES: [Service; 5] = [
+pub const SERVICES: [Service; 6] = [
     Service {
         topic: TOPIC_JOINT_STATE,
         type_name: "servoloop::JointState",
@@ -30,6 +30,11 @@ pub const SERVICES: [Service; 5] = [
     Service {
         topic: TOPIC_JOG_COMMAND,
         type_name: "servoloop::JointJogCommand",
+        has_event: false,
+    },
+    Service {
+        topic: TOPIC_POSE_COMMAND,
+        type_name: "servoloop::PoseCommand",
         has_event: false,
     },
     Service {
@@ -96,6 +101,7 @@ pub fn contract_json(robot: &str) -> Value {
         "max_joints": MAX_JOINTS,
         "status_period_ns": STATUS_PERIOD_NS,
         "flag_final": FLAG_FINAL,
+        "pose_frames": [{ "code": POSE_FRAME_BASE, "name": "base" }],
         "frames": [{ "code": FRAME_BASE, "name": "base" }, { "code": FRAME_TOOL, "name": "tool" }],
         "modes": modes(),
         "latency": LATENCY_NAMES,

@@ -28,8 +28,8 @@ mod wake;
 
 use crate::config::{Config, LoopMode, RtOptions};
 use crate::contract::{
-    LATENCY_COUNT, LatencySummary, TOPIC_JOG_COMMAND, TOPIC_JOINT_RATES, TOPIC_JOINT_STATE, TOPIC_STATUS,
-    TOPIC_TWIST_COMMAND,
+    LATENCY_COUNT, LatencySummary, TOPIC_JOG_COMMAND, TOPIC_JOINT_RATES, TOPIC_JOINT_STATE,
+    TOPIC_POSE_COMMAND, TOPIC_STATUS, TOPIC_TWIST_COMMAND,
 };
 use crate::ipc::{self, Ipc, IpcError};
 use crate::servo::step::{Inputs, Servo, StepCounters};
@@ -244,6 +244,7 @@ impl Daemon {
             // The command channels' receive path too (looking, not taking).
             let _ = std::hint::black_box(ports.twist.has_samples());
             let _ = std::hint::black_box(ports.jog.has_samples());
+            let _ = std::hint::black_box(ports.pose.has_samples());
         };
         let Some(woke) = self.wake.wait(
             &self.ports,
@@ -349,9 +350,11 @@ fn open_ports(
     let ports = Ports {
         twist_service: ipc::latest_value_service(node, robot, TOPIC_TWIST_COMMAND)?,
         jog_service: ipc::latest_value_service(node, robot, TOPIC_JOG_COMMAND)?,
+        pose_service: ipc::latest_value_service(node, robot, TOPIC_POSE_COMMAND)?,
         joint_state: ipc::subscriber(node, robot, TOPIC_JOINT_STATE)?,
         twist: ipc::subscriber(node, robot, TOPIC_TWIST_COMMAND)?,
         jog: ipc::subscriber(node, robot, TOPIC_JOG_COMMAND)?,
+        pose: ipc::subscriber(node, robot, TOPIC_POSE_COMMAND)?,
         rates: ipc::publisher(node, robot, TOPIC_JOINT_RATES)?,
         rates_event: ipc::notifier(node, robot, TOPIC_JOINT_RATES)?,
         status: ipc::publisher(node, robot, TOPIC_STATUS)?,

@@ -99,7 +99,14 @@ impl Events {
     fn log(&mut self, s: &Snapshot) {
         let seen = self.seen;
         let (c, p) = (&s.counters, &seen.counters);
-        let rejected = |c: &StepCounters| [c.rejected_joint_state, c.rejected_twist, c.rejected_jog];
+        let rejected = |c: &StepCounters| {
+            [
+                c.rejected_joint_state,
+                c.rejected_twist,
+                c.rejected_jog,
+                c.rejected_pose,
+            ]
+        };
         for ch in Channel::ALL {
             let i = ch.index();
             if rejected(c)[i] > rejected(p)[i] && !self.logged_first_reject[i] {
@@ -282,6 +289,8 @@ pub(super) fn log_summary(label: &str, s: &RunSummary) {
         rejected_joint_state = c.rejected_joint_state,
         rejected_twist = c.rejected_twist,
         rejected_jog = c.rejected_jog,
+        rejected_pose = c.rejected_pose,
+        hard_stops = c.hard_stops,
         rejected_foreign_source = c.rejected_foreign_source,
         source_takeovers = io.source_takeovers,
         send_failures = io.send_failures,

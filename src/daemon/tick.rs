@@ -7,7 +7,8 @@ use super::handover::{IoCounters, LoopSide, Snapshot, Summaries};
 use crate::config::{Config, LoopMode};
 use crate::contract::{
     CONTRACT_VERSION, JointJogCommand, JointRates, JointState, LATENCY_COMPUTE, LATENCY_COUNT,
-    LATENCY_INPUT_AGE, LATENCY_TICK, LatencySummary, STATUS_PERIOD_NS, ServoStatus, TwistCommand,
+    LATENCY_INPUT_AGE, LATENCY_TICK, LatencySummary, PoseCommand, STATUS_PERIOD_NS, ServoStatus,
+    TwistCommand,
 };
 use crate::ipc::{self, Ipc, Pub, PubSubService, Sub};
 use crate::servo::arbiter::{SourceArbiter, Verdict};
@@ -20,9 +21,11 @@ pub(super) struct Ports {
     /// The command services, to see whether a publisher is still connected.
     pub twist_service: PubSubService<TwistCommand>,
     pub jog_service: PubSubService<JointJogCommand>,
+    pub pose_service: PubSubService<PoseCommand>,
     pub joint_state: Sub<JointState>,
     pub twist: Sub<TwistCommand>,
     pub jog: Sub<JointJogCommand>,
+    pub pose: Sub<PoseCommand>,
     pub rates: Pub<JointRates>,
     pub rates_event: Notifier<Ipc>,
     pub status: Pub<ServoStatus>,
@@ -53,6 +56,7 @@ pub(super) struct LoopState {
     /// One source in control per command kind.
     twist_source: SourceArbiter,
     jog_source: SourceArbiter,
+    pose_source: SourceArbiter,
     mode: LoopMode,
     rate_hz: f64,
     dof: u32,
@@ -74,6 +78,7 @@ impl LoopState {
             next_handover_ns: start_ns + handover_ns,
             twist_source: SourceArbiter::new(command_timeout_ns),
             jog_source: SourceArbiter::new(command_timeout_ns),
+            pose_source: SourceArbiter::new(command_timeout_ns),
             mode: config.servo().mode,
             rate_hz: config.servo().rate_hz,
             dof: config.robot().dof() as u32,
@@ -156,6 +161,10 @@ impl LoopState {
             arrivals_late: self.wake.late,
             phase_lock: self.wake.phase_lock as u32,
             reserved2: 0,
+            rejected_pose: c.rejected_pose,
+            hard_stops: c.hard_stops,
+            pose_error_linear: servo.pose_error().0,
+            pose_error_angular: servo.pose_error().1,
         }
     }
 }
@@ -222,11 +231,21 @@ fn receive(ports: &Ports, ls: &mut LoopState, servo: &mut Servo, now: u64) -> In
         &mut ls.io,
         &mut foreign,
     );
+    let pose = receive_command(
+        &ports.pose_service,
+        &ports.pose,
+        &mut ls.pose_source,
+        |p| p.stamp_ns,
+        now,
+        &mut ls.io,
+        &mut foreign,
+    );
     servo.reject_foreign(foreign, now);
     Inputs {
         joint_state,
         twist,
         jog,
+        pose,
     }
 }
 

@@ -9,8 +9,8 @@
 //! so a client that asks for more than this fails to open.
 
 use crate::contract::{
-    JointJogCommand, JointRates, JointState, ServoStatus, TOPIC_JOG_COMMAND, TOPIC_JOINT_RATES,
-    TOPIC_JOINT_STATE, TOPIC_STATUS, TOPIC_TWIST_COMMAND, TwistCommand, service_name,
+    JointJogCommand, JointRates, JointState, PoseCommand, ServoStatus, TOPIC_JOG_COMMAND, TOPIC_JOINT_RATES,
+    TOPIC_JOINT_STATE, TOPIC_POSE_COMMAND, TOPIC_STATUS, TOPIC_TWIST_COMMAND, TwistCommand, service_name,
 };
 use iceoryx2::node::Node;
 use iceoryx2::port::listener::Listener;
@@ -276,6 +276,9 @@ impl ClientPorts {
     }
     pub fn jog_publisher(&self) -> Result<Pub<JointJogCommand>, IpcError> {
         publisher(&self.node, &self.robot, TOPIC_JOG_COMMAND)
+    }
+    pub fn pose_publisher(&self) -> Result<Pub<PoseCommand>, IpcError> {
+        publisher(&self.node, &self.robot, TOPIC_POSE_COMMAND)
     }
     pub fn joint_state_subscriber(&self) -> Result<Sub<JointState>, IpcError> {
         subscriber(&self.node, &self.robot, TOPIC_JOINT_STATE)

@@ -16,6 +16,14 @@
 //! Position safety wins over the acceleration limit only there: a state that jumps past
 //! what full deceleration can stop before the bound gets its rate cut at once.
 //!
+//! With jerk limits ([`JointLimits::jerk_limited`]) step 2 is replaced by the output stage in
+//! [`super::jerk`],
+//! which runs after step 3 and moves the published rates toward the limited target with
+//! bounded acceleration and jerk, the whole vector on one time law (docs/output-stage.md
+//! gives the rules in one place). Step 3 then plans its braking on a distance shortened by
+//! the shaper's worst lag behind a braking profile, and the shaper itself keeps every joint
+//! able to stop before its hard bound.
+//!
 //! Invariant: pure arithmetic on fixed-size vectors; no allocation, clock or I/O.
 
 use crate::kinematics::{JointVec, MAX_DOF};
@@ -37,6 +45,9 @@ pub struct JointLimits {
     pub acceleration: JointVec,
     /// Distance inside each position bound where motion toward it stops (rad), >= 0.
     pub position_margin: f64,
+    /// Jerk limit (rad/s^3): every entry > 0 for the first `dof` joints, or all zero (no
+    /// jerk limit; `config` accepts all or none).
+    pub jerk: JointVec,
 }
 
 /// What the limits did, for the status flags.
@@ -62,7 +73,25 @@ impl JointLimits {
             velocity: JointVec::zeros(),
             acceleration: JointVec::zeros(),
             position_margin: 0.0,
+            jerk: JointVec::zeros(),
         }
+    }
+
+    /// Jerk limits are set: `apply` leaves the acceleration to the output stage ([`super::jerk::JerkShaper`]).
+    pub fn jerk_limited(&self) -> bool {
+        self.dof > 0 && self.jerk[0] > 0.0
+    }
+
+    /// How far (rad) joint `i` can run past a braking profile at `BRAKING_FRACTION` of its
+    /// acceleration limit that it is made to follow through the jerk-limited shaper. The
+    /// shaper's acceleration lags the profile's: from `+amax` it swings to the profile's
+    /// `-a_b` at the jerk limit and then out-decelerates it (it may use the full `amax`).
+    /// The speed excess `e(t) = (amax + a_b) t - j t^2 / 2` integrates, until it is gone, to
+    /// `(2/3) (amax + a_b)^3 / j^2`; `speed * dt` covers the discrete steps.
+    pub fn jerk_lag(&self, i: usize) -> f64 {
+        let (amax, j) = (self.acceleration[i], self.jerk[i]);
+        let swing = amax * (1.0 + BRAKING_FRACTION);
+        2.0 / 3.0 * swing * swing * swing / (j * j)
     }
 
     /// Largest speed toward a bound `dist` away (rad) such that, slowing by `amax * dt`
@@ -72,7 +101,7 @@ impl JointLimits {
     /// that piecewise-linear, increasing `D`. Because the profile is exact in discrete
     /// time, a joint that follows it never needs more than `amax`, which keeps step 2's
     /// guarantee, and never covers more than `dist`.
-    fn braking_speed(dist: f64, amax: f64, dt: f64) -> f64 {
+    pub(crate) fn braking_speed(dist: f64, amax: f64, dt: f64) -> f64 {
         // `!(dist > 0)` also catches NaN: an unknown distance allows no motion toward the bound.
         if dist.is_nan() || dist <= 0.0 {
             return 0.0;
@@ -148,6 +177,19 @@ impl JointLimits {
     /// and the order is the contract the tests pin; split up, each piece would need the
     /// others' intermediate state passed in and out on the hot path.
     pub fn apply(&self, q: &JointVec, desired: &JointVec, prev: Option<&JointVec>, dt: f64) -> LimitOutcome {
+        self.apply_lagged(q, desired, prev, dt, None)
+    }
+
+    /// `apply`, with the jerk-limited shaper's lags (`jerk_lag` of each joint) computed
+    /// once by the caller (`JerkShaper::braking_lag`) instead of per tick.
+    pub fn apply_lagged(
+        &self,
+        q: &JointVec,
+        desired: &JointVec,
+        prev: Option<&JointVec>,
+        dt: f64,
+        lags: Option<&JointVec>,
+    ) -> LimitOutcome {
         let n = self.dof.min(MAX_DOF);
         let mut qdot = JointVec::zeros();
         for i in 0..n {
@@ -173,7 +215,9 @@ impl JointLimits {
             Some(p) => (p, true),
             None => (&zero, false),
         };
-        for i in (0..n).filter(|_| accel_on) {
+        // With jerk limits the shaper bounds the acceleration (on the published rates).
+        let jerk = self.jerk_limited();
+        for i in (0..n).filter(|_| accel_on && !jerk) {
             let change = (qdot[i] - prev[i]).abs();
             let max_change = self.acceleration[i] * dt;
             if change > max_change {
@@ -201,7 +245,7 @@ impl JointLimits {
             if v == 0.0 {
                 continue;
             }
-            let (soft_dist, hard_dist, toward) = if v > 0.0 {
+            let (mut soft_dist, mut hard_dist, toward) = if v > 0.0 {
                 (
                     self.upper[i] - self.position_margin - q[i],
                     self.upper[i] - q[i],
@@ -214,6 +258,12 @@ impl JointLimits {
                     -v,
                 )
             };
+            if jerk {
+                // The shaper follows this cap with a lag (see `jerk_lag`).
+                let lag = lags.map_or_else(|| self.jerk_lag(i), |l| l[i]) + toward * dt;
+                soft_dist -= lag;
+                hard_dist -= lag;
+            }
             let a_soft = BRAKING_FRACTION * self.acceleration[i];
             // Cheap sufficient test first: the discrete stopping distance from `v` is at
             // most v^2 / (2 a) + v dt, so when that fits, the soft profile allows `v`.
@@ -221,7 +271,11 @@ impl JointLimits {
                 continue;
             }
             let mut cap = Self::braking_speed(soft_dist, a_soft, dt);
-            if accel_on {
+            // The early/late relaxation is relative to the previous command; with jerk
+            // limits that is the shaper's output, which lags this cap by design: relaxed to
+            // it, the cap would never be caught up with. The shaper's own smoothing takes
+            // its place.
+            if accel_on && !jerk {
                 let prev_toward = if v > 0.0 { prev[i] } else { -prev[i] };
                 let amax = self.acceleration[i];
                 cap = cap

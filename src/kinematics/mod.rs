@@ -26,6 +26,7 @@
 //! entries past `dof` are zero.
 
 pub mod irb1400;
+pub mod jerk;
 pub mod limits;
 
 use nalgebra::{Isometry3, Matrix3, SMatrix, SVector, Translation3, UnitQuaternion, Vector3, Vector6};
@@ -358,6 +359,20 @@ impl Chain {
         self.dof
     }
 
+    /// An upper bound on how far the tool point can be from the base origin (m): the sum
+    /// of every link offset, the tip's and the tool's, plus each prismatic joint's largest
+    /// extension within `[lower, upper]`.
+    pub fn reach(&self, lower: &JointVec, upper: &JointVec) -> f64 {
+        let mut r = self.tip_spec.translation.vector.norm() + self.tool.translation.vector.norm();
+        for (i, j) in self.joints().iter().enumerate() {
+            r += j.origin.translation.vector.norm();
+            if j.kind == JointKind::Prismatic {
+                r += lower[i].abs().max(upper[i].abs());
+            }
+        }
+        r
+    }
+
     /// The joints as given (origins, axes normalised, kinds).
     pub fn joints(&self) -> &[JointSpec] {
         &self.specs[..self.dof]
@@ -378,10 +393,16 @@ impl Chain {
     }
 
     /// The Jacobian at `q` written into the first `dof` columns of `j` (the rest untouched),
-    /// and, when `need_rot`, the tool rotation: `frames` and `jacobian_from_frames` fused, for the servo step, so
-    /// no 576-byte frame record is returned and copied per tick.
+    /// and, when `need_pose`, the tool's pose (rotation, tool point; base frame): `frames`
+    /// and `jacobian_from_frames` fused, for the servo step, so no 576-byte frame record is
+    /// returned and copied per tick.
     #[inline]
-    pub fn jacobian_into(&self, q: &JointVec, j: &mut Jacobian, need_rot: bool) -> Option<Matrix3<f64>> {
+    pub fn jacobian_into(
+        &self,
+        q: &JointVec,
+        j: &mut Jacobian,
+        need_pose: bool,
+    ) -> Option<(Matrix3<f64>, Vector3<f64>)> {
         // The walk leaves each joint's point in the linear rows and its axis in the angular
         // rows of its column; once the tool point is known, one pass makes them the
         // Jacobian's entries.
@@ -397,7 +418,7 @@ impl Chain {
             let (lin, ang) = self.column(i, &z, &p, &tool_point);
             col.copy_from_slice(&[lin.x, lin.y, lin.z, ang.x, ang.y, ang.z]);
         }
-        need_rot.then(|| rot * self.tool_in_last.rot)
+        need_pose.then(|| (rot * self.tool_in_last.rot, tool_point))
     }
 
     /// All frames of configuration `q` in the base frame.

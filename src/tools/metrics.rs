@@ -101,7 +101,14 @@ fn counters(r: &mut Registry, s: &ServoStatus) {
             ("joint_state", s.rejected_joint_state),
             ("twist_command", s.rejected_twist),
             ("jog_command", s.rejected_jog),
+            ("pose_command", s.rejected_pose),
         ],
+    );
+    counter(
+        r,
+        "hard_stops",
+        "Ticks the rates dropped to zero at once, outside the acceleration and jerk limits (a stale joint state; contract v4)",
+        s.hard_stops,
     );
     counter(
         r,
@@ -187,6 +194,18 @@ fn gauges(r: &mut Registry, s: &ServoStatus) {
         s.scale,
     );
     gauge(r, "rate_hz", "Configured loop rate (Hz)", s.rate_hz);
+    gauge(
+        r,
+        "pose_error_meters",
+        "Distance from the tool point to the pose target (m; -1: no pose command in force; contract v4)",
+        s.pose_error_linear,
+    );
+    gauge(
+        r,
+        "pose_error_radians",
+        "Rotation angle from the tool orientation to the pose target (rad; -1: no pose command; contract v4)",
+        s.pose_error_angular,
+    );
     gauge(
         r,
         "joint_state_period_seconds",

@@ -208,23 +208,29 @@ pub fn robot_summary(config: &Config) -> String {
     }
     let _ = writeln!(
         s,
-        "{:<20} {:>9} {:>9} {:>9} {:>9}  limits from",
-        "joint", "min", "max", "vmax /s", "amax /s2"
+        "{:<20} {:>9} {:>9} {:>9} {:>9} {:>9}  limits from",
+        "joint", "min", "max", "vmax /s", "amax /s2", "jmax /s3"
     );
     let l = &r.limits;
     for i in 0..r.dof() {
         let src = &r.limit_sources[i];
         let _ = writeln!(
             s,
-            "{:<20} {:>9.4} {:>9.4} {:>9.4} {:>9.4}  position: {}; velocity: {}; acceleration: {}",
+            "{:<20} {:>9.4} {:>9.4} {:>9.4} {:>9.4} {:>9}  position: {}; velocity: {}; acceleration: {}; jerk: {}",
             r.joint_names[i],
             l.lower[i],
             l.upper[i],
             l.velocity[i],
             l.acceleration[i],
+            if l.jerk_limited() {
+                format!("{:.1}", l.jerk[i])
+            } else {
+                "-".to_string()
+            },
             src.position.describe(),
             src.velocity.describe(),
             src.acceleration.describe(),
+            src.jerk.describe(),
         );
     }
     if sv.nullspace.is_on() {

@@ -31,6 +31,7 @@ pub const BUILTIN: &[(&str, &str)] = &[
     ),
     ("timeout", include_str!("../../config/scenarios/timeout.toml")),
     ("garbage", include_str!("../../config/scenarios/garbage.toml")),
+    ("pose", include_str!("../../config/scenarios/pose.toml")),
     // The shipped robots' own tours (their TOMLs' `[demo] scenario`).
     ("ur5e_tour", include_str!("../../config/scenarios/ur5e_tour.toml")),
     (
@@ -75,6 +76,14 @@ struct RawSegment {
     plane: Option<String>,
     #[serde(default)]
     velocity: Option<Vec<f64>>,
+    #[serde(default)]
+    offset: Option<[f64; 3]>,
+    #[serde(default)]
+    rotation: Option<[f64; 3]>,
+    #[serde(default)]
+    rate_hz: Option<f64>,
+    #[serde(default)]
+    noise: Option<f64>,
 }
 
 /// What a segment publishes.
@@ -98,6 +107,17 @@ pub enum SegmentKind {
     Nan,
     /// Jogs with a `dof` one larger than the robot's.
     WrongDof,
+    /// A pose target relative to the tool pose at the segment's start (base frame):
+    /// `offset` (m) plus `velocity * t` (m/s), orientation turned by the rotation vector
+    /// `rotation` (rad); published at `rate_hz`, its position with Gaussian noise of
+    /// standard deviation `noise` (m), as a camera would stream it.
+    Pose {
+        offset: [f64; 3],
+        rotation: [f64; 3],
+        velocity: [f64; 3],
+        rate_hz: f64,
+        noise: f64,
+    },
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -129,6 +149,16 @@ pub enum Command {
     Jog {
         dof_offset: u32,
         velocity: [f64; MAX_DOF],
+    },
+    /// The pose target (relative to the segment's start pose, noise-free) sampled at the
+    /// segment's `slot`-th publication; the caller publishes once per new slot and adds
+    /// the noise.
+    Pose {
+        segment: usize,
+        slot: u64,
+        offset: [f64; 3],
+        rotation: [f64; 3],
+        noise: f64,
     },
 }
 
@@ -177,7 +207,13 @@ impl Scenario {
             if !(s.duration.is_finite() && s.duration > 0.0) {
                 return Err(err(key("duration"), format!("must be > 0 s, got {}", s.duration)));
             }
-            let kind = segment_kind(&s).map_err(|(k, reason)| err(key(k), reason))?;
+            let mut kind = segment_kind(&s).map_err(|(k, reason)| err(key(k), reason))?;
+            // A pose segment without its own rate publishes at the scenario's.
+            if let SegmentKind::Pose { rate_hz, .. } = &mut kind
+                && *rate_hz == 0.0
+            {
+                *rate_hz = rate;
+            }
             segments.push(Segment {
                 name: s.name,
                 start,
@@ -209,7 +245,7 @@ impl Scenario {
 
     /// What to publish at `t` (s): `None` in a silent segment or after the end.
     pub fn command_at(&self, t: f64) -> Option<Command> {
-        let (_, seg) = self.segment_at(t)?;
+        let (index, seg) = self.segment_at(t)?;
         let tau = t - seg.start;
         Some(match &seg.kind {
             SegmentKind::Twist { frame, twist } => Command::Twist {
@@ -243,7 +279,33 @@ impl Scenario {
                 dof_offset: 1,
                 velocity: [0.0; MAX_DOF],
             },
+            SegmentKind::Pose {
+                offset,
+                rotation,
+                velocity,
+                rate_hz,
+                noise,
+            } => {
+                let slot = (tau * rate_hz).floor() as u64;
+                let at = slot as f64 / rate_hz;
+                Command::Pose {
+                    segment: index,
+                    slot,
+                    offset: std::array::from_fn(|i| offset[i] + velocity[i] * at),
+                    rotation: *rotation,
+                    noise: *noise,
+                }
+            }
         })
+    }
+
+    /// A pose segment's target at `t` without noise (relative to its start pose), for
+    /// judging the tracking: `None` outside pose segments.
+    pub fn pose_target_at(&self, t: f64) -> Option<([f64; 3], [f64; 3])> {
+        match self.command_at(t)? {
+            Command::Pose { offset, rotation, .. } => Some((offset, rotation)),
+            _ => None,
+        }
     }
 }
 
@@ -304,6 +366,35 @@ fn segment_kind(s: &RawSegment) -> Result<SegmentKind, Invalid> {
             velocity[..v.len()].copy_from_slice(&v);
             SegmentKind::Jog { velocity }
         }
+        "pose" => {
+            let offset = finite3("offset", s.offset)?;
+            let rotation = finite3("rotation", s.rotation)?;
+            let velocity = match &s.velocity {
+                None => [0.0; 3],
+                Some(v) if v.len() == 3 && v.iter().all(|x| x.is_finite()) => [v[0], v[1], v[2]],
+                Some(_) => {
+                    return Err((
+                        "velocity",
+                        "a pose segment's velocity is 3 finite values (m/s)".into(),
+                    ));
+                }
+            };
+            let rate_hz = s.rate_hz.unwrap_or(0.0);
+            if s.rate_hz.is_some() && !(rate_hz.is_finite() && (1.0..=1000.0).contains(&rate_hz)) {
+                return Err(("rate_hz", format!("must be within 1..=1000 Hz, got {rate_hz}")));
+            }
+            let noise = s.noise.unwrap_or(0.0);
+            if !(noise.is_finite() && noise >= 0.0) {
+                return Err(("noise", format!("must be >= 0 m, got {noise}")));
+            }
+            SegmentKind::Pose {
+                offset,
+                rotation,
+                velocity,
+                rate_hz,
+                noise,
+            }
+        }
         "hold" => SegmentKind::Hold,
         "silence" => SegmentKind::Silence,
         "nan" => SegmentKind::Nan,
@@ -311,7 +402,9 @@ fn segment_kind(s: &RawSegment) -> Result<SegmentKind, Invalid> {
         other => {
             return Err((
                 "kind",
-                format!("must be one of twist, circle, jog, hold, silence, nan, wrong_dof; got {other:?}"),
+                format!(
+                    "must be one of twist, circle, jog, pose, hold, silence, nan, wrong_dof; got {other:?}"
+                ),
             ));
         }
     })

@@ -1,11 +1,11 @@
-//! `servoloop send`: publishes one twist or jog command repeatedly at a fixed rate, with
+//! `servoloop send`: publishes one twist, jog or pose command repeatedly at a fixed rate, with
 //! fresh `seq` and stamps: a command source for trying the daemon from a shell (and a
 //! separate process that tests can kill).
 
 use crate::cli::args::SendArgs;
 use crate::cli::{UsageError, joint_list};
 use crate::config::Config;
-use crate::contract::{JointJogCommand, MAX_JOINTS, TwistCommand, TwistFrame};
+use crate::contract::{JointJogCommand, MAX_JOINTS, POSE_FRAME_BASE, PoseCommand, TwistCommand, TwistFrame};
 use crate::ipc::{ClientPorts, IpcError, send};
 use crate::sys::clock::{Ticker, monotonic_ns};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -17,11 +17,22 @@ pub enum SendCommand {
     Twist { frame: TwistFrame, twist: [f64; 6] },
     /// Joint rates (rad/s), `dof` of them.
     Jog { dof: u32, velocity: [f64; MAX_JOINTS] },
+    /// Tool position (m) and orientation (x, y, z, w), base frame.
+    Pose {
+        position: [f64; 3],
+        orientation: [f64; 4],
+    },
 }
 
 impl SendCommand {
     /// From `servoloop send`'s arguments (clap guarantees exactly one of the two).
     pub fn new(a: &SendArgs, config: &Config) -> Result<Self, UsageError> {
+        if let Some(p) = &a.pose {
+            return Ok(Self::Pose {
+                position: [p[0], p[1], p[2]],
+                orientation: [p[3], p[4], p[5], p[6]],
+            });
+        }
         match (&a.twist, &a.jog) {
             (Some(twist), None) => Ok(Self::Twist {
                 frame: a.frame,
@@ -38,7 +49,7 @@ impl SendCommand {
                 })
             }
             // clap enforces exactly one of the two.
-            _ => Err(UsageError("send needs --twist or --jog".into())),
+            _ => Err(UsageError("send needs --twist, --jog or --pose".into())),
         }
     }
 }
@@ -55,6 +66,7 @@ pub fn run(
     let ports = ClientPorts::new("servoloop-send", robot, prefix)?;
     let twist_pub = ports.twist_publisher()?;
     let jog_pub = ports.jog_publisher()?;
+    let pose_pub = ports.pose_publisher()?;
     let start = monotonic_ns();
     let end = duration.map(|d| start + d.as_nanos() as u64);
     let mut ticker = Ticker::new((1e9 / rate_hz).round() as u64, start);
@@ -75,6 +87,20 @@ pub fn run(
                     dof: *dof,
                     reserved: 0,
                     velocity: *velocity,
+                },
+            )?,
+            SendCommand::Pose {
+                position,
+                orientation,
+            } => send(
+                &pose_pub,
+                PoseCommand {
+                    seq,
+                    stamp_ns,
+                    frame: POSE_FRAME_BASE,
+                    reserved: 0,
+                    position: *position,
+                    orientation: *orientation,
                 },
             )?,
         }

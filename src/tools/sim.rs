@@ -87,13 +87,17 @@ pub struct Violations {
     pub first_acceleration: Option<String>,
     pub velocity: u64,
     pub acceleration: u64,
+    /// Jerk-limited robots: three consecutive commands whose second difference exceeds the
+    /// jerk limit (outside the exempt stops).
+    #[serde(default)]
+    pub jerk: u64,
     pub position: u64,
     pub non_finite: u64,
 }
 
 impl Violations {
     pub fn total(&self) -> u64 {
-        self.velocity + self.acceleration + self.position + self.non_finite
+        self.velocity + self.acceleration + self.jerk + self.position + self.non_finite
     }
 }
 
@@ -109,6 +113,10 @@ pub struct SimSummary {
     pub final_joints: Vec<f64>,
     /// Round trip: JointState stamp to the arrival of the JointRates that answers it (ns).
     pub round_trip: crate::contract::LatencySummary,
+    /// Per joint, the largest jerk seen (rad/s^3): `|c_k - 2 c_{k-1} + c_{k-2}| / dt^2` over
+    /// every three consecutive commands (consecutive seqs, none of them an exempt stop).
+    #[serde(default)]
+    pub max_jerk: Vec<f64>,
 }
 
 /// The simulated arm. Pure: time enters as `dt`, commands as values.
@@ -126,6 +134,10 @@ pub struct SimModel {
     last_cmd: Option<(u64, JointVec)>,
     /// The servo's period (s): consecutive commands may differ by `amax * dt` per seq step.
     servo_dt: f64,
+    /// The command before `last_cmd`, when it was not an exempt stop, for the jerk check.
+    before_last: Option<(u64, JointVec)>,
+    /// Largest jerk seen per joint (rad/s^3).
+    pub max_jerk: JointVec,
     pub violations: Violations,
 }
 
@@ -140,6 +152,8 @@ impl SimModel {
             delay_pos: 0,
             last_cmd: None,
             servo_dt: 1.0 / config.servo().rate_hz,
+            before_last: None,
+            max_jerk: JointVec::zeros(),
             violations: Violations::default(),
         }
     }
@@ -187,7 +201,25 @@ impl SimModel {
                 }
             }
         }
+        match (self.before_last, self.last_cmd) {
+            (Some((s2, c2)), Some((s1, c1))) if !exempt && s1 == s2 + 1 && r.seq == s1 + 1 => {
+                let dt2 = self.servo_dt * self.servo_dt;
+                let mut broke = false;
+                for i in 0..n {
+                    let jerk = (cmd[i] - 2.0 * c1[i] + c2[i]).abs() / dt2;
+                    self.max_jerk[i] = self.max_jerk[i].max(jerk);
+                    broke |= l.jerk_limited() && jerk > l.jerk[i] * (1.0 + 1e-6) + 1e-6;
+                }
+                self.violations.jerk += broke as u64;
+            }
+            _ => {}
+        }
+        // An exempt stop starts the jerk check afresh (its drop to zero is by design).
+        self.before_last = if exempt { None } else { self.last_cmd };
         self.last_cmd = Some((r.seq, cmd));
+        if exempt {
+            self.before_last = None;
+        }
         cmd
     }
 
@@ -446,6 +478,7 @@ pub fn run(config: &Config, opts: &SimOptions, shutdown: &AtomicBool) -> Result<
     }
     summary.violations = model.violations.clone();
     summary.final_joints = model.q.iter().take(n).copied().collect();
+    summary.max_jerk = model.max_jerk.iter().take(n).copied().collect();
     summary.round_trip = crate::daemon::latency::summarize(&round_trip);
     if let Some(dir) = &opts.histogram_dir {
         write_round_trip(dir, &round_trip).map_err(|e| IpcError {

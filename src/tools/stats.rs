@@ -37,9 +37,27 @@ pub fn render(s: &ServoStatus) -> String {
     );
     let _ = writeln!(
         out,
-        "rejected: joint_state {}  twist {}  jog {}  (last reason {} on channel {})",
-        s.rejected_joint_state, s.rejected_twist, s.rejected_jog, s.last_reject_reason, s.last_reject_channel
+        "rejected: joint_state {}  twist {}  jog {}  pose {}  (last reason {} on channel {})",
+        s.rejected_joint_state,
+        s.rejected_twist,
+        s.rejected_jog,
+        s.rejected_pose,
+        s.last_reject_reason,
+        s.last_reject_channel
     );
+    let _ = writeln!(
+        out,
+        "hard stops (stale joint state while moving) {}",
+        s.hard_stops
+    );
+    if s.pose_error_linear >= 0.0 {
+        let _ = writeln!(
+            out,
+            "pose error {:.2} mm  {:.4} rad",
+            s.pose_error_linear * 1e3,
+            s.pose_error_angular
+        );
+    }
     let _ = writeln!(
         out,
         "command sources: foreign samples rejected {}  takeovers {}",
@@ -144,6 +162,8 @@ pub fn status_json(s: &ServoStatus) -> serde_json::Value {
         "clock_drift_ppm": s.clock_drift_ppm, "arrivals_on_time": s.arrivals_on_time,
         "arrivals_early": s.arrivals_early, "arrivals_late": s.arrivals_late,
         "phase_lock": s.phase_lock != 0,
+        "rejected_pose": s.rejected_pose, "hard_stops": s.hard_stops,
+        "pose_error_linear": s.pose_error_linear, "pose_error_angular": s.pose_error_angular,
         "latency": lat,
     })
 }

@@ -69,7 +69,7 @@ fn default_config_checks() {
 #[test]
 fn unknown_key_is_rejected() {
     let t = crate::common::default_toml_with(
-        "velocity_limit = 1.9198621771937625  # 110 deg/s\nacceleration_limit = 8.0\n\n[[joints]]\nname = \"axis3\"",
+        "velocity_limit = 1.9198621771937625  # 110 deg/s\nacceleration_limit = 8.0\njerk_limit = 400.0      # full acceleration in 20 ms\n\n[[joints]]\nname = \"axis3\"",
         "velocity_limit = 1.9198621771937625\nvelocity_limt = 2.0\nacceleration_limit = 8.0\n\n[[joints]]\nname = \"axis3\"",
     );
     assert_rejected(
@@ -101,13 +101,13 @@ fn non_finite_values_are_rejected() {
 #[test]
 fn non_positive_limits_are_rejected() {
     let t = crate::common::default_toml_with(
-        "velocity_limit = 1.9198621771937625  # 110 deg/s\nacceleration_limit = 8.0\n\n[[joints]]\nname = \"axis4\"",
-        "velocity_limit = -1\nacceleration_limit = 8.0\n\n[[joints]]\nname = \"axis4\"",
+        "velocity_limit = 1.9198621771937625  # 110 deg/s\nacceleration_limit = 8.0\njerk_limit = 400.0      # full acceleration in 20 ms\n\n[[joints]]\nname = \"axis4\"",
+        "velocity_limit = -1\nacceleration_limit = 8.0\njerk_limit = 400.0\n\n[[joints]]\nname = \"axis4\"",
     );
     assert_rejected(&t, "neg_vel", "joints[2].velocity_limit", "must be > 0, got -1");
     let t = crate::common::default_toml_with(
-        "acceleration_limit = 20.0\n\n[[joints]]\nname = \"axis5\"",
-        "acceleration_limit = 0.0\n\n[[joints]]\nname = \"axis5\"",
+        "acceleration_limit = 20.0\njerk_limit = 1000.0     # full acceleration in 20 ms\n\n[[joints]]\nname = \"axis5\"",
+        "acceleration_limit = 0.0\njerk_limit = 1000.0\n\n[[joints]]\nname = \"axis5\"",
     );
     assert_rejected(
         &t,
@@ -117,6 +117,22 @@ fn non_positive_limits_are_rejected() {
     );
     let t = crate::common::default_toml_with("command_timeout = 0.1", "command_timeout = 0.0");
     assert_rejected(&t, "timeout", "servo.command_timeout", "must be > 0");
+    let t = crate::common::default_toml_with(
+        "acceleration_limit = 20.0\njerk_limit = 1000.0     # full acceleration in 20 ms\n\n[[joints]]\nname = \"axis5\"",
+        "acceleration_limit = 20.0\njerk_limit = -5.0\n\n[[joints]]\nname = \"axis5\"",
+    );
+    assert_rejected(&t, "neg_jerk", "joints[3].jerk_limit", "must be > 0, got -5");
+    // Jerk limits on some joints only: the missing one is named.
+    let t = crate::common::default_toml_with(
+        "acceleration_limit = 20.0\njerk_limit = 1000.0     # full acceleration in 20 ms\n\n[[joints]]\nname = \"axis5\"",
+        "acceleration_limit = 20.0\n\n[[joints]]\nname = \"axis5\"",
+    );
+    assert_rejected(
+        &t,
+        "some_jerk",
+        "joints[3].jerk_limit",
+        "on every joint or on none",
+    );
 }
 
 #[test]
@@ -279,4 +295,22 @@ fn analyze_rejects_bad_arguments_with_exit_2() {
             "names the argument"
         );
     }
+}
+
+/// `send --pose` takes x,y,z,qx,qy,qz,qw and checks the quaternion at parse time.
+#[test]
+fn send_pose_checks_its_quaternion() {
+    let out = crate::common::servoloop()
+        .args(["send", "--pose", "0.8,0,0.9,0,0,0,2", "--duration", "0.1"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--pose") && err.contains("unit quaternion"), "{err}");
+    let out = crate::common::servoloop()
+        .args(["send", "--pose", "0.8,0,0.9", "--duration", "0.1"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("expected 7 values"));
 }

@@ -39,6 +39,20 @@ fn joint_jog_command_layout() {
     assert_eq!(offset_of!(JointJogCommand, velocity), 24);
 }
 
+/// Contract version 4: the table, byte by byte.
+#[test]
+fn pose_command_layout() {
+    assert_eq!((size_of::<PoseCommand>(), align_of::<PoseCommand>()), (80, 8));
+    assert_eq!(offset_of!(PoseCommand, seq), 0);
+    assert_eq!(offset_of!(PoseCommand, stamp_ns), 8);
+    assert_eq!(offset_of!(PoseCommand, frame), 16);
+    assert_eq!(offset_of!(PoseCommand, reserved), 20);
+    assert_eq!(offset_of!(PoseCommand, position), 24);
+    assert_eq!(offset_of!(PoseCommand, orientation), 48);
+    assert_eq!(POSE_FRAME_BASE, 0);
+    assert_eq!(CONTRACT_VERSION, 4);
+}
+
 #[test]
 fn joint_rates_layout() {
     assert_eq!((size_of::<JointRates>(), align_of::<JointRates>()), (144, 8));
@@ -66,7 +80,7 @@ fn servo_status_layout() {
         (size_of::<LatencySummary>(), align_of::<LatencySummary>()),
         (40, 8)
     );
-    assert_eq!((size_of::<ServoStatus>(), align_of::<ServoStatus>()), (480, 8));
+    assert_eq!((size_of::<ServoStatus>(), align_of::<ServoStatus>()), (512, 8));
     let offsets = [
         offset_of!(ServoStatus, seq),
         offset_of!(ServoStatus, stamp_ns),
@@ -104,12 +118,16 @@ fn servo_status_layout() {
         offset_of!(ServoStatus, arrivals_late),
         offset_of!(ServoStatus, phase_lock),
         offset_of!(ServoStatus, reserved2),
+        offset_of!(ServoStatus, rejected_pose),
+        offset_of!(ServoStatus, hard_stops),
+        offset_of!(ServoStatus, pose_error_linear),
+        offset_of!(ServoStatus, pose_error_angular),
     ];
     assert_eq!(
         offsets,
         [
             0, 8, 16, 20, 24, 28, 32, 36, 40, 44, 48, 56, 64, 72, 80, 88, 96, 104, 112, 120, 128, 136, 144,
-            152, 392, 400, 408, 416, 424, 432, 440, 448, 456, 464, 472, 476
+            152, 392, 400, 408, 416, 424, 432, 440, 448, 456, 464, 472, 476, 480, 488, 496, 504
         ]
     );
 }
@@ -126,6 +144,7 @@ fn layout_dump_is_complete_and_gapless() {
             "servoloop::JointState",
             "servoloop::TwistCommand",
             "servoloop::JointJogCommand",
+            "servoloop::PoseCommand",
             "servoloop::JointRates",
             "servoloop::LatencySummary",
             "servoloop::ServoStatus"
@@ -152,11 +171,22 @@ fn status_codes_and_severity() {
         StatusCode::StaleJointState,
         StatusCode::InvalidInput,
         StatusCode::NoCommand,
+        StatusCode::SourceConflict,
+        StatusCode::Arrived,
     ]
     .iter()
     .map(|c| *c as u32)
     .collect();
-    assert_eq!(codes, [0, 1, 2, 3, 4, 5, 6, 7]);
+    assert_eq!(codes, [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]);
+    // ARRIVED is the least severe condition: any other one is reported over it.
+    assert_eq!(SEVERITY_ORDER[SEVERITY_ORDER.len() - 2], StatusCode::Arrived);
+    assert_eq!(
+        StatusCode::most_severe(StatusCode::Arrived.flag() | StatusCode::Damped.flag()),
+        StatusCode::Damped
+    );
+    let reasons: Vec<u32> = RejectReason::ALL.iter().map(|r| *r as u32).collect();
+    assert_eq!(reasons, [1, 2, 3, 4, 5, 6, 7]);
+    assert_eq!(CHANNEL_POSE, 4);
     assert_eq!(StatusCode::Damped.flag(), 0b10);
     assert_eq!(StatusCode::NoCommand.flag(), 0b1000_0000);
     assert_eq!(StatusCode::Ok.flag(), 0);
@@ -181,6 +211,7 @@ fn service_names() {
             "servoloop/irb1400/joint_state",
             "servoloop/irb1400/twist_command",
             "servoloop/irb1400/jog_command",
+            "servoloop/irb1400/pose_command",
             "servoloop/irb1400/joint_rates",
             "servoloop/irb1400/status"
         ]

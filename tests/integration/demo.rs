@@ -56,11 +56,25 @@ fn assert_clean(scenario: &str, code: Option<i32>, r: &Value) {
     assert_eq!(code, Some(0), "{scenario}: failures {}", r["failures"]);
     assert_eq!(r["failures"].as_array().unwrap().len(), 0);
     let v = &r["sim"]["violations"];
-    for k in ["velocity", "acceleration", "position", "non_finite"] {
+    for k in ["velocity", "acceleration", "jerk", "position", "non_finite"] {
         assert_eq!(v[k], 0, "{scenario}: {k} violations");
     }
     assert_eq!(r["non_finite_rates"], 0);
     assert!(f(&r["max_rate_ratio"]) <= 1.0 + 1e-9);
+    // Every shipped robot is jerk-limited: the simulator saw every joint's jerk, and none
+    // beyond its limit (the count above says the same per command triple).
+    let limits = r["jerk_limits"].as_array().unwrap();
+    let seen = r["sim"]["max_jerk"].as_array().unwrap();
+    assert!(
+        !limits.is_empty() && limits.len() == seen.len(),
+        "{scenario}: jerk figures {limits:?} {seen:?}"
+    );
+    for (j, l) in seen.iter().zip(limits) {
+        assert!(
+            f(j) <= f(l) * (1.0 + 1e-6) + 1e-6,
+            "{scenario}: jerk {j} over {l}"
+        );
+    }
 }
 
 /// Tracking tolerance. The tool point lags the command by at most one command period
@@ -301,4 +315,48 @@ fn every_shipped_robot_demo_passes_near_its_singularity() {
             line["path_error_max_m"]
         );
     }
+}
+
+/// `demo --scenario pose`, with the simulator's lag model on (20 ms): the step target 5 cm
+/// and 0.2 rad away is reached within 1 mm and 0.01 rad without passing it by 1 mm, and
+/// the 30 Hz camera stream moving at 0.25 m/s is tracked, its RMS error reported (bounded
+/// here at 10 mm, a fifth of what a proportional law without the feedforward would lag:
+/// 50 mm at the default gain; measured 3 mm in the pure closed loop, pose.rs).
+#[test]
+fn the_pose_scenario_arrives_and_tracks_the_camera() {
+    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let out = crate::common::servoloop()
+        .args(["demo", "--scenario", "pose", "--json", "--quiet", "--lag", "0.02"])
+        .output()
+        .unwrap();
+    let r: Value = serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
+        panic!(
+            "no JSON report ({e}); stderr {}",
+            String::from_utf8_lossy(&out.stderr)
+        )
+    });
+    assert_clean("pose", out.status.code(), &r);
+    let pose = r["pose"].as_array().unwrap();
+    let by_name = |n: &str| {
+        pose.iter()
+            .find(|p| p["segment"] == n)
+            .unwrap_or_else(|| panic!("no pose figures for {n}: {pose:?}"))
+    };
+    let step = by_name("step");
+    assert!(f(&step["final_linear_error_m"]) < 1e-3, "{step}");
+    assert!(f(&step["final_angular_error_rad"]) < 0.01, "{step}");
+    assert!(f(&step["overshoot_m"]) < 1e-3, "{step}");
+    assert!(step["arrived_after_s"].is_number(), "{step}");
+    for name in ["camera_out", "camera_back"] {
+        let cam = by_name(name);
+        assert!(
+            cam["overshoot_m"].is_null(),
+            "a moving target has no overshoot figure"
+        );
+        assert!(f(&cam["linear_error_rms_m"]) < 10e-3, "{cam}");
+    }
+    assert!(
+        statuses(segment(&r, "step")).contains(&"ARRIVED".to_string()),
+        "ARRIVED reported"
+    );
 }

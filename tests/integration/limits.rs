@@ -4,8 +4,12 @@ use proptest::prelude::*;
 use servoloop::kinematics::limits::JointLimits;
 use servoloop::kinematics::{JointVec, joint_vec};
 
+/// The default robot's limits without its jerk limits: `apply`'s acceleration stage is
+/// what these tests pin (the jerk-limited output stage has its own, tests/integration/jerk.rs).
 fn limits() -> JointLimits {
-    crate::common::irb1400().robot().limits
+    let mut l = crate::common::irb1400().robot().limits;
+    l.jerk = JointVec::zeros();
+    l
 }
 
 const DT: f64 = 0.001;

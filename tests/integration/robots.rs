@@ -407,6 +407,7 @@ fn run_servo(
             joint_state: Some(js(k, now, &q, n)),
             twist: Some(twist_cmd(k, now, &v(t))),
             jog: None,
+            pose: None,
         };
         let out = servo.step(&inputs, now);
         let qdot = joint_vec(&out.rates.velocity[..n]);
@@ -563,7 +564,7 @@ fn the_in_place_jacobian_is_the_jacobian() {
         let mut j = Jacobian::from_element(7.0);
         for _ in 0..1000 {
             let q = rng.joints_in_range(&c);
-            let rot = chain.jacobian_into(&q, &mut j, true).unwrap();
+            let (rot, point) = chain.jacobian_into(&q, &mut j, true).unwrap();
             let want = chain.jacobian(&q);
             for col in 0..8 {
                 for row in 0..6 {
@@ -574,6 +575,8 @@ fn the_in_place_jacobian_is_the_jacobian() {
             // The tool rotation from the precomputed tip-and-tool transform: the same
             // rotation up to the rounding of one product order (1e-15).
             assert!((rot - chain.forward(&q).0).abs().max() < 1e-15, "{name}");
+            // And the tool point, as the pose tracking uses it.
+            assert!((point - chain.frames(&q).tool_point).norm() < 1e-15, "{name}");
             assert!(chain.jacobian_into(&q, &mut j, false).is_none());
         }
     }

@@ -78,6 +78,7 @@ impl Rig {
             joint_state: Some(js(self.js_seq, self.now, &self.q)),
             twist,
             jog,
+            pose: None,
         };
         self.servo.step(&inputs, self.now).rates
     }
@@ -168,8 +169,8 @@ fn newest_command_of_either_kind_wins() {
     assert_eq!(rig.servo.last_output().command_seq, 1001);
 }
 
-/// Command timeout: deceleration within the acceleration limits, then zero; a new
-/// command resumes.
+/// Command timeout: deceleration within the acceleration and jerk limits, then zero; a
+/// new command resumes.
 #[test]
 fn command_timeout_decelerates_and_resumes() {
     let mut rig = Rig::new();
@@ -178,11 +179,15 @@ fn command_timeout_decelerates_and_resumes() {
     rig.ticks(500, |k, now| (None, Some(jog(k, now, j))));
     let limits = crate::common::irb1400().robot().limits;
     let mut prev = vel(rig.servo.last_output());
+    let mut prev_accel = JointVec::zeros();
     let mut zero_at = None;
     for k in 0..1000u64 {
         let r = rig.tick(None, None);
         for i in 0..6 {
-            assert!((r.velocity[i] - prev[i]).abs() <= limits.acceleration[i] * 1e-3 * (1.0 + 1e-12));
+            let accel = (r.velocity[i] - prev[i]) / 1e-3;
+            assert!(accel.abs() <= limits.acceleration[i] * (1.0 + 1e-9));
+            assert!((accel - prev_accel[i]).abs() / 1e-3 <= limits.jerk[i] * (1.0 + 1e-9));
+            prev_accel[i] = accel;
         }
         prev = vel(&r);
         let age = rig.now - last_cmd;
@@ -199,11 +204,11 @@ fn command_timeout_decelerates_and_resumes() {
             zero_at = Some(age);
         }
     }
-    // One common scale on the change: the slowest joint sets the pace, joint 4 with
-    // 4 rad/s at 20 rad/s^2 = 0.2 s (joint 1 alone would take 0.1875 s), after the 0.1 s
-    // timeout. Tolerance: 3 ticks.
+    // One time law on the line: the tightest joint sets the pace, joint 4 with 4 rad/s at
+    // 20 rad/s^2 and 1000 rad/s^3, V/A + A/J = 0.2 + 0.02 s (joint 1 alone: 0.1875 +
+    // 0.02 s), after the 0.1 s timeout. Tolerance: 3 ticks.
     let zero_at = zero_at.expect("reaches zero") as f64 * 1e-9;
-    assert!((zero_at - 0.3).abs() < 0.003, "zero after {zero_at} s");
+    assert!((zero_at - 0.32).abs() < 0.003, "zero after {zero_at} s");
     assert!(prev.iter().all(|v| *v == 0.0), "and holds zero");
     let r = rig.ticks(10, |k, now| (None, Some(jog(2000 + k, now, j))));
     assert!(r.velocity[0] > 0.0);
@@ -239,6 +244,7 @@ fn stale_joint_state_gives_zero_at_once_and_recovers() {
             joint_state: Some(js(9999, now, &home())),
             jog: Some(jog(5000, now, j)),
             twist: None,
+            pose: None,
         },
         now,
     );
@@ -423,10 +429,25 @@ fn jog_into_a_limit_stops_at_the_margin() {
         let r = rig.tick(None, Some(jog(k, now, j)));
         saw_limit |= r.flags & StatusCode::JointLimit.flag() != 0;
         rig.q[2] += r.velocity[2] * 1e-3;
-        assert!(rig.q[2] <= l.upper[2] - l.position_margin + 1e-12);
+        assert!(
+            rig.q[2] <= l.upper[2] - l.position_margin + 1e-12,
+            "tick {k}: q {} margin at {}",
+            rig.q[2],
+            l.upper[2] - l.position_margin
+        );
     }
     assert!(saw_limit);
-    assert!((rig.q[2] - (l.upper[2] - l.position_margin)).abs() < 1e-3);
+    // With jerk limits the braking profile starts early by the shaper's worst lag behind
+    // it, (2/3) (1.5 amax)^3 / j^2 = (2/3) 12^3 / 400^2 = 7.2 mrad, plus one tick at the
+    // speed where braking began, 1.9 mrad (see `JointLimits::jerk_lag`): the joint rests
+    // between that and the margin, within 1 mrad.
+    let lag = 2.0 / 3.0 * (1.5f64 * l.acceleration[2]).powi(3) / l.jerk[2].powi(2) + 1.9e-3;
+    let stop = l.upper[2] - l.position_margin;
+    assert!(
+        rig.q[2] > stop - lag - 1e-3 && rig.q[2] <= stop,
+        "rests at {}",
+        rig.q[2]
+    );
 }
 
 #[test]

@@ -110,7 +110,7 @@ proptest! {
                     if i < 6 {
                         prop_assert!(v.abs() <= l.velocity[i] * (1.0 + 1e-12), "joint {i}: {v}");
                         if !hard_stop {
-                            prop_assert!((v - prev.velocity[i]).abs() <= l.acceleration[i] * 1e-3 * (1.0 + 1e-9) + 1e-12);
+                            prop_assert!((v - prev.velocity[i]).abs() <= l.acceleration[i] * 1e-3 * (1.0 + 1e-9) + 1e-12, "joint {i}: {v} after {} flags {:b} -> {:b}", prev.velocity[i], prev.flags, r.flags);
                         }
                     } else {
                         prop_assert_eq!(v, 0.0);

@@ -110,7 +110,7 @@ fn predictive_mode_answers_each_sample_and_rests_when_the_controller_stops() {
     let (stale_after, cpu, ticks) = go_silent(&mut c, daemon.child.id(), Duration::from_secs(2));
     assert_eq!(named, 600, "every joint state answered by name");
     let s = newest_status(&c, T);
-    assert_eq!(s.contract_version, 3);
+    assert_eq!(s.contract_version, servoloop::contract::CONTRACT_VERSION);
     assert_eq!(s.mode, 3, "predictive");
     assert!(
         (s.joint_state_period - 1e-3).abs() < 5e-5,

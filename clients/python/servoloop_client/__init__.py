@@ -17,33 +17,38 @@ import iceoryx2 as iox2
 __all__ = [
     "CONTRACT_VERSION", "MAX_JOINTS", "FRAME_BASE", "FRAME_TOOL", "FLAG_FINAL", "STATUS_NAMES",
     "REJECT_REASONS", "CHANNELS", "MODES", "SERVICES", "TOPIC_JOINT_STATE", "TOPIC_TWIST_COMMAND",
-    "TOPIC_JOG_COMMAND", "TOPIC_JOINT_RATES", "TOPIC_STATUS",
-    "JointState", "TwistCommand", "JointJogCommand", "JointRates", "LatencySummary",
+    "TOPIC_JOG_COMMAND", "TOPIC_POSE_COMMAND", "TOPIC_JOINT_RATES", "TOPIC_STATUS", "POSE_FRAME_BASE",
+    "JointState", "TwistCommand", "JointJogCommand", "PoseCommand", "JointRates", "LatencySummary",
     "ServoStatus", "Client", "service_name", "LATENCY_NAMES",
 ]
 
 # The contract's names and codes, mirrored from the Rust side's one table
 # (`servoloop contract --json`); tests/test_client.py compares every entry against it.
-CONTRACT_VERSION = 3
+CONTRACT_VERSION = 4
 MAX_JOINTS = 8
 FRAME_BASE = 0
 FRAME_TOOL = 1
 FLAG_FINAL = 1 << 31
+# PoseCommand.frame (version 4): base frame only.
+POSE_FRAME_BASE = 0
 STATUS_NAMES = {
     0: "OK", 1: "DAMPED", 2: "SCALED", 3: "JOINT_LIMIT", 4: "COMMAND_TIMEOUT",
     5: "STALE_JOINT_STATE", 6: "INVALID_INPUT", 7: "NO_COMMAND", 8: "SOURCE_CONFLICT",
+    9: "ARRIVED",
 }
 TOPIC_JOINT_STATE = "joint_state"
 TOPIC_TWIST_COMMAND = "twist_command"
 TOPIC_JOG_COMMAND = "jog_command"
+TOPIC_POSE_COMMAND = "pose_command"
 TOPIC_JOINT_RATES = "joint_rates"
 TOPIC_STATUS = "status"
 # ServoStatus.last_reject_reason (0 = none yet).
 REJECT_REASONS = {
     1: "NON_FINITE", 2: "WRONG_DOF", 3: "OUT_OF_RANGE", 4: "FUTURE_STAMP", 5: "BAD_FRAME",
+    6: "BAD_QUATERNION", 7: "UNREACHABLE",
 }
 # ServoStatus.last_reject_channel -> the topic the message came on.
-CHANNELS = {1: TOPIC_JOINT_STATE, 2: TOPIC_TWIST_COMMAND, 3: TOPIC_JOG_COMMAND}
+CHANNELS = {1: TOPIC_JOINT_STATE, 2: TOPIC_TWIST_COMMAND, 3: TOPIC_JOG_COMMAND, 4: TOPIC_POSE_COMMAND}
 # ServoStatus.mode.
 MODES = {0: "clocked", 1: "triggered", 2: "polling", 3: "predictive"}
 # ServoStatus.latency, in index order (version 3: six entries).
@@ -86,6 +91,18 @@ class JointJogCommand(ctypes.Structure):
         return "servoloop::JointJogCommand"
 
 
+class PoseCommand(ctypes.Structure):
+    """Target tool pose (version 4): position (m) and orientation, a unit quaternion x, y, z, w,
+    both in the base frame (`frame` 0). Keep publishing it: it times out like a twist."""
+
+    _fields_ = [("seq", _u64), ("stamp_ns", _u64), ("frame", _u32), ("reserved", _u32),
+                ("position", _f64 * 3), ("orientation", _f64 * 4)]
+
+    @staticmethod
+    def type_name() -> str:
+        return "servoloop::PoseCommand"
+
+
 class JointRates(ctypes.Structure):
     """The daemon's joint-rate commands (rad/s) and what it knows about them."""
 
@@ -125,7 +142,10 @@ class ServoStatus(ctypes.Structure):
                 # contract version 3
                 ("joint_state_period", _f64), ("clock_drift_ppm", _f64),
                 ("arrivals_on_time", _u64), ("arrivals_early", _u64), ("arrivals_late", _u64),
-                ("phase_lock", _u32), ("reserved2", _u32)]
+                ("phase_lock", _u32), ("reserved2", _u32),
+                # contract version 4
+                ("rejected_pose", _u64), ("hard_stops", _u64),
+                ("pose_error_linear", _f64), ("pose_error_angular", _f64)]
 
     @staticmethod
     def type_name() -> str:
@@ -137,6 +157,7 @@ SERVICES = {
     TOPIC_JOINT_STATE: (JointState, True),
     TOPIC_TWIST_COMMAND: (TwistCommand, False),
     TOPIC_JOG_COMMAND: (JointJogCommand, False),
+    TOPIC_POSE_COMMAND: (PoseCommand, False),
     TOPIC_JOINT_RATES: (JointRates, True),
     TOPIC_STATUS: (ServoStatus, False),
 }
@@ -166,7 +187,7 @@ class Client:
         self.robot = robot
         self.node = (iox2.NodeBuilder.new().name(iox2.NodeName.new(node_name)).config(cfg)
                      .create(iox2.ServiceType.Ipc))
-        self._seq = {"twist": 0, "jog": 0, "state": 0}
+        self._seq = {"twist": 0, "jog": 0, "pose": 0, "state": 0}
         self._ports = {}
 
     def _service(self, topic: str, cls):
@@ -207,6 +228,17 @@ class Client:
         self._publish(TOPIC_JOG_COMMAND, JointJogCommand, msg)
         return msg.seq
 
+    def send_pose(self, position: Sequence[float], orientation: Sequence[float]) -> int:
+        """Publishes a target tool pose: position (m) and a unit quaternion (x, y, z, w), base
+        frame; returns its seq. Publish it repeatedly (e.g. at the camera's rate): a target
+        older than the daemon's command timeout stops the motion."""
+        self._seq["pose"] += 1
+        msg = PoseCommand(seq=self._seq["pose"], stamp_ns=time.monotonic_ns(), frame=POSE_FRAME_BASE)
+        msg.position[:] = [float(v) for v in position]
+        msg.orientation[:] = [float(v) for v in orientation]
+        self._publish(TOPIC_POSE_COMMAND, PoseCommand, msg)
+        return msg.seq
+
     # -- controller stand-in ----------------------------------------------------------
     def publish_joint_state(self, position: Sequence[float], velocity: Optional[Sequence[float]] = None,
                             notify: bool = True) -> int:
@@ -234,6 +266,10 @@ class Client:
     def latest_rates(self) -> Optional[JointRates]:
         """The newest JointRates received since the last call, or None."""
         return self._newest(TOPIC_JOINT_RATES, JointRates)
+
+    def latest_joint_state(self) -> Optional[JointState]:
+        """The newest joint state (a monitor's view of the controller or simulator)."""
+        return self._newest(TOPIC_JOINT_STATE, JointState)
 
     def latest_status(self) -> Optional[ServoStatus]:
         return self._newest(TOPIC_STATUS, ServoStatus)

@@ -79,6 +79,7 @@ def test_names_and_codes_match_the_rust_table():
     assert dump["max_joints"] == sc.MAX_JOINTS
     assert dump["flag_final"] == sc.FLAG_FINAL
     assert {f["name"]: f["code"] for f in dump["frames"]} == {"base": sc.FRAME_BASE, "tool": sc.FRAME_TOOL}
+    assert {f["name"]: f["code"] for f in dump["pose_frames"]} == {"base": sc.POSE_FRAME_BASE}
     assert {s["code"]: s["name"] for s in dump["statuses"]} == sc.STATUS_NAMES
     for s in dump["statuses"]:
         assert s["flag"] == (0 if s["code"] == 0 else 1 << s["code"]), s
@@ -112,7 +113,8 @@ def test_python_floor_matches_what_the_code_needs():
 def test_layout_matches_the_rust_side():
     dump = contract_dump()
     classes = {c.type_name(): c for c in
-               (sc.JointState, sc.TwistCommand, sc.JointJogCommand, sc.JointRates, sc.LatencySummary, sc.ServoStatus)}
+               (sc.JointState, sc.TwistCommand, sc.JointJogCommand, sc.PoseCommand, sc.JointRates,
+                sc.LatencySummary, sc.ServoStatus)}
     assert set(classes) == {t["type_name"] for t in dump["types"]}
     for t in dump["types"]:
         cls = classes[t["type_name"]]
@@ -188,7 +190,7 @@ def test_a_predictive_daemon_answers_each_joint_state_and_the_answer_wait_gets_i
         while status is None and time.time() < deadline:
             status = client.latest_status()
             time.sleep(0.02)
-        assert status is not None and status.contract_version == 3
+        assert status is not None and status.contract_version == sc.CONTRACT_VERSION
         assert sc.MODES[status.mode] == "predictive"
         assert answered == 200
         # The period was learned from the samples (2 ms sleep plus the round trip).
@@ -196,3 +198,85 @@ def test_a_predictive_daemon_answers_each_joint_state_and_the_answer_wait_gets_i
     finally:
         proc.terminate()
         proc.wait(timeout=10)
+
+
+def dh_pose(q):
+    """Tool pose (position, rotation matrix) from the DH table, numpy, independent of Rust."""
+    cfg = tomllib.loads((ROOT / "config" / "irb1400.toml").read_text())
+    T = np.eye(4)
+    for qi, j in zip(q, cfg["joints"]):
+        th, a, al, d = qi + j["theta_offset"], j["a"], j["alpha"], j["d"]
+        T = T @ np.array([
+            [math.cos(th), -math.sin(th) * math.cos(al), math.sin(th) * math.sin(al), a * math.cos(th)],
+            [math.sin(th), math.cos(th) * math.cos(al), -math.cos(th) * math.sin(al), a * math.sin(th)],
+            [0.0, math.sin(al), math.cos(al), d],
+            [0.0, 0.0, 0.0, 1.0],
+        ])
+    return T[:3, 3].copy(), T[:3, :3].copy()
+
+
+def quat_from_matrix(R):
+    """Unit quaternion (x, y, z, w) of a rotation matrix (Shepperd's method, w branch)."""
+    w = math.sqrt(max(0.0, 1.0 + R[0, 0] + R[1, 1] + R[2, 2])) / 2
+    x = (R[2, 1] - R[1, 2]) / (4 * w)
+    y = (R[0, 2] - R[2, 0]) / (4 * w)
+    z = (R[1, 0] - R[0, 1]) / (4 * w)
+    return [x, y, z, w]
+
+
+def rot_z(a):
+    return np.array([[math.cos(a), -math.sin(a), 0.0], [math.sin(a), math.cos(a), 0.0], [0.0, 0.0, 1.0]])
+
+
+def test_a_pose_step_converges_through_real_processes(prefix):
+    """Contract version 4, end to end: a daemon and a simulator with its lag model on (20 ms
+    actuator time constant), and this process as the pose source (`send_pose` at 50 Hz).
+    A target 5 cm and 0.2 rad from the start pose: the tool (forward kinematics of the
+    simulator's joint states, numpy) converges within 1 mm and 0.01 rad, passes the target
+    by under 1 mm along the initial error, and the status reports ARRIVED and a pose error
+    that agrees with ours to 0.5 mm (the status is up to 20 ms older than our sample)."""
+    env = {**os.environ, "RUST_LOG": "warn"}
+    daemon = subprocess.Popen([servoloop_bin(), "run", "--iceoryx-prefix", prefix, "--summary-interval", "0"],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env)
+    sim = subprocess.Popen([servoloop_bin(), "sim", "--iceoryx-prefix", prefix, "--lag", "0.02"],
+                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env)
+    try:
+        client = sc.Client(iceoryx_prefix=prefix)
+        deadline = time.monotonic() + 10
+        js = None
+        while js is None and time.monotonic() < deadline:
+            js = client.latest_joint_state()
+            time.sleep(0.01)
+        assert js is not None, "the simulator publishes"
+        p0, R0 = dh_pose(list(js.position[:6]))
+        direction = np.array([0.6, -0.48, 0.64])
+        target_p = p0 + 0.05 * direction
+        target_q = quat_from_matrix(rot_z(0.2) @ R0)
+        overshoot = 0.0
+        status = None
+        end = time.monotonic() + 3.0
+        while time.monotonic() < end:
+            client.send_pose(target_p, target_q)
+            status = client.latest_status() or status
+            js = client.latest_joint_state() or js
+            p, _ = dh_pose(list(js.position[:6]))
+            overshoot = max(overshoot, float((p - target_p) @ direction))
+            time.sleep(0.02)
+        client.send_pose(target_p, target_q)
+        time.sleep(0.05)
+        status = client.latest_status() or status
+        js = client.latest_joint_state() or js
+        p, R = dh_pose(list(js.position[:6]))
+        e_lin = float(np.linalg.norm(target_p - p))
+        e_ang = float(np.arccos(np.clip((np.trace(rot_z(0.2) @ R0 @ R.T) - 1) / 2, -1, 1)))
+        assert e_lin < 1e-3 and e_ang < 0.01, (e_lin, e_ang)
+        assert overshoot < 1e-3, overshoot
+        assert status.contract_version == sc.CONTRACT_VERSION
+        assert status.flags & (1 << 9), f"ARRIVED expected, status {sc.STATUS_NAMES[status.status]}"
+        assert abs(status.pose_error_linear - e_lin) < 5e-4, (status.pose_error_linear, e_lin)
+        assert 0 <= status.pose_error_angular < 0.01
+        assert status.rejected_pose == 0 and status.hard_stops == 0
+    finally:
+        for proc in (daemon, sim):
+            proc.terminate()
+            proc.wait(timeout=10)

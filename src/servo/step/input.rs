@@ -3,8 +3,12 @@
 
 use super::{Command, Servo};
 use crate::config::InputLimits;
-use crate::contract::{JointJogCommand, JointState, MAX_JOINTS, RejectReason, TwistCommand, TwistFrame};
+use crate::contract::{
+    JointJogCommand, JointState, MAX_JOINTS, POSE_FRAME_BASE, PoseCommand, RejectReason, TwistCommand,
+    TwistFrame,
+};
 use crate::kinematics::{JointVec, Twist};
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
 impl Servo {
     fn check_stamp(&self, stamp_ns: u64, now_ns: u64) -> Result<(), RejectReason> {
@@ -74,6 +78,36 @@ impl Servo {
             stamp_ns: t.stamp_ns,
             frame,
             twist,
+        })
+    }
+
+    pub(super) fn check_pose(&self, p: &PoseCommand, now_ns: u64) -> Result<Command, RejectReason> {
+        if !p
+            .position
+            .iter()
+            .chain(p.orientation.iter())
+            .all(|x| x.is_finite())
+        {
+            return Err(RejectReason::NonFinite);
+        }
+        if p.frame != POSE_FRAME_BASE {
+            return Err(RejectReason::BadFrame);
+        }
+        self.check_stamp(p.stamp_ns, now_ns)?;
+        let [x, y, z, w] = p.orientation;
+        let quat = Quaternion::new(w, x, y, z);
+        if (quat.norm() - 1.0).abs() > 1e-3 {
+            return Err(RejectReason::BadQuaternion);
+        }
+        let position = Vector3::from(p.position);
+        if position.norm() > self.settings.pose.max_distance {
+            return Err(RejectReason::Unreachable);
+        }
+        Ok(Command::Pose {
+            seq: p.seq,
+            stamp_ns: p.stamp_ns,
+            position,
+            orientation: UnitQuaternion::from_quaternion(quat).to_rotation_matrix(),
         })
     }
 

@@ -21,15 +21,17 @@
 
 use crate::config::{Config, RobotModel, ServoSettings, SolverKind};
 use crate::contract::{
-    Channel, JointJogCommand, JointRates, JointState, RejectReason, StatusCode, TwistCommand, TwistFrame,
+    Channel, JointJogCommand, JointRates, JointState, PoseCommand, RejectReason, StatusCode, TwistCommand,
+    TwistFrame,
 };
+use crate::kinematics::jerk::JerkShaper;
 use crate::kinematics::{Jacobian, JointVec, Twist, shift_reference_point, tool_twist_to_base};
 mod input;
 
 use crate::servo::analysis::classify;
 use crate::solver::fast::FastSolver;
 use crate::solver::{SingularityClass, solve_svd_task};
-use nalgebra::Matrix3;
+use nalgebra::{Matrix3, Rotation3, Vector3};
 
 /// The newest message of each kind received since the previous tick.
 #[derive(Clone, Copy, Debug, Default)]
@@ -37,6 +39,7 @@ pub struct Inputs {
     pub joint_state: Option<JointState>,
     pub twist: Option<TwistCommand>,
     pub jog: Option<JointJogCommand>,
+    pub pose: Option<PoseCommand>,
 }
 
 /// Counters kept by the step (the loop adds its own: missed periods).
@@ -46,11 +49,16 @@ pub struct StepCounters {
     pub rejected_joint_state: u64,
     pub rejected_twist: u64,
     pub rejected_jog: u64,
+    pub rejected_pose: u64,
     pub status_changes: u64,
     pub publisher_restarts: u64,
     /// Command samples from a publisher other than the one in control (see
     /// `servo::arbiter`; the loop arbitrates and reports them with `reject_foreign`).
     pub rejected_foreign_source: u64,
+    /// Ticks where the published rates dropped to zero at once from a nonzero value,
+    /// outside every acceleration and jerk limit: the joint state went stale (the one
+    /// designed exception: the robot's position is unknown).
+    pub hard_stops: u64,
 }
 
 /// The command in force.
@@ -69,13 +77,22 @@ enum Command {
         stamp_ns: u64,
         qdot: JointVec,
     },
+    /// A target pose of the tool, base frame, checked and normalised.
+    Pose {
+        seq: u64,
+        stamp_ns: u64,
+        position: Vector3<f64>,
+        orientation: Rotation3<f64>,
+    },
 }
 
 impl Command {
     fn seq_stamp(&self) -> (u64, u64) {
         match *self {
             Command::None => (0, 0),
-            Command::Twist { seq, stamp_ns, .. } | Command::Jog { seq, stamp_ns, .. } => (seq, stamp_ns),
+            Command::Twist { seq, stamp_ns, .. }
+            | Command::Jog { seq, stamp_ns, .. }
+            | Command::Pose { seq, stamp_ns, .. } => (seq, stamp_ns),
         }
     }
 }
@@ -120,6 +137,11 @@ pub struct Servo {
     command: Command,
     /// Last published rates, the reference for the acceleration limit.
     prev_qdot: JointVec,
+    /// `(prev_qdot - the rates before) / dt`, the jerk limit's reference (zero after a
+    /// stop at once).
+    prev_accel: JointVec,
+    /// The jerk-limited output stage, when the robot has jerk limits.
+    shaper: Option<JerkShaper>,
     /// Last seq seen per channel, for restart detection.
     last_seq: [Option<u64>; Channel::COUNT],
     /// The newest message on the channel was rejected (cleared by the next good one).
@@ -143,10 +165,21 @@ pub struct Servo {
     out_seq: u64,
     /// The last message produced, for the status.
     last: JointRates,
+    /// This tick's pose error (m, rad) while a pose command is in force, else (-1, -1).
+    pose_error: (f64, f64),
+    /// The newest accepted pose target (stamp ns, position, orientation), for the
+    /// feedforward's differences.
+    last_target: Option<(u64, Vector3<f64>, Rotation3<f64>)>,
+    /// The target's velocity (m/s, rad/s, base frame) estimated from consecutive targets,
+    /// low-passed; zero for a fixed target.
+    target_velocity: (Vector3<f64>, Vector3<f64>),
     pub counters: StepCounters,
     /// Last rejection (channel, reason), for the status.
     pub last_reject: Option<(Channel, RejectReason)>,
 }
+
+/// The pose feedforward's low-pass time constant (s): about one frame of a 30 Hz camera.
+const TARGET_VELOCITY_TAU: f64 = 0.033;
 
 fn secs_to_ns(s: f64) -> u64 {
     (s * 1e9).round().clamp(0.0, u64::MAX as f64) as u64
@@ -166,8 +199,10 @@ impl Servo {
             joint_state: None,
             command: Command::None,
             prev_qdot: JointVec::zeros(),
-            last_seq: [None; 3],
-            invalid: [false; 3],
+            prev_accel: JointVec::zeros(),
+            shaper: JerkShaper::new(&config.robot().limits, 1.0 / s.rate_hz),
+            last_seq: [None; Channel::COUNT],
+            invalid: [false; Channel::COUNT],
             last_status: StatusCode::NoCommand,
             fast: FastSolver::default(),
             tool_offset: config.robot().chain.tool().translation.vector.norm() > 0.0,
@@ -177,9 +212,18 @@ impl Servo {
             jacobian: Jacobian::zeros(),
             out_seq: 0,
             last: JointRates::default(),
+            pose_error: (-1.0, -1.0),
+            last_target: None,
+            target_velocity: (Vector3::zeros(), Vector3::zeros()),
             counters: StepCounters::default(),
             last_reject: None,
         }
+    }
+
+    /// While a pose command is in force, the latest tick's distance to the target (m) and
+    /// rotation angle from it (rad); (-1, -1) otherwise.
+    pub fn pose_error(&self) -> (f64, f64) {
+        self.pose_error
     }
 
     /// The last message `step` produced.
@@ -231,16 +275,15 @@ impl Servo {
                 Err(r) => rejected = Some(self.reject(Channel::JointState, r)),
             }
         }
-        // Newest command of either kind wins; if both arrived this tick, the later stamp.
-        let mut candidates: [Option<Command>; 2] = [None, None];
+        // Newest command of any kind wins; if several arrived this tick, the latest stamp.
+        let mut candidates: [Option<Command>; 3] = [None, None, None];
         if let Some(t) = &inputs.twist {
             match self.check_twist(t, now_ns) {
                 Ok(cmd) => {
                     restart_seen |= self.note_seq(Channel::Twist, t.seq);
                     // A good command of either kind is the command in force: both command
                     // channels are healthy again from the servo's point of view.
-                    self.invalid[Channel::Twist.index()] = false;
-                    self.invalid[Channel::Jog.index()] = false;
+                    self.clear_command_invalid();
                     candidates[0] = Some(cmd);
                 }
                 Err(r) => rejected = Some(self.reject(Channel::Twist, r)),
@@ -250,17 +293,30 @@ impl Servo {
             match self.check_jog(j, now_ns) {
                 Ok(cmd) => {
                     restart_seen |= self.note_seq(Channel::Jog, j.seq);
-                    self.invalid[Channel::Twist.index()] = false;
-                    self.invalid[Channel::Jog.index()] = false;
+                    self.clear_command_invalid();
                     candidates[1] = Some(cmd);
                 }
                 Err(r) => rejected = Some(self.reject(Channel::Jog, r)),
             }
         }
-        match candidates {
-            [Some(a), Some(b)] => self.command = if b.seq_stamp().1 >= a.seq_stamp().1 { b } else { a },
-            [Some(c), None] | [None, Some(c)] => self.command = c,
-            [None, None] => {}
+        if let Some(p) = &inputs.pose {
+            match self.check_pose(p, now_ns) {
+                Ok(cmd) => {
+                    restart_seen |= self.note_seq(Channel::Pose, p.seq);
+                    self.note_target(&cmd);
+                    self.clear_command_invalid();
+                    candidates[2] = Some(cmd);
+                }
+                Err(r) => rejected = Some(self.reject(Channel::Pose, r)),
+            }
+        }
+        // The latest stamp; on a tie, the later channel (pose, then jog, then twist).
+        if let Some(c) = candidates
+            .into_iter()
+            .flatten()
+            .reduce(|a, b| if b.seq_stamp().1 >= a.seq_stamp().1 { b } else { a })
+        {
+            self.command = c;
         }
 
         let (out, singularity) = self.compute(now_ns);
@@ -281,6 +337,46 @@ impl Servo {
             singularity,
             restart_seen,
             rejected,
+        }
+    }
+
+    /// Updates the target velocity estimate from a new pose target: the difference to the
+    /// previous target over their stamps, through a first-order low-pass in time (time
+    /// constant `TARGET_VELOCITY_TAU`, so each sample weighs `dt / (dt + tau)`: at a
+    /// camera's 30 Hz, one half; two targets 1 ms apart with independent noise cannot
+    /// swing the estimate by `noise / 1 ms`, only by `noise / (1 ms + tau)`). A target after
+    /// a gap longer than the command timeout (or the first one) starts from zero.
+    fn note_target(&mut self, cmd: &Command) {
+        let Command::Pose {
+            stamp_ns,
+            position,
+            orientation,
+            ..
+        } = *cmd
+        else {
+            return;
+        };
+        match self.last_target {
+            Some((t, p, r)) if stamp_ns > t && stamp_ns - t <= self.command_timeout_ns => {
+                let dt = (stamp_ns - t) as f64 * 1e-9;
+                let v = (position - p) / dt;
+                let w = (orientation * r.transpose()).scaled_axis() / dt;
+                let gain = dt / (dt + TARGET_VELOCITY_TAU);
+                let (fv, fw) = &mut self.target_velocity;
+                *fv += (v - *fv) * gain;
+                *fw += (w - *fw) * gain;
+            }
+            Some((t, ..)) if stamp_ns <= t => return,
+            _ => self.target_velocity = (Vector3::zeros(), Vector3::zeros()),
+        }
+        self.last_target = Some((stamp_ns, position, orientation));
+    }
+
+    /// A good command of any kind is the command in force: every command channel is
+    /// healthy again from the servo's point of view.
+    fn clear_command_invalid(&mut self) {
+        for c in [Channel::Twist, Channel::Jog, Channel::Pose] {
+            self.invalid[c.index()] = false;
         }
     }
 
@@ -307,6 +403,7 @@ impl Servo {
             ..JointRates::default()
         };
 
+        self.pose_error = (-1.0, -1.0);
         let fresh_state = self
             .joint_state
             .as_ref()
@@ -314,7 +411,11 @@ impl Servo {
         let Some(js) = fresh_state else {
             // No trustworthy position: stop at once (the acceleration limit assumes we know
             // where the robot is; we do not).
+            if self.prev_qdot != JointVec::zeros() {
+                self.counters.hard_stops += 1;
+            }
             self.prev_qdot = JointVec::zeros();
+            self.prev_accel = JointVec::zeros();
             out.flags = flags | StatusCode::StaleJointState.flag();
             if let Some(js) = &self.joint_state {
                 out.joint_state_seq = js.seq;
@@ -331,20 +432,21 @@ impl Servo {
             _ => now_ns.saturating_sub(command_stamp) > self.command_timeout_ns,
         };
         let (desired, with_secondary, sigma_min, lambda) =
-            self.desired_rates(&q, command_expired, &mut flags);
+            self.desired_rates(&q, command_expired, now_ns, &mut flags);
         let damping = self.settings.damping;
         let singularity = if sigma_min >= 0.0 {
             classify(&self.robot, &q, sigma_min, &damping)
         } else {
             SingularityClass::None
         };
-        if lambda > 0.0 && matches!(self.command, Command::Twist { .. }) && !command_expired {
+        if lambda > 0.0 && self.tracks_twist() && !command_expired {
             flags |= StatusCode::Damped.flag();
         }
         let limits = &self.robot.limits;
+        let lags = self.shaper.as_ref().map(|s| &s.braking_lag);
         let limited = if !with_secondary {
             self.last_share = 0.0;
-            limits.apply(&q, &desired, Some(&self.prev_qdot), self.dt)
+            limits.apply_lagged(&q, &desired, Some(&self.prev_qdot), self.dt, lags)
         } else {
             // The secondary motion gives way first: only the share of it that fits the
             // velocity and acceleration limits beside the primary is added, and none of it
@@ -353,9 +455,10 @@ impl Servo {
             let share =
                 limits.secondary_share(&desired, &sec, Some(&self.prev_qdot), self.dt, self.last_share);
             self.last_share = share;
-            let with = limits.apply(&q, &(desired + sec * share), Some(&self.prev_qdot), self.dt);
+            let with =
+                limits.apply_lagged(&q, &(desired + sec * share), Some(&self.prev_qdot), self.dt, lags);
             if with.position_limited != 0 && share > 0.0 {
-                let without = limits.apply(&q, &desired, Some(&self.prev_qdot), self.dt);
+                let without = limits.apply_lagged(&q, &desired, Some(&self.prev_qdot), self.dt, lags);
                 if without.position_limited.count_ones() < with.position_limited.count_ones() {
                     without
                 } else {
@@ -371,9 +474,21 @@ impl Servo {
         if limited.position_limited != 0 {
             flags |= StatusCode::JointLimit.flag();
         }
-        self.prev_qdot = limited.qdot;
+        let mut published = limited.qdot;
+        if let Some(shaper) = &self.shaper {
+            let shaped = shaper.shape(&q, &limited.qdot, &self.prev_qdot, &self.prev_accel);
+            if shaped.ramping {
+                flags |= StatusCode::Scaled.flag();
+            }
+            if shaped.position_guarded != 0 {
+                flags |= StatusCode::JointLimit.flag();
+            }
+            self.prev_accel = shaped.acceleration;
+            published = shaped.qdot;
+        }
+        self.prev_qdot = published;
         // All MAX_JOINTS entries (zero past dof): a fixed-size copy, no memcpy call.
-        out.velocity = std::array::from_fn(|i| limited.qdot[i]);
+        out.velocity = std::array::from_fn(|i| published[i]);
         out.flags = flags;
         out.sigma_min = sigma_min;
         out.damping = lambda;
@@ -391,6 +506,7 @@ impl Servo {
         &mut self,
         q: &JointVec,
         command_expired: bool,
+        now_ns: u64,
         flags: &mut u32,
     ) -> (JointVec, bool, f64, f64) {
         let n = self.robot.dof();
@@ -401,7 +517,21 @@ impl Servo {
                 ..
             }
         );
-        let tool_rot = self.update_jacobian(q, tool_frame_twist && !command_expired);
+        let pose_command = matches!(self.command, Command::Pose { .. });
+        let tool_pose = self.update_jacobian(q, (tool_frame_twist || pose_command) && !command_expired);
+        let tool_rot = tool_pose.map(|(r, _)| r);
+        let pose_twist = match (self.command, tool_pose) {
+            (
+                Command::Pose {
+                    position,
+                    orientation,
+                    stamp_ns,
+                    ..
+                },
+                Some(tool),
+            ) => Some(self.pose_twist(&tool, &position, &orientation, stamp_ns, now_ns, flags)),
+            _ => None,
+        };
         let mask = self.settings.task_mask;
         if self.masked {
             for (r, tracked) in mask.iter().enumerate() {
@@ -424,11 +554,12 @@ impl Servo {
                 _ => (twist, None),
             },
             Command::Jog { qdot, .. } => (Twist::zeros(), Some(qdot)),
+            Command::Pose { .. } => (pose_twist.unwrap_or_else(Twist::zeros), None),
         };
         // The secondary task moves the arm only while a twist is being tracked: with no
         // command, a jog or a timeout the arm holds still.
         let ns = &self.settings.nullspace;
-        let z = (ns.is_on() && !command_expired && matches!(self.command, Command::Twist { .. }))
+        let z = (ns.is_on() && !command_expired && self.tracks_twist())
             .then(|| (ns.target - q).component_mul(&ns.weight) * ns.gain);
         // The solve runs every tick: sigma_min is reported whatever the command.
         let damping = self.settings.damping;
@@ -463,27 +594,77 @@ impl Servo {
         }
     }
 
+    /// A twist is being tracked: a twist command, or a pose command (which becomes one).
+    fn tracks_twist(&self) -> bool {
+        matches!(self.command, Command::Twist { .. } | Command::Pose { .. })
+    }
+
+    /// The twist (base frame, tool point) that moves the tool toward the target pose:
+    /// proportional to the position error and to the rotation error as axis-angle, each
+    /// capped (`servo.pose`), so the speed falls with the error and the tool arrives
+    /// without overshoot. Records the error and flags ARRIVED within the tolerances.
+    fn pose_twist(
+        &mut self,
+        tool: &(Matrix3<f64>, Vector3<f64>),
+        position: &Vector3<f64>,
+        orientation: &Rotation3<f64>,
+        stamp_ns: u64,
+        now_ns: u64,
+        flags: &mut u32,
+    ) -> Twist {
+        let p = &self.settings.pose;
+        let (tool_rot, tool_point) = tool;
+        // With the feedforward, the target where it is now (moved on by its velocity since
+        // its stamp), not where it was.
+        let (ff_v, ff_w) = if p.feedforward {
+            self.target_velocity
+        } else {
+            (Vector3::zeros(), Vector3::zeros())
+        };
+        let age = now_ns.saturating_sub(stamp_ns) as f64 * 1e-9;
+        let target_p = position + ff_v * age;
+        let target_r = if ff_w == Vector3::zeros() {
+            *orientation
+        } else {
+            Rotation3::from_scaled_axis(ff_w * age) * orientation
+        };
+        let e_lin = target_p - tool_point;
+        let e_rot = (target_r * Rotation3::from_matrix_unchecked(tool_rot.transpose())).scaled_axis();
+        let (d_lin, d_rot) = (e_lin.norm(), e_rot.norm());
+        self.pose_error = (d_lin, d_rot);
+        if d_lin <= p.tolerance_linear && d_rot <= p.tolerance_angular {
+            *flags |= StatusCode::Arrived.flag();
+        }
+        let cap = |v: Vector3<f64>, max: f64| {
+            let n = v.norm();
+            if n > max { v * (max / n) } else { v }
+        };
+        let v = cap(ff_v + e_lin * p.gain_linear, p.max_linear_speed);
+        let w = cap(ff_w + e_rot * p.gain_angular, p.max_angular_speed);
+        Twist::new(v.x, v.y, v.z, w.x, w.y, w.z)
+    }
+
     /// Sets `self.jacobian` to the Jacobian at `q` (base frame, tool point) and returns,
-    /// when `need_rot`, the tool rotation. The fast solver uses the closed form when the
+    /// when `need_pose`, the tool's pose (rotation, tool point; base frame). The fast solver uses the closed form when the
     /// robot has one and computes FK only when it must (a tool offset, or a tool-frame
     /// twist); the reference, and every robot without a closed form, use the general
     /// chain (the Jacobian written in place during the walk). In place because the
     /// Jacobian is 384 bytes: returning it costs a memcpy call per tick.
-    fn update_jacobian(&mut self, q: &JointVec, need_rot: bool) -> Option<Matrix3<f64>> {
+    fn update_jacobian(&mut self, q: &JointVec, need_pose: bool) -> Option<(Matrix3<f64>, Vector3<f64>)> {
         let j = &mut self.jacobian;
         match (self.settings.solver, self.robot.closed_form) {
             (SolverKind::Fast, Some(cf)) => {
                 cf.fill_padded(q, j);
-                if !self.tool_offset && !need_rot {
+                if !self.tool_offset && !need_pose {
                     return None;
                 }
                 let f = self.robot.chain.frames(q);
                 if self.tool_offset {
                     *j = shift_reference_point(j, &(f.tool_point - f.flange));
                 }
-                Some(f.tool_rot)
+                Some((f.tool_rot, f.tool_point))
             }
-            _ => self.robot.chain.jacobian_into(q, j, need_rot),
+            _ => self.robot.chain.jacobian_into(q, j, need_pose),
         }
     }
 
@@ -492,6 +673,7 @@ impl Servo {
             Channel::JointState => self.counters.rejected_joint_state += 1,
             Channel::Twist => self.counters.rejected_twist += 1,
             Channel::Jog => self.counters.rejected_jog += 1,
+            Channel::Pose => self.counters.rejected_pose += 1,
         }
         self.invalid[channel.index()] = true;
         self.last_reject = Some((channel, reason));
@@ -514,6 +696,7 @@ impl Servo {
     pub fn final_rates(&mut self, now_ns: u64) -> JointRates {
         self.out_seq += 1;
         self.prev_qdot = JointVec::zeros();
+        self.prev_accel = JointVec::zeros();
         let (command_seq, _) = self.command.seq_stamp();
         let (js_seq, js_stamp) = self.joint_state.map(|j| (j.seq, j.stamp_ns)).unwrap_or((0, 0));
         // Also the last output: the final status reports what was published last.

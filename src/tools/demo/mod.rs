@@ -15,7 +15,7 @@ pub use report::{DemoReport, SegmentReport};
 use crate::cli::args::{DemoArgs, IpcArgs, RunArgs, SimArgs, SimRobotArgs};
 use crate::cli::argv::argv;
 use crate::config::{Config, ConfigSource, LoopMode};
-use crate::contract::{JointJogCommand, JointRates, StatusCode, TwistCommand};
+use crate::contract::{JointJogCommand, JointRates, POSE_FRAME_BASE, PoseCommand, StatusCode, TwistCommand};
 use crate::ipc::{ClientPorts, IpcError, Pub, Sub, receive_newest, send};
 use crate::sys::clock::{Ticker, monotonic_ns};
 use crate::tools::child::{Child, Output};
@@ -88,6 +88,7 @@ pub fn run(config: &Config, opts: &DemoOptions) -> Result<DemoReport, DemoError>
 struct DemoPorts {
     twist: Pub<TwistCommand>,
     jog: Pub<JointJogCommand>,
+    pose: Pub<PoseCommand>,
     joint_state: Sub<crate::contract::JointState>,
     rates: Sub<JointRates>,
     status: Sub<crate::contract::ServoStatus>,
@@ -100,6 +101,7 @@ impl DemoPorts {
         Ok(Self {
             twist: ports.twist_publisher()?,
             jog: ports.jog_publisher()?,
+            pose: ports.pose_publisher()?,
             joint_state: ports.joint_state_subscriber()?,
             rates: ports.rates_subscriber()?,
             status: ports.status_subscriber()?,
@@ -212,6 +214,8 @@ fn play(config: &Config, opts: &DemoOptions, ports: &DemoPorts, rec: &mut Record
     let t0 = monotonic_ns();
     let mut ticker = Ticker::new(period_ns, t0);
     let mut seq = 0u64;
+    // The pose publication last sent: (segment, slot).
+    let mut last_pose: Option<(usize, u64)> = None;
     let total = sc.duration();
     let mut progress = Progress::new(opts.progress, total);
     loop {
@@ -237,6 +241,36 @@ fn play(config: &Config, opts: &DemoOptions, ports: &DemoPorts, rec: &mut Record
                 };
                 let _ = send(&ports.jog, cmd);
             }
+            Some(Command::Pose {
+                segment,
+                slot,
+                offset,
+                rotation,
+                noise,
+            }) => {
+                // Relative to the tool pose at the segment's start, which the recorder
+                // takes from the first joint state it sees in the segment.
+                if let Some((p0, r0)) = rec.pose_anchor(segment)
+                    && last_pose != Some((segment, slot))
+                {
+                    last_pose = Some((segment, slot));
+                    let position: [f64; 3] =
+                        std::array::from_fn(|i| p0[i] + offset[i] + noise * gaussian(segment, slot, i));
+                    let q = nalgebra::UnitQuaternion::from_scaled_axis(nalgebra::Vector3::from(rotation))
+                        * nalgebra::UnitQuaternion::from_rotation_matrix(
+                            &nalgebra::Rotation3::from_matrix_unchecked(r0),
+                        );
+                    let cmd = PoseCommand {
+                        seq,
+                        stamp_ns,
+                        frame: POSE_FRAME_BASE,
+                        reserved: 0,
+                        position,
+                        orientation: [q.i, q.j, q.k, q.w],
+                    };
+                    let _ = send(&ports.pose, cmd);
+                }
+            }
             None => {}
         }
         while let Ok(Some(s)) = ports.joint_state.receive() {
@@ -252,6 +286,21 @@ fn play(config: &Config, opts: &DemoOptions, ports: &DemoPorts, rec: &mut Record
         progress.show(t, segment, rec.last_status);
     }
     progress.finish();
+}
+
+/// A standard normal sample, a pure function of (segment, slot, axis): the same noise on
+/// every run (splitmix64 for two uniforms, then Box-Muller).
+fn gaussian(segment: usize, slot: u64, axis: usize) -> f64 {
+    let mix = |mut z: u64| {
+        z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    };
+    let key = mix((segment as u64) << 40 ^ slot << 2 ^ axis as u64);
+    let u1 = ((mix(key) >> 11) as f64 + 1.0) / (1u64 << 53) as f64;
+    let u2 = (mix(key ^ 0xA5A5) >> 11) as f64 / (1u64 << 53) as f64;
+    (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
 }
 
 /// The progress line: rewritten in place on a terminal, one line a second into a log.

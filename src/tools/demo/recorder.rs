@@ -1,7 +1,7 @@
 //! Accumulates the demo's report from what it observes on the contract's services.
 
 use super::SETTLE_S;
-use super::report::{DemoReport, SegmentReport};
+use super::report::{DemoReport, PoseReport, SegmentReport};
 use crate::config::Config;
 use crate::contract::{JointRates, JointState, ServoStatus, StatusCode, TwistFrame};
 use crate::daemon::latency::LATENCY_NAMES;
@@ -25,6 +25,23 @@ pub(super) struct Recorder<'a> {
     last_rates_stamp_ns: u64,
     last_rates_seq: u64,
     pub(super) status: Option<ServoStatus>,
+    /// Per segment: the tool pose (base frame) at a pose segment's first joint state, the
+    /// anchor its targets are relative to.
+    anchors: Vec<Option<(nalgebra::Vector3<f64>, nalgebra::Matrix3<f64>)>>,
+    pose_acc: Vec<PoseAcc>,
+}
+
+/// Pose tracking in one segment, accumulated.
+#[derive(Clone, Debug, Default)]
+struct PoseAcc {
+    sum_lin2: f64,
+    sum_ang2: f64,
+    count: u64,
+    last: (f64, f64),
+    overshoot: f64,
+    /// The last time the error was outside the tolerances (s).
+    last_outside: Option<f64>,
+    samples: u64,
 }
 
 impl<'a> Recorder<'a> {
@@ -61,6 +78,57 @@ impl<'a> Recorder<'a> {
             last_rates_stamp_ns: 0,
             last_rates_seq: 0,
             status: None,
+            anchors: vec![None; scenario.segments.len()],
+            pose_acc: vec![PoseAcc::default(); scenario.segments.len()],
+        }
+    }
+
+    /// The start pose of pose segment `segment`, once its first joint state came in.
+    pub(super) fn pose_anchor(
+        &self,
+        segment: usize,
+    ) -> Option<(nalgebra::Vector3<f64>, nalgebra::Matrix3<f64>)> {
+        self.anchors.get(segment).copied().flatten()
+    }
+
+    /// Pose segments: the error of the tool pose `frames` against the noise-free target.
+    fn pose_sample(
+        &mut self,
+        idx: usize,
+        seg_start: f64,
+        t: f64,
+        p: nalgebra::Vector3<f64>,
+        r: nalgebra::Matrix3<f64>,
+    ) {
+        let Some((offset, rotation)) = self.scenario.pose_target_at(t) else {
+            return;
+        };
+        let (p0, r0) = *self.anchors[idx].get_or_insert((p, r));
+        let target_p = p0 + nalgebra::Vector3::from(offset);
+        let target_r = nalgebra::Rotation3::from_scaled_axis(nalgebra::Vector3::from(rotation))
+            * nalgebra::Rotation3::from_matrix_unchecked(r0);
+        let e_lin = (target_p - p).norm();
+        let e_ang = (target_r * nalgebra::Rotation3::from_matrix_unchecked(r.transpose())).angle();
+        let tol = &self.config.servo().pose;
+        let fixed = matches!(
+            self.scenario.segments[idx].kind,
+            SegmentKind::Pose { velocity, .. } if velocity == [0.0; 3]
+        );
+        let acc = &mut self.pose_acc[idx];
+        acc.samples += 1;
+        acc.last = (e_lin, e_ang);
+        if e_lin > tol.tolerance_linear || e_ang > tol.tolerance_angular {
+            acc.last_outside = Some(t - seg_start);
+        }
+        if t - seg_start >= SETTLE_S {
+            acc.sum_lin2 += e_lin * e_lin;
+            acc.sum_ang2 += e_ang * e_ang;
+            acc.count += 1;
+        }
+        let o = nalgebra::Vector3::from(offset);
+        if fixed && o.norm() > 0.0 {
+            // Past the target along the initial error's direction.
+            acc.overshoot = acc.overshoot.max((p - target_p).dot(&(o / o.norm())));
         }
     }
 
@@ -87,6 +155,12 @@ impl<'a> Recorder<'a> {
         }
         sr.joints_end = qv;
         let frames = chain.frames(&q);
+        if matches!(seg.kind, SegmentKind::Pose { .. }) {
+            let start = seg.start;
+            self.pose_sample(idx, start, t, frames.tool_point, frames.tool_rot);
+            self.last_js = Some((t, q));
+            return;
+        }
         // Commanded base-frame twist at t, for twist-like segments.
         let commanded: Option<Twist> = match self.scenario.command_at(t) {
             Some(Command::Twist { frame, twist }) if !matches!(seg.kind, SegmentKind::Nan) => {
@@ -207,6 +281,7 @@ impl<'a> Recorder<'a> {
             self.report.rejected_joint_state = s.rejected_joint_state;
             self.report.rejected_twist = s.rejected_twist;
             self.report.rejected_jog = s.rejected_jog;
+            self.report.rejected_pose = s.rejected_pose;
             self.report.missed_periods = s.missed_periods;
             self.report.ticks = s.ticks;
             self.report.latency_ns = LATENCY_NAMES
@@ -214,6 +289,40 @@ impl<'a> Recorder<'a> {
                 .zip(s.latency.iter())
                 .map(|(n, l)| (n.to_string(), *l))
                 .collect();
+        }
+        for (i, acc) in self.pose_acc.iter().enumerate() {
+            if acc.samples == 0 {
+                continue;
+            }
+            let seg = &self.scenario.segments[i];
+            let fixed = matches!(seg.kind, SegmentKind::Pose { velocity, .. } if velocity == [0.0; 3]);
+            let n = acc.count.max(1) as f64;
+            let tol = &self.config.servo().pose;
+            let arrived = acc.last.0 <= tol.tolerance_linear && acc.last.1 <= tol.tolerance_angular;
+            self.report.pose.push(PoseReport {
+                segment: seg.name.clone(),
+                linear_error_rms_m: (acc.sum_lin2 / n).sqrt(),
+                angular_error_rms_rad: (acc.sum_ang2 / n).sqrt(),
+                final_linear_error_m: acc.last.0,
+                final_angular_error_rad: acc.last.1,
+                overshoot_m: fixed.then_some(acc.overshoot.max(0.0)),
+                arrived_after_s: arrived.then(|| acc.last_outside.unwrap_or(0.0)),
+                samples: acc.samples,
+            });
+        }
+        for p in &self.report.pose {
+            if p.overshoot_m.is_some() && p.arrived_after_s.is_none() {
+                self.report.failures.push(format!(
+                    "pose segment {} did not arrive: final error {:.2} mm, {:.4} rad",
+                    p.segment,
+                    p.final_linear_error_m * 1e3,
+                    p.final_angular_error_rad
+                ));
+            }
+        }
+        let l = &self.config.robot().limits;
+        if l.jerk_limited() {
+            self.report.jerk_limits = l.jerk.iter().take(l.dof).copied().collect();
         }
         let r = &mut self.report;
         if r.max_rate_ratio > 1.0 + 1e-9 {

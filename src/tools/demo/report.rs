@@ -31,6 +31,27 @@ pub struct SegmentReport {
     pub sigma_min_min: Option<f64>,
 }
 
+/// Pose tracking in one pose segment, from the joint states the simulator published (the
+/// tool pose by the forward kinematics) against the target the demo sent at that time.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct PoseReport {
+    pub segment: String,
+    /// RMS over the segment of the distance to the target (m) and of the rotation angle
+    /// from it (rad), after `SETTLE_S` (a step's first approach is not tracking error).
+    pub linear_error_rms_m: f64,
+    pub angular_error_rms_rad: f64,
+    /// At the segment's end.
+    pub final_linear_error_m: f64,
+    pub final_angular_error_rad: f64,
+    /// For a fixed target: how far the tool point went past it, along the direction of
+    /// the initial error (m; 0: no overshoot).
+    pub overshoot_m: Option<f64>,
+    /// Time from the segment's start until the error stayed within the servo's
+    /// tolerances (s); absent when it never did.
+    pub arrived_after_s: Option<f64>,
+    pub samples: u64,
+}
+
 /// The whole report; `--json` prints it as is.
 #[derive(Clone, Debug, Default, serde::Serialize)]
 pub struct DemoReport {
@@ -52,11 +73,17 @@ pub struct DemoReport {
     pub rejected_joint_state: u64,
     pub rejected_twist: u64,
     pub rejected_jog: u64,
+    pub rejected_pose: u64,
     pub missed_periods: u64,
     pub ticks: u64,
     /// name -> count and p50, p99, p99.9, max in ns, from the daemon's status.
     pub latency_ns: Vec<(String, LatencySummary)>,
     pub sim: Option<SimSummary>,
+    /// The robot's jerk limits (rad/s^3), one per joint; empty when it has none. Beside
+    /// the simulator's `max_jerk`, the largest jerk seen per joint.
+    pub jerk_limits: Vec<f64>,
+    /// Pose segments: tracking figures (see [`PoseReport`]).
+    pub pose: Vec<PoseReport>,
     /// What made the run fail (empty: passed).
     pub failures: Vec<String>,
 }
@@ -112,11 +139,34 @@ impl std::fmt::Display for DemoReport {
         writeln!(f, "status transitions: {}", trans.join(" -> "))?;
         writeln!(
             f,
-            "rejected inputs: joint_state {}, twist {}, jog {}; missed periods {} of {} ticks",
-            r.rejected_joint_state, r.rejected_twist, r.rejected_jog, r.missed_periods, r.ticks
+            "rejected inputs: joint_state {}, twist {}, jog {}, pose {}; missed periods {} of {} ticks",
+            r.rejected_joint_state,
+            r.rejected_twist,
+            r.rejected_jog,
+            r.rejected_pose,
+            r.missed_periods,
+            r.ticks
         )?;
         for (name, l) in &r.latency_ns {
             writeln!(f, "latency {name:<9} {l}")?;
+        }
+        for p in &r.pose {
+            write!(
+                f,
+                "pose {:<18} rms error {:.2} mm {:.4} rad, final {:.2} mm {:.4} rad",
+                p.segment,
+                p.linear_error_rms_m * 1e3,
+                p.angular_error_rms_rad,
+                p.final_linear_error_m * 1e3,
+                p.final_angular_error_rad
+            )?;
+            if let Some(o) = p.overshoot_m {
+                write!(f, ", overshoot {:.2} mm", o * 1e3)?;
+            }
+            if let Some(t) = p.arrived_after_s {
+                write!(f, ", arrived after {t:.2} s")?;
+            }
+            writeln!(f)?;
         }
         if let Some(sim) = &r.sim {
             writeln!(
@@ -126,6 +176,16 @@ impl std::fmt::Display for DemoReport {
                 sim.violations.total(),
                 sim.round_trip
             )?;
+            if !r.jerk_limits.is_empty() && sim.max_jerk.len() == r.jerk_limits.len() {
+                let per_joint: Vec<String> = sim
+                    .max_jerk
+                    .iter()
+                    .zip(&r.jerk_limits)
+                    .enumerate()
+                    .map(|(i, (j, l))| format!("j{} {:.0}/{:.0}", i + 1, j, l))
+                    .collect();
+                writeln!(f, "largest jerk (rad/s^3, seen/limit): {}", per_joint.join(", "))?;
+            }
         }
         if r.failures.is_empty() {
             writeln!(f, "result: PASS (no limit broken, every rate finite)")?;

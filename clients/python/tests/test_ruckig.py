@@ -1,0 +1,146 @@
+"""The jerk-limited output stage against an independent implementation: Ruckig (PyPI
+`ruckig`, velocity control interface, phase synchronisation) computes the time-optimal
+jerk-limited ramp between two joint-rate vectors; a real daemon (triggered mode: one tick
+per joint state, so the ramp is counted in ticks exactly) ramps between the same vectors
+through the public contract, driven by jog commands.
+
+Tolerances, from the issue: servoloop's ramp time within 1.05 x Ruckig's + 2 ticks (a
+discrete law at 1 kHz against a continuous one; the law is time-optimal on the tick grid,
+so the excess is the rounding of each phase to whole ticks), and no limit Ruckig respects
+is broken on any tick (relative 1e-9: rounding of the differences of O(1) rates).
+
+When Ruckig cannot synchronise the phases (different joints limit the acceleration and the
+jerk), it falls back to time synchronisation, whose joints leave the straight line: then
+no straight-line ramp can match it, and the oracle for servoloop's straight-line law is
+Ruckig's one-dimensional ramp along the line with the line's limits (the tightest joint's
+`limit_i / |u_i|`), and servoloop is never faster than Ruckig's unconstrained optimum."""
+
+import math
+import os
+import subprocess
+import time
+import tomllib
+
+import numpy as np
+import pytest
+from ruckig import ControlInterface, InputParameter, Result, Ruckig, Synchronization, Trajectory
+
+import servoloop_client as sc
+from conftest import ROOT, servoloop_bin
+
+HOME = [0.3, 0.2, -0.3, 0.4, 0.9, 0.2]
+DT = 1e-3
+
+
+def limits():
+    cfg = tomllib.loads((ROOT / "config" / "irb1400.toml").read_text())
+    v = np.array([j["velocity_limit"] for j in cfg["joints"]])
+    a = np.array([j["acceleration_limit"] for j in cfg["joints"]])
+    jerk = np.array([j["jerk_limit"] for j in cfg["joints"]])
+    return v, a, jerk
+
+
+def ruckig_ramp(v0, v1, amax, jmax, sync=Synchronization.Phase):
+    n = len(v0)
+    inp = InputParameter(n)
+    inp.control_interface = ControlInterface.Velocity
+    inp.synchronization = sync
+    inp.current_position = [0.0] * n
+    inp.current_velocity = list(v0)
+    inp.current_acceleration = [0.0] * n
+    inp.target_velocity = list(v1)
+    inp.target_acceleration = [0.0] * n
+    inp.max_velocity = [10.0] * n
+    inp.max_acceleration = list(amax)
+    inp.max_jerk = list(jmax)
+    traj = Trajectory(n)
+    assert Ruckig(n).calculate(inp, traj) == Result.Working
+    return traj
+
+
+def is_straight(traj, v0, v1):
+    """Ruckig's profile stays on the line from v0 to v1 (phase synchronisation held)."""
+    d = np.array(v1) - np.array(v0)
+    u = d / np.linalg.norm(d)
+    for k in range(1, 20):
+        _, vel, _ = traj.at_time(traj.duration * k / 20)
+        off = np.array(vel) - np.array(v0)
+        if np.linalg.norm(off - u * off.dot(u)) > 1e-9 * max(1.0, np.linalg.norm(d)):
+            return False
+    return True
+
+
+@pytest.fixture
+def triggered(prefix):
+    proc = subprocess.Popen(
+        [servoloop_bin(), "run", "--iceoryx-prefix", prefix, "--summary-interval", "0", "--mode", "triggered"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env={**os.environ, "RUST_LOG": "warn"},
+    )
+    time.sleep(0.2)
+    assert proc.poll() is None, proc.stderr.read().decode()
+    yield proc
+    proc.terminate()
+    proc.wait(timeout=10)
+
+
+def tick(client, jog):
+    client.send_jog(list(jog))
+    seq = client.publish_joint_state(HOME)
+    rates = client.wait_for_answer(seq, timeout_s=1.0, spin_s=0.0002)
+    assert rates is not None, f"no answer to joint state {seq}"
+    return np.array(rates.velocity[:6])
+
+
+def test_ramp_times_match_ruckigs_phase_synchronised_minimum(triggered, prefix):
+    vmax, amax, jmax = limits()
+    client = sc.Client(iceoryx_prefix=prefix)
+    rng = np.random.default_rng(1234)
+    phase_synced = line_oracle = 0
+    worst = 0.0
+    for case in range(24):
+        # Within 0.6 of the velocity limits: faster, the position stage would cap joint 5
+        # held at HOME (1.1 rad from its bound), which is not the ramp under test.
+        v0 = rng.uniform(-0.6, 0.6, 6) * vmax * (case % 3 != 0)  # every third from rest
+        v1 = rng.uniform(-0.6, 0.6, 6) * vmax
+        # Steady at v0 first (zero acceleration: Ruckig's start state).
+        for _ in range(2000):
+            r = tick(client, v0)
+            if np.array_equal(r, v0):
+                break
+        assert np.array_equal(r, v0), f"case {case}: never steady at the start rate"
+        seen = [v0, v0]
+        ticks = None
+        for k in range(1, 3000):
+            r = tick(client, v1)
+            seen.append(r)
+            if np.array_equal(r, v1):
+                ticks = k
+                break
+        assert ticks is not None, f"case {case}: never reached the target"
+        # Every tick inside the limits Ruckig was given.
+        v = np.array(seen)
+        acc = np.diff(v, axis=0) / DT
+        jerk = np.diff(acc, axis=0) / DT
+        assert np.all(np.abs(acc) <= amax * (1 + 1e-9)), f"case {case}: acceleration {np.abs(acc).max(axis=0)}"
+        assert np.all(np.abs(jerk) <= jmax * (1 + 1e-9)), f"case {case}: jerk {np.abs(jerk).max(axis=0)}"
+        # The ramp in seconds: `ticks` published steps of dt from v0 to v1.
+        t_servo = ticks * DT
+        traj = ruckig_ramp(v0, v1, amax, jmax)
+        if is_straight(traj, v0, v1):
+            phase_synced += 1
+            bound = traj.duration
+        else:
+            line_oracle += 1
+            d = v1 - v0
+            u = np.abs(d) / np.linalg.norm(d)
+            nz = u > 0
+            a_line = np.min(amax[nz] / u[nz])
+            j_line = np.min(jmax[nz] / u[nz])
+            bound = ruckig_ramp([0.0], [np.linalg.norm(d)], [a_line], [j_line]).duration
+            # Never faster than any jerk-limited ramp can be.
+            assert t_servo >= traj.duration - DT, f"case {case}: {t_servo} s beats Ruckig's {traj.duration} s"
+        assert t_servo <= 1.05 * bound + 2 * DT, f"case {case}: {t_servo} s against Ruckig's {bound} s"
+        worst = max(worst, (t_servo - 2 * DT) / bound)
+    print(f"phase-synchronised cases {phase_synced}, line-oracle cases {line_oracle}, "
+          f"worst (t - 2 ticks) / ruckig {worst:.4f}")
+    assert phase_synced >= 5, "the sample must include phase-synchronisable cases"

@@ -1,0 +1,254 @@
+//! Pose tracking through the pure step, closed loop with the simulator's robot model
+//! (`SimModel`: a first-order actuator lag, integration, its own limit checks), no IPC;
+//! and the pose command's validation. The real-process runs are in `pose_processes`.
+
+use nalgebra::{Rotation3, UnitQuaternion, Vector3};
+use servoloop::config::Config;
+use servoloop::contract::{JointJogCommand, JointState, PoseCommand, RejectReason, StatusCode, TwistCommand};
+use servoloop::kinematics::JointVec;
+use servoloop::servo::step::{Inputs, Servo};
+use servoloop::tools::sim::SimModel;
+
+const TICK_NS: u64 = 1_000_000;
+const DT: f64 = 1e-3;
+
+fn pose(seq: u64, stamp_ns: u64, p: Vector3<f64>, r: &Rotation3<f64>) -> PoseCommand {
+    let q = UnitQuaternion::from_rotation_matrix(r);
+    PoseCommand {
+        seq,
+        stamp_ns,
+        frame: 0,
+        reserved: 0,
+        position: [p.x, p.y, p.z],
+        orientation: [q.i, q.j, q.k, q.w],
+    }
+}
+
+fn state(seq: u64, stamp_ns: u64, q: &JointVec, n: usize) -> JointState {
+    let mut position = [0.0; 8];
+    position[..n].copy_from_slice(&q.as_slice()[..n]);
+    JointState {
+        seq,
+        stamp_ns,
+        dof: n as u32,
+        reserved: 0,
+        position,
+        velocity: [0.0; 8],
+    }
+}
+
+/// A servo and a simulated arm (20 ms actuator lag: a sluggish drive, the simulator's
+/// lag model) ticking together.
+struct Loop {
+    config: Config,
+    servo: Servo,
+    arm: SimModel,
+    now: u64,
+    seq: u64,
+}
+
+impl Loop {
+    fn new(config: Config) -> Self {
+        let q0 = *config.sim_initial();
+        Self {
+            servo: Servo::new(&config),
+            arm: SimModel::new(&config, q0, 0.02, 0),
+            config,
+            now: 1_000_000_000,
+            seq: 0,
+        }
+    }
+    fn tool(&self) -> (Vector3<f64>, Rotation3<f64>) {
+        let f = self.config.robot().chain.frames(&self.arm.q);
+        (f.tool_point, Rotation3::from_matrix_unchecked(f.tool_rot))
+    }
+    fn tick(&mut self, pose: Option<PoseCommand>) -> servoloop::contract::JointRates {
+        self.now += TICK_NS;
+        self.seq += 1;
+        let n = self.config.robot().dof();
+        let inputs = Inputs {
+            joint_state: Some(state(self.seq, self.now, &self.arm.q, n)),
+            pose,
+            ..Inputs::default()
+        };
+        let r = self.servo.step(&inputs, self.now).rates;
+        let cmd = self.arm.check_command(&r);
+        self.arm.advance(&cmd, DT);
+        r
+    }
+}
+
+/// Errors of the tool against a target: distance (m) and rotation angle (rad).
+fn error(tool: &(Vector3<f64>, Rotation3<f64>), p: &Vector3<f64>, r: &Rotation3<f64>) -> (f64, f64) {
+    ((p - tool.0).norm(), (r * tool.1.transpose()).angle())
+}
+
+/// The step: a target 5 cm and 0.2 rad away, published at 100 Hz. It converges
+/// within 1 mm and 0.01 rad (the default tolerances: ARRIVED), overshoots under 1 mm
+/// along the initial error, and the status's pose error is the independently computed
+/// one. Run on the default robot and on the Panda (7 joints, null-space task on).
+#[test]
+fn a_step_target_converges_without_overshoot() {
+    for config in [crate::common::irb1400(), crate::common::shipped("panda")] {
+        let mut lp = Loop::new(config);
+        let (p0, r0) = lp.tool();
+        let dir = Vector3::new(0.6, -0.48, 0.64).normalize();
+        let target_p = p0 + dir * 0.05;
+        let target_r = Rotation3::from_axis_angle(&Vector3::z_axis(), 0.2) * r0;
+        let mut overshoot: f64 = 0.0;
+        let mut arrived_at = None;
+        let mut last = lp.tick(None);
+        for k in 0..3000u64 {
+            let cmd = (k % 10 == 0).then(|| pose(k + 1, lp.now + TICK_NS, target_p, &target_r));
+            last = lp.tick(cmd);
+            let tool = lp.tool();
+            overshoot = overshoot.max((tool.0 - target_p).dot(&dir));
+            if arrived_at.is_none() && last.flags & StatusCode::Arrived.flag() != 0 {
+                arrived_at = Some(k);
+            }
+        }
+        let name = &lp.config.robot().name;
+        let (e_lin, e_ang) = error(&lp.tool(), &target_p, &target_r);
+        assert!(
+            e_lin < 1e-3 && e_ang < 0.01,
+            "{name}: error {e_lin} m, {e_ang} rad after 3 s"
+        );
+        assert!(overshoot < 1e-3, "{name}: overshoot {overshoot} m");
+        assert!(arrived_at.is_some(), "{name}: ARRIVED flagged");
+        assert_ne!(last.flags & StatusCode::Arrived.flag(), 0);
+        // The step's error is measured at the joint state it answered (one tick before the
+        // arm's latest advance): within a tick's motion of ours.
+        let (lin, ang) = lp.servo.pose_error();
+        assert!(
+            (lin - e_lin).abs() < 1e-4 && (ang - e_ang).abs() < 1e-3,
+            "{lin} {ang} vs {e_lin} {e_ang}"
+        );
+        assert_eq!(lp.arm.violations.total(), 0, "{name}: {:?}", lp.arm.violations);
+    }
+}
+
+/// A target streamed at 30 Hz, moving at 0.25 m/s, with 0.5 mm of noise (a camera):
+/// tracked, with the feedforward, to an RMS error well under the lag a pure proportional
+/// law would leave (speed / gain = 50 mm at the default gain of 5/s; measured without the
+/// feedforward: 53 mm). The bound, 10 mm, is that lag divided by 5: it fails if the
+/// feedforward does nothing (measured with it: 3.1 mm).
+#[test]
+fn a_streamed_moving_target_is_tracked() {
+    let mut lp = Loop::new(crate::common::irb1400());
+    let (p0, r0) = lp.tool();
+    let v = Vector3::new(0.0, 0.25, 0.0);
+    let mut rng = crate::common::Rng::new(7);
+    let (mut sum2, mut count) = (0.0, 0u64);
+    let mut last_frame = None;
+    for k in 0..1200u64 {
+        let t = k as f64 * DT;
+        // A new camera frame every 1/30 s, of the target where it was at that frame.
+        let frame = (t * 30.0).floor();
+        let new_frame = last_frame != Some(frame);
+        last_frame = Some(frame);
+        let cmd = new_frame.then(|| {
+            let at = frame / 30.0;
+            let noise = Vector3::new(
+                rng.uniform(-1.0, 1.0),
+                rng.uniform(-1.0, 1.0),
+                rng.uniform(-1.0, 1.0),
+            ) * 0.5e-3;
+            pose(k + 1, lp.now + TICK_NS, p0 + v * at + noise, &r0)
+        });
+        lp.tick(cmd);
+        if t > 0.3 {
+            let e = (lp.tool().0 - (p0 + v * (t + DT))).norm();
+            sum2 += e * e;
+            count += 1;
+        }
+    }
+    let rms = (sum2 / count as f64).sqrt();
+    assert!(rms < 10e-3, "rms tracking error {rms} m");
+    assert_eq!(lp.arm.violations.total(), 0, "{:?}", lp.arm.violations);
+}
+
+/// Bad pose commands are rejected, counted and reported; the last good one stays in force.
+#[test]
+fn bad_pose_commands_are_rejected_and_counted() {
+    let mut lp = Loop::new(crate::common::irb1400());
+    let (p0, r0) = lp.tool();
+    let good = pose(1, lp.now + TICK_NS, p0 + Vector3::new(0.0, 0.0, 0.02), &r0);
+    lp.tick(Some(good));
+    type Spoil = fn(&mut PoseCommand);
+    let cases: [(Spoil, RejectReason); 5] = [
+        (|c| c.position[1] = f64::NAN, RejectReason::NonFinite),
+        (|c| c.orientation[3] = f64::INFINITY, RejectReason::NonFinite),
+        (|c| c.frame = 1, RejectReason::BadFrame),
+        (
+            |c| c.orientation = [0.0, 0.0, 0.0, 1.002],
+            RejectReason::BadQuaternion,
+        ),
+        (|c| c.position = [3.0, 0.0, 0.0], RejectReason::Unreachable),
+    ];
+    for (i, (spoil, reason)) in cases.iter().enumerate() {
+        let mut bad = pose(10 + i as u64, lp.now + TICK_NS, p0, &r0);
+        spoil(&mut bad);
+        let r = lp.tick(Some(bad));
+        assert_eq!(lp.servo.last_reject.map(|x| x.1), Some(*reason), "case {i}");
+        assert_eq!(r.status, StatusCode::InvalidInput as u32);
+        assert_eq!(r.command_seq, 1, "the good target stays in force");
+    }
+    assert_eq!(lp.servo.counters.rejected_pose, 5);
+    // A quaternion off by less than 1e-3 is accepted (and normalised).
+    let mut nearly = pose(20, lp.now + TICK_NS, p0, &r0);
+    nearly.orientation.iter_mut().for_each(|x| *x *= 1.0005);
+    let r = lp.tick(Some(nearly));
+    assert_eq!(r.command_seq, 20);
+    assert_eq!(lp.servo.counters.rejected_pose, 5);
+}
+
+/// The newest command of any kind wins; a pose target that stops being published stops
+/// the motion (COMMAND_TIMEOUT, then zero), as a twist does.
+#[test]
+fn pose_commands_take_part_in_command_selection_and_time_out() {
+    let mut lp = Loop::new(crate::common::irb1400());
+    let (p0, r0) = lp.tool();
+    let target = p0 + Vector3::new(0.1, 0.0, 0.0);
+    let mut r = lp.tick(Some(pose(1, lp.now + TICK_NS, target, &r0)));
+    for _ in 0..50 {
+        r = lp.tick(None);
+    }
+    assert!(r.velocity.iter().any(|v| *v != 0.0), "moving toward the target");
+    assert_eq!(r.command_seq, 1);
+    // A twist and a jog after it: the newest wins, and the pose error is no longer reported.
+    lp.now += TICK_NS;
+    lp.seq += 1;
+    let n = 6;
+    let inputs = Inputs {
+        joint_state: Some(state(lp.seq, lp.now, &lp.arm.q, n)),
+        twist: Some(TwistCommand::new(2, lp.now - 10, Default::default(), [0.0; 6])),
+        jog: Some(JointJogCommand {
+            seq: 3,
+            stamp_ns: lp.now - 5,
+            dof: 6,
+            reserved: 0,
+            velocity: [0.0; 8],
+        }),
+        pose: Some(pose(4, lp.now - 20, target, &r0)),
+    };
+    let out = lp.servo.step(&inputs, lp.now).rates;
+    assert_eq!(out.command_seq, 3, "the jog has the latest stamp");
+    assert_eq!(lp.servo.pose_error(), (-1.0, -1.0));
+    // A fresh pose takes over again, then goes silent: timeout after 0.1 s, then zero.
+    lp.tick(Some(pose(5, lp.now + TICK_NS, target, &r0)));
+    let sent = lp.now;
+    let mut stopped = None;
+    for _ in 0..1000 {
+        let r = lp.tick(None);
+        if r.status == StatusCode::CommandTimeout as u32 && r.velocity.iter().all(|v| *v == 0.0) {
+            stopped = Some(lp.now - sent);
+            break;
+        }
+    }
+    let stopped = stopped.expect("stops after the timeout") as f64 * 1e-9;
+    assert!(
+        stopped > 0.1 && stopped < 0.6,
+        "stopped {stopped} s after the last target"
+    );
+    assert_eq!(lp.arm.violations.total(), 0, "{:?}", lp.arm.violations);
+}
