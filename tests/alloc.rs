@@ -166,8 +166,13 @@ impl Stream {
     }
 }
 
-/// The invariants every published message keeps.
-fn check_output(r: &JointRates, prev: &JointRates, limits: &servoloop::kinematics::limits::JointLimits) {
+/// The invariants every published message keeps; `prev2` is the message before `prev`.
+fn check_output(
+    r: &JointRates,
+    prev: &JointRates,
+    prev2: &JointRates,
+    limits: &servoloop::kinematics::limits::JointLimits,
+) {
     for i in 0..6 {
         let v = r.velocity[i];
         assert!(v.is_finite(), "non-finite rate at seq {}", r.seq);
@@ -178,9 +183,13 @@ fn check_output(r: &JointRates, prev: &JointRates, limits: &servoloop::kinematic
         // The acceleration limit holds between consecutive commands, except for the
         // designed hard stops: a stale joint state (position unknown) and the hard-bound
         // case of the position limit (JOINT_LIMIT).
-        let designed_stop = r.status == StatusCode::StaleJointState as u32
-            || prev.status == StatusCode::StaleJointState as u32
-            || r.flags & StatusCode::JointLimit.flag() != 0;
+        // With jerk limits (the default robot has them) the position limit never cuts at
+        // once: only a stale joint state does, and the jerk bound holds on every other
+        // triple of consecutive messages.
+        let stale = |m: &JointRates| m.status == StatusCode::StaleJointState as u32;
+        let designed_stop = stale(r)
+            || stale(prev)
+            || (!limits.jerk_limited() && r.flags & StatusCode::JointLimit.flag() != 0);
         if !designed_stop {
             let dv = (v - prev.velocity[i]).abs();
             assert!(
@@ -188,6 +197,14 @@ fn check_output(r: &JointRates, prev: &JointRates, limits: &servoloop::kinematic
                 "joint {i} dv {dv} at seq {}",
                 r.seq
             );
+            if limits.jerk_limited() && !stale(prev2) && prev2.seq + 2 == r.seq {
+                let jerk = (v - 2.0 * prev.velocity[i] + prev2.velocity[i]).abs() / 1e-6;
+                assert!(
+                    jerk <= limits.jerk[i] * (1.0 + 1e-9) + 1e-6,
+                    "joint {i} jerk {jerk} at seq {}",
+                    r.seq
+                );
+            }
         }
     }
     assert!(r.velocity[6..].iter().all(|v| *v == 0.0));
@@ -502,6 +519,8 @@ fn soak_a_million_ticks() {
     let mut stream = Stream { k: 0, js_seq: 0 };
     let mut now = 1_000_000_000u64;
     let mut prev = JointRates::default();
+    let mut prev2 = JointRates::default();
+    assert!(limits.jerk_limited(), "the default robot is jerk-limited");
     let mut status_changes = 0u64;
     let mut last_status = None;
     let mut rejections = 0u64;
@@ -513,13 +532,14 @@ fn soak_a_million_ticks() {
         if k >= 50_000 {
             allocs += a;
         }
-        check_output(&out.rates, &prev, &limits);
+        check_output(&out.rates, &prev, &prev2, &limits);
         assert_eq!(out.rates.seq, k + 1, "one message per tick, numbered");
         if last_status.is_some_and(|s| s != out.rates.status) {
             status_changes += 1;
         }
         last_status = Some(out.rates.status);
         rejections += out.rejected.is_some() as u64;
+        prev2 = prev;
         prev = out.rates;
     }
     let c = servo.counters;

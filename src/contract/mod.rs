@@ -365,14 +365,19 @@ pub enum StatusCode {
     /// A pose command is in force and the tool is within `servo.pose.tolerance_linear` and
     /// `tolerance_angular` of it (contract version 4).
     Arrived = 9,
+    /// The jerk-limited output stage is still on its way to the rates the limits allow: the
+    /// output lags the command by the ramp (contract version 4).
+    Ramping = 10,
 }
 
-/// Most severe first: no trustworthy robot state beats everything; then garbage on an
+/// Most severe first (ARRIVED and RAMPING are news, not problems: anything else is
+/// reported over them, and ARRIVED over RAMPING, whose small corrections go on while the
+/// tool holds the target): no trustworthy robot state beats everything; then garbage on an
 /// input (a bug to fix on the client side); then a second command source fighting the one
 /// in control (a deployment bug: two programs think they drive the arm); then the two
 /// "not moving because no valid command" states; then the limits that shape an otherwise
 /// valid motion.
-pub const SEVERITY_ORDER: [StatusCode; 10] = [
+pub const SEVERITY_ORDER: [StatusCode; 11] = [
     StatusCode::StaleJointState,
     StatusCode::InvalidInput,
     StatusCode::SourceConflict,
@@ -382,6 +387,7 @@ pub const SEVERITY_ORDER: [StatusCode; 10] = [
     StatusCode::Scaled,
     StatusCode::Damped,
     StatusCode::Arrived,
+    StatusCode::Ramping,
     StatusCode::Ok,
 ];
 
@@ -418,6 +424,7 @@ impl StatusCode {
             StatusCode::NoCommand => "NO_COMMAND",
             StatusCode::SourceConflict => "SOURCE_CONFLICT",
             StatusCode::Arrived => "ARRIVED",
+            StatusCode::Ramping => "RAMPING",
         }
     }
 }

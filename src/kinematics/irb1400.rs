@@ -12,9 +12,11 @@ use crate::kinematics::{DhJoint, JointVec, MAX_DOF};
 use nalgebra::Matrix6;
 use std::f64::consts::FRAC_PI_2;
 
-/// Link lengths of an IRB 1400-like arm (m). `d1` does not enter the Jacobian.
+/// Link lengths of an IRB 1400-like arm (m). `d1` does not enter the Jacobian (only the
+/// flange position, [`Irb1400Params::flange_pose`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Irb1400Params {
+    pub d1: f64,
     pub a1: f64,
     pub a2: f64,
     pub a3: f64,
@@ -67,6 +69,7 @@ impl Irb1400Params {
             return None;
         }
         Some(Self {
+            d1: joints[0].d,
             a1: joints[0].a,
             a2: joints[1].a,
             a3: joints[2].a,
@@ -90,10 +93,37 @@ impl Irb1400Params {
         self.fill(q, j);
     }
 
+    /// The flange's pose (rotation, origin of frame 6; base frame) at `q`, read off the
+    /// closed-form Jacobian `j` at the same `q` (as `fill_padded` wrote it) instead of a
+    /// chain walk: the first column is `z0 x p` with `z0 = e_z`, so `p_x = J[1,0]` and
+    /// `p_y = -J[0,0]`; the second is `z1 x (p - o1)` with `z1 = (s1, -c1, 0)` and `o1` at
+    /// height `d1`, so `p_z = d1 - (c1 J[0,1] + s1 J[1,1])`. The rotation: `z6 = z5` (the
+    /// last angular column), `x5 = z4 x z5` (alpha5 = +90 deg), and `x6` is `x5` turned by
+    /// `q6` about `z5`. Tested against the chain's forward kinematics to 1e-12.
+    pub fn flange_pose(
+        &self,
+        q: &JointVec,
+        j: &crate::kinematics::Jacobian,
+    ) -> (nalgebra::Matrix3<f64>, nalgebra::Vector3<f64>) {
+        use nalgebra::Vector3;
+        let (s1, c1) = q[0].sin_cos();
+        let (s6, c6) = q[5].sin_cos();
+        let p = Vector3::new(j[(1, 0)], -j[(0, 0)], self.d1 - (c1 * j[(0, 1)] + s1 * j[(1, 1)]));
+        let z4 = Vector3::new(j[(3, 4)], j[(4, 4)], j[(5, 4)]);
+        let z5 = Vector3::new(j[(3, 5)], j[(4, 5)], j[(5, 5)]);
+        let x5 = z4.cross(&z5);
+        let y5 = z5.cross(&x5);
+        let x6 = x5 * c6 + y5 * s6;
+        let y6 = z5.cross(&x6);
+        (nalgebra::Matrix3::from_columns(&[x6, y6, z5]), p)
+    }
+
     /// Writes all 36 entries of the closed form into `j`.
     #[inline(always)]
     fn fill<M: std::ops::IndexMut<(usize, usize), Output = f64>>(&self, q: &JointVec, j: &mut M) {
-        let Self { a1, a2, a3, d4, d6 } = *self;
+        let Self {
+            a1, a2, a3, d4, d6, ..
+        } = *self;
         let (s1, c1) = q[0].sin_cos();
         let (s2, c2) = q[1].sin_cos();
         let (s23, c23) = (q[1] + q[2]).sin_cos();

@@ -173,13 +173,16 @@ fn status_codes_and_severity() {
         StatusCode::NoCommand,
         StatusCode::SourceConflict,
         StatusCode::Arrived,
+        StatusCode::Ramping,
     ]
     .iter()
     .map(|c| *c as u32)
     .collect();
-    assert_eq!(codes, [0, 1, 2, 3, 4, 5, 6, 7, 8, 9]);
-    // ARRIVED is the least severe condition: any other one is reported over it.
-    assert_eq!(SEVERITY_ORDER[SEVERITY_ORDER.len() - 2], StatusCode::Arrived);
+    assert_eq!(codes, [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10]);
+    // RAMPING, then ARRIVED, are the least severe conditions: any other is reported over
+    // them.
+    assert_eq!(SEVERITY_ORDER[SEVERITY_ORDER.len() - 2], StatusCode::Ramping);
+    assert_eq!(SEVERITY_ORDER[SEVERITY_ORDER.len() - 3], StatusCode::Arrived);
     assert_eq!(
         StatusCode::most_severe(StatusCode::Arrived.flag() | StatusCode::Damped.flag()),
         StatusCode::Damped

@@ -274,3 +274,31 @@ fn generic_chain_classes() {
     let (class, _) = class_and_sigma(&c, &joint_vec(&[0.3, 0.2, -0.3, 0.4, 0.9, 0.2]));
     assert_eq!(class, SingularityClass::None);
 }
+
+/// The flange pose read off the closed-form Jacobian (what the servo step uses for pose
+/// targets and tool-frame twists on the IRB 1400) is the chain's forward kinematics, to
+/// 1e-12 (m and rotation-matrix entries; measured about 1e-15), all over the ranges.
+#[test]
+fn flange_pose_from_the_closed_form_matches_the_chain() {
+    let config = irb1400();
+    let chain = &config.robot().chain;
+    let p = params();
+    let mut rng = Rng::new(77);
+    for _ in 0..5000 {
+        let q = rng.joints_in_range(&config);
+        let mut j = servoloop::kinematics::Jacobian::zeros();
+        p.fill_padded(&q, &mut j);
+        let (rot, point) = p.flange_pose(&q, &j);
+        let f = chain.frames(&q);
+        assert!(
+            (point - f.flange).norm() < 1e-12,
+            "{q:?}: {point:?} vs {:?}",
+            f.flange
+        );
+        assert!(
+            (rot - f.flange_rot).abs().max() < 1e-12,
+            "{q:?}: {rot} vs {}",
+            f.flange_rot
+        );
+    }
+}

@@ -446,7 +446,10 @@ fn posture_task_leaves_the_twist_unchanged_on_redundant_arms() {
             )
         };
         run_servo(&c, *c.sim_initial(), 3000, v, |t, q, qdot, flags| {
-            let bad = StatusCode::Damped.flag() | StatusCode::Scaled.flag() | StatusCode::JointLimit.flag();
+            let bad = StatusCode::Damped.flag()
+                | StatusCode::Scaled.flag()
+                | StatusCode::JointLimit.flag()
+                | StatusCode::Ramping.flag();
             if flags & bad != 0 {
                 return;
             }
@@ -541,7 +544,7 @@ fn task_mask_tracks_only_the_selected_rows() {
     let mut worst: f64 = 0.0;
     let mut ticks = 0;
     run_servo(&c, *c.sim_initial(), 1000, v, |_, q, qdot, flags| {
-        if flags & (StatusCode::Damped.flag() | StatusCode::Scaled.flag()) == 0 {
+        if flags & (StatusCode::Damped.flag() | StatusCode::Scaled.flag() | StatusCode::Ramping.flag()) == 0 {
             let e = c.robot().chain.jacobian(q) * qdot - v(0.0);
             worst = worst.max(e.fixed_rows::<5>(0).norm());
             ticks += 1;

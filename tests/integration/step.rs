@@ -128,10 +128,11 @@ fn twist_ramps_up_then_reproduces_the_twist() {
         for i in 0..6 {
             assert!((r.velocity[i] - prev[i]).abs() <= limits.acceleration[i] * 1e-3 * (1.0 + 1e-12));
         }
-        saw_scaled |= status(&r) == StatusCode::Scaled;
+        // The default robot is jerk-limited: its start is a ramp (RAMPING).
+        saw_scaled |= status(&r) == StatusCode::Ramping;
         prev = vel(&r);
     }
-    assert!(saw_scaled, "the start is acceleration-limited");
+    assert!(saw_scaled, "the start is jerk- and acceleration-limited");
     let r = rig.tick(Some(twist(201, rig.now + TICK_NS, FRAME_BASE, v)), None);
     assert_eq!(status(&r), StatusCode::Ok);
     let j = crate::common::irb1400().robot().chain.jacobian(&home());
@@ -248,8 +249,9 @@ fn stale_joint_state_gives_zero_at_once_and_recovers() {
         },
         now,
     );
-    assert_eq!(status(&out.rates), StatusCode::Scaled);
-    assert!(out.rates.velocity[0] > 0.0 && out.rates.velocity[0] <= 8.0 * 1e-3 + 1e-12);
+    assert_eq!(status(&out.rates), StatusCode::Ramping);
+    // Jerk-limited from rest: the first step is at most jmax dt^2 (400e-6 rad/s).
+    assert!(out.rates.velocity[0] > 0.0 && out.rates.velocity[0] <= 400.0 * 1e-6 + 1e-12);
 }
 
 /// Every class of bad message is rejected, counted, reported, and the last good data kept.

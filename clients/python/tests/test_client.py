@@ -145,12 +145,18 @@ def test_twist_gives_rates_that_reproduce_it(daemon, prefix):
 
 def test_nan_twist_is_rejected_and_counted(daemon, prefix):
     client = sc.Client(iceoryx_prefix=prefix)
-    good = lambda: client.send_twist([0.02, 0, 0], [0, 0, 0])
+    last_good = [0]
+
+    def good():
+        last_good[0] = client.send_twist([0.02, 0, 0], [0, 0, 0])
+
     before, _ = pump(client, lambda r, s: r.status == 0 and r.command_seq >= 1, each=good)
     bad = lambda: client.send_twist([float("nan"), 0, 0], [0, 0, 0])
     rates, status = pump(client, lambda r, s: s is not None and s.rejected_twist >= 3
                          and sc.STATUS_NAMES[r.status] == "INVALID_INPUT", each=bad)
-    assert rates.command_seq == before.command_seq, "the last good command stays in force"
+    # The last good twist sent (it may be one after the one `before` answered: the pump
+    # sends before it reads) stays in force, at the same rates.
+    assert rates.command_seq == last_good[0], "the last good command stays in force"
     assert np.allclose(rates.velocity[:6], before.velocity[:6], atol=1e-12)
     assert status.last_reject_channel == 2 and status.last_reject_reason == 1
 

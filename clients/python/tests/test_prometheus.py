@@ -72,12 +72,18 @@ def test_metrics_page_parses_and_matches_the_status(daemon, prefix):
     assert value("servoloop_contract_version") == sc.CONTRACT_VERSION
     assert value("servoloop_rejected_messages", channel="twist_command") == 1
     assert value("servoloop_rejected_messages", channel="joint_state") == 0
+    # Contract v4: the pose channel, the hard stops, the pose error (no pose in force: -1).
+    assert value("servoloop_rejected_messages", channel="pose_command") == status.rejected_pose == 0
+    assert value("servoloop_hard_stops") == status.hard_stops
+    assert value("servoloop_pose_error_meters") == status.pose_error_linear == -1.0
+    assert value("servoloop_pose_error_radians") == status.pose_error_angular == -1.0
     for name in ["servoloop_rejected_foreign_source", "servoloop_send_failures",
                  "servoloop_notify_failures", "servoloop_receive_failures", "servoloop_missed_periods",
-                 "servoloop_joint_state_arrivals"]:
+                 "servoloop_joint_state_arrivals", "servoloop_hard_stops"]:
         assert families[name].type == "counter", name
     for name in ["servoloop_status_code", "servoloop_sigma_min", "servoloop_damping", "servoloop_scale",
-                 "servoloop_joint_state_period_seconds", "servoloop_clock_drift_ppm"]:
+                 "servoloop_joint_state_period_seconds", "servoloop_clock_drift_ppm",
+                 "servoloop_pose_error_meters", "servoloop_pose_error_radians"]:
         assert families[name].type == "gauge", name
     # A clocked daemon does not learn the joint-state period (contract v3).
     assert value("servoloop_joint_state_period_seconds") == status.joint_state_period == 0.0

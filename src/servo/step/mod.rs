@@ -151,6 +151,8 @@ pub struct Servo {
     pub fast: FastSolver,
     /// The tool point is not the flange: the closed-form Jacobian must be shifted (needs FK).
     tool_offset: bool,
+    /// The tool frame's rotation in the flange frame, when it is not the identity.
+    tool_rotation: Option<Matrix3<f64>>,
     /// A task mask leaves some rows untracked: they are zeroed in the Jacobian every tick.
     masked: bool,
     /// This tick's null-space rates (valid when `desired_rates` says so). A field, for
@@ -206,6 +208,16 @@ impl Servo {
             last_status: StatusCode::NoCommand,
             fast: FastSolver::default(),
             tool_offset: config.robot().chain.tool().translation.vector.norm() > 0.0,
+            tool_rotation: {
+                let r = config
+                    .robot()
+                    .chain
+                    .tool()
+                    .rotation
+                    .to_rotation_matrix()
+                    .into_inner();
+                (r != Matrix3::identity()).then_some(r)
+            },
             masked: s.task_mask != [true; 6],
             secondary: JointVec::zeros(),
             last_share: 0.0,
@@ -478,7 +490,7 @@ impl Servo {
         if let Some(shaper) = &self.shaper {
             let shaped = shaper.shape(&q, &limited.qdot, &self.prev_qdot, &self.prev_accel);
             if shaped.ramping {
-                flags |= StatusCode::Scaled.flag();
+                flags |= StatusCode::Ramping.flag();
             }
             if shaped.position_guarded != 0 {
                 flags |= StatusCode::JointLimit.flag();
@@ -657,6 +669,16 @@ impl Servo {
                 cf.fill_padded(q, j);
                 if !self.tool_offset && !need_pose {
                     return None;
+                }
+                if !self.tool_offset {
+                    // The tool point is the flange: its pose comes off the Jacobian (a few
+                    // cross products), no chain walk.
+                    let (rot, point) = cf.flange_pose(q, j);
+                    let rot = match &self.tool_rotation {
+                        Some(r) => rot * r,
+                        None => rot,
+                    };
+                    return Some((rot, point));
                 }
                 let f = self.robot.chain.frames(q);
                 if self.tool_offset {

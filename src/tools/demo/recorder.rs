@@ -176,7 +176,14 @@ impl<'a> Recorder<'a> {
         // Only judge tracking while the servo serves a fresh command on fresh data.
         let serving = matches!(
             self.last_status,
-            Some(StatusCode::Ok | StatusCode::Scaled | StatusCode::Damped | StatusCode::JointLimit)
+            Some(
+                StatusCode::Ok
+                    | StatusCode::Scaled
+                    | StatusCode::Damped
+                    | StatusCode::JointLimit
+                    | StatusCode::Ramping
+                    | StatusCode::Arrived
+            )
         ) && js.stamp_ns.saturating_sub(self.last_rates_stamp_ns) < 20_000_000;
         if commanded.is_some() && !serving {
             sr.untracked_samples += 1;
