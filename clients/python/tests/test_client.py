@@ -154,9 +154,10 @@ def test_nan_twist_is_rejected_and_counted(daemon, prefix):
     bad = lambda: client.send_twist([float("nan"), 0, 0], [0, 0, 0])
     rates, status = pump(client, lambda r, s: s is not None and s.rejected_twist >= 3
                          and sc.STATUS_NAMES[r.status] == "INVALID_INPUT", each=bad)
-    # The last good twist sent (it may be one after the one `before` answered: the pump
-    # sends before it reads) stays in force, at the same rates.
-    assert rates.command_seq == last_good[0], "the last good command stays in force"
+    # The last good twist the daemon took stays in force, at the same rates: the one
+    # `before` answered, or the one sent after it (the pump sends before it reads) unless
+    # the first bad one overwrote it in the latest-value buffer before a tick took it.
+    assert rates.command_seq in (before.command_seq, last_good[0]), "the last good command stays in force"
     assert np.allclose(rates.velocity[:6], before.velocity[:6], atol=1e-12)
     assert status.last_reject_channel == 2 and status.last_reject_reason == 1
 
