@@ -123,8 +123,11 @@ fn bench_one(
     bench_command(group, name, config, positions, false);
 }
 
-/// One step per iteration; `pose`: a pose target 2 cm from the path's first tool pose
-/// instead of the twist (same validation and solve; FK and the pose error on top).
+/// One step per iteration; `pose`: a pose target instead of the twist, 1 cm (along base x)
+/// and 0.05 rad (about base z) from the tool pose of each tick's joint state, so the
+/// twist it becomes is of the twist benchmark's size (5 cm/s, 0.25 rad/s): a tracking
+/// servo in steady state (same validation and solve; the tool pose, the pose error and
+/// the feedforward on top).
 fn bench_command(
     group: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>,
     name: &str,
@@ -132,13 +135,23 @@ fn bench_command(
     positions: &[[f64; 8]],
     pose: bool,
 ) {
-    let f = config.robot().chain.frames(&servoloop::kinematics::joint_vec(
-        &positions[0][..config.robot().dof()],
-    ));
-    let r = nalgebra::UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(
-        f.tool_rot,
-    ));
-    let target = [f.tool_point.x + 0.02, f.tool_point.y, f.tool_point.z];
+    let targets: Vec<([f64; 3], [f64; 4])> = positions
+        .iter()
+        .map(|q| {
+            let f = config
+                .robot()
+                .chain
+                .frames(&servoloop::kinematics::joint_vec(&q[..config.robot().dof()]));
+            let r = nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Vector3::z_axis(), 0.05)
+                * nalgebra::UnitQuaternion::from_rotation_matrix(
+                    &nalgebra::Rotation3::from_matrix_unchecked(f.tool_rot),
+                );
+            (
+                [f.tool_point.x + 0.01, f.tool_point.y, f.tool_point.z],
+                [r.i, r.j, r.k, r.w],
+            )
+        })
+        .collect();
     let mut s = Servo::new(config);
     let dof = config.robot().dof() as u32;
     let mut k = 0usize;
@@ -148,6 +161,7 @@ fn bench_command(
             k += 1;
             now += TICK_NS;
             let position = positions[k % positions.len()];
+            let (target, orientation) = targets[k % positions.len()];
             let inputs = Inputs {
                 joint_state: Some(JointState {
                     seq: k as u64,
@@ -172,7 +186,7 @@ fn bench_command(
                     frame: 0,
                     reserved: 0,
                     position: target,
-                    orientation: [r.i, r.j, r.k, r.w],
+                    orientation,
                 }),
             };
             // By reference: moving the 160-byte output into black_box would add a

@@ -106,7 +106,8 @@ impl Irb1400Params {
         j: &crate::kinematics::Jacobian,
     ) -> (nalgebra::Matrix3<f64>, nalgebra::Vector3<f64>) {
         use nalgebra::Vector3;
-        let (s1, c1) = q[0].sin_cos();
+        // z1 = (s1, -c1, 0) is the second angular column: no second sin_cos of q1.
+        let (s1, c1) = (j[(3, 1)], -j[(4, 1)]);
         let (s6, c6) = q[5].sin_cos();
         let p = Vector3::new(j[(1, 0)], -j[(0, 0)], self.d1 - (c1 * j[(0, 1)] + s1 * j[(1, 1)]));
         let z4 = Vector3::new(j[(3, 4)], j[(4, 4)], j[(5, 4)]);
