@@ -252,3 +252,57 @@ fn pose_commands_take_part_in_command_selection_and_time_out() {
     );
     assert_eq!(lp.arm.violations.total(), 0, "{:?}", lp.arm.violations);
 }
+
+/// The fast and the reference solver give the same published rates through the whole
+/// step (pose error, solve, limits, the jerk-limited output stage), tick by tick, on the
+/// same joint states: a pose step, then a twist, then a jog. Tolerance 1e-9 rad/s: the two
+/// solves agree to 1e-9 (tests/integration/fast_solver.rs), and the later stages are
+/// continuous functions of the solve, evaluated identically.
+#[test]
+fn fast_and_reference_steps_agree_with_jerk_limits_and_pose_commands() {
+    let fast_cfg = crate::common::irb1400();
+    let overrides = servoloop::config::Overrides {
+        solver: Some(servoloop::config::SolverKind::Reference),
+        ..Default::default()
+    };
+    let ref_cfg = Config::from_toml(servoloop::config::DEFAULT_CONFIG_TOML, "ref", &overrides).unwrap();
+    let mut lp = Loop::new(fast_cfg);
+    let mut reference = Servo::new(&ref_cfg);
+    let (p0, r0) = lp.tool();
+    let target = p0 + Vector3::new(0.03, 0.02, -0.02);
+    let target_r = Rotation3::from_axis_angle(&Vector3::x_axis(), 0.1) * r0;
+    let mut worst: f64 = 0.0;
+    for k in 0..2000u64 {
+        lp.now += TICK_NS;
+        lp.seq += 1;
+        let inputs = Inputs {
+            joint_state: Some(state(lp.seq, lp.now, &lp.arm.q, 6)),
+            pose: (k < 800 && k % 10 == 0).then(|| pose(k + 1, lp.now, target, &target_r)),
+            twist: (800..1400).contains(&k).then(|| {
+                TwistCommand::new(
+                    k + 1,
+                    lp.now,
+                    Default::default(),
+                    [0.05, 0.0, -0.03, 0.0, 0.2, 0.0],
+                )
+            }),
+            jog: (k >= 1400).then(|| JointJogCommand {
+                seq: k + 1,
+                stamp_ns: lp.now,
+                dof: 6,
+                reserved: 0,
+                velocity: [0.3, -0.2, 0.1, 0.5, -0.4, 0.6, 0.0, 0.0],
+            }),
+        };
+        let a = lp.servo.step(&inputs, lp.now).rates;
+        let b = reference.step(&inputs, lp.now).rates;
+        assert_eq!(a.status, b.status, "tick {k}");
+        for i in 0..6 {
+            worst = worst.max((a.velocity[i] - b.velocity[i]).abs());
+        }
+        let cmd = lp.arm.check_command(&a);
+        lp.arm.advance(&cmd, DT);
+    }
+    assert!(worst < 1e-9, "fast and reference differ by {worst} rad/s");
+    assert_eq!(lp.arm.violations.total(), 0, "{:?}", lp.arm.violations);
+}

@@ -377,7 +377,11 @@ impl Servo {
                 // error at 0.05 rad), without an acos; a jump is a bad velocity sample
                 // either way, which the low-pass and the speed caps bound.
                 let m = (orientation * r.transpose()).into_inner();
-                let w = Vector3::new(m[(2, 1)] - m[(1, 2)], m[(0, 2)] - m[(2, 0)], m[(1, 0)] - m[(0, 1)]) * (0.5 / dt);
+                let w = Vector3::new(
+                    m[(2, 1)] - m[(1, 2)],
+                    m[(0, 2)] - m[(2, 0)],
+                    m[(1, 0)] - m[(0, 1)],
+                ) * (0.5 / dt);
                 let gain = dt / (dt + TARGET_VELOCITY_TAU);
                 let (fv, fw) = &mut self.target_velocity;
                 *fv += (v - *fv) * gain;
@@ -644,7 +648,8 @@ impl Servo {
         // The orientation moved on to first order (`w age` is at most the angular speed cap
         // times the command timeout, and at a camera's 30 Hz about 0.05 rad): the rotation
         // vector of the error plus `w age`, not a composed rotation (two fewer sin/cos).
-        let e_rot = (orientation * Rotation3::from_matrix_unchecked(tool_rot.transpose())).scaled_axis() + ff_w * age;
+        let e_rot =
+            (orientation * Rotation3::from_matrix_unchecked(tool_rot.transpose())).scaled_axis() + ff_w * age;
         let (d_lin, d_rot) = (e_lin.norm(), e_rot.norm());
         self.pose_error = (d_lin, d_rot);
         if d_lin <= p.tolerance_linear && d_rot <= p.tolerance_angular {
