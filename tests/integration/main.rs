@@ -18,6 +18,7 @@ mod jerk;
 mod kinematics;
 mod layers;
 mod limits;
+mod many_robots;
 mod pose;
 mod predict;
 mod robots;
