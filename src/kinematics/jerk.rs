@@ -119,26 +119,30 @@ impl JerkShaper {
     /// Non-finite target entries are treated as zero motion, as in `apply`.
     pub fn shape(&self, q: &JointVec, target: &JointVec, prev: &JointVec, prev_accel: &JointVec) -> Shaped {
         let (n, dt, inv_dt) = (self.dof, self.dt, self.inv_dt);
-        let goal = JointVec::from_fn(|i, _| {
-            if i < n && target[i].is_finite() {
-                target[i]
-            } else {
-                0.0
-            }
-        });
+        let goal = if target.iter().all(|x| x.is_finite()) {
+            *target
+        } else {
+            JointVec::from_fn(|i, _| {
+                if i < n && target[i].is_finite() {
+                    target[i]
+                } else {
+                    0.0
+                }
+            })
+        };
         let d = goal - prev;
         // The last step: when the whole remaining change fits one tick, with both its
         // acceleration and the return to zero acceleration next tick inside the jerk bound,
         // land on the target exactly (the law would land there too, up to rounding, which
-        // could leave a tail of steps of 1e-8 rad/s wandering about it).
-        let mut lands = true;
-        for i in 0..n {
-            let a = d[i] * inv_dt;
+        // could leave a tail of steps of 1e-8 rad/s wandering about it). Whole vectors:
+        // lanes past `dof` are zero and pass.
+        let a_land = d * inv_dt;
+        let lands = (0..MAX_DOF).all(|i| {
             let step = self.jerk_step[i];
-            lands &= a.abs() <= step.min(self.acceleration[i]) && (a - prev_accel[i]).abs() <= step;
-        }
+            a_land[i].abs() <= step.min(self.acceleration[i]) && (a_land[i] - prev_accel[i]).abs() <= step
+        });
         let wanted = if lands {
-            d * inv_dt
+            a_land
         } else {
             let x = d.norm();
             if x > 0.0 {
@@ -168,33 +172,32 @@ impl JerkShaper {
         // the acceleration box, so the result is too.
         let change = wanted - prev_accel;
         let mut s: f64 = 1.0;
-        for i in 0..n {
-            let c = change[i].abs();
-            if c > self.jerk_step[i] {
-                s = s.min(self.jerk_step[i] / c);
+        if (0..MAX_DOF).any(|i| change[i].abs() > self.jerk_step[i]) {
+            for i in 0..n {
+                let c = change[i].abs();
+                if c > self.jerk_step[i] {
+                    s = s.min(self.jerk_step[i] / c);
+                }
             }
         }
         let mut accel = prev_accel + change * s;
         let (mut guarded, mut position_guarded) = (0u8, 0u8);
-        for i in 0..n {
-            let (cut, by_position) = self.guard(i, q[i], prev[i], prev_accel[i], &mut accel[i]);
-            guarded |= (cut as u8) << i;
-            position_guarded |= (by_position as u8) << i;
+        if !self.clear_of_bounds(q, prev, &accel) {
+            for i in 0..n {
+                let (cut, by_position) = self.guard(i, q[i], prev[i], prev_accel[i], &mut accel[i]);
+                guarded |= (cut as u8) << i;
+                position_guarded |= (by_position as u8) << i;
+            }
         }
-        let mut qdot = JointVec::zeros();
-        let mut acceleration = JointVec::zeros();
-        let mut ramping = false;
-        for i in 0..n {
-            // Landing: the target itself, not `prev + (target - prev) / dt * dt`, which can
-            // miss it by an ulp (a client waiting for exactly its jog rate would wait forever).
-            qdot[i] = if lands && guarded == 0 {
-                goal[i]
-            } else {
-                prev[i] + accel[i] * dt
-            };
-            acceleration[i] = (qdot[i] - prev[i]) * inv_dt;
-            ramping |= qdot[i] != goal[i];
-        }
+        // Landing: the target itself, not `prev + (target - prev) / dt * dt`, which can miss
+        // it by an ulp (a client waiting for exactly its jog rate would wait forever).
+        let qdot = if lands && guarded == 0 {
+            goal
+        } else {
+            prev + accel * dt
+        };
+        let acceleration = (qdot - prev) * inv_dt;
+        let ramping = qdot != goal;
         Shaped {
             qdot,
             acceleration,
@@ -202,6 +205,27 @@ impl JerkShaper {
             guarded,
             position_guarded,
         }
+    }
+
+    /// Every joint far enough from its velocity and position bounds that neither guard can
+    /// cut it: the guards' sufficient tests (below) made stricter still (speed and
+    /// acceleration in either direction, the nearer position bound), on whole vectors at
+    /// once. The common case in tracking; `guard` runs only when this fails. Lanes past
+    /// `dof` are zero throughout and pass.
+    #[inline(always)]
+    fn clear_of_bounds(&self, q: &JointVec, prev: &JointVec, accel: &JointVec) -> bool {
+        let dt = self.dt;
+        let v1 = (prev + accel * dt).abs();
+        let a = accel.abs();
+        let peak = v1 + a.component_mul(&a).component_mul(&self.inv_jerk) * 0.5;
+        let speed = peak + a * dt;
+        let dist = (self.upper - q).inf(&(q - self.lower));
+        let stop = peak
+            .component_mul(&(a + self.acceleration))
+            .component_mul(&self.inv_jerk)
+            + peak.component_mul(&peak).component_mul(&self.inv_acceleration) * 0.5
+            + peak * (2.0 * dt);
+        (0..MAX_DOF).all(|i| speed[i] <= self.velocity[i] && stop[i] <= dist[i])
     }
 
     /// The two per-joint guards on joint `i`'s acceleration `a`: (cut at all, cut by the
