@@ -261,7 +261,11 @@ pub(super) fn tick(
 ) -> Inputs {
     let inputs = receive(ports, ls, servo, wake);
     let t_in = monotonic_ns();
-    let out = servo.step(&inputs, wake);
+    // The step judges stamps and ages against a clock read after the inputs were taken:
+    // judged against `wake`, a command published during a stall between the wake-up and
+    // the receive (10+ ms on a busy host) would look to come from the future and be
+    // rejected (FUTURE_STAMP).
+    let out = servo.step(&inputs, t_in);
     let t_out = monotonic_ns();
     if ipc::send(&ports.rates, out.rates).is_err() {
         ls.io.send_failures += 1;
