@@ -63,7 +63,7 @@ pub enum Command {
     Sim(SimArgs),
     /// Daemon + simulator + a scenario, then a report (the quickest way to see it work).
     Demo(DemoArgs),
-    /// Publish one twist or jog command repeatedly (a command source from the shell).
+    /// Publish one twist, jog or pose command repeatedly (a command source from the shell).
     Send(SendArgs),
     /// Show a running daemon's live counters and latency percentiles, refreshing in place.
     Stats(StatsArgs),

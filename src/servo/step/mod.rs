@@ -6,16 +6,20 @@
 //!
 //! Input policy (per message, before it is used):
 //! - NaN/inf anywhere, a wrong `dof`, values beyond the configured physical bounds, an
-//!   unknown twist frame or a stamp from the future: rejected, counted, the last good
+//!   unknown twist or pose frame, a pose quaternion that is not unit, a pose target out of
+//!   reach or a stamp from the future: rejected, counted, the last good
 //!   value stays in use, status INVALID_INPUT until that input delivers a good message
-//!   (the joint state; or a command of either kind, twist or jog);
+//!   (the joint state; or a command of any kind, twist, jog or pose);
 //! - a `seq` lower than the last one on a channel: a publisher restart, counted, accepted.
 //!
 //! Watchdogs (judged on message stamps, so a sample that sat in shared memory is as old
 //! as it really is):
 //! - joint state older than `state_timeout` (or none yet): zero rates, STALE_JOINT_STATE;
 //! - command older than `command_timeout`: decelerate to zero within the acceleration
-//!   limits, then hold zero, COMMAND_TIMEOUT; a fresh command resumes motion.
+//!   (and jerk) limits, then hold zero, COMMAND_TIMEOUT; a fresh command resumes motion.
+//!
+//! Output stage (docs/output-stage.md): velocity, position and, with jerk limits, the
+//! jerk-limited shaper (`kinematics::jerk`); without them, the acceleration stage.
 //!
 //! Invariant: no allocation, no clock, no I/O, no panic on any input.
 
@@ -293,8 +297,6 @@ impl Servo {
             match self.check_twist(t, now_ns) {
                 Ok(cmd) => {
                     restart_seen |= self.note_seq(Channel::Twist, t.seq);
-                    // A good command of either kind is the command in force: both command
-                    // channels are healthy again from the servo's point of view.
                     self.clear_command_invalid();
                     candidates[0] = Some(cmd);
                 }
