@@ -302,3 +302,31 @@ fn flange_pose_from_the_closed_form_matches_the_chain() {
         );
     }
 }
+
+/// `rotation_vector` (the pose error's, with a series below 8 degrees) is the rotation's
+/// axis times its angle: to 1e-10 of the angle in the series' range (its first omitted
+/// term, 63 s^10 / 2816, is 4e-11 at 8 degrees; there it is more accurate than
+/// nalgebra's `scaled_axis`, whose `acos` near 1 loses digits: 1e-3 relative at 4e-7 rad),
+/// and to 1e-9 rad above it (`scaled_axis` itself), for angles up to pi - 0.01.
+#[test]
+fn rotation_vector_is_axis_times_angle() {
+    let mut rng = Rng::new(91);
+    for k in 0..20_000 {
+        let axis = nalgebra::Unit::new_normalize(Vector3::new(
+            rng.uniform(-1.0, 1.0),
+            rng.uniform(-1.0, 1.0),
+            rng.uniform(-1.0, 1.0),
+        ));
+        let angle = match k % 4 {
+            0 => rng.uniform(0.0, 1e-6),
+            1 => rng.uniform(0.1, 0.16),
+            2 => rng.uniform(0.0, 0.2),
+            _ => rng.uniform(0.0, std::f64::consts::PI - 0.01),
+        };
+        let r = nalgebra::Rotation3::from_axis_angle(&axis, angle);
+        let want = axis.into_inner() * angle;
+        let got = servoloop::kinematics::rotation_vector(r.matrix());
+        let tol = if angle < 0.14 { 1e-10 * angle + 1e-15 } else { 1e-9 };
+        assert!((got - want).norm() < tol, "angle {angle}: {got:?} vs {want:?}");
+    }
+}

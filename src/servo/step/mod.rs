@@ -29,7 +29,9 @@ use crate::contract::{
     TwistFrame,
 };
 use crate::kinematics::jerk::JerkShaper;
-use crate::kinematics::{Jacobian, JointVec, Twist, shift_reference_point, tool_twist_to_base};
+use crate::kinematics::{
+    Jacobian, JointVec, Twist, rotation_vector, shift_reference_point, tool_twist_to_base,
+};
 mod input;
 
 use crate::servo::analysis::classify;
@@ -650,8 +652,7 @@ impl Servo {
         // The orientation moved on to first order (`w age` is at most the angular speed cap
         // times the command timeout, and at a camera's 30 Hz about 0.05 rad): the rotation
         // vector of the error plus `w age`, not a composed rotation (two fewer sin/cos).
-        let e_rot =
-            (orientation * Rotation3::from_matrix_unchecked(tool_rot.transpose())).scaled_axis() + ff_w * age;
+        let e_rot = rotation_vector(&(orientation.matrix() * tool_rot.transpose())) + ff_w * age;
         let (d_lin, d_rot) = (e_lin.norm(), e_rot.norm());
         self.pose_error = (d_lin, d_rot);
         if d_lin <= p.tolerance_linear && d_rot <= p.tolerance_angular {
