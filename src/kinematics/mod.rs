@@ -633,9 +633,9 @@ pub fn shift_reference_point(j: &Jacobian, r: &Vector3<f64>) -> Jacobian {
 /// The rotation vector (axis times angle, rad) of a rotation matrix `m`: what
 /// `Rotation3::scaled_axis` gives, without its `acos` below 8 degrees, where the pose
 /// tracking spends its time. There `v = vee(m - m^T) / 2 = sin(angle) axis` and the
-/// angle's ratio to its sine is the series `asin(s) / s = 1 + s^2/6 + 3 s^4/40 + 5 s^6/112
-/// + 35 s^8/1152 + ...` in `s = |v| <= 0.14`, whose first omitted term is below 5e-11 of
-/// the result (tested against axis times angle over every angle).
+/// angle's ratio to its sine is the series `asin(s) / s = 1 + s^2/6 + 3 s^4/40 +
+/// 5 s^6/112 + 35 s^8/1152 + ...` in `s = |v| <= 0.14`, whose first omitted term is below
+/// 5e-11 of the result (tested against axis times angle over every angle).
 pub fn rotation_vector(m: &Matrix3<f64>) -> Vector3<f64> {
     let v = Vector3::new(
         m[(2, 1)] - m[(1, 2)],
