@@ -4,8 +4,7 @@
 
 use nalgebra::{Rotation3, UnitQuaternion, Vector3};
 use servoloop::config::Config;
-use servoloop::contract::{JointJogCommand, JointState, PoseCommand, RejectReason, StatusCode, TwistCommand};
-use servoloop::kinematics::JointVec;
+use servoloop::contract::{JointJogCommand, PoseCommand, RejectReason, StatusCode, TwistCommand};
 use servoloop::servo::step::{Inputs, Servo};
 use servoloop::tools::sim::SimModel;
 
@@ -24,18 +23,7 @@ fn pose(seq: u64, stamp_ns: u64, p: Vector3<f64>, r: &Rotation3<f64>) -> PoseCom
     }
 }
 
-fn state(seq: u64, stamp_ns: u64, q: &JointVec, n: usize) -> JointState {
-    let mut position = [0.0; 8];
-    position[..n].copy_from_slice(&q.as_slice()[..n]);
-    JointState {
-        seq,
-        stamp_ns,
-        dof: n as u32,
-        reserved: 0,
-        position,
-        velocity: [0.0; 8],
-    }
-}
+use crate::common::joint_state as state;
 
 /// A servo and a simulated arm (20 ms actuator lag: a sluggish drive, the simulator's
 /// lag model) ticking together.

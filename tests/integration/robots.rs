@@ -8,7 +8,7 @@ use crate::common::{Rng, SHIPPED, shipped, shipped_toml_with, vee};
 use crate::fast_solver::{Compare, new_cmp};
 use nalgebra::Vector3;
 use servoloop::config::Config;
-use servoloop::contract::{JointState, StatusCode, TwistCommand};
+use servoloop::contract::{StatusCode, TwistCommand};
 use servoloop::kinematics::irb1400::reference_dh;
 use servoloop::kinematics::{Chain, Jacobian, JointVec, Twist, joint_vec};
 use servoloop::servo::step::{Inputs, Servo};
@@ -363,18 +363,7 @@ fn fast_solve_agrees_on_short_chains_and_masked_tasks() {
     );
 }
 
-fn js(seq: u64, stamp_ns: u64, q: &JointVec, n: usize) -> JointState {
-    let mut position = [0.0; 8];
-    position[..n].copy_from_slice(&q.as_slice()[..n]);
-    JointState {
-        seq,
-        stamp_ns,
-        dof: n as u32,
-        reserved: 0,
-        position,
-        velocity: [0.0; 8],
-    }
-}
+use crate::common::joint_state as js;
 
 fn twist_cmd(seq: u64, stamp_ns: u64, v: &Twist) -> TwistCommand {
     TwistCommand {

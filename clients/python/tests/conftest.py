@@ -51,14 +51,26 @@ def prefix():
     remove_prefix_files(p)
 
 
-@pytest.fixture
-def daemon(prefix):
-    proc = subprocess.Popen(
-        [servoloop_bin(), "run", "--iceoryx-prefix", prefix, "--summary-interval", "0"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env={**os.environ, "RUST_LOG": "warn"},
-    )
+def start(prefix: str, command: str, *extra: str) -> subprocess.Popen:
+    """`servoloop COMMAND --iceoryx-prefix PREFIX ...` as a child, checked to be up."""
+    args = [servoloop_bin(), command, "--iceoryx-prefix", prefix, *extra]
+    if command == "run":
+        args += ["--summary-interval", "0"]
+    proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            env={**os.environ, "RUST_LOG": "warn"})
     time.sleep(0.2)
     assert proc.poll() is None, proc.stderr.read().decode()
+    return proc
+
+
+def stop(*procs: subprocess.Popen) -> None:
+    for proc in procs:
+        proc.terminate()
+        proc.wait(timeout=10)
+
+
+@pytest.fixture
+def daemon(prefix):
+    proc = start(prefix, "run")
     yield proc
-    proc.terminate()
-    proc.wait(timeout=10)
+    stop(proc)

@@ -15,7 +15,7 @@ import tomllib
 import numpy as np
 
 import servoloop_client as sc
-from conftest import ROOT, servoloop_bin
+from conftest import ROOT, servoloop_bin, start, stop
 
 HOME = [0.3, 0.2, -0.3, 0.4, 0.9, 0.2]
 
@@ -242,11 +242,8 @@ def test_a_pose_step_converges_through_real_processes(prefix):
     simulator's joint states, numpy) converges within 1 mm and 0.01 rad, passes the target
     by under 1 mm along the initial error, and the status reports ARRIVED and a pose error
     that agrees with ours to 0.5 mm (the status is up to 20 ms older than our sample)."""
-    env = {**os.environ, "RUST_LOG": "warn"}
-    daemon = subprocess.Popen([servoloop_bin(), "run", "--iceoryx-prefix", prefix, "--summary-interval", "0"],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env)
-    sim = subprocess.Popen([servoloop_bin(), "sim", "--iceoryx-prefix", prefix, "--lag", "0.02"],
-                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env)
+    daemon = start(prefix, "run")
+    sim = start(prefix, "sim", "--lag", "0.02")
     try:
         client = sc.Client(iceoryx_prefix=prefix)
         deadline = time.monotonic() + 10
@@ -284,6 +281,4 @@ def test_a_pose_step_converges_through_real_processes(prefix):
         assert 0 <= status.pose_error_angular < 0.01
         assert status.rejected_pose == 0 and status.hard_stops == 0
     finally:
-        for proc in (daemon, sim):
-            proc.terminate()
-            proc.wait(timeout=10)
+        stop(daemon, sim)

@@ -15,10 +15,6 @@ no straight-line ramp can match it, and the oracle for servoloop's straight-line
 Ruckig's one-dimensional ramp along the line with the line's limits (the tightest joint's
 `limit_i / |u_i|`), and servoloop is never faster than Ruckig's unconstrained optimum."""
 
-import math
-import os
-import subprocess
-import time
 import tomllib
 
 import numpy as np
@@ -26,7 +22,7 @@ import pytest
 from ruckig import ControlInterface, InputParameter, Result, Ruckig, Synchronization, Trajectory
 
 import servoloop_client as sc
-from conftest import ROOT, servoloop_bin
+from conftest import ROOT, start, stop
 
 HOME = [0.3, 0.2, -0.3, 0.4, 0.9, 0.2]
 DT = 1e-3
@@ -72,15 +68,9 @@ def is_straight(traj, v0, v1):
 
 @pytest.fixture
 def triggered(prefix):
-    proc = subprocess.Popen(
-        [servoloop_bin(), "run", "--iceoryx-prefix", prefix, "--summary-interval", "0", "--mode", "triggered"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env={**os.environ, "RUST_LOG": "warn"},
-    )
-    time.sleep(0.2)
-    assert proc.poll() is None, proc.stderr.read().decode()
+    proc = start(prefix, "run", "--mode", "triggered")
     yield proc
-    proc.terminate()
-    proc.wait(timeout=10)
+    stop(proc)
 
 
 def tick(client, jog):

@@ -64,6 +64,20 @@ pub fn default_toml_with(from: &str, to: &str) -> String {
     text.replacen(from, to, 1)
 }
 
+/// A joint-state message of the first `n` joints of `q` (the rest zero, no velocities).
+pub fn joint_state(seq: u64, stamp_ns: u64, q: &JointVec, n: usize) -> servoloop::contract::JointState {
+    let mut position = [0.0; 8];
+    position[..n].copy_from_slice(&q.as_slice()[..n]);
+    servoloop::contract::JointState {
+        seq,
+        stamp_ns,
+        dof: n as u32,
+        reserved: 0,
+        position,
+        velocity: [0.0; 8],
+    }
+}
+
 /// A configuration away from every singularity and limit, used as the start of many tests.
 pub fn home() -> JointVec {
     joint_vec(&[0.3, 0.2, -0.3, 0.4, 0.9, 0.2])
