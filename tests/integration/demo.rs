@@ -13,9 +13,15 @@ use std::time::{Duration, Instant};
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 
 fn demo(scenario: &str) -> (Option<i32>, Value) {
+    demo_with(scenario, &[])
+}
+
+/// `demo --scenario S --json --quiet` plus `extra` (a less ideal robot: `--lag S`, ...).
+fn demo_with(scenario: &str, extra: &[&str]) -> (Option<i32>, Value) {
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let out = crate::common::servoloop()
         .args(["demo", "--scenario", scenario, "--json", "--quiet"])
+        .args(extra)
         .env("RUST_LOG", "warn")
         .output()
         .unwrap();
@@ -324,18 +330,8 @@ fn every_shipped_robot_demo_passes_near_its_singularity() {
 /// 50 mm at the default gain; measured 3 mm in the pure closed loop, pose.rs).
 #[test]
 fn the_pose_scenario_arrives_and_tracks_the_camera() {
-    let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let out = crate::common::servoloop()
-        .args(["demo", "--scenario", "pose", "--json", "--quiet", "--lag", "0.02"])
-        .output()
-        .unwrap();
-    let r: Value = serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
-        panic!(
-            "no JSON report ({e}); stderr {}",
-            String::from_utf8_lossy(&out.stderr)
-        )
-    });
-    assert_clean("pose", out.status.code(), &r);
+    let (code, r) = demo_with("pose", &["--lag", "0.02"]);
+    assert_clean("pose", code, &r);
     let pose = r["pose"].as_array().unwrap();
     let by_name = |n: &str| {
         pose.iter()
