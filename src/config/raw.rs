@@ -186,7 +186,8 @@ pub(super) struct RawServo {
 pub(super) struct RawPose {
     /// 1/s, > 0. Default 5 (the error falls by e in 0.2 s). Higher tracks a moving target
     /// closer but overshoots a step on a sluggish drive: with a 20 ms actuator lag, 5 does
-    /// not overshoot and 10 overshoots a 5 cm step by 4 mm (tests/integration/pose.rs).
+    /// not overshoot and 10 overshoots a 5 cm step by 4 mm
+    /// (`pose::a_higher_gain_overshoots_and_no_feedforward_lags`).
     pub gain_linear: Option<f64>,
     /// 1/s, > 0. Default 5.
     pub gain_angular: Option<f64>,

@@ -87,7 +87,7 @@ impl JointLimits {
     /// shaper's acceleration lags the profile's: from `+amax` it swings to the profile's
     /// `-a_b` at the jerk limit and then out-decelerates it (it may use the full `amax`).
     /// The speed excess `e(t) = (amax + a_b) t - j t^2 / 2` integrates, until it is gone, to
-    /// `(2/3) (amax + a_b)^3 / j^2`; `speed * dt` covers the discrete steps.
+    /// `(2/3) (amax + a_b)^3 / j^2`. The caller adds `speed * dt` for the discrete steps.
     pub fn jerk_lag(&self, i: usize) -> f64 {
         let (amax, j) = (self.acceleration[i], self.jerk[i]);
         let swing = amax * (1.0 + BRAKING_FRACTION);

@@ -214,12 +214,10 @@ impl SimModel {
             }
             _ => {}
         }
-        // An exempt stop starts the jerk check afresh (its drop to zero is by design).
+        // An exempt stop starts the jerk check afresh (its drop to zero is by design): the
+        // first triple checked after it starts at the stop itself.
         self.before_last = if exempt { None } else { self.last_cmd };
         self.last_cmd = Some((r.seq, cmd));
-        if exempt {
-            self.before_last = None;
-        }
         cmd
     }
 

@@ -1,6 +1,7 @@
 //! Pose tracking through the pure step, closed loop with the simulator's robot model
 //! (`SimModel`: a first-order actuator lag, integration, its own limit checks), no IPC;
-//! and the pose command's validation. The real-process runs are in `pose_processes`.
+//! and the pose command's validation. The real-process runs: `demo::the_pose_scenario_arrives_and_tracks_the_camera`
+//! and the Python suite's `test_a_pose_step_converges_through_real_processes`.
 
 use nalgebra::{Rotation3, UnitQuaternion, Vector3};
 use servoloop::config::Config;
@@ -78,23 +79,14 @@ fn error(tool: &(Vector3<f64>, Rotation3<f64>), p: &Vector3<f64>, r: &Rotation3<
 #[test]
 fn a_step_target_converges_without_overshoot() {
     for config in [crate::common::irb1400(), crate::common::shipped("panda")] {
-        let mut lp = Loop::new(config);
-        let (p0, r0) = lp.tool();
-        let dir = Vector3::new(0.6, -0.48, 0.64).normalize();
-        let target_p = p0 + dir * 0.05;
-        let target_r = Rotation3::from_axis_angle(&Vector3::z_axis(), 0.2) * r0;
-        let mut overshoot: f64 = 0.0;
-        let mut arrived_at = None;
-        let mut last = lp.tick(None);
-        for k in 0..3000u64 {
-            let cmd = (k % 10 == 0).then(|| pose(k + 1, lp.now + TICK_NS, target_p, &target_r));
-            last = lp.tick(cmd);
-            let tool = lp.tool();
-            overshoot = overshoot.max((tool.0 - target_p).dot(&dir));
-            if arrived_at.is_none() && last.flags & StatusCode::Arrived.flag() != 0 {
-                arrived_at = Some(k);
-            }
-        }
+        let Step {
+            lp,
+            target_p,
+            target_r,
+            overshoot,
+            arrived_at,
+            last,
+        } = step(config);
         let name = &lp.config.robot().name;
         let (e_lin, e_ang) = error(&lp.tool(), &target_p, &target_r);
         assert!(
@@ -115,6 +107,44 @@ fn a_step_target_converges_without_overshoot() {
     }
 }
 
+/// The step, 3 s of it: a target 5 cm and 0.2 rad away, published at 100 Hz.
+struct Step {
+    lp: Loop,
+    target_p: Vector3<f64>,
+    target_r: Rotation3<f64>,
+    /// How far the tool point passed the target along the initial error (m).
+    overshoot: f64,
+    arrived_at: Option<u64>,
+    last: servoloop::contract::JointRates,
+}
+
+fn step(config: Config) -> Step {
+    let mut lp = Loop::new(config);
+    let (p0, r0) = lp.tool();
+    let dir = Vector3::new(0.6, -0.48, 0.64).normalize();
+    let target_p = p0 + dir * 0.05;
+    let target_r = Rotation3::from_axis_angle(&Vector3::z_axis(), 0.2) * r0;
+    let mut overshoot: f64 = 0.0;
+    let mut arrived_at = None;
+    let mut last = lp.tick(None);
+    for k in 0..3000u64 {
+        let cmd = (k % 10 == 0).then(|| pose(k + 1, lp.now + TICK_NS, target_p, &target_r));
+        last = lp.tick(cmd);
+        overshoot = overshoot.max((lp.tool().0 - target_p).dot(&dir));
+        if arrived_at.is_none() && last.flags & StatusCode::Arrived.flag() != 0 {
+            arrived_at = Some(k);
+        }
+    }
+    Step {
+        lp,
+        target_p,
+        target_r,
+        overshoot,
+        arrived_at,
+        last,
+    }
+}
+
 /// A target streamed at 30 Hz, moving at 0.25 m/s, with 0.5 mm of noise (a camera):
 /// tracked, with the feedforward, to an RMS error well under the lag a pure proportional
 /// law would leave (speed / gain = 50 mm at the default gain of 5/s; measured without the
@@ -122,7 +152,16 @@ fn a_step_target_converges_without_overshoot() {
 /// feedforward does nothing (measured with it: 3.1 mm).
 #[test]
 fn a_streamed_moving_target_is_tracked() {
-    let mut lp = Loop::new(crate::common::irb1400());
+    let (rms, violations) = streamed_rms(crate::common::irb1400());
+    assert!(rms < 10e-3, "rms tracking error {rms} m");
+    assert_eq!(violations, 0);
+}
+
+/// 1.2 s of a 30 Hz camera target moving at 0.25 m/s along base y with 0.5 mm of
+/// (uniform) noise: the RMS distance of the tool point from the true target after 0.3 s,
+/// and the simulator's limit violations.
+fn streamed_rms(config: Config) -> (f64, u64) {
+    let mut lp = Loop::new(config);
     let (p0, r0) = lp.tool();
     let v = Vector3::new(0.0, 0.25, 0.0);
     let mut rng = crate::common::Rng::new(7);
@@ -135,13 +174,12 @@ fn a_streamed_moving_target_is_tracked() {
         let new_frame = last_frame != Some(frame);
         last_frame = Some(frame);
         let cmd = new_frame.then(|| {
-            let at = frame / 30.0;
             let noise = Vector3::new(
                 rng.uniform(-1.0, 1.0),
                 rng.uniform(-1.0, 1.0),
                 rng.uniform(-1.0, 1.0),
             ) * 0.5e-3;
-            pose(k + 1, lp.now + TICK_NS, p0 + v * at + noise, &r0)
+            pose(k + 1, lp.now + TICK_NS, p0 + v * (frame / 30.0) + noise, &r0)
         });
         lp.tick(cmd);
         if t > 0.3 {
@@ -150,9 +188,27 @@ fn a_streamed_moving_target_is_tracked() {
             count += 1;
         }
     }
-    let rms = (sum2 / count as f64).sqrt();
-    assert!(rms < 10e-3, "rms tracking error {rms} m");
-    assert_eq!(lp.arm.violations.total(), 0, "{:?}", lp.arm.violations);
+    ((sum2 / count as f64).sqrt(), lp.arm.violations.total())
+}
+
+/// Why the defaults are what they are, as README and the configuration reference say:
+/// with the same 20 ms actuator lag, a gain of 10/s overshoots the step by more than 1 mm
+/// (measured 4.3 mm) where the default 5/s does not; and without the feedforward the
+/// streamed target is tracked with an RMS error above the bound the test above holds
+/// (measured 53 mm against 3.1 mm).
+#[test]
+fn a_higher_gain_overshoots_and_no_feedforward_lags() {
+    let with = |keys: &str| {
+        let text = crate::common::default_toml_with(
+            "[servo.damping]",
+            &format!("[servo.pose]\n{keys}\n\n[servo.damping]"),
+        );
+        Config::from_toml(&text, "pose-test", &Default::default()).unwrap()
+    };
+    let fast = step(with("gain_linear = 10.0\ngain_angular = 10.0"));
+    assert!(fast.overshoot > 1e-3, "gain 10 overshoots {} m", fast.overshoot);
+    let (rms, _) = streamed_rms(with("feedforward = false"));
+    assert!(rms > 10e-3, "without the feedforward: rms {rms} m");
 }
 
 /// Bad pose commands are rejected, counted and reported; the last good one stays in force.
