@@ -100,6 +100,7 @@ impl Irb1400Params {
     /// height `d1`, so `p_z = d1 - (c1 J[0,1] + s1 J[1,1])`. The rotation: `z6 = z5` (the
     /// last angular column), `x5 = z4 x z5` (alpha5 = +90 deg), and `x6` is `x5` turned by
     /// `q6` about `z5`. Tested against the chain's forward kinematics to 1e-12.
+    #[inline]
     pub fn flange_pose(
         &self,
         q: &JointVec,

@@ -39,6 +39,18 @@ pub struct Shaped {
     pub position_guarded: u8,
 }
 
+/// One value per joint lane, `MAX_DOF` of them (zero past the robot's dof). The shaper
+/// works on plain arrays: fixed-length loops without bounds checks, which the compiler
+/// turns into vector instructions (the nalgebra forms cost about twice the instructions).
+type Lanes = [f64; MAX_DOF];
+
+/// `max` of two finite values as one instruction (`f64::max`'s NaN handling costs a
+/// compare and a blend; the shaper's values are finite: the goal is sanitised first).
+#[inline(always)]
+fn fmax(a: f64, b: f64) -> f64 {
+    if a > b { a } else { b }
+}
+
 /// The output stage for one robot at one period: its limits and their inverses, computed
 /// once.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -46,15 +58,19 @@ pub struct JerkShaper {
     dof: usize,
     dt: f64,
     inv_dt: f64,
-    lower: JointVec,
-    upper: JointVec,
-    velocity: JointVec,
-    acceleration: JointVec,
-    jerk: JointVec,
-    inv_acceleration: JointVec,
-    inv_jerk: JointVec,
+    lower: Lanes,
+    upper: Lanes,
+    velocity: Lanes,
+    acceleration: Lanes,
+    jerk: Lanes,
+    inv_acceleration: Lanes,
+    inv_jerk: Lanes,
     /// `jerk * dt`: the most the acceleration may change in a tick (rad/s^2).
-    jerk_step: JointVec,
+    jerk_step: Lanes,
+    /// `1 / jerk_step` (zero past dof), for the common scale on the change.
+    inv_jerk_step: Lanes,
+    /// `min(jerk_step, acceleration)`: the largest acceleration of a landing step.
+    land_accel: Lanes,
     /// Per joint, `JointLimits::jerk_lag`: how far the position stage plans its braking
     /// early (rad), for `JointLimits::apply_lagged`.
     pub braking_lag: JointVec,
@@ -67,19 +83,22 @@ impl JerkShaper {
             return None;
         }
         let n = limits.dof.min(MAX_DOF);
-        let inv = |v: &JointVec| JointVec::from_fn(|i, _| if i < n { 1.0 / v[i] } else { 0.0 });
+        let lanes =
+            |f: &dyn Fn(usize) -> f64| -> Lanes { std::array::from_fn(|i| if i < n { f(i) } else { 0.0 }) };
         Some(Self {
             dof: n,
             dt,
             inv_dt: 1.0 / dt,
-            lower: limits.lower,
-            upper: limits.upper,
-            velocity: limits.velocity,
-            acceleration: limits.acceleration,
-            jerk: limits.jerk,
-            inv_acceleration: inv(&limits.acceleration),
-            inv_jerk: inv(&limits.jerk),
-            jerk_step: limits.jerk * dt,
+            lower: lanes(&|i| limits.lower[i]),
+            upper: lanes(&|i| limits.upper[i]),
+            velocity: lanes(&|i| limits.velocity[i]),
+            acceleration: lanes(&|i| limits.acceleration[i]),
+            jerk: lanes(&|i| limits.jerk[i]),
+            inv_acceleration: lanes(&|i| 1.0 / limits.acceleration[i]),
+            inv_jerk: lanes(&|i| 1.0 / limits.jerk[i]),
+            jerk_step: lanes(&|i| limits.jerk[i] * dt),
+            inv_jerk_step: lanes(&|i| 1.0 / (limits.jerk[i] * dt)),
+            land_accel: lanes(&|i| (limits.jerk[i] * dt).min(limits.acceleration[i])),
             braking_lag: JointVec::from_fn(|i, _| if i < n { limits.jerk_lag(i) } else { 0.0 }),
         })
     }
@@ -116,91 +135,100 @@ impl JerkShaper {
     /// `target` (the output of `JointLimits::apply`, inside the velocity box) so that, at
     /// the period `dt`, every `|a_i| <= amax_i` and `|a_i - prev_accel_i| <= jmax_i dt` with
     /// `a = (qdot - prev) / dt`. `q` is the measured position (for the position guard).
-    /// Non-finite target entries are treated as zero motion, as in `apply`.
+    /// Non-finite target entries (and lanes past dof) are treated as zero motion, as in
+    /// `apply`.
     pub fn shape(&self, q: &JointVec, target: &JointVec, prev: &JointVec, prev_accel: &JointVec) -> Shaped {
         let (n, dt, inv_dt) = (self.dof, self.dt, self.inv_dt);
-        let goal = if target.iter().all(|x| x.is_finite()) {
-            *target
-        } else {
-            JointVec::from_fn(|i, _| {
-                if i < n && target[i].is_finite() {
-                    target[i]
-                } else {
-                    0.0
-                }
-            })
-        };
-        let d = goal - prev;
+        let (q, target, prev, pa): (Lanes, Lanes, Lanes, Lanes) = (
+            (*q).into(),
+            (*target).into(),
+            (*prev).into(),
+            (*prev_accel).into(),
+        );
+        let goal: Lanes = std::array::from_fn(|i| {
+            if i < n && target[i].is_finite() {
+                target[i]
+            } else {
+                0.0
+            }
+        });
+        let d: Lanes = std::array::from_fn(|i| goal[i] - prev[i]);
         // The last step: when the whole remaining change fits one tick, with both its
         // acceleration and the return to zero acceleration next tick inside the jerk bound,
         // land on the target exactly (the law would land there too, up to rounding, which
-        // could leave a tail of steps of 1e-8 rad/s wandering about it). Whole vectors:
-        // lanes past `dof` are zero and pass.
-        let a_land = d * inv_dt;
-        let lands = (0..MAX_DOF).all(|i| {
-            let step = self.jerk_step[i];
-            a_land[i].abs() <= step.min(self.acceleration[i]) && (a_land[i] - prev_accel[i]).abs() <= step
-        });
-        let wanted = if lands {
+        // could leave a tail of steps of 1e-8 rad/s wandering about it). Lanes past `dof`
+        // are zero and pass; `&`, not `&&`, so the test is one vector pass.
+        let a_land: Lanes = std::array::from_fn(|i| d[i] * inv_dt);
+        let mut lands = true;
+        for i in 0..MAX_DOF {
+            lands &=
+                (a_land[i].abs() <= self.land_accel[i]) & ((a_land[i] - pa[i]).abs() <= self.jerk_step[i]);
+        }
+        let wanted: Lanes = if lands {
             a_land
         } else {
-            let x = d.norm();
-            if x > 0.0 {
-                let u = d * (1.0 / x);
-                // The line's bounds: the tightest joint's, `1 / max_i (|u_i| / limit_i)`.
-                let (mut a_inv, mut j_inv) = (0.0f64, 0.0f64);
-                for i in 0..n {
-                    let ui = u[i].abs();
-                    a_inv = a_inv.max(ui * self.inv_acceleration[i]);
-                    j_inv = j_inv.max(ui * self.inv_jerk[i]);
-                }
-                let (a_line, j_line) = (1.0 / a_inv, 1.0 / j_inv);
-                let a0 = prev_accel.dot(&u);
-                let hi = a_line
-                    .min(a0 + j_line * dt)
-                    .min(JointLimits::braking_speed(x, j_line, dt));
+            // On the line `u = d / x` (x = |d|) the tightest joint's bounds are
+            // `1 / max_i (|u_i| / limit_i) = x / max_i (|d_i| / limit_i)`: the maxima need
+            // neither the square root nor a division, so the divisions below run side by
+            // side instead of one after the other (the inverses are zero past dof).
+            let (mut x2, mut a_max, mut j_max, mut a0_x) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
+            for i in 0..MAX_DOF {
+                let di = d[i].abs();
+                x2 += d[i] * d[i];
+                a_max = fmax(a_max, di * self.inv_acceleration[i]);
+                j_max = fmax(j_max, di * self.inv_jerk[i]);
+                a0_x += pa[i] * d[i];
+            }
+            if x2 > 0.0 {
+                let x = x2.sqrt();
+                let inv_x = 1.0 / x;
+                let (a_line, j_line) = (x / a_max, x / j_max);
+                let a0 = a0_x * inv_x;
+                // `braking_speed(x, j_line, dt)`: x in units of j_line dt^2 is j_max / dt^2.
+                let brake = JointLimits::braking_units(j_max * inv_dt * inv_dt) * j_line * dt;
+                let hi = a_line.min(a0 + j_line * dt).min(brake);
                 // The acceleration left from the previous line, projected on this one, may
                 // exceed this line's bound: the wanted one stays inside it (the common scale
                 // below then takes the jerk bound into account).
                 let lo = (-a_line).max(a0 - j_line * dt).min(a_line);
-                u * hi.max(lo)
+                let scale = hi.max(lo) * inv_x;
+                std::array::from_fn(|i| d[i] * scale)
             } else {
-                JointVec::zeros()
+                [0.0; MAX_DOF]
             }
         };
         // One common scale on the change of acceleration: within the jerk box; both ends in
-        // the acceleration box, so the result is too.
-        let change = wanted - prev_accel;
-        let mut s: f64 = 1.0;
-        if (0..MAX_DOF).any(|i| change[i].abs() > self.jerk_step[i]) {
-            for i in 0..n {
-                let c = change[i].abs();
-                if c > self.jerk_step[i] {
-                    s = s.min(self.jerk_step[i] / c);
-                }
-            }
+        // the acceleration box, so the result is too. `1 / max_i (|c_i| / step_i)`, at most 1.
+        let change: Lanes = std::array::from_fn(|i| wanted[i] - pa[i]);
+        let mut worst = 0.0f64;
+        for i in 0..MAX_DOF {
+            worst = fmax(worst, change[i].abs() * self.inv_jerk_step[i]);
         }
-        let mut accel = prev_accel + change * s;
+        let s = if worst > 1.0 { 1.0 / worst } else { 1.0 };
+        let mut accel: Lanes = std::array::from_fn(|i| pa[i] + change[i] * s);
         let (mut guarded, mut position_guarded) = (0u8, 0u8);
-        if !self.clear_of_bounds(q, prev, &accel) {
+        if !self.clear_of_bounds(&q, &prev, &accel) {
             for i in 0..n {
-                let (cut, by_position) = self.guard(i, q[i], prev[i], prev_accel[i], &mut accel[i]);
+                let (cut, by_position) = self.guard(i, q[i], prev[i], pa[i], &mut accel[i]);
                 guarded |= (cut as u8) << i;
                 position_guarded |= (by_position as u8) << i;
             }
         }
         // Landing: the target itself, not `prev + (target - prev) / dt * dt`, which can miss
         // it by an ulp (a client waiting for exactly its jog rate would wait forever).
-        let qdot = if lands && guarded == 0 {
+        let qdot: Lanes = if lands && guarded == 0 {
             goal
         } else {
-            prev + accel * dt
+            std::array::from_fn(|i| prev[i] + accel[i] * dt)
         };
-        let acceleration = (qdot - prev) * inv_dt;
-        let ramping = qdot != goal;
+        let acceleration: Lanes = std::array::from_fn(|i| (qdot[i] - prev[i]) * inv_dt);
+        let mut ramping = false;
+        for i in 0..MAX_DOF {
+            ramping |= qdot[i] != goal[i];
+        }
         Shaped {
-            qdot,
-            acceleration,
+            qdot: qdot.into(),
+            acceleration: acceleration.into(),
             ramping,
             guarded,
             position_guarded,
@@ -209,23 +237,25 @@ impl JerkShaper {
 
     /// Every joint far enough from its velocity and position bounds that neither guard can
     /// cut it: the guards' sufficient tests (below) made stricter still (speed and
-    /// acceleration in either direction, the nearer position bound), on whole vectors at
+    /// acceleration in either direction, the nearer position bound), on all lanes at
     /// once. The common case in tracking; `guard` runs only when this fails. Lanes past
     /// `dof` are zero throughout and pass.
     #[inline(always)]
-    fn clear_of_bounds(&self, q: &JointVec, prev: &JointVec, accel: &JointVec) -> bool {
+    fn clear_of_bounds(&self, q: &Lanes, prev: &Lanes, accel: &Lanes) -> bool {
         let dt = self.dt;
-        let v1 = (prev + accel * dt).abs();
-        let a = accel.abs();
-        let peak = v1 + a.component_mul(&a).component_mul(&self.inv_jerk) * 0.5;
-        let speed = peak + a * dt;
-        let dist = (self.upper - q).inf(&(q - self.lower));
-        let stop = peak
-            .component_mul(&(a + self.acceleration))
-            .component_mul(&self.inv_jerk)
-            + peak.component_mul(&peak).component_mul(&self.inv_acceleration) * 0.5
-            + peak * (2.0 * dt);
-        (0..MAX_DOF).all(|i| speed[i] <= self.velocity[i] && stop[i] <= dist[i])
+        let mut clear = true;
+        for i in 0..MAX_DOF {
+            let v1 = (prev[i] + accel[i] * dt).abs();
+            let a = accel[i].abs();
+            let peak = v1 + a * a * self.inv_jerk[i] * 0.5;
+            let speed = peak + a * dt;
+            let dist = (self.upper[i] - q[i]).min(q[i] - self.lower[i]);
+            let stop = peak * (a + self.acceleration[i]) * self.inv_jerk[i]
+                + peak * peak * self.inv_acceleration[i] * 0.5
+                + peak * (2.0 * dt);
+            clear &= (speed <= self.velocity[i]) & (stop <= dist);
+        }
+        clear
     }
 
     /// The two per-joint guards on joint `i`'s acceleration `a`: (cut at all, cut by the

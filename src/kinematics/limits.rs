@@ -106,19 +106,33 @@ impl JointLimits {
         if dist.is_nan() || dist <= 0.0 {
             return 0.0;
         }
-        let adt2 = amax * dt * dt;
-        let u = dist / adt2; // distance in units of amax dt^2
+        // The distance in units of amax dt^2; the speed comes out in units of amax dt.
+        Self::braking_units(dist / (amax * dt * dt)) * amax * dt
+    }
+
+    /// `braking_speed` in units: `u` the distance in units of `amax dt^2` (> 0), the result
+    /// in units of `amax dt`. Split out for the jerk shaper, which knows `u` without a
+    /// division by a bound that itself needs one.
+    pub(crate) fn braking_units(u: f64) -> f64 {
+        // Far from the bound the discrete profile is the continuous one to 1e-7 relative,
+        // `sqrt(2 u)`; this also keeps the step counting below finite for any input.
+        if u.is_nan() || u > 1e15 {
+            return (2.0 * u).sqrt();
+        }
         // Smallest m >= 0 with (m + 1)(m + 2) / 2 >= u, from the quadratic, then corrected
         // for rounding (at most a step either way).
-        let mut m = ((-3.0 + (1.0 + 8.0 * u).sqrt()) / 2.0).ceil().max(0.0);
+        // `ceil` by conversion (two instructions; `f64::ceil` is a library call on baseline
+        // x86-64, without SSE4.1), exact for the values here (far below 2^53).
+        let r = (-3.0 + (1.0 + 8.0 * u).sqrt()) / 2.0;
+        let t = r as i64 as f64;
+        let mut m = if t < r { t + 1.0 } else { t }.max(0.0);
         while m > 0.0 && m * (m + 1.0) / 2.0 >= u {
             m -= 1.0;
         }
         while (m + 1.0) * (m + 2.0) / 2.0 < u {
             m += 1.0;
         }
-        let x = (u + m * (m + 1.0) / 2.0) / (m + 1.0);
-        x * amax * dt
+        (u + m * (m + 1.0) / 2.0) / (m + 1.0)
     }
 
     /// How much of a secondary motion `secondary` (rad/s) to add to `primary`: the largest
@@ -295,5 +309,34 @@ impl JointLimits {
             acceleration_scale,
             position_limited,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::JointLimits;
+
+    /// `braking_units` inverts the discrete braking distance `D(x) = (m + 1) x - m (m + 1) / 2`,
+    /// `m = ceil(x) - 1` (units of amax dt^2 and amax dt): to 1e-12 relative over twelve decades
+    /// (the rounding of a few products), and past 1e15 (the continuous form) to 1e-7; an
+    /// infinite distance gives an infinite speed, not a hang.
+    #[test]
+    fn braking_units_inverts_the_discrete_distance() {
+        let distance = |x: f64| {
+            let m = x.ceil() - 1.0;
+            (m + 1.0) * x - m * (m + 1.0) / 2.0
+        };
+        let mut u = 1e-3;
+        while u < 1e18 {
+            let x = JointLimits::braking_units(u);
+            let tol = if u <= 1e15 { 1e-12 } else { 1e-7 };
+            assert!(
+                (distance(x) - u).abs() <= tol * u,
+                "u {u}: x {x}, D(x) {}",
+                distance(x)
+            );
+            u *= 1.37;
+        }
+        assert_eq!(JointLimits::braking_units(f64::INFINITY), f64::INFINITY);
     }
 }

@@ -642,14 +642,60 @@ pub fn rotation_vector(m: &Matrix3<f64>) -> Vector3<f64> {
         m[(0, 2)] - m[(2, 0)],
         m[(1, 0)] - m[(0, 1)],
     ) * 0.5;
-    let cos = (m[(0, 0)] + m[(1, 1)] + m[(2, 2)] - 1.0) * 0.5;
+    let trace = m[(0, 0)] + m[(1, 1)] + m[(2, 2)];
+    small_rotation_vector(&v, trace)
+        .unwrap_or_else(|| nalgebra::Rotation3::from_matrix_unchecked(*m).scaled_axis())
+}
+
+/// `rotation_vector(a * b^T)` (`a`, `b` rotations): the rotation from `b` to `a` in the
+/// frame both are expressed in, the pose error's form. Below 8 degrees it reads the product's
+/// antisymmetric part and trace straight off the factors (27 products, the matrix product
+/// itself never formed).
+#[inline]
+pub fn rotation_between(a: &Matrix3<f64>, b: &Matrix3<f64>) -> Vector3<f64> {
+    let (v, trace) = product_vee_trace(a, b);
+    small_rotation_vector(&v, trace).unwrap_or_else(|| rotation_vector(&(a * b.transpose())))
+}
+
+/// Of `m = a * b^T`: `vee(m - m^T) / 2` (sine of the angle times the axis) and the trace.
+#[inline(always)]
+pub fn product_vee_trace(a: &Matrix3<f64>, b: &Matrix3<f64>) -> (Vector3<f64>, f64) {
+    // m_ij = row i of a . row j of b.
+    let dot = |i: usize, j: usize| a[(i, 0)] * b[(j, 0)] + a[(i, 1)] * b[(j, 1)] + a[(i, 2)] * b[(j, 2)];
+    let v = Vector3::new(
+        dot(2, 1) - dot(1, 2),
+        dot(0, 2) - dot(2, 0),
+        dot(1, 0) - dot(0, 1),
+    ) * 0.5;
+    (v, dot(0, 0) + dot(1, 1) + dot(2, 2))
+}
+
+/// The series branch of `rotation_vector`: from `v = sin(angle) axis` and the trace, the
+/// rotation vector when the angle is below about 8 degrees, else `None`.
+#[inline(always)]
+fn small_rotation_vector(v: &Vector3<f64>, trace: f64) -> Option<Vector3<f64>> {
+    let cos = (trace - 1.0) * 0.5;
     let s2 = v.norm_squared();
-    if cos > 0.99 && s2 < 0.02 {
+    (cos > 0.99 && s2 < 0.02).then(|| {
         let ratio = 1.0 + s2 * (1.0 / 6.0 + s2 * (3.0 / 40.0 + s2 * (5.0 / 112.0 + s2 * (35.0 / 1152.0))));
         v * ratio
-    } else {
-        nalgebra::Rotation3::from_matrix_unchecked(*m).scaled_axis()
-    }
+    })
+}
+
+/// The rotation matrix of the unit quaternion `q / |q|` (`q` non-zero): one division,
+/// no square root (the products are scaled by `2 / |q|^2`).
+pub fn quaternion_matrix(w: f64, x: f64, y: f64, z: f64) -> Matrix3<f64> {
+    let s = 2.0 / (w * w + x * x + y * y + z * z);
+    let (xx, yy, zz) = (x * x * s, y * y * s, z * z * s);
+    let (xy, xz, yz) = (x * y * s, x * z * s, y * z * s);
+    let (wx, wy, wz) = (w * x * s, w * y * s, w * z * s);
+    #[rustfmt::skip]
+    let m = Matrix3::new(
+        1.0 - yy - zz, xy - wz,       xz + wy,
+        xy + wz,       1.0 - xx - zz, yz - wx,
+        xz - wy,       yz + wx,       1.0 - xx - yy,
+    );
+    m
 }
 
 /// Rotates a twist given in the tool frame into the base frame.

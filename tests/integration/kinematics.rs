@@ -330,3 +330,48 @@ fn rotation_vector_is_axis_times_angle() {
         assert!((got - want).norm() < tol, "angle {angle}: {got:?} vs {want:?}");
     }
 }
+
+/// `rotation_between(a, b)` (the pose error's form, read off the factors) is
+/// `rotation_vector(a b^T)`: the same series on the same quantities summed in another
+/// order, so to 1e-12 rad (rounding of 27 products), on both sides of the series' 8-degree
+/// edge and for large rotations (the fallback).
+#[test]
+fn rotation_between_is_rotation_vector_of_the_product() {
+    let mut rng = Rng::new(92);
+    let random_rotation = |rng: &mut Rng, max_angle: f64| {
+        let axis = nalgebra::Unit::new_normalize(Vector3::new(
+            rng.uniform(-1.0, 1.0),
+            rng.uniform(-1.0, 1.0),
+            rng.uniform(-1.0, 1.0),
+        ));
+        nalgebra::Rotation3::from_axis_angle(&axis, rng.uniform(0.0, max_angle))
+    };
+    for k in 0..20_000 {
+        let b = random_rotation(&mut rng, std::f64::consts::PI);
+        let max = [0.1, 0.16, 3.0][k % 3];
+        let a = random_rotation(&mut rng, max) * b;
+        let want = servoloop::kinematics::rotation_vector(&(a.matrix() * b.matrix().transpose()));
+        let got = servoloop::kinematics::rotation_between(a.matrix(), b.matrix());
+        assert!((got - want).norm() < 1e-12, "{got:?} vs {want:?}");
+    }
+}
+
+/// `quaternion_matrix` (the pose command's orientation, normalised by one division) is
+/// nalgebra's rotation of the normalised quaternion, to 1e-15 per entry, for quaternions
+/// anywhere in the accepted band (norm within 1e-3 of 1).
+#[test]
+fn quaternion_matrix_is_the_normalised_rotation() {
+    let mut rng = Rng::new(93);
+    for _ in 0..20_000 {
+        let q = nalgebra::Quaternion::new(
+            rng.uniform(-1.0, 1.0),
+            rng.uniform(-1.0, 1.0),
+            rng.uniform(-1.0, 1.0),
+            rng.uniform(-1.0, 1.0),
+        );
+        let q = q * (rng.uniform(0.999, 1.001) / q.norm());
+        let want = nalgebra::UnitQuaternion::from_quaternion(q).to_rotation_matrix();
+        let got = servoloop::kinematics::quaternion_matrix(q.w, q.i, q.j, q.k);
+        assert!((got - want.matrix()).amax() < 1e-15, "{q:?}: {got} vs {want}");
+    }
+}

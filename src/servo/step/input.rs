@@ -7,8 +7,8 @@ use crate::contract::{
     JointJogCommand, JointState, MAX_JOINTS, POSE_FRAME_BASE, PoseCommand, RejectReason, TwistCommand,
     TwistFrame,
 };
-use crate::kinematics::{JointVec, Twist};
-use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+use crate::kinematics::{JointVec, Twist, quaternion_matrix};
+use nalgebra::{Rotation3, Vector3};
 
 impl Servo {
     fn check_stamp(&self, stamp_ns: u64, now_ns: u64) -> Result<(), RejectReason> {
@@ -95,19 +95,23 @@ impl Servo {
         }
         self.check_stamp(p.stamp_ns, now_ns)?;
         let [x, y, z, w] = p.orientation;
-        let quat = Quaternion::new(w, x, y, z);
-        if (quat.norm() - 1.0).abs() > 1e-3 {
+        // |q| within 1e-3 of 1, compared squared (no square root on the hot path).
+        const NORM_LO: f64 = (1.0 - 1e-3) * (1.0 - 1e-3);
+        const NORM_HI: f64 = (1.0 + 1e-3) * (1.0 + 1e-3);
+        let norm2 = w * w + x * x + y * y + z * z;
+        if !(NORM_LO..=NORM_HI).contains(&norm2) {
             return Err(RejectReason::BadQuaternion);
         }
         let position = Vector3::from(p.position);
-        if position.norm() > self.settings.pose.max_distance {
+        let reach = self.settings.pose.max_distance;
+        if position.norm_squared() > reach * reach {
             return Err(RejectReason::Unreachable);
         }
         Ok(Command::Pose {
             seq: p.seq,
             stamp_ns: p.stamp_ns,
             position,
-            orientation: UnitQuaternion::from_quaternion(quat).to_rotation_matrix(),
+            orientation: Rotation3::from_matrix_unchecked(quaternion_matrix(w, x, y, z)),
         })
     }
 

@@ -30,7 +30,7 @@ use crate::contract::{
 };
 use crate::kinematics::jerk::JerkShaper;
 use crate::kinematics::{
-    Jacobian, JointVec, Twist, rotation_vector, shift_reference_point, tool_twist_to_base,
+    Jacobian, JointVec, Twist, product_vee_trace, rotation_between, shift_reference_point, tool_twist_to_base,
 };
 mod input;
 
@@ -293,14 +293,24 @@ impl Servo {
                 Err(r) => rejected = Some(self.reject(Channel::JointState, r)),
             }
         }
-        // Newest command of any kind wins; if several arrived this tick, the latest stamp.
-        let mut candidates: [Option<Command>; 3] = [None, None, None];
+        // Newest command of any kind wins; if several arrived this tick, the latest stamp,
+        // and on a tie the later channel (pose, then jog, then twist). Each winner is
+        // written straight into `self.command`: a pose command is 120 bytes, and a
+        // candidate list costs a copy of each one in and out.
+        let mut newest: Option<u64> = None;
+        let mut offer = |command: &mut Command, cmd: Command| {
+            let stamp = cmd.seq_stamp().1;
+            if newest.is_none_or(|s| stamp >= s) {
+                *command = cmd;
+                newest = Some(stamp);
+            }
+        };
         if let Some(t) = &inputs.twist {
             match self.check_twist(t, now_ns) {
                 Ok(cmd) => {
                     restart_seen |= self.note_seq(Channel::Twist, t.seq);
                     self.clear_command_invalid();
-                    candidates[0] = Some(cmd);
+                    offer(&mut self.command, cmd);
                 }
                 Err(r) => rejected = Some(self.reject(Channel::Twist, r)),
             }
@@ -310,7 +320,7 @@ impl Servo {
                 Ok(cmd) => {
                     restart_seen |= self.note_seq(Channel::Jog, j.seq);
                     self.clear_command_invalid();
-                    candidates[1] = Some(cmd);
+                    offer(&mut self.command, cmd);
                 }
                 Err(r) => rejected = Some(self.reject(Channel::Jog, r)),
             }
@@ -321,18 +331,10 @@ impl Servo {
                     restart_seen |= self.note_seq(Channel::Pose, p.seq);
                     self.note_target(&cmd);
                     self.clear_command_invalid();
-                    candidates[2] = Some(cmd);
+                    offer(&mut self.command, cmd);
                 }
                 Err(r) => rejected = Some(self.reject(Channel::Pose, r)),
             }
-        }
-        // The latest stamp; on a tie, the later channel (pose, then jog, then twist).
-        if let Some(c) = candidates
-            .into_iter()
-            .flatten()
-            .reduce(|a, b| if b.seq_stamp().1 >= a.seq_stamp().1 { b } else { a })
-        {
-            self.command = c;
         }
 
         let (out, singularity) = self.compute(now_ns);
@@ -377,15 +379,11 @@ impl Servo {
                 let dt = (stamp_ns - t) as f64 * 1e-9;
                 let v = (position - p) / dt;
                 // Consecutive targets differ by a small rotation: its rotation vector to
-                // first order, `vee(D - D^T) / 2` (sin(angle) times the axis; 4e-4 relative
-                // error at 0.05 rad), without an acos; a jump is a bad velocity sample
-                // either way, which the low-pass and the speed caps bound.
-                let m = (orientation * r.transpose()).into_inner();
-                let w = Vector3::new(
-                    m[(2, 1)] - m[(1, 2)],
-                    m[(0, 2)] - m[(2, 0)],
-                    m[(1, 0)] - m[(0, 1)],
-                ) * (0.5 / dt);
+                // first order, `vee(D - D^T) / 2` of `D = R_new R_old^T` (sin(angle) times
+                // the axis; 4e-4 relative error at 0.05 rad), without an acos; a jump is a
+                // bad velocity sample either way, which the low-pass and the speed caps bound.
+                let (sin_axis, _) = product_vee_trace(orientation.matrix(), r.matrix());
+                let w = sin_axis * (1.0 / dt);
                 let gain = dt / (dt + TARGET_VELOCITY_TAU);
                 let (fv, fw) = &mut self.target_velocity;
                 *fv += (v - *fv) * gain;
@@ -544,19 +542,7 @@ impl Servo {
         );
         let pose_command = matches!(self.command, Command::Pose { .. });
         let tool_pose = self.update_jacobian(q, (tool_frame_twist || pose_command) && !command_expired);
-        let tool_rot = tool_pose.map(|(r, _)| r);
-        let pose_twist = match (self.command, tool_pose) {
-            (
-                Command::Pose {
-                    position,
-                    orientation,
-                    stamp_ns,
-                    ..
-                },
-                Some(tool),
-            ) => Some(self.pose_twist(&tool, &position, &orientation, stamp_ns, now_ns, flags)),
-            _ => None,
-        };
+        let tool_rot = tool_pose.as_ref().map(|(r, _)| r);
         let mask = self.settings.task_mask;
         if self.masked {
             for (r, tracked) in mask.iter().enumerate() {
@@ -565,7 +551,7 @@ impl Servo {
                 }
             }
         }
-        let (twist, desired_jog) = match self.command {
+        let (twist, desired_jog) = match &self.command {
             Command::None => {
                 *flags |= StatusCode::NoCommand.flag();
                 (Twist::zeros(), None)
@@ -575,11 +561,30 @@ impl Servo {
                 (Twist::zeros(), None)
             }
             Command::Twist { frame, twist, .. } => match (frame, tool_rot) {
-                (TwistFrame::Tool, Some(r)) => (tool_twist_to_base(&r, &twist), None),
-                _ => (twist, None),
+                (TwistFrame::Tool, Some(r)) => (tool_twist_to_base(r, twist), None),
+                _ => (*twist, None),
             },
-            Command::Jog { qdot, .. } => (Twist::zeros(), Some(qdot)),
-            Command::Pose { .. } => (pose_twist.unwrap_or_else(Twist::zeros), None),
+            Command::Jog { qdot, .. } => (Twist::zeros(), Some(*qdot)),
+            Command::Pose {
+                position,
+                orientation,
+                stamp_ns,
+                ..
+            } => match &tool_pose {
+                Some(tool) => {
+                    let (twist, error) = pose_twist(
+                        &self.settings.pose,
+                        &self.target_velocity,
+                        tool,
+                        (position, orientation, *stamp_ns),
+                        now_ns,
+                        flags,
+                    );
+                    self.pose_error = error;
+                    (twist, None)
+                }
+                None => (Twist::zeros(), None),
+            },
         };
         // The secondary task moves the arm only while a twist is being tracked: with no
         // command, a jog or a timeout the arm holds still.
@@ -622,49 +627,6 @@ impl Servo {
     /// A twist is being tracked: a twist command, or a pose command (which becomes one).
     fn tracks_twist(&self) -> bool {
         matches!(self.command, Command::Twist { .. } | Command::Pose { .. })
-    }
-
-    /// The twist (base frame, tool point) that moves the tool toward the target pose:
-    /// proportional to the position error and to the rotation error as axis-angle, each
-    /// capped (`servo.pose`), so the speed falls with the error and the tool arrives
-    /// without overshoot. Records the error and flags ARRIVED within the tolerances.
-    fn pose_twist(
-        &mut self,
-        tool: &(Matrix3<f64>, Vector3<f64>),
-        position: &Vector3<f64>,
-        orientation: &Rotation3<f64>,
-        stamp_ns: u64,
-        now_ns: u64,
-        flags: &mut u32,
-    ) -> Twist {
-        let p = &self.settings.pose;
-        let (tool_rot, tool_point) = tool;
-        // With the feedforward, the target where it is now (moved on by its velocity since
-        // its stamp), not where it was.
-        let (ff_v, ff_w) = if p.feedforward {
-            self.target_velocity
-        } else {
-            (Vector3::zeros(), Vector3::zeros())
-        };
-        let age = now_ns.saturating_sub(stamp_ns) as f64 * 1e-9;
-        let target_p = position + ff_v * age;
-        let e_lin = target_p - tool_point;
-        // The orientation moved on to first order (`w age` is at most the angular speed cap
-        // times the command timeout, and at a camera's 30 Hz about 0.05 rad): the rotation
-        // vector of the error plus `w age`, not a composed rotation (two fewer sin/cos).
-        let e_rot = rotation_vector(&(orientation.matrix() * tool_rot.transpose())) + ff_w * age;
-        let (d_lin, d_rot) = (e_lin.norm(), e_rot.norm());
-        self.pose_error = (d_lin, d_rot);
-        if d_lin <= p.tolerance_linear && d_rot <= p.tolerance_angular {
-            *flags |= StatusCode::Arrived.flag();
-        }
-        let cap = |v: Vector3<f64>, max: f64| {
-            let n = v.norm();
-            if n > max { v * (max / n) } else { v }
-        };
-        let v = cap(ff_v + e_lin * p.gain_linear, p.max_linear_speed);
-        let w = cap(ff_w + e_rot * p.gain_angular, p.max_angular_speed);
-        Twist::new(v.x, v.y, v.z, w.x, w.y, w.z)
     }
 
     /// Sets `self.jacobian` to the Jacobian at `q` (base frame, tool point) and returns,
@@ -748,4 +710,54 @@ impl Servo {
         };
         self.last
     }
+}
+
+/// The twist (base frame, tool point) that moves the tool toward the target pose, and the
+/// pose error (m, rad): proportional to the position error and to the rotation error as
+/// axis-angle, each capped (`servo.pose`), so the speed falls with the error and the tool
+/// arrives without overshoot. Flags ARRIVED within the tolerances. `tool` is the tool's
+/// (rotation, point), `target` the pose command's (position, orientation, stamp), all in the
+/// base frame; `target_velocity` the feedforward's estimate (m/s, rad/s, base frame).
+#[inline(always)]
+fn pose_twist(
+    p: &crate::config::PoseSettings,
+    target_velocity: &(Vector3<f64>, Vector3<f64>),
+    tool: &(Matrix3<f64>, Vector3<f64>),
+    target: (&Vector3<f64>, &Rotation3<f64>, u64),
+    now_ns: u64,
+    flags: &mut u32,
+) -> (Twist, (f64, f64)) {
+    let (tool_rot, tool_point) = tool;
+    let (position, orientation, stamp_ns) = target;
+    // With the feedforward, the target where it is now (moved on by its velocity since
+    // its stamp), not where it was.
+    let (ff_v, ff_w) = if p.feedforward {
+        *target_velocity
+    } else {
+        (Vector3::zeros(), Vector3::zeros())
+    };
+    let age = now_ns.saturating_sub(stamp_ns) as f64 * 1e-9;
+    let e_lin = position + ff_v * age - tool_point;
+    // The orientation moved on to first order (`w age` is at most the angular speed cap
+    // times the command timeout, and at a camera's 30 Hz about 0.05 rad): the rotation
+    // vector of the error plus `w age`, not a composed rotation (two fewer sin/cos).
+    let e_rot = rotation_between(orientation.matrix(), tool_rot) + ff_w * age;
+    let (d_lin2, d_rot2) = (e_lin.norm_squared(), e_rot.norm_squared());
+    if d_lin2 <= p.tolerance_linear * p.tolerance_linear
+        && d_rot2 <= p.tolerance_angular * p.tolerance_angular
+    {
+        *flags |= StatusCode::Arrived.flag();
+    }
+    // Squared first: the square root and the division only when the cap acts.
+    let cap = |v: Vector3<f64>, max: f64| {
+        let n2 = v.norm_squared();
+        if n2 > max * max { v * (max / n2.sqrt()) } else { v }
+    };
+    let v = cap(ff_v + e_lin * p.gain_linear, p.max_linear_speed);
+    let w = cap(ff_w + e_rot * p.gain_angular, p.max_angular_speed);
+    // The error's square roots are off the critical path: only reported.
+    (
+        Twist::new(v.x, v.y, v.z, w.x, w.y, w.z),
+        (d_lin2.sqrt(), d_rot2.sqrt()),
+    )
 }
