@@ -495,3 +495,52 @@ pub const TOPIC_JOG_COMMAND: &str = "jog_command";
 pub const TOPIC_POSE_COMMAND: &str = "pose_command";
 pub const TOPIC_JOINT_RATES: &str = "joint_rates";
 pub const TOPIC_STATUS: &str = "status";
+
+/// A payload type of the contract whose bytes are its wire form off the host (the Zenoh
+/// bridge): `#[repr(C)]`, little-endian, and without padding (every byte is a field's,
+/// tested in `contract_layout::layout_dump_is_complete_and_gapless`) and without a field
+/// that forbids a bit pattern (integers and floats only), so a value can be read from and
+/// written as plain bytes.
+///
+/// # Safety
+/// Only for the contract's own payload types, which keep the properties above.
+pub unsafe trait WirePayload: Copy + 'static {
+    /// The payload's iceoryx2 type name (also its Zenoh encoding schema).
+    const TYPE_NAME: &'static str;
+}
+
+// SAFETY: each is one of the contract's gapless `#[repr(C)]` types of integers and floats.
+unsafe impl WirePayload for JointState {
+    const TYPE_NAME: &'static str = "servoloop::JointState";
+}
+unsafe impl WirePayload for TwistCommand {
+    const TYPE_NAME: &'static str = "servoloop::TwistCommand";
+}
+unsafe impl WirePayload for JointJogCommand {
+    const TYPE_NAME: &'static str = "servoloop::JointJogCommand";
+}
+unsafe impl WirePayload for PoseCommand {
+    const TYPE_NAME: &'static str = "servoloop::PoseCommand";
+}
+unsafe impl WirePayload for JointRates {
+    const TYPE_NAME: &'static str = "servoloop::JointRates";
+}
+unsafe impl WirePayload for ServoStatus {
+    const TYPE_NAME: &'static str = "servoloop::ServoStatus";
+}
+
+/// A payload's bytes, as they are in shared memory (the wire form; little-endian hosts
+/// only: the bridge refuses to build elsewhere).
+pub fn payload_bytes<T: WirePayload>(value: &T) -> &[u8] {
+    // SAFETY: `T` has no padding (every byte initialised) and lives as long as the slice.
+    unsafe { std::slice::from_raw_parts((value as *const T).cast::<u8>(), std::mem::size_of::<T>()) }
+}
+
+/// A payload from its wire bytes; `None` unless there are exactly `size_of::<T>()` of them.
+pub fn payload_from_bytes<T: WirePayload>(bytes: &[u8]) -> Option<T> {
+    (bytes.len() == std::mem::size_of::<T>()).then(|| {
+        // SAFETY: the length is right, every bit pattern is a valid `T`, and the read is
+        // unaligned-safe.
+        unsafe { std::ptr::read_unaligned(bytes.as_ptr().cast::<T>()) }
+    })
+}

@@ -220,3 +220,69 @@ fn service_names() {
         ]
     );
 }
+
+/// The wire form off the host (the Zenoh bridge): each payload's `WirePayload::TYPE_NAME`
+/// is its iceoryx2 type name, its bytes are exactly its size and its fields at the
+/// documented offsets (little-endian), and they read back to the same value; any other
+/// length is refused.
+#[test]
+fn wire_payloads_are_the_shared_memory_bytes() {
+    fn check<T: WirePayload + iceoryx2::prelude::ZeroCopySend + PartialEq + std::fmt::Debug>(value: T) {
+        // SAFETY: reading the type name is harmless.
+        assert_eq!(T::TYPE_NAME, unsafe {
+            <T as iceoryx2::prelude::ZeroCopySend>::type_name()
+        });
+        let bytes = payload_bytes(&value);
+        assert_eq!(bytes.len(), size_of::<T>());
+        assert_eq!(payload_from_bytes::<T>(bytes), Some(value));
+        assert_eq!(payload_from_bytes::<T>(&bytes[1..]), None);
+        let mut longer = bytes.to_vec();
+        longer.push(0);
+        assert_eq!(payload_from_bytes::<T>(&longer), None);
+    }
+    let twist = TwistCommand {
+        seq: 7,
+        stamp_ns: 0x0102_0304_0506_0708,
+        frame: 1,
+        reserved: 0,
+        linear: [0.1, -0.2, 0.3],
+        angular: [0.0, 0.5, -0.25],
+    };
+    let bytes = payload_bytes(&twist);
+    assert_eq!(&bytes[0..8], &7u64.to_le_bytes());
+    assert_eq!(&bytes[8..16], &0x0102_0304_0506_0708u64.to_le_bytes());
+    assert_eq!(&bytes[16..20], &1u32.to_le_bytes());
+    assert_eq!(&bytes[24..32], &0.1f64.to_le_bytes());
+    assert_eq!(&bytes[64..72], &(-0.25f64).to_le_bytes());
+    check(twist);
+    check(JointState {
+        seq: 3,
+        dof: 6,
+        position: [0.5; MAX_JOINTS],
+        ..JointState::default()
+    });
+    check(JointJogCommand {
+        seq: 1,
+        dof: 6,
+        velocity: [0.1; MAX_JOINTS],
+        ..JointJogCommand::default()
+    });
+    check(PoseCommand {
+        seq: 2,
+        position: [0.5, 0.0, 0.9],
+        orientation: [0.0, 0.0, 0.0, 1.0],
+        ..PoseCommand::default()
+    });
+    check(JointRates {
+        seq: 9,
+        status: 4,
+        velocity: [-0.1; MAX_JOINTS],
+        ..JointRates::default()
+    });
+    check(ServoStatus {
+        seq: 11,
+        contract_version: CONTRACT_VERSION,
+        ticks: 1234,
+        ..ServoStatus::default()
+    });
+}
