@@ -1,10 +1,12 @@
 #!/usr/bin/env bash
 # The README's test command: everything CI tests, runnable on a fresh machine.
-# 1. cargo test over every target (unit, property, integration tests with real daemon
-#    processes on isolated iceoryx2 prefixes; benches and examples are built and smoke-run).
+# 1. cargo test over every target, with the `zenoh` feature (unit, property, integration
+#    tests with real daemon processes on isolated iceoryx2 prefixes, the Zenoh bridge's on
+#    127.0.0.1; benches and examples are built and smoke-run). .ci/run checks the default
+#    build (without the bridge) apart: clippy, and the portable-lanes run.
 # 2. The Python client's suite (pytest) against the real daemon, in a virtual environment
 #    this script creates and fills from PyPI (clients/python/requirements-test.txt:
-#    iceoryx2==0.10.0, numpy, pytest, vermin, prometheus-client, ruckig, pin).
+#    iceoryx2==0.10.0, numpy, pytest, vermin, prometheus-client, ruckig, pin, eclipse-zenoh).
 # The last line is the total over all suites, "N passed, M failed".
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -13,7 +15,7 @@ log=$(mktemp)
 trap 'rm -f "$log"' EXIT
 status=0
 
-cargo test --release --all-targets 2>&1 | tee "$log" || status=$?
+cargo test --release --all-targets --features zenoh 2>&1 | tee "$log" || status=$?
 passed=$( (grep -Eo 'test result: [a-zA-Z]+\. [0-9]+ passed' "$log" || true) | grep -Eo '[0-9]+ passed' | awk '{s+=$1} END {print s+0}')
 failed=$( (grep -Eo '[0-9]+ failed;' "$log" || true) | (grep -Eo '[0-9]+' || true) | awk '{s+=$1} END {print s+0}')
 
@@ -22,7 +24,8 @@ if [ ! -x "$venv/bin/python" ]; then
   python3 -m venv "$venv"
 fi
 "$venv/bin/pip" install --quiet --disable-pip-version-check -r clients/python/requirements-test.txt
-cargo build --release --quiet
+# The binary the Python suite runs: with the bridge (tests/test_bridge.py).
+cargo build --release --quiet --features zenoh
 pylog=$(mktemp)
 trap 'rm -f "$log" "$pylog"' EXIT
 PYTHONPATH=clients/python SERVOLOOP_BIN="$PWD/target/release/servoloop" \

@@ -7,8 +7,8 @@ use anyhow::Context as _;
 use clap::Parser as _;
 use servoloop::cli::UsageError;
 use servoloop::cli::args::{
-    AnalyzeArgs, BenchArgs, BenchPongArgs, Cli, Command, ContractArgs, DemoArgs, RunArgs, SendArgs, SimArgs,
-    StatsArgs,
+    AnalyzeArgs, BenchArgs, BenchPongArgs, BridgeArgs, Cli, Command, ContractArgs, DemoArgs, RunArgs,
+    SendArgs, SimArgs, StatsArgs,
 };
 use servoloop::config::{Config, ConfigError, ConfigSource, Overrides};
 use servoloop::sys::signals::{SHUTDOWN, install_signal_handlers};
@@ -75,6 +75,9 @@ fn bench(a: BenchArgs, config: &ConfigSource) -> anyhow::Result<()> {
     };
     let config_checked = Config::load(config, &overrides)?;
     let opts = bench::BenchOptions::new(&a, config, &config_checked);
+    if a.bridge {
+        return bridge_bench(&opts, a.json);
+    }
     let report = bench::run(&opts).context("bench")?;
     if a.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
@@ -132,6 +135,52 @@ fn demo(a: DemoArgs, config_path: &ConfigSource) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The bridge; a Zenoh configuration error exits 2 like any bad argument. Prints each
+/// robot's counters (JSON, one line per robot) when it stops.
+#[cfg(feature = "zenoh")]
+fn bridge(a: BridgeArgs) -> anyhow::Result<()> {
+    use servoloop::tools::bridge::session::{self, BridgeError};
+    install_signal_handlers();
+    match session::run(&servoloop::tools::bridge::BridgeOptions::new(&a), &SHUTDOWN) {
+        Ok(served) => {
+            for (_, counters) in served {
+                println!("{counters}");
+            }
+            Ok(())
+        }
+        Err(e @ BridgeError::Config { .. }) => Err(UsageError(e.to_string()).into()),
+        Err(e) => Err(anyhow::Error::new(e).context("bridge")),
+    }
+}
+
+#[cfg(feature = "zenoh")]
+fn bridge_bench(opts: &bench::BenchOptions, json: bool) -> anyhow::Result<()> {
+    let report = servoloop::tools::bridge::bench::run(opts).context("bench --bridge")?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print!("{report}");
+    }
+    Ok(())
+}
+
+#[cfg(not(feature = "zenoh"))]
+fn bridge_bench(_: &bench::BenchOptions, _: bool) -> anyhow::Result<()> {
+    Err(UsageError(
+        "bench --bridge: this servoloop was built without the bridge: cargo build --release --features zenoh"
+            .into(),
+    )
+    .into())
+}
+
+#[cfg(not(feature = "zenoh"))]
+fn bridge(_: BridgeArgs) -> anyhow::Result<()> {
+    Err(UsageError(
+        "this servoloop was built without the bridge: cargo build --release --features zenoh".into(),
+    )
+    .into())
+}
+
 fn contract(a: ContractArgs, config: &ConfigSource) -> anyhow::Result<()> {
     let config = Config::load(config, &Overrides::default())?;
     if a.json {
@@ -173,6 +222,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Command::Stats(a) => stats(a, config),
         Command::Bench(a) => bench(a, config),
         Command::BenchPong(a) => bench_pong(a),
+        Command::Bridge(a) => bridge(a),
         Command::Contract(a) => contract(a, config),
         Command::Analyze(a) => analyze(a, config),
     }

@@ -72,10 +72,66 @@ pub enum Command {
     /// The responder of the bench's ping-pong baselines (started by `bench`).
     #[command(hide = true)]
     BenchPong(BenchPongArgs),
+    /// Carry robots' services over Zenoh: status, joint states and rates out, remote
+    /// commands in with --accept-commands (built with the cargo feature `zenoh`).
+    Bridge(BridgeArgs),
     /// Print the IPC contract's payload layouts (sizes, offsets, type names).
     Contract(ContractArgs),
     /// Kinematics and the damped solve at one configuration.
     Analyze(AnalyzeArgs),
+}
+
+/// `servoloop bridge`'s default `--max-command-rate` (Hz per robot and command kind).
+pub const DEFAULT_BRIDGE_COMMAND_RATE_HZ: f64 = 1000.0;
+/// `servoloop bridge`'s default `--max-command-age` (s).
+pub const DEFAULT_BRIDGE_COMMAND_AGE_S: f64 = 0.1;
+
+#[derive(Args, Debug, Clone, PartialEq)]
+pub struct BridgeArgs {
+    /// A robot to bridge (repeat for several). Default: every robot whose services exist
+    /// under the prefix, looked for again once per --stats-interval.
+    #[arg(long = "robot", value_name = "NAME", value_parser = robot_name)]
+    pub robots: Vec<String>,
+    /// iceoryx2 prefix of the robots' services.
+    #[arg(long, value_name = "PREFIX", value_parser = iceoryx_prefix)]
+    pub iceoryx_prefix: Option<String>,
+    /// A Zenoh endpoint to connect to (repeatable), e.g. tcp/192.168.1.20:7447.
+    #[arg(long, value_name = "ENDPOINT")]
+    pub connect: Vec<String>,
+    /// A Zenoh endpoint to listen on (repeatable), e.g. tcp/0.0.0.0:7447.
+    #[arg(long, value_name = "ENDPOINT")]
+    pub listen: Vec<String>,
+    /// A Zenoh configuration file (Zenoh's JSON5); default: peer mode, no multicast
+    /// scouting. --connect and --listen are added to it.
+    #[arg(long, value_name = "FILE")]
+    pub zenoh_config: Option<PathBuf>,
+    /// Forward every N-th joint state and rates sample (status: every one).
+    #[arg(long, value_name = "N", default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+    pub decimate: u64,
+    /// Republish remote twist, jog and pose commands into the local services (off:
+    /// they are counted and ignored).
+    #[arg(long)]
+    pub accept_commands: bool,
+    /// Drop a remote command whose Zenoh timestamp is older than this on arrival (s).
+    #[arg(long, value_name = "S", value_parser = seconds, default_value_t = DEFAULT_BRIDGE_COMMAND_AGE_S)]
+    pub max_command_age: f64,
+    /// The most remote commands per second forwarded, per robot and command kind.
+    #[arg(long, value_name = "HZ", value_parser = bridge_command_rate, default_value_t = DEFAULT_BRIDGE_COMMAND_RATE_HZ)]
+    pub max_command_rate: f64,
+    /// Seconds between the counters' publications on servoloop/ROBOT/bridge.
+    #[arg(long, value_name = "S", value_parser = positive_seconds, default_value_t = 1.0)]
+    pub stats_interval: f64,
+    /// Stop after this many seconds (as on SIGTERM).
+    #[arg(long, value_name = "S", value_parser = seconds)]
+    pub duration: Option<f64>,
+    /// The bridge's nice value, 0..=19 (default 10: below the daemon, which runs at 0 or
+    /// SCHED_FIFO, so remote traffic cannot take the loop's CPU time).
+    #[arg(long, value_name = "N", default_value_t = 10, value_parser = clap::value_parser!(i32).range(0..=19))]
+    pub nice: i32,
+    /// Pin the bridge (every thread, Zenoh's too) to these CPUs: keep it, and the network
+    /// work it causes, off the daemon's CPU.
+    #[arg(long, value_name = "CPU,...", value_delimiter = ',')]
+    pub cpu: Vec<usize>,
 }
 
 /// Which robot's services, on which iceoryx2 prefix: every subcommand that talks IPC.
@@ -343,6 +399,10 @@ pub struct BenchArgs {
     pub out: PathBuf,
     #[arg(long)]
     pub json: bool,
+    /// Instead: the remote command -> rates -> remote round trip through `servoloop
+    /// bridge` over loopback Zenoh, beside UDP ping-pong (built with `--features zenoh`).
+    #[arg(long)]
+    pub bridge: bool,
 }
 
 #[derive(Args, Debug, Clone, Default, PartialEq)]
@@ -452,6 +512,24 @@ fn pose7(s: &str) -> Result<[f64; 7], String> {
         ));
     }
     Ok(pose)
+}
+
+fn bridge_command_rate(s: &str) -> Result<f64, String> {
+    let v = number(s)?;
+    if (1.0..=1e6).contains(&v) {
+        Ok(v)
+    } else {
+        Err(format!("must be 1 to 1e6 commands per second, got {v}"))
+    }
+}
+
+fn positive_seconds(s: &str) -> Result<f64, String> {
+    let v = seconds(s)?;
+    if v > 0.0 {
+        Ok(v)
+    } else {
+        Err(format!("must be more than 0 s, got {v}"))
+    }
 }
 
 fn robot_name(s: &str) -> Result<String, String> {

@@ -1,6 +1,7 @@
 //! The tools around the daemon: clients of the same contract as any user's program.
 
 pub mod bench;
+pub mod bridge;
 pub mod child;
 pub mod demo;
 pub mod metrics;

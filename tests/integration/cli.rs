@@ -314,3 +314,49 @@ fn send_pose_checks_its_quaternion() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("expected 7 values"));
 }
+
+/// The default build has no bridge: `bridge` says how to get one and exits 2 (a usage
+/// error, before anything is opened).
+#[cfg(not(feature = "zenoh"))]
+#[test]
+fn bridge_without_its_feature_says_how_to_build_it() {
+    let out = bin().args(["bridge", "--robot", "irb1400"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("--features zenoh"), "{stderr}");
+}
+
+/// With the bridge: a bad Zenoh endpoint or configuration file is a usage error (exit 2)
+/// that names what was wrong, before any session is opened.
+#[cfg(feature = "zenoh")]
+#[test]
+fn bridge_configuration_errors_exit_2_and_name_the_culprit() {
+    let out = bin()
+        .args(["bridge", "--robot", "irb1400", "--connect", "nonsense"])
+        .output()
+        .unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(2),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("--connect") && stderr.contains("nonsense"),
+        "{stderr}"
+    );
+    let out = bin()
+        .args([
+            "bridge",
+            "--robot",
+            "irb1400",
+            "--zenoh-config",
+            "/nonexistent/zenoh.json5",
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("/nonexistent/zenoh.json5"), "{stderr}");
+}

@@ -5,6 +5,8 @@
 //! allocator would count every other test's allocations.
 
 mod aging;
+#[cfg(feature = "zenoh")]
+mod bridge;
 mod cli;
 mod cli_args;
 mod common;

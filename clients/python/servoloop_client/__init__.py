@@ -19,7 +19,8 @@ __all__ = [
     "REJECT_REASONS", "CHANNELS", "MODES", "SERVICES", "TOPIC_JOINT_STATE", "TOPIC_TWIST_COMMAND",
     "TOPIC_JOG_COMMAND", "TOPIC_POSE_COMMAND", "TOPIC_JOINT_RATES", "TOPIC_STATUS", "POSE_FRAME_BASE",
     "JointState", "TwistCommand", "JointJogCommand", "PoseCommand", "JointRates", "LatencySummary",
-    "ServoStatus", "Client", "service_name", "LATENCY_NAMES",
+    "ServoStatus", "Client", "service_name", "LATENCY_NAMES", "WIRE_ENCODING", "wire_encoding",
+    "to_wire", "from_wire", "version_attachment", "PAYLOAD_TYPES",
 ]
 
 # The contract's names and codes, mirrored from the Rust side's one table
@@ -165,6 +166,38 @@ SERVICES = {
 
 def service_name(robot: str, topic: str) -> str:
     return f"servoloop/{robot}/{topic}"
+
+
+# Off the host (the Zenoh bridge, docs/ipc-contract.md): a payload is its shared-memory
+# bytes, encoded "application/octet-stream;<type name>", with the contract version as the
+# attachment (4 bytes, u32 little-endian). No Zenoh import here: these are plain bytes.
+WIRE_ENCODING = "application/octet-stream"
+PAYLOAD_TYPES = {cls.type_name(): cls for cls, _ in SERVICES.values()}
+
+
+def wire_encoding(cls) -> str:
+    """The Zenoh encoding of payload type `cls`."""
+    return f"{WIRE_ENCODING};{cls.type_name()}"
+
+
+def version_attachment() -> bytes:
+    return CONTRACT_VERSION.to_bytes(4, "little")
+
+
+def to_wire(value) -> bytes:
+    return bytes(value)
+
+
+def from_wire(cls, data: bytes, encoding: Optional[str] = None, attachment: Optional[bytes] = None):
+    """A payload of type `cls` from its wire bytes; ValueError when the size, the encoding
+    (if given) or the contract version (if given) is not `cls`'s."""
+    if len(data) != ctypes.sizeof(cls):
+        raise ValueError(f"{cls.type_name()}: {len(data)} bytes, expected {ctypes.sizeof(cls)}")
+    if encoding is not None and encoding != wire_encoding(cls):
+        raise ValueError(f"encoding {encoding!r}, expected {wire_encoding(cls)!r}")
+    if attachment is not None and attachment != version_attachment():
+        raise ValueError(f"contract version {int.from_bytes(attachment[:4], 'little')}, expected {CONTRACT_VERSION}")
+    return cls.from_buffer_copy(data)
 
 
 def _copy(sample, cls):

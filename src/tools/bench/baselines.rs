@@ -197,7 +197,7 @@ pub(super) fn iceoryx_pingpong(
 }
 
 /// Baseline 3: UDP loopback ping-pong round trip, and the CPU use of both sides.
-pub(super) fn udp_pingpong(opts: &BenchOptions) -> Result<(Histogram<u64>, (f64, f64)), BenchError> {
+pub fn udp_pingpong(opts: &BenchOptions) -> Result<(Histogram<u64>, (f64, f64)), BenchError> {
     let sock = UdpSocket::bind("127.0.0.1:0")?;
     let probe = UdpSocket::bind("127.0.0.1:0")?;
     let port = probe.local_addr()?.port();
