@@ -15,6 +15,9 @@ log=$(mktemp)
 trap 'rm -f "$log"' EXIT
 status=0
 
+# The bridge's tests run examples/remote_teleop as a remote sender process: built first, as
+# a plain binary (cargo test builds examples as test harnesses under hashed names).
+cargo build --release --quiet --features zenoh --examples
 cargo test --release --all-targets --features zenoh 2>&1 | tee "$log" || status=$?
 passed=$( (grep -Eo 'test result: [a-zA-Z]+\. [0-9]+ passed' "$log" || true) | grep -Eo '[0-9]+ passed' | awk '{s+=$1} END {print s+0}')
 failed=$( (grep -Eo '[0-9]+ failed;' "$log" || true) | (grep -Eo '[0-9]+' || true) | awk '{s+=$1} END {print s+0}')

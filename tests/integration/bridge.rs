@@ -309,14 +309,21 @@ fn remote_commands_are_refused_unless_accepted_and_stale_ones_are_dropped() {
     assert_eq!(counter(&stats, "commands_forwarded"), 0);
 }
 
-/// The path to an example binary of this build (`cargo test --all-targets` builds them).
+/// The path to an example binary of this build, `target/<profile>/examples/NAME`: what
+/// `cargo build --examples` makes (scripts/test.sh does, before the tests; `cargo test
+/// --all-targets` builds examples as test harnesses under hashed names instead).
 fn example(name: &str) -> std::path::PathBuf {
     let exe = std::env::current_exe().unwrap();
-    let dir = exe.parent().unwrap().parent().unwrap().join("examples");
-    let path = dir.join(name);
+    let path = exe
+        .parent()
+        .unwrap()
+        .parent()
+        .unwrap()
+        .join("examples")
+        .join(name);
     assert!(
         path.exists(),
-        "{} is not built: cargo test --all-targets --features zenoh",
+        "{} is not built: cargo build --release --features zenoh --examples",
         path.display()
     );
     path
