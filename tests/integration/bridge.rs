@@ -688,3 +688,46 @@ fn one_bridge_serves_two_robots_each_under_its_own_key() {
         "arm_b moved"
     );
 }
+
+/// `--zenoh-config FILE` (Zenoh's own JSON5) instead of the flags: a file that names the
+/// remote's endpoint, with comments as JSON5 allows, connects the bridge like `--connect`.
+#[test]
+fn a_zenoh_configuration_file_is_used_as_given() {
+    let prefix = unique_prefix("brc");
+    let _g = PrefixGuard(prefix.clone());
+    let remote = Remote::new();
+    let dir = std::env::temp_dir().join(format!("servoloop-bridge-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("zenoh.json5");
+    std::fs::write(
+        &file,
+        format!(
+            "{{\n  // the remote host\n  mode: \"peer\",\n  connect: {{ endpoints: [\"{}\"] }},\n  \
+             scouting: {{ multicast: {{ enabled: false }} }},\n}}\n",
+            remote.endpoint
+        ),
+    )
+    .unwrap();
+    let _d = daemon(&prefix, "arm");
+    let (_st, stats) = remote.stats("arm");
+    let _b = spawn(
+        "bridge",
+        &[
+            "bridge",
+            "--iceoryx-prefix",
+            &prefix,
+            "--robot",
+            "arm",
+            "--zenoh-config",
+            file.to_str().unwrap(),
+            "--stats-interval",
+            "0.2",
+        ],
+    );
+    eventually(
+        Duration::from_secs(15),
+        "the bridge's counters over the configured link",
+        || stats.lock().unwrap().is_some(),
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
