@@ -311,23 +311,38 @@ impl ClientPorts {
 /// CONFIG_HZ=250: any timeout under 8 ms lasts 8 ms), so this waits on the listener's
 /// socket with `ppoll` instead, whose timeout is a high-resolution timer.
 pub fn wait_event(listener: &Listener<Ipc>, timeout_ns: u64) -> bool {
+    wait_events(&[listener], timeout_ns)
+}
+
+/// [`wait_event`] on several listeners at once (one `ppoll` over their descriptors): true
+/// if any had an event; every one's events are consumed. Only the first 16 are polled
+/// (a wait on more ends at the timeout or an event of those).
+pub fn wait_events(listeners: &[&Listener<Ipc>], timeout_ns: u64) -> bool {
     use iceoryx2::prelude::FileDescriptorBased as _;
-    // SAFETY: the descriptor stays owned by the listener, which outlives this call; it is
-    // only polled, never closed or read here.
-    let fd = unsafe { listener.file_descriptor().native_handle() };
-    let mut pfd = libc::pollfd {
-        fd,
+    // At most a handful (one per robot a bridge serves): on the stack, no allocation, so
+    // the daemon's single-listener wait stays allocation-free.
+    const MAX: usize = 16;
+    let n = listeners.len().min(MAX);
+    let mut fds = [libc::pollfd {
+        fd: -1,
         events: libc::POLLIN,
         revents: 0,
-    };
+    }; MAX];
+    for (pfd, l) in fds.iter_mut().zip(listeners) {
+        // SAFETY: the descriptor stays owned by the listener, which outlives this call; it
+        // is only polled, never closed or read here.
+        pfd.fd = unsafe { l.file_descriptor().native_handle() };
+    }
     let ts = libc::timespec {
         tv_sec: (timeout_ns / 1_000_000_000) as libc::time_t,
         tv_nsec: (timeout_ns % 1_000_000_000) as libc::c_long,
     };
-    // SAFETY: one pollfd we own, a timespec we own, no signal mask.
-    let ready = unsafe { libc::ppoll(&mut pfd, 1, &ts, std::ptr::null()) } > 0;
+    // SAFETY: pollfds and a timespec we own, no signal mask.
+    let ready = unsafe { libc::ppoll(fds.as_mut_ptr(), n as libc::nfds_t, &ts, std::ptr::null()) } > 0;
     let mut any = false;
-    let _ = listener.try_wait(|_| any = true);
+    for l in listeners {
+        let _ = l.try_wait(|_| any = true);
+    }
     ready || any
 }
 

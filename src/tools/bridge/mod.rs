@@ -32,10 +32,6 @@ pub fn version_attachment() -> [u8; 4] {
     CONTRACT_VERSION.to_le_bytes()
 }
 
-/// The Zenoh encoding of a payload type: `application/octet-stream`, schema = the type's
-/// iceoryx2 name (`servoloop::TwistCommand`).
-pub const ENCODING_PREFIX: &str = "application/octet-stream";
-
 /// The Zenoh key of a robot's topic: the iceoryx2 service name, `servoloop/<robot>/<topic>`.
 pub fn key(robot: &str, topic: &str) -> String {
     crate::contract::service_name(robot, topic)
@@ -46,7 +42,7 @@ pub fn stats_key(robot: &str) -> String {
     key(robot, "bridge")
 }
 
-/// The bridge's settings, validated (`BridgeOptions::new` in the CLI layer checks ranges).
+/// The bridge's settings (`BridgeOptions::new`, from arguments whose ranges clap checked).
 #[derive(Clone, Debug, PartialEq)]
 pub struct BridgeOptions {
     /// The robots to bridge; empty: every robot whose status service exists under the

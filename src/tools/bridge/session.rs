@@ -79,7 +79,8 @@ fn set(c: &mut zenoh::Config, what: &str, key: &str, value: &str) -> Result<(), 
     })
 }
 
-/// The encoding of payload type `T` on Zenoh.
+/// The encoding of payload type `T` on Zenoh: `application/octet-stream;<type name>`
+/// (`application/octet-stream;servoloop::TwistCommand`).
 pub fn encoding_of<T: WirePayload>() -> Encoding {
     Encoding::APPLICATION_OCTET_STREAM.with_schema(T::TYPE_NAME)
 }
@@ -300,30 +301,6 @@ fn forward<T: WirePayload>(
     }
 }
 
-/// Waits until any of `listeners` has an event or `timeout_ns` passes (`ppoll` on their
-/// descriptors, as `ipc::wait_event` does for one), then consumes their events.
-fn wait_any(listeners: &[&Listener<Ipc>], timeout_ns: u64) {
-    use iceoryx2::prelude::FileDescriptorBased as _;
-    let mut fds: Vec<libc::pollfd> = listeners
-        .iter()
-        // SAFETY: each descriptor stays owned by its listener, which outlives this call.
-        .map(|l| libc::pollfd {
-            fd: unsafe { l.file_descriptor().native_handle() },
-            events: libc::POLLIN,
-            revents: 0,
-        })
-        .collect();
-    let ts = libc::timespec {
-        tv_sec: (timeout_ns / 1_000_000_000) as libc::time_t,
-        tv_nsec: (timeout_ns % 1_000_000_000) as libc::c_long,
-    };
-    // SAFETY: pollfds and a timespec we own, no signal mask.
-    unsafe { libc::ppoll(fds.as_mut_ptr(), fds.len() as libc::nfds_t, &ts, std::ptr::null()) };
-    for l in listeners {
-        let _ = l.try_wait(|_| {});
-    }
-}
-
 /// The publishing side of inbound commands: its own node and, per robot, publishers made
 /// on the first command of each kind (so a bridge that never forwards one is never a
 /// command source). Ends when every sender is gone.
@@ -463,7 +440,7 @@ pub fn run(o: &BridgeOptions, shutdown: &AtomicBool) -> Result<Served, BridgeErr
         let listeners: Vec<&Listener<Ipc>> = robots.iter().map(|r| &r.rates_event).collect();
         // The rates event comes every tick; 10 ms bounds the wait when no daemon runs (the
         // status of a stopped daemon, the shutdown flag).
-        wait_any(&listeners, 10_000_000);
+        ipc::wait_events(&listeners, 10_000_000);
         for r in &mut robots {
             r.drain(&session, o.decimate);
         }
