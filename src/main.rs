@@ -90,6 +90,12 @@ fn bench(a: BenchArgs, config: &ConfigSource) -> anyhow::Result<()> {
 fn bench_pong(a: BenchPongArgs) -> anyhow::Result<()> {
     install_signal_handlers();
     let _ = servoloop::sys::rt::apply(&servoloop::sys::rt::RtOptions::tool(a.cpu));
+    if let Some(endpoint) = &a.zenoh {
+        #[cfg(feature = "zenoh")]
+        return servoloop::tools::bridge::bench::pong_zenoh(endpoint, &SHUTDOWN).context("bench pong");
+        #[cfg(not(feature = "zenoh"))]
+        anyhow::bail!("bench-pong --zenoh {endpoint}: this build has no Zenoh (build with --features zenoh)");
+    }
     match a.udp {
         Some(port) => bench::pong_udp(port, &SHUTDOWN),
         None => bench::pong_iceoryx(

@@ -460,7 +460,7 @@ fn ipc_calls_per_tick_allocate_as_documented() {
     let ports = ClientPorts::new("alloc-test", "irb1400", Some(&prefix)).unwrap();
     let js_pub = ports.joint_state_publisher().unwrap();
     let js_sub = ports.joint_state_subscriber().unwrap();
-    let rates_pub = ipc::publisher::<JointRates>(&ports.node, "irb1400", "joint_rates").unwrap();
+    let rates_pub = ipc::publisher::<JointRates, _>(&ports.node, "irb1400", "joint_rates").unwrap();
     let rates_event = ipc::notifier(&ports.node, "irb1400", "joint_rates").unwrap();
     for _ in 0..100 {
         ipc::send(&js_pub, JointState::default()).unwrap();

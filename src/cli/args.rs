@@ -413,6 +413,10 @@ pub struct BenchPongArgs {
     pub polling: bool,
     #[arg(long)]
     pub udp: Option<u16>,
+    /// Answer twists over Zenoh instead, connecting to ENDPOINT (the floor of `bench
+    /// --bridge`; built with `--features zenoh`).
+    #[arg(long, value_name = "ENDPOINT")]
+    pub zenoh: Option<String>,
     #[arg(long)]
     pub cpu: Option<usize>,
 }

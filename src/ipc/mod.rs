@@ -23,6 +23,9 @@ use std::fmt::Debug;
 mod files;
 
 pub type Ipc = ipc::Service;
+/// The same services with ports that may move between threads (a mutex inside each port):
+/// for ports shared by callback threads. Never on the loop thread.
+pub type SharedIpc = ipc_threadsafe::Service;
 pub type Pub<T> = Publisher<Ipc, T, ()>;
 pub type Sub<T> = Subscriber<Ipc, T, ()>;
 /// A latest-value publish-subscribe service (what [`latest_value_service`] opens).
@@ -73,12 +76,17 @@ pub fn validate_prefix(p: &str) -> Result<(), String> {
 /// A node with servoloop's settings: explicit config, no iceoryx2 signal handler (the
 /// daemon installs its own so shutdown is testable).
 pub fn create_node(name: &str, cfg: &Config) -> Result<Node<Ipc>, IpcError> {
+    create_node_of::<Ipc>(name, cfg)
+}
+
+/// As [`create_node`], for either service variant.
+pub fn create_node_of<S: Service>(name: &str, cfg: &Config) -> Result<Node<S>, IpcError> {
     let node_name = NodeName::new(name).map_err(|e| ipc_err(format!("node name {name:?}"), e))?;
     NodeBuilder::new()
         .name(&node_name)
         .config(cfg)
         .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<Ipc>()
+        .create::<S>()
         .map_err(|e| ipc_err("creating the iceoryx2 node", e))
 }
 
@@ -88,11 +96,16 @@ fn name_of(robot: &str, topic: &str) -> Result<ServiceName, IpcError> {
 }
 
 /// Opens or creates a latest-value publish-subscribe service (the QoS lives here only).
-pub fn latest_value_service<T: Debug + Copy + ZeroCopySend + 'static>(
-    node: &Node<Ipc>,
+///
+/// Generic over the service variant: `Ipc` everywhere, except [`SharedIpc`] where a port is
+/// used from several threads (the bridge's inbound commands). Both variants share every
+/// storage type (files, shared memory, events); they differ only in how a port guards its
+/// own state, so their ports connect to each other.
+pub fn latest_value_service<T: Debug + Copy + ZeroCopySend + 'static, S: Service>(
+    node: &Node<S>,
     robot: &str,
     topic: &str,
-) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, T, ()>, IpcError> {
+) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<S, T, ()>, IpcError> {
     let name = name_of(robot, topic)?;
     node.service_builder(&name)
         .publish_subscribe::<T>()
@@ -129,12 +142,12 @@ pub fn event_service(
         .map_err(|e| ipc_err(format!("opening event service {}", service_name(robot, topic)), e))
 }
 
-pub fn publisher<T: Debug + Copy + ZeroCopySend + 'static>(
-    node: &Node<Ipc>,
+pub fn publisher<T: Debug + Copy + ZeroCopySend + 'static, S: Service>(
+    node: &Node<S>,
     robot: &str,
     topic: &str,
-) -> Result<Pub<T>, IpcError> {
-    latest_value_service::<T>(node, robot, topic)?
+) -> Result<Publisher<S, T, ()>, IpcError> {
+    latest_value_service::<T, S>(node, robot, topic)?
         .publisher_builder()
         .create()
         .map_err(|e| {
@@ -150,7 +163,7 @@ pub fn subscriber<T: Debug + Copy + ZeroCopySend + 'static>(
     robot: &str,
     topic: &str,
 ) -> Result<Sub<T>, IpcError> {
-    latest_value_service::<T>(node, robot, topic)?
+    latest_value_service::<T, Ipc>(node, robot, topic)?
         .subscriber_builder()
         .create()
         .map_err(|e| {
@@ -187,7 +200,10 @@ pub fn listener(node: &Node<Ipc>, robot: &str, topic: &str) -> Result<Listener<I
 
 /// Publishes one sample by copy. (iceoryx2 0.10 allocates 48 bytes per loan; see
 /// docs/realtime.md.)
-pub fn send<T: Debug + Copy + ZeroCopySend + 'static>(p: &Pub<T>, value: T) -> Result<(), IpcError> {
+pub fn send<T: Debug + Copy + ZeroCopySend + 'static, S: Service>(
+    p: &Publisher<S, T, ()>,
+    value: T,
+) -> Result<(), IpcError> {
     let sample = p.loan_uninit().map_err(|e| ipc_err("loaning a sample", e))?;
     sample
         .write_payload(value)

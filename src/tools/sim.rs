@@ -354,7 +354,7 @@ pub fn run(config: &Config, opts: &SimOptions, shutdown: &AtomicBool) -> Result<
     let icfg = ipc::iceoryx_config(opts.prefix.as_deref())?;
     let node = ipc::create_node(&format!("servoloop-sim-{robot}"), &icfg)?;
     node.try_cleanup_dead_nodes();
-    let js_pub = ipc::publisher::<JointState>(&node, robot, TOPIC_JOINT_STATE)?;
+    let js_pub = ipc::publisher::<JointState, _>(&node, robot, TOPIC_JOINT_STATE)?;
     let js_event = ipc::notifier(&node, robot, TOPIC_JOINT_STATE)?;
     let rates_sub = ipc::subscriber::<JointRates>(&node, robot, TOPIC_JOINT_RATES)?;
     // Always listen: between its own ticks the simulator waits on the rates event, so the

@@ -1,111 +1,22 @@
 //! `servoloop bridge` (feature `zenoh`) with real processes, all on 127.0.0.1: the test's
 //! own Zenoh session (peer mode, multicast scouting off) listens on a free port and plays
 //! the remote host; each bridge connects to it with `--connect`. The daemon and the
-//! simulator are the usual ones, each test on its own iceoryx2 prefix.
+//! simulator are the usual ones, each test on its own iceoryx2 prefix. The flood test is
+//! tests/bridge_flood.rs: it compares missed periods, so it runs alone.
 
+use crate::bridge_remote::{Remote, bridge, counter, eventually, example};
 use crate::common::ipc::{PrefixGuard, unique_prefix};
 use crate::common::spawn;
 use servoloop::contract::{
     CONTRACT_VERSION, FRAME_BASE, JointJogCommand, JointRates, JointState, ServoStatus, StatusCode,
-    TwistCommand, WirePayload, payload_bytes, payload_from_bytes,
+    TwistCommand,
 };
 use servoloop::ipc::{ClientPorts, receive_each};
-use servoloop::tools::bridge::{key, session::encoding_of, stats_key};
+use servoloop::tools::bridge::key;
 use servoloop::tools::child::Child;
 use std::collections::BTreeMap;
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
-use zenoh::Wait;
-
-/// The remote host: a Zenoh session listening on a free loopback port.
-struct Remote {
-    session: zenoh::Session,
-    endpoint: String,
-}
-
-impl Remote {
-    fn new() -> Self {
-        let port = std::net::TcpListener::bind("127.0.0.1:0")
-            .unwrap()
-            .local_addr()
-            .unwrap()
-            .port();
-        let endpoint = format!("tcp/127.0.0.1:{port}");
-        let mut c = zenoh::Config::default();
-        c.insert_json5("mode", "\"peer\"").unwrap();
-        c.insert_json5("scouting/multicast/enabled", "false").unwrap();
-        c.insert_json5("listen/endpoints", &format!("[\"{endpoint}\"]"))
-            .unwrap();
-        c.insert_json5("timestamping/enabled", "true").unwrap();
-        let session = zenoh::open(c).wait().unwrap();
-        Self { session, endpoint }
-    }
-
-    /// Every sample of payload type `T` on `key`, decoded, in arrival order; also checks
-    /// that each one carries the contract's encoding and version.
-    fn collect<T: WirePayload + Send>(
-        &self,
-        key: String,
-    ) -> (zenoh::pubsub::Subscriber<()>, Arc<Mutex<Vec<T>>>) {
-        let got: Arc<Mutex<Vec<T>>> = Arc::default();
-        let sink = got.clone();
-        let sub = self
-            .session
-            .declare_subscriber(key)
-            .callback(move |s| {
-                assert_eq!(*s.encoding(), encoding_of::<T>());
-                assert_eq!(
-                    s.attachment().map(|a| a.to_bytes().to_vec()),
-                    Some(CONTRACT_VERSION.to_le_bytes().to_vec())
-                );
-                assert!(s.timestamp().is_some(), "the bridge timestamps every sample");
-                let v = payload_from_bytes::<T>(&s.payload().to_bytes()).expect("the payload's size");
-                sink.lock().unwrap().push(v);
-            })
-            .wait()
-            .unwrap();
-        (sub, got)
-    }
-
-    /// The bridge's newest counters for `robot`.
-    fn stats(
-        &self,
-        robot: &str,
-    ) -> (
-        zenoh::pubsub::Subscriber<()>,
-        Arc<Mutex<Option<serde_json::Value>>>,
-    ) {
-        let got: Arc<Mutex<Option<serde_json::Value>>> = Arc::default();
-        let sink = got.clone();
-        let sub = self
-            .session
-            .declare_subscriber(stats_key(robot))
-            .callback(move |s| {
-                let text = s.payload().try_to_string().unwrap().to_string();
-                *sink.lock().unwrap() = Some(serde_json::from_str(&text).unwrap());
-            })
-            .wait()
-            .unwrap();
-        (sub, got)
-    }
-
-    /// Sends one command as a remote source does: the contract's bytes, encoding, version
-    /// and a Zenoh timestamp (`age`: that much in the past).
-    fn send<T: WirePayload>(&self, robot: &str, topic: &str, value: &T, age: Duration) {
-        let mut ts = self.session.new_timestamp();
-        if !age.is_zero() {
-            let t = ts.get_time().to_duration().saturating_sub(age);
-            ts = zenoh::time::Timestamp::new(t.into(), *ts.get_id());
-        }
-        self.session
-            .put(key(robot, topic), payload_bytes(value).to_vec())
-            .encoding(encoding_of::<T>())
-            .attachment(CONTRACT_VERSION.to_le_bytes().to_vec())
-            .timestamp(ts)
-            .wait()
-            .unwrap();
-    }
-}
 
 fn twist(seq: u64, v: [f64; 6]) -> TwistCommand {
     TwistCommand {
@@ -138,37 +49,6 @@ fn sim(prefix: &str, robot: &str) -> Child {
         &format!("sim-{robot}"),
         &["sim", "--robot", robot, "--iceoryx-prefix", prefix],
     )
-}
-
-fn bridge(prefix: &str, remote: &Remote, extra: &[&str]) -> Child {
-    let mut args = vec![
-        "bridge",
-        "--iceoryx-prefix",
-        prefix,
-        "--connect",
-        &remote.endpoint,
-        "--stats-interval",
-        "0.2",
-    ];
-    args.extend_from_slice(extra);
-    spawn("bridge", &args)
-}
-
-/// Waits up to `timeout` for `f` to hold, polling every 10 ms.
-fn eventually(timeout: Duration, what: &str, mut f: impl FnMut() -> bool) {
-    let start = Instant::now();
-    while !f() {
-        assert!(start.elapsed() < timeout, "timed out waiting for {what}");
-        std::thread::sleep(Duration::from_millis(10));
-    }
-}
-
-fn counter(stats: &Mutex<Option<serde_json::Value>>, name: &str) -> u64 {
-    stats
-        .lock()
-        .unwrap()
-        .as_ref()
-        .map_or(0, |v| v[name].as_u64().unwrap())
 }
 
 /// A remote twist moves the local robot: the rates the bridge sends back satisfy
@@ -312,23 +192,6 @@ fn remote_commands_are_refused_unless_accepted_and_stale_ones_are_dropped() {
 /// The path to an example binary of this build, `target/<profile>/examples/NAME`: what
 /// `cargo build --examples` makes (scripts/test.sh does, before the tests; `cargo test
 /// --all-targets` builds examples as test harnesses under hashed names instead).
-fn example(name: &str) -> std::path::PathBuf {
-    let exe = std::env::current_exe().unwrap();
-    let path = exe
-        .parent()
-        .unwrap()
-        .parent()
-        .unwrap()
-        .join("examples")
-        .join(name);
-    assert!(
-        path.exists(),
-        "{} is not built: cargo build --release --features zenoh --examples",
-        path.display()
-    );
-    path
-}
-
 /// Watches the local rates (every sample the latest-value buffer holds when woken), calls
 /// `kill` once it has watched for 50 ms (so the last command's first tick is seen), and goes
 /// on until the daemon flags COMMAND_TIMEOUT and its rates reach zero. Returns (time from the first
@@ -495,129 +358,6 @@ fn d_alive(d: &Child) -> bool {
     unsafe { libc::kill(d.id() as i32, 0) == 0 }
 }
 
-/// 100,000 remote commands in one second, from a sender process: the bridge forwards at
-/// most its rate limit (1000 per second, a burst of 100) and counts every other one as
-/// rate-limited or (queued behind the flood longer than --max-command-age) stale, and the
-/// daemon keeps its loop (fewer than 100 of the flood second's 1,000 periods missed: a
-/// starved loop misses most of them).
-///
-/// What this does not assert: "no more missed periods than idle". On this two-vCPU VM the
-/// idle figure itself is 0-16 per second and a flood second's 0-70 (eight runs while writing
-/// this test, with and without the layout below; docs/benchmarks.md, "The Zenoh bridge"),
-/// so that comparison would fail on noise or pass on luck; the figures are measured and
-/// quoted instead. The layout is the one docs/realtime.md gives for a host that takes remote
-/// traffic: the daemon SCHED_FIFO on a CPU of its own (the last), the simulator, the bridge
-/// and the sender on the others.
-#[test]
-fn a_flood_is_rate_limited_and_does_not_delay_the_loop() {
-    let ncpu = std::thread::available_parallelism().map_or(1, |n| n.get());
-    assert!(ncpu >= 2, "needs two CPUs: one for the daemon, one for the flood");
-    let (rt_cpu, other) = (
-        (ncpu - 1).to_string(),
-        (0..ncpu - 1).map(|c| c.to_string()).collect::<Vec<_>>().join(","),
-    );
-    let prefix = unique_prefix("brf");
-    let _g = PrefixGuard(prefix.clone());
-    let remote = Remote::new();
-    let _d = spawn(
-        "daemon-arm",
-        &[
-            "run",
-            "--robot",
-            "arm",
-            "--iceoryx-prefix",
-            &prefix,
-            "--summary-interval",
-            "0",
-            "--fifo-priority",
-            "80",
-            "--cpu",
-            &rt_cpu,
-        ],
-    );
-    let _s = spawn(
-        "sim-arm",
-        &["sim", "--robot", "arm", "--iceoryx-prefix", &prefix, "--cpu", "0"],
-    );
-    let (_st, stats) = remote.stats("arm");
-    let (_ss, status) = remote.collect::<ServoStatus>(key("arm", "status"));
-    let _b = bridge(
-        &prefix,
-        &remote,
-        &["--robot", "arm", "--accept-commands", "--cpu", &other],
-    );
-    eventually(Duration::from_secs(15), "the bridge's counters", || {
-        stats.lock().unwrap().is_some()
-    });
-    let missed = || status.lock().unwrap().last().map(|s| s.missed_periods).unwrap();
-    let idle_second = || {
-        let from = missed();
-        std::thread::sleep(Duration::from_secs(1));
-        missed() - from
-    };
-    std::thread::sleep(Duration::from_millis(500));
-    let idle_before = idle_second();
-
-    let flood_start = missed();
-    let start = Instant::now();
-    let exe = example("remote_teleop");
-    let args: Vec<String> = [
-        "-c",
-        &other,
-        exe.to_str().unwrap(),
-        "--connect",
-        &remote.endpoint,
-        "--robot",
-        "arm",
-        "--rate",
-        "100000",
-        "--count",
-        "100000",
-    ]
-    .map(String::from)
-    .to_vec();
-    let sender = Child::spawn("flood", std::path::Path::new("taskset"), &args, Some("warn")).unwrap();
-    let out = sender.wait(Duration::from_secs(20));
-    let sent_in = start.elapsed();
-    assert!(out.success(), "{}", out.stderr);
-    std::thread::sleep(Duration::from_millis(300));
-    let flood = missed() - flood_start;
-    let idle = idle_before.max(idle_second());
-    eprintln!("missed periods: {flood} in the flood ({sent_in:?}), {idle} idle");
-    // Zenoh's session setup in the sender takes part of that time: the flood itself is
-    // paced to one second.
-    assert!(sent_in < Duration::from_secs(3), "the flood took {sent_in:?}");
-    assert!(flood < 100, "missed periods: {flood} in the flood, {idle} idle");
-    // The sender's Zenoh drops puts it cannot send (congestion control "drop", as a real
-    // flood would meet): count what arrived, once the counters have settled.
-    let mut last = u64::MAX;
-    eventually(Duration::from_secs(10), "the counters to settle", || {
-        std::thread::sleep(Duration::from_millis(400));
-        let now = counter(&stats, "commands_in");
-        std::mem::replace(&mut last, now) == now
-    });
-    let arrived = counter(&stats, "commands_in");
-    let forwarded = counter(&stats, "commands_forwarded");
-    let limited = counter(&stats, "commands_rate_limited");
-    // Commands that sat in a queue longer than --max-command-age are dropped as stale.
-    let stale = counter(&stats, "commands_stale");
-    let allowed = 1000.0 * (sent_in.as_secs_f64() + 0.1) + 100.0;
-    eprintln!("flood: {arrived} arrived, {forwarded} forwarded, {limited} rate-limited, {stale} stale");
-    assert!(arrived > 50_000, "only {arrived} of 100,000 arrived: not a flood");
-    assert!(
-        forwarded as f64 <= allowed,
-        "{forwarded} forwarded, {allowed} allowed"
-    );
-    // How many get through depends on how far the bridge falls behind (a command queued
-    // longer than the age limit is stale by design), so no lower bound: what is asserted is
-    // the limit and that nothing is lost uncounted.
-    assert_eq!(
-        forwarded + limited + stale,
-        arrived,
-        "every command that arrived is forwarded or counted"
-    );
-}
-
 /// Two daemons (two robot names) and one bridge that finds both by itself (no --robot):
 /// each robot's traffic arrives under its own key, and a command to one moves only it.
 #[test]
@@ -730,4 +470,43 @@ fn a_zenoh_configuration_file_is_used_as_given() {
         || stats.lock().unwrap().is_some(),
     );
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `servoloop bench --bridge --json`, with its defaults: every round trip measured (UDP,
+/// Zenoh's own ping-pong with and without a spinning thread, the bridge with the echo and
+/// with a real daemon), none lost wholesale, and each ratio the p50 over UDP's of the same
+/// run. No timing is asserted (docs/benchmarks.md has the figures).
+#[test]
+fn bench_bridge_measures_every_round_trip_beside_udp() {
+    let out = crate::common::servoloop()
+        .args(["bench", "--bridge", "--duration", "0.5", "--json"])
+        .env("RUST_LOG", "warn")
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let udp_p50 = v["round_trips"]["udp"]["p50_ns"].as_u64().unwrap();
+    for k in [
+        "udp",
+        "zenoh_pingpong",
+        "zenoh_pingpong_spin",
+        "bridge_echo",
+        "bridge_daemon",
+    ] {
+        let row = &v["round_trips"][k];
+        let count = row["count"].as_u64().unwrap_or(0);
+        // 0.5 s at 1 kHz: about 500 round trips (fewer for bridge_daemon, which waits a
+        // random part of a period before each); a path that lost most of them is broken.
+        assert!(count >= 200, "{k}: {count} round trips");
+        let lost = v["lost"][k].as_u64().unwrap_or(0);
+        assert!(lost * 20 <= count, "{k}: {lost} lost of {count}");
+        let p50 = row["p50_ns"].as_u64().unwrap();
+        assert!(p50 > 0 && p50 <= row["p99_ns"].as_u64().unwrap(), "{k}: {row}");
+        let ratio = v["p50_over_udp"][k].as_f64().unwrap();
+        // The ratio is computed from the same histograms: equal up to float rounding.
+        assert!(
+            (ratio - p50 as f64 / udp_p50 as f64).abs() <= 1e-9 * ratio.max(1.0),
+            "{k}: ratio {ratio}"
+        );
+    }
 }

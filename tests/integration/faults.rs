@@ -122,13 +122,13 @@ fn mismatched_payload_types_are_refused_and_the_daemon_goes_on() {
         std::mem::size_of::<ForeignTwist>(),
         std::mem::size_of::<TwistCommand>()
     );
-    let e = servoloop::ipc::publisher::<ShortTwist>(&c.ports.node, "irb1400", "twist_command")
+    let e = servoloop::ipc::publisher::<ShortTwist, _>(&c.ports.node, "irb1400", "twist_command")
         .err()
         .unwrap();
     let msg = e.to_string();
     assert!(msg.contains("\"servoloop::TwistCommand\" (32 bytes"), "{msg}");
     assert!(msg.contains("IncompatibleTypes"), "{msg}");
-    let e = servoloop::ipc::publisher::<ForeignTwist>(&c.ports.node, "irb1400", "twist_command")
+    let e = servoloop::ipc::publisher::<ForeignTwist, _>(&c.ports.node, "irb1400", "twist_command")
         .err()
         .unwrap();
     assert!(e.to_string().contains("\"acme::Twist\" (72 bytes"), "{e}");

@@ -7,6 +7,8 @@
 mod aging;
 #[cfg(feature = "zenoh")]
 mod bridge;
+#[cfg(feature = "zenoh")]
+mod bridge_remote;
 mod cli;
 mod cli_args;
 mod common;

@@ -44,7 +44,7 @@ pub fn pong_iceoryx(prefix: &str, polling: bool, shutdown: &AtomicBool) -> Resul
     let node = ipc::create_node("servoloop-bench-pong", &cfg)?;
     let ping = ipc::subscriber::<JointState>(&node, "bench", "ping")?;
     let ping_ev = ipc::listener(&node, "bench", "ping")?;
-    let pong = ipc::publisher::<JointState>(&node, "bench", "pong")?;
+    let pong = ipc::publisher::<JointState, _>(&node, "bench", "pong")?;
     let pong_ev = ipc::notifier(&node, "bench", "pong")?;
     while !shutdown.load(Ordering::Relaxed) {
         if polling {
@@ -142,11 +142,12 @@ pub(super) fn iceoryx_pingpong(
 ) -> Result<(Histogram<u64>, (f64, f64)), BenchError> {
     let cfg = ipc::iceoryx_config(Some(prefix))?;
     let node = ipc::create_node("servoloop-bench-ping", &cfg)?;
-    let ping = ipc::publisher::<JointState>(&node, "bench", "ping")?;
+    let ping = ipc::publisher::<JointState, _>(&node, "bench", "ping")?;
     let ping_ev = ipc::notifier(&node, "bench", "ping")?;
     let pong = ipc::subscriber::<JointState>(&node, "bench", "pong")?;
     let pong_ev = ipc::listener(&node, "bench", "pong")?;
     let child = spawn_pong(&BenchPongArgs {
+        zenoh: None,
         iceoryx_prefix: Some(prefix.into()),
         polling,
         udp: None,
@@ -203,6 +204,7 @@ pub fn udp_pingpong(opts: &BenchOptions) -> Result<(Histogram<u64>, (f64, f64)),
     let port = probe.local_addr()?.port();
     drop(probe);
     let child = spawn_pong(&BenchPongArgs {
+        zenoh: None,
         iceoryx_prefix: None,
         polling: false,
         udp: Some(port),

@@ -1,13 +1,18 @@
 //! `servoloop bench --bridge` (feature `zenoh`): the remote command -> rates -> remote round
 //! trip over loopback Zenoh, beside the UDP loopback ping-pong of the same run
 //! (docs/benchmarks.md, "The Zenoh bridge"). The remote side is this process: a Zenoh
-//! session that listens on 127.0.0.1 and that a `servoloop bridge` child connects to. Two
-//! local sides, one after the other:
-//! - `bridge_echo`: an echo in this process answers each twist with a JointRates of the
-//!   same `command_seq` at once (busy-polling the twist service): the bridge's own cost,
-//!   both ways, with nothing waiting for a tick;
+//! session that listens on 127.0.0.1 and that a child connects to. Three local sides, one
+//! after the other:
+//! - `zenoh_pingpong`: a `bench-pong --zenoh` child answers each twist from its Zenoh
+//!   callback with a JointRates of the same `command_seq`: Zenoh's own round trip between
+//!   two processes, the floor of anything built on it (no bridge, no iceoryx2);
+//! - `bridge_echo`: a `servoloop bridge` child, and an echo in this process that answers
+//!   each twist at once with a JointRates of the same `command_seq` (busy-polling the
+//!   twist service): the floor plus the bridge's own cost, both ways;
 //! - `bridge_daemon`: a real daemon and simulator (the default robot, the bench's rate and
-//!   mode): the echo's path plus the wait for the daemon's next tick (up to one period).
+//!   mode): the echo's path plus the wait for the daemon's next tick (up to one period;
+//!   each command is sent after a random part of a period, so that wait is sampled over
+//!   the whole period instead of locking onto one phase of the daemon's clock).
 
 use super::session::encoding_of;
 use crate::contract::{
@@ -46,14 +51,14 @@ impl std::fmt::Display for BridgeBenchReport {
         )?;
         writeln!(
             f,
-            "{:<16} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9}",
+            "{:<20} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9}",
             "round trip", "count", "p50", "p99", "p99.9", "max", "p50/udp"
         )?;
         for (name, s) in &self.round_trips {
             let us = |ns: u64| ns as f64 / 1e3;
             writeln!(
                 f,
-                "{:<16} {:>8} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.2}",
+                "{:<20} {:>8} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.2}",
                 name,
                 s.count,
                 us(s.p50_ns),
@@ -141,23 +146,36 @@ impl Remote {
     }
 
     /// Paced round trips for `duration`: send seq k, wait for rates with command_seq >= k.
+    /// `random_phase`: each send waits a further random part of a period after its slot
+    /// (an answer that comes once per tick would otherwise pace the sends onto the tick's
+    /// phase: each command sent just after a tick, waiting a whole period).
     fn round_trips(
         &self,
         rate_hz: f64,
         duration: Duration,
         first_seq: u64,
+        random_phase: bool,
     ) -> Result<(Histogram<u64>, u64), BenchError> {
         let mut h = new_histogram();
         let period = (1e9 / rate_hz) as u64;
         let start = monotonic_ns();
         let end = start + duration.as_nanos() as u64;
         let (mut seq, mut lost, mut next) = (first_seq, 0, start);
+        // xorshift64: the phases need only be spread evenly, not be unpredictable.
+        let mut rng = start | 1;
         while monotonic_ns() < end {
-            let now = monotonic_ns();
-            if now < next {
-                std::thread::sleep(Duration::from_nanos(next - now));
+            let mut at = next;
+            if random_phase {
+                rng ^= rng << 13;
+                rng ^= rng >> 7;
+                rng ^= rng << 17;
+                at = at.max(monotonic_ns()) + rng % period;
             }
-            next += period;
+            let now = monotonic_ns();
+            if now < at {
+                std::thread::sleep(Duration::from_nanos(at - now));
+            }
+            next = next.max(at) + period;
             seq += 1;
             let sent = monotonic_ns();
             self.send(seq)?;
@@ -215,7 +233,7 @@ fn bridge_child(prefix: &str, robot: &str, endpoint: &str) -> Result<Child, Benc
 fn echo(prefix: String, robot: String, stop: Arc<AtomicBool>) -> Result<(), BenchError> {
     let ports = ClientPorts::new("bench-bridge-echo", &robot, Some(&prefix))?;
     let sub = ipc::subscriber::<TwistCommand>(&ports.node, &robot, TOPIC_TWIST_COMMAND)?;
-    let rates = ipc::publisher::<JointRates>(&ports.node, &robot, TOPIC_JOINT_RATES)?;
+    let rates = ipc::publisher::<JointRates, _>(&ports.node, &robot, TOPIC_JOINT_RATES)?;
     let event = ipc::notifier(&ports.node, &robot, TOPIC_JOINT_RATES)?;
     let mut n = 0;
     while !stop.load(Ordering::Relaxed) {
@@ -238,6 +256,58 @@ fn echo(prefix: String, robot: String, stop: Arc<AtomicBool>) -> Result<(), Benc
     Ok(())
 }
 
+/// The robot name the Zenoh pong answers for.
+const PONG_ROBOT: &str = "benchzpong";
+
+/// `bench-pong --zenoh ENDPOINT`: answers each twist on `servoloop/benchzpong/twist_command`
+/// from Zenoh's callback with a JointRates of the same `command_seq`, as the bridge's
+/// publishers put it (same encoding, attachment and timestamp), until `shutdown`.
+pub fn pong_zenoh(endpoint: &str, shutdown: &AtomicBool) -> Result<(), BenchError> {
+    let mut c = zenoh::Config::default();
+    for (k, v) in [
+        ("mode", "\"peer\"".to_string()),
+        ("scouting/multicast/enabled", "false".to_string()),
+        (
+            "connect/endpoints",
+            serde_json::to_string(&[endpoint]).expect("strings serialise"),
+        ),
+        ("timestamping/enabled", "true".to_string()),
+    ] {
+        c.insert_json5(k, &v).map_err(|e| failed("zenoh config", e))?;
+    }
+    let session = zenoh::open(c).wait().map_err(|e| failed("zenoh session", e))?;
+    let rates = session
+        .declare_publisher(super::key(PONG_ROBOT, TOPIC_JOINT_RATES))
+        .encoding(encoding_of::<JointRates>())
+        .express(true)
+        .wait()
+        .map_err(|e| failed("zenoh publisher", e))?;
+    let answering = session.clone();
+    let _sub = session
+        .declare_subscriber(super::key(PONG_ROBOT, TOPIC_TWIST_COMMAND))
+        .callback(move |s| {
+            if let Some(t) = payload_from_bytes::<TwistCommand>(&s.payload().to_bytes()) {
+                let r = JointRates {
+                    seq: t.seq,
+                    stamp_ns: monotonic_ns(),
+                    command_seq: t.seq,
+                    ..JointRates::default()
+                };
+                let _ = rates
+                    .put(payload_bytes(&r).to_vec())
+                    .attachment(super::version_attachment().to_vec())
+                    .timestamp(answering.new_timestamp())
+                    .wait();
+            }
+        })
+        .wait()
+        .map_err(|e| failed("zenoh subscriber", e))?;
+    while !shutdown.load(Ordering::Relaxed) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    Ok(())
+}
+
 pub fn run(opts: &BenchOptions) -> Result<BridgeBenchReport, BenchError> {
     let mut report = BridgeBenchReport {
         rate_hz: opts.rate_hz,
@@ -246,6 +316,42 @@ pub fn run(opts: &BenchOptions) -> Result<BridgeBenchReport, BenchError> {
     };
     let (udp, _) = udp_pingpong(opts)?;
     report.round_trips.insert("udp".into(), summarize(&udp));
+
+    // Zenoh's own round trip: the floor. Twice: with the CPUs otherwise idle, and with a
+    // thread of this process busy-polling throughout, as `bridge_echo`'s echo does (on a
+    // VM a busy vCPU answers a wake-up far sooner than a halted one, so the echo's spin
+    // changes the machine's state; `zenoh_pingpong_spin` is the echo's floor).
+    for (name, spin) in [("zenoh_pingpong", false), ("zenoh_pingpong_spin", true)] {
+        let stop = Arc::new(AtomicBool::new(false));
+        let spinner = spin.then(|| {
+            let stop = stop.clone();
+            std::thread::spawn(move || {
+                while !stop.load(Ordering::Relaxed) {
+                    std::hint::spin_loop();
+                }
+            })
+        });
+        let measured = (|| {
+            let remote = Remote::new(PONG_ROBOT)?;
+            std::thread::sleep(Duration::from_millis(200));
+            let pong = Child::servoloop(
+                "bench-pong",
+                &["bench-pong", "--zenoh", &remote.endpoint].map(String::from),
+            )?;
+            let measured = remote
+                .warm_up()
+                .and_then(|()| remote.round_trips(opts.rate_hz, opts.duration, 1000, false));
+            let _ = pong.stop(Duration::from_secs(5));
+            measured
+        })();
+        stop.store(true, Ordering::Relaxed);
+        if let Some(t) = spinner {
+            let _ = t.join();
+        }
+        let (h, lost) = measured?;
+        report.round_trips.insert(name.into(), summarize(&h));
+        report.lost.insert(name.into(), lost);
+    }
 
     // The bridge with the echo.
     let prefix = format!("slbenchbr{}_", std::process::id());
@@ -260,7 +366,7 @@ pub fn run(opts: &BenchOptions) -> Result<BridgeBenchReport, BenchError> {
         std::thread::sleep(Duration::from_millis(200));
         let bridge = bridge_child(&prefix, robot, &remote.endpoint)?;
         remote.warm_up()?;
-        let (h, lost) = remote.round_trips(opts.rate_hz, opts.duration, 1000)?;
+        let (h, lost) = remote.round_trips(opts.rate_hz, opts.duration, 1000, false)?;
         let _ = bridge.stop(Duration::from_secs(5));
         Ok::<_, BenchError>((h, lost))
     })();
@@ -301,7 +407,7 @@ pub fn run(opts: &BenchOptions) -> Result<BridgeBenchReport, BenchError> {
         std::thread::sleep(Duration::from_millis(300));
         let bridge = bridge_child(&prefix, robot, &remote.endpoint)?;
         remote.warm_up()?;
-        let (h, lost) = remote.round_trips(opts.rate_hz, opts.duration, 1000)?;
+        let (h, lost) = remote.round_trips(opts.rate_hz, opts.duration, 1000, true)?;
         for c in [bridge, sim, daemon] {
             let _ = c.stop(Duration::from_secs(5));
         }

@@ -200,8 +200,8 @@ impl InboundGate {
     }
 }
 
-/// One robot's counters, shared between the outbound loop, Zenoh's callback threads and
-/// the inbound thread. Totals since the bridge started (a dashboard takes differences).
+/// One robot's counters, shared between the outbound loop and Zenoh's callback threads
+/// (which gate and publish inbound commands). Totals since the bridge started (a dashboard takes differences).
 #[derive(Debug, Default)]
 pub struct Counters {
     pub status_out: AtomicU64,
@@ -218,8 +218,8 @@ pub struct Counters {
     pub commands_malformed: AtomicU64,
     pub commands_stale: AtomicU64,
     pub commands_rate_limited: AtomicU64,
-    /// Forwarded by the gate but lost on the way into the local service (the hand-over
-    /// queue was full, or the publish failed).
+    /// Forwarded by the gate but lost on the way into the local service (the publish
+    /// failed).
     pub commands_lost: AtomicU64,
 }
 

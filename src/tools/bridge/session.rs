@@ -1,8 +1,9 @@
 //! The bridge's Zenoh side (feature `zenoh`): one Zenoh session, the outbound loop on the
-//! calling thread, inbound commands through Zenoh's callback threads (the gate) and one
-//! thread that owns the iceoryx2 publishers (iceoryx2 ports stay on the thread that made
-//! them). Nothing here runs on a daemon's loop thread or CPU: the bridge is its own
-//! process, at normal priority.
+//! calling thread, inbound commands published from Zenoh's callback threads (the gate,
+//! then the robot's command publishers, behind one mutex per robot: thread-safe iceoryx2
+//! ports, `ipc::SharedIpc`, so a command costs no hand-over to another thread). Nothing
+//! here runs on a daemon's loop thread or CPU: the bridge is its own process, at normal
+//! priority.
 
 #[cfg(target_endian = "big")]
 compile_error!("the bridge carries the contract's little-endian bytes: little-endian hosts only");
@@ -13,10 +14,9 @@ use crate::contract::{
     TOPIC_JOINT_RATES, TOPIC_JOINT_STATE, TOPIC_POSE_COMMAND, TOPIC_STATUS, TOPIC_TWIST_COMMAND,
     TwistCommand, WirePayload, payload_bytes, payload_from_bytes,
 };
-use crate::ipc::{self, Ipc, IpcError, Pub, Sub, monotonic_ns};
+use crate::ipc::{self, Ipc, IpcError, SharedIpc, Sub, monotonic_ns};
 use iceoryx2::port::listener::Listener;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use zenoh::Wait;
@@ -105,30 +105,61 @@ pub fn discover(cfg: &iceoryx2::config::Config) -> Vec<String> {
     robots
 }
 
-/// Every robot's counters, by name (the inbound thread counts its losses there).
-type AllCounters = Arc<Mutex<Vec<(String, Arc<Counters>)>>>;
-
-/// A command on its way from a Zenoh callback to the local service.
-#[derive(Clone, Copy, Debug)]
-enum Inbound {
-    Twist(TwistCommand),
-    Jog(JointJogCommand),
-    Pose(PoseCommand),
+/// A robot's command publishers, made on the first forwarded command of each kind (so a
+/// bridge that never forwards one is never a command source).
+#[derive(Default)]
+struct CommandPorts {
+    twist: Option<SharedPub<TwistCommand>>,
+    jog: Option<SharedPub<JointJogCommand>>,
+    pose: Option<SharedPub<PoseCommand>>,
 }
 
-/// The arrival side of one robot's inbound commands: its gate, counters and the queue to
-/// the publishing thread.
+type SharedPub<T> = iceoryx2::port::publisher::Publisher<SharedIpc, T, ()>;
+type SharedNode = Arc<iceoryx2::node::Node<SharedIpc>>;
+
+/// The inbound side of one robot: its gate and its publishers, behind one mutex (Zenoh may
+/// call back on more than one thread; the robot's commands stay one source, in order).
+struct Gated {
+    gate: InboundGate,
+    ports: CommandPorts,
+}
+
+/// A command kind: which of the robot's publishers carries it.
+trait Command: WirePayload + std::fmt::Debug + iceoryx2::prelude::ZeroCopySend {
+    const TOPIC: &'static str;
+    fn slot(p: &mut CommandPorts) -> &mut Option<SharedPub<Self>>;
+    fn restamp(&mut self, now_ns: u64);
+}
+
+macro_rules! command {
+    ($ty:ty, $topic:expr, $field:ident) => {
+        impl Command for $ty {
+            const TOPIC: &'static str = $topic;
+            fn slot(p: &mut CommandPorts) -> &mut Option<SharedPub<Self>> {
+                &mut p.$field
+            }
+            fn restamp(&mut self, now_ns: u64) {
+                self.stamp_ns = now_ns;
+            }
+        }
+    };
+}
+command!(TwistCommand, TOPIC_TWIST_COMMAND, twist);
+command!(JointJogCommand, TOPIC_JOG_COMMAND, jog);
+command!(PoseCommand, TOPIC_POSE_COMMAND, pose);
+
+/// The arrival side of one robot's inbound commands.
 struct InboundSide {
-    robot: Arc<str>,
-    gate: Mutex<InboundGate>,
+    robot: String,
+    inner: Mutex<Gated>,
+    node: SharedNode,
     counters: Arc<Counters>,
-    queue: SyncSender<(Arc<str>, Inbound)>,
     session: zenoh::Session,
 }
 
 impl InboundSide {
-    /// One sample on `servoloop/<robot>/<kind>`: checked, re-stamped, gated, queued.
-    fn arrive<T: WirePayload>(&self, channel: Channel, sample: &Sample, wrap: fn(T, u64) -> Inbound) {
+    /// One sample on `servoloop/<robot>/<kind>`: checked, gated, re-stamped, published.
+    fn arrive<T: Command>(&self, channel: Channel, sample: &Sample) {
         let now_ns = monotonic_ns();
         let bytes = sample.payload().to_bytes();
         let value = payload_from_bytes::<T>(&bytes);
@@ -148,20 +179,33 @@ impl InboundSide {
             well_formed: value.is_some() && schema_ok && version_ok,
             age_ns,
         };
-        let verdict = self
-            .gate
-            .lock()
-            .map_or(Verdict::Malformed, |mut g| g.judge(channel, arrival, now_ns));
+        let Ok(mut inner) = self.inner.lock() else {
+            Counters::add(&self.counters.commands_lost);
+            return;
+        };
+        let verdict = inner.gate.judge(channel, arrival, now_ns);
         self.counters.count_verdict(verdict);
-        if let (Verdict::Forward, Some(v)) = (verdict, value) {
-            match self.queue.try_send((self.robot.clone(), wrap(v, now_ns))) {
-                Ok(()) => {}
-                Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) => {
-                    Counters::add(&self.counters.commands_lost)
-                }
+        if let (Verdict::Forward, Some(mut v)) = (verdict, value) {
+            v.restamp(now_ns);
+            if let Err(e) = publish(T::slot(&mut inner.ports), &self.node, &self.robot, v) {
+                Counters::add(&self.counters.commands_lost);
+                tracing::warn!(robot = %self.robot, "forwarding a command: {e}");
             }
         }
     }
+}
+
+fn publish<T: Command>(
+    slot: &mut Option<SharedPub<T>>,
+    node: &iceoryx2::node::Node<SharedIpc>,
+    robot: &str,
+    v: T,
+) -> Result<(), IpcError> {
+    let p = match slot {
+        Some(p) => p,
+        None => slot.insert(ipc::publisher(node, robot, T::TOPIC)?),
+    };
+    ipc::send(p, v)
 }
 
 /// One robot's outbound side.
@@ -209,39 +253,36 @@ impl Outbound {
         session: &zenoh::Session,
         robot: &str,
         o: &BridgeOptions,
-        queue: &SyncSender<(Arc<str>, Inbound)>,
+        inbound_node: &SharedNode,
         counters: Arc<Counters>,
     ) -> Result<Self, BridgeError> {
         let side = Arc::new(InboundSide {
-            robot: Arc::from(robot),
-            gate: Mutex::new(InboundGate::new(o, monotonic_ns())),
+            robot: robot.to_string(),
+            inner: Mutex::new(Gated {
+                gate: InboundGate::new(o, monotonic_ns()),
+                ports: CommandPorts::default(),
+            }),
+            node: inbound_node.clone(),
             counters: counters.clone(),
-            queue: queue.clone(),
             session: session.clone(),
         });
         let mut inbound = Vec::new();
         macro_rules! subscribe {
-            ($topic:expr, $ty:ty, $channel:expr, $variant:ident) => {{
+            ($ty:ty, $channel:expr) => {{
                 let side = side.clone();
+                let topic = <$ty as Command>::TOPIC;
                 inbound.push(
                     session
-                        .declare_subscriber(super::key(robot, $topic))
-                        .callback(move |s: Sample| {
-                            side.arrive::<$ty>($channel, &s, |mut v, now| {
-                                v.stamp_ns = now;
-                                Inbound::$variant(v)
-                            })
-                        })
+                        .declare_subscriber(super::key(robot, topic))
+                        .callback(move |s: Sample| side.arrive::<$ty>($channel, &s))
                         .wait()
-                        .map_err(|e| {
-                            zenoh_err(&format!("subscribing to {}", super::key(robot, $topic)), e)
-                        })?,
+                        .map_err(|e| zenoh_err(&format!("subscribing to {}", super::key(robot, topic)), e))?,
                 );
             }};
         }
-        subscribe!(TOPIC_TWIST_COMMAND, TwistCommand, Channel::Twist, Twist);
-        subscribe!(TOPIC_JOG_COMMAND, JointJogCommand, Channel::Jog, Jog);
-        subscribe!(TOPIC_POSE_COMMAND, PoseCommand, Channel::Pose, Pose);
+        subscribe!(TwistCommand, Channel::Twist);
+        subscribe!(JointJogCommand, Channel::Jog);
+        subscribe!(PoseCommand, Channel::Pose);
         Ok(Self {
             robot: robot.to_string(),
             status: ipc::subscriber(node, robot, TOPIC_STATUS)?,
@@ -301,54 +342,6 @@ fn forward<T: WirePayload>(
     }
 }
 
-/// The publishing side of inbound commands: its own node and, per robot, publishers made
-/// on the first command of each kind (so a bridge that never forwards one is never a
-/// command source). Ends when every sender is gone.
-fn publish_inbound(
-    prefix: Option<String>,
-    counters: AllCounters,
-    rx: Receiver<(Arc<str>, Inbound)>,
-) -> Result<(), BridgeError> {
-    let cfg = ipc::iceoryx_config(prefix.as_deref())?;
-    let node = ipc::create_node("servoloop-bridge-in", &cfg)?;
-    type Ports = (
-        Option<Pub<TwistCommand>>,
-        Option<Pub<JointJogCommand>>,
-        Option<Pub<PoseCommand>>,
-    );
-    let mut ports: std::collections::HashMap<Arc<str>, Ports> = std::collections::HashMap::new();
-    fn publish<T: WirePayload + std::fmt::Debug + iceoryx2::prelude::ZeroCopySend>(
-        slot: &mut Option<Pub<T>>,
-        node: &iceoryx2::node::Node<Ipc>,
-        robot: &str,
-        topic: &str,
-        v: T,
-    ) -> Result<(), IpcError> {
-        if slot.is_none() {
-            *slot = Some(ipc::publisher(node, robot, topic)?);
-        }
-        ipc::send(slot.as_ref().expect("made above"), v)
-    }
-    // `recv` fails once the outbound loop and every callback dropped their senders.
-    while let Ok((robot, cmd)) = rx.recv() {
-        let p = ports.entry(robot.clone()).or_insert((None, None, None));
-        let sent = match cmd {
-            Inbound::Twist(v) => publish(&mut p.0, &node, &robot, TOPIC_TWIST_COMMAND, v),
-            Inbound::Jog(v) => publish(&mut p.1, &node, &robot, TOPIC_JOG_COMMAND, v),
-            Inbound::Pose(v) => publish(&mut p.2, &node, &robot, TOPIC_POSE_COMMAND, v),
-        };
-        if let Err(e) = sent {
-            if let Ok(all) = counters.lock()
-                && let Some((_, c)) = all.iter().find(|(r, _)| **r == *robot)
-            {
-                Counters::add(&c.commands_lost);
-            }
-            tracing::warn!(robot = %robot, "forwarding a command: {e}");
-        }
-    }
-    Ok(())
-}
-
 /// What the bridge served, per robot, when it stopped.
 pub type Served = Vec<(String, serde_json::Value)>;
 
@@ -388,15 +381,7 @@ pub fn run(o: &BridgeOptions, shutdown: &AtomicBool) -> Result<Served, BridgeErr
     let start = monotonic_ns();
     let end = o.duration.map(|d| start + d.as_nanos() as u64);
     let mut robots: Vec<Outbound> = Vec::new();
-    let all_counters: AllCounters = Arc::default();
-    let (tx, rx) = sync_channel::<(Arc<str>, Inbound)>(256);
-    let inbound = {
-        let (prefix, counters) = (o.prefix.clone(), all_counters.clone());
-        std::thread::Builder::new()
-            .name("bridge-inbound".into())
-            .spawn(move || publish_inbound(prefix, counters, rx))
-            .map_err(|e| zenoh_err("starting the inbound thread", e))?
-    };
+    let inbound_node: SharedNode = Arc::new(ipc::create_node_of("servoloop-bridge-in", &cfg)?);
     let interval = o.stats_interval.as_nanos().max(1) as u64;
     let mut next_stats = start;
     let result: Result<(), BridgeError> = 'run: loop {
@@ -416,12 +401,9 @@ pub fn run(o: &BridgeOptions, shutdown: &AtomicBool) -> Result<Served, BridgeErr
                     continue;
                 }
                 let counters = Arc::new(Counters::default());
-                match Outbound::open(&node, &session, &name, o, &tx, counters.clone()) {
+                match Outbound::open(&node, &session, &name, o, &inbound_node, counters) {
                     Ok(r) => {
                         tracing::info!(robot = %name, "bridging servoloop/{name}/* on zenoh");
-                        if let Ok(mut all) = all_counters.lock() {
-                            all.push((name, counters));
-                        }
                         robots.push(r);
                     }
                     Err(e) => break 'run Err(e),
@@ -449,14 +431,9 @@ pub fn run(o: &BridgeOptions, shutdown: &AtomicBool) -> Result<Served, BridgeErr
         .iter()
         .map(|r| (r.robot.clone(), r.counters.json(&r.robot)))
         .collect();
-    // Undeclaring the subscriptions drops the callbacks' senders; with ours gone too the
-    // inbound thread's queue closes and it ends.
+    // Undeclaring the subscriptions drops the callbacks (and the inbound publishers with
+    // them) before the nodes go.
     drop(robots);
-    drop(tx);
     let _ = session.close().wait();
-    match inbound.join() {
-        Ok(r) => r?,
-        Err(_) => return Err(zenoh_err("the inbound thread", "panicked")),
-    }
     result.map(|()| served)
 }
