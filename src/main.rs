@@ -96,9 +96,10 @@ fn bench_pong(a: BenchPongArgs) -> anyhow::Result<()> {
         #[cfg(not(feature = "zenoh"))]
         anyhow::bail!("bench-pong --zenoh {endpoint}: this build has no Zenoh (build with --features zenoh)");
     }
-    match a.udp {
-        Some(port) => bench::pong_udp(port, &SHUTDOWN),
-        None => bench::pong_iceoryx(
+    match (a.udp, &a.relay) {
+        (Some(port), Some(robot)) => bench::relay_udp(port, a.iceoryx_prefix.as_deref(), robot, &SHUTDOWN),
+        (Some(port), None) => bench::pong_udp(port, &SHUTDOWN),
+        (None, _) => bench::pong_iceoryx(
             a.iceoryx_prefix.as_deref().unwrap_or("slbenchpong_"),
             a.polling,
             &SHUTDOWN,

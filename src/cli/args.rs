@@ -413,6 +413,10 @@ pub struct BenchPongArgs {
     pub polling: bool,
     #[arg(long)]
     pub udp: Option<u16>,
+    /// With --udp: relay twists from UDP into ROBOT's twist service and its rates back (a
+    /// hand-written UDP bridge, the baseline of `bench --bridge`).
+    #[arg(long, value_name = "ROBOT")]
+    pub relay: Option<String>,
     /// Answer twists over Zenoh instead, connecting to ENDPOINT (the floor of `bench
     /// --bridge`; built with `--features zenoh`).
     #[arg(long, value_name = "ENDPOINT")]

@@ -115,6 +115,7 @@ impl ChildArgs for BenchPongArgs {
         opt(argv, "--iceoryx-prefix", self.iceoryx_prefix.as_ref());
         flag(argv, "--polling", self.polling);
         opt(argv, "--udp", self.udp);
+        opt(argv, "--relay", self.relay.as_ref());
         opt(argv, "--zenoh", self.zenoh.as_ref());
         opt(argv, "--cpu", self.cpu);
     }

@@ -474,8 +474,9 @@ fn a_zenoh_configuration_file_is_used_as_given() {
 
 /// `servoloop bench --bridge --json`, with its defaults: every round trip measured (UDP,
 /// Zenoh's own ping-pong with and without a spinning thread, the bridge with the echo and
-/// with a real daemon), none lost wholesale, and each ratio the p50 over UDP's of the same
-/// run. No timing is asserted (docs/benchmarks.md has the figures).
+/// with a real daemon, a hand-written UDP bridge to the same daemon), none lost wholesale,
+/// and each ratio the p50s' of the same run. No timing is asserted (docs/benchmarks.md has
+/// the figures).
 #[test]
 fn bench_bridge_measures_every_round_trip_beside_udp() {
     let out = crate::common::servoloop()
@@ -486,12 +487,16 @@ fn bench_bridge_measures_every_round_trip_beside_udp() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let udp_p50 = v["round_trips"]["udp"]["p50_ns"].as_u64().unwrap();
+    let p50 = |k: &str| v["round_trips"][k]["p50_ns"].as_u64().unwrap() as f64;
+    let relay = v["bridge_over_udp_relay"].as_f64().unwrap();
+    assert!((relay - p50("bridge_daemon") / p50("udp_daemon")).abs() <= 1e-9 * relay.max(1.0));
     for k in [
         "udp",
         "zenoh_pingpong",
         "zenoh_pingpong_spin",
         "bridge_echo",
         "bridge_daemon",
+        "udp_daemon",
     ] {
         let row = &v["round_trips"][k];
         let count = row["count"].as_u64().unwrap_or(0);

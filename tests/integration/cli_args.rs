@@ -108,6 +108,7 @@ fn bench_pong_args_round_trip_through_the_parser() {
             iceoryx_prefix: Some("p_".into()),
             polling: true,
             udp: Some(40000),
+            relay: Some("arm".into()),
             zenoh: Some("tcp/127.0.0.1:7447".into()),
             cpu: Some(0),
         },

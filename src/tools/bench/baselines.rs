@@ -75,6 +75,65 @@ pub fn pong_udp(port: u16, shutdown: &AtomicBool) -> Result<(), BenchError> {
     Ok(())
 }
 
+/// `bench-pong --udp PORT --relay ROBOT`: what a hand-written UDP bridge does, the
+/// baseline of `bench --bridge`'s `udp_daemon`. Each datagram on 127.0.0.1:PORT is a
+/// TwistCommand's contract bytes: re-stamped on arrival and published on the robot's twist
+/// service (this thread); every JointRates the daemon publishes goes back, as its contract
+/// bytes, to whoever sent the last twist (a second thread, woken by the rates event; each
+/// thread has its own node, as iceoryx2 ports stay on the thread that made them). Until
+/// `shutdown`.
+pub fn relay_udp(
+    port: u16,
+    prefix: Option<&str>,
+    robot: &str,
+    shutdown: &AtomicBool,
+) -> Result<(), BenchError> {
+    use crate::contract::{JointRates, TOPIC_JOINT_RATES, TOPIC_TWIST_COMMAND, TwistCommand};
+    use crate::contract::{payload_bytes, payload_from_bytes};
+    use std::sync::Mutex;
+    let sock = UdpSocket::bind(("127.0.0.1", port))?;
+    sock.set_read_timeout(Some(Duration::from_millis(100)))?;
+    let back = sock.try_clone()?;
+    let peer: std::sync::Arc<Mutex<Option<std::net::SocketAddr>>> = Default::default();
+    let cfg = ipc::iceoryx_config(prefix)?;
+    std::thread::scope(|scope| {
+        let answers = scope.spawn(|| -> Result<(), BenchError> {
+            let node = ipc::create_node("servoloop-bench-relay-out", &cfg)?;
+            let rates = ipc::subscriber::<JointRates>(&node, robot, TOPIC_JOINT_RATES)?;
+            let event = ipc::listener(&node, robot, TOPIC_JOINT_RATES)?;
+            while !shutdown.load(Ordering::Relaxed) {
+                ipc::wait_event(&event, 100_000_000);
+                let to = *peer
+                    .lock()
+                    .map_err(|_| BenchError::Failed("relay peer lock".into()))?;
+                let _ = ipc::receive_each(&rates, |_, r| {
+                    if let Some(to) = to {
+                        let _ = back.send_to(payload_bytes(r), to);
+                    }
+                });
+            }
+            Ok(())
+        });
+        let node = ipc::create_node("servoloop-bench-relay-in", &cfg)?;
+        let twist = ipc::publisher::<TwistCommand, _>(&node, robot, TOPIC_TWIST_COMMAND)?;
+        let mut buf = [0u8; 2048];
+        while !shutdown.load(Ordering::Relaxed) {
+            if let Ok((n, from)) = sock.recv_from(&mut buf)
+                && let Some(mut t) = payload_from_bytes::<TwistCommand>(&buf[..n])
+            {
+                t.stamp_ns = monotonic_ns();
+                if let Ok(mut p) = peer.lock() {
+                    *p = Some(from);
+                }
+                ipc::send(&twist, t)?;
+            }
+        }
+        answers
+            .join()
+            .map_err(|_| BenchError::Failed("relay answers thread panicked".into()))?
+    })
+}
+
 fn spawn_pong(args: &BenchPongArgs) -> Result<Child, BenchError> {
     Ok(Child::servoloop(
         "bench-pong",
@@ -147,6 +206,7 @@ pub(super) fn iceoryx_pingpong(
     let pong = ipc::subscriber::<JointState>(&node, "bench", "pong")?;
     let pong_ev = ipc::listener(&node, "bench", "pong")?;
     let child = spawn_pong(&BenchPongArgs {
+        relay: None,
         zenoh: None,
         iceoryx_prefix: Some(prefix.into()),
         polling,
@@ -204,6 +264,7 @@ pub fn udp_pingpong(opts: &BenchOptions) -> Result<(Histogram<u64>, (f64, f64)),
     let port = probe.local_addr()?.port();
     drop(probe);
     let child = spawn_pong(&BenchPongArgs {
+        relay: None,
         zenoh: None,
         iceoryx_prefix: None,
         polling: false,

@@ -15,7 +15,7 @@
 mod baselines;
 mod plot;
 
-pub use baselines::{pong_iceoryx, pong_udp, timer_floor, udp_pingpong};
+pub use baselines::{pong_iceoryx, pong_udp, relay_udp, timer_floor, udp_pingpong};
 
 use crate::cli::args::{BenchArgs, IpcArgs, RunArgs, SimArgs};
 use crate::cli::argv::argv;

@@ -12,7 +12,11 @@
 //! - `bridge_daemon`: a real daemon and simulator (the default robot, the bench's rate and
 //!   mode): the echo's path plus the wait for the daemon's next tick (up to one period;
 //!   each command is sent after a random part of a period, so that wait is sampled over
-//!   the whole period instead of locking onto one phase of the daemon's clock).
+//!   the whole period instead of locking onto one phase of the daemon's clock);
+//! - `udp_daemon`: the same daemon through a hand-written UDP bridge instead (`bench-pong
+//!   --udp PORT --relay ROBOT`: the contract's bytes in datagrams, re-stamped and published
+//!   on arrival, rates sent back on the rates event), paced the same way: what the Zenoh
+//!   bridge costs against the alternative users would write themselves.
 
 use super::session::encoding_of;
 use crate::contract::{
@@ -40,6 +44,9 @@ pub struct BridgeBenchReport {
     pub p50_over_udp: BTreeMap<String, f64>,
     /// Round trips without an answer within 100 ms.
     pub lost: BTreeMap<String, u64>,
+    /// `bridge_daemon`'s p50 over `udp_daemon`'s: the Zenoh bridge against a hand-written
+    /// UDP bridge to the same daemon.
+    pub bridge_over_udp_relay: f64,
 }
 
 impl std::fmt::Display for BridgeBenchReport {
@@ -68,6 +75,11 @@ impl std::fmt::Display for BridgeBenchReport {
                 self.p50_over_udp.get(name).copied().unwrap_or(1.0)
             )?;
         }
+        writeln!(
+            f,
+            "bridge_daemon p50 / udp_daemon p50: {:.2} (the Zenoh bridge against a hand-written UDP bridge to the same daemon)",
+            self.bridge_over_udp_relay
+        )?;
         for (name, n) in &self.lost {
             if *n > 0 {
                 writeln!(f, "{name}: {n} round trips lost")?;
@@ -79,6 +91,143 @@ impl std::fmt::Display for BridgeBenchReport {
 
 fn failed(what: &str, e: impl std::fmt::Display) -> BenchError {
     BenchError::Failed(format!("{what}: {e}"))
+}
+
+/// When to send the next command: one per period; with `random_phase`, each a further
+/// random part of a period after its slot (an answer that comes once per tick would
+/// otherwise pace the sends onto the tick's phase: each command sent just after a tick,
+/// waiting a whole period).
+struct Pacer {
+    period: u64,
+    next: u64,
+    random_phase: bool,
+    /// xorshift64: the phases need only be spread evenly, not be unpredictable.
+    rng: u64,
+}
+
+impl Pacer {
+    fn new(rate_hz: f64, random_phase: bool) -> Self {
+        let now = monotonic_ns();
+        Self {
+            period: (1e9 / rate_hz) as u64,
+            next: now,
+            random_phase,
+            rng: now | 1,
+        }
+    }
+
+    fn wait(&mut self) {
+        let mut at = self.next;
+        if self.random_phase {
+            self.rng ^= self.rng << 13;
+            self.rng ^= self.rng >> 7;
+            self.rng ^= self.rng << 17;
+            at = at.max(monotonic_ns()) + self.rng % self.period;
+        }
+        let now = monotonic_ns();
+        if now < at {
+            std::thread::sleep(Duration::from_nanos(at - now));
+        }
+        self.next = self.next.max(at) + self.period;
+    }
+}
+
+/// `udp_daemon`: the same round trips as [`Remote::round_trips`], through a hand-written
+/// UDP bridge (`bench-pong --udp PORT --relay ROBOT`) instead of Zenoh: each twist's
+/// contract bytes in one datagram, the rates' back.
+fn udp_round_trips(
+    port: u16,
+    rate_hz: f64,
+    duration: Duration,
+    first_seq: u64,
+) -> Result<(Histogram<u64>, u64), BenchError> {
+    let sock = std::net::UdpSocket::bind("127.0.0.1:0")?;
+    sock.connect(("127.0.0.1", port))?;
+    let send = |seq: u64| -> Result<(), BenchError> {
+        let cmd = TwistCommand {
+            seq,
+            stamp_ns: 0,
+            frame: FRAME_BASE,
+            reserved: 0,
+            linear: [0.0; 3],
+            angular: [0.0; 3],
+        };
+        sock.send(payload_bytes(&cmd))?;
+        Ok(())
+    };
+    let mut buf = [0u8; 2048];
+    // Rates come every tick: what queued while no answer was awaited is old.
+    let drain = |buf: &mut [u8]| -> Result<(), BenchError> {
+        sock.set_nonblocking(true)?;
+        while sock.recv(buf).is_ok() {}
+        sock.set_nonblocking(false)?;
+        Ok(())
+    };
+    // Until the relay answers (it is up, and the daemon follows its twists: an earlier
+    // source's commands, with lower seqs, keep control until they time out).
+    let warm = first_seq / 2;
+    let mut up = false;
+    'warm: for seq in warm..warm + 200 {
+        drain(&mut buf)?;
+        send(seq)?;
+        let until = monotonic_ns() + 50_000_000;
+        while let Some(left) = until.checked_sub(monotonic_ns()).filter(|l| *l > 0) {
+            sock.set_read_timeout(Some(Duration::from_nanos(left)))?;
+            match sock.recv(&mut buf) {
+                Ok(n)
+                    if payload_from_bytes::<JointRates>(&buf[..n]).is_some_and(|r| r.command_seq >= warm) =>
+                {
+                    up = true;
+                    break 'warm;
+                }
+                Ok(_) => {}
+                // Timed out; or refused (an ICMP error from a send before the relay was
+                // bound): wait out this attempt's slot, the relay may still be starting.
+                Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => {
+                    std::thread::sleep(Duration::from_millis(1))
+                }
+                Err(_) => break,
+            }
+        }
+    }
+    if !up {
+        return Err(BenchError::Failed(
+            "no answer over the UDP relay within 10 s".into(),
+        ));
+    }
+    let mut h = new_histogram();
+    let mut pacer = Pacer::new(rate_hz, true);
+    let end = monotonic_ns() + duration.as_nanos() as u64;
+    let (mut seq, mut lost) = (first_seq, 0);
+    while monotonic_ns() < end {
+        pacer.wait();
+        drain(&mut buf)?;
+        seq += 1;
+        let sent = monotonic_ns();
+        send(seq)?;
+        let deadline = sent + 100_000_000;
+        loop {
+            let left = deadline.saturating_sub(monotonic_ns());
+            if left == 0 {
+                lost += 1;
+                break;
+            }
+            sock.set_read_timeout(Some(Duration::from_nanos(left)))?;
+            match sock.recv(&mut buf) {
+                Ok(n) => {
+                    if payload_from_bytes::<JointRates>(&buf[..n]).is_some_and(|r| r.command_seq >= seq) {
+                        h.saturating_record(monotonic_ns().saturating_sub(sent).max(1));
+                        break;
+                    }
+                }
+                Err(_) => {
+                    lost += 1;
+                    break;
+                }
+            }
+        }
+    }
+    Ok((h, lost))
 }
 
 /// The remote side: a listening session and the rates that come back.
@@ -157,25 +306,11 @@ impl Remote {
         random_phase: bool,
     ) -> Result<(Histogram<u64>, u64), BenchError> {
         let mut h = new_histogram();
-        let period = (1e9 / rate_hz) as u64;
-        let start = monotonic_ns();
-        let end = start + duration.as_nanos() as u64;
-        let (mut seq, mut lost, mut next) = (first_seq, 0, start);
-        // xorshift64: the phases need only be spread evenly, not be unpredictable.
-        let mut rng = start | 1;
+        let mut pacer = Pacer::new(rate_hz, random_phase);
+        let end = monotonic_ns() + duration.as_nanos() as u64;
+        let (mut seq, mut lost) = (first_seq, 0);
         while monotonic_ns() < end {
-            let mut at = next;
-            if random_phase {
-                rng ^= rng << 13;
-                rng ^= rng >> 7;
-                rng ^= rng << 17;
-                at = at.max(monotonic_ns()) + rng % period;
-            }
-            let now = monotonic_ns();
-            if now < at {
-                std::thread::sleep(Duration::from_nanos(at - now));
-            }
-            next = next.max(at) + period;
+            pacer.wait();
             seq += 1;
             let sent = monotonic_ns();
             self.send(seq)?;
@@ -407,16 +542,35 @@ pub fn run(opts: &BenchOptions) -> Result<BridgeBenchReport, BenchError> {
         std::thread::sleep(Duration::from_millis(300));
         let bridge = bridge_child(&prefix, robot, &remote.endpoint)?;
         remote.warm_up()?;
-        let (h, lost) = remote.round_trips(opts.rate_hz, opts.duration, 1000, true)?;
-        for c in [bridge, sim, daemon] {
+        let bridged = remote.round_trips(opts.rate_hz, opts.duration, 1000, true)?;
+        let _ = bridge.stop(Duration::from_secs(5));
+        // The same daemon through a hand-written UDP bridge.
+        let port = std::net::UdpSocket::bind("127.0.0.1:0")?.local_addr()?.port();
+        let relay = Child::servoloop(
+            "bench-pong",
+            &[
+                "bench-pong",
+                "--udp",
+                &port.to_string(),
+                "--relay",
+                robot,
+                "--iceoryx-prefix",
+                &prefix,
+            ]
+            .map(String::from),
+        )?;
+        let relayed = udp_round_trips(port, opts.rate_hz, opts.duration, 1_000_000);
+        for c in [relay, sim, daemon] {
             let _ = c.stop(Duration::from_secs(5));
         }
-        Ok::<_, BenchError>((h, lost))
+        Ok::<_, BenchError>((bridged, relayed?))
     })();
     ipc::remove_prefix_files(&prefix);
-    let (h, lost) = result?;
+    let ((h, lost), (hu, lost_u)) = result?;
     report.round_trips.insert("bridge_daemon".into(), summarize(&h));
     report.lost.insert("bridge_daemon".into(), lost);
+    report.round_trips.insert("udp_daemon".into(), summarize(&hu));
+    report.lost.insert("udp_daemon".into(), lost_u);
 
     let udp_p50 = report.round_trips["udp"].p50_ns.max(1) as f64;
     report.p50_over_udp = report
@@ -424,5 +578,7 @@ pub fn run(opts: &BenchOptions) -> Result<BridgeBenchReport, BenchError> {
         .iter()
         .map(|(k, s)| (k.clone(), s.p50_ns as f64 / udp_p50))
         .collect();
+    report.bridge_over_udp_relay = report.round_trips["bridge_daemon"].p50_ns as f64
+        / report.round_trips["udp_daemon"].p50_ns.max(1) as f64;
     Ok(report)
 }
