@@ -339,6 +339,13 @@ pub struct RtOptions {
     /// Timer slack (ns) for this thread: Linux defaults to 50 us, which delays every
     /// absolute-deadline wake-up by up to that much. `None` leaves it.
     pub timer_slack_ns: Option<u64>,
+    /// A PM QoS request held for the process's lifetime (`/dev/cpu_dma_latency`, us): no
+    /// CPU may enter an idle state that takes longer than this to leave. At 0 an idle CPU
+    /// polls instead of halting, so a wake-up (a timer, an event, a sample) is answered in
+    /// microseconds instead of after the idle state's exit (tens of microseconds on a VM
+    /// whose idle vCPUs halt). Machine-wide while held; the kernel drops it when the
+    /// process exits. `None` leaves the machine's idle states alone.
+    pub cpu_dma_latency_us: Option<u32>,
     /// Any failure is fatal.
     pub strict: bool,
 }

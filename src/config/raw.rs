@@ -56,6 +56,10 @@ pub(super) struct RawRealtime {
     /// Timer slack of the loop thread (ns); 0 = leave the kernel's default (50 us).
     #[serde(default)]
     pub timer_slack_ns: i64,
+    /// The idle-state exit latency (us) requested while the daemon runs
+    /// (`/dev/cpu_dma_latency`); -1 (the default without the key) = leave it.
+    #[serde(default = "leave")]
+    pub cpu_dma_latency_us: i64,
     /// Any real-time step that fails is fatal (exit 2) instead of a warning.
     #[serde(default)]
     pub strict: bool,
@@ -245,4 +249,9 @@ pub(super) struct RawInput {
     pub max_jog_factor: f64,
     /// Stamps further ahead than this (s) are rejected as coming from another clock.
     pub max_future_stamp: f64,
+}
+
+/// `realtime.cpu_dma_latency_us` without the key: leave the machine's idle states alone.
+fn leave() -> i64 {
+    -1
 }

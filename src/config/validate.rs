@@ -580,12 +580,22 @@ fn realtime(r: Option<&RawRealtime>) -> Result<RtOptions, Invalid> {
             ),
         ));
     }
+    if !(-1..=1_000_000).contains(&r.cpu_dma_latency_us) {
+        return Err((
+            "realtime.cpu_dma_latency_us".into(),
+            format!(
+                "must be within 0..=1000000 us, or -1 to leave the idle states alone, got {}",
+                r.cpu_dma_latency_us
+            ),
+        ));
+    }
     Ok(RtOptions {
         lock_memory: r.lock_memory,
         fifo_priority: (r.fifo_priority > 0).then_some(r.fifo_priority as i32),
         cpus,
         prefault_stack_kib: r.prefault_stack_kib as usize,
         timer_slack_ns: (r.timer_slack_ns > 0).then_some(r.timer_slack_ns as u64),
+        cpu_dma_latency_us: (r.cpu_dma_latency_us >= 0).then_some(r.cpu_dma_latency_us as u32),
         strict: r.strict,
     })
 }

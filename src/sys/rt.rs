@@ -86,6 +86,14 @@ pub fn apply(opts: &RtOptions) -> Result<RtReport, RtError> {
             fail(&mut report, "mlockall", last_os_error())?;
         }
     }
+    if let Some(us) = opts.cpu_dma_latency_us {
+        match hold_cpu_dma_latency(us) {
+            Ok(held) => report
+                .applied
+                .push(format!("idle-state exit latency {held} us requested")),
+            Err(e) => fail(&mut report, "cpu_dma_latency", e)?,
+        }
+    }
     if let Some(ns) = opts.timer_slack_ns {
         // SAFETY: plain prctl on the calling thread.
         if unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, ns as libc::c_ulong, 0, 0, 0) } == 0 {
@@ -140,6 +148,39 @@ pub fn apply(opts: &RtOptions) -> Result<RtReport, RtError> {
         }
     }
     Ok(report)
+}
+
+/// The PM QoS request this process holds (the open `/dev/cpu_dma_latency`: the kernel keeps
+/// the request while the file is open, and drops it when the process exits).
+static CPU_DMA_LATENCY: std::sync::OnceLock<(std::fs::File, u32)> = std::sync::OnceLock::new();
+
+/// Requests that no CPU enter an idle state slower than `us` to leave, for the rest of the
+/// process's life. Returns the value held (a second call keeps the first request).
+pub fn hold_cpu_dma_latency(us: u32) -> Result<u32, String> {
+    use std::io::Write;
+    if let Some((_, held)) = CPU_DMA_LATENCY.get() {
+        return Ok(*held);
+    }
+    let mut f = std::fs::OpenOptions::new()
+        .write(true)
+        .open("/dev/cpu_dma_latency")
+        .map_err(|e| format!("/dev/cpu_dma_latency: {e}"))?;
+    // The value is a native-endian s32 in microseconds.
+    f.write_all(&(us as i32).to_ne_bytes())
+        .map_err(|e| format!("writing /dev/cpu_dma_latency: {e}"))?;
+    Ok(CPU_DMA_LATENCY.get_or_init(|| (f, us)).1)
+}
+
+/// The machine's current idle-state exit latency limit (us): what every request together
+/// allows (`/dev/cpu_dma_latency` read back; 2000000000 when nobody asks for any).
+pub fn current_cpu_dma_latency() -> Option<i32> {
+    use std::io::Read;
+    let mut b = [0u8; 4];
+    std::fs::File::open("/dev/cpu_dma_latency")
+        .ok()?
+        .read_exact(&mut b)
+        .ok()?;
+    Some(i32::from_ne_bytes(b))
 }
 
 /// CPUs this machine has (configured, online or not): valid affinity numbers are below it.

@@ -87,6 +87,27 @@ fn unknown_key_is_rejected() {
     );
 }
 
+/// `realtime.cpu_dma_latency_us`: the default config requests 0 us; -1 leaves the idle
+/// states alone; anything else outside 0..=1000000 is refused, naming the key.
+#[test]
+fn the_idle_state_request_is_validated() {
+    let d = servoloop::config::Config::from_toml(
+        servoloop::config::DEFAULT_CONFIG_TOML,
+        "default",
+        &Default::default(),
+    )
+    .unwrap();
+    assert_eq!(d.realtime().cpu_dma_latency_us, Some(0));
+    let key = "cpu_dma_latency_us = 0 ";
+    let off = crate::common::default_toml_with(key, "cpu_dma_latency_us = -1 ");
+    let c = servoloop::config::Config::from_toml(&off, "off", &Default::default()).unwrap();
+    assert_eq!(c.realtime().cpu_dma_latency_us, None);
+    let t = crate::common::default_toml_with(key, "cpu_dma_latency_us = -2 ");
+    assert_rejected(&t, "dma_neg", "realtime.cpu_dma_latency_us", "got -2");
+    let t = crate::common::default_toml_with(key, "cpu_dma_latency_us = 2000000 ");
+    assert_rejected(&t, "dma_big", "realtime.cpu_dma_latency_us", "got 2000000");
+}
+
 #[test]
 fn non_finite_values_are_rejected() {
     let t = crate::common::default_toml_with("eps = 0.05", "eps = nan");

@@ -275,6 +275,29 @@ fn threads(pid: u32) -> Vec<(u32, String, u32, String)> {
     out
 }
 
+/// With the default configuration the daemon holds its idle-state request
+/// (`realtime.cpu_dma_latency_us = 0`) while it runs: `/dev/cpu_dma_latency` is open in it,
+/// and the machine's limit read back is 0 us. (This machine runs the tests as root; without
+/// the privilege the step is a warning, as the other real-time steps.)
+#[test]
+fn the_daemon_holds_its_idle_state_request_while_it_runs() {
+    let prefix = unique_prefix("dmalat");
+    let _g = PrefixGuard(prefix.clone());
+    let d = Daemon::spawn(&prefix, &[]);
+    let mut c = Client::controller(&prefix, "test-dmalat");
+    c.q = home();
+    c.pump_until(T, "serving", |_| {}, |r, _| r.joint_state_seq > 20);
+    let pid = d.child.id();
+    let open: Vec<_> = std::fs::read_dir(format!("/proc/{pid}/fd"))
+        .unwrap()
+        .flatten()
+        .filter_map(|e| std::fs::read_link(e.path()).ok())
+        .filter(|p| p == std::path::Path::new("/dev/cpu_dma_latency"))
+        .collect();
+    assert_eq!(open.len(), 1, "the daemon holds /dev/cpu_dma_latency open once");
+    assert_eq!(servoloop::sys::rt::current_cpu_dma_latency(), Some(0));
+}
+
 /// With `--fifo-priority 80 --cpu 1`, only the loop thread runs SCHED_FIFO on CPU 1; every
 /// other thread of the daemon (the telemetry thread, and any iceoryx2 might start) runs
 /// SCHED_OTHER on every CPU.

@@ -50,6 +50,9 @@ pub struct BenchOptions {
     /// Passed to the children.
     pub source: ConfigSource,
     pub robot: String,
+    /// The daemon's `realtime.cpu_dma_latency_us`: the bench holds the same request for its
+    /// whole run, so that the baselines and the servo see the same machine state.
+    pub cpu_dma_latency_us: Option<u32>,
 }
 
 impl BenchOptions {
@@ -77,6 +80,7 @@ impl BenchOptions {
             out_dir: a.out.clone(),
             source: source.clone(),
             robot: config.robot().name.clone(),
+            cpu_dma_latency_us: config.realtime().cpu_dma_latency_us,
         }
     }
 }
@@ -122,6 +126,9 @@ pub struct BenchReport {
     pub ticks: u64,
     /// Joint states the simulator published (at `rate_hz` for `duration_s`, if it kept up).
     pub sim_published: u64,
+    /// The idle-state exit latency limit (us) in force during the whole run (the bench's
+    /// own request, `BenchOptions::cpu_dma_latency_us`), or `None` if none was held.
+    pub cpu_dma_latency_us: Option<u32>,
     pub files: Vec<String>,
 }
 
@@ -367,8 +374,22 @@ fn stop_child(child: Child) -> Result<String, BenchError> {
 }
 
 /// Runs the whole benchmark.
+/// Holds the daemon's idle-state request in this process for the whole bench (the
+/// baselines run before and after the daemon): what was held, if anything.
+pub fn hold_machine_state(opts: &BenchOptions) -> Option<u32> {
+    let us = opts.cpu_dma_latency_us?;
+    match crate::sys::rt::hold_cpu_dma_latency(us) {
+        Ok(held) => Some(held),
+        Err(e) => {
+            tracing::warn!("the baselines run without the daemon's idle-state request: {e}");
+            None
+        }
+    }
+}
+
 pub fn run(opts: &BenchOptions) -> Result<BenchReport, BenchError> {
     std::fs::create_dir_all(&opts.out_dir)?;
+    let cpu_dma_latency_us = hold_machine_state(opts);
     let prefix = format!("slbench{}_", std::process::id());
     let mut bench = Bench {
         opts,
@@ -377,6 +398,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport, BenchError> {
             phase_lock: opts.phase_lock,
             rate_hz: opts.rate_hz,
             duration_s: opts.duration.as_secs_f64(),
+            cpu_dma_latency_us,
             ..Default::default()
         },
         curves: Vec::new(),
@@ -409,6 +431,16 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport, BenchError> {
 }
 
 /// The table as text.
+/// The machine state every figure of a run was measured in.
+pub fn idle_state_line(held: Option<u32>) -> String {
+    match held {
+        Some(us) => format!(
+            "idle states: exit latency <= {us} us requested for the whole run (realtime.cpu_dma_latency_us)"
+        ),
+        None => "idle states: the machine's own (no cpu_dma_latency request held)".into(),
+    }
+}
+
 impl std::fmt::Display for BenchReport {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let r = self;
@@ -420,6 +452,7 @@ impl std::fmt::Display for BenchReport {
             r.rate_hz,
             r.duration_s
         )?;
+        writeln!(f, "{}", idle_state_line(r.cpu_dma_latency_us))?;
         writeln!(f, "{}   ratio p50 / p99 (baseline)", latency_header("", 28))?;
         for (kind, map) in [("metric", &r.metrics), ("baseline", &r.baselines)] {
             for (name, row) in map.iter() {

@@ -47,6 +47,8 @@ pub struct BridgeBenchReport {
     /// `bridge_daemon`'s p50 over `udp_daemon`'s: the Zenoh bridge against a hand-written
     /// UDP bridge to the same daemon.
     pub bridge_over_udp_relay: f64,
+    /// As `BenchReport::cpu_dma_latency_us`: the idle-state request held for the whole run.
+    pub cpu_dma_latency_us: Option<u32>,
 }
 
 impl std::fmt::Display for BridgeBenchReport {
@@ -55,6 +57,11 @@ impl std::fmt::Display for BridgeBenchReport {
             f,
             "servoloop bench --bridge: {} Hz, {} s per measurement (us)",
             self.rate_hz, self.duration_s
+        )?;
+        writeln!(
+            f,
+            "{}",
+            crate::tools::bench::idle_state_line(self.cpu_dma_latency_us)
         )?;
         writeln!(
             f,
@@ -447,6 +454,7 @@ pub fn run(opts: &BenchOptions) -> Result<BridgeBenchReport, BenchError> {
     let mut report = BridgeBenchReport {
         rate_hz: opts.rate_hz,
         duration_s: opts.duration.as_secs_f64(),
+        cpu_dma_latency_us: crate::tools::bench::hold_machine_state(opts),
         ..Default::default()
     };
     let (udp, _) = udp_pingpong(opts)?;
