@@ -1,4 +1,5 @@
-//! Real-time setup, applied once at start: locked memory (the whole process), and for the
+//! Real-time setup, applied once at start: locked memory and the idle-state request (the
+//! whole process; the request is machine-wide while the process lives), and for the
 //! calling thread only: minimal timer slack, CPU affinity (`sched_setaffinity(0)`), a
 //! pre-faulted stack, SCHED_FIFO (`sched_setscheduler(0)`). Threads the caller creates
 //! afterwards inherit its affinity and policy. Each step that fails is a warning by
