@@ -139,6 +139,18 @@ impl Pacer {
     }
 }
 
+/// The bench's command: a base-frame twist of zero (the arm holds still), numbered `seq`.
+fn still_twist(seq: u64) -> TwistCommand {
+    TwistCommand {
+        seq,
+        stamp_ns: 0,
+        frame: FRAME_BASE,
+        reserved: 0,
+        linear: [0.0; 3],
+        angular: [0.0; 3],
+    }
+}
+
 /// `udp_daemon`: the same round trips as [`Remote::round_trips`], through a hand-written
 /// UDP bridge (`bench-pong --udp PORT --relay ROBOT`) instead of Zenoh: each twist's
 /// contract bytes in one datagram, the rates' back.
@@ -151,14 +163,7 @@ fn udp_round_trips(
     let sock = std::net::UdpSocket::bind("127.0.0.1:0")?;
     sock.connect(("127.0.0.1", port))?;
     let send = |seq: u64| -> Result<(), BenchError> {
-        let cmd = TwistCommand {
-            seq,
-            stamp_ns: 0,
-            frame: FRAME_BASE,
-            reserved: 0,
-            linear: [0.0; 3],
-            angular: [0.0; 3],
-        };
+        let cmd = still_twist(seq);
         sock.send(payload_bytes(&cmd))?;
         Ok(())
     };
@@ -281,14 +286,7 @@ impl Remote {
     }
 
     fn send(&self, seq: u64) -> Result<(), BenchError> {
-        let cmd = TwistCommand {
-            seq,
-            stamp_ns: 0,
-            frame: FRAME_BASE,
-            reserved: 0,
-            linear: [0.0; 3],
-            angular: [0.0; 3],
-        };
+        let cmd = still_twist(seq);
         self.session
             .put(
                 super::key(&self.robot, TOPIC_TWIST_COMMAND),
