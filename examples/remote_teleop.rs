@@ -18,7 +18,7 @@
 //! N commands). Above 100 per second the commands go in bursts every 10 ms (how the bridge
 //! test floods it).
 
-use servoloop::contract::{CONTRACT_VERSION, FRAME_BASE, TwistCommand, payload_bytes};
+use servoloop::contract::{CONTRACT_VERSION, TwistCommand, TwistFrame, payload_bytes};
 use servoloop::tools::bridge::{key, session::encoding_of};
 use std::time::{Duration, Instant};
 use zenoh::Wait;
@@ -42,9 +42,7 @@ fn main() -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
         .split(',')
         .map(str::parse)
         .collect::<Result<_, _>>()?;
-    if twist.len() != 6 {
-        return Err("--twist takes six numbers".into());
-    }
+    let twist: [f64; 6] = twist.try_into().map_err(|_| "--twist takes six numbers")?;
 
     let mut config = zenoh::Config::default();
     config.insert_json5("mode", "\"peer\"")?;
@@ -66,15 +64,8 @@ fn main() -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
             std::thread::sleep(due.saturating_sub(start.elapsed()));
         }
         seq += 1;
-        let cmd = TwistCommand {
-            seq,
-            // The bridge re-stamps on arrival: a stamp of this host's clock means nothing there.
-            stamp_ns: 0,
-            frame: FRAME_BASE,
-            reserved: 0,
-            linear: [twist[0], twist[1], twist[2]],
-            angular: [twist[3], twist[4], twist[5]],
-        };
+        // The bridge re-stamps on arrival: a stamp of this host's clock means nothing there.
+        let cmd = TwistCommand::new(seq, 0, TwistFrame::Base, twist);
         publisher
             .put(payload_bytes(&cmd).to_vec())
             .attachment(CONTRACT_VERSION.to_le_bytes().to_vec())

@@ -8,8 +8,8 @@ use crate::bridge_remote::{Remote, bridge, counter, eventually, example};
 use crate::common::ipc::{PrefixGuard, unique_prefix};
 use crate::common::spawn;
 use servoloop::contract::{
-    CONTRACT_VERSION, FRAME_BASE, JointJogCommand, JointRates, JointState, ServoStatus, StatusCode,
-    TwistCommand,
+    CONTRACT_VERSION, JointJogCommand, JointRates, JointState, ServoStatus, StatusCode, TwistCommand,
+    TwistFrame,
 };
 use servoloop::ipc::{ClientPorts, receive_each};
 use servoloop::tools::bridge::key;
@@ -18,15 +18,9 @@ use std::collections::BTreeMap;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+/// A base-frame twist as a remote sender sends it (no stamp: the bridge re-stamps).
 fn twist(seq: u64, v: [f64; 6]) -> TwistCommand {
-    TwistCommand {
-        seq,
-        stamp_ns: 0,
-        frame: FRAME_BASE,
-        reserved: 0,
-        linear: [v[0], v[1], v[2]],
-        angular: [v[3], v[4], v[5]],
-    }
+    TwistCommand::new(seq, 0, TwistFrame::Base, v)
 }
 
 fn daemon(prefix: &str, robot: &str) -> Child {

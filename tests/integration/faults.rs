@@ -277,8 +277,10 @@ fn threads(pid: u32) -> Vec<(u32, String, u32, String)> {
 
 /// With the default configuration the daemon holds its idle-state request
 /// (`realtime.cpu_dma_latency_us = 0`) while it runs: `/dev/cpu_dma_latency` is open in it,
-/// and the machine's limit read back is 0 us. (This machine runs the tests as root; without
-/// the privilege the step is a warning, as the other real-time steps.)
+/// and the machine's limit read back is 0 us (any daemon of a test running beside this one
+/// could hold that too: the open file is what shows this daemon's request). (This machine
+/// runs the tests as root; without the privilege the step is a warning, as the other
+/// real-time steps.)
 #[test]
 fn the_daemon_holds_its_idle_state_request_while_it_runs() {
     let prefix = unique_prefix("dmalat");

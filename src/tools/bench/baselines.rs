@@ -94,7 +94,8 @@ pub fn relay_udp(
     let sock = UdpSocket::bind(("127.0.0.1", port))?;
     sock.set_read_timeout(Some(Duration::from_millis(100)))?;
     let back = sock.try_clone()?;
-    let peer: std::sync::Arc<Mutex<Option<std::net::SocketAddr>>> = Default::default();
+    // Borrowed by both scoped threads: who sent the last twist, where the rates go.
+    let peer: Mutex<Option<std::net::SocketAddr>> = Mutex::new(None);
     let cfg = ipc::iceoryx_config(prefix)?;
     std::thread::scope(|scope| {
         let answers = scope.spawn(|| -> Result<(), BenchError> {

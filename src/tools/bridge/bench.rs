@@ -20,8 +20,8 @@
 
 use super::session::encoding_of;
 use crate::contract::{
-    CONTRACT_VERSION, FRAME_BASE, JointRates, LatencySummary, TOPIC_JOINT_RATES, TOPIC_TWIST_COMMAND,
-    TwistCommand, payload_bytes, payload_from_bytes,
+    CONTRACT_VERSION, JointRates, LatencySummary, TOPIC_JOINT_RATES, TOPIC_TWIST_COMMAND, TwistCommand,
+    TwistFrame, payload_bytes, payload_from_bytes,
 };
 use crate::daemon::latency::{new_histogram, summarize};
 use crate::ipc::{self, ClientPorts, monotonic_ns};
@@ -141,14 +141,7 @@ impl Pacer {
 
 /// The bench's command: a base-frame twist of zero (the arm holds still), numbered `seq`.
 fn still_twist(seq: u64) -> TwistCommand {
-    TwistCommand {
-        seq,
-        stamp_ns: 0,
-        frame: FRAME_BASE,
-        reserved: 0,
-        linear: [0.0; 3],
-        angular: [0.0; 3],
-    }
+    TwistCommand::new(seq, 0, TwistFrame::Base, [0.0; 6])
 }
 
 /// `udp_daemon`: the same round trips as [`Remote::round_trips`], through a hand-written
