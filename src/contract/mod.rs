@@ -340,6 +340,13 @@ pub struct ServoStatus {
 /// How often the status is published.
 pub const STATUS_PERIOD_NS: u64 = 20_000_000;
 
+/// The largest event id of the contract's event services: they carry only the default id
+/// 0. Whoever creates an event service sets it; a listener's every wait then drains one
+/// counter instead of iceoryx2's default 256 (256 atomic swaps per wait, about 30% of a
+/// triggered tick's CPU time here). A service created by an older client with the default
+/// 255 still opens (iceoryx2 checks "at least").
+pub const EVENT_ID_MAX_VALUE: usize = 0;
+
 /// Conditions, in code order. Severity order (most severe first) is [`SEVERITY_ORDER`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 #[repr(u32)]

@@ -100,6 +100,7 @@ pub fn contract_json(robot: &str) -> Value {
         "iceoryx2_version": iceoryx2_version(),
         "max_joints": MAX_JOINTS,
         "status_period_ns": STATUS_PERIOD_NS,
+        "event_id_max_value": EVENT_ID_MAX_VALUE,
         "flag_final": FLAG_FINAL,
         "pose_frames": [{ "code": POSE_FRAME_BASE, "name": "base" }],
         "frames": [{ "code": FRAME_BASE, "name": "base" }, { "code": FRAME_TOOL, "name": "tool" }],

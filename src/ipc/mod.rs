@@ -9,8 +9,9 @@
 //! so a client that asks for more than this fails to open.
 
 use crate::contract::{
-    JointJogCommand, JointRates, JointState, PoseCommand, ServoStatus, TOPIC_JOG_COMMAND, TOPIC_JOINT_RATES,
-    TOPIC_JOINT_STATE, TOPIC_POSE_COMMAND, TOPIC_STATUS, TOPIC_TWIST_COMMAND, TwistCommand, service_name,
+    EVENT_ID_MAX_VALUE, JointJogCommand, JointRates, JointState, PoseCommand, ServoStatus, TOPIC_JOG_COMMAND,
+    TOPIC_JOINT_RATES, TOPIC_JOINT_STATE, TOPIC_POSE_COMMAND, TOPIC_STATUS, TOPIC_TWIST_COMMAND,
+    TwistCommand, service_name,
 };
 use iceoryx2::node::Node;
 use iceoryx2::port::listener::Listener;
@@ -138,6 +139,7 @@ pub fn event_service(
     let name = name_of(robot, topic)?;
     node.service_builder(&name)
         .event()
+        .event_id_max_value(EVENT_ID_MAX_VALUE)
         .open_or_create()
         .map_err(|e| ipc_err(format!("opening event service {}", service_name(robot, topic)), e))
 }

@@ -286,3 +286,69 @@ fn wire_payloads_are_the_shared_memory_bytes() {
         ..ServoStatus::default()
     });
 }
+
+/// The event services carry only event id 0, so whoever creates one gives it one counter
+/// ([`EVENT_ID_MAX_VALUE`]): a daemon in triggered mode creates both (it listens on
+/// `joint_state`, notifies on `joint_rates`), and a client that creates them first does
+/// the same. A service an older client created with iceoryx2's default (255) still opens,
+/// and its events still wake a listener.
+#[test]
+fn event_services_carry_only_the_default_event_id() {
+    use crate::common::ipc::{Client, Daemon, PrefixGuard, unique_prefix};
+    use iceoryx2::prelude::*;
+    use servoloop::ipc;
+    use std::time::Duration;
+
+    let open_max = |prefix: &str, topic: &str| -> usize {
+        let cfg = ipc::iceoryx_config(Some(prefix)).unwrap();
+        let node = ipc::create_node("layout-check", &cfg).unwrap();
+        let name = ServiceName::new(&service_name("irb1400", topic)).unwrap();
+        let svc = node.service_builder(&name).event().open().unwrap();
+        svc.static_config().event_id_max_value()
+    };
+
+    // Created by the daemon.
+    let prefix = unique_prefix("events");
+    let _g = PrefixGuard(prefix.clone());
+    let daemon = Daemon::spawn(&prefix, &["--mode", "triggered"]);
+    let mut c = Client::controller(&prefix, "controller");
+    c.q = crate::common::home();
+    c.pump_until(
+        Duration::from_secs(10),
+        "first rates",
+        |_| {},
+        |r, _| r.joint_state_seq > 0,
+    );
+    assert_eq!(open_max(&prefix, TOPIC_JOINT_STATE), EVENT_ID_MAX_VALUE);
+    assert_eq!(open_max(&prefix, TOPIC_JOINT_RATES), EVENT_ID_MAX_VALUE);
+    assert_eq!(EVENT_ID_MAX_VALUE, 0);
+    drop(daemon);
+
+    // Created by a client first.
+    let prefix = unique_prefix("events_client");
+    let _g2 = PrefixGuard(prefix.clone());
+    let cfg = ipc::iceoryx_config(Some(&prefix)).unwrap();
+    let node = ipc::create_node("client", &cfg).unwrap();
+    let _listener = ipc::listener(&node, "irb1400", TOPIC_JOINT_RATES).unwrap();
+    assert_eq!(open_max(&prefix, TOPIC_JOINT_RATES), EVENT_ID_MAX_VALUE);
+
+    // Created by an older client with iceoryx2's default: servoloop's ports still open it.
+    let prefix = unique_prefix("events_old");
+    let _g3 = PrefixGuard(prefix.clone());
+    let cfg = ipc::iceoryx_config(Some(&prefix)).unwrap();
+    let node = ipc::create_node("old-client", &cfg).unwrap();
+    let name = ServiceName::new(&service_name("irb1400", TOPIC_JOINT_STATE)).unwrap();
+    let old = node.service_builder(&name).event().open_or_create().unwrap();
+    assert_eq!(
+        old.static_config().event_id_max_value(),
+        255,
+        "iceoryx2's default"
+    );
+    let listener = ipc::listener(&node, "irb1400", TOPIC_JOINT_STATE).unwrap();
+    let notifier = ipc::notifier(&node, "irb1400", TOPIC_JOINT_STATE).unwrap();
+    notifier.notify().unwrap();
+    assert!(
+        ipc::wait_event(&listener, 1_000_000_000),
+        "the notification wakes the listener"
+    );
+}

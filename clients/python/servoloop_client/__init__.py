@@ -20,7 +20,7 @@ __all__ = [
     "TOPIC_JOG_COMMAND", "TOPIC_POSE_COMMAND", "TOPIC_JOINT_RATES", "TOPIC_STATUS", "POSE_FRAME_BASE",
     "JointState", "TwistCommand", "JointJogCommand", "PoseCommand", "JointRates", "LatencySummary",
     "ServoStatus", "Client", "service_name", "LATENCY_NAMES", "WIRE_ENCODING", "wire_encoding",
-    "to_wire", "from_wire", "version_attachment", "PAYLOAD_TYPES",
+    "to_wire", "from_wire", "version_attachment", "PAYLOAD_TYPES", "EVENT_ID_MAX_VALUE",
 ]
 
 # The contract's names and codes, mirrored from the Rust side's one table
@@ -30,6 +30,9 @@ MAX_JOINTS = 8
 FRAME_BASE = 0
 FRAME_TOOL = 1
 FLAG_FINAL = 1 << 31
+# The event services carry only the default event id 0: whoever creates one gives it one
+# counter, so each wait drains one instead of iceoryx2's default 256.
+EVENT_ID_MAX_VALUE = 0
 # PoseCommand.frame (version 4): base frame only.
 POSE_FRAME_BASE = 0
 STATUS_NAMES = {
@@ -230,7 +233,7 @@ class Client:
 
     def _event(self, topic: str):
         return (self.node.service_builder(iox2.ServiceName.new(service_name(self.robot, topic)))
-                .event().open_or_create())
+                .event().event_id_max_value(EVENT_ID_MAX_VALUE).open_or_create())
 
     def _port(self, key, make):
         if key not in self._ports:

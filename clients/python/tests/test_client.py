@@ -78,6 +78,7 @@ def test_names_and_codes_match_the_rust_table():
     assert dump["contract_version"] == sc.CONTRACT_VERSION
     assert dump["max_joints"] == sc.MAX_JOINTS
     assert dump["flag_final"] == sc.FLAG_FINAL
+    assert dump["event_id_max_value"] == sc.EVENT_ID_MAX_VALUE
     assert {f["name"]: f["code"] for f in dump["frames"]} == {"base": sc.FRAME_BASE, "tool": sc.FRAME_TOOL}
     assert {f["name"]: f["code"] for f in dump["pose_frames"]} == {"base": sc.POSE_FRAME_BASE}
     assert {s["code"]: s["name"] for s in dump["statuses"]} == sc.STATUS_NAMES
@@ -124,6 +125,14 @@ def test_layout_matches_the_rust_side():
         for f in t["fields"]:
             assert getattr(cls, f["name"]).offset == f["offset"], (t["type_name"], f["name"])
             assert getattr(cls, f["name"]).size == f["size"], (t["type_name"], f["name"])
+
+
+def test_event_services_the_client_creates_carry_one_event_id(prefix):
+    """A controller that starts before the daemon creates the event services: with one
+    event counter (EVENT_ID_MAX_VALUE), as the daemon would, so every wait drains one."""
+    client = sc.Client(iceoryx_prefix=prefix)
+    for topic in (sc.TOPIC_JOINT_STATE, sc.TOPIC_JOINT_RATES):
+        assert client._event(topic).static_config.event_id_max_value == sc.EVENT_ID_MAX_VALUE == 0
 
 
 def test_twist_gives_rates_that_reproduce_it(daemon, prefix):
