@@ -364,6 +364,37 @@ pub fn wait_events(listeners: &[&Listener<Ipc>], timeout_ns: u64) -> bool {
     ready || any
 }
 
+/// Blocks on `listener`'s event until a notification or until `timer` fires, with no
+/// timeout of its own (see [`CycleTimer`](crate::sys::clock::CycleTimer) for why); true if
+/// there was an event. The listener's events are consumed; the timer's expiry is not (it
+/// stays readable until re-armed). An unarmed or expired timer: no blocking.
+pub fn wait_event_or_timer(listener: &Listener<Ipc>, timer: &crate::sys::clock::CycleTimer) -> bool {
+    use iceoryx2::prelude::FileDescriptorBased as _;
+    let mut ready = false;
+    if timer.at_ns() != 0 && !timer.expired() {
+        let mut fds = [
+            libc::pollfd {
+                // SAFETY: the descriptor stays owned by the listener, which outlives this
+                // call; it is only polled here.
+                fd: unsafe { listener.file_descriptor().native_handle() },
+                events: libc::POLLIN,
+                revents: 0,
+            },
+            libc::pollfd {
+                fd: timer.raw_fd(),
+                events: libc::POLLIN,
+                revents: 0,
+            },
+        ];
+        // SAFETY: two pollfds we own, no timeout, no signal mask.
+        unsafe { libc::ppoll(fds.as_mut_ptr(), 2, std::ptr::null(), std::ptr::null()) };
+        ready = fds[0].revents & libc::POLLIN != 0;
+    }
+    let mut any = false;
+    let _ = listener.try_wait(|_| any = true);
+    ready || any
+}
+
 /// Busy-polls `sub` until it has a sample or `until_ns` (CLOCK_MONOTONIC) passes; true if
 /// a sample is there. The fast half of a spin-then-block wait.
 pub fn spin_until_ready<T: Debug + Copy + ZeroCopySend + 'static>(sub: &Sub<T>, until_ns: u64) -> bool {
@@ -413,6 +444,30 @@ impl AnswerWait {
             if monotonic_ns() >= end {
                 return None;
             }
+        }
+    }
+}
+
+impl AnswerWait {
+    /// As [`wait_for`](Self::wait_for), but ending when `timer` fires instead of at a
+    /// timeout (`None` then): after the spin, the block on the event sets no timer of its
+    /// own, which on a VM saves two reprograms of the timer hardware per answer (see
+    /// [`CycleTimer`](crate::sys::clock::CycleTimer)). For a controller with a cycle: arm
+    /// the timer once per cycle, ahead of time, for when it stops waiting.
+    pub fn wait_for_until(&mut self, seq: u64, timer: &crate::sys::clock::CycleTimer) -> Option<JointRates> {
+        let spin_end = monotonic_ns().saturating_add(self.spin_ns).min(timer.at_ns());
+        let mut ready = spin_until_ready(&self.rates, spin_end);
+        loop {
+            if ready
+                && let (Some(r), _) = receive_newest(&self.rates)
+                && r.joint_state_seq >= seq
+            {
+                return Some(r);
+            }
+            if timer.at_ns() == 0 || timer.expired() {
+                return None;
+            }
+            ready = wait_event_or_timer(&self.event, timer) || self.rates.has_samples().unwrap_or(false);
         }
     }
 }

@@ -16,7 +16,7 @@ use crate::contract::{
 };
 use crate::ipc::{self, IpcError};
 use crate::kinematics::JointVec;
-use crate::sys::clock::{Ticker, monotonic_ns};
+use crate::sys::clock::{CycleTimer, Ticker, monotonic_ns};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
@@ -382,6 +382,18 @@ pub fn run(config: &Config, opts: &SimOptions, shutdown: &AtomicBool) -> Result<
     let start = monotonic_ns();
     let end = opts.duration.map(|d| start + d.as_nanos() as u64);
     let mut ticker = Ticker::new(period_ns, start);
+    // How long before each deadline the wait for answers ends (the cycle timer fires).
+    const GUARD_NS: u64 = 200_000;
+    let guard_ns = GUARD_NS.min(period_ns / 4).max(cycle_spin_ns);
+    // Ends each wait for answers without a timeout of the wait's own: a short timeout
+    // reprograms the timer hardware twice per answer, which on a VM costs more than the
+    // whole round trip (sys::clock::CycleTimer). Armed once per cycle, off the answer's
+    // path.
+    let mut cycle_timer = CycleTimer::new().map_err(|e| IpcError {
+        what: "creating the simulator's cycle timer".into(),
+        detail: e.to_string(),
+    })?;
+    cycle_timer.arm_at(ticker.next_deadline_ns() - guard_ns);
     let mut last_ns = start;
     tracing::info!(
         robot,
@@ -416,25 +428,25 @@ pub fn run(config: &Config, opts: &SimOptions, shutdown: &AtomicBool) -> Result<
             ipc::wait_event(&rates_listener, period_ns);
             take(&mut pending);
         } else {
-            // Wait for answers until shortly before the next deadline, then sleep to it
-            // exactly (the event wait is not precise enough to clock the robot).
-            const GUARD_NS: u64 = 200_000;
+            // Wait for answers until shortly before the next deadline (the cycle timer),
+            // then sleep to it exactly (the event wait is not precise enough to clock the
+            // robot).
             loop {
-                let now = monotonic_ns();
-                let deadline = ticker.next_deadline_ns();
                 let answered = pending.is_some_and(|r: JointRates| r.joint_state_seq == seq);
-                let guard = GUARD_NS.min(period_ns / 4).max(cycle_spin_ns);
-                if answered || now + guard >= deadline || shutdown.load(Ordering::Relaxed) {
+                if answered || cycle_timer.expired() || shutdown.load(Ordering::Relaxed) {
                     break;
                 }
-                ipc::wait_event(&rates_listener, deadline - guard - now);
+                ipc::wait_event_or_timer(&rates_listener, &cycle_timer);
                 take(&mut pending);
             }
+            cycle_timer.wait();
+            let deadline = ticker.next_deadline_ns();
             if cycle_spin_ns > 0 {
                 // Busy-wait to the deadline, taking answers as they come (their round
-                // trip measured when they arrive, not at the next cycle).
-                let deadline = ticker.next_deadline_ns();
+                // trip measured when they arrive, not at the next cycle). The next cycle's
+                // timer is armed here, where the spin absorbs its cost.
                 crate::sys::clock::sleep_until(deadline.saturating_sub(cycle_spin_ns));
+                cycle_timer.arm_at(deadline + period_ns - guard_ns);
                 while monotonic_ns() < deadline {
                     if rates_sub.has_samples().unwrap_or(false) {
                         take(&mut pending);
@@ -444,6 +456,11 @@ pub fn run(config: &Config, opts: &SimOptions, shutdown: &AtomicBool) -> Result<
                 ticker.wait_precise(0);
             } else {
                 ticker.wait();
+            }
+            // After missed periods the ticker skipped ahead: follow it.
+            let next_guard = ticker.next_deadline_ns() - guard_ns;
+            if cycle_timer.at_ns() != next_guard {
+                cycle_timer.arm_at(next_guard);
             }
             take(&mut pending);
         }

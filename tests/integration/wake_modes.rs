@@ -184,3 +184,60 @@ fn phase_locked_mode_answers_each_sample_and_keeps_its_rate_when_the_controller_
     );
     assert!((45..=55).contains(&ticks), "{ticks} ticks in 2 s at 25 Hz");
 }
+
+/// The controller's wait on a cycle timer (`AnswerWait::wait_for_until`): against a
+/// triggered daemon, 300 samples at 1 kHz each get the answer that names them, the timer
+/// armed once per cycle (0.1 s after the sample: generous, so a loaded test machine's late
+/// answer still counts; a controller would choose a fraction of its period); with no daemon answering, the
+/// wait returns `None` once the timer fires (not before its time, and within 0.5 s of it:
+/// a wait that ignored the timer would block on the event for ever).
+#[test]
+fn the_answer_wait_on_a_cycle_timer_gets_each_answer_and_ends_when_the_timer_fires() {
+    use servoloop::sys::clock::CycleTimer;
+    let prefix = unique_prefix("cycletimer");
+    let _g = PrefixGuard(prefix.clone());
+    let daemon = Daemon::spawn(&prefix, &["--mode", "triggered"]);
+    let mut c = Client::controller(&prefix, "controller");
+    c.q = home();
+    c.pump_until(T, "first rates", |_| {}, |r, _| r.joint_state_seq > 0);
+    let mut wait = c.ports.answer_wait(Duration::from_micros(20)).unwrap();
+    let notifier = c.ports.joint_state_notifier().unwrap();
+    let mut timer = CycleTimer::new().unwrap();
+    let period = 1_000_000u64;
+    let mut ticker = Ticker::new(period, monotonic_ns());
+    let mut named = 0;
+    for _ in 0..300 {
+        ticker.wait();
+        timer.arm_at(monotonic_ns() + 100_000_000);
+        c.publish_joint_state();
+        notifier.notify().unwrap();
+        if wait
+            .wait_for_until(c.js_seq, &timer)
+            .is_some_and(|r| r.joint_state_seq == c.js_seq)
+        {
+            named += 1;
+        }
+    }
+    assert_eq!(named, 300, "every joint state answered by name");
+    drop(daemon);
+    std::thread::sleep(Duration::from_millis(50));
+
+    // Nobody answers now: the wait ends with the timer.
+    let at = monotonic_ns() + 200_000_000;
+    timer.arm_at(at);
+    c.publish_joint_state();
+    notifier.notify().unwrap();
+    let got = wait.wait_for_until(c.js_seq, &timer);
+    let ended = monotonic_ns();
+    assert!(got.is_none(), "no daemon, no answer: {got:?}");
+    assert!(
+        ended >= at,
+        "returned {} us before the timer",
+        (at - ended) / 1000
+    );
+    assert!(
+        ended < at + 500_000_000,
+        "returned {} ms after the timer",
+        (ended - at) / 1_000_000
+    );
+}
