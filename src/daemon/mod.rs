@@ -34,6 +34,7 @@ use crate::contract::{
 use crate::ipc::{self, Ipc, IpcError};
 use crate::servo::step::{Inputs, Servo, StepCounters};
 use crate::solver::fast::FastStats;
+use crate::sys::clock::CycleTimer;
 use crate::sys::clock::monotonic_ns;
 use handover::{Handover, IoCounters, LoopSide, Summaries, TelemetrySide};
 use iceoryx2::node::Node;
@@ -182,7 +183,7 @@ impl Daemon {
         )
         .map_err(hist_err)?;
         let mut hist = LoopSide::new(shared);
-        let (node, ports, listener, cleaned) = match open(config, &icfg) {
+        let (node, ports, listener, timer, cleaned) = match open(config, &icfg) {
             Ok(opened) => opened,
             Err(e) => {
                 // Stop the telemetry thread before reporting the error.
@@ -209,12 +210,14 @@ impl Daemon {
             mode,
             phase_lock: config.servo().phase_lock,
             period_ns,
-            start_ns: start,
+            // The schedule starts now, after the setup: from `start`, the setup's time
+            // (mlockall, the ports: tens of milliseconds) counted as missed periods.
+            start_ns: monotonic_ns(),
             state_timeout_ns,
             max_spin_ns: (config.servo().max_spin * 1e9) as u64,
         };
         Ok(Self {
-            wake: Wake::new(&wake, listener),
+            wake: Wake::new(&wake, listener, timer),
             warm,
             last_inputs: Inputs::default(),
             end_ns: opts.duration.map(|d| start.saturating_add(d.as_nanos() as u64)),
@@ -314,12 +317,13 @@ pub fn run(config: &Config, opts: &DaemonOptions, shutdown: &AtomicBool) -> Resu
     daemon.finish()
 }
 
-/// The opened parts of a daemon: its node, its ports, the triggered-mode listener and
-/// the number of dead nodes removed.
+/// The opened parts of a daemon: its node, its ports, the joint-state listener and the
+/// phase lock's timer (where the mode needs them) and the number of dead nodes removed.
 type Opened = (
     Node<Ipc>,
     Ports,
     Option<Listener<Ipc>>,
+    Option<CycleTimer>,
     iceoryx2::node::CleanupState,
 );
 
@@ -337,16 +341,18 @@ fn open(config: &Config, icfg: &iceoryx2::config::Config) -> Result<Opened, Daem
             "removed dead iceoryx2 nodes"
         );
     }
-    let (ports, listener) = open_ports(&node, robot, config.servo().mode)?;
-    Ok((node, ports, listener, cleaned))
+    let (ports, listener, timer) = open_ports(&node, robot, config.servo().mode, config.servo().phase_lock)?;
+    Ok((node, ports, listener, timer, cleaned))
 }
 
-/// Every port the loop uses, and the joint-state listener in triggered mode.
+/// Every port the loop uses, the joint-state listener in the modes that wait on its event
+/// (triggered, predictive, the phase lock), and the phase lock's cycle timer.
 fn open_ports(
     node: &Node<Ipc>,
     robot: &str,
     mode: LoopMode,
-) -> Result<(Ports, Option<Listener<Ipc>>), DaemonError> {
+    phase_lock: bool,
+) -> Result<(Ports, Option<Listener<Ipc>>, Option<CycleTimer>), DaemonError> {
     let ports = Ports {
         twist_service: ipc::latest_value_service(node, robot, TOPIC_TWIST_COMMAND)?,
         jog_service: ipc::latest_value_service(node, robot, TOPIC_JOG_COMMAND)?,
@@ -359,11 +365,21 @@ fn open_ports(
         rates_event: ipc::notifier(node, robot, TOPIC_JOINT_RATES)?,
         status: ipc::publisher(node, robot, TOPIC_STATUS)?,
     };
+    let phase_locked = mode == LoopMode::Clocked && phase_lock;
     let listener = match mode {
         LoopMode::Triggered | LoopMode::Predictive => Some(ipc::listener(node, robot, TOPIC_JOINT_STATE)?),
+        LoopMode::Clocked if phase_locked => Some(ipc::listener(node, robot, TOPIC_JOINT_STATE)?),
         LoopMode::Clocked | LoopMode::Polling => None,
     };
-    Ok((ports, listener))
+    let timer = if phase_locked {
+        Some(CycleTimer::new().map_err(|e| IpcError {
+            what: "creating the phase lock's cycle timer (timerfd)".into(),
+            detail: e.to_string(),
+        })?)
+    } else {
+        None
+    };
+    Ok((ports, listener, timer))
 }
 
 /// Real-time setup of the calling (loop) thread, before any port exists: `MCL_FUTURE`

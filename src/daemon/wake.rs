@@ -20,7 +20,7 @@ use crate::config::LoopMode;
 use crate::contract::{LATENCY_PREDICTION_ERROR, LATENCY_SPIN, LATENCY_WAKE};
 use crate::daemon::latency::LatencySet;
 use crate::ipc::Ipc;
-use crate::sys::clock::{Ticker, monotonic_ns, sleep_until};
+use crate::sys::clock::{CycleTimer, Ticker, monotonic_ns, sleep_until};
 use iceoryx2::port::listener::Listener;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
@@ -292,39 +292,76 @@ impl Predictive {
 }
 
 /// The clocked mode's ticker with its phase locked to the predicted arrivals: each
-/// period's deadline is slewed (at most [`MAX_SLEW`] of a period per tick) so the loop
-/// wakes just after the next expected sample: the predicted arrival, plus the window
-/// (the late quantile), less the earliest usual lateness of its own wake-ups. The tick
-/// then finds the fresh sample there, unless the wake-up came earlier than usual or the
-/// sample later: then it answers the previous one, as the plain clocked mode would. No
-/// spinning: the phase lock costs no CPU, and a tick never waits for a sample (a spin
-/// after an early wake-up was tried: a wake-up before the sample then finds the previous
-/// one there half the time and answers it, which locks the loop a period behind).
-/// Silent controller: a plain ticker at the same rate.
+/// period's deadline is slewed (at most [`MAX_SLEW`] of a period per tick) so it falls just
+/// after the next expected sample: the predicted arrival, plus the window (the late
+/// quantile), less the earliest usual lateness of its own wake-ups. The loop waits for that
+/// deadline on the joint-state event and a cycle timer at once: a sample of this period
+/// (one that came after the previous deadline) ends the wait when it comes, as in
+/// triggered mode; otherwise the deadline does, and the tick answers the previous sample,
+/// as the plain clocked mode would. One tick per period either way, and the same rate
+/// when the controller is silent (a plain ticker). No spinning: it costs no CPU beyond
+/// the ticks (a spin after an early timer wake-up was tried before the event: a wake-up
+/// before the sample then found the previous one there half the time and answered it,
+/// which locked the loop a period behind).
 pub(super) struct PhaseLock {
     pub a: Anticipation,
     ticker: Ticker,
+    listener: Listener<Ipc>,
+    /// Armed at each period's deadline: the wait on the event ends there without a
+    /// timeout of its own (see `CycleTimer`).
+    timer: CycleTimer,
 }
 
 impl PhaseLock {
-    fn wait(&mut self, latency: &mut LatencySet, missed_periods: &mut u64, stop: &AtomicBool) -> Option<u64> {
+    fn wait(
+        &mut self,
+        ports: &Ports,
+        latency: &mut LatencySet,
+        missed_periods: &mut u64,
+        stop: &AtomicBool,
+    ) -> Option<u64> {
         let period = self.ticker.period_ns();
         let deadline = self.ticker.next_deadline_ns();
         if let Some(plan) = self.a.plan(deadline.saturating_sub(period / 2)) {
-            let target = plan
-                .window_end_ns
-                .saturating_sub(self.a.overshoot.value(LATE_FLOOR));
+            // The event ends the wait when the sample comes; the deadline only has to be
+            // after the latest usual arrival.
+            let target = plan.window_end_ns;
             let offset = wrap(target as i64 - deadline as i64, period as i64);
             let max = (MAX_SLEW * period as f64) as i64;
             self.ticker.shift(offset.clamp(-max, max));
         }
-        let tick = self.ticker.wait();
-        if stop.load(Ordering::Relaxed) {
-            return None;
+        let deadline = self.ticker.next_deadline_ns();
+        // Samples that came after this belong to this period.
+        let opens = deadline.saturating_sub(period);
+        if self.timer.at_ns() != deadline {
+            self.timer.arm_at(deadline);
         }
+        let early = loop {
+            if stop.load(Ordering::Relaxed) {
+                return None;
+            }
+            let now = monotonic_ns();
+            if now >= deadline {
+                break false;
+            }
+            if now > opens && ready(ports) {
+                break true;
+            }
+            crate::ipc::wait_event_or_timer(&self.listener, &self.timer);
+        };
+        let tick = if early {
+            self.ticker.end_early()
+        } else {
+            // The deadline has passed: settles at once (no sleep), counting missed periods.
+            let tick = self.ticker.wait();
+            self.a.slept(tick.scheduled_ns, tick.wake_ns, latency);
+            tick
+        };
         *missed_periods += tick.missed;
-        self.a.slept(tick.scheduled_ns, tick.wake_ns, latency);
-        let seen = if self.a.plan(tick.wake_ns).is_some() {
+        let seen = if early {
+            // Woken by its event: its arrival to within one wake-up.
+            Seen::Exact
+        } else if self.a.plan(tick.wake_ns).is_some() {
             Seen::Early
         } else {
             Seen::Unpredicted
@@ -371,27 +408,33 @@ pub(super) struct WakeSettings {
 }
 
 impl Wake {
-    /// `listener` is needed (and only used) in triggered and predictive mode.
-    pub(super) fn new(s: &WakeSettings, listener: Option<Listener<Ipc>>) -> Self {
+    /// `listener` is needed (and only used) in triggered and predictive mode and by the
+    /// phase lock, `timer` by the phase lock (`daemon::open_ports` makes what the mode
+    /// needs; without them a phase lock would be a plain ticker).
+    pub(super) fn new(s: &WakeSettings, listener: Option<Listener<Ipc>>, timer: Option<CycleTimer>) -> Self {
         // Never wait less than 1 ms for a sample: a tiny state timeout must not make the
         // event wait spin.
         let watchdog_ns = s.state_timeout_ns.max(1_000_000);
-        match (s.mode, listener) {
-            (LoopMode::Triggered, Some(listener)) => Self::Triggered {
+        match (s.mode, listener, timer) {
+            (LoopMode::Triggered, Some(listener), _) => Self::Triggered {
                 listener,
                 watchdog: Duration::from_nanos(watchdog_ns),
             },
-            (LoopMode::Predictive, Some(listener)) => Self::Predictive(Predictive {
+            (LoopMode::Predictive, Some(listener), _) => Self::Predictive(Predictive {
                 a: Anticipation::new(s.max_spin_ns, true),
                 listener,
                 watchdog_ns,
                 last_tick_ns: s.start_ns,
             }),
-            (LoopMode::Polling, _) => Self::Polling { watchdog_ns },
-            (LoopMode::Clocked, _) if s.phase_lock => Self::PhaseLocked(PhaseLock {
-                a: Anticipation::new(s.max_spin_ns, false),
-                ticker: Ticker::new(s.period_ns, s.start_ns),
-            }),
+            (LoopMode::Polling, _, _) => Self::Polling { watchdog_ns },
+            (LoopMode::Clocked, Some(listener), Some(timer)) if s.phase_lock => {
+                Self::PhaseLocked(PhaseLock {
+                    a: Anticipation::new(s.max_spin_ns, false),
+                    ticker: Ticker::new(s.period_ns, s.start_ns),
+                    listener,
+                    timer,
+                })
+            }
             _ => Self::Clocked(Ticker::new(s.period_ns, s.start_ns)),
         }
     }
@@ -437,7 +480,7 @@ impl Wake {
                 *missed_periods += tick.missed;
                 Some(tick.wake_ns)
             }
-            Self::PhaseLocked(p) => p.wait(latency, missed_periods, shutdown),
+            Self::PhaseLocked(p) => p.wait(ports, latency, missed_periods, shutdown),
             Self::Predictive(p) => p.wait(ports, latency, shutdown, warm),
             Self::Triggered { listener, watchdog } => {
                 // Consumes what else arrived too, so the next wait blocks (the tick answers
