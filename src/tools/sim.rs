@@ -385,15 +385,20 @@ pub fn run(config: &Config, opts: &SimOptions, shutdown: &AtomicBool) -> Result<
     // How long before each deadline the wait for answers ends (the cycle timer fires).
     const GUARD_NS: u64 = 200_000;
     let guard_ns = GUARD_NS.min(period_ns / 4).max(cycle_spin_ns);
-    // Ends each wait for answers without a timeout of the wait's own: a short timeout
-    // reprograms the timer hardware twice per answer, which on a VM costs more than the
-    // whole round trip (sys::clock::CycleTimer). Armed once per cycle, off the answer's
-    // path.
-    let mut cycle_timer = CycleTimer::new().map_err(|e| IpcError {
-        what: "creating the simulator's cycle timer".into(),
-        detail: e.to_string(),
-    })?;
-    cycle_timer.arm_at(ticker.next_deadline_ns() - guard_ns);
+    // Ends each blocking wait for answers without a timeout of the wait's own: a short
+    // timeout reprograms the timer hardware twice per answer, which on a VM costs more than
+    // the whole round trip (sys::clock::CycleTimer). Armed once per cycle, off the
+    // answer's path.
+    let mut cycle_timer = if opts.spin_ns == 0 {
+        let mut t = CycleTimer::new().map_err(|e| IpcError {
+            what: "creating the simulator's cycle timer".into(),
+            detail: e.to_string(),
+        })?;
+        t.arm_at(ticker.next_deadline_ns() - guard_ns);
+        Some(t)
+    } else {
+        None
+    };
     let mut last_ns = start;
     tracing::info!(
         robot,
@@ -428,25 +433,38 @@ pub fn run(config: &Config, opts: &SimOptions, shutdown: &AtomicBool) -> Result<
             ipc::wait_event(&rates_listener, period_ns);
             take(&mut pending);
         } else {
-            // Wait for answers until shortly before the next deadline (the cycle timer),
-            // then sleep to it exactly (the event wait is not precise enough to clock the
-            // robot).
+            // Wait for answers until shortly before the next deadline, then sleep to it
+            // exactly (the event wait is not precise enough to clock the robot). A
+            // simulator that blocks for its answers ends that wait on the cycle timer; one
+            // that spins for them first (`--spin-us`) rarely blocks, and keeps the plain
+            // timeout and sleep: with the cycle timer, predictive runs at 10 kHz were
+            // slower (round trip p50 3.9-11.6 us against 3.3-3.9 us, alternating runs;
+            // the cause was not found).
+            let deadline = ticker.next_deadline_ns();
+            let wait_end = deadline - guard_ns;
             loop {
+                let now = monotonic_ns();
                 let answered = pending.is_some_and(|r: JointRates| r.joint_state_seq == seq);
-                if answered || cycle_timer.expired() || shutdown.load(Ordering::Relaxed) {
+                if answered || now >= wait_end || shutdown.load(Ordering::Relaxed) {
                     break;
                 }
-                ipc::wait_event_or_timer(&rates_listener, &cycle_timer);
+                match &cycle_timer {
+                    Some(t) => ipc::wait_event_or_timer(&rates_listener, t),
+                    None => ipc::wait_event(&rates_listener, wait_end - now),
+                };
                 take(&mut pending);
             }
-            cycle_timer.wait();
-            let deadline = ticker.next_deadline_ns();
+            if let Some(t) = &cycle_timer {
+                t.wait();
+            }
             if cycle_spin_ns > 0 {
                 // Busy-wait to the deadline, taking answers as they come (their round
                 // trip measured when they arrive, not at the next cycle). The next cycle's
                 // timer is armed here, where the spin absorbs its cost.
                 crate::sys::clock::sleep_until(deadline.saturating_sub(cycle_spin_ns));
-                cycle_timer.arm_at(deadline + period_ns - guard_ns);
+                if let Some(t) = &mut cycle_timer {
+                    t.arm_at(deadline + period_ns - guard_ns);
+                }
                 while monotonic_ns() < deadline {
                     if rates_sub.has_samples().unwrap_or(false) {
                         take(&mut pending);
@@ -458,9 +476,11 @@ pub fn run(config: &Config, opts: &SimOptions, shutdown: &AtomicBool) -> Result<
                 ticker.wait();
             }
             // After missed periods the ticker skipped ahead: follow it.
-            let next_guard = ticker.next_deadline_ns() - guard_ns;
-            if cycle_timer.at_ns() != next_guard {
-                cycle_timer.arm_at(next_guard);
+            let next_end = ticker.next_deadline_ns() - guard_ns;
+            if let Some(t) = &mut cycle_timer
+                && t.at_ns() != next_end
+            {
+                t.arm_at(next_end);
             }
             take(&mut pending);
         }
