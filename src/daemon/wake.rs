@@ -43,6 +43,10 @@ const LATE_FLOOR: usize = 0;
 const LATE_HIGH: usize = 1;
 /// The phase lock moves the tick grid by at most this fraction of a period per tick.
 pub const MAX_SLEW: f64 = 0.125;
+/// The phase lock's deadline comes this fraction of a period (1/5) after the arrival
+/// window: a tick whose sample never came is that much later, one whose sample came
+/// is not affected (its event ends the wait).
+const DEADLINE_AFTER_WINDOW: u64 = 5;
 
 /// What the loop does before the next arrival.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -324,8 +328,11 @@ impl PhaseLock {
         let deadline = self.ticker.next_deadline_ns();
         if let Some(plan) = self.a.plan(deadline.saturating_sub(period / 2)) {
             // The event ends the wait when the sample comes; the deadline only has to be
-            // after the latest usual arrival.
-            let target = plan.window_end_ns;
+            // after the latest usual arrival, and far enough after it that the next wait
+            // re-arms the timer before it fires: a timer that expired during the tick cost
+            // it an interrupt (on this VM an exit; runs with the deadline at the window's
+            // end had a tick p50 of 14 us against 4-7 us in triggered mode).
+            let target = plan.window_end_ns + period / DEADLINE_AFTER_WINDOW;
             let offset = wrap(target as i64 - deadline as i64, period as i64);
             let max = (MAX_SLEW * period as f64) as i64;
             self.ticker.shift(offset.clamp(-max, max));
