@@ -341,9 +341,14 @@ fn open(config: &Config, icfg: &iceoryx2::config::Config) -> Result<Opened, Daem
             "removed dead iceoryx2 nodes"
         );
     }
-    let (ports, listener, timer) = open_ports(&node, robot, config.servo().mode, config.servo().phase_lock)?;
+    let (ports, (listener, timer)) =
+        open_ports(&node, robot, config.servo().mode, config.servo().phase_lock)?;
     Ok((node, ports, listener, timer, cleaned))
 }
+
+/// What the wake strategy waits on, where its mode needs it: the joint-state listener and
+/// the cycle timer.
+type WaitPorts = (Option<Listener<Ipc>>, Option<CycleTimer>);
 
 /// Every port the loop uses, the joint-state listener in the modes that wait on its event
 /// (triggered, predictive, the phase lock), and the phase lock's cycle timer.
@@ -352,7 +357,7 @@ fn open_ports(
     robot: &str,
     mode: LoopMode,
     phase_lock: bool,
-) -> Result<(Ports, Option<Listener<Ipc>>, Option<CycleTimer>), DaemonError> {
+) -> Result<(Ports, WaitPorts), DaemonError> {
     let ports = Ports {
         twist_service: ipc::latest_value_service(node, robot, TOPIC_TWIST_COMMAND)?,
         jog_service: ipc::latest_value_service(node, robot, TOPIC_JOG_COMMAND)?,
@@ -379,7 +384,7 @@ fn open_ports(
     } else {
         None
     };
-    Ok((ports, listener, timer))
+    Ok((ports, (listener, timer)))
 }
 
 /// Real-time setup of the calling (loop) thread, before any port exists: `MCL_FUTURE`
