@@ -1,7 +1,8 @@
 //! A controller's side of the loop: publishes a joint state on a fixed 1 kHz cycle,
 //! notifies, and waits for the rates that answer it with `ipc::AnswerWait` (a short spin,
 //! then the event), for 2 s; prints the round trips' median and worst, and how many
-//! answers came.
+//! answers came. The wait ends on a cycle timer armed once per cycle, before the sample
+//! goes out, not on a timeout of its own (docs/ipc-contract.md, "Waiting for the answer").
 //!
 //! ```text
 //! cargo run --release -- run --mode predictive --iceoryx-prefix demo_ &
@@ -13,7 +14,7 @@
 
 use servoloop::contract::JointState;
 use servoloop::ipc::{ClientPorts, monotonic_ns, send};
-use servoloop::sys::clock::Ticker;
+use servoloop::sys::clock::{CycleTimer, Ticker};
 use std::time::Duration;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -33,11 +34,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut answers = ports.answer_wait(Duration::from_micros(spin_us))?;
 
     let q = [0.3, 0.2, -0.3, 0.4, 0.9, 0.2, 0.0, 0.0];
-    let mut ticker = Ticker::new(1_000_000, monotonic_ns());
+    let period_ns = 1_000_000;
+    let mut ticker = Ticker::new(period_ns, monotonic_ns());
+    let mut answer_deadline = CycleTimer::new()?;
     let mut round_trips = Vec::with_capacity(2000);
     let mut missing = 0;
     for seq in 1..=2000u64 {
         ticker.wait();
+        // Stop waiting for this sample's answer 100 us before the next cycle.
+        answer_deadline.arm_at(ticker.next_deadline_ns() - period_ns / 10);
         let stamp = monotonic_ns();
         let state = JointState {
             seq,
@@ -49,8 +54,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         };
         send(&joints, state)?;
         joints_event.notify()?;
-        // At most until shortly before the next cycle.
-        match answers.wait_for(seq, Duration::from_micros(900)) {
+        match answers.wait_for_until(seq, &answer_deadline) {
             Some(r) if r.joint_state_seq == seq => round_trips.push(monotonic_ns() - stamp),
             _ => missing += 1,
         }
