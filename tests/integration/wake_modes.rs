@@ -13,6 +13,19 @@ use std::time::{Duration, Instant};
 
 const T: Duration = Duration::from_secs(10);
 
+/// A daemon with `args` on an iceoryx2 prefix of its own (named after `tag`), and a
+/// controller that has had its first rates. Dropped in reverse: the controller, the
+/// daemon, then the prefix's files.
+fn started(tag: &str, args: &[&str]) -> (PrefixGuard, Daemon, Client) {
+    let prefix = unique_prefix(tag);
+    let guard = PrefixGuard(prefix.clone());
+    let daemon = Daemon::spawn(&prefix, args);
+    let mut c = Client::controller(&prefix, "controller");
+    c.q = home();
+    c.pump_until(T, "first rates", |_| {}, |r, _| r.joint_state_seq > 0);
+    (guard, daemon, c)
+}
+
 /// User + system CPU time of the loop thread of daemon `pid` (ns): its main thread,
 /// /proc/PID/task/PID/stat. The loop thread alone, because that is where the wait
 /// strategy runs; the telemetry thread's steady polling is the same in every mode.
@@ -100,12 +113,7 @@ fn go_silent(c: &mut Client, pid: u32, quiet: Duration) -> (Duration, f64, u64) 
 /// budget every millisecond would use 10%).
 #[test]
 fn predictive_mode_answers_each_sample_and_rests_when_the_controller_stops() {
-    let prefix = unique_prefix("predictive");
-    let _g = PrefixGuard(prefix.clone());
-    let daemon = Daemon::spawn(&prefix, &["--mode", "predictive"]);
-    let mut c = Client::controller(&prefix, "controller");
-    c.q = home();
-    c.pump_until(T, "first rates", |_| {}, |r, _| r.joint_state_seq > 0);
+    let (_g, daemon, mut c) = started("predictive", &["--mode", "predictive"]);
     let named = control(&mut c, 1_000_000, 600, Duration::from_micros(300));
     let (stale_after, cpu, ticks) = go_silent(&mut c, daemon.child.id(), Duration::from_secs(2));
     assert_eq!(named, 600, "every joint state answered by name");
@@ -143,12 +151,7 @@ fn predictive_mode_answers_each_sample_and_rests_when_the_controller_stops() {
 /// the phase lock adds nothing to it once the samples stop.
 #[test]
 fn phase_locked_mode_answers_each_sample_and_keeps_its_rate_when_the_controller_stops() {
-    let prefix = unique_prefix("phaselock");
-    let _g = PrefixGuard(prefix.clone());
-    let daemon = Daemon::spawn(&prefix, &["--mode", "clocked", "--phase-lock"]);
-    let mut c = Client::controller(&prefix, "controller");
-    c.q = home();
-    c.pump_until(T, "first rates", |_| {}, |r, _| r.joint_state_seq > 0);
+    let (_g, daemon, mut c) = started("phaselock", &["--mode", "clocked", "--phase-lock"]);
     let named = control(&mut c, 2_000_000, 300, Duration::ZERO);
     let (stale_after, _, ticks) = go_silent(&mut c, daemon.child.id(), Duration::from_secs(2));
     assert_eq!(named, 300, "every joint state answered by name");
@@ -168,12 +171,10 @@ fn phase_locked_mode_answers_each_sample_and_keeps_its_rate_when_the_controller_
     assert!((1800..=2200).contains(&ticks), "{ticks} ticks in 2 s");
     drop(daemon);
 
-    let prefix = unique_prefix("phaselock25");
-    let _g2 = PrefixGuard(prefix.clone());
-    let daemon = Daemon::spawn(&prefix, &["--mode", "clocked", "--phase-lock", "--rate", "25"]);
-    let mut c = Client::controller(&prefix, "controller");
-    c.q = home();
-    c.pump_until(T, "first rates", |_| {}, |r, _| r.joint_state_seq > 0);
+    let (_g2, daemon, mut c) = started(
+        "phaselock25",
+        &["--mode", "clocked", "--phase-lock", "--rate", "25"],
+    );
     // A 10 Hz controller: every sample named by one of the 25 Hz ticks.
     assert_eq!(control(&mut c, 100_000_000, 20, Duration::ZERO), 20);
     let (_, cpu, ticks) = go_silent(&mut c, daemon.child.id(), Duration::from_secs(2));
@@ -194,12 +195,7 @@ fn phase_locked_mode_answers_each_sample_and_keeps_its_rate_when_the_controller_
 #[test]
 fn the_answer_wait_on_a_cycle_timer_gets_each_answer_and_ends_when_the_timer_fires() {
     use servoloop::sys::clock::CycleTimer;
-    let prefix = unique_prefix("cycletimer");
-    let _g = PrefixGuard(prefix.clone());
-    let daemon = Daemon::spawn(&prefix, &["--mode", "triggered"]);
-    let mut c = Client::controller(&prefix, "controller");
-    c.q = home();
-    c.pump_until(T, "first rates", |_| {}, |r, _| r.joint_state_seq > 0);
+    let (_g, daemon, mut c) = started("cycletimer", &["--mode", "triggered"]);
     let mut wait = c.ports.answer_wait(Duration::from_micros(20)).unwrap();
     let notifier = c.ports.joint_state_notifier().unwrap();
     let mut timer = CycleTimer::new().unwrap();
