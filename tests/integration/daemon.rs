@@ -1,7 +1,7 @@
 //! The daemon as a real process, driven by real iceoryx2 clients on an isolated prefix.
 
 use crate::common::home;
-use crate::common::ipc::{Client, Daemon, PrefixGuard, unique_prefix};
+use crate::common::ipc::{Client, Daemon, PrefixGuard};
 use nalgebra::{Matrix3, Vector6};
 use servoloop::contract::{FLAG_FINAL, FRAME_TOOL, JointRates, StatusCode};
 use servoloop::kinematics::{JointVec, joint_vec, tool_twist_to_base};
@@ -25,14 +25,7 @@ fn jacobian(q: &JointVec) -> nalgebra::Matrix6<f64> {
 }
 
 fn setup(tag: &str, extra: &[&str]) -> (PrefixGuard, Daemon, Client) {
-    let prefix = unique_prefix(tag);
-    let guard = PrefixGuard(prefix.clone());
-    let daemon = Daemon::spawn(&prefix, extra);
-    let mut client = Client::new(&prefix, "test-client");
-    client.q = home();
-    // Ready: the daemon answers our joint state.
-    client.pump_until(T, "first rates", |_| {}, |r, _| r.joint_state_seq > 0);
-    (guard, daemon, client)
+    crate::common::ipc::started(tag, extra, false)
 }
 
 /// Steady-state residual |J qdot - V|: the DLS solution is exact away from singularities

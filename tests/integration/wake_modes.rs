@@ -4,8 +4,7 @@
 //! counts, and CPU time from /proc (a property of the wait strategy, not of the machine's
 //! speed: a loop that spins shows whole percents, one that blocks shows almost nothing).
 
-use crate::common::home;
-use crate::common::ipc::{Client, Daemon, PrefixGuard, unique_prefix};
+use crate::common::ipc::{Client, Daemon, PrefixGuard};
 use servoloop::contract::{ServoStatus, StatusCode};
 use servoloop::ipc::receive_newest;
 use servoloop::sys::clock::{Ticker, monotonic_ns};
@@ -13,17 +12,9 @@ use std::time::{Duration, Instant};
 
 const T: Duration = Duration::from_secs(10);
 
-/// A daemon with `args` on an iceoryx2 prefix of its own (named after `tag`), and a
-/// controller that has had its first rates. Dropped in reverse: the controller, the
-/// daemon, then the prefix's files.
+/// A daemon with `args` and a controller alone (`common::ipc::started`).
 fn started(tag: &str, args: &[&str]) -> (PrefixGuard, Daemon, Client) {
-    let prefix = unique_prefix(tag);
-    let guard = PrefixGuard(prefix.clone());
-    let daemon = Daemon::spawn(&prefix, args);
-    let mut c = Client::controller(&prefix, "controller");
-    c.q = home();
-    c.pump_until(T, "first rates", |_| {}, |r, _| r.joint_state_seq > 0);
-    (guard, daemon, c)
+    crate::common::ipc::started(tag, args, true)
 }
 
 /// User + system CPU time of the loop thread of daemon `pid` (ns): its main thread,

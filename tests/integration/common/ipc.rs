@@ -196,3 +196,27 @@ impl Drop for PrefixGuard {
         remove_prefix_files(&self.0);
     }
 }
+
+/// A daemon with `args` on an iceoryx2 prefix of its own (named after `tag`), and a client
+/// at home that has had its first rates: a controller and command source, or with
+/// `controller_only` a controller alone. Dropped in reverse: the client, the daemon, then
+/// the prefix's files.
+pub fn started(tag: &str, args: &[&str], controller_only: bool) -> (PrefixGuard, Daemon, Client) {
+    let prefix = unique_prefix(tag);
+    let guard = PrefixGuard(prefix.clone());
+    let daemon = Daemon::spawn(&prefix, args);
+    let mut client = if controller_only {
+        Client::controller(&prefix, "controller")
+    } else {
+        Client::new(&prefix, "test-client")
+    };
+    client.q = super::home();
+    // Ready: the daemon answers our joint state.
+    client.pump_until(
+        Duration::from_secs(10),
+        "first rates",
+        |_| {},
+        |r, _| r.joint_state_seq > 0,
+    );
+    (guard, daemon, client)
+}
