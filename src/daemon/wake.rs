@@ -43,10 +43,10 @@ const LATE_FLOOR: usize = 0;
 const LATE_HIGH: usize = 1;
 /// The phase lock moves the tick grid by at most this fraction of a period per tick.
 pub const MAX_SLEW: f64 = 0.125;
-/// The phase lock's deadline comes this fraction of a period (1/5) after the arrival
-/// window: a tick whose sample never came is that much later, one whose sample came
-/// is not affected (its event ends the wait).
-const DEADLINE_AFTER_WINDOW: u64 = 5;
+/// The phase lock's deadline comes a period divided by this (a fifth) after the arrival
+/// window: a tick whose sample never came is that much later, one whose sample came is
+/// not affected (its event ends the wait).
+pub const DEADLINE_AFTER_WINDOW: u64 = 5;
 
 /// What the loop does before the next arrival.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -296,9 +296,9 @@ impl Predictive {
 }
 
 /// The clocked mode's ticker with its phase locked to the predicted arrivals: each
-/// period's deadline is slewed (at most [`MAX_SLEW`] of a period per tick) so it falls just
+/// period's deadline is slewed (at most [`MAX_SLEW`] of a period per tick) so it falls
 /// after the next expected sample: the predicted arrival, plus the window (the late
-/// quantile), less the earliest usual lateness of its own wake-ups. The loop waits for that
+/// quantile), plus [`DEADLINE_AFTER_WINDOW`]'s share of a period. The loop waits for that
 /// deadline on the joint-state event and a cycle timer at once: a sample of this period
 /// (one that came after the previous deadline) ends the wait when it comes, as in
 /// triggered mode; otherwise the deadline does, and the tick answers the previous sample,

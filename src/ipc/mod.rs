@@ -446,9 +446,7 @@ impl AnswerWait {
             }
         }
     }
-}
 
-impl AnswerWait {
     /// As [`wait_for`](Self::wait_for), but ending when `timer` fires instead of at a
     /// timeout (`None` then): after the spin, the block on the event sets no timer of its
     /// own, which on a VM saves two reprograms of the timer hardware per answer (see

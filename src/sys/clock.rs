@@ -159,7 +159,8 @@ impl CycleTimer {
     }
 
     /// Arms it to fire at `at_ns` (CLOCK_MONOTONIC ns; a time already past fires at once),
-    /// replacing any earlier arming, and clears an expiry not yet read.
+    /// replacing any earlier arming; an expiry not yet read is cleared too (the kernel
+    /// resets a timerfd's expiry count when it is set).
     pub fn arm_at(&mut self, at_ns: u64) {
         let at_ns = at_ns.max(1);
         let spec = libc::itimerspec {
@@ -172,7 +173,6 @@ impl CycleTimer {
                 tv_nsec: (at_ns % 1_000_000_000) as libc::c_long,
             },
         };
-        self.clear();
         // SAFETY: the descriptor is ours; the itimerspec is a value we own.
         unsafe {
             libc::timerfd_settime(
@@ -214,13 +214,6 @@ impl CycleTimer {
     /// The descriptor, readable once the timer has fired (for a `ppoll` beside others).
     pub fn raw_fd(&self) -> std::os::fd::RawFd {
         std::os::fd::AsRawFd::as_raw_fd(&self.fd)
-    }
-
-    /// Reads away an expiry (non-blocking), so a poll on the descriptor blocks again.
-    fn clear(&self) {
-        let mut n = 0u64;
-        // SAFETY: an 8-byte read into a u64 we own from our non-blocking timerfd.
-        unsafe { libc::read(self.raw_fd(), (&mut n as *mut u64).cast(), 8) };
     }
 }
 
