@@ -112,12 +112,7 @@ struct ForeignTwist {
 /// daemon is unaffected.
 #[test]
 fn mismatched_payload_types_are_refused_and_the_daemon_goes_on() {
-    let prefix = unique_prefix("types");
-    let _g = PrefixGuard(prefix.clone());
-    let _d = Daemon::spawn(&prefix, &[]);
-    let mut c = Client::new(&prefix, "test-client");
-    c.q = home();
-    c.pump_until(T, "serving", |_| {}, |r, _| r.joint_state_seq > 0);
+    let (_g, _d, mut c) = crate::common::ipc::started("types", &[], false);
     assert_eq!(
         std::mem::size_of::<ForeignTwist>(),
         std::mem::size_of::<TwistCommand>()
@@ -283,11 +278,7 @@ fn threads(pid: u32) -> Vec<(u32, String, u32, String)> {
 /// real-time steps.)
 #[test]
 fn the_daemon_holds_its_idle_state_request_while_it_runs() {
-    let prefix = unique_prefix("dmalat");
-    let _g = PrefixGuard(prefix.clone());
-    let d = Daemon::spawn(&prefix, &[]);
-    let mut c = Client::controller(&prefix, "test-dmalat");
-    c.q = home();
+    let (_g, d, mut c) = crate::common::ipc::started("dmalat", &[], true);
     c.pump_until(T, "serving", |_| {}, |r, _| r.joint_state_seq > 20);
     let pid = d.child.id();
     let open: Vec<_> = std::fs::read_dir(format!("/proc/{pid}/fd"))

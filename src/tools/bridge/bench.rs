@@ -200,36 +200,62 @@ fn udp_round_trips(
             "no answer over the UDP relay within 10 s".into(),
         ));
     }
+    paced_round_trips(
+        rate_hz,
+        duration,
+        first_seq,
+        true,
+        |seq| {
+            drain(&mut [0u8; 2048])?;
+            let sent = monotonic_ns();
+            send(seq)?;
+            Ok(sent)
+        },
+        |seq, deadline| loop {
+            let left = deadline.saturating_sub(monotonic_ns());
+            if left == 0 {
+                return Ok(None);
+            }
+            sock.set_read_timeout(Some(Duration::from_nanos(left)))?;
+            match sock.recv(&mut buf) {
+                Ok(n)
+                    if payload_from_bytes::<JointRates>(&buf[..n]).is_some_and(|r| r.command_seq >= seq) =>
+                {
+                    return Ok(Some(monotonic_ns()));
+                }
+                Ok(_) => {}
+                Err(_) => return Ok(None),
+            }
+        },
+    )
+}
+
+/// One command a period for `duration` (seqs from `first_seq + 1`), each timed from its
+/// send to the first answer that names it or a later one, and given up (counted lost)
+/// after 100 ms. `send` sends seq k and returns when it did (ns); `answer` waits for the
+/// answer to seq k until the deadline (ns) and returns when it came. `random_phase`: each
+/// send waits a further random part of a period after its slot (an answer that comes once
+/// per tick would otherwise pace the sends onto the tick's phase: each command sent just
+/// after a tick, waiting a whole period).
+fn paced_round_trips(
+    rate_hz: f64,
+    duration: Duration,
+    first_seq: u64,
+    random_phase: bool,
+    mut send: impl FnMut(u64) -> Result<u64, BenchError>,
+    mut answer: impl FnMut(u64, u64) -> Result<Option<u64>, BenchError>,
+) -> Result<(Histogram<u64>, u64), BenchError> {
     let mut h = new_histogram();
-    let mut pacer = Pacer::new(rate_hz, true);
+    let mut pacer = Pacer::new(rate_hz, random_phase);
     let end = monotonic_ns() + duration.as_nanos() as u64;
     let (mut seq, mut lost) = (first_seq, 0);
     while monotonic_ns() < end {
         pacer.wait();
-        drain(&mut buf)?;
         seq += 1;
-        let sent = monotonic_ns();
-        send(seq)?;
-        let deadline = sent + 100_000_000;
-        loop {
-            let left = deadline.saturating_sub(monotonic_ns());
-            if left == 0 {
-                lost += 1;
-                break;
-            }
-            sock.set_read_timeout(Some(Duration::from_nanos(left)))?;
-            match sock.recv(&mut buf) {
-                Ok(n) => {
-                    if payload_from_bytes::<JointRates>(&buf[..n]).is_some_and(|r| r.command_seq >= seq) {
-                        h.saturating_record(monotonic_ns().saturating_sub(sent).max(1));
-                        break;
-                    }
-                }
-                Err(_) => {
-                    lost += 1;
-                    break;
-                }
-            }
+        let sent = send(seq)?;
+        match answer(seq, sent + 100_000_000)? {
+            Some(at) => h.saturating_record(at.saturating_sub(sent).max(1)),
+            None => lost += 1,
         }
     }
     Ok((h, lost))
@@ -292,10 +318,8 @@ impl Remote {
             .map_err(|e| failed("zenoh put", e))
     }
 
-    /// Paced round trips for `duration`: send seq k, wait for rates with command_seq >= k.
-    /// `random_phase`: each send waits a further random part of a period after its slot
-    /// (an answer that comes once per tick would otherwise pace the sends onto the tick's
-    /// phase: each command sent just after a tick, waiting a whole period).
+    /// Paced round trips for `duration` (see [`paced_round_trips`]): send seq k, wait for
+    /// rates with command_seq >= k.
     fn round_trips(
         &self,
         rate_hz: f64,
@@ -303,32 +327,25 @@ impl Remote {
         first_seq: u64,
         random_phase: bool,
     ) -> Result<(Histogram<u64>, u64), BenchError> {
-        let mut h = new_histogram();
-        let mut pacer = Pacer::new(rate_hz, random_phase);
-        let end = monotonic_ns() + duration.as_nanos() as u64;
-        let (mut seq, mut lost) = (first_seq, 0);
-        while monotonic_ns() < end {
-            pacer.wait();
-            seq += 1;
-            let sent = monotonic_ns();
-            self.send(seq)?;
-            let deadline = sent + 100_000_000;
-            loop {
+        paced_round_trips(
+            rate_hz,
+            duration,
+            first_seq,
+            random_phase,
+            |seq| {
+                let sent = monotonic_ns();
+                self.send(seq)?;
+                Ok(sent)
+            },
+            |seq, deadline| loop {
                 let left = deadline.saturating_sub(monotonic_ns());
                 match self.answers.recv_timeout(Duration::from_nanos(left)) {
-                    Ok((s, at)) if s >= seq => {
-                        h.saturating_record(at.saturating_sub(sent).max(1));
-                        break;
-                    }
+                    Ok((s, at)) if s >= seq => return Ok(Some(at)),
                     Ok(_) => {}
-                    Err(_) => {
-                        lost += 1;
-                        break;
-                    }
+                    Err(_) => return Ok(None),
                 }
-            }
-        }
-        Ok((h, lost))
+            },
+        )
     }
 
     /// Sends until an answer comes (the bridge is connected and its subscriptions known).
