@@ -338,19 +338,22 @@ fn the_real_loop_with_default_options_allocates_only_iceoryx2_loans() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// The real loop in predictive mode (the spin, the warm-up replay of the step on a second
-/// `Servo`, the predictor and its quantiles, the event fallback): the loop thread still
-/// allocates one block per published sample and nothing else. 3 s after a 1 s warm-up:
-/// the predictor is learned (it predicts after a few samples) and its quantiles have been
-/// recomputed many times (every 8 samples).
-#[test]
-fn the_predictive_loop_allocates_only_iceoryx2_loans() {
-    use servoloop::config::{Config, LoopMode, Overrides};
+/// The real loop in one of the modes that wait on the joint-state event, with `mode` and
+/// `phase_lock` (0 = off) from the command line's overrides, fed for 3 s after a 1 s
+/// warm-up: the loop thread allocates one block per published sample and nothing else.
+/// Returns the daemon's summary.
+fn event_mode_allocations(
+    tag: &str,
+    mode: servoloop::config::LoopMode,
+    phase_lock: bool,
+) -> servoloop::daemon::RunSummary {
+    use servoloop::config::{Config, Overrides};
     use servoloop::daemon::{Daemon, DaemonOptions};
-    let prefix = format!("sltallocpred{}_", std::process::id());
+    let prefix = format!("sltalloc{tag}{}_", std::process::id());
     let _g = Cleanup(prefix.clone());
     let overrides = Overrides {
-        mode: Some(LoopMode::Predictive),
+        mode: Some(mode),
+        phase_lock,
         ..Overrides::default()
     };
     let config =
@@ -361,14 +364,32 @@ fn the_predictive_loop_allocates_only_iceoryx2_loans() {
     };
     let mut daemon = Daemon::start(&config, &opts).unwrap();
     let (allocs, samples, ticks) = loop_allocations(&mut daemon, &prefix, Duration::from_secs(3));
-    // One tick per joint state (about 1 kHz from the feeder's 1 ms sleeps).
-    assert!(ticks > 1_500, "{ticks} ticks");
+    // One tick per joint state or per period (about 1 kHz either way).
+    assert!(ticks > 1_500, "{tag}: {ticks} ticks");
     assert_eq!(
         allocs, samples,
-        "{allocs} allocations for {samples} published samples"
+        "{tag}: {allocs} allocations for {samples} published samples"
     );
-    let summary = daemon.finish().unwrap();
+    daemon.finish().unwrap()
+}
+
+/// Predictive mode (the spin, the warm-up replay of the step on a second `Servo`, the
+/// predictor and its quantiles, the event fallback). After the 1 s warm-up the predictor
+/// is learned (it predicts after a few samples) and its quantiles have been recomputed
+/// many times (every 8 samples).
+#[test]
+fn the_predictive_loop_allocates_only_iceoryx2_loans() {
+    let summary = event_mode_allocations("pred", servoloop::config::LoopMode::Predictive, false);
     assert!(summary.latency[servoloop::contract::LATENCY_PREDICTION_ERROR].count > 1_000);
+}
+
+/// The phase lock (the slewed ticker, the wait on the event and the cycle timer, the
+/// predictor) and triggered mode (the event wait with its watchdog).
+#[test]
+fn the_phase_locked_and_triggered_loops_allocate_only_iceoryx2_loans() {
+    let summary = event_mode_allocations("phase", servoloop::config::LoopMode::Clocked, true);
+    assert!(summary.latency[servoloop::contract::LATENCY_PREDICTION_ERROR].count > 1_000);
+    event_mode_allocations("trig", servoloop::config::LoopMode::Triggered, false);
 }
 
 /// Runs `daemon`'s loop on this thread, fed by [`feed`] on another, for a 1 s warm-up (the
