@@ -44,6 +44,12 @@ pub struct Shaped {
 /// turns into vector instructions (the nalgebra forms cost about twice the instructions).
 type Lanes = [f64; MAX_DOF];
 
+/// `N` lanes as a joint vector, zero past them.
+#[inline(always)]
+fn padded<const N: usize>(v: &[f64; N]) -> JointVec {
+    JointVec::from_fn(|i, _| if i < N { v[i] } else { 0.0 })
+}
+
 /// `max` of two finite values as one instruction (`f64::max`'s NaN handling costs a
 /// compare and a blend; the shaper's values are finite: the goal is sanitised first).
 #[inline(always)]
@@ -138,33 +144,59 @@ impl JerkShaper {
     /// Non-finite target entries (and lanes past dof) are treated as zero motion, as in
     /// `apply`.
     pub fn shape(&self, q: &JointVec, target: &JointVec, prev: &JointVec, prev_accel: &JointVec) -> Shaped {
+        // Six lanes for arms of up to six joints (most of them): a quarter less lane work
+        // than `MAX_DOF`, the same arithmetic on every lane either way.
+        if self.dof <= 6 {
+            self.shape_lanes::<6>(q, target, prev, prev_accel)
+        } else {
+            self.shape_lanes::<MAX_DOF>(q, target, prev, prev_accel)
+        }
+    }
+
+    /// [`Self::shape`] on `N >= dof` lanes (lanes past dof are zero and pass every test).
+    #[inline(always)]
+    fn shape_lanes<const N: usize>(
+        &self,
+        q: &JointVec,
+        target: &JointVec,
+        prev: &JointVec,
+        prev_accel: &JointVec,
+    ) -> Shaped {
         let (n, dt, inv_dt) = (self.dof, self.dt, self.inv_dt);
-        let (q, target, prev, pa): (Lanes, Lanes, Lanes, Lanes) = (
-            (*q).into(),
-            (*target).into(),
-            (*prev).into(),
-            (*prev_accel).into(),
-        );
-        let goal: Lanes = std::array::from_fn(|i| {
-            if i < n && target[i].is_finite() {
-                target[i]
-            } else {
-                0.0
-            }
+        let lanes = |v: &JointVec| -> [f64; N] {
+            let v: Lanes = (*v).into();
+            std::array::from_fn(|i| v[i])
+        };
+        let (q, target, prev, pa) = (lanes(q), lanes(target), lanes(prev), lanes(prev_accel));
+        // `&` instead of `&&`: the selection is vector operations, not a branch per lane.
+        let goal: [f64; N] = std::array::from_fn(|i| {
+            let t = target[i];
+            if (i < n) & t.is_finite() { t } else { 0.0 }
         });
-        let d: Lanes = std::array::from_fn(|i| goal[i] - prev[i]);
+        let d: [f64; N] = std::array::from_fn(|i| goal[i] - prev[i]);
         // The last step: when the whole remaining change fits one tick, with both its
         // acceleration and the return to zero acceleration next tick inside the jerk bound,
         // land on the target exactly (the law would land there too, up to rounding, which
         // could leave a tail of steps of 1e-8 rad/s wandering about it). Lanes past `dof`
         // are zero and pass; `&`, not `&&`, so the test is one vector pass.
-        let a_land: Lanes = std::array::from_fn(|i| d[i] * inv_dt);
+        let a_land: [f64; N] = std::array::from_fn(|i| d[i] * inv_dt);
         let mut lands = true;
-        for i in 0..MAX_DOF {
+        for i in 0..N {
             lands &=
                 (a_land[i].abs() <= self.land_accel[i]) & ((a_land[i] - pa[i]).abs() <= self.jerk_step[i]);
         }
-        let wanted: Lanes = if lands {
+        // Landing clear of every bound (the common case while tracking): the target itself
+        // (see below), with the landing acceleration, which the test put inside both bounds.
+        if lands && self.clear_of_bounds(&q, &prev, &a_land) {
+            return Shaped {
+                qdot: padded(&goal),
+                acceleration: padded(&a_land),
+                ramping: false,
+                guarded: 0,
+                position_guarded: 0,
+            };
+        }
+        let wanted: [f64; N] = if lands {
             a_land
         } else {
             // On the line `u = d / x` (x = |d|) the tightest joint's bounds are
@@ -172,7 +204,7 @@ impl JerkShaper {
             // neither the square root nor a division, so the divisions below run side by
             // side instead of one after the other (the inverses are zero past dof).
             let (mut x2, mut a_max, mut j_max, mut a0_x) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
-            for i in 0..MAX_DOF {
+            for i in 0..N {
                 let di = d[i].abs();
                 x2 += d[i] * d[i];
                 a_max = fmax(a_max, di * self.inv_acceleration[i]);
@@ -194,18 +226,18 @@ impl JerkShaper {
                 let scale = hi.max(lo) * inv_x;
                 std::array::from_fn(|i| d[i] * scale)
             } else {
-                [0.0; MAX_DOF]
+                [0.0; N]
             }
         };
         // One common scale on the change of acceleration: within the jerk box; both ends in
         // the acceleration box, so the result is too. `1 / max_i (|c_i| / step_i)`, at most 1.
-        let change: Lanes = std::array::from_fn(|i| wanted[i] - pa[i]);
+        let change: [f64; N] = std::array::from_fn(|i| wanted[i] - pa[i]);
         let mut worst = 0.0f64;
-        for i in 0..MAX_DOF {
+        for i in 0..N {
             worst = fmax(worst, change[i].abs() * self.inv_jerk_step[i]);
         }
         let s = if worst > 1.0 { 1.0 / worst } else { 1.0 };
-        let mut accel: Lanes = std::array::from_fn(|i| pa[i] + change[i] * s);
+        let mut accel: [f64; N] = std::array::from_fn(|i| pa[i] + change[i] * s);
         let (mut guarded, mut position_guarded) = (0u8, 0u8);
         if !self.clear_of_bounds(&q, &prev, &accel) {
             for i in 0..n {
@@ -216,19 +248,19 @@ impl JerkShaper {
         }
         // Landing: the target itself, not `prev + (target - prev) / dt * dt`, which can miss
         // it by an ulp (a client waiting for exactly its jog rate would wait forever).
-        let qdot: Lanes = if lands && guarded == 0 {
+        let qdot: [f64; N] = if lands && guarded == 0 {
             goal
         } else {
             std::array::from_fn(|i| prev[i] + accel[i] * dt)
         };
-        let acceleration: Lanes = std::array::from_fn(|i| (qdot[i] - prev[i]) * inv_dt);
+        let acceleration: [f64; N] = std::array::from_fn(|i| (qdot[i] - prev[i]) * inv_dt);
         let mut ramping = false;
-        for i in 0..MAX_DOF {
+        for i in 0..N {
             ramping |= qdot[i] != goal[i];
         }
         Shaped {
-            qdot: qdot.into(),
-            acceleration: acceleration.into(),
+            qdot: padded(&qdot),
+            acceleration: padded(&acceleration),
             ramping,
             guarded,
             position_guarded,
@@ -238,13 +270,13 @@ impl JerkShaper {
     /// Every joint far enough from its velocity and position bounds that neither guard can
     /// cut it: the guards' sufficient tests (below) made stricter still (speed and
     /// acceleration in either direction, the nearer position bound), on all lanes at
-    /// once. The common case in tracking; `guard` runs only when this fails. Lanes past
+    /// once. The common case in tracking; `guard` runs only when this fails. [f64; N] past
     /// `dof` are zero throughout and pass.
     #[inline(always)]
-    fn clear_of_bounds(&self, q: &Lanes, prev: &Lanes, accel: &Lanes) -> bool {
+    fn clear_of_bounds<const N: usize>(&self, q: &[f64; N], prev: &[f64; N], accel: &[f64; N]) -> bool {
         let dt = self.dt;
         let mut clear = true;
-        for i in 0..MAX_DOF {
+        for i in 0..N {
             let v1 = (prev[i] + accel[i] * dt).abs();
             let a = accel[i].abs();
             let peak = v1 + a * a * self.inv_jerk[i] * 0.5;
@@ -321,5 +353,71 @@ impl JerkShaper {
             *a = a.clamp(band_lo, band_hi);
         }
         (cut, by_position)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// Limits for `dof` joints from per-joint draws: bounds around zero, and velocity,
+    /// acceleration and jerk limits of the shipped robots' orders of magnitude.
+    fn limits(dof: usize, draws: &[(f64, f64, f64, f64)]) -> JointLimits {
+        let mut l = JointLimits::unset(dof);
+        for (i, &(range, v, a, j)) in draws.iter().take(dof).enumerate() {
+            l.lower[i] = -range;
+            l.upper[i] = range;
+            l.velocity[i] = v;
+            l.acceleration[i] = a;
+            l.jerk[i] = j;
+        }
+        l
+    }
+
+    proptest! {
+        // Each case is a few microseconds: enough of them that a difference confined to
+        // one lane in one kind of tick (a landing missed only by the sixth joint) shows.
+        #![proptest_config(ProptestConfig::with_cases(4096))]
+        /// The six-lane form that arms of up to six joints run is the eight-lane form
+        /// exactly (bit for bit: the extra lanes are zero, and every sum and maximum runs
+        /// in lane order, so zeros past dof change nothing); the eight-lane form is the one
+        /// the seven-joint property tests (`tests/integration/jerk.rs`) drive. `landing`
+        /// draws slow, mid-range states about one tick's landing from their target (some
+        /// land, some just miss), else anywhere in the boxes, bounds included, so
+        /// landings, ramps and both guards all occur.
+        #[test]
+        fn six_lanes_are_eight_lanes_for_arms_of_up_to_six_joints(
+            dof in 1usize..=6,
+            landing in any::<bool>(),
+            draws in proptest::collection::vec(
+                (0.5f64..3.0, 0.5f64..4.0, 2.0f64..30.0, 50.0f64..5000.0), 6),
+            state in proptest::collection::vec(
+                (-1.1f64..1.1, -1.2f64..1.2, -1.0f64..1.0, -1.0f64..1.0), 6),
+        ) {
+            let l = limits(dof, &draws);
+            let dt = 1e-3;
+            let shaper = JerkShaper::new(&l, dt).unwrap();
+            let mut q = JointVec::zeros();
+            let (mut target, mut prev, mut accel) = (JointVec::zeros(), JointVec::zeros(), JointVec::zeros());
+            for (i, &(pos, t, p, a)) in state.iter().take(dof).enumerate() {
+                q[i] = pos * l.upper[i];
+                prev[i] = p * l.velocity[i];
+                if landing {
+                    // Slow and mid-range: clear of the guards, so a landing is possible.
+                    q[i] *= 0.5;
+                    prev[i] *= 0.1;
+                    let step = (l.jerk[i] * dt).min(l.acceleration[i]);
+                    accel[i] = 0.5 * a * step;
+                    target[i] = prev[i] + t * step * dt;
+                } else {
+                    accel[i] = a * l.acceleration[i];
+                    target[i] = t * l.velocity[i];
+                }
+            }
+            let six = shaper.shape(&q, &target, &prev, &accel);
+            let eight = shaper.shape_lanes::<MAX_DOF>(&q, &target, &prev, &accel);
+            prop_assert_eq!(six, eight);
+        }
     }
 }
