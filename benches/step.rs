@@ -9,7 +9,10 @@
 //! The jerk-limited output stage and pose tracking, side by side with `step/fast` (the
 //! default robot without its jerk limits: the acceleration stage alone): `step/fast_jerk`
 //! (its jerk limits on, as shipped) and `step/fast_pose` (jerk limits on, and a pose
-//! target instead of the twist: forward kinematics, the pose error, the feedforward).
+//! target instead of the twist, a new one every tick: forward kinematics, the pose error,
+//! the feedforward); `step/fast_pose_30hz` the same with a new target every 33rd tick,
+//! held in between (a camera's rate at 1 kHz: the per-command work, the validation and
+//! the feedforward's update, on one tick in 33).
 //!
 //! Two more groups show that the fast path stays cheap where it matters most, in the damped
 //! region and across the singular set itself (it certifies sigma_min to an absolute width
@@ -120,20 +123,21 @@ fn bench_one(
     config: &Config,
     positions: &[[f64; 8]],
 ) {
-    bench_command(group, name, config, positions, false);
+    bench_command(group, name, config, positions, None);
 }
 
-/// One step per iteration; `pose`: a pose target instead of the twist, 1 cm (along base x)
-/// and 0.05 rad (about base z) from the tool pose of each tick's joint state, so the
-/// twist it becomes is of the twist benchmark's size (5 cm/s, 0.25 rad/s): a tracking
-/// servo in steady state (same validation and solve; the tool pose, the pose error and
-/// the feedforward on top).
+/// One step per iteration; `pose_every: Some(k)`: a pose target instead of the twist, a new
+/// one every `k`th tick (held in between, as the daemon's receive gives the step nothing
+/// new), 1 cm (along base x) and 0.05 rad (about base z) from the tool pose of the joint
+/// state it was sent with, so the twist it becomes is of the twist benchmark's size
+/// (5 cm/s, 0.25 rad/s): a tracking servo in steady state (same validation and solve; the
+/// tool pose, the pose error and the feedforward on top).
 fn bench_command(
     group: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>,
     name: &str,
     config: &Config,
     positions: &[[f64; 8]],
-    pose: bool,
+    pose_every: Option<usize>,
 ) {
     let targets: Vec<([f64; 3], [f64; 4])> = positions
         .iter()
@@ -171,7 +175,7 @@ fn bench_command(
                     position,
                     velocity: [0.0; 8],
                 }),
-                twist: (!pose).then_some(TwistCommand {
+                twist: pose_every.is_none().then_some(TwistCommand {
                     seq: k as u64,
                     stamp_ns: now,
                     frame: FRAME_BASE,
@@ -180,14 +184,16 @@ fn bench_command(
                     angular: [0.0, 0.1, 0.2],
                 }),
                 jog: None,
-                pose: pose.then_some(PoseCommand {
-                    seq: k as u64,
-                    stamp_ns: now,
-                    frame: 0,
-                    reserved: 0,
-                    position: target,
-                    orientation,
-                }),
+                pose: pose_every
+                    .filter(|every| k.is_multiple_of(*every))
+                    .map(|_| PoseCommand {
+                        seq: k as u64,
+                        stamp_ns: now,
+                        frame: 0,
+                        reserved: 0,
+                        position: target,
+                        orientation,
+                    }),
             };
             // By reference: moving the 160-byte output into black_box would add a
             // memcpy call that is the harness's, not the step's.
@@ -206,8 +212,10 @@ fn bench_group(c: &mut Criterion, group_name: &str, positions: &[[f64; 8]], robo
     if robots {
         // The output stage and pose tracking, beside `fast` (which has no jerk limits).
         let jerk = config_jerk(None, SolverKind::Fast, false, true);
-        bench_command(&mut group, "fast_jerk", &jerk, positions, false);
-        bench_command(&mut group, "fast_pose", &jerk, positions, true);
+        bench_command(&mut group, "fast_jerk", &jerk, positions, None);
+        bench_command(&mut group, "fast_pose", &jerk, positions, Some(1));
+        // A camera's rate: a new target every 33rd tick of a 1 kHz loop (30 Hz).
+        bench_command(&mut group, "fast_pose_30hz", &jerk, positions, Some(33));
         // Every chain through the general kinematics (no closed form), the same work per
         // tick as `fast` (a tracked twist); and the Panda with its shipped null-space task
         // on (`fast_panda_nullspace`: a second solve, the projection and the share).
