@@ -270,7 +270,7 @@ impl JerkShaper {
     /// Every joint far enough from its velocity and position bounds that neither guard can
     /// cut it: the guards' sufficient tests (below) made stricter still (speed and
     /// acceleration in either direction, the nearer position bound), on all lanes at
-    /// once. The common case in tracking; `guard` runs only when this fails. [f64; N] past
+    /// once. The common case in tracking; `guard` runs only when this fails. Lanes past
     /// `dof` are zero throughout and pass.
     #[inline(always)]
     fn clear_of_bounds<const N: usize>(&self, q: &[f64; N], prev: &[f64; N], accel: &[f64; N]) -> bool {
