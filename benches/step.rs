@@ -21,10 +21,26 @@
 //!   0.008-0.04, below eps = 0.05: damping on every tick);
 //! - `step_singular/*`: axis 5 swinging through zero (|q5| <= 0.03 rad; a quarter of the
 //!   ticks have sigma_min below ~5e-3).
+//!
+//! `pose_floor/*` measures the least a pose tracker adds to a twist step on the default
+//! robot, with nothing else around it (no validation, no feedforward, no limits, no
+//! shaper), on the same path: the tool pose off the Jacobian (one `sin_cos` of q6 and four
+//! cross products), the position error, the rotation error as axis-angle, the two gains and
+//! caps. `pose_floor/servoloop` is the step's own arithmetic (`flange_pose`,
+//! `rotation_between`); `pose_floor/nalgebra` the textbook form through nalgebra's
+//! quaternions (`UnitQuaternion::from_rotation_matrix`, `(target * tool^-1).scaled_axis()`),
+//! an independent check that the step's form is not the expensive one. Run beside
+//! `step/fast` (`-- 'step/fast$|step/fast_jerk$|pose_floor/'`), it says how much of the
+//! issue-15 budget (jerk stage and pose error together at most 15% of `step/fast`) the pose
+//! error alone needs.
 
 use criterion::{Criterion, criterion_group, criterion_main};
+use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
+use servoloop::config::PoseSettings;
 use servoloop::config::{Config, Overrides, SolverKind};
 use servoloop::contract::{FRAME_BASE, JointState, PoseCommand, TwistCommand};
+use servoloop::kinematics::irb1400::Irb1400Params;
+use servoloop::kinematics::{Jacobian, JointVec, Twist, joint_vec, rotation_between};
 use servoloop::servo::step::{Inputs, Servo};
 use std::hint::black_box;
 
@@ -249,5 +265,118 @@ fn bench_step(c: &mut Criterion) {
     );
 }
 
-criterion_group!(group, bench_step);
+/// `pose_floor/servoloop`'s body, out of line so that callgrind can count it
+/// (`--toggle-collect='step::pose_error_floor'`): the tool pose (base frame, off the
+/// closed-form Jacobian), the errors (m, rad; base frame), the capped twist (m/s, rad/s).
+#[inline(never)]
+fn pose_error_floor(
+    cf: &Irb1400Params,
+    p: &PoseSettings,
+    q: &JointVec,
+    j: &Jacobian,
+    target: &(Vector3<f64>, Matrix3<f64>),
+) -> Twist {
+    let (rot, point) = cf.flange_pose(q, j);
+    let e_lin = target.0 - point;
+    let e_rot = rotation_between(&target.1, &rot);
+    let v = cap(e_lin * p.gain_linear, p.max_linear_speed);
+    let w = cap(e_rot * p.gain_angular, p.max_angular_speed);
+    Twist::new(v.x, v.y, v.z, w.x, w.y, w.z)
+}
+
+/// The same twist by the textbook route: the tool's rotation as a quaternion, the error
+/// as `(target * tool^-1).scaled_axis()`.
+#[inline(never)]
+fn pose_error_textbook(
+    cf: &Irb1400Params,
+    p: &PoseSettings,
+    q: &JointVec,
+    j: &Jacobian,
+    target: &(Vector3<f64>, UnitQuaternion<f64>),
+) -> Twist {
+    let (rot, point) = cf.flange_pose(q, j);
+    let tool = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(rot));
+    let e_lin = target.0 - point;
+    let e_rot = (target.1 * tool.inverse()).scaled_axis();
+    let v = cap(e_lin * p.gain_linear, p.max_linear_speed);
+    let w = cap(e_rot * p.gain_angular, p.max_angular_speed);
+    Twist::new(v.x, v.y, v.z, w.x, w.y, w.z)
+}
+
+/// `v` scaled down to norm `max` when longer (the step's cap: the square root only then).
+#[inline(always)]
+fn cap(v: Vector3<f64>, max: f64) -> Vector3<f64> {
+    let n2 = v.norm_squared();
+    if n2 > max * max { v * (max / n2.sqrt()) } else { v }
+}
+
+/// `pose_floor/*`: the path of `step/*`, its Jacobians computed beforehand (the twist step
+/// computes them anyway), each target 1 cm and 0.05 rad from the tool pose as in
+/// `step/fast_pose`.
+fn bench_pose_floor(c: &mut Criterion) {
+    let config = config(None, SolverKind::Fast, false);
+    let cf = config
+        .robot()
+        .closed_form
+        .expect("the default robot has a closed form");
+    let p = config.servo().pose;
+    let samples: Vec<(JointVec, Jacobian, Vector3<f64>, UnitQuaternion<f64>)> =
+        path(2000, |t| 0.9 + 0.4 * (0.5 * t).sin())
+            .iter()
+            .map(|q| {
+                let q = joint_vec(&q[..6]);
+                let mut j = Jacobian::zeros();
+                cf.fill_padded(&q, &mut j);
+                let (rot, point) = cf.flange_pose(&q, &j);
+                let r = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.05)
+                    * UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(rot));
+                (q, j, point + Vector3::new(0.01, 0.0, 0.0), r)
+            })
+            .collect();
+    let matrices: Vec<(Vector3<f64>, Matrix3<f64>)> = samples
+        .iter()
+        .map(|(_, _, point, r)| (*point, *r.to_rotation_matrix().matrix()))
+        .collect();
+    // The two forms are one computation: the same twist on every sample (1e-12 m/s and
+    // rad/s: the rotation error's series and nalgebra's acos differ by rounding).
+    for ((q, j, point, r), m) in samples.iter().zip(&matrices) {
+        let a = pose_error_floor(&cf, &p, q, j, m);
+        let b = pose_error_textbook(&cf, &p, q, j, &(*point, *r));
+        assert!(
+            (a - b).amax() < 1e-12,
+            "pose_floor forms disagree: {a} against {b}"
+        );
+    }
+    let mut group = c.benchmark_group("pose_floor");
+    let mut k = 0usize;
+    group.bench_function("servoloop", |b| {
+        b.iter(|| {
+            k = (k + 1) % samples.len();
+            let (q, j, ..) = &samples[k];
+            black_box(pose_error_floor(
+                &cf,
+                &p,
+                black_box(q),
+                black_box(j),
+                black_box(&matrices[k]),
+            ))
+        })
+    });
+    group.bench_function("nalgebra", |b| {
+        b.iter(|| {
+            k = (k + 1) % samples.len();
+            let (q, j, point, r) = &samples[k];
+            black_box(pose_error_textbook(
+                &cf,
+                &p,
+                black_box(q),
+                black_box(j),
+                black_box(&(*point, *r)),
+            ))
+        })
+    });
+    group.finish();
+}
+
+criterion_group!(group, bench_step, bench_pose_floor);
 criterion_main!(group);
