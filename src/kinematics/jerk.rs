@@ -64,6 +64,9 @@ pub struct JerkShaper {
     dof: usize,
     dt: f64,
     inv_dt: f64,
+    /// All ones on the robot's lanes, zero past dof: the goal's lane selection as one
+    /// bitwise and (a per-lane `i < dof` test costs a compare and an insert per lane).
+    lane_mask: [u64; MAX_DOF],
     lower: Lanes,
     upper: Lanes,
     velocity: Lanes,
@@ -77,6 +80,15 @@ pub struct JerkShaper {
     inv_jerk_step: Lanes,
     /// `min(jerk_step, acceleration)`: the largest acceleration of a landing step.
     land_accel: Lanes,
+    /// [`Self::clear_of_bounds`] for a landing, whose acceleration is at most `land_accel`
+    /// (`A`): each term taken at that bound, so that only the speed varies (the test's
+    /// terms all grow with the acceleration, so this one is stricter). The speed bound
+    /// `vmax - A^2 / 2j - A dt`; the peak's excess `A^2 / 2j`; the stopping distance's
+    /// factors `(A + amax) / j + 2 dt` and `1 / (2 amax)`.
+    land_speed: Lanes,
+    land_peak: Lanes,
+    land_stop_linear: Lanes,
+    land_stop_square: Lanes,
     /// Per joint, `JointLimits::jerk_lag`: how far the position stage plans its braking
     /// early (rad), for `JointLimits::apply_lagged`.
     pub braking_lag: JointVec,
@@ -91,10 +103,14 @@ impl JerkShaper {
         let n = limits.dof.min(MAX_DOF);
         let lanes =
             |f: &dyn Fn(usize) -> f64| -> Lanes { std::array::from_fn(|i| if i < n { f(i) } else { 0.0 }) };
+        // The largest acceleration of a landing step: it must also return to zero within
+        // the jerk bound next tick.
+        let land = |i: usize| (limits.jerk[i] * dt).min(limits.acceleration[i]);
         Some(Self {
             dof: n,
             dt,
             inv_dt: 1.0 / dt,
+            lane_mask: std::array::from_fn(|i| if i < n { u64::MAX } else { 0 }),
             lower: lanes(&|i| limits.lower[i]),
             upper: lanes(&|i| limits.upper[i]),
             velocity: lanes(&|i| limits.velocity[i]),
@@ -104,7 +120,13 @@ impl JerkShaper {
             inv_jerk: lanes(&|i| 1.0 / limits.jerk[i]),
             jerk_step: lanes(&|i| limits.jerk[i] * dt),
             inv_jerk_step: lanes(&|i| 1.0 / (limits.jerk[i] * dt)),
-            land_accel: lanes(&|i| (limits.jerk[i] * dt).min(limits.acceleration[i])),
+            land_accel: lanes(&|i| land(i)),
+            land_speed: lanes(&|i| {
+                limits.velocity[i] - land(i) * land(i) / (2.0 * limits.jerk[i]) - land(i) * dt
+            }),
+            land_peak: lanes(&|i| land(i) * land(i) / (2.0 * limits.jerk[i])),
+            land_stop_linear: lanes(&|i| (land(i) + limits.acceleration[i]) / limits.jerk[i] + 2.0 * dt),
+            land_stop_square: lanes(&|i| 0.5 / limits.acceleration[i]),
             braking_lag: JointVec::from_fn(|i, _| if i < n { limits.jerk_lag(i) } else { 0.0 }),
         })
     }
@@ -168,10 +190,12 @@ impl JerkShaper {
             std::array::from_fn(|i| v[i])
         };
         let (q, target, prev, pa) = (lanes(q), lanes(target), lanes(prev), lanes(prev_accel));
-        // `&` instead of `&&`: the selection is vector operations, not a branch per lane.
+        // Vector operations, not a branch per lane: a compare for the finite test (NaN
+        // fails it too), a bitwise and for the lanes past dof.
         let goal: [f64; N] = std::array::from_fn(|i| {
             let t = target[i];
-            if (i < n) & t.is_finite() { t } else { 0.0 }
+            let t = if t.abs() < f64::INFINITY { t } else { 0.0 };
+            f64::from_bits(t.to_bits() & self.lane_mask[i])
         });
         let d: [f64; N] = std::array::from_fn(|i| goal[i] - prev[i]);
         // The last step: when the whole remaining change fits one tick, with both its
@@ -187,7 +211,7 @@ impl JerkShaper {
         }
         // Landing clear of every bound (the common case while tracking): the target itself
         // (see below), with the landing acceleration, which the test put inside both bounds.
-        if lands && self.clear_of_bounds(&q, &prev, &a_land) {
+        if lands && self.landing_clear_of_bounds(&q, &prev, &a_land) {
             return Shaped {
                 qdot: padded(&goal),
                 acceleration: padded(&a_land),
@@ -286,6 +310,30 @@ impl JerkShaper {
                 + peak * peak * self.inv_acceleration[i] * 0.5
                 + peak * (2.0 * dt);
             clear &= (speed <= self.velocity[i]) & (stop <= dist);
+        }
+        clear
+    }
+
+    /// [`Self::clear_of_bounds`] for a landing step (`|accel_i| <= land_accel_i`, which the
+    /// landing test checked), with the acceleration's terms at that bound, precomputed:
+    /// about half the arithmetic, and stricter (every term grows with the acceleration),
+    /// so whatever passes here passes there. A landing near a bound that fails here takes
+    /// the general path, which lands as well when the guards let it.
+    #[inline(always)]
+    fn landing_clear_of_bounds<const N: usize>(
+        &self,
+        q: &[f64; N],
+        prev: &[f64; N],
+        accel: &[f64; N],
+    ) -> bool {
+        let dt = self.dt;
+        let mut clear = true;
+        for i in 0..N {
+            let v1 = (prev[i] + accel[i] * dt).abs();
+            let peak = v1 + self.land_peak[i];
+            let dist = (self.upper[i] - q[i]).min(q[i] - self.lower[i]);
+            let stop = peak * (self.land_stop_linear[i] + peak * self.land_stop_square[i]);
+            clear &= (v1 <= self.land_speed[i]) & (stop <= dist);
         }
         clear
     }
@@ -419,5 +467,78 @@ mod tests {
             let eight = shaper.shape_lanes::<MAX_DOF>(&q, &target, &prev, &accel);
             prop_assert_eq!(six, eight);
         }
+    }
+
+    /// The landing's bound test stands in for `clear_of_bounds` on a landing, so it must
+    /// be stricter: every state it passes, with any acceleration a landing can have
+    /// (`|a_i| <= land_accel_i`), passes `clear_of_bounds` too. 20,000 states from a fixed
+    /// generator on random limits: positions and speeds across the boxes, and one joint put
+    /// on an edge (the landing test's speed bound after or before the step, its stopping
+    /// distance equal to the distance left, or the velocity limit itself), where a term
+    /// missing from the landing test would show. Both outcomes must occur often (at least 10% each), so the
+    /// implication is not checked on an empty set.
+    #[test]
+    fn landing_clear_of_bounds_is_stricter_than_clear_of_bounds() {
+        let mut seed = 0x2545_f491_4f6c_dd1du64;
+        let mut uniform = |lo: f64, hi: f64| {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            lo + (hi - lo) * (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let dt = 1e-3;
+        let (mut passed, cases) = (0usize, 20_000usize);
+        for case in 0..cases {
+            let draws: Vec<_> = (0..6)
+                .map(|_| {
+                    (
+                        uniform(0.5, 3.0),
+                        uniform(0.5, 4.0),
+                        uniform(2.0, 30.0),
+                        uniform(50.0, 5000.0),
+                    )
+                })
+                .collect();
+            let l = limits(6, &draws);
+            let shaper = JerkShaper::new(&l, dt).unwrap();
+            let mut q = [0.0; MAX_DOF];
+            let mut prev = [0.0; MAX_DOF];
+            let mut accel = [0.0; MAX_DOF];
+            for i in 0..6 {
+                q[i] = uniform(-0.9, 0.9) * l.upper[i];
+                prev[i] = uniform(-0.6, 0.6) * l.velocity[i];
+                accel[i] = uniform(-1.0, 1.0) * shaper.land_accel[i];
+            }
+            let k = case % 6;
+            let sign = if uniform(-1.0, 1.0) < 0.0 { -1.0 } else { 1.0 };
+            match case % 4 {
+                0 => prev[k] = sign * shaper.land_speed[k] - accel[k] * dt,
+                1 => {
+                    let peak = (prev[k] + accel[k] * dt).abs() + shaper.land_peak[k];
+                    let stop = peak * (shaper.land_stop_linear[k] + peak * shaper.land_stop_square[k]);
+                    q[k] = sign * (l.upper[k] - stop);
+                }
+                // At the velocity limit: past the landing test's speed bound, and past the
+                // general one's whenever the acceleration is not zero.
+                2 => prev[k] = sign * l.velocity[k] - accel[k] * dt,
+                // On the speed bound before this tick's step, the whole landing step adding
+                // to it (the edge of a test that left the step out).
+                _ => {
+                    prev[k] = sign * shaper.land_speed[k];
+                    accel[k] = sign * shaper.land_accel[k];
+                }
+            }
+            if shaper.landing_clear_of_bounds(&q, &prev, &accel) {
+                passed += 1;
+                assert!(
+                    shaper.clear_of_bounds(&q, &prev, &accel),
+                    "the landing test passed a state the general test fails: q {q:?}, prev {prev:?}, accel {accel:?}, limits {l:?}"
+                );
+            }
+        }
+        assert!(
+            passed >= cases / 10 && passed <= cases - cases / 10,
+            "{passed} of {cases} states passed the landing test: one outcome is too rare to test"
+        );
     }
 }
