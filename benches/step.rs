@@ -278,10 +278,7 @@ fn pose_error_floor(
 ) -> Twist {
     let (rot, point) = cf.flange_pose(q, j);
     let e_lin = target.0 - point;
-    let e_rot = rotation_between(&target.1, &rot);
-    let v = cap(e_lin * p.gain_linear, p.max_linear_speed);
-    let w = cap(e_rot * p.gain_angular, p.max_angular_speed);
-    Twist::new(v.x, v.y, v.z, w.x, w.y, w.z)
+    capped_twist(p, &e_lin, &rotation_between(&target.1, &rot))
 }
 
 /// The same twist by the textbook route: the tool's rotation as a quaternion, the error
@@ -297,17 +294,20 @@ fn pose_error_textbook(
     let (rot, point) = cf.flange_pose(q, j);
     let tool = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(rot));
     let e_lin = target.0 - point;
-    let e_rot = (target.1 * tool.inverse()).scaled_axis();
+    capped_twist(p, &e_lin, &(target.1 * tool.inverse()).scaled_axis())
+}
+
+/// The twist (m/s, rad/s; base frame) of the errors (m, rad): each times its gain, scaled
+/// down to its speed cap when longer (the step's cap: the square root only then).
+#[inline(always)]
+fn capped_twist(p: &PoseSettings, e_lin: &Vector3<f64>, e_rot: &Vector3<f64>) -> Twist {
+    let cap = |v: Vector3<f64>, max: f64| {
+        let n2 = v.norm_squared();
+        if n2 > max * max { v * (max / n2.sqrt()) } else { v }
+    };
     let v = cap(e_lin * p.gain_linear, p.max_linear_speed);
     let w = cap(e_rot * p.gain_angular, p.max_angular_speed);
     Twist::new(v.x, v.y, v.z, w.x, w.y, w.z)
-}
-
-/// `v` scaled down to norm `max` when longer (the step's cap: the square root only then).
-#[inline(always)]
-fn cap(v: Vector3<f64>, max: f64) -> Vector3<f64> {
-    let n2 = v.norm_squared();
-    if n2 > max * max { v * (max / n2.sqrt()) } else { v }
 }
 
 /// `pose_floor/*`: the path of `step/*`, its Jacobians computed beforehand (the twist step
