@@ -475,8 +475,8 @@ mod tests {
     /// generator on random limits: positions and speeds across the boxes, and one joint put
     /// on an edge (the landing test's speed bound after or before the step, its stopping
     /// distance equal to the distance left, or the velocity limit itself), where a term
-    /// missing from the landing test would show. Both outcomes must occur often (at least 10% each), so the
-    /// implication is not checked on an empty set.
+    /// missing from the landing test would show. Both outcomes must occur often (at least
+    /// 10% each), so the implication is not checked on an empty set.
     #[test]
     fn landing_clear_of_bounds_is_stricter_than_clear_of_bounds() {
         let mut seed = 0x2545_f491_4f6c_dd1du64;
