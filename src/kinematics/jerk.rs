@@ -317,8 +317,10 @@ impl JerkShaper {
     /// [`Self::clear_of_bounds`] for a landing step (`|accel_i| <= land_accel_i`, which the
     /// landing test checked), with the acceleration's terms at that bound, precomputed:
     /// about half the arithmetic, and stricter (every term grows with the acceleration),
-    /// so whatever passes here passes there. A landing near a bound that fails here takes
-    /// the general path, which lands as well when the guards let it.
+    /// so whatever passes here passes there (at the landing's largest acceleration itself
+    /// the two are the same bound, equal up to rounding; `clear_of_bounds`'s margin over
+    /// the guards is far larger). A landing near a bound that fails here takes the general
+    /// path, which lands as well when the guards let it.
     #[inline(always)]
     fn landing_clear_of_bounds<const N: usize>(
         &self,
@@ -474,8 +476,9 @@ mod tests {
     /// (`|a_i| <= land_accel_i`), passes `clear_of_bounds` too. 20,000 states from a fixed
     /// generator on random limits: positions and speeds across the boxes, and one joint put
     /// on an edge (the landing test's speed bound after or before the step, its stopping
-    /// distance equal to the distance left, or the velocity limit itself), where a term
-    /// missing from the landing test would show. Both outcomes must occur often (at least
+    /// distance equal to the distance left, the velocity limit itself, or the general
+    /// test's distance edge at the landing's largest acceleration), where a term missing
+    /// from the landing test would show. Both outcomes must occur often (at least
     /// 10% each), so the implication is not checked on an empty set.
     #[test]
     fn landing_clear_of_bounds_is_stricter_than_clear_of_bounds() {
@@ -511,7 +514,7 @@ mod tests {
             }
             let k = case % 6;
             let sign = if uniform(-1.0, 1.0) < 0.0 { -1.0 } else { 1.0 };
-            match case % 4 {
+            match case % 5 {
                 0 => prev[k] = sign * shaper.land_speed[k] - accel[k] * dt,
                 1 => {
                     let peak = (prev[k] + accel[k] * dt).abs() + shaper.land_peak[k];
@@ -523,9 +526,29 @@ mod tests {
                 2 => prev[k] = sign * l.velocity[k] - accel[k] * dt,
                 // On the speed bound before this tick's step, the whole landing step adding
                 // to it (the edge of a test that left the step out).
-                _ => {
+                3 => {
                     prev[k] = sign * shaper.land_speed[k];
                     accel[k] = sign * shaper.land_accel[k];
+                }
+                // Just short of the general test's own distance edge at the landing's largest
+                // acceleration, found by bisection on the distance left: the landing test,
+                // whose terms are taken there, must fail it too (a test that left out a
+                // term would pass it).
+                _ => {
+                    accel[k] = sign * shaper.land_accel[k];
+                    let (mut short, mut enough) = (0.0, 2.0 * l.upper[k]);
+                    for _ in 0..100 {
+                        let mid = 0.5 * (short + enough);
+                        q[k] = sign * (l.upper[k] - mid);
+                        if shaper.clear_of_bounds(&q, &prev, &accel) {
+                            enough = mid;
+                        } else {
+                            short = mid;
+                        }
+                    }
+                    // 1e-12 further in: at that acceleration the two tests are the same
+                    // bound, computed in a different order, so they may differ by rounding.
+                    q[k] = sign * (l.upper[k] - short * (1.0 - 1e-12));
                 }
             }
             if shaper.landing_clear_of_bounds(&q, &prev, &accel) {
