@@ -106,6 +106,9 @@ impl JerkShaper {
         // The largest acceleration of a landing step: it must also return to zero within
         // the jerk bound next tick.
         let land = |i: usize| (limits.jerk[i] * dt).min(limits.acceleration[i]);
+        // How far the speed can still rise while the jerk bound brings that acceleration
+        // to zero.
+        let land_excess = |i: usize| land(i) * land(i) / (2.0 * limits.jerk[i]);
         Some(Self {
             dof: n,
             dt,
@@ -121,10 +124,8 @@ impl JerkShaper {
             jerk_step: lanes(&|i| limits.jerk[i] * dt),
             inv_jerk_step: lanes(&|i| 1.0 / (limits.jerk[i] * dt)),
             land_accel: lanes(&|i| land(i)),
-            land_speed: lanes(&|i| {
-                limits.velocity[i] - land(i) * land(i) / (2.0 * limits.jerk[i]) - land(i) * dt
-            }),
-            land_peak: lanes(&|i| land(i) * land(i) / (2.0 * limits.jerk[i])),
+            land_speed: lanes(&|i| limits.velocity[i] - land_excess(i) - land(i) * dt),
+            land_peak: lanes(&land_excess),
             land_stop_linear: lanes(&|i| (land(i) + limits.acceleration[i]) / limits.jerk[i] + 2.0 * dt),
             land_stop_square: lanes(&|i| 0.5 / limits.acceleration[i]),
             braking_lag: JointVec::from_fn(|i, _| if i < n { limits.jerk_lag(i) } else { 0.0 }),
