@@ -16,6 +16,14 @@ use servoloop::tools::{bench, demo, report, scenario::Scenario, send, sim, stats
 use std::process::ExitCode;
 use std::time::Duration;
 
+/// `print!` that returns the write's error instead of panicking on a closed pipe.
+macro_rules! out {
+    ($($t:tt)*) => { servoloop::tools::write_stdout(format_args!($($t)*))? };
+}
+macro_rules! outln {
+    ($($t:tt)*) => { servoloop::tools::write_stdout(format_args!("{}\n", format_args!($($t)*)))? };
+}
+
 /// The demo ran but the servo broke a limit or produced a non-finite rate: exit code 1.
 #[derive(Debug, thiserror::Error)]
 #[error("the demo failed: {0}")]
@@ -32,7 +40,7 @@ fn run(a: RunArgs, config: &ConfigSource) -> anyhow::Result<()> {
 }
 
 fn check(config: &ConfigSource) -> anyhow::Result<()> {
-    print!(
+    out!(
         "{}",
         report::robot_summary(&Config::load(config, &Overrides::default())?)
     );
@@ -47,7 +55,7 @@ fn sim(a: SimArgs, config: &ConfigSource) -> anyhow::Result<()> {
     tracing::info!("simulator real-time setup: {}", rt.summary());
     let summary = sim::run(&config, &opts, &SHUTDOWN).context("simulator")?;
     if a.summary_json {
-        println!("{}", serde_json::to_string(&summary)?);
+        outln!("{}", serde_json::to_string(&summary)?);
     }
     Ok(())
 }
@@ -80,9 +88,9 @@ fn bench(a: BenchArgs, config: &ConfigSource) -> anyhow::Result<()> {
     }
     let report = bench::run(&opts).context("bench")?;
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        outln!("{}", serde_json::to_string_pretty(&report)?);
     } else {
-        print!("{report}");
+        out!("{report}");
     }
     Ok(())
 }
@@ -132,9 +140,9 @@ fn demo(a: DemoArgs, config_path: &ConfigSource) -> anyhow::Result<()> {
     let opts = demo::DemoOptions::new(&a, scenario, config_path);
     let report = demo::run(&config, &opts).context("demo")?;
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        outln!("{}", serde_json::to_string_pretty(&report)?);
     } else {
-        print!("{report}");
+        out!("{report}");
     }
     if !report.failures.is_empty() {
         return Err(DemoFailed(report.failures.join("; ")).into());
@@ -151,7 +159,7 @@ fn bridge(a: BridgeArgs) -> anyhow::Result<()> {
     match session::run(&servoloop::tools::bridge::BridgeOptions::new(&a), &SHUTDOWN) {
         Ok(served) => {
             for (_, counters) in served {
-                println!("{counters}");
+                outln!("{counters}");
             }
             Ok(())
         }
@@ -164,9 +172,9 @@ fn bridge(a: BridgeArgs) -> anyhow::Result<()> {
 fn bridge_bench(opts: &bench::BenchOptions, json: bool) -> anyhow::Result<()> {
     let report = servoloop::tools::bridge::bench::run(opts).context("bench --bridge")?;
     if json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        outln!("{}", serde_json::to_string_pretty(&report)?);
     } else {
-        print!("{report}");
+        out!("{report}");
     }
     Ok(())
 }
@@ -191,12 +199,12 @@ fn bridge(_: BridgeArgs) -> anyhow::Result<()> {
 fn contract(a: ContractArgs, config: &ConfigSource) -> anyhow::Result<()> {
     let config = Config::load(config, &Overrides::default())?;
     if a.json {
-        println!(
+        outln!(
             "{}",
             servoloop::contract::table::contract_json(&config.robot().name)
         );
     } else {
-        print!("{}", report::contract_text(&servoloop::contract::layouts()));
+        out!("{}", report::contract_text(&servoloop::contract::layouts()));
     }
     Ok(())
 }
@@ -207,12 +215,30 @@ fn analyze(a: AnalyzeArgs, config: &ConfigSource) -> anyhow::Result<()> {
     let q = servoloop::cli::joint_list("joints", &a.joints, config.robot().dof())?;
     let twist = a.twist.map(|v| Twist::from_column_slice(&v));
     let wrench = a.wrench.map(|v| Wrench::from_column_slice(&v));
+    if let Err((channel, reason)) =
+        servoloop::servo::step::Servo::new(&config).check_user_input(&q, twist.as_ref())
+    {
+        let (flag, limits) = match channel {
+            servoloop::contract::Channel::Twist => {
+                ("--twist", "servo.input.max_linear_speed and max_angular_speed")
+            }
+            _ => ("--joints", "the joints' position limits"),
+        };
+        return Err(UsageError(format!(
+            "{flag}: the daemon would reject this input: {} ({reason}; see {limits})",
+            reason.name()
+        ))
+        .into());
+    }
+    if wrench.is_some_and(|w| !w.iter().all(|x| x.is_finite())) {
+        return Err(UsageError("--wrench: every value must be finite".into()).into());
+    }
     let analysis = servoloop::servo::analysis::analyze(&config, &q, twist.as_ref(), wrench.as_ref())
         .context("solving the damped least-squares problem")?;
     if a.json {
-        println!("{}", report::analysis_json(&config, &q, &analysis));
+        outln!("{}", report::analysis_json(&config, &q, &analysis));
     } else {
-        print!("{}", report::analysis_text(&config, &q, &analysis));
+        out!("{}", report::analysis_text(&config, &q, &analysis));
     }
     Ok(())
 }
@@ -235,6 +261,13 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
     }
 }
 
+fn closed_pipe(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| {
+        c.downcast_ref::<std::io::Error>()
+            .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+    })
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     tracing_subscriber::fmt()
@@ -246,6 +279,8 @@ fn main() -> ExitCode {
         .init();
     match dispatch(cli) {
         Ok(()) => ExitCode::SUCCESS,
+        // The reader went away (`| head`): nothing more to say, and nobody to say it to.
+        Err(e) if closed_pipe(&e) => ExitCode::SUCCESS,
         Err(e) => {
             let usage = e.downcast_ref::<ConfigError>().is_some() || e.downcast_ref::<UsageError>().is_some();
             eprintln!("servoloop: error: {e:#}");

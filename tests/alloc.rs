@@ -282,7 +282,7 @@ fn the_step_and_histogram_recording_allocate_nothing() {
             }
             handed
         });
-        hist.hand_over_last(Snapshot::default());
+        assert!(hist.hand_over_last(Snapshot::default(), Duration::from_secs(5)));
         while taken.load(Ordering::Relaxed) < handed + 1 {
             std::thread::sleep(std::time::Duration::from_millis(1));
         }

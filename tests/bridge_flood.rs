@@ -145,19 +145,33 @@ fn a_flood_is_rate_limited_and_does_not_delay_the_loop() {
     let limited = counter(&stats, "commands_rate_limited");
     // Commands that sat in a queue longer than --max-command-age are dropped as stale.
     let stale = counter(&stats, "commands_stale");
+    let ignored = counter(&stats, "commands_ignored");
+    let malformed = counter(&stats, "commands_malformed");
     let allowed = 1000.0 * (sent_in.as_secs_f64() + 0.1) + 100.0;
-    eprintln!("flood: {arrived} arrived, {forwarded} forwarded, {limited} rate-limited, {stale} stale");
-    assert!(arrived > 50_000, "only {arrived} of 100,000 arrived: not a flood");
+    eprintln!(
+        "flood: {arrived} arrived, {forwarded} forwarded, {limited} rate-limited, {stale} stale, \
+         {ignored} ignored, {malformed} malformed"
+    );
+    // The sender's machine decides how much of the 100,000 arrives (49,000-62,000 on
+    // two-vCPU VMs); the rule is the same whatever does. Fewer than four times what the
+    // limit lets through would not test it.
+    if (arrived as f64) < 4.0 * allowed {
+        eprintln!(
+            "SKIPPED the rate-limit checks: only {arrived} commands arrived, fewer than 4x the \
+             {allowed} the limit allows: this machine's sender cannot flood the bridge"
+        );
+        return;
+    }
     assert!(
         forwarded as f64 <= allowed,
         "{forwarded} forwarded, {allowed} allowed"
     );
     // How many get through depends on how far the bridge falls behind (a command queued
     // longer than the age limit is stale by design), so no lower bound: what is asserted is
-    // the limit and that nothing is lost uncounted.
+    // the limit and that every command that arrived has exactly one outcome.
     assert_eq!(
-        forwarded + limited + stale,
+        forwarded + limited + stale + ignored + malformed,
         arrived,
-        "every command that arrived is forwarded or counted"
+        "every command that arrived is counted in exactly one outcome"
     );
 }

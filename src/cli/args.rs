@@ -98,7 +98,8 @@ pub struct BridgeArgs {
     /// A Zenoh endpoint to connect to (repeatable), e.g. tcp/192.168.1.20:7447.
     #[arg(long, value_name = "ENDPOINT")]
     pub connect: Vec<String>,
-    /// A Zenoh endpoint to listen on (repeatable), e.g. tcp/0.0.0.0:7447.
+    /// A Zenoh endpoint to listen on (repeatable), e.g. tls/0.0.0.0:7447. Without it the
+    /// bridge listens nowhere: it only connects.
     #[arg(long, value_name = "ENDPOINT")]
     pub listen: Vec<String>,
     /// A Zenoh configuration file (Zenoh's JSON5); default: peer mode, no multicast
@@ -112,6 +113,11 @@ pub struct BridgeArgs {
     /// they are counted and ignored).
     #[arg(long)]
     pub accept_commands: bool,
+    /// Allow --accept-commands on a listener that any host can reach without TLS or
+    /// Zenoh authentication (refused otherwise: anyone on that network could move the
+    /// robot).
+    #[arg(long)]
+    pub insecure: bool,
     /// Drop a remote command whose Zenoh timestamp is older than this on arrival (s).
     #[arg(long, value_name = "S", value_parser = seconds, default_value_t = DEFAULT_BRIDGE_COMMAND_AGE_S)]
     pub max_command_age: f64,

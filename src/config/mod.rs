@@ -450,6 +450,31 @@ impl Overrides {
     }
 }
 
+/// A configuration file larger than this is refused unread (the shipped ones are 2-6 KiB).
+pub const MAX_CONFIG_BYTES: u64 = 1 << 20;
+/// A URDF larger than this is refused unread: a robot's description without inline meshes
+/// is tens of KiB (the shipped ones 6-15 KiB), a large one with every Gazebo extension a
+/// few hundred.
+pub const MAX_URDF_BYTES: u64 = 4 << 20;
+
+/// The text of `path`, read up to `max` bytes: a larger file (or an endless one, such as
+/// /dev/zero) is refused without reading it whole.
+pub fn read_bounded(path: &Path, max: u64) -> Result<String, String> {
+    use std::io::Read as _;
+    let file = std::fs::File::open(path).map_err(|e| format!("cannot read: {e}"))?;
+    let mut bytes = Vec::new();
+    file.take(max + 1)
+        .read_to_end(&mut bytes)
+        .map_err(|e| format!("cannot read: {e}"))?;
+    if bytes.len() as u64 > max {
+        return Err(format!(
+            "larger than {} MiB: not a configuration or robot description this program reads",
+            max >> 20
+        ));
+    }
+    String::from_utf8(bytes).map_err(|e| format!("not UTF-8 text: {e}"))
+}
+
 impl Config {
     /// Loads a TOML file, or a URDF with default settings, or the embedded default.
     pub fn load(source: &ConfigSource, overrides: &Overrides) -> Result<Self, ConfigError> {
@@ -462,10 +487,10 @@ impl Config {
             (None, None) => Self::from_toml(DEFAULT_CONFIG_TOML, DEFAULT_CONFIG_NAME, overrides),
             (Some(p), None) => {
                 let name = p.display().to_string();
-                let text = std::fs::read_to_string(p).map_err(|e| ConfigError {
+                let text = read_bounded(p, MAX_CONFIG_BYTES).map_err(|reason| ConfigError {
                     file: name.clone(),
                     key: "(file)".into(),
-                    reason: format!("cannot read: {e}"),
+                    reason,
                 })?;
                 let dir = p.parent().unwrap_or(Path::new(""));
                 let raw = parse_raw(&text, &name)?;
@@ -561,10 +586,10 @@ fn finish(
             }
             let path = dir.join(rel);
             let shown = path.display().to_string();
-            let text = std::fs::read_to_string(&path).map_err(|e| ConfigError {
+            let text = read_bounded(&path, MAX_URDF_BYTES).map_err(|e| ConfigError {
                 file: shown.clone(),
                 key: "(file)".into(),
-                reason: format!("cannot read the URDF (robot.urdf = {rel:?}): {e}"),
+                reason: format!("the URDF (robot.urdf = {rel:?}): {e}"),
             })?;
             let chain = urdf::chain(
                 &text,

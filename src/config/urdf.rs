@@ -75,6 +75,16 @@ fn finite3(name: &str, what: &str, v: &[f64; 3]) -> Result<Vector3<f64>, UrdfErr
 
 fn origin(j: &urdf_rs::Joint) -> Result<Isometry3<f64>, UrdfError> {
     let xyz = finite3(&j.name, "origin xyz", &j.origin.xyz.0)?;
+    let max = super::validate::bounds::LENGTH_M;
+    if xyz.amax() > max {
+        return Err(joint_err(
+            &j.name,
+            format!(
+                "origin xyz must be within {max} m on each axis (a larger offset is a unit error), got {xyz:?}",
+                xyz = j.origin.xyz.0
+            ),
+        ));
+    }
     let rpy = finite3(&j.name, "origin rpy", &j.origin.rpy.0)?;
     // URDF rpy: roll about fixed x, then pitch about fixed y, then yaw about fixed z,
     // R = Rz(yaw) Ry(pitch) Rx(roll): nalgebra's `from_euler_angles` is exactly that.
@@ -84,9 +94,103 @@ fn origin(j: &urdf_rs::Joint) -> Result<Isometry3<f64>, UrdfError> {
     ))
 }
 
+/// Elements nested deeper than this are refused before parsing: a URDF needs six levels
+/// (robot, link, collision, geometry, mesh), vendor extensions a few more, and the parser
+/// recurses per level (20,000 levels overflow its stack).
+pub const MAX_XML_DEPTH: usize = 64;
+
+/// One streaming pass over the XML before the parser sees it (quick-xml's reader, which
+/// keeps no tree and does not recurse): the nesting within [`MAX_XML_DEPTH`], and the
+/// root element `<robot>`.
+fn prescan(text: &str) -> Result<(), UrdfError> {
+    use quick_xml::events::Event;
+    let xml_err = |reason: String| UrdfError {
+        element: "(xml)".into(),
+        reason,
+    };
+    let mut reader = quick_xml::Reader::from_str(text);
+    let mut depth = 0usize;
+    let mut root_seen = false;
+    loop {
+        let event = reader.read_event().map_err(|e| {
+            xml_err(format!(
+                "not a readable URDF: malformed XML at byte {}: {e}",
+                reader.buffer_position()
+            ))
+        })?;
+        let (name, opens) = match &event {
+            Event::Start(e) => (e.name(), true),
+            Event::Empty(e) => (e.name(), false),
+            Event::End(_) => {
+                depth = depth.saturating_sub(1);
+                continue;
+            }
+            Event::Eof => break,
+            _ => continue,
+        };
+        if depth == 0 {
+            if root_seen {
+                return Err(xml_err("more than one root element".into()));
+            }
+            root_seen = true;
+            if name.as_ref() != b"robot" {
+                return Err(xml_err(format!(
+                    "not a URDF: the root element is <{}>, a URDF's is <robot>",
+                    String::from_utf8_lossy(name.as_ref())
+                )));
+            }
+        }
+        if opens {
+            depth += 1;
+            if depth > MAX_XML_DEPTH {
+                return Err(xml_err(format!(
+                    "elements nested more than {MAX_XML_DEPTH} deep (at byte {}): not a robot description",
+                    reader.buffer_position()
+                )));
+            }
+        }
+    }
+    if !root_seen {
+        return Err(xml_err("no root element: the file is empty or not XML".into()));
+    }
+    Ok(())
+}
+
+/// Refuses a cycle of joints in linear time: each link is walked up from at most once, a
+/// walk stopping at the first link already known to reach a root.
+fn check_acyclic<'a>(
+    links: &BTreeSet<&'a str>,
+    parent: impl Fn(&'a str) -> Option<&'a str>,
+) -> Result<(), UrdfError> {
+    // 1: on the current walk; 2: reaches a root.
+    let mut mark: BTreeMap<&str, u8> = BTreeMap::new();
+    let mut walk = Vec::new();
+    for &start in links {
+        let mut link = start;
+        loop {
+            match mark.get(link) {
+                Some(2) => break,
+                Some(_) => return Err(link_err(link, "lies on a cycle of joints")),
+                None => {}
+            }
+            mark.insert(link, 1);
+            walk.push(link);
+            match parent(link) {
+                Some(p) => link = p,
+                None => break,
+            }
+        }
+        for l in walk.drain(..) {
+            mark.insert(l, 2);
+        }
+    }
+    Ok(())
+}
+
 /// Parses URDF text and extracts the chain `base -> tip`. `None` for `base` is the root
 /// link; `None` for `tip` is the unique leaf below the base.
 pub fn chain(text: &str, base: Option<&str>, tip: Option<&str>) -> Result<UrdfChain, UrdfError> {
+    prescan(text)?;
     let robot = urdf_rs::read_from_string(text).map_err(|e| UrdfError {
         element: "(xml)".into(),
         reason: format!("not a readable URDF: {}", e.to_string().replace('\n', " ")),
@@ -125,17 +229,9 @@ pub fn chain(text: &str, base: Option<&str>, tip: Option<&str>) -> Result<UrdfCh
         parent_of.insert(&j.child.link, k);
         children.entry(&j.parent.link).or_default().push(k);
     }
-    // A cycle: walking up from any link revisits a link.
-    for start in &links {
-        let mut seen = BTreeSet::new();
-        let mut link = *start;
-        while let Some(&k) = parent_of.get(link) {
-            if !seen.insert(link) {
-                return Err(link_err(link, "lies on a cycle of joints"));
-            }
-            link = &robot.joints[k].parent.link;
-        }
-    }
+    check_acyclic(&links, |l| {
+        parent_of.get(l).map(|&k| robot.joints[k].parent.link.as_str())
+    })?;
     let base = match base {
         Some(b) => {
             if !links.contains(b) {
@@ -242,11 +338,12 @@ pub fn chain(text: &str, base: Option<&str>, tip: Option<&str>) -> Result<UrdfCh
         let (lower, upper) = if continuous {
             (f64::NEG_INFINITY, f64::INFINITY)
         } else {
+            let max = super::validate::bounds::POSITION;
             for (what, v) in [("lower", l.lower), ("upper", l.upper)] {
-                if !v.is_finite() {
+                if !v.is_finite() || v.abs() > max {
                     return Err(joint_err(
                         &j.name,
-                        format!("<limit {what}> must be finite, got {v}"),
+                        format!("<limit {what}> must be finite and within {max} (rad or m), got {v}"),
                     ));
                 }
             }

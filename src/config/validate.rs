@@ -60,6 +60,73 @@ fn non_negative(key: &str, v: f64) -> Result<f64, Invalid> {
     }
 }
 
+/// The physically meaningful ranges. A value past one is a unit error (mm for m, deg for
+/// rad) or a way to switch a safety rule off (a dead-man timeout of 1e308 s), never a
+/// robot: each is refused at load, naming the key. docs/configuration.md lists them.
+pub mod bounds {
+    /// Link offsets, joint origins, the tool offset (m): the largest serial arms and
+    /// gantries measure tens of metres.
+    pub const LENGTH_M: f64 = 100.0;
+    /// Joint position limits (rad or m): a multi-turn joint of 150 turns, a 1 km axis.
+    pub const POSITION: f64 = 1000.0;
+    /// Joint velocity limits (rad/s or m/s): the fastest arms' joints turn at 10-30 rad/s.
+    pub const VELOCITY: f64 = 100.0;
+    /// Joint acceleration limits (rad/s^2 or m/s^2).
+    pub const ACCELERATION: f64 = 1.0e4;
+    /// Joint jerk limits (rad/s^3 or m/s^3): the Panda's, the stiffest shipped, are 7,500.
+    pub const JERK: f64 = 1.0e7;
+    /// `servo.command_timeout` and `servo.state_timeout` (s): the dead-man stops. A second
+    /// is already a long way at full speed; past it the rule is switched off in effect.
+    pub const TIMEOUT_S: f64 = 1.0;
+    /// Gains of the null-space and pose tasks (1/s): the error's time constant is 1/gain,
+    /// and 10 ms is faster than any arm follows.
+    pub const GAIN_PER_S: f64 = 100.0;
+    /// Tool speeds (m/s) of the input checks and the pose tracker.
+    pub const LINEAR_SPEED: f64 = 10.0;
+    /// Tool angular speeds (rad/s).
+    pub const ANGULAR_SPEED: f64 = 100.0;
+    /// `servo.damping.eps` and `lambda_max` (the Jacobian's singular values are metres
+    /// and dimensionless, of order 1).
+    pub const DAMPING: f64 = 10.0;
+    /// `servo.input.max_future_stamp` (s).
+    pub const FUTURE_STAMP_S: f64 = 1.0;
+    /// `servo.input.max_jog_factor`.
+    pub const JOG_FACTOR: f64 = 100.0;
+    /// `realtime.prefault_stack_kib`: the loop needs tens of KiB; a quarter of the default
+    /// 8 MiB main-thread stack leaves the rest of the program room (the run also checks
+    /// RLIMIT_STACK).
+    pub const PREFAULT_STACK_KIB: i64 = 2048;
+}
+
+/// `v` within `(0, max]` (`positive`) or `[0, max]`, else why not.
+fn at_most(key: &str, v: f64, max: f64, what: &str) -> Result<f64, Invalid> {
+    if v <= max {
+        Ok(v)
+    } else {
+        Err((key.into(), format!("must be at most {max} ({what}), got {v}")))
+    }
+}
+
+fn positive_at_most(key: &str, v: f64, max: f64, what: &str) -> Result<f64, Invalid> {
+    at_most(key, positive(key, v)?, max, what)
+}
+
+fn non_negative_at_most(key: &str, v: f64, max: f64, what: &str) -> Result<f64, Invalid> {
+    at_most(key, non_negative(key, v)?, max, what)
+}
+
+/// A length (m) within `[-LENGTH_M, LENGTH_M]`.
+fn length(key: &str, v: f64) -> Result<f64, Invalid> {
+    finite(key, v)?;
+    at_most(
+        key,
+        v.abs(),
+        bounds::LENGTH_M,
+        "in metres; a longer link is a unit error",
+    )
+    .map(|_| v)
+}
+
 /// Names that become part of iceoryx2 service names: `[a-z0-9_-]{1,32}`.
 pub fn validate_name(name: &str) -> Result<(), String> {
     if name.is_empty() || name.len() > 32 {
@@ -203,11 +270,11 @@ fn urdf_robot(
         };
         let (mut lower, mut upper) = (j.lower, j.upper);
         if let Some(v) = o.position_min {
-            lower = finite(&k("position_min"), v)?;
+            lower = position_bound(&k("position_min"), v)?;
             src.position = LimitSource::Override;
         }
         if let Some(v) = o.position_max {
-            upper = finite(&k("position_max"), v)?;
+            upper = position_bound(&k("position_max"), v)?;
             src.position = LimitSource::Override;
         }
         if lower >= upper {
@@ -228,9 +295,16 @@ fn urdf_robot(
         let velocity = match (o.velocity_limit, j.velocity) {
             (Some(v), _) => {
                 src.velocity = LimitSource::Override;
-                positive(&k("velocity_limit"), v)?
+                velocity_limit(&k("velocity_limit"), v)?
             }
-            (None, Some(v)) => v,
+            (None, Some(v)) => urdf_limit(
+                file,
+                &j.name,
+                "velocity",
+                v,
+                bounds::VELOCITY,
+                &k("velocity_limit"),
+            )?,
             (None, None) => {
                 return Err(ValidateError {
                     file: Some(file.to_string()),
@@ -245,9 +319,16 @@ fn urdf_robot(
         let acceleration = match (o.acceleration_limit, j.acceleration) {
             (Some(a), _) => {
                 src.acceleration = LimitSource::Override;
-                positive(&k("acceleration_limit"), a)?
+                acceleration_limit(&k("acceleration_limit"), a)?
             }
-            (None, Some(a)) => a,
+            (None, Some(a)) => urdf_limit(
+                file,
+                &j.name,
+                "acceleration",
+                a,
+                bounds::ACCELERATION,
+                &k("acceleration_limit"),
+            )?,
             (None, None) => {
                 src.acceleration = LimitSource::DefaultRule;
                 velocity / ACCELERATION_RAMP_S
@@ -258,7 +339,7 @@ fn urdf_robot(
         limits.velocity[i] = velocity;
         limits.acceleration[i] = acceleration;
         if let Some(jerk) = o.jerk_limit {
-            limits.jerk[i] = positive(&k("jerk_limit"), jerk)?;
+            limits.jerk[i] = jerk_limit(&k("jerk_limit"), jerk)?;
             src.jerk = LimitSource::Override;
         }
         sources.push(src);
@@ -288,6 +369,29 @@ fn urdf_robot(
     })
 }
 
+/// A limit the URDF gives, within `max`, or an error naming the URDF's joint and the
+/// TOML key that would override it.
+fn urdf_limit(
+    file: &str,
+    joint: &str,
+    what: &str,
+    v: f64,
+    max: f64,
+    key: &str,
+) -> Result<f64, ValidateError> {
+    if v <= max {
+        return Ok(v);
+    }
+    Err(ValidateError {
+        file: Some(file.to_string()),
+        key: format!("joint {joint:?}"),
+        reason: format!(
+            "<limit {what}> must be at most {max} (SI units; a larger one is a unit error), got {v}; \
+             or set {key} in the TOML"
+        ),
+    })
+}
+
 /// Jerk limits shape the whole rate vector on one time law: every joint has one or none.
 fn all_or_no_jerk(limits: &JointLimits, key: impl Fn(usize) -> String) -> Result<(), Invalid> {
     let n = limits.dof;
@@ -313,8 +417,8 @@ fn joint(i: usize, j: &RawJoint, limits: &mut JointLimits) -> Result<DhJoint, In
     if j.name.is_empty() {
         return Err((k("name"), "must not be empty".into()));
     }
-    let lower = finite(&k("position_min"), j.position_min)?;
-    let upper = finite(&k("position_max"), j.position_max)?;
+    let lower = position_bound(&k("position_min"), j.position_min)?;
+    let upper = position_bound(&k("position_max"), j.position_max)?;
     if lower >= upper {
         return Err((
             k("position_min"),
@@ -323,22 +427,39 @@ fn joint(i: usize, j: &RawJoint, limits: &mut JointLimits) -> Result<DhJoint, In
     }
     limits.lower[i] = lower;
     limits.upper[i] = upper;
-    limits.velocity[i] = positive(&k("velocity_limit"), j.velocity_limit)?;
-    limits.acceleration[i] = positive(&k("acceleration_limit"), j.acceleration_limit)?;
+    limits.velocity[i] = velocity_limit(&k("velocity_limit"), j.velocity_limit)?;
+    limits.acceleration[i] = acceleration_limit(&k("acceleration_limit"), j.acceleration_limit)?;
     if let Some(jerk) = j.jerk_limit {
-        limits.jerk[i] = positive(&k("jerk_limit"), jerk)?;
+        limits.jerk[i] = jerk_limit(&k("jerk_limit"), jerk)?;
     }
     Ok(DhJoint {
-        a: finite(&k("a"), j.a)?,
+        a: length(&k("a"), j.a)?,
         alpha: finite(&k("alpha"), j.alpha)?,
-        d: finite(&k("d"), j.d)?,
+        d: length(&k("d"), j.d)?,
         theta_offset: finite(&k("theta_offset"), j.theta_offset)?,
     })
 }
 
+fn position_bound(key: &str, v: f64) -> Result<f64, Invalid> {
+    finite(key, v)?;
+    at_most(key, v.abs(), bounds::POSITION, "in rad or m").map(|_| v)
+}
+
+fn velocity_limit(key: &str, v: f64) -> Result<f64, Invalid> {
+    positive_at_most(key, v, bounds::VELOCITY, "rad/s or m/s; no arm's joint is faster")
+}
+
+fn acceleration_limit(key: &str, v: f64) -> Result<f64, Invalid> {
+    positive_at_most(key, v, bounds::ACCELERATION, "rad/s^2 or m/s^2")
+}
+
+fn jerk_limit(key: &str, v: f64) -> Result<f64, Invalid> {
+    positive_at_most(key, v, bounds::JERK, "rad/s^3 or m/s^3")
+}
+
 fn tool(t: &RawTool) -> Result<Isometry3<f64>, Invalid> {
     for (axis, v) in ["x", "y", "z"].iter().zip(t.translation) {
-        finite(&format!("tool.translation.{axis}"), v)?;
+        length(&format!("tool.translation.{axis}"), v)?;
     }
     for (axis, v) in ["roll", "pitch", "yaw"].iter().zip(t.rotation_rpy) {
         finite(&format!("tool.rotation_rpy.{axis}"), v)?;
@@ -353,17 +474,35 @@ fn tool(t: &RawTool) -> Result<Isometry3<f64>, Invalid> {
 /// `servo.pose`, each key or its default.
 fn pose(s: &RawServo, robot: &RobotModel) -> Result<PoseSettings, Invalid> {
     let p = &s.pose;
-    let get = |key: &str, v: Option<f64>, default: f64| {
-        positive(&format!("servo.pose.{key}"), v.unwrap_or(default))
+    let get = |key: &str, v: Option<f64>, default: f64, max: f64, what: &str| {
+        positive_at_most(&format!("servo.pose.{key}"), v.unwrap_or(default), max, what)
     };
-    let margin = non_negative("servo.pose.reach_margin", p.reach_margin.unwrap_or(0.1))?;
+    let margin = non_negative_at_most(
+        "servo.pose.reach_margin",
+        p.reach_margin.unwrap_or(0.1),
+        bounds::LENGTH_M,
+        "m",
+    )?;
+    use bounds::{ANGULAR_SPEED, GAIN_PER_S, LINEAR_SPEED};
     Ok(PoseSettings {
-        gain_linear: get("gain_linear", p.gain_linear, 5.0)?,
-        gain_angular: get("gain_angular", p.gain_angular, 5.0)?,
-        max_linear_speed: get("max_linear_speed", p.max_linear_speed, 0.5)?,
-        max_angular_speed: get("max_angular_speed", p.max_angular_speed, 1.5)?,
-        tolerance_linear: get("tolerance_linear", p.tolerance_linear, 1e-3)?,
-        tolerance_angular: get("tolerance_angular", p.tolerance_angular, 0.01)?,
+        gain_linear: get("gain_linear", p.gain_linear, 5.0, GAIN_PER_S, "1/s")?,
+        gain_angular: get("gain_angular", p.gain_angular, 5.0, GAIN_PER_S, "1/s")?,
+        max_linear_speed: get("max_linear_speed", p.max_linear_speed, 0.5, LINEAR_SPEED, "m/s")?,
+        max_angular_speed: get(
+            "max_angular_speed",
+            p.max_angular_speed,
+            1.5,
+            ANGULAR_SPEED,
+            "rad/s",
+        )?,
+        tolerance_linear: get("tolerance_linear", p.tolerance_linear, 1e-3, 1.0, "m")?,
+        tolerance_angular: get(
+            "tolerance_angular",
+            p.tolerance_angular,
+            0.01,
+            std::f64::consts::PI,
+            "rad",
+        )?,
         max_distance: robot.chain.reach(&robot.limits.lower, &robot.limits.upper) + margin,
         feedforward: p.feedforward.unwrap_or(true),
     })
@@ -393,17 +532,52 @@ fn servo(s: &RawServo, robot: &mut RobotModel) -> Result<ServoSettings, Invalid>
     }
     limits.position_margin = position_margin;
     let damping = Damping {
-        eps: positive("servo.damping.eps", s.damping.eps)?,
-        lambda_max: positive("servo.damping.lambda_max", s.damping.lambda_max)?,
+        eps: positive_at_most(
+            "servo.damping.eps",
+            s.damping.eps,
+            bounds::DAMPING,
+            "a singular value",
+        )?,
+        lambda_max: positive_at_most(
+            "servo.damping.lambda_max",
+            s.damping.lambda_max,
+            bounds::DAMPING,
+            "a singular value",
+        )?,
         variant: s.damping.variant,
     };
     let i = &s.input;
     let input = InputLimits {
-        max_linear_speed: positive("servo.input.max_linear_speed", i.max_linear_speed)?,
-        max_angular_speed: positive("servo.input.max_angular_speed", i.max_angular_speed)?,
-        position_tolerance: non_negative("servo.input.position_tolerance", i.position_tolerance)?,
-        max_jog_factor: positive("servo.input.max_jog_factor", i.max_jog_factor)?,
-        max_future_stamp: non_negative("servo.input.max_future_stamp", i.max_future_stamp)?,
+        max_linear_speed: positive_at_most(
+            "servo.input.max_linear_speed",
+            i.max_linear_speed,
+            bounds::LINEAR_SPEED,
+            "m/s",
+        )?,
+        max_angular_speed: positive_at_most(
+            "servo.input.max_angular_speed",
+            i.max_angular_speed,
+            bounds::ANGULAR_SPEED,
+            "rad/s",
+        )?,
+        position_tolerance: non_negative_at_most(
+            "servo.input.position_tolerance",
+            i.position_tolerance,
+            bounds::POSITION,
+            "rad or m",
+        )?,
+        max_jog_factor: positive_at_most(
+            "servo.input.max_jog_factor",
+            i.max_jog_factor,
+            bounds::JOG_FACTOR,
+            "",
+        )?,
+        max_future_stamp: non_negative_at_most(
+            "servo.input.max_future_stamp",
+            i.max_future_stamp,
+            bounds::FUTURE_STAMP_S,
+            "s",
+        )?,
     };
     if input.max_jog_factor < 1.0 {
         return Err((
@@ -450,8 +624,18 @@ fn servo(s: &RawServo, robot: &mut RobotModel) -> Result<ServoSettings, Invalid>
         rate_hz,
         mode: s.mode,
         solver: s.solver,
-        command_timeout: positive("servo.command_timeout", s.command_timeout)?,
-        state_timeout: positive("servo.state_timeout", s.state_timeout)?,
+        command_timeout: positive_at_most(
+            "servo.command_timeout",
+            s.command_timeout,
+            bounds::TIMEOUT_S,
+            "s: the dead-man stop of a silent command source",
+        )?,
+        state_timeout: positive_at_most(
+            "servo.state_timeout",
+            s.state_timeout,
+            bounds::TIMEOUT_S,
+            "s: the stop of a silent joint-state source",
+        )?,
         damping,
         input,
     })
@@ -469,7 +653,7 @@ fn nullspace(s: &RawServo, limits: &JointLimits) -> Result<Nullspace, Invalid> {
     let Some(raw) = &s.nullspace else {
         return Ok(ns);
     };
-    ns.gain = non_negative("servo.nullspace.gain", raw.gain)?;
+    ns.gain = non_negative_at_most("servo.nullspace.gain", raw.gain, bounds::GAIN_PER_S, "1/s")?;
     match &raw.posture {
         Some(p) => {
             if p.len() != n {
@@ -565,10 +749,14 @@ fn realtime(r: Option<&RawRealtime>) -> Result<RtOptions, Invalid> {
         }
         cpus.push(*c as usize);
     }
-    if !(0..=65536).contains(&r.prefault_stack_kib) {
+    let max_stack = bounds::PREFAULT_STACK_KIB;
+    if !(0..=max_stack).contains(&r.prefault_stack_kib) {
         return Err((
             "realtime.prefault_stack_kib".into(),
-            format!("must be within 0..=65536, got {}", r.prefault_stack_kib),
+            format!(
+                "must be at most {max_stack} KiB (a quarter of the default 8 MiB stack), got {}",
+                r.prefault_stack_kib
+            ),
         ));
     }
     if !(0..=1_000_000_000).contains(&r.timer_slack_ns) {

@@ -170,6 +170,9 @@ pub fn layouts() -> Vec<TypeLayout> {
                 field!(ServoStatus, hard_stops, "u64", 1),
                 field!(ServoStatus, pose_error_linear, "f64", 1),
                 field!(ServoStatus, pose_error_angular, "f64", 1),
+                field!(ServoStatus, histogram_write_failures, "u64", 1),
+                field!(ServoStatus, coalesced_ticks, "u64", 1),
+                field!(ServoStatus, solve_failures, "u64", 1),
             ],
         ),
     ]

@@ -1,4 +1,4 @@
-//! The IPC contract, version 4: payload types, service names, QoS and status codes.
+//! The IPC contract, version 5: payload types, service names, QoS and status codes.
 //! This is public API; `docs/ipc-contract.md` documents it byte by byte and
 //! `tests/integration/contract_layout.rs` pins every size, alignment and offset.
 //!
@@ -15,7 +15,7 @@ pub mod table;
 pub use layout::{FieldLayout, TypeLayout, layouts};
 
 /// Version of this contract; carried in [`ServoStatus::contract_version`].
-pub const CONTRACT_VERSION: u32 = 4;
+pub const CONTRACT_VERSION: u32 = 5;
 /// Joint arrays are this long on the wire, whatever the robot's `dof`.
 pub const MAX_JOINTS: usize = 8;
 // The servo writes a chain's joints straight into the wire arrays: they must be as long
@@ -335,7 +335,24 @@ pub struct ServoStatus {
     /// as of the latest tick; -1 and -1 otherwise.
     pub pose_error_linear: f64,
     pub pose_error_angular: f64,
+    // Contract version 5 (appended).
+    /// Failed attempts to write the histogram files (`--histogram-dir`); the daemon goes
+    /// on driving the robot and retries every second.
+    pub histogram_write_failures: u64,
+    /// Ticks that came less than [`COALESCE_PERIOD_FRACTION`] of a period after the
+    /// previous output step (a controller sending faster than `rate_hz`): answered with
+    /// the previous rates, so the output stage's limits hold in wall-clock time.
+    pub coalesced_ticks: u64,
+    /// Ticks whose Jacobian or solve was not finite (reason NON_FINITE_JACOBIAN): the rates
+    /// were zero.
+    pub solve_failures: u64,
 }
+
+/// The output stage steps its time law at most once per this fraction of the nominal
+/// period (a budget of steps earned at one per period, at most 1.25 banked): a controller
+/// that sends joint states faster than `rate_hz` gets each one answered, with the previous
+/// rates until a step is due (contract version 5; docs/output-stage.md).
+pub const COALESCE_PERIOD_FRACTION: f64 = 0.75;
 
 /// How often the status is published.
 pub const STATUS_PERIOD_NS: u64 = 20_000_000;
@@ -456,10 +473,14 @@ pub enum RejectReason {
     /// Contract version 4.
     #[error("the target position lies beyond the robot's reach")]
     Unreachable = 7,
+    /// Contract version 5: reported on the joint-state channel, as the state the model was
+    /// evaluated at.
+    #[error("the Jacobian or the solve at this joint state is not finite (the rates are zero)")]
+    NonFiniteJacobian = 8,
 }
 
 impl RejectReason {
-    pub const ALL: [RejectReason; 7] = [
+    pub const ALL: [RejectReason; 8] = [
         Self::NonFinite,
         Self::WrongDof,
         Self::OutOfRange,
@@ -467,6 +488,7 @@ impl RejectReason {
         Self::BadFrame,
         Self::BadQuaternion,
         Self::Unreachable,
+        Self::NonFiniteJacobian,
     ];
     /// The name clients show (upper snake case, like the status names).
     pub fn name(self) -> &'static str {
@@ -478,6 +500,7 @@ impl RejectReason {
             Self::BadFrame => "BAD_FRAME",
             Self::BadQuaternion => "BAD_QUATERNION",
             Self::Unreachable => "UNREACHABLE",
+            Self::NonFiniteJacobian => "NON_FINITE_JACOBIAN",
         }
     }
 }

@@ -127,12 +127,18 @@ impl LoopSide {
     }
 
     /// At exit: hands the last interval over, waiting (by sleeping, off the hot path) for
-    /// the telemetry thread to free the other one first.
-    pub fn hand_over_last(&mut self, mut snapshot: Snapshot) {
+    /// the telemetry thread to free the other one first, at most `timeout`. False when the
+    /// thread never took it: it is stuck or gone, and the shutdown goes on without it.
+    pub fn hand_over_last(&mut self, mut snapshot: Snapshot, timeout: std::time::Duration) -> bool {
         snapshot.last = true;
+        let deadline = std::time::Instant::now() + timeout;
         while !self.try_hand_over(snapshot) {
+            if std::time::Instant::now() >= deadline {
+                return false;
+            }
             std::thread::sleep(std::time::Duration::from_millis(1));
         }
+        true
     }
 }
 
@@ -170,6 +176,9 @@ pub struct Summaries {
     seq: AtomicU64,
     /// count, p50, p99, p99.9, max per histogram.
     values: [[AtomicU64; 5]; LATENCY_COUNT],
+    /// Failed attempts to write the histogram files (the status's
+    /// `histogram_write_failures`): the one figure of the telemetry thread's own health.
+    write_failures: AtomicU64,
 }
 
 impl Default for Summaries {
@@ -177,11 +186,22 @@ impl Default for Summaries {
         Self {
             seq: AtomicU64::new(0),
             values: std::array::from_fn(|_| std::array::from_fn(|_| AtomicU64::new(0))),
+            write_failures: AtomicU64::new(0),
         }
     }
 }
 
 impl Summaries {
+    /// Telemetry side: one more failed histogram write; the new total.
+    pub fn count_write_failure(&self) -> u64 {
+        self.write_failures.fetch_add(1, Ordering::Relaxed) + 1
+    }
+
+    /// Loop side: failed histogram writes so far.
+    pub fn write_failures(&self) -> u64 {
+        self.write_failures.load(Ordering::Relaxed)
+    }
+
     /// Telemetry side (one writer).
     pub fn store(&self, s: &[LatencySummary; LATENCY_COUNT]) {
         let seq = self.seq.load(Ordering::Relaxed);

@@ -120,6 +120,35 @@ pub fn begin_interval_log(out: &mut impl std::io::Write) -> std::io::Result<()> 
     Ok(())
 }
 
+/// Creates `path` as a new file, never through a symlink: `O_CREAT | O_EXCL` fails on any
+/// existing name, a planted symlink included, and `O_NOFOLLOW` says so for the last
+/// component. A stale file of ours (a crash between create and rename) is removed first:
+/// unlinking a symlink removes the link, never its target.
+fn create_new(path: &Path) -> std::io::Result<std::fs::File> {
+    use std::os::unix::fs::OpenOptionsExt as _;
+    match std::fs::remove_file(path) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(e),
+        _ => {}
+    }
+    std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .mode(0o644)
+        .custom_flags(libc::O_NOFOLLOW | libc::O_CLOEXEC)
+        .open(path)
+}
+
+/// Replaces `dir/name` with `bytes`: written to a new temporary file, then renamed over
+/// the name. A reader sees the old file or the new one, never half of one, and a symlink
+/// planted at `name` is replaced, not followed (rename acts on the name itself).
+pub fn replace_file(dir: &Path, name: &str, bytes: &[u8]) -> std::io::Result<()> {
+    let tmp = dir.join(format!(".{name}.tmp"));
+    let mut f = create_new(&tmp)?;
+    f.write_all(bytes)?;
+    drop(f);
+    std::fs::rename(&tmp, dir.join(name))
+}
+
 /// The histogram directory of a daemon, written by its telemetry thread.
 pub struct HistogramFiles {
     dir: PathBuf,
@@ -136,25 +165,29 @@ impl HistogramFiles {
     /// Creates `dir` and a fresh interval log in it (a previous run's log is replaced).
     pub fn create(dir: &Path, names: &'static [&'static str], max_log_bytes: u64) -> std::io::Result<Self> {
         std::fs::create_dir_all(dir)?;
-        let mut files = Self {
+        let log = Self::new_log(dir)?;
+        let files = Self {
             dir: dir.to_path_buf(),
             names,
-            log: std::fs::File::create(dir.join(INTERVAL_LOG))?,
-            log_bytes: 0,
+            log_bytes: log.1,
+            log: log.0,
             max_log_bytes: max_log_bytes.max(1),
             serializer: V2DeflateSerializer::new(),
             rotations: 0,
         };
-        files.start_log()?;
         Ok(files)
     }
 
-    fn start_log(&mut self) -> std::io::Result<()> {
+    /// A new interval log with its header, put in place by rename; the file kept open
+    /// for appending, and its size.
+    fn new_log(dir: &Path) -> std::io::Result<(std::fs::File, u64)> {
         let mut buf = Vec::new();
         begin_interval_log(&mut buf)?;
-        self.log.write_all(&buf)?;
-        self.log_bytes = buf.len() as u64;
-        Ok(())
+        let tmp = dir.join(format!(".{INTERVAL_LOG}.tmp"));
+        let mut f = create_new(&tmp)?;
+        f.write_all(&buf)?;
+        std::fs::rename(&tmp, dir.join(INTERVAL_LOG))?;
+        Ok((f, buf.len() as u64))
     }
 
     /// Appends one interval (`start` counted from the log's base time), rotating the log
@@ -162,8 +195,7 @@ impl HistogramFiles {
     pub fn append(&mut self, set: &LatencySet, start: Duration, length: Duration) -> std::io::Result<()> {
         if self.log_bytes >= self.max_log_bytes {
             std::fs::rename(self.dir.join(INTERVAL_LOG), self.dir.join(INTERVAL_LOG_ROTATED))?;
-            self.log = std::fs::File::create(self.dir.join(INTERVAL_LOG))?;
-            self.start_log()?;
+            (self.log, self.log_bytes) = Self::new_log(&self.dir)?;
             self.rotations += 1;
         }
         // One write per interval: the entry is complete in the file or not there at all.
@@ -179,7 +211,7 @@ impl HistogramFiles {
         for (name, h) in self.names.iter().zip(cumulative.hist.iter()) {
             let mut text = Vec::with_capacity(16 * 1024);
             write_hgrm(&mut text, h, NS_PER_US)?;
-            std::fs::write(self.dir.join(format!("{name}.hgrm")), text)?;
+            replace_file(&self.dir, &format!("{name}.hgrm"), &text)?;
         }
         Ok(())
     }

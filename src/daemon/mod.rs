@@ -52,6 +52,10 @@ use wake::{Wake, WakeSettings};
 /// The histograms go to the telemetry thread at least this often, so the status's
 /// percentiles are at most about this old.
 const HANDOVER_NS: u64 = 100_000_000;
+/// At exit, the telemetry thread gets this long to take the last interval and to finish
+/// (its last file writes included); past that the daemon exits without its figures
+/// rather than not at all.
+const TELEMETRY_EXIT_TIMEOUT: Duration = Duration::from_millis(500);
 
 /// Options that are not part of the robot configuration.
 #[derive(Clone, Debug)]
@@ -111,10 +115,14 @@ impl DaemonError {
         }
     }
 
-    /// Errors of the user's making (a second daemon, a real-time setup refused): the
-    /// binary exits 2 for these, 1 for the others.
+    /// Errors of the user's making (a second daemon, a real-time setup refused, a
+    /// histogram directory that cannot be written in strict mode): the binary exits 2 for
+    /// these, 1 for the others.
     pub fn is_usage(&self) -> bool {
-        matches!(self, Self::AlreadyRunning { .. } | Self::Realtime(_))
+        matches!(
+            self,
+            Self::AlreadyRunning { .. } | Self::Realtime(_) | Self::Histograms { .. }
+        )
     }
 }
 
@@ -148,7 +156,6 @@ pub struct Daemon {
     telemetry: Telemetry,
     end_ns: Option<u64>,
     dead_nodes_cleaned: u64,
-    histogram_dir: Option<PathBuf>,
     // Dropped last: the services outlive nothing that uses them.
     _node: Node<Ipc>,
     _lock: InstanceLock,
@@ -172,6 +179,7 @@ impl Daemon {
             summary_interval_ns,
             histogram_dir: opts.histogram_dir.clone(),
             log_max_bytes: opts.histogram_log_max_bytes,
+            strict_files: config.realtime().strict,
             poll: Duration::from_nanos((handover_ns / 4).clamp(500_000, 20_000_000)),
         };
         let hist_err = DaemonError::histograms(opts.histogram_dir.as_deref());
@@ -187,8 +195,8 @@ impl Daemon {
             Ok(opened) => opened,
             Err(e) => {
                 // Stop the telemetry thread before reporting the error.
-                hist.hand_over_last(handover::Snapshot::default());
-                let _ = telemetry.join();
+                hist.hand_over_last(handover::Snapshot::default(), TELEMETRY_EXIT_TIMEOUT);
+                let _ = telemetry.join(TELEMETRY_EXIT_TIMEOUT);
                 return Err(e);
             }
         };
@@ -228,7 +236,6 @@ impl Daemon {
             summaries,
             telemetry,
             dead_nodes_cleaned: cleaned.cleanups,
-            histogram_dir: opts.histogram_dir.clone(),
             _node: node,
             _lock: lock,
         })
@@ -292,11 +299,30 @@ impl Daemon {
         let _ = ipc::send(&self.ports.rates, final_rates);
         let _ = self.ports.rates_event.notify();
         let now = monotonic_ns();
-        self.hist.hand_over_last(self.state.snapshot(&self.servo, now));
-        let done = self
-            .telemetry
-            .join()
-            .map_err(DaemonError::histograms(self.histogram_dir.as_deref()))?;
+        let handed = self
+            .hist
+            .hand_over_last(self.state.snapshot(&self.servo, now), TELEMETRY_EXIT_TIMEOUT);
+        let joined = if handed {
+            self.telemetry.join(TELEMETRY_EXIT_TIMEOUT)
+        } else {
+            Err(std::io::Error::new(
+                std::io::ErrorKind::TimedOut,
+                "the telemetry thread did not take the last interval",
+            ))
+        };
+        let done = match joined {
+            Ok(done) => done,
+            Err(e) => {
+                // The percentiles the status last carried are the best there are.
+                tracing::warn!("{e}: exiting with the last published percentiles");
+                let mut latency = [LatencySummary::default(); LATENCY_COUNT];
+                self.summaries.load_into(&mut latency);
+                telemetry::Final {
+                    latency,
+                    rotations: 0,
+                }
+            }
+        };
         self.summaries.store(&done.latency);
         self.state
             .publish_status(&self.ports, &self.servo, &self.summaries, monotonic_ns());

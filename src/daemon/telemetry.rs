@@ -22,6 +22,8 @@ use std::time::Duration;
 const EVENT_LOG_PERIOD_NS: u64 = 10_000_000_000;
 /// The cumulative `.hgrm` files are rewritten at most this often (and at exit).
 const HGRM_PERIOD_NS: u64 = 1_000_000_000;
+/// After a failed histogram write, the directory is set up again at most this often.
+const FILE_RETRY_PERIOD_NS: u64 = 1_000_000_000;
 
 /// What the telemetry thread is told at start.
 pub(super) struct TelemetryOptions {
@@ -31,6 +33,9 @@ pub(super) struct TelemetryOptions {
     pub summary_interval_ns: Option<u64>,
     pub histogram_dir: Option<PathBuf>,
     pub log_max_bytes: u64,
+    /// A histogram directory that cannot be set up at start is an error (`realtime.strict`),
+    /// not a warning.
+    pub strict_files: bool,
     /// How long to sleep when there is nothing to take.
     pub poll: Duration,
 }
@@ -42,7 +47,7 @@ pub(super) struct Final {
 }
 
 pub(super) struct Telemetry {
-    thread: JoinHandle<std::io::Result<Final>>,
+    thread: JoinHandle<Final>,
 }
 
 impl Telemetry {
@@ -53,10 +58,23 @@ impl Telemetry {
         summaries: Arc<Summaries>,
         opts: TelemetryOptions,
     ) -> std::io::Result<Self> {
-        let files = match &opts.histogram_dir {
-            Some(dir) => Some(HistogramFiles::create(dir, &LATENCY_NAMES, opts.log_max_bytes)?),
-            None => None,
-        };
+        let mut files = opts
+            .histogram_dir
+            .clone()
+            .map(|dir| Files::new(dir, opts.log_max_bytes));
+        if let Some(f) = &mut files
+            && let Err(e) = f.open()
+        {
+            if opts.strict_files {
+                return Err(e);
+            }
+            summaries.count_write_failure();
+            tracing::warn!(
+                dir = %f.dir.display(),
+                "histogram directory: {e}; driving the robot without histogram files \
+                 (retried every second; realtime.strict makes this an error)"
+            );
+        }
         let thread = std::thread::Builder::new()
             .name("servoloop-telem".into())
             .spawn(move || {
@@ -68,11 +86,89 @@ impl Telemetry {
         Ok(Self { thread })
     }
 
-    /// Waits for the thread (after the loop handed over its last interval).
-    pub fn join(self) -> std::io::Result<Final> {
+    /// Waits for the thread (after the loop handed over its last interval), at most
+    /// `timeout`: a thread that does not finish by then is left behind (the process is
+    /// exiting) and its figures are lost, but the shutdown is not.
+    pub fn join(self, timeout: Duration) -> std::io::Result<Final> {
+        let deadline = std::time::Instant::now() + timeout;
+        while !self.thread.is_finished() {
+            if std::time::Instant::now() >= deadline {
+                return Err(std::io::Error::new(
+                    std::io::ErrorKind::TimedOut,
+                    format!("the telemetry thread did not finish within {timeout:?}"),
+                ));
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
         self.thread
             .join()
-            .unwrap_or_else(|_| Err(std::io::Error::other("telemetry thread panicked")))
+            .map_err(|_| std::io::Error::other("telemetry thread panicked"))
+    }
+}
+
+/// The histogram directory and its files, set up again after a failed write.
+struct Files {
+    dir: PathBuf,
+    max_log_bytes: u64,
+    /// None while broken (or not yet set up).
+    files: Option<HistogramFiles>,
+    /// When the next attempt to set them up again is allowed (ns).
+    retry_at_ns: u64,
+    rotations: u64,
+}
+
+impl Files {
+    fn new(dir: PathBuf, max_log_bytes: u64) -> Self {
+        Self {
+            dir,
+            max_log_bytes,
+            files: None,
+            retry_at_ns: 0,
+            rotations: 0,
+        }
+    }
+
+    fn open(&mut self) -> std::io::Result<()> {
+        self.files = Some(HistogramFiles::create(
+            &self.dir,
+            &LATENCY_NAMES,
+            self.max_log_bytes,
+        )?);
+        Ok(())
+    }
+
+    /// The files to write at `now`, set up again when broken and a retry is due.
+    fn get(&mut self, now: u64, failures: &Summaries) -> Option<&mut HistogramFiles> {
+        if self.files.is_none() && now >= self.retry_at_ns {
+            if let Err(e) = self.open() {
+                self.failed(now, failures, &e);
+            } else {
+                tracing::info!(dir = %self.dir.display(), "histogram files written again");
+            }
+        }
+        self.files.as_mut()
+    }
+
+    /// A write failed: count it, log it when the files were working until now (a run of
+    /// failed retries is one line: the counter says the rest), drop the files and retry
+    /// later.
+    fn failed(&mut self, now: u64, failures: &Summaries, e: &std::io::Error) {
+        let first = failures.count_write_failure() == 1 || self.files.is_some();
+        if let Some(f) = self.files.take() {
+            self.rotations += f.rotations;
+        }
+        if first {
+            tracing::warn!(
+                dir = %self.dir.display(),
+                "writing the histogram files failed: {e} (retried every second; \
+                 histogram_write_failures in the status counts the failed attempts)"
+            );
+        }
+        self.retry_at_ns = now + FILE_RETRY_PERIOD_NS;
+    }
+
+    fn rotations(&self) -> u64 {
+        self.rotations + self.files.as_ref().map_or(0, |f| f.rotations)
     }
 }
 
@@ -167,7 +263,7 @@ impl Events {
 
 struct Worker {
     opts: TelemetryOptions,
-    files: Option<HistogramFiles>,
+    files: Option<Files>,
     cumulative: LatencySet,
     /// What goes into the next interval-log entry.
     file_interval: LatencySet,
@@ -178,7 +274,7 @@ struct Worker {
 }
 
 impl Worker {
-    fn new(opts: TelemetryOptions, files: Option<HistogramFiles>) -> Self {
+    fn new(opts: TelemetryOptions, files: Option<Files>) -> Self {
         let base = opts.base_ns;
         Self {
             next_summary_ns: base + opts.summary_interval_ns.unwrap_or(u64::MAX / 2),
@@ -192,14 +288,13 @@ impl Worker {
         }
     }
 
-    fn run(mut self, mut side: TelemetrySide, summaries: &Summaries) -> std::io::Result<Final> {
+    fn run(mut self, mut side: TelemetrySide, summaries: &Summaries) -> Final {
         let mut published_ns = 0;
         loop {
-            let Some((snapshot, written)) = side.take(|latency, s| self.fold(latency, s)) else {
+            let Some((snapshot, ())) = side.take(|latency, s| self.fold(latency, s, summaries)) else {
                 std::thread::sleep(self.opts.poll);
                 continue;
             };
-            written?;
             // The status carries the percentiles; it is published every STATUS_PERIOD_NS,
             // so computing them more often than that is wasted (O(buckets) each).
             if snapshot.last || snapshot.end_ns.saturating_sub(published_ns) >= STATUS_PERIOD_NS {
@@ -211,10 +306,10 @@ impl Worker {
                 log_summary("periodic", &summary_of(&snapshot, self.cumulative.summaries()));
             }
             if snapshot.last {
-                return Ok(Final {
+                return Final {
                     latency: self.cumulative.summaries(),
-                    rotations: self.files.as_ref().map_or(0, |f| f.rotations),
-                });
+                    rotations: self.files.as_ref().map_or(0, Files::rotations),
+                };
             }
         }
     }
@@ -237,33 +332,47 @@ impl Worker {
     /// Folds a handed interval into the cumulative histograms and, when an interval-log
     /// entry is due, writes it: straight from the handed interval when it is the whole
     /// entry (the hand-over period equals the summary interval: no copy), else from the
-    /// accumulated one.
-    fn fold(&mut self, latency: &LatencySet, s: &Snapshot) -> std::io::Result<()> {
+    /// accumulated one. A failed write is counted and retried later; nothing is lost from
+    /// the cumulative histograms, and an entry that could not be written is carried into
+    /// the next one.
+    fn fold(&mut self, latency: &LatencySet, s: &Snapshot, summaries: &Summaries) {
         self.cumulative.add(latency);
         let due = self.due(s) || s.last;
-        let base = self.opts.base_ns;
         let Some(files) = self.files.as_mut() else {
-            return Ok(());
+            return;
         };
         if !due {
             self.file_interval.add(latency);
-            return Ok(());
+            return;
         }
+        let Some(f) = files.get(s.end_ns, summaries) else {
+            self.file_interval.add(latency);
+            return;
+        };
+        let base = self.opts.base_ns;
         let start = Duration::from_nanos(self.file_interval_start_ns.saturating_sub(base));
         let length = Duration::from_nanos(s.end_ns.saturating_sub(self.file_interval_start_ns));
-        if self.file_interval.is_empty() {
-            files.append(latency, start, length)?;
+        let appended = if self.file_interval.is_empty() {
+            f.append(latency, start, length)
         } else {
             self.file_interval.add(latency);
-            files.append(&self.file_interval, start, length)?;
-            self.file_interval.reset();
+            f.append(&self.file_interval, start, length)
+        };
+        if let Err(e) = appended {
+            if self.file_interval.is_empty() {
+                self.file_interval.add(latency);
+            }
+            files.failed(s.end_ns, summaries, &e);
+            return;
         }
+        self.file_interval.reset();
         self.file_interval_start_ns = s.end_ns;
         if s.last || s.end_ns >= self.next_hgrm_ns {
             self.next_hgrm_ns = s.end_ns + HGRM_PERIOD_NS;
-            files.write_hgrm(&self.cumulative)?;
+            if let Err(e) = f.write_hgrm(&self.cumulative) {
+                files.failed(s.end_ns, summaries, &e);
+            }
         }
-        Ok(())
     }
 }
 

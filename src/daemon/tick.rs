@@ -50,6 +50,8 @@ pub(super) struct LoopState {
     next_status_ns: u64,
     /// The newest percentiles the telemetry thread computed, for the status.
     pub latency_cache: [LatencySummary; LATENCY_COUNT],
+    /// The telemetry thread's failed histogram writes, as of the last status.
+    histogram_write_failures: u64,
     /// The histograms go to the telemetry thread this often (ns).
     handover_ns: u64,
     next_handover_ns: u64,
@@ -74,6 +76,7 @@ impl LoopState {
             status_seq: 0,
             next_status_ns: 0,
             latency_cache: Default::default(),
+            histogram_write_failures: 0,
             handover_ns,
             next_handover_ns: start_ns + handover_ns,
             twist_source: SourceArbiter::new(command_timeout_ns),
@@ -106,6 +109,7 @@ impl LoopState {
     /// Publishes the status with the newest percentiles in `summaries`.
     pub(super) fn publish_status(&mut self, ports: &Ports, servo: &Servo, summaries: &Summaries, now: u64) {
         summaries.load_into(&mut self.latency_cache);
+        self.histogram_write_failures = summaries.write_failures();
         self.status_seq += 1;
         let status = self.status(servo, now);
         if ipc::send(&ports.status, status).is_err() {
@@ -165,6 +169,9 @@ impl LoopState {
             hard_stops: c.hard_stops,
             pose_error_linear: servo.pose_error().0,
             pose_error_angular: servo.pose_error().1,
+            histogram_write_failures: self.histogram_write_failures,
+            coalesced_ticks: c.coalesced_ticks,
+            solve_failures: c.solve_failures,
         }
     }
 }

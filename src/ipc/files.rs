@@ -62,3 +62,59 @@ pub fn count_prefix_files(prefix: &str) -> usize {
     }
     n
 }
+
+/// iceoryx2's global management segment of `cfg`'s prefix, if it exists:
+/// `/dev/shm/<prefix>...<version>.global_mgmt`, a 16-byte counter every node creation
+/// increments. iceoryx2 0.10 creates it with mode 0666.
+pub fn global_mgmt_files(cfg: &Config) -> Vec<PathBuf> {
+    let prefix = String::from_utf8_lossy(cfg.global.prefix.as_bytes()).into_owned();
+    let suffix = String::from_utf8_lossy(cfg.global.node.global_mgmt_suffix.as_bytes()).into_owned();
+    let Ok(entries) = std::fs::read_dir(shm_dir()) else {
+        return Vec::new();
+    };
+    entries
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| {
+            p.file_name()
+                .map(|n| n.to_string_lossy())
+                .is_some_and(|n| n.starts_with(&prefix) && n.ends_with(&suffix))
+        })
+        .collect()
+}
+
+/// Makes the global management segment safe before a node is created: one that another
+/// user owns is refused (that user could corrupt it and make every node creation fail, as
+/// writing 16 bytes into it does), naming the file and the fix; one of ours loses every
+/// user's write bit (iceoryx2 0.10 creates it 0666; the owner's group keeps its access,
+/// for docs/realtime.md's group setup).
+pub fn secure_global_mgmt(cfg: &Config) -> Result<(), String> {
+    use std::os::unix::fs::{MetadataExt as _, PermissionsExt as _};
+    // SAFETY: geteuid cannot fail.
+    let me = unsafe { libc::geteuid() };
+    for path in global_mgmt_files(cfg) {
+        let Ok(meta) = std::fs::symlink_metadata(&path) else {
+            continue;
+        };
+        if meta.file_type().is_symlink() || meta.uid() != me {
+            return Err(format!(
+                "{} belongs to uid {} (this process runs as {me}){}: another user could make \
+                 every start fail through it. Remove it while no servoloop process runs, or use \
+                 an --iceoryx-prefix of your own",
+                path.display(),
+                meta.uid(),
+                if meta.file_type().is_symlink() {
+                    " and is a symlink"
+                } else {
+                    ""
+                },
+            ));
+        }
+        let mode = meta.permissions().mode() & 0o7777;
+        if mode & 0o002 != 0 {
+            std::fs::set_permissions(&path, std::fs::Permissions::from_mode(mode & !0o007))
+                .map_err(|e| format!("{}: tightening its mode {mode:o}: {e}", path.display()))?;
+        }
+    }
+    Ok(())
+}

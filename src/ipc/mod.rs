@@ -81,14 +81,40 @@ pub fn create_node(name: &str, cfg: &Config) -> Result<Node<Ipc>, IpcError> {
 }
 
 /// As [`create_node`], for either service variant.
+///
+/// Before and after iceoryx2 creates the node, its global management segment is checked
+/// and tightened ([`files::secure_global_mgmt`]: iceoryx2 0.10 makes it writable by every
+/// user).
 pub fn create_node_of<S: Service>(name: &str, cfg: &Config) -> Result<Node<S>, IpcError> {
     let node_name = NodeName::new(name).map_err(|e| ipc_err(format!("node name {name:?}"), e))?;
-    NodeBuilder::new()
+    let unsafe_segment = |detail| IpcError {
+        what: "iceoryx2's global management segment".into(),
+        detail,
+    };
+    files::secure_global_mgmt(cfg).map_err(unsafe_segment)?;
+    let node = NodeBuilder::new()
         .name(&node_name)
         .config(cfg)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<S>()
-        .map_err(|e| ipc_err("creating the iceoryx2 node", e))
+        .map_err(|e| {
+            let corrupt = matches!(
+                e,
+                iceoryx2::node::NodeCreationFailure::UnableToGenerateUniqueNodeId
+            );
+            let mut err = ipc_err("creating the iceoryx2 node", e);
+            if corrupt {
+                let segment = files::global_mgmt_files(cfg);
+                err.detail = format!(
+                    "{}; the counter in {segment:?} is corrupt: remove that file while no process \
+                     of this prefix runs",
+                    err.detail
+                );
+            }
+            err
+        })?;
+    files::secure_global_mgmt(cfg).map_err(unsafe_segment)?;
+    Ok(node)
 }
 
 fn name_of(robot: &str, topic: &str) -> Result<ServiceName, IpcError> {
@@ -471,4 +497,4 @@ impl AnswerWait {
 }
 
 pub use crate::sys::clock::monotonic_ns;
-pub use files::{count_prefix_files, remove_prefix_files, root_path};
+pub use files::{count_prefix_files, global_mgmt_files, remove_prefix_files, root_path};

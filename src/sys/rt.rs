@@ -43,6 +43,19 @@ fn last_os_error() -> String {
     std::io::Error::last_os_error().to_string()
 }
 
+/// The soft RLIMIT_STACK in bytes (the main thread's stack size), None when unlimited.
+fn stack_limit_bytes() -> Option<u64> {
+    let mut r = libc::rlimit {
+        rlim_cur: 0,
+        rlim_max: 0,
+    };
+    // SAFETY: getrlimit writes the struct we own.
+    if unsafe { libc::getrlimit(libc::RLIMIT_STACK, &mut r) } != 0 || r.rlim_cur == libc::RLIM_INFINITY {
+        return None;
+    }
+    Some(r.rlim_cur)
+}
+
 /// Touches `kib` KiB of stack below the caller's frame.
 #[inline(never)]
 fn prefault_stack(kib: usize) {
@@ -130,10 +143,26 @@ pub fn apply(opts: &RtOptions) -> Result<RtReport, RtError> {
         }
     }
     if opts.prefault_stack_kib > 0 {
-        prefault_stack(opts.prefault_stack_kib);
-        report
-            .applied
-            .push(format!("{} KiB stack pre-faulted", opts.prefault_stack_kib));
+        // Half the stack's limit at most: the rest of the program runs on it too, and
+        // touching past the limit is a stack overflow (SIGSEGV), not an error to report.
+        let limit = stack_limit_bytes();
+        let wanted = opts.prefault_stack_kib as u64 * 1024;
+        if limit.is_none_or(|l| wanted <= l / 2) {
+            prefault_stack(opts.prefault_stack_kib);
+            report
+                .applied
+                .push(format!("{} KiB stack pre-faulted", opts.prefault_stack_kib));
+        } else {
+            fail(
+                &mut report,
+                &format!("{} KiB stack pre-fault", opts.prefault_stack_kib),
+                format!(
+                    "more than half of this thread's stack limit ({} KiB, RLIMIT_STACK): lower \
+                     realtime.prefault_stack_kib or raise `ulimit -s`",
+                    limit.unwrap_or(0) / 1024
+                ),
+            )?;
+        }
     }
     if let Some(prio) = opts.fifo_priority {
         let param = libc::sched_param { sched_priority: prio };

@@ -112,6 +112,24 @@ fn counters(r: &mut Registry, s: &ServoStatus) {
     );
     counter(
         r,
+        "histogram_write_failures",
+        "Failed attempts to write the histogram files (contract v5)",
+        s.histogram_write_failures,
+    );
+    counter(
+        r,
+        "coalesced_ticks",
+        "Ticks answered with the previous rates, sooner than the output stage may step (contract v5)",
+        s.coalesced_ticks,
+    );
+    counter(
+        r,
+        "solve_failures",
+        "Ticks whose Jacobian or solve was not finite (contract v5)",
+        s.solve_failures,
+    );
+    counter(
+        r,
         "rejected_foreign_source",
         "Command samples rejected because another publisher is in control",
         s.rejected_foreign_source,

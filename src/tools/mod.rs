@@ -10,3 +10,13 @@ pub mod scenario;
 pub mod send;
 pub mod sim;
 pub mod stats;
+
+/// Writes `args` to standard output and flushes: a closed pipe or a full disk is an error
+/// to return (`main` exits quietly on a closed pipe, 1 on any other), never a panic as
+/// `print!` makes it.
+pub fn write_stdout(args: std::fmt::Arguments) -> std::io::Result<()> {
+    use std::io::Write as _;
+    let mut out = std::io::stdout().lock();
+    out.write_fmt(args)?;
+    out.flush()
+}

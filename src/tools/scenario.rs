@@ -169,14 +169,15 @@ impl Scenario {
             return Self::from_toml(text, &format!("<built-in scenario {name_or_path}>"));
         }
         let path = Path::new(name_or_path);
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
-            file: name_or_path.to_string(),
-            key: "(file)".into(),
-            reason: format!(
-                "cannot read: {e} (built-in scenarios: {})",
-                BUILTIN.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ")
-            ),
-        })?;
+        let text =
+            crate::config::read_bounded(path, crate::config::MAX_CONFIG_BYTES).map_err(|e| ConfigError {
+                file: name_or_path.to_string(),
+                key: "(file)".into(),
+                reason: format!(
+                    "{e} (built-in scenarios: {})",
+                    BUILTIN.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ")
+                ),
+            })?;
         Self::from_toml(&text, name_or_path)
     }
 

@@ -7,7 +7,6 @@ use crate::daemon::latency::LATENCY_NAMES;
 use crate::ipc::{ClientPorts, IpcError, receive_newest};
 use crate::tools::report::{latency_header, latency_row};
 use std::fmt::Write as _;
-use std::io::Write as _;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
@@ -65,8 +64,13 @@ pub fn render(s: &ServoStatus) -> String {
     );
     let _ = writeln!(
         out,
-        "failures: send {}  notify {}  receive {}",
-        s.send_failures, s.notify_failures, s.receive_failures
+        "failures: send {}  notify {}  receive {}  histogram writes {}  solves {}",
+        s.send_failures, s.notify_failures, s.receive_failures, s.histogram_write_failures, s.solve_failures
+    );
+    let _ = writeln!(
+        out,
+        "coalesced ticks (samples faster than the rate) {}",
+        s.coalesced_ticks
     );
     let _ = writeln!(
         out,
@@ -92,6 +96,15 @@ pub fn render(s: &ServoStatus) -> String {
     out
 }
 
+/// Why `stats` stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum StatsError {
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    #[error("writing to standard output: {0}")]
+    Output(#[from] std::io::Error),
+}
+
 pub fn run(
     robot: &str,
     prefix: Option<&str>,
@@ -99,7 +112,7 @@ pub fn run(
     json: bool,
     interval: Duration,
     shutdown: &AtomicBool,
-) -> Result<(), IpcError> {
+) -> Result<(), StatsError> {
     let ports = ClientPorts::new("servoloop-stats", robot, prefix)?;
     let sub = ports.status_subscriber()?;
     let tty = std::io::IsTerminal::is_terminal(&std::io::stdout());
@@ -111,24 +124,24 @@ pub fn run(
                 shown = true;
                 if once {
                     if json {
-                        println!("{}", status_json(&s));
+                        super::write_stdout(format_args!("{}\n", status_json(&s)))?;
                     } else {
-                        print!("{}", render(&s));
+                        super::write_stdout(format_args!("{}", render(&s)))?;
                     }
                     return Ok(());
                 }
                 if tty {
-                    print!("\x1b[H\x1b[2J{}", render(&s)); // home, clear: refresh in place
+                    // Home, clear: refresh in place.
+                    super::write_stdout(format_args!("\x1b[H\x1b[2J{}", render(&s)))?;
                 } else {
-                    println!("{}", render(&s));
+                    super::write_stdout(format_args!("{}\n", render(&s)))?;
                 }
-                let _ = std::io::stdout().flush();
             }
             (None, _) if once && waiting_since.elapsed() > Duration::from_secs(5) => {
-                return Err(IpcError {
+                return Err(StatsError::Ipc(IpcError {
                     what: format!("no status from robot {robot:?} within 5 s"),
                     detail: "is `servoloop run` running with the same --robot and --iceoryx-prefix?".into(),
-                });
+                }));
             }
             _ => {}
         }
@@ -164,6 +177,8 @@ pub fn status_json(s: &ServoStatus) -> serde_json::Value {
         "phase_lock": s.phase_lock != 0,
         "rejected_pose": s.rejected_pose, "hard_stops": s.hard_stops,
         "pose_error_linear": s.pose_error_linear, "pose_error_angular": s.pose_error_angular,
+        "histogram_write_failures": s.histogram_write_failures,
+        "coalesced_ticks": s.coalesced_ticks, "solve_failures": s.solve_failures,
         "latency": lat,
     })
 }

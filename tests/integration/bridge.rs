@@ -509,3 +509,195 @@ fn bench_bridge_measures_every_round_trip_beside_udp() {
         );
     }
 }
+
+/// The TCP ports process `pid` listens on (its sockets in LISTEN state, from /proc).
+fn listening_ports(pid: u32) -> Vec<u16> {
+    let inodes: Vec<String> = std::fs::read_dir(format!("/proc/{pid}/fd"))
+        .unwrap()
+        .flatten()
+        .filter_map(|e| std::fs::read_link(e.path()).ok())
+        .filter_map(|l| {
+            let l = l.to_string_lossy().into_owned();
+            l.strip_prefix("socket:[")
+                .and_then(|r| r.strip_suffix(']'))
+                .map(String::from)
+        })
+        .collect();
+    let mut ports = Vec::new();
+    for table in ["/proc/net/tcp", "/proc/net/tcp6"] {
+        for line in std::fs::read_to_string(table).unwrap_or_default().lines().skip(1) {
+            let f: Vec<&str> = line.split_whitespace().collect();
+            // local_address, state 0A = LISTEN, inode.
+            if f.len() > 9 && f[3] == "0A" && inodes.iter().any(|i| i == f[9]) {
+                let port = f[1].rsplit(':').next().unwrap();
+                ports.push(u16::from_str_radix(port, 16).unwrap());
+            }
+        }
+    }
+    ports
+}
+
+/// Without --listen the bridge listens nowhere (Zenoh's peer default would listen on
+/// every interface at a random port): it only connects.
+#[test]
+fn the_bridge_listens_only_where_it_is_told() {
+    let prefix = unique_prefix("brnl");
+    let _g = PrefixGuard(prefix.clone());
+    let remote = Remote::new();
+    let _d = daemon(&prefix, "arm");
+    let (_st, stats) = remote.stats("arm");
+    let b = bridge(&prefix, &remote, &["--robot", "arm"]);
+    eventually(Duration::from_secs(15), "the bridge's counters", || {
+        stats.lock().unwrap().is_some()
+    });
+    assert_eq!(listening_ports(b.id()), Vec::<u16>::new(), "the bridge listens");
+}
+
+/// --accept-commands on a listener any host can reach, without TLS or authentication, is
+/// refused (exit 2, naming the endpoint and the ways out); --insecure says it is meant.
+#[test]
+fn commands_from_an_open_listener_need_tls_authentication_or_insecure() {
+    let out = crate::common::servoloop()
+        .args([
+            "bridge",
+            "--listen",
+            "tcp/0.0.0.0:0",
+            "--accept-commands",
+            "--duration",
+            "0.5",
+        ])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("tcp/0.0.0.0:0") && stderr.contains("--insecure"),
+        "{stderr}"
+    );
+    let prefix = unique_prefix("brins");
+    let _g = PrefixGuard(prefix.clone());
+    let out = crate::common::servoloop()
+        .args([
+            "bridge",
+            "--iceoryx-prefix",
+            &prefix,
+            "--listen",
+            "tcp/0.0.0.0:0",
+            "--accept-commands",
+            "--insecure",
+            "--duration",
+            "0.5",
+        ])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+}
+
+/// docs/realtime.md's worked example, as written there: a CA of the cell's own
+/// (scripts/bridge-tls-certs.sh), the bridge listening on TLS with mutual authentication
+/// and taking commands; a client with a certificate of that CA receives the status and
+/// its twist moves the arm; a client whose certificate another CA signed is refused and
+/// receives nothing.
+#[test]
+fn a_tls_bridge_serves_a_client_of_its_ca_and_refuses_any_other() {
+    let tmp = crate::common::TempDir::new("brtls");
+    let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/bridge-tls-certs.sh");
+    for (dir, what) in [("cell", "the cell's CA"), ("other", "a stranger's CA")] {
+        let out = std::process::Command::new("bash")
+            .arg(&script)
+            .arg(tmp.0.join(dir))
+            .output()
+            .expect("bash and openssl");
+        assert!(
+            out.status.success(),
+            "{what}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    let cell = tmp.0.join("cell");
+    let other = tmp.0.join("other");
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let endpoint = format!("tls/localhost:{port}");
+    let bridge_config = tmp.0.join("bridge.json5");
+    std::fs::write(
+        &bridge_config,
+        format!(
+            "{{\n  mode: \"peer\",\n  listen: {{ endpoints: [\"{endpoint}\"] }},\n  \
+             scouting: {{ multicast: {{ enabled: false }} }},\n  \
+             transport: {{ link: {{ tls: {{\n    root_ca_certificate: \"{c}/ca.crt\",\n    \
+             listen_certificate: \"{c}/bridge.crt\",\n    listen_private_key: \"{c}/bridge.key\",\n    \
+             enable_mtls: true,\n  }} }} }},\n}}\n",
+            c = cell.display()
+        ),
+    )
+    .unwrap();
+    let client = |certs: &std::path::Path| {
+        let mut c = zenoh::Config::default();
+        c.insert_json5("mode", "\"peer\"").unwrap();
+        c.insert_json5("scouting/multicast/enabled", "false").unwrap();
+        c.insert_json5("listen/endpoints", "[]").unwrap();
+        c.insert_json5("connect/endpoints", &format!("[\"{endpoint}\"]"))
+            .unwrap();
+        let tls = format!(
+            "{{ root_ca_certificate: \"{}/ca.crt\", connect_certificate: \"{d}/client.crt\", \
+             connect_private_key: \"{d}/client.key\", enable_mtls: true }}",
+            cell.display(),
+            d = certs.display()
+        );
+        c.insert_json5("transport/link/tls", &tls).unwrap();
+        Remote::with_config(c, endpoint.clone())
+    };
+    let prefix = unique_prefix("brtls");
+    let _g = PrefixGuard(prefix.clone());
+    let _d = daemon(&prefix, "arm");
+    let _s = sim(&prefix, "arm");
+    let _b = spawn(
+        "bridge",
+        &[
+            "bridge",
+            "--iceoryx-prefix",
+            &prefix,
+            "--robot",
+            "arm",
+            "--zenoh-config",
+            bridge_config.to_str().unwrap(),
+            "--accept-commands",
+            "--stats-interval",
+            "0.2",
+        ],
+    );
+    std::thread::sleep(Duration::from_millis(300));
+    let stranger = client(&other);
+    let friend = client(&cell);
+    let (_fs, status) = friend.collect::<ServoStatus>(key("arm", "status"));
+    let (_ss, leaked) = stranger.collect::<ServoStatus>(key("arm", "status"));
+    eventually(Duration::from_secs(15), "the status over TLS", || {
+        !status.lock().unwrap().is_empty()
+    });
+    let start = Instant::now();
+    let moved = loop {
+        friend.send(
+            "arm",
+            "twist_command",
+            &twist(1, [0.02, 0.0, 0.0, 0.0, 0.0, 0.0]),
+            Duration::ZERO,
+        );
+        let last = status.lock().unwrap().last().copied().unwrap();
+        if last.last_command_seq > 0 && last.ticks > 0 && last.scale > 0.0 {
+            break true;
+        }
+        if start.elapsed() > Duration::from_secs(10) {
+            break false;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    assert!(moved, "the TLS client's twist never became the daemon's command");
+    assert!(
+        leaked.lock().unwrap().is_empty(),
+        "a client of another CA received the status"
+    );
+}

@@ -36,6 +36,14 @@ impl Remote {
         Self { session, endpoint }
     }
 
+    /// A remote host from a Zenoh configuration of the test's own (a TLS client, say),
+    /// timestamps on.
+    pub fn with_config(mut c: zenoh::Config, endpoint: String) -> Self {
+        c.insert_json5("timestamping/enabled", "true").unwrap();
+        let session = zenoh::open(c).wait().unwrap();
+        Self { session, endpoint }
+    }
+
     /// Every sample of payload type `T` on `key`, decoded, in arrival order; also checks
     /// that each one carries the contract's encoding and version.
     pub fn collect<T: WirePayload + Send>(

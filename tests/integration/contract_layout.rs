@@ -5,7 +5,7 @@ use servoloop::contract::*;
 use std::mem::{align_of, offset_of, size_of};
 
 #[test]
-fn joint_state_layout() {
+fn joint_state_has_its_documented_size_and_offsets() {
     assert_eq!((size_of::<JointState>(), align_of::<JointState>()), (152, 8));
     assert_eq!(offset_of!(JointState, seq), 0);
     assert_eq!(offset_of!(JointState, stamp_ns), 8);
@@ -16,7 +16,7 @@ fn joint_state_layout() {
 }
 
 #[test]
-fn twist_command_layout() {
+fn twist_command_has_its_documented_size_and_offsets() {
     assert_eq!((size_of::<TwistCommand>(), align_of::<TwistCommand>()), (72, 8));
     assert_eq!(offset_of!(TwistCommand, seq), 0);
     assert_eq!(offset_of!(TwistCommand, stamp_ns), 8);
@@ -27,7 +27,7 @@ fn twist_command_layout() {
 }
 
 #[test]
-fn joint_jog_command_layout() {
+fn joint_jog_command_has_its_documented_size_and_offsets() {
     assert_eq!(
         (size_of::<JointJogCommand>(), align_of::<JointJogCommand>()),
         (88, 8)
@@ -41,7 +41,7 @@ fn joint_jog_command_layout() {
 
 /// Contract version 4: the table, byte by byte.
 #[test]
-fn pose_command_layout() {
+fn pose_command_has_its_documented_size_and_offsets() {
     assert_eq!((size_of::<PoseCommand>(), align_of::<PoseCommand>()), (80, 8));
     assert_eq!(offset_of!(PoseCommand, seq), 0);
     assert_eq!(offset_of!(PoseCommand, stamp_ns), 8);
@@ -50,11 +50,11 @@ fn pose_command_layout() {
     assert_eq!(offset_of!(PoseCommand, position), 24);
     assert_eq!(offset_of!(PoseCommand, orientation), 48);
     assert_eq!(POSE_FRAME_BASE, 0);
-    assert_eq!(CONTRACT_VERSION, 4);
+    assert_eq!(CONTRACT_VERSION, 5);
 }
 
 #[test]
-fn joint_rates_layout() {
+fn joint_rates_has_its_documented_size_and_offsets() {
     assert_eq!((size_of::<JointRates>(), align_of::<JointRates>()), (144, 8));
     let offsets = [
         offset_of!(JointRates, seq),
@@ -75,12 +75,12 @@ fn joint_rates_layout() {
 }
 
 #[test]
-fn servo_status_layout() {
+fn servo_status_has_its_documented_size_and_offsets() {
     assert_eq!(
         (size_of::<LatencySummary>(), align_of::<LatencySummary>()),
         (40, 8)
     );
-    assert_eq!((size_of::<ServoStatus>(), align_of::<ServoStatus>()), (512, 8));
+    assert_eq!((size_of::<ServoStatus>(), align_of::<ServoStatus>()), (536, 8));
     let offsets = [
         offset_of!(ServoStatus, seq),
         offset_of!(ServoStatus, stamp_ns),
@@ -122,12 +122,16 @@ fn servo_status_layout() {
         offset_of!(ServoStatus, hard_stops),
         offset_of!(ServoStatus, pose_error_linear),
         offset_of!(ServoStatus, pose_error_angular),
+        offset_of!(ServoStatus, histogram_write_failures),
+        offset_of!(ServoStatus, coalesced_ticks),
+        offset_of!(ServoStatus, solve_failures),
     ];
     assert_eq!(
         offsets,
         [
             0, 8, 16, 20, 24, 28, 32, 36, 40, 44, 48, 56, 64, 72, 80, 88, 96, 104, 112, 120, 128, 136, 144,
-            152, 392, 400, 408, 416, 424, 432, 440, 448, 456, 464, 472, 476, 480, 488, 496, 504
+            152, 392, 400, 408, 416, 424, 432, 440, 448, 456, 464, 472, 476, 480, 488, 496, 504, 512, 520,
+            528
         ]
     );
 }
@@ -161,7 +165,7 @@ fn layout_dump_is_complete_and_gapless() {
 }
 
 #[test]
-fn status_codes_and_severity() {
+fn status_codes_have_their_wire_values_and_severity_order() {
     let codes: Vec<u32> = [
         StatusCode::Ok,
         StatusCode::Damped,
@@ -188,7 +192,8 @@ fn status_codes_and_severity() {
         StatusCode::Damped
     );
     let reasons: Vec<u32> = RejectReason::ALL.iter().map(|r| *r as u32).collect();
-    assert_eq!(reasons, [1, 2, 3, 4, 5, 6, 7]);
+    assert_eq!(reasons, [1, 2, 3, 4, 5, 6, 7, 8]);
+    assert_eq!(RejectReason::NonFiniteJacobian.name(), "NON_FINITE_JACOBIAN");
     assert_eq!(CHANNEL_POSE, 4);
     assert_eq!(StatusCode::Damped.flag(), 0b10);
     assert_eq!(StatusCode::NoCommand.flag(), 0b1000_0000);
@@ -205,7 +210,7 @@ fn status_codes_and_severity() {
 }
 
 #[test]
-fn service_names() {
+fn service_names_follow_the_documented_pattern() {
     let topics = service_topics("irb1400");
     let names: Vec<_> = topics.iter().map(|t| t.0.as_str()).collect();
     assert_eq!(

@@ -11,20 +11,7 @@ use servoloop::daemon::latency::{LATENCY_NAMES, LatencySet, new_histogram};
 use servoloop::tools::sim::RoundTrip;
 use std::time::Duration;
 
-struct TempDir(std::path::PathBuf);
-impl TempDir {
-    fn new(tag: &str) -> Self {
-        let d = std::env::temp_dir().join(format!("servoloop-{tag}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap();
-        Self(d)
-    }
-}
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
+use crate::common::TempDir;
 
 #[test]
 fn hgrm_and_interval_log_parse_back_to_the_same_counts() {
@@ -199,19 +186,27 @@ fn stats_shows_a_running_daemon() {
     let _d = Daemon::spawn(&prefix, &[]);
     let mut c = Client::new(&prefix, "test-client");
     c.q = servoloop::kinematics::joint_vec(&[0.3, 0.2, -0.3, 0.4, 0.9, 0.2]);
+    // A status that counts more than 100 ticks has been published (the status comes every
+    // 20 ms, so the rates alone would say nothing of it): `stats` reads that one or a
+    // newer one.
     c.pump_until(
         Duration::from_secs(10),
-        "serving",
+        "a status after 100 ticks",
         |_| {},
-        |r, _| r.joint_state_seq > 100,
+        |_, s| s.is_some_and(|s| s.ticks > 100),
     );
+    let seen = c.last_status.unwrap().ticks;
     let out = crate::common::servoloop()
         .args(["stats", "--once", "--json", "--iceoryx-prefix", &prefix])
         .output()
         .unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert!(v["ticks"].as_u64().unwrap() > 100);
+    let ticks = v["ticks"].as_u64().unwrap();
+    assert!(
+        ticks >= seen,
+        "stats showed {ticks} ticks, an older status than the {seen} already seen"
+    );
     for name in ["wake", "compute", "tick", "input_age"] {
         assert!(v["latency"][name]["count"].as_u64().is_some(), "{name}");
     }

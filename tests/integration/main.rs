@@ -17,6 +17,7 @@ mod daemon;
 mod demo;
 mod fast_solver;
 mod faults;
+mod hardening;
 mod histograms;
 mod jerk;
 mod kinematics;

@@ -6,7 +6,7 @@ each command on arrival and drops ones whose Zenoh timestamp is older than its
 --max-command-age, so every put carries a timestamp here.
 
     # on the robot's host
-    servoloop bridge --listen tcp/0.0.0.0:7447 --accept-commands
+    servoloop bridge --listen tcp/0.0.0.0:7447 --accept-commands --insecure   # or TLS: docs/realtime.md
     # on the station
     python clients/python/examples/remote_teleop.py --connect tcp/ROBOT_HOST:7447 --twist 0.02,0,0,0,0,0
 

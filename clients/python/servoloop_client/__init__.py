@@ -25,7 +25,7 @@ __all__ = [
 
 # The contract's names and codes, mirrored from the Rust side's one table
 # (`servoloop contract --json`); tests/test_client.py compares every entry against it.
-CONTRACT_VERSION = 4
+CONTRACT_VERSION = 5
 MAX_JOINTS = 8
 FRAME_BASE = 0
 FRAME_TOOL = 1
@@ -49,7 +49,7 @@ TOPIC_STATUS = "status"
 # ServoStatus.last_reject_reason (0 = none yet).
 REJECT_REASONS = {
     1: "NON_FINITE", 2: "WRONG_DOF", 3: "OUT_OF_RANGE", 4: "FUTURE_STAMP", 5: "BAD_FRAME",
-    6: "BAD_QUATERNION", 7: "UNREACHABLE",
+    6: "BAD_QUATERNION", 7: "UNREACHABLE", 8: "NON_FINITE_JACOBIAN",
 }
 # ServoStatus.last_reject_channel -> the topic the message came on.
 CHANNELS = {1: TOPIC_JOINT_STATE, 2: TOPIC_TWIST_COMMAND, 3: TOPIC_JOG_COMMAND, 4: TOPIC_POSE_COMMAND}
@@ -149,7 +149,10 @@ class ServoStatus(ctypes.Structure):
                 ("phase_lock", _u32), ("reserved2", _u32),
                 # contract version 4
                 ("rejected_pose", _u64), ("hard_stops", _u64),
-                ("pose_error_linear", _f64), ("pose_error_angular", _f64)]
+                ("pose_error_linear", _f64), ("pose_error_angular", _f64),
+                # contract version 5
+                ("histogram_write_failures", _u64), ("coalesced_ticks", _u64),
+                ("solve_failures", _u64)]
 
     @staticmethod
     def type_name() -> str:

@@ -4,13 +4,41 @@
 use super::{Command, Servo};
 use crate::config::InputLimits;
 use crate::contract::{
-    JointJogCommand, JointState, MAX_JOINTS, POSE_FRAME_BASE, PoseCommand, RejectReason, TwistCommand,
-    TwistFrame,
+    Channel, JointJogCommand, JointState, MAX_JOINTS, POSE_FRAME_BASE, PoseCommand, RejectReason,
+    TwistCommand, TwistFrame,
 };
 use crate::kinematics::{JointVec, Twist, quaternion_matrix};
 use nalgebra::{Rotation3, Vector3};
 
 impl Servo {
+    /// The daemon's own checks of a joint configuration and a base-frame twist that a user
+    /// typed (`servoloop analyze`): the same rules, the same reasons, so a tool never
+    /// computes rates for a message the daemon would reject.
+    pub fn check_user_input(
+        &self,
+        q: &JointVec,
+        twist: Option<&Twist>,
+    ) -> Result<(), (Channel, RejectReason)> {
+        let n = self.robot.dof();
+        let js = JointState {
+            dof: n as u32,
+            position: std::array::from_fn(|i| if i < n { q[i] } else { 0.0 }),
+            ..JointState::default()
+        };
+        self.check_joint_state(&js, 0)
+            .map_err(|r| (Channel::JointState, r))?;
+        if let Some(t) = twist {
+            let cmd = TwistCommand {
+                frame: crate::contract::FRAME_BASE,
+                linear: [t[0], t[1], t[2]],
+                angular: [t[3], t[4], t[5]],
+                ..TwistCommand::default()
+            };
+            self.check_twist(&cmd, 0).map_err(|r| (Channel::Twist, r))?;
+        }
+        Ok(())
+    }
+
     fn check_stamp(&self, stamp_ns: u64, now_ns: u64) -> Result<(), RejectReason> {
         if stamp_ns > now_ns.saturating_add(self.max_future_ns) {
             Err(RejectReason::FutureStamp)

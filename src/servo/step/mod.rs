@@ -65,6 +65,12 @@ pub struct StepCounters {
     /// outside every acceleration and jerk limit: the joint state went stale (the one
     /// designed exception: the robot's position is unknown).
     pub hard_stops: u64,
+    /// Ticks answered with the previous rates because they came sooner than the output
+    /// stage's time law allows a step (a controller faster than `rate_hz`; see
+    /// `COALESCE_PERIOD_FRACTION`).
+    pub coalesced_ticks: u64,
+    /// Ticks whose Jacobian or solve was not finite: zero rates, NON_FINITE_JACOBIAN.
+    pub solve_failures: u64,
 }
 
 /// The command in force.
@@ -148,6 +154,14 @@ pub struct Servo {
     prev_accel: JointVec,
     /// The jerk-limited output stage, when the robot has jerk limits.
     shaper: Option<JerkShaper>,
+    /// Output steps earned by wall-clock time, one per nominal period, at most
+    /// `STEP_BUDGET_MAX` banked; a step spends one. The limit stages allow `amax dt` (and
+    /// `jmax dt^2`) per step: a controller that ticks the loop faster than `rate_hz` must
+    /// not make them act faster in real time. `None` in the clocked mode, whose own clock
+    /// paces the steps.
+    step_budget: Option<f64>,
+    /// When the previous tick ran (ns), for the budget.
+    last_tick_ns: Option<u64>,
     /// Last seq seen per channel, for restart detection.
     last_seq: [Option<u64>; Channel::COUNT],
     /// The newest message on the channel was rejected (cleared by the next good one).
@@ -186,6 +200,10 @@ pub struct Servo {
     pub last_reject: Option<(Channel, RejectReason)>,
 }
 
+/// The most output steps the budget banks: after a pause, the next step may come at
+/// `COALESCE_PERIOD_FRACTION` of a period after the one before it, never sooner.
+const STEP_BUDGET_MAX: f64 = 2.0 - crate::contract::COALESCE_PERIOD_FRACTION;
+
 /// The pose feedforward's low-pass time constant (s): about one frame of a 30 Hz camera.
 const TARGET_VELOCITY_TAU: f64 = 0.033;
 
@@ -209,6 +227,8 @@ impl Servo {
             prev_qdot: JointVec::zeros(),
             prev_accel: JointVec::zeros(),
             shaper: JerkShaper::new(&config.robot().limits, 1.0 / s.rate_hz),
+            step_budget: (s.mode != crate::config::LoopMode::Clocked).then_some(STEP_BUDGET_MAX),
+            last_tick_ns: None,
             last_seq: [None; Channel::COUNT],
             invalid: [false; Channel::COUNT],
             last_status: StatusCode::NoCommand,
@@ -403,6 +423,26 @@ impl Servo {
         }
     }
 
+    /// Whether the output stage may step at `now_ns`: always in the clocked mode; in the
+    /// modes that tick on the controller's samples, when the budget the wall-clock time
+    /// since the previous tick earned (one step per period) holds a whole step.
+    fn take_step(&mut self, now_ns: u64) -> bool {
+        let elapsed = self.last_tick_ns.map(|t| now_ns.saturating_sub(t));
+        self.last_tick_ns = Some(now_ns);
+        let Some(budget) = &mut self.step_budget else {
+            return true;
+        };
+        if let Some(e) = elapsed {
+            *budget = (*budget + e as f64 * 1e-9 / self.dt).min(STEP_BUDGET_MAX);
+        }
+        if *budget >= 1.0 {
+            *budget -= 1.0;
+            true
+        } else {
+            false
+        }
+    }
+
     /// The rates for the current state and command; `status` and `seq` are filled by `step`.
     fn compute(&mut self, now_ns: u64) -> (JointRates, SingularityClass) {
         let n = self.robot.dof();
@@ -449,6 +489,18 @@ impl Servo {
         out.joint_state_seq = js.seq;
         out.joint_state_stamp_ns = js.stamp_ns;
         let q = js.q;
+        if !self.take_step(now_ns) {
+            // Too soon after the previous step: the previous rates again, answering this
+            // sample; the status of the step that made them, with this tick's input flags.
+            self.counters.coalesced_ticks += 1;
+            out.velocity = std::array::from_fn(|i| self.prev_qdot[i]);
+            out.flags = flags
+                | (self.last.flags & !(StatusCode::InvalidInput.flag() | StatusCode::SourceConflict.flag()));
+            out.sigma_min = self.last.sigma_min;
+            out.damping = self.last.damping;
+            out.scale = self.last.scale;
+            return (out, SingularityClass::None);
+        }
 
         let command_expired = match self.command {
             Command::None => false,
@@ -619,6 +671,8 @@ impl Servo {
             // Only reachable through a non-convergent SVD: hold still, say why.
             (Err(_), _) => {
                 *flags |= StatusCode::InvalidInput.flag();
+                self.counters.solve_failures += 1;
+                self.last_reject = Some((Channel::JointState, RejectReason::NonFiniteJacobian));
                 (JointVec::zeros(), false, -1.0, 0.0)
             }
         }

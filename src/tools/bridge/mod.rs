@@ -58,6 +58,9 @@ pub struct BridgeOptions {
     pub decimate: u64,
     /// Republish remote commands into the local services.
     pub accept_commands: bool,
+    /// `--insecure`: commands on a listener open to other hosts without TLS or
+    /// authentication are allowed.
+    pub insecure: bool,
     /// A command whose Zenoh timestamp is older than this on arrival is dropped.
     pub max_command_age: Duration,
     /// The most commands per second per robot and command kind that are forwarded.
@@ -85,6 +88,7 @@ impl BridgeOptions {
             zenoh_config: a.zenoh_config.clone(),
             decimate: a.decimate,
             accept_commands: a.accept_commands,
+            insecure: a.insecure,
             max_command_age: secs(a.max_command_age),
             max_command_rate: a.max_command_rate,
             stats_interval: secs(a.stats_interval),
@@ -156,6 +160,50 @@ pub struct InboundGate {
     buckets: [TokenBucket; 3],
 }
 
+/// Whether a Zenoh endpoint (`proto/address[#config]`) can be reached only from this host:
+/// a Unix socket, or an IP listener on a loopback address (127.0.0.0/8, ::1, localhost).
+pub fn endpoint_is_local(endpoint: &str) -> bool {
+    let locator = endpoint.split(['#', '?']).next().unwrap_or("");
+    let Some((proto, address)) = locator.split_once('/') else {
+        return false;
+    };
+    if proto.starts_with("unixsock") || proto == "unixpipe" {
+        return true;
+    }
+    let host = match address.rsplit_once(':') {
+        Some((h, _port)) => h.trim_start_matches('[').trim_end_matches(']'),
+        None => address,
+    };
+    host == "localhost" || host.parse::<std::net::IpAddr>().is_ok_and(|ip| ip.is_loopback())
+}
+
+/// Whether an endpoint's link is encrypted and authenticated by certificate (TLS, or QUIC
+/// which is TLS).
+pub fn endpoint_is_tls(endpoint: &str) -> bool {
+    endpoint.starts_with("tls/") || endpoint.starts_with("quic/")
+}
+
+/// The rule for taking commands from the network: with `--accept-commands`, every
+/// listener that another host can reach must be TLS, or Zenoh authentication must be
+/// configured (`auth`), or `--insecure` must say that an open listener is meant. The
+/// error names the endpoint.
+pub fn check_exposure(listen: &[String], accept: bool, auth: bool, insecure: bool) -> Result<(), String> {
+    if !accept || auth || insecure {
+        return Ok(());
+    }
+    match listen
+        .iter()
+        .find(|e| !endpoint_is_local(e) && !endpoint_is_tls(e))
+    {
+        None => Ok(()),
+        Some(e) => Err(format!(
+            "--accept-commands on {e}: any host that reaches it could move the robot. Listen \
+             on tls/... with a certificate, configure Zenoh authentication in --zenoh-config, \
+             or say --insecure (docs/realtime.md, \"Securing the bridge\")"
+        )),
+    }
+}
+
 /// What the gate needs to know of one inbound sample.
 #[derive(Clone, Copy, Debug)]
 pub struct Arrival {
@@ -184,7 +232,10 @@ impl InboundGate {
         if !a.well_formed {
             return Verdict::Malformed;
         }
-        if a.age_ns.is_some_and(|age| age > self.max_age_ns) {
+        // No timestamp, no age: a command the bridge cannot vouch for is stale (the
+        // bridge's own session stamps every sample it sends, and so does any Zenoh
+        // session with timestamping on, as servoloop's remote examples and client have).
+        if a.age_ns.is_none_or(|age| age > self.max_age_ns) {
             return Verdict::Stale;
         }
         let i = match channel {
@@ -228,8 +279,10 @@ impl Counters {
         c.fetch_add(1, Ordering::Relaxed);
     }
 
+    /// One inbound command and its outcome: the outcome first, then `commands_in` with
+    /// Release, so a reader that loads `commands_in` first (Acquire, as [`Self::json`]
+    /// does) never sees a command in and in no outcome, whatever threads count at once.
     pub fn count_verdict(&self, v: Verdict) {
-        Self::add(&self.commands_in);
         Self::add(match v {
             Verdict::Forward => &self.commands_forwarded,
             Verdict::Ignored => &self.commands_ignored,
@@ -237,11 +290,15 @@ impl Counters {
             Verdict::Stale => &self.commands_stale,
             Verdict::RateLimited => &self.commands_rate_limited,
         });
+        self.commands_in.fetch_add(1, Ordering::Release);
     }
 
     /// The counters as JSON (what `servoloop/<robot>/bridge` carries, and the exit line).
     pub fn json(&self, robot: &str) -> serde_json::Value {
         let g = |c: &AtomicU64| c.load(Ordering::Relaxed);
+        // Before the outcomes (see `count_verdict`): the outcomes then add up to at least
+        // this, and to exactly this once no command is being counted.
+        let commands_in = self.commands_in.load(Ordering::Acquire);
         serde_json::json!({
             "robot": robot,
             "contract_version": CONTRACT_VERSION,
@@ -250,7 +307,7 @@ impl Counters {
             "joint_rates_out": g(&self.joint_rates_out),
             "overwritten": g(&self.overwritten),
             "decimated": g(&self.decimated),
-            "commands_in": g(&self.commands_in),
+            "commands_in": commands_in,
             "commands_forwarded": g(&self.commands_forwarded),
             "commands_ignored": g(&self.commands_ignored),
             "commands_malformed": g(&self.commands_malformed),
@@ -294,6 +351,7 @@ mod tests {
             zenoh_config: None,
             decimate: 1,
             accept_commands: accept,
+            insecure: false,
             max_command_age: Duration::from_millis(100),
             max_command_rate: 1000.0,
             stats_interval: Duration::from_secs(1),
@@ -307,6 +365,46 @@ mod tests {
         well_formed: true,
         age_ns: Some(1_000_000),
     };
+
+    #[test]
+    fn only_loopback_and_unix_socket_endpoints_count_as_local() {
+        for local in [
+            "tcp/127.0.0.1:7447",
+            "tcp/127.0.1.2:7447",
+            "udp/[::1]:7447",
+            "tcp/localhost:7447",
+            "unixsock-stream//tmp/z.sock",
+            "tcp/127.0.0.1:7447#iface=lo",
+        ] {
+            assert!(endpoint_is_local(local), "{local}");
+        }
+        for open in [
+            "tcp/0.0.0.0:7447",
+            "tcp/[::]:7447",
+            "tcp/192.168.1.2:7447",
+            "tls/10.0.0.1:7447",
+            "tcp",
+        ] {
+            assert!(!endpoint_is_local(open), "{open}");
+        }
+    }
+
+    #[test]
+    fn commands_on_an_open_listener_need_tls_authentication_or_insecure() {
+        let open = ["tcp/0.0.0.0:7447".to_string()];
+        let tls = ["tls/0.0.0.0:7447".to_string()];
+        let local = ["tcp/127.0.0.1:7447".to_string()];
+        let e = check_exposure(&open, true, false, false).unwrap_err();
+        assert!(e.contains("tcp/0.0.0.0:7447") && e.contains("--insecure"), "{e}");
+        assert!(
+            check_exposure(&open, false, false, false).is_ok(),
+            "telemetry only"
+        );
+        assert!(check_exposure(&open, true, true, false).is_ok(), "authentication");
+        assert!(check_exposure(&open, true, false, true).is_ok(), "--insecure");
+        assert!(check_exposure(&tls, true, false, false).is_ok());
+        assert!(check_exposure(&local, true, false, false).is_ok());
+    }
 
     /// The gate's order: refused before anything else, then malformed, stale, and the rate.
     #[test]
@@ -328,7 +426,7 @@ mod tests {
             well_formed: true,
             age_ns: None,
         };
-        assert_eq!(on.judge(Channel::Twist, no_stamp, 0), Verdict::Forward);
+        assert_eq!(on.judge(Channel::Twist, no_stamp, 0), Verdict::Stale);
         assert_eq!(on.judge(Channel::Twist, GOOD, 0), Verdict::Forward);
     }
 

@@ -64,12 +64,50 @@ pub fn zenoh_config(o: &BridgeOptions) -> Result<zenoh::Config, BridgeError> {
         let v = serde_json::to_string(&o.connect).expect("strings serialise");
         set(&mut c, "--connect", "connect/endpoints", &v)?;
     }
-    if !o.listen.is_empty() {
+    // Zenoh's peer default listens on every interface at a random port: without --listen
+    // (and without a file that names listeners) the bridge listens nowhere.
+    if !o.listen.is_empty() || o.zenoh_config.is_none() {
         let v = serde_json::to_string(&o.listen).expect("strings serialise");
         set(&mut c, "--listen", "listen/endpoints", &v)?;
     }
     set(&mut c, &what, "timestamping/enabled", "true")?;
+    let listen = listen_endpoints(&c);
+    let auth = auth_configured(&c);
+    super::check_exposure(&listen, o.accept_commands, auth, o.insecure)
+        .map_err(|reason| BridgeError::Config { what, reason })?;
     Ok(c)
+}
+
+/// The endpoints the session will listen on, as the configuration says (a file's
+/// per-mode form `{ peer: [...] }` included).
+fn listen_endpoints(c: &zenoh::Config) -> Vec<String> {
+    let Ok(v) = c.get_json("listen/endpoints") else {
+        return Vec::new();
+    };
+    let v: serde_json::Value = serde_json::from_str(&v).unwrap_or_default();
+    let mut out = Vec::new();
+    let mut push = |v: &serde_json::Value| {
+        if let Some(a) = v.as_array() {
+            out.extend(a.iter().filter_map(|e| e.as_str().map(String::from)));
+        }
+    };
+    match &v {
+        serde_json::Value::Object(per_mode) => per_mode.values().for_each(&mut push),
+        other => push(other),
+    }
+    out
+}
+
+/// Zenoh authenticates the peers that connect: a user-password dictionary, or the public
+/// keys it knows.
+fn auth_configured(c: &zenoh::Config) -> bool {
+    let set = |key: &str| {
+        c.get_json(key)
+            .ok()
+            .and_then(|v| serde_json::from_str::<serde_json::Value>(&v).ok())
+            .is_some_and(|v| !v.is_null())
+    };
+    set("transport/auth/usrpwd/dictionary_file") || set("transport/auth/pubkey/known_keys_file")
 }
 
 fn set(c: &mut zenoh::Config, what: &str, key: &str, value: &str) -> Result<(), BridgeError> {
