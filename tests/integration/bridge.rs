@@ -38,6 +38,24 @@ fn daemon(prefix: &str, robot: &str) -> Child {
     )
 }
 
+/// A bridge for robot `arm` on `prefix`, connected as the Zenoh configuration `file` says,
+/// its counters every 0.2 s.
+fn configured_bridge(prefix: &str, file: &std::path::Path, extra: &[&str]) -> Child {
+    let mut args = vec![
+        "bridge",
+        "--iceoryx-prefix",
+        prefix,
+        "--robot",
+        "arm",
+        "--zenoh-config",
+        file.to_str().unwrap(),
+        "--stats-interval",
+        "0.2",
+    ];
+    args.extend_from_slice(extra);
+    spawn("bridge", &args)
+}
+
 fn sim(prefix: &str, robot: &str) -> Child {
     spawn(
         &format!("sim-{robot}"),
@@ -444,20 +462,7 @@ fn a_zenoh_configuration_file_is_used_as_given() {
     .unwrap();
     let _d = daemon(&prefix, "arm");
     let (_st, stats) = remote.stats("arm");
-    let _b = spawn(
-        "bridge",
-        &[
-            "bridge",
-            "--iceoryx-prefix",
-            &prefix,
-            "--robot",
-            "arm",
-            "--zenoh-config",
-            file.to_str().unwrap(),
-            "--stats-interval",
-            "0.2",
-        ],
-    );
+    let _b = configured_bridge(&prefix, &file, &[]);
     eventually(
         Duration::from_secs(15),
         "the bridge's counters over the configured link",
@@ -655,21 +660,7 @@ fn a_tls_bridge_serves_a_client_of_its_ca_and_refuses_any_other() {
     let _g = PrefixGuard(prefix.clone());
     let _d = daemon(&prefix, "arm");
     let _s = sim(&prefix, "arm");
-    let _b = spawn(
-        "bridge",
-        &[
-            "bridge",
-            "--iceoryx-prefix",
-            &prefix,
-            "--robot",
-            "arm",
-            "--zenoh-config",
-            bridge_config.to_str().unwrap(),
-            "--accept-commands",
-            "--stats-interval",
-            "0.2",
-        ],
-    );
+    let _b = configured_bridge(&prefix, &bridge_config, &["--accept-commands"]);
     std::thread::sleep(Duration::from_millis(300));
     let stranger = client(&other);
     let friend = client(&cell);

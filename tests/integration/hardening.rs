@@ -501,16 +501,27 @@ fn a_controller_faster_than_the_rate_cannot_speed_up_the_limits() {
     }
     assert!(windows > 100, "{windows} windows checked");
     // The time law's steps: never closer than 0.75 of a period in the daemon's clock.
-    let changes: Vec<u64> = answers
+    let changes: Vec<(u64, [f64; 8])> = answers
         .windows(2)
         .filter(|w| w[0].1 != w[1].1)
-        .map(|w| w[1].0)
+        .map(|w| (w[1].0, std::array::from_fn(|j| w[1].1[j] - w[0].1[j])))
         .collect();
     for w in changes.windows(2) {
-        let gap = w[1] - w[0];
+        let gap = w[1].0 - w[0].0;
         assert!(
             gap as f64 >= 0.75 * period_ns as f64 - 1.0,
             "two output steps {gap} ns apart"
         );
+        // The jerk law per step, `|d_next - d| <= jmax T^2`, twice over: a step that
+        // changed nothing does not show between two that did. With the spacing above,
+        // the jerk in real time is bounded by (2 / 0.75^2) jmax.
+        for j in 0..config.robot().dof() {
+            let dd = (w[1].1[j] - w[0].1[j]).abs();
+            let allowed = 2.0 * limits.jerk[j] * t * t;
+            assert!(
+                dd <= allowed * (1.0 + 1e-9) + 1e-12,
+                "joint {j}: consecutive steps differ by {dd}, {allowed} allowed"
+            );
+        }
     }
 }
