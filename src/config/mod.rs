@@ -9,7 +9,9 @@
 //!
 //! Units are SI throughout: m, rad, s, rad/s, rad/s^2.
 
+pub mod ranges;
 mod raw;
+mod robot;
 pub mod urdf;
 mod validate;
 

@@ -75,7 +75,7 @@ fn finite3(name: &str, what: &str, v: &[f64; 3]) -> Result<Vector3<f64>, UrdfErr
 
 fn origin(j: &urdf_rs::Joint) -> Result<Isometry3<f64>, UrdfError> {
     let xyz = finite3(&j.name, "origin xyz", &j.origin.xyz.0)?;
-    let max = super::validate::bounds::LENGTH_M;
+    let max = super::ranges::bounds::LENGTH_M;
     if xyz.amax() > max {
         return Err(joint_err(
             &j.name,
@@ -338,7 +338,7 @@ pub fn chain(text: &str, base: Option<&str>, tip: Option<&str>) -> Result<UrdfCh
         let (lower, upper) = if continuous {
             (f64::NEG_INFINITY, f64::INFINITY)
         } else {
-            let max = super::validate::bounds::POSITION;
+            let max = super::ranges::bounds::POSITION;
             for (what, v) in [("lower", l.lower), ("upper", l.upper)] {
                 if !v.is_finite() || v.abs() > max {
                     return Err(joint_err(

@@ -16,6 +16,7 @@ Ruckig's one-dimensional ramp along the line with the line's limits (the tightes
 `limit_i / |u_i|`), and servoloop is never faster than Ruckig's unconstrained optimum."""
 
 import tomllib
+import time
 
 import numpy as np
 import pytest
@@ -73,11 +74,23 @@ def triggered(prefix):
     stop(proc)
 
 
+# Every answer must be one step of DT. The output stage steps on a wall-clock budget (a
+# sample that comes sooner than 0.75 of a period after the previous step is answered with
+# the previous rates: docs/output-stage.md), so each sample goes out at least 1.1 periods
+# after the daemon's previous tick (its answer's stamp, CLOCK_MONOTONIC like
+# time.monotonic): a daemon that woke late for one sample must not see the next one early.
+PAUSE = 1.1 * DT
+_next_send = [0.0]
+
+
 def tick(client, jog):
+    while time.monotonic() < _next_send[0]:
+        pass
     client.send_jog(list(jog))
     seq = client.publish_joint_state(HOME)
     rates = client.wait_for_answer(seq, timeout_s=1.0, spin_s=0.0002)
     assert rates is not None, f"no answer to joint state {seq}"
+    _next_send[0] = rates.stamp_ns * 1e-9 + PAUSE
     return np.array(rates.velocity[:6])
 
 
