@@ -5,7 +5,6 @@
 
 use crate::common::ipc::{Client, Daemon, PrefixGuard, unique_prefix};
 use crate::common::{TempDir, servoloop, spawn};
-use std::io::Read as _;
 use std::os::unix::fs::PermissionsExt as _;
 use std::path::Path;
 use std::process::Stdio;
@@ -391,14 +390,15 @@ fn hostile_robot_files_are_refused_with_the_limit_they_break() {
 /// full disk exit 1 with a message: never a panic (101).
 #[test]
 fn tools_exit_cleanly_when_stdout_closes_or_fills() {
+    // The reading end closes before the child writes (it is still starting up), so its
+    // first write meets EPIPE: `| head -c 10` does the same to any output longer than
+    // what the pipe takes before head exits.
     let mut child = servoloop()
         .args(["contract", "--json"])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let mut head = [0u8; 10];
-    child.stdout.as_mut().unwrap().read_exact(&mut head).unwrap();
     drop(child.stdout.take());
     let out = child.wait_with_output().unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
