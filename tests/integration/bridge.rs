@@ -499,9 +499,11 @@ fn bench_bridge_measures_every_round_trip_beside_udp() {
     ] {
         let row = &v["round_trips"][k];
         let count = row["count"].as_u64().unwrap_or(0);
-        // 0.5 s at 1 kHz: about 500 round trips (fewer for bridge_daemon, which waits a
-        // random part of a period before each); a path that lost most of them is broken.
-        assert!(count >= 200, "{k}: {count} round trips");
+        // 0.5 s at up to 1 kHz: about 500 round trips on an idle machine, 68 seen with the
+        // idle states left alone and two busy threads (each waits its answer, so a slow
+        // machine does fewer). What is asserted is that the path works: enough answers
+        // for a median, and at most one in 20 lost.
+        assert!(count >= 10, "{k}: {count} round trips");
         let lost = v["lost"][k].as_u64().unwrap_or(0);
         assert!(lost * 20 <= count, "{k}: {lost} lost of {count}");
         let p50 = row["p50_ns"].as_u64().unwrap();
