@@ -23,20 +23,22 @@
 //!
 //! Invariant: no allocation, no clock, no I/O, no panic on any input.
 
-use crate::config::{Config, RobotModel, ServoSettings, SolverKind};
+use crate::config::{Config, RobotModel, ServoSettings};
 use crate::contract::{
     Channel, JointJogCommand, JointRates, JointState, PoseCommand, RejectReason, StatusCode, TwistCommand,
     TwistFrame,
 };
 use crate::kinematics::jerk::JerkShaper;
-use crate::kinematics::{
-    Jacobian, JointVec, Twist, product_vee_trace, rotation_between, shift_reference_point, tool_twist_to_base,
-};
+use crate::kinematics::{Jacobian, JointVec, Twist};
+mod desired;
 mod input;
+mod output;
+mod pose;
 
 use crate::servo::analysis::classify;
+use crate::solver::SingularityClass;
 use crate::solver::fast::FastSolver;
-use crate::solver::{SingularityClass, solve_svd_task};
+use desired::Desired;
 use nalgebra::{Matrix3, Rotation3, Vector3};
 
 /// The newest message of each kind received since the previous tick.
@@ -200,13 +202,6 @@ pub struct Servo {
     pub last_reject: Option<(Channel, RejectReason)>,
 }
 
-/// The most output steps the budget banks: after a pause, the next step may come at
-/// `COALESCE_PERIOD_FRACTION` of a period after the one before it, never sooner.
-const STEP_BUDGET_MAX: f64 = 2.0 - crate::contract::COALESCE_PERIOD_FRACTION;
-
-/// The pose feedforward's low-pass time constant (s): about one frame of a 30 Hz camera.
-const TARGET_VELOCITY_TAU: f64 = 0.033;
-
 fn secs_to_ns(s: f64) -> u64 {
     (s * 1e9).round().clamp(0.0, u64::MAX as f64) as u64
 }
@@ -227,7 +222,7 @@ impl Servo {
             prev_qdot: JointVec::zeros(),
             prev_accel: JointVec::zeros(),
             shaper: JerkShaper::new(&config.robot().limits, 1.0 / s.rate_hz),
-            step_budget: (s.mode != crate::config::LoopMode::Clocked).then_some(STEP_BUDGET_MAX),
+            step_budget: (s.mode != crate::config::LoopMode::Clocked).then_some(output::STEP_BUDGET_START),
             last_tick_ns: None,
             last_seq: [None; Channel::COUNT],
             invalid: [false; Channel::COUNT],
@@ -378,68 +373,11 @@ impl Servo {
         }
     }
 
-    /// Updates the target velocity estimate from a new pose target: the difference to the
-    /// previous target over their stamps, through a first-order low-pass in time (time
-    /// constant `TARGET_VELOCITY_TAU`, so each sample weighs `dt / (dt + tau)`: at a
-    /// camera's 30 Hz, one half; two targets 1 ms apart with independent noise cannot
-    /// swing the estimate by `noise / 1 ms`, only by `noise / (1 ms + tau)`). A target after
-    /// a gap longer than the command timeout (or the first one) starts from zero.
-    fn note_target(&mut self, cmd: &Command) {
-        let Command::Pose {
-            stamp_ns,
-            position,
-            orientation,
-            ..
-        } = *cmd
-        else {
-            return;
-        };
-        match self.last_target {
-            Some((t, p, r)) if stamp_ns > t && stamp_ns - t <= self.command_timeout_ns => {
-                let dt = (stamp_ns - t) as f64 * 1e-9;
-                let v = (position - p) / dt;
-                // Consecutive targets differ by a small rotation: its rotation vector to
-                // first order, `vee(D - D^T) / 2` of `D = R_new R_old^T` (sin(angle) times
-                // the axis; 4e-4 relative error at 0.05 rad), without an acos; a jump is a
-                // bad velocity sample either way, which the low-pass and the speed caps bound.
-                let (sin_axis, _) = product_vee_trace(orientation.matrix(), r.matrix());
-                let w = sin_axis * (1.0 / dt);
-                let gain = dt / (dt + TARGET_VELOCITY_TAU);
-                let (fv, fw) = &mut self.target_velocity;
-                *fv += (v - *fv) * gain;
-                *fw += (w - *fw) * gain;
-            }
-            Some((t, ..)) if stamp_ns <= t => return,
-            _ => self.target_velocity = (Vector3::zeros(), Vector3::zeros()),
-        }
-        self.last_target = Some((stamp_ns, position, orientation));
-    }
-
     /// A good command of any kind is the command in force: every command channel is
     /// healthy again from the servo's point of view.
     fn clear_command_invalid(&mut self) {
         for c in [Channel::Twist, Channel::Jog, Channel::Pose] {
             self.invalid[c.index()] = false;
-        }
-    }
-
-    /// Whether the output stage may step at `now_ns`: always in the clocked mode; in the
-    /// modes that tick on the controller's samples, when the budget the wall-clock time
-    /// since the previous tick earned (one step per period) holds a whole step.
-    fn take_step(&mut self, now_ns: u64) -> bool {
-        let elapsed = self.last_tick_ns.map(|t| now_ns.saturating_sub(t));
-        self.last_tick_ns = Some(now_ns);
-        let Some(budget) = &mut self.step_budget else {
-            return true;
-        };
-        if let Some(e) = elapsed {
-            *budget = (*budget + e as f64 * 1e-9 / self.dt).min(STEP_BUDGET_MAX);
-        }
-        if *budget >= 1.0 {
-            *budget -= 1.0;
-            true
-        } else {
-            false
         }
     }
 
@@ -506,8 +444,12 @@ impl Servo {
             Command::None => false,
             _ => now_ns.saturating_sub(command_stamp) > self.command_timeout_ns,
         };
-        let (desired, with_secondary, sigma_min, lambda) =
-            self.desired_rates(&q, command_expired, now_ns, &mut flags);
+        let Desired {
+            qdot: desired,
+            with_secondary,
+            sigma_min,
+            damping: lambda,
+        } = self.desired_rates(&q, command_expired, now_ns, &mut flags);
         let damping = self.settings.damping;
         let singularity = if sigma_min >= 0.0 {
             classify(&self.robot, &q, sigma_min, &damping)
@@ -517,204 +459,14 @@ impl Servo {
         if lambda > 0.0 && self.tracks_twist() && !command_expired {
             flags |= StatusCode::Damped.flag();
         }
-        let limits = &self.robot.limits;
-        let lags = self.shaper.as_ref().map(|s| &s.braking_lag);
-        let limited = if !with_secondary {
-            self.last_share = 0.0;
-            limits.apply_lagged(&q, &desired, Some(&self.prev_qdot), self.dt, lags)
-        } else {
-            // The secondary motion gives way first: only the share of it that fits the
-            // velocity and acceleration limits beside the primary is added, and none of it
-            // if it makes the position stage cut a joint the primary alone would not.
-            let sec = self.secondary;
-            let share =
-                limits.secondary_share(&desired, &sec, Some(&self.prev_qdot), self.dt, self.last_share);
-            self.last_share = share;
-            let with =
-                limits.apply_lagged(&q, &(desired + sec * share), Some(&self.prev_qdot), self.dt, lags);
-            if with.position_limited != 0 && share > 0.0 {
-                let without = limits.apply_lagged(&q, &desired, Some(&self.prev_qdot), self.dt, lags);
-                if without.position_limited.count_ones() < with.position_limited.count_ones() {
-                    without
-                } else {
-                    with
-                }
-            } else {
-                with
-            }
-        };
-        if limited.velocity_scale < 1.0 || limited.acceleration_scale < 1.0 {
-            flags |= StatusCode::Scaled.flag();
-        }
-        if limited.position_limited != 0 {
-            flags |= StatusCode::JointLimit.flag();
-        }
-        let mut published = limited.qdot;
-        if let Some(shaper) = &self.shaper {
-            let shaped = shaper.shape(&q, &limited.qdot, &self.prev_qdot, &self.prev_accel);
-            if shaped.ramping {
-                flags |= StatusCode::Ramping.flag();
-            }
-            if shaped.position_guarded != 0 {
-                flags |= StatusCode::JointLimit.flag();
-            }
-            self.prev_accel = shaped.acceleration;
-            published = shaped.qdot;
-        }
-        self.prev_qdot = published;
+        let (published, velocity_scale) = self.output_stage(&q, &desired, with_secondary, &mut flags);
         // All MAX_JOINTS entries (zero past dof): a fixed-size copy, no memcpy call.
         out.velocity = std::array::from_fn(|i| published[i]);
         out.flags = flags;
         out.sigma_min = sigma_min;
         out.damping = lambda;
-        out.scale = limited.velocity_scale;
+        out.scale = velocity_scale;
         (out, singularity)
-    }
-
-    /// The rates the command asks for before any limit, the null-space task's projected
-    /// rates (when it is on and a twist is in force), sigma_min and the damping used: the
-    /// damped solve of the twist (tool-frame twists rotated with this tick's FK; the
-    /// untracked rows of a task mask zeroed), or the jog as given. Sets `self.jacobian`.
-    /// Inlined: it is the body of the hot path, split out for reading only.
-    #[inline(always)]
-    fn desired_rates(
-        &mut self,
-        q: &JointVec,
-        command_expired: bool,
-        now_ns: u64,
-        flags: &mut u32,
-    ) -> (JointVec, bool, f64, f64) {
-        let n = self.robot.dof();
-        let tool_frame_twist = matches!(
-            self.command,
-            Command::Twist {
-                frame: TwistFrame::Tool,
-                ..
-            }
-        );
-        let pose_command = matches!(self.command, Command::Pose { .. });
-        let tool_pose = self.update_jacobian(q, (tool_frame_twist || pose_command) && !command_expired);
-        let tool_rot = tool_pose.as_ref().map(|(r, _)| r);
-        let mask = self.settings.task_mask;
-        if self.masked {
-            for (r, tracked) in mask.iter().enumerate() {
-                if !tracked {
-                    self.jacobian.row_mut(r).fill(0.0);
-                }
-            }
-        }
-        let (twist, desired_jog) = match &self.command {
-            Command::None => {
-                *flags |= StatusCode::NoCommand.flag();
-                (Twist::zeros(), None)
-            }
-            _ if command_expired => {
-                *flags |= StatusCode::CommandTimeout.flag();
-                (Twist::zeros(), None)
-            }
-            Command::Twist { frame, twist, .. } => match (frame, tool_rot) {
-                (TwistFrame::Tool, Some(r)) => (tool_twist_to_base(r, twist), None),
-                _ => (*twist, None),
-            },
-            Command::Jog { qdot, .. } => (Twist::zeros(), Some(*qdot)),
-            Command::Pose {
-                position,
-                orientation,
-                stamp_ns,
-                ..
-            } => match &tool_pose {
-                Some(tool) => {
-                    let (twist, error) = pose_twist(
-                        &self.settings.pose,
-                        &self.target_velocity,
-                        tool,
-                        (position, orientation, *stamp_ns),
-                        now_ns,
-                        flags,
-                    );
-                    self.pose_error = error;
-                    (twist, None)
-                }
-                None => (Twist::zeros(), None),
-            },
-        };
-        // The secondary task moves the arm only while a twist is being tracked: with no
-        // command, a jog or a timeout the arm holds still.
-        let ns = &self.settings.nullspace;
-        let z = (ns.is_on() && !command_expired && self.tracks_twist())
-            .then(|| (ns.target - q).component_mul(&ns.weight) * ns.gain);
-        // The solve runs every tick: sigma_min is reported whatever the command.
-        let damping = self.settings.damping;
-        let j = &self.jacobian;
-        let solved = match self.settings.solver {
-            SolverKind::Reference => {
-                let tasks = mask.iter().filter(|t| **t).count();
-                let v = Twist::from_fn(|i, _| if mask[i] { twist[i] } else { 0.0 });
-                solve_svd_task(j, n, tasks, &v, &damping).and_then(|s| {
-                    if let Some(z) = &z {
-                        self.secondary = z - solve_svd_task(j, n, tasks, &(j * z), &damping)?.qdot;
-                    }
-                    Ok((s.qdot, s.sigma_min, s.damping))
-                })
-            }
-            SolverKind::Fast => {
-                let s = self.fast.solve_masked(j, n, &mask, &twist, &damping, z.as_ref());
-                if z.is_some() {
-                    self.secondary = self.fast.secondary;
-                }
-                s.map(|s| (s.qdot, s.sigma_min, s.damping))
-            }
-        };
-        match (solved, desired_jog) {
-            (Ok((qdot, sigma, lambda)), None) => (qdot, z.is_some(), sigma, lambda),
-            (Ok((_, sigma, _)), Some(jog)) => (jog, false, sigma, 0.0),
-            // Only reachable through a non-convergent SVD: hold still, say why.
-            (Err(_), _) => {
-                *flags |= StatusCode::InvalidInput.flag();
-                self.counters.solve_failures += 1;
-                self.last_reject = Some((Channel::JointState, RejectReason::NonFiniteJacobian));
-                (JointVec::zeros(), false, -1.0, 0.0)
-            }
-        }
-    }
-
-    /// A twist is being tracked: a twist command, or a pose command (which becomes one).
-    fn tracks_twist(&self) -> bool {
-        matches!(self.command, Command::Twist { .. } | Command::Pose { .. })
-    }
-
-    /// Sets `self.jacobian` to the Jacobian at `q` (base frame, tool point) and returns,
-    /// when `need_pose`, the tool's pose (rotation, tool point; base frame). The fast solver uses the closed form when the
-    /// robot has one and computes FK only when it must (a tool offset, or a tool-frame
-    /// twist); the reference, and every robot without a closed form, use the general
-    /// chain (the Jacobian written in place during the walk). In place because the
-    /// Jacobian is 384 bytes: returning it costs a memcpy call per tick.
-    fn update_jacobian(&mut self, q: &JointVec, need_pose: bool) -> Option<(Matrix3<f64>, Vector3<f64>)> {
-        let j = &mut self.jacobian;
-        match (self.settings.solver, self.robot.closed_form) {
-            (SolverKind::Fast, Some(cf)) => {
-                cf.fill_padded(q, j);
-                if !self.tool_offset && !need_pose {
-                    return None;
-                }
-                if !self.tool_offset {
-                    // The tool point is the flange: its pose comes off the Jacobian (a few
-                    // cross products), no chain walk.
-                    let (rot, point) = cf.flange_pose(q, j);
-                    let rot = match &self.tool_rotation {
-                        Some(r) => rot * r,
-                        None => rot,
-                    };
-                    return Some((rot, point));
-                }
-                let f = self.robot.chain.frames(q);
-                if self.tool_offset {
-                    *j = shift_reference_point(j, &(f.tool_point - f.flange));
-                }
-                Some((f.tool_rot, f.tool_point))
-            }
-            _ => self.robot.chain.jacobian_into(q, j, need_pose),
-        }
     }
 
     fn reject(&mut self, channel: Channel, reason: RejectReason) -> (Channel, RejectReason) {
@@ -739,79 +491,4 @@ impl Servo {
         *slot = Some(seq);
         restart
     }
-
-    /// The message to publish when the daemon stops: zero rates, the last status, and
-    /// [`crate::contract::FLAG_FINAL`].
-    pub fn final_rates(&mut self, now_ns: u64) -> JointRates {
-        self.out_seq += 1;
-        self.prev_qdot = JointVec::zeros();
-        self.prev_accel = JointVec::zeros();
-        let (command_seq, _) = self.command.seq_stamp();
-        let (js_seq, js_stamp) = self.joint_state.map(|j| (j.seq, j.stamp_ns)).unwrap_or((0, 0));
-        // Also the last output: the final status reports what was published last.
-        self.last = JointRates {
-            seq: self.out_seq,
-            stamp_ns: now_ns,
-            joint_state_seq: js_seq,
-            joint_state_stamp_ns: js_stamp,
-            command_seq,
-            dof: self.robot.dof() as u32,
-            status: self.last_status as u32,
-            flags: self.last_status.flag() | crate::contract::FLAG_FINAL,
-            sigma_min: -1.0,
-            scale: 1.0,
-            ..JointRates::default()
-        };
-        self.last
-    }
-}
-
-/// The twist (base frame, tool point) that moves the tool toward the target pose, and the
-/// pose error (m, rad): proportional to the position error and to the rotation error as
-/// axis-angle, each capped (`servo.pose`), so the speed falls with the error and the tool
-/// arrives without overshoot. Flags ARRIVED within the tolerances. `tool` is the tool's
-/// (rotation, point), `target` the pose command's (position, orientation, stamp), all in the
-/// base frame; `target_velocity` the feedforward's estimate (m/s, rad/s, base frame).
-#[inline(always)]
-fn pose_twist(
-    p: &crate::config::PoseSettings,
-    target_velocity: &(Vector3<f64>, Vector3<f64>),
-    tool: &(Matrix3<f64>, Vector3<f64>),
-    target: (&Vector3<f64>, &Rotation3<f64>, u64),
-    now_ns: u64,
-    flags: &mut u32,
-) -> (Twist, (f64, f64)) {
-    let (tool_rot, tool_point) = tool;
-    let (position, orientation, stamp_ns) = target;
-    // With the feedforward, the target where it is now (moved on by its velocity since
-    // its stamp), not where it was.
-    let (ff_v, ff_w) = if p.feedforward {
-        *target_velocity
-    } else {
-        (Vector3::zeros(), Vector3::zeros())
-    };
-    let age = now_ns.saturating_sub(stamp_ns) as f64 * 1e-9;
-    let e_lin = position + ff_v * age - tool_point;
-    // The orientation moved on to first order (`w age` is at most the angular speed cap
-    // times the command timeout, and at a camera's 30 Hz about 0.05 rad): the rotation
-    // vector of the error plus `w age`, not a composed rotation (two fewer sin/cos).
-    let e_rot = rotation_between(orientation.matrix(), tool_rot) + ff_w * age;
-    let (d_lin2, d_rot2) = (e_lin.norm_squared(), e_rot.norm_squared());
-    if d_lin2 <= p.tolerance_linear * p.tolerance_linear
-        && d_rot2 <= p.tolerance_angular * p.tolerance_angular
-    {
-        *flags |= StatusCode::Arrived.flag();
-    }
-    // Squared first: the square root and the division only when the cap acts.
-    let cap = |v: Vector3<f64>, max: f64| {
-        let n2 = v.norm_squared();
-        if n2 > max * max { v * (max / n2.sqrt()) } else { v }
-    };
-    let v = cap(ff_v + e_lin * p.gain_linear, p.max_linear_speed);
-    let w = cap(ff_w + e_rot * p.gain_angular, p.max_angular_speed);
-    // The error's square roots are off the critical path: only reported.
-    (
-        Twist::new(v.x, v.y, v.z, w.x, w.y, w.z),
-        (d_lin2.sqrt(), d_rot2.sqrt()),
-    )
 }
