@@ -20,6 +20,7 @@
 
 pub mod fast;
 mod lanes;
+mod packed;
 
 use crate::kinematics::{Jacobian, JointVec, MAX_DOF, Twist};
 use nalgebra::SVD;
