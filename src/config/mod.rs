@@ -9,6 +9,7 @@
 //!
 //! Units are SI throughout: m, rad, s, rad/s, rad/s^2.
 
+mod load;
 pub mod ranges;
 mod raw;
 mod robot;
@@ -22,6 +23,7 @@ use crate::solver::Damping;
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
 
+pub use load::{MAX_CONFIG_BYTES, MAX_URDF_BYTES, read_bounded};
 pub use validate::validate_name;
 
 /// The default robot, embedded so every command works without a config path.
@@ -452,75 +454,7 @@ impl Overrides {
     }
 }
 
-/// A configuration file larger than this is refused unread (the shipped ones are 2-6 KiB).
-pub const MAX_CONFIG_BYTES: u64 = 1 << 20;
-/// A URDF larger than this is refused unread: a robot's description without inline meshes
-/// is tens of KiB (the shipped ones 6-15 KiB), a large one with every Gazebo extension a
-/// few hundred.
-pub const MAX_URDF_BYTES: u64 = 4 << 20;
-
-/// The text of `path`, read up to `max` bytes: a larger file (or an endless one, such as
-/// /dev/zero) is refused without reading it whole.
-pub fn read_bounded(path: &Path, max: u64) -> Result<String, String> {
-    use std::io::Read as _;
-    let file = std::fs::File::open(path).map_err(|e| format!("cannot read: {e}"))?;
-    let mut bytes = Vec::new();
-    file.take(max + 1)
-        .read_to_end(&mut bytes)
-        .map_err(|e| format!("cannot read: {e}"))?;
-    if bytes.len() as u64 > max {
-        return Err(format!(
-            "larger than {} MiB: not a configuration or robot description this program reads",
-            max >> 20
-        ));
-    }
-    String::from_utf8(bytes).map_err(|e| format!("not UTF-8 text: {e}"))
-}
-
 impl Config {
-    /// Loads a TOML file, or a URDF with default settings, or the embedded default.
-    pub fn load(source: &ConfigSource, overrides: &Overrides) -> Result<Self, ConfigError> {
-        match (&source.config, &source.urdf) {
-            (Some(_), Some(_)) => Err(ConfigError {
-                file: "(command line)".into(),
-                key: "--urdf".into(),
-                reason: "conflicts with --config: name the URDF in the TOML's [robot] urdf".into(),
-            }),
-            (None, None) => Self::from_toml(DEFAULT_CONFIG_TOML, DEFAULT_CONFIG_NAME, overrides),
-            (Some(p), None) => {
-                let name = p.display().to_string();
-                let text = read_bounded(p, MAX_CONFIG_BYTES).map_err(|reason| ConfigError {
-                    file: name.clone(),
-                    key: "(file)".into(),
-                    reason,
-                })?;
-                let dir = p.parent().unwrap_or(Path::new(""));
-                let raw = parse_raw(&text, &name)?;
-                finish(raw, &name, dir, overrides, false)
-            }
-            (None, Some(u)) => {
-                let name = format!("<--urdf {} with config/urdf_defaults.toml>", u.display());
-                let mut raw = parse_raw(URDF_DEFAULTS_TOML, &name)?;
-                raw.robot.urdf = Some(u.display().to_string());
-                raw.robot.base_link = source.base_link.clone();
-                raw.robot.tip_link = source.tip_link.clone();
-                finish(raw, &name, Path::new(""), overrides, true)
-            }
-        }
-    }
-
-    /// The embedded default, which is known to be valid (a test checks it).
-    pub fn default_irb1400() -> Self {
-        Self::from_toml(DEFAULT_CONFIG_TOML, DEFAULT_CONFIG_NAME, &Overrides::default())
-            .expect("embedded default config is valid")
-    }
-
-    /// TOML text named `file`; a `[robot] urdf` path is relative to the current directory.
-    pub fn from_toml(text: &str, file: &str, overrides: &Overrides) -> Result<Self, ConfigError> {
-        let raw = parse_raw(text, file)?;
-        finish(raw, file, Path::new(""), overrides, false)
-    }
-
     /// Where the configuration came from (a path, or the embedded default's name).
     pub fn source(&self) -> &str {
         &self.source
@@ -541,130 +475,5 @@ impl Config {
     /// `servoloop demo`'s default scenario (`demo.scenario`): a built-in name or a path.
     pub fn demo_scenario(&self) -> Option<&str> {
         self.demo_scenario.as_deref()
-    }
-}
-
-fn parse_raw(text: &str, file: &str) -> Result<raw::RawConfig, ConfigError> {
-    let err = |key: &str, reason: String| ConfigError {
-        file: file.to_string(),
-        key: key.to_string(),
-        reason,
-    };
-    let de = toml::Deserializer::parse(text).map_err(|e| err("(syntax)", describe(text, &e)))?;
-    serde_path_to_error::deserialize(de).map_err(|e| {
-        let path = e.path().to_string();
-        let key = if path == "." || path.is_empty() {
-            "(top level)".to_string()
-        } else {
-            path
-        };
-        err(&key, describe(text, e.inner()))
-    })
-}
-
-/// Overrides, the URDF (read relative to `dir`), then every check. `name_from_urdf`: the
-/// robot is named after the URDF's `<robot name>` (unless `--robot` names it).
-fn finish(
-    mut raw: raw::RawConfig,
-    file: &str,
-    dir: &Path,
-    overrides: &Overrides,
-    name_from_urdf: bool,
-) -> Result<Config, ConfigError> {
-    let err = |key: &str, reason: String| ConfigError {
-        file: file.to_string(),
-        key: key.to_string(),
-        reason,
-    };
-    let applied = overrides.apply(&mut raw);
-    let urdf = match &raw.robot.urdf {
-        None => None,
-        Some(rel) => {
-            if !raw.joints.is_empty() {
-                return Err(err(
-                    "joints",
-                    "a DH table and robot.urdf both describe the kinematics: keep one".into(),
-                ));
-            }
-            let path = dir.join(rel);
-            let shown = path.display().to_string();
-            let text = read_bounded(&path, MAX_URDF_BYTES).map_err(|e| ConfigError {
-                file: shown.clone(),
-                key: "(file)".into(),
-                reason: format!("the URDF (robot.urdf = {rel:?}): {e}"),
-            })?;
-            let chain = urdf::chain(
-                &text,
-                raw.robot.base_link.as_deref(),
-                raw.robot.tip_link.as_deref(),
-            )
-            .map_err(|e| ConfigError {
-                file: shown.clone(),
-                key: e.element,
-                reason: e.reason,
-            })?;
-            if name_from_urdf && overrides.robot_name.is_none() && raw.robot.name == URDF_NAME_PLACEHOLDER {
-                raw.robot.name = service_name(&chain.robot_name);
-            }
-            Some((shown, chain))
-        }
-    };
-    if urdf.is_none() && !raw.joint_limits.is_empty() {
-        return Err(err(
-            "joint_limits",
-            "per-joint limit tables apply to URDF models; a DH table has its limits in [[joints]]".into(),
-        ));
-    }
-    let demo_scenario = raw.demo.as_ref().map(|d| {
-        let s = &d.scenario;
-        if s.contains('/') || s.ends_with(".toml") {
-            dir.join(s).display().to_string()
-        } else {
-            s.clone()
-        }
-    });
-    let mut config = validate::validate(raw, urdf.as_ref()).map_err(|e| match e.file {
-        Some(f) => ConfigError {
-            file: f,
-            key: e.key,
-            reason: e.reason,
-        },
-        // A value that came from the command line is reported under its flag.
-        None => match applied.iter().find(|(k, _)| e.key.starts_with(k)) {
-            Some((_, flag)) => err(&format!("{flag} (overrides {})", e.key), e.reason),
-            None => err(&e.key, e.reason),
-        },
-    })?;
-    config.source = file.to_string();
-    config.demo_scenario = demo_scenario;
-    Ok(config)
-}
-
-/// A URDF robot name as a service-name component: lower case, `[a-z0-9_-]`, at most 32.
-fn service_name(urdf_name: &str) -> String {
-    let s: String = urdf_name
-        .to_lowercase()
-        .chars()
-        .map(|c| {
-            if matches!(c, 'a'..='z' | '0'..='9' | '_' | '-') {
-                c
-            } else {
-                '_'
-            }
-        })
-        .take(32)
-        .collect();
-    if s.is_empty() { "robot".into() } else { s }
-}
-
-/// One-line form of a toml/serde error: its message and the line it points at.
-fn describe(text: &str, e: &toml::de::Error) -> String {
-    let message = e.message().trim().replace('\n', " ");
-    match e.span() {
-        Some(span) => {
-            let line = text[..span.start.min(text.len())].matches('\n').count() + 1;
-            format!("{message} (line {line})")
-        }
-        None => message,
     }
 }

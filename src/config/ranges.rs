@@ -112,4 +112,3 @@ pub(super) fn acceleration_limit(key: &str, v: f64) -> Result<f64, Invalid> {
 pub(super) fn jerk_limit(key: &str, v: f64) -> Result<f64, Invalid> {
     positive_at_most(key, v, bounds::JERK, "rad/s^3 or m/s^3")
 }
-

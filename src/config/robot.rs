@@ -1,13 +1,13 @@
 //! The robot model from the file: a DH table (`[[joints]]`) or a URDF chain with its
 //! `[joint_limits]` overrides, the tool, and the joint limits with where each came from.
 
+use super::ranges::{acceleration_limit, bounds, finite, jerk_limit, length, position_bound, velocity_limit};
 use super::raw::{RawJoint, RawJointLimits, RawRobot, RawTool};
-use super::ranges::{
-    acceleration_limit, bounds, finite, jerk_limit, length, position_bound, velocity_limit,
-};
 use super::urdf::UrdfChain;
 use super::validate::{Invalid, ValidateError, validate_name};
-use super::{ACCELERATION_RAMP_S, ClosedForm, JointLimitSources, LimitSource, ModelSource, RobotModel, UrdfInfo};
+use super::{
+    ACCELERATION_RAMP_S, ClosedForm, JointLimitSources, LimitSource, ModelSource, RobotModel, UrdfInfo,
+};
 use crate::kinematics::irb1400::Irb1400Params;
 use crate::kinematics::limits::JointLimits;
 use crate::kinematics::{Chain, DhJoint, MAX_DOF};
@@ -305,4 +305,3 @@ fn tool(t: &RawTool) -> Result<Isometry3<f64>, Invalid> {
         UnitQuaternion::from_euler_angles(roll, pitch, yaw),
     ))
 }
-

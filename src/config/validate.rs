@@ -1,9 +1,7 @@
 //! Raw file schema -> [`Config`]: every check the rest of the program relies on, each
 //! failure a `(key path, reason)` pair that `Config::from_toml` turns into a [`ConfigError`].
 
-use super::ranges::{
-    bounds, finite, non_negative, non_negative_at_most, positive, positive_at_most,
-};
+use super::ranges::{bounds, finite, non_negative, non_negative_at_most, positive, positive_at_most};
 use super::raw::{RawConfig, RawRealtime, RawServo, RawSim};
 use super::robot::{robot, urdf_robot};
 use super::urdf::UrdfChain;
