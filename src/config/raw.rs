@@ -1,6 +1,6 @@
 //! The file schema: what serde reads from the TOML, before any check. Unknown keys are
 //! errors (a typo must not silently fall back to a default). The field comments here are
-//! the configuration reference; README's table mirrors them.
+//! the configuration reference; docs/configuration.md's table mirrors them.
 
 use super::{ClosedForm, LoopMode, SolverKind};
 use crate::solver::DampingVariant;

@@ -13,7 +13,7 @@
 //! only the directions that are actually near-singular lose accuracy.
 //!
 //! Units: the rows of J are m/rad (linear) and 1 (angular), so singular values, `eps` and
-//! `lambda` are in the mixed unit of an unweighted twist `[m/s, rad/s]`; see README.
+//! `lambda` are in the mixed unit of an unweighted twist `[m/s, rad/s]`; see docs/configuration.md, "Damping and units".
 //!
 //! Invariant: no allocation (fixed-size nalgebra types), no clock, no I/O, no panic on
 //! finite input; non-finite input is an error value.

@@ -1,5 +1,5 @@
 //! Human and JSON renderings of an [`Analysis`] and of a robot summary.
-//! Keys and units of the JSON form are public (README "analyze --json").
+//! Keys and units of the JSON form are public (docs/commands.md, "analyze --json").
 
 use crate::config::Config;
 use crate::contract::LatencySummary;

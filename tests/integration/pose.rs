@@ -191,7 +191,7 @@ fn streamed_rms(config: Config) -> (f64, u64) {
     ((sum2 / count as f64).sqrt(), lp.arm.violations.total())
 }
 
-/// Why the defaults are what they are, as README and the configuration reference say:
+/// Why the defaults are what they are, as docs/configuration.md and the configuration reference say:
 /// with the same 20 ms actuator lag, a gain of 10/s overshoots the step by more than 1 mm
 /// (measured 4.3 mm) where the default 5/s does not; and without the feedforward the
 /// streamed target is tracked with an RMS error above the bound the test above holds
