@@ -100,7 +100,7 @@ fn bench_pong(a: BenchPongArgs) -> anyhow::Result<()> {
     let _ = servoloop::sys::rt::apply(&servoloop::sys::rt::RtOptions::tool(a.cpu));
     if let Some(endpoint) = &a.zenoh {
         #[cfg(feature = "zenoh")]
-        return servoloop::tools::bridge::bench::pong_zenoh(endpoint, &SHUTDOWN).context("bench pong");
+        return servoloop::tools::bench::bridge::pong_zenoh(endpoint, &SHUTDOWN).context("bench pong");
         #[cfg(not(feature = "zenoh"))]
         anyhow::bail!("bench-pong --zenoh {endpoint}: this build has no Zenoh (build with --features zenoh)");
     }
@@ -170,7 +170,7 @@ fn bridge(a: BridgeArgs) -> anyhow::Result<()> {
 
 #[cfg(feature = "zenoh")]
 fn bridge_bench(opts: &bench::BenchOptions, json: bool) -> anyhow::Result<()> {
-    let report = servoloop::tools::bridge::bench::run(opts).context("bench --bridge")?;
+    let report = servoloop::tools::bench::bridge::run(opts).context("bench --bridge")?;
     if json {
         outln!("{}", serde_json::to_string_pretty(&report)?);
     } else {

@@ -140,6 +140,28 @@ pub struct BridgeArgs {
     pub cpu: Vec<usize>,
 }
 
+impl Default for BridgeArgs {
+    /// What `servoloop bridge` means without options.
+    fn default() -> Self {
+        Self {
+            robots: Vec::new(),
+            iceoryx_prefix: None,
+            connect: Vec::new(),
+            listen: Vec::new(),
+            zenoh_config: None,
+            decimate: 1,
+            accept_commands: false,
+            insecure: false,
+            max_command_age: DEFAULT_BRIDGE_COMMAND_AGE_S,
+            max_command_rate: DEFAULT_BRIDGE_COMMAND_RATE_HZ,
+            stats_interval: 1.0,
+            duration: None,
+            nice: 10,
+            cpu: Vec::new(),
+        }
+    }
+}
+
 /// Which robot's services, on which iceoryx2 prefix: every subcommand that talks IPC.
 #[derive(Args, Debug, Clone, Default, PartialEq)]
 pub struct IpcArgs {

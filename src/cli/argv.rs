@@ -3,7 +3,7 @@
 //! rendering back with `Cli::try_parse_from` and compares, so a renamed flag fails there,
 //! not at run time in a child.
 
-use super::args::{BenchPongArgs, IpcArgs, RunArgs, SimArgs, SimRobotArgs};
+use super::args::{BenchPongArgs, BridgeArgs, IpcArgs, RunArgs, SimArgs, SimRobotArgs};
 use crate::config::ConfigSource;
 
 /// A subcommand this binary starts as a child of itself.
@@ -118,5 +118,35 @@ impl ChildArgs for BenchPongArgs {
         opt(argv, "--relay", self.relay.as_ref());
         opt(argv, "--zenoh", self.zenoh.as_ref());
         opt(argv, "--cpu", self.cpu);
+    }
+}
+
+impl ChildArgs for BridgeArgs {
+    const SUBCOMMAND: &'static str = "bridge";
+    fn push_options(&self, argv: &mut Vec<String>) {
+        for r in &self.robots {
+            opt(argv, "--robot", Some(r));
+        }
+        opt(argv, "--iceoryx-prefix", self.iceoryx_prefix.as_ref());
+        for e in &self.connect {
+            opt(argv, "--connect", Some(e));
+        }
+        for e in &self.listen {
+            opt(argv, "--listen", Some(e));
+        }
+        opt(
+            argv,
+            "--zenoh-config",
+            self.zenoh_config.as_ref().map(|p| p.display()),
+        );
+        opt(argv, "--decimate", Some(self.decimate));
+        flag(argv, "--accept-commands", self.accept_commands);
+        flag(argv, "--insecure", self.insecure);
+        opt(argv, "--max-command-age", Some(self.max_command_age));
+        opt(argv, "--max-command-rate", Some(self.max_command_rate));
+        opt(argv, "--stats-interval", Some(self.stats_interval));
+        opt(argv, "--duration", self.duration);
+        opt(argv, "--nice", Some(self.nice));
+        opt(argv, "--cpu", (!self.cpu.is_empty()).then(|| list(&self.cpu)));
     }
 }

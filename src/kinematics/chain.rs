@@ -15,6 +15,16 @@ pub enum JointKind {
     Prismatic,
 }
 
+impl JointKind {
+    /// The URDF's word for it.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Revolute => "revolute",
+            Self::Prismatic => "prismatic",
+        }
+    }
+}
+
 /// One joint as a model describes it (URDF `<joint>`): where its frame sits in the frame
 /// of the link before it, and its axis in its own frame.
 #[derive(Clone, Copy, Debug, PartialEq)]

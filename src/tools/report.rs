@@ -195,7 +195,7 @@ pub fn robot_summary(config: &Config) -> String {
                     s,
                     "{:<20} {:<9} [{:>7.4}, {:>7.4}, {:>7.4}]   [{:>6.3}, {:>6.3}, {:>6.3}]",
                     r.joint_names[i],
-                    format!("{:?}", j.kind).to_lowercase(),
+                    j.kind.as_str(),
                     p.x,
                     p.y,
                     p.z,

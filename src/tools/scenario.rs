@@ -120,6 +120,22 @@ pub enum SegmentKind {
     },
 }
 
+impl SegmentKind {
+    /// The kind's name in a scenario file (`kind = "..."`), for reports.
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            Self::Twist { .. } => "twist",
+            Self::Circle { .. } => "circle",
+            Self::Jog { .. } => "jog",
+            Self::Hold => "hold",
+            Self::Silence => "silence",
+            Self::Nan => "nan",
+            Self::WrongDof => "wrong_dof",
+            Self::Pose { .. } => "pose",
+        }
+    }
+}
+
 #[derive(Clone, Debug, PartialEq)]
 pub struct Segment {
     pub name: String,

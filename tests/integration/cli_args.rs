@@ -219,3 +219,31 @@ fn sim_robot_meets_run_robot() {
     std::thread::sleep(Duration::from_millis(100));
     assert!(receive_newest(&rates).0.is_none());
 }
+
+#[test]
+fn bridge_args_round_trip_through_the_parser() {
+    use servoloop::cli::args::BridgeArgs;
+    for args in [
+        BridgeArgs::default(),
+        BridgeArgs {
+            robots: vec!["a".into(), "b".into()],
+            iceoryx_prefix: Some("p_".into()),
+            connect: vec!["tcp/127.0.0.1:7447".into(), "tls/h:7448".into()],
+            listen: vec!["tls/0.0.0.0:7449".into()],
+            zenoh_config: Some(PathBuf::from("/etc/z.json5")),
+            decimate: 3,
+            accept_commands: true,
+            insecure: true,
+            max_command_age: 0.25,
+            max_command_rate: 500.5,
+            stats_interval: 0.2,
+            duration: Some(1.5),
+            nice: 5,
+            cpu: vec![0, 1],
+        },
+    ] {
+        assert_eq!(parse_back(None, &args).command, Command::Bridge(args));
+    }
+    let bridge = Cli::try_parse_from(["servoloop", "bridge"]).unwrap();
+    assert_eq!(bridge.command, Command::Bridge(BridgeArgs::default()));
+}

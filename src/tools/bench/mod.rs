@@ -13,6 +13,8 @@
 //!    percentile distributions on log scales.
 
 mod baselines;
+#[cfg(feature = "zenoh")]
+pub mod bridge;
 mod plot;
 
 pub use baselines::{pong_iceoryx, pong_udp, relay_udp, timer_floor, udp_pingpong};

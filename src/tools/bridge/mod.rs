@@ -18,8 +18,6 @@
 //! the `zenoh` feature.
 
 #[cfg(feature = "zenoh")]
-pub mod bench;
-#[cfg(feature = "zenoh")]
 pub mod session;
 
 use crate::contract::{CONTRACT_VERSION, Channel};

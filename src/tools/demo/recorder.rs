@@ -51,11 +51,7 @@ impl<'a> Recorder<'a> {
             .iter()
             .map(|s| SegmentReport {
                 name: s.name.clone(),
-                kind: format!("{:?}", s.kind)
-                    .split([' ', '{'])
-                    .next()
-                    .unwrap_or("")
-                    .to_lowercase(),
+                kind: s.kind.as_str().to_string(),
                 start_s: s.start,
                 duration_s: s.duration,
                 ..Default::default()

@@ -18,14 +18,17 @@
 //!   on arrival, rates sent back on the rates event), paced the same way: what the Zenoh
 //!   bridge costs against the alternative users would write themselves.
 
-use super::session::encoding_of;
+use super::{BenchError, BenchOptions, udp_pingpong};
+use crate::cli::args::{BenchPongArgs, BridgeArgs, IpcArgs, RunArgs, SimArgs};
+use crate::cli::argv::argv;
+use crate::config::ConfigSource;
 use crate::contract::{
     CONTRACT_VERSION, JointRates, LatencySummary, TOPIC_JOINT_RATES, TOPIC_TWIST_COMMAND, TwistCommand,
     TwistFrame, payload_bytes, payload_from_bytes,
 };
 use crate::daemon::latency::{new_histogram, summarize};
 use crate::ipc::{self, ClientPorts, monotonic_ns};
-use crate::tools::bench::{BenchError, BenchOptions, udp_pingpong};
+use crate::tools::bridge::session::encoding_of;
 use crate::tools::child::Child;
 use hdrhistogram::Histogram;
 use std::collections::BTreeMap;
@@ -286,7 +289,7 @@ impl Remote {
         let session = zenoh::open(c).wait().map_err(|e| failed("zenoh session", e))?;
         let (tx, answers) = channel();
         let sub = session
-            .declare_subscriber(super::key(robot, TOPIC_JOINT_RATES))
+            .declare_subscriber(crate::tools::bridge::key(robot, TOPIC_JOINT_RATES))
             .callback(move |s| {
                 let now = monotonic_ns();
                 if let Some(r) = payload_from_bytes::<JointRates>(&s.payload().to_bytes()) {
@@ -308,7 +311,7 @@ impl Remote {
         let cmd = still_twist(seq);
         self.session
             .put(
-                super::key(&self.robot, TOPIC_TWIST_COMMAND),
+                crate::tools::bridge::key(&self.robot, TOPIC_TWIST_COMMAND),
                 payload_bytes(&cmd).to_vec(),
             )
             .encoding(encoding_of::<TwistCommand>())
@@ -364,19 +367,20 @@ impl Remote {
 }
 
 fn bridge_child(prefix: &str, robot: &str, endpoint: &str) -> Result<Child, BenchError> {
-    let args = [
+    let args = BridgeArgs {
+        robots: vec![robot.into()],
+        iceoryx_prefix: Some(prefix.into()),
+        connect: vec![endpoint.into()],
+        accept_commands: true,
+        // Every command of the ping-pong is forwarded: the bench measures the path, not
+        // the rate limit.
+        max_command_rate: 1_000_000.0,
+        ..BridgeArgs::default()
+    };
+    Ok(Child::servoloop(
         "bridge",
-        "--iceoryx-prefix",
-        prefix,
-        "--robot",
-        robot,
-        "--connect",
-        endpoint,
-        "--accept-commands",
-        "--max-command-rate",
-        "1000000",
-    ];
-    Ok(Child::servoloop("bridge", &args.map(String::from))?)
+        &argv(&ConfigSource::default(), &args),
+    )?)
 }
 
 /// The local echo: answers each twist at once with rates of the same `command_seq`.
@@ -427,14 +431,14 @@ pub fn pong_zenoh(endpoint: &str, shutdown: &AtomicBool) -> Result<(), BenchErro
     }
     let session = zenoh::open(c).wait().map_err(|e| failed("zenoh session", e))?;
     let rates = session
-        .declare_publisher(super::key(PONG_ROBOT, TOPIC_JOINT_RATES))
+        .declare_publisher(crate::tools::bridge::key(PONG_ROBOT, TOPIC_JOINT_RATES))
         .encoding(encoding_of::<JointRates>())
         .express(true)
         .wait()
         .map_err(|e| failed("zenoh publisher", e))?;
     let answering = session.clone();
     let _sub = session
-        .declare_subscriber(super::key(PONG_ROBOT, TOPIC_TWIST_COMMAND))
+        .declare_subscriber(crate::tools::bridge::key(PONG_ROBOT, TOPIC_TWIST_COMMAND))
         .callback(move |s| {
             if let Some(t) = payload_from_bytes::<TwistCommand>(&s.payload().to_bytes()) {
                 let r = JointRates {
@@ -445,7 +449,7 @@ pub fn pong_zenoh(endpoint: &str, shutdown: &AtomicBool) -> Result<(), BenchErro
                 };
                 let _ = rates
                     .put(payload_bytes(&r).to_vec())
-                    .attachment(super::version_attachment().to_vec())
+                    .attachment(crate::tools::bridge::version_attachment().to_vec())
                     .timestamp(answering.new_timestamp())
                     .wait();
             }
@@ -485,10 +489,11 @@ pub fn run(opts: &BenchOptions) -> Result<BridgeBenchReport, BenchError> {
         let measured = (|| {
             let remote = Remote::new(PONG_ROBOT)?;
             std::thread::sleep(Duration::from_millis(200));
-            let pong = Child::servoloop(
-                "bench-pong",
-                &["bench-pong", "--zenoh", &remote.endpoint].map(String::from),
-            )?;
+            let pong_args = BenchPongArgs {
+                zenoh: Some(remote.endpoint.clone()),
+                ..BenchPongArgs::default()
+            };
+            let pong = Child::servoloop("bench-pong", &argv(&ConfigSource::default(), &pong_args))?;
             let measured = remote
                 .warm_up()
                 .and_then(|()| remote.round_trips(opts.rate_hz, opts.duration, 1000, false));
@@ -532,28 +537,26 @@ pub fn run(opts: &BenchOptions) -> Result<BridgeBenchReport, BenchError> {
     // The bridge with the real daemon.
     let prefix = format!("slbenchbd{}_", std::process::id());
     let robot = "irb1400";
-    let rate = opts.rate_hz.to_string();
-    let mode = format!("{:?}", opts.mode).to_lowercase();
+    let ipc = IpcArgs {
+        robot: None,
+        iceoryx_prefix: Some(prefix.clone()),
+    };
+    let daemon_args = RunArgs {
+        ipc: ipc.clone(),
+        rate: Some(opts.rate_hz),
+        mode: Some(opts.mode),
+        summary_interval: 0.0,
+        ..RunArgs::default()
+    };
+    let sim_args = SimArgs {
+        ipc,
+        rate: opts.rate_hz,
+        ..SimArgs::default()
+    };
+    let source = ConfigSource::default();
     let result = (|| {
-        let daemon = Child::servoloop(
-            "daemon",
-            &[
-                "run",
-                "--iceoryx-prefix",
-                &prefix,
-                "--rate",
-                &rate,
-                "--mode",
-                &mode,
-                "--summary-interval",
-                "0",
-            ]
-            .map(String::from),
-        )?;
-        let sim = Child::servoloop(
-            "sim",
-            &["sim", "--iceoryx-prefix", &prefix, "--rate", &rate].map(String::from),
-        )?;
+        let daemon = Child::servoloop("daemon", &argv(&source, &daemon_args))?;
+        let sim = Child::servoloop("sim", &argv(&source, &sim_args))?;
         let remote = Remote::new(robot)?;
         std::thread::sleep(Duration::from_millis(300));
         let bridge = bridge_child(&prefix, robot, &remote.endpoint)?;
@@ -562,19 +565,13 @@ pub fn run(opts: &BenchOptions) -> Result<BridgeBenchReport, BenchError> {
         let _ = bridge.stop(Duration::from_secs(5));
         // The same daemon through a hand-written UDP bridge.
         let port = std::net::UdpSocket::bind("127.0.0.1:0")?.local_addr()?.port();
-        let relay = Child::servoloop(
-            "bench-pong",
-            &[
-                "bench-pong",
-                "--udp",
-                &port.to_string(),
-                "--relay",
-                robot,
-                "--iceoryx-prefix",
-                &prefix,
-            ]
-            .map(String::from),
-        )?;
+        let relay_args = BenchPongArgs {
+            iceoryx_prefix: Some(prefix.clone()),
+            udp: Some(port),
+            relay: Some(robot.into()),
+            ..BenchPongArgs::default()
+        };
+        let relay = Child::servoloop("bench-pong", &argv(&source, &relay_args))?;
         let relayed = udp_round_trips(port, opts.rate_hz, opts.duration, 1_000_000);
         for c in [relay, sim, daemon] {
             let _ = c.stop(Duration::from_secs(5));
