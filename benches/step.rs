@@ -109,7 +109,15 @@ fn config_jerk(robot: Option<&str>, kind: SolverKind, nullspace: bool, jerk: boo
                     .collect::<Vec<_>>()
                     .join("\n");
             }
-            Config::from_toml(&text, name, &overrides).unwrap()
+            let c = Config::from_toml(&text, name, &overrides).unwrap();
+            // The text edits above are checked by their effect: a file whose formatting
+            // changed would otherwise bench the wrong variant without a word.
+            assert_eq!(c.robot().limits.jerk_limited(), jerk, "{name}: jerk limits");
+            assert!(
+                nullspace || !c.servo().nullspace.is_on(),
+                "{name}: null space left on"
+            );
+            c
         }
     }
 }

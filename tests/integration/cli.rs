@@ -58,7 +58,7 @@ fn assert_rejected(text: &str, name: &str, key: &str, reason: &str) {
 }
 
 #[test]
-fn default_config_checks() {
+fn the_default_configuration_passes_check() {
     let out = bin().arg("check").output().unwrap();
     assert!(out.status.success());
     let stdout = String::from_utf8_lossy(&out.stdout);
@@ -67,7 +67,7 @@ fn default_config_checks() {
 }
 
 #[test]
-fn unknown_key_is_rejected() {
+fn an_unknown_key_is_rejected_naming_it() {
     let t = crate::common::default_toml_with(
         "velocity_limit = 1.9198621771937625  # 110 deg/s\nacceleration_limit = 8.0\njerk_limit = 400.0      # full acceleration in 20 ms\n\n[[joints]]\nname = \"axis3\"",
         "velocity_limit = 1.9198621771937625\nvelocity_limt = 2.0\nacceleration_limit = 8.0\n\n[[joints]]\nname = \"axis3\"",
@@ -166,7 +166,7 @@ fn lower_not_below_upper_is_rejected() {
 }
 
 #[test]
-fn chain_length_is_checked() {
+fn a_chain_of_no_joints_or_too_many_is_refused() {
     // No joints at all.
     let text = servoloop::config::DEFAULT_CONFIG_TOML;
     let head = &text[..text.find("[[joints]]").unwrap()];
@@ -190,7 +190,7 @@ fn chain_length_is_checked() {
 }
 
 #[test]
-fn rate_range_is_checked() {
+fn a_rate_outside_its_range_is_refused() {
     for (name, rate) in [("slow", "0.5"), ("fast", "25000.0")] {
         let t = crate::common::default_toml_with("rate_hz = 1000.0", &format!("rate_hz = {rate}"));
         assert_rejected(&t, name, "servo.rate_hz", "must be within 1..=20000 Hz");

@@ -143,7 +143,6 @@ fn under_load_the_counters_stay_consistent() {
     c.pump_until(T, "serving", |_| {}, |r, _| r.joint_state_seq > 0);
     c.pump_until(T, "a status", |_| {}, |_, s| s.is_some());
     let s0 = c.last_status.unwrap();
-    let t0 = Instant::now();
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let hogs: Vec<_> = (0..2)
         .map(|_| {
@@ -185,7 +184,12 @@ fn under_load_the_counters_stay_consistent() {
         s1.missed_periods - s0.missed_periods,
         s1.latency[0].p999_ns / 1000
     );
-    assert!(t0.elapsed() >= Duration::from_secs(3));
+    // The two statuses bracket the whole loaded stretch (a status left over from before it
+    // would make the count below vacuous); the 0.1 s allows for their 20 ms publication.
+    assert!(
+        elapsed >= 2.9,
+        "the statuses span {elapsed:.2} s of the 3 s under load"
+    );
     // Every 1 ms period is a tick or a missed period: within 2% of the elapsed time (the
     // two status stamps are taken at ticks, up to one period off each).
     let expected = elapsed * 1000.0;

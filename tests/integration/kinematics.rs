@@ -34,7 +34,7 @@ fn default_config_holds_the_reference_dh_table() {
 
 /// Reference page: at q = 0 the tool point is at (955, 0, 1195) mm, tool z along base +x.
 #[test]
-fn home_pose_matches_reference() {
+fn the_home_pose_is_the_reference_pages() {
     let c = irb1400();
     let (r, p) = c.robot().chain.forward(&JointVec::zeros());
     assert!((p - Vector3::new(0.955, 0.0, 1.195)).norm() < 1e-12, "{p}");
@@ -97,7 +97,7 @@ fn tool_offset_shifts_reference_point() {
 /// h = 1e-6: truncation error ~ h^2 |p'''| ~ 1e-12, rounding ~ 1e-16 / h = 1e-10, so a
 /// 1e-8 tolerance has two orders of margin and still catches any wrong entry (O(0.1)).
 #[test]
-fn jacobian_equals_fk_derivative() {
+fn the_jacobian_equals_the_derivative_of_forward_kinematics() {
     let c = irb1400();
     let chain = &c.robot().chain;
     let h = 1e-6;
@@ -127,7 +127,7 @@ fn jacobian_equals_fk_derivative() {
 /// J^T F, with and without a tool offset. Both paths are O(10) flops deep in O(1)
 /// numbers: 1e-12 is ample.
 #[test]
-fn propagation_formulas_match_jacobian() {
+fn velocity_and_force_propagation_match_the_jacobian() {
     let with_tool = Config::from_toml(
         &crate::common::default_toml_with(
             "rotation_rpy = [0.0, 0.0, 0.0]",
@@ -266,7 +266,7 @@ fn singular_configurations_are_found_and_classified() {
 
 /// A generic chain reports `unknown` when near-singular and `none` otherwise.
 #[test]
-fn generic_chain_classes() {
+fn a_generic_chain_is_unknown_near_a_singularity_and_none_elsewhere() {
     let text = crate::common::default_toml_with("closed_form = \"irb1400\"", "closed_form = \"none\"");
     let c = Config::from_toml(&text, "generic.toml", &Overrides::default()).unwrap();
     let (class, _) = class_and_sigma(&c, &joint_vec(&[0.4, 0.3, -0.2, 0.7, 0.0, -0.5]));

@@ -4,33 +4,61 @@
 //! other. The allocation-counting test is its own binary (tests/alloc.rs): its global
 //! allocator would count every other test's allocations.
 
+// Memory and files stay flat over a long run; the interval log rotates.
 mod aging;
+// `servoloop bridge` with real processes on 127.0.0.1 (feature `zenoh`).
 #[cfg(feature = "zenoh")]
 mod bridge;
+// The bridge tests' remote host (a Zenoh session) and their shared helpers.
 #[cfg(feature = "zenoh")]
 mod bridge_remote;
+// The binary's subcommands and their errors, through the real binary.
 mod cli;
+// Every argv rendered for a child parses back; bad arguments exit 2 before a child starts.
 mod cli_args;
+// Shared helpers: the seeded RNG, configurations, the real-daemon harness.
 mod common;
+// The IPC contract's sizes, offsets, codes and names, as documented.
 mod contract_layout;
+// The daemon's loop with real iceoryx2 clients: answers, watchdogs, restarts.
 mod daemon;
+// `servoloop demo` on every scenario and shipped robot.
 mod demo;
+// The fast solver against the SVD reference, for every chain and task mask.
 mod fast_solver;
+// Faults and load: killed clients, bad messages, the loop thread's I/O and priority.
 mod faults;
+// The hostile probe's cases: files, values, robot files, pipes, fast controllers.
 mod hardening;
+// Histogram files and the tools that read them (`stats`, `bench`).
 mod histograms;
+// The jerk-limited output stage: its bounds, its time law, against its properties.
 mod jerk;
+// Forward kinematics and Jacobians: the chain, the closed form, the recursions.
 mod kinematics;
+// The layering ARCHITECTURE.md states, checked on the source.
 mod layers;
+// The velocity, acceleration and position stages, as properties.
 mod limits;
+// Several daemons and robots on one host and prefix.
 mod many_robots;
+// Pose tracking: arrival, gains, feedforward, rejected targets.
 mod pose;
+// The arrival predictor on synthetic sequences.
 mod predict;
+// Every shipped robot and URDF loading, end to end.
 mod robots;
+// The simulator's robot model (lag, delay, noise, limit counts).
 mod sim_model;
+// Damped least squares: the reference solve, damping, the bound at the singularity.
 mod solver;
+// One command source in control per kind; takeovers and conflicts.
 mod sources;
+// The pure step: watchdogs, command selection, status flags, without IPC.
 mod step;
+// The pure step's invariants over random inputs (proptest).
 mod step_props;
+// Every bad URDF exits 2 naming the element.
 mod urdf_errors;
+// The wake strategies with a controller: predictive, phase-locked, triggered.
 mod wake_modes;

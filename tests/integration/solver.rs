@@ -46,7 +46,7 @@ fn reproduces_the_twist_away_from_singularities() {
 /// the normal equations square the condition number (<= (2.1/lambda)^2 ~ 2e3 with
 /// lambda >= 0.05 near singularities), so their own error is ~1e-12.
 #[test]
-fn equals_normal_equations() {
+fn the_uniform_solution_equals_the_damped_normal_equations() {
     let c = irb1400();
     let d = c.servo().damping;
     let mut rng = Rng::new(11);
