@@ -195,115 +195,198 @@ pub fn chain(text: &str, base: Option<&str>, tip: Option<&str>) -> Result<UrdfCh
         element: "(xml)".into(),
         reason: format!("not a readable URDF: {}", e.to_string().replace('\n', " ")),
     })?;
-    let mut links = BTreeSet::new();
-    for l in &robot.links {
-        if !links.insert(l.name.as_str()) {
-            return Err(link_err(&l.name, "defined twice"));
-        }
-    }
-    // child link -> index of the joint that has it as child; parent link -> its joints.
-    let mut parent_of: BTreeMap<&str, usize> = BTreeMap::new();
-    let mut children: BTreeMap<&str, Vec<usize>> = BTreeMap::new();
-    let mut joint_names = BTreeSet::new();
-    for (k, j) in robot.joints.iter().enumerate() {
-        if !joint_names.insert(j.name.as_str()) {
-            return Err(joint_err(&j.name, "defined twice"));
-        }
-        for (role, link) in [("parent", &j.parent.link), ("child", &j.child.link)] {
-            if !links.contains(link.as_str()) {
-                return Err(joint_err(
-                    &j.name,
-                    format!("its {role} link {link:?} does not exist"),
-                ));
+    let tree = Tree::of(&robot)?;
+    let base = tree.base(base)?;
+    let tip = tree.tip(&base, tip)?;
+    let path = tree.path(&base, &tip)?;
+    let Movable {
+        joints,
+        tip: tip_pose,
+        folded,
+    } = movable_joints(&robot, &path, &base, &tip)?;
+    let on_path: BTreeSet<usize> = path.iter().copied().collect();
+    let ignored = (0..robot.joints.len())
+        .filter(|k| !on_path.contains(k))
+        .map(|k| robot.joints[k].name.clone())
+        .collect();
+    Ok(UrdfChain {
+        robot_name: robot.name,
+        base_link: base,
+        tip_link: tip,
+        joints,
+        tip: tip_pose,
+        folded,
+        ignored,
+    })
+}
+
+/// A URDF's links and joints as a tree: each link's parent joint and each link's child
+/// joints, checked to be a tree (every name once, every link a joint names exists, one
+/// parent per link, no cycle).
+struct Tree<'a> {
+    robot: &'a urdf_rs::Robot,
+    links: BTreeSet<&'a str>,
+    /// Child link -> the index of the joint that has it as child.
+    parent_of: BTreeMap<&'a str, usize>,
+    /// Parent link -> its joints.
+    children: BTreeMap<&'a str, Vec<usize>>,
+}
+
+impl<'a> Tree<'a> {
+    fn of(robot: &'a urdf_rs::Robot) -> Result<Self, UrdfError> {
+        let mut links = BTreeSet::new();
+        for l in &robot.links {
+            if !links.insert(l.name.as_str()) {
+                return Err(link_err(&l.name, "defined twice"));
             }
         }
-        if let Some(&other) = parent_of.get(j.child.link.as_str()) {
-            return Err(link_err(
-                &j.child.link,
-                format!(
-                    "is the child of two joints ({:?} and {:?}): a URDF is a tree",
-                    robot.joints[other].name, j.name
-                ),
-            ));
-        }
-        parent_of.insert(&j.child.link, k);
-        children.entry(&j.parent.link).or_default().push(k);
-    }
-    check_acyclic(&links, |l| {
-        parent_of.get(l).map(|&k| robot.joints[k].parent.link.as_str())
-    })?;
-    let base = match base {
-        Some(b) => {
-            if !links.contains(b) {
-                return Err(link_err(b, "base link does not exist"));
+        // child link -> index of the joint that has it as child; parent link -> its joints.
+        let mut parent_of: BTreeMap<&str, usize> = BTreeMap::new();
+        let mut children: BTreeMap<&str, Vec<usize>> = BTreeMap::new();
+        let mut joint_names = BTreeSet::new();
+        for (k, j) in robot.joints.iter().enumerate() {
+            if !joint_names.insert(j.name.as_str()) {
+                return Err(joint_err(&j.name, "defined twice"));
             }
-            b.to_string()
-        }
-        None => {
-            let roots: Vec<&str> = links
-                .iter()
-                .copied()
-                .filter(|l| !parent_of.contains_key(l))
-                .collect();
-            match roots.as_slice() {
-                [r] => r.to_string(),
-                _ => {
-                    return Err(UrdfError {
-                        element: "(robot)".into(),
-                        reason: format!("has {} root links {roots:?}: give --base-link", roots.len()),
-                    });
-                }
-            }
-        }
-    };
-    let tip = match tip {
-        Some(t) => {
-            if !links.contains(t) {
-                return Err(link_err(t, "tip link does not exist"));
-            }
-            t.to_string()
-        }
-        None => {
-            let mut leaves = Vec::new();
-            let mut stack = vec![base.as_str()];
-            while let Some(l) = stack.pop() {
-                match children.get(l) {
-                    Some(ks) => stack.extend(ks.iter().map(|&k| robot.joints[k].child.link.as_str())),
-                    None => leaves.push(l),
-                }
-            }
-            leaves.sort_unstable();
-            match leaves.as_slice() {
-                [t] if *t != base => t.to_string(),
-                [_] => return Err(link_err(&base, "has no joints below it")),
-                _ => {
-                    return Err(link_err(
-                        &base,
-                        format!("the tree below it branches: give --tip-link, one of {leaves:?}"),
+            for (role, link) in [("parent", &j.parent.link), ("child", &j.child.link)] {
+                if !links.contains(link.as_str()) {
+                    return Err(joint_err(
+                        &j.name,
+                        format!("its {role} link {link:?} does not exist"),
                     ));
                 }
             }
+            if let Some(&other) = parent_of.get(j.child.link.as_str()) {
+                return Err(link_err(
+                    &j.child.link,
+                    format!(
+                        "is the child of two joints ({:?} and {:?}): a URDF is a tree",
+                        robot.joints[other].name, j.name
+                    ),
+                ));
+            }
+            parent_of.insert(&j.child.link, k);
+            children.entry(&j.parent.link).or_default().push(k);
         }
-    };
-    // The path, tip to base.
-    let mut path = Vec::new();
-    let mut link = tip.as_str();
-    while link != base {
-        let Some(&k) = parent_of.get(link) else {
-            return Err(link_err(&tip, format!("is not below the base link {base:?}")));
+        check_acyclic(&links, |l| {
+            parent_of.get(l).map(|&k| robot.joints[k].parent.link.as_str())
+        })?;
+        Ok(Self {
+            robot,
+            links,
+            parent_of,
+            children,
+        })
+    }
+
+    /// The base link: the one named, or the unique root.
+    fn base(&self, base: Option<&str>) -> Result<String, UrdfError> {
+        let (links, parent_of) = (&self.links, &self.parent_of);
+        let base = match base {
+            Some(b) => {
+                if !links.contains(b) {
+                    return Err(link_err(b, "base link does not exist"));
+                }
+                b.to_string()
+            }
+            None => {
+                let roots: Vec<&str> = links
+                    .iter()
+                    .copied()
+                    .filter(|l| !parent_of.contains_key(l))
+                    .collect();
+                match roots.as_slice() {
+                    [r] => r.to_string(),
+                    _ => {
+                        return Err(UrdfError {
+                            element: "(robot)".into(),
+                            reason: format!("has {} root links {roots:?}: give --base-link", roots.len()),
+                        });
+                    }
+                }
+            }
         };
-        path.push(k);
-        link = &robot.joints[k].parent.link;
+        Ok(base)
     }
-    path.reverse();
-    if path.is_empty() {
-        return Err(link_err(&tip, "is the base link itself: the chain has no joints"));
+
+    /// The tip link: the one named, or the unique leaf below `base`.
+    fn tip(&self, base: &str, tip: Option<&str>) -> Result<String, UrdfError> {
+        let (links, children, robot) = (&self.links, &self.children, self.robot);
+        let tip = match tip {
+            Some(t) => {
+                if !links.contains(t) {
+                    return Err(link_err(t, "tip link does not exist"));
+                }
+                t.to_string()
+            }
+            None => {
+                let mut leaves = Vec::new();
+                let mut stack = vec![base];
+                while let Some(l) = stack.pop() {
+                    match children.get(l) {
+                        Some(ks) => stack.extend(ks.iter().map(|&k| robot.joints[k].child.link.as_str())),
+                        None => leaves.push(l),
+                    }
+                }
+                leaves.sort_unstable();
+                match leaves.as_slice() {
+                    [t] if *t != base => t.to_string(),
+                    [_] => return Err(link_err(base, "has no joints below it")),
+                    _ => {
+                        return Err(link_err(
+                            base,
+                            format!("the tree below it branches: give --tip-link, one of {leaves:?}"),
+                        ));
+                    }
+                }
+            }
+        };
+        Ok(tip)
     }
+
+    /// The joints from `base` to `tip`, base first.
+    fn path(&self, base: &str, tip: &str) -> Result<Vec<usize>, UrdfError> {
+        let (parent_of, robot) = (&self.parent_of, self.robot);
+        // The path, tip to base.
+        let mut path = Vec::new();
+        let mut link = tip;
+        while link != base {
+            let Some(&k) = parent_of.get(link) else {
+                return Err(link_err(tip, format!("is not below the base link {base:?}")));
+            };
+            path.push(k);
+            link = &robot.joints[k].parent.link;
+        }
+        path.reverse();
+        if path.is_empty() {
+            return Err(link_err(tip, "is the base link itself: the chain has no joints"));
+        }
+        Ok(path)
+    }
+}
+
+/// What [`movable_joints`] finds on a path.
+struct Movable {
+    joints: Vec<UrdfJoint>,
+    /// The tip link's pose in the last movable joint's frame.
+    tip: Isometry3<f64>,
+    /// The fixed joints folded in.
+    folded: Vec<String>,
+}
+
+/// The movable joints on `path` with their limits, fixed joints folded into the next
+/// one's origin; also the tip's pose after the last movable joint and the folded joints.
+fn movable_joints(
+    robot: &urdf_rs::Robot,
+    path: &[usize],
+    base: &str,
+    tip: &str,
+) -> Result<Movable, UrdfError> {
     let mut joints = Vec::new();
     let mut folded = Vec::new();
     // Fixed transforms since the last movable joint.
     let mut pending = Isometry3::identity();
-    for &k in &path {
+    for &k in path {
         let j = &robot.joints[k];
         let o = origin(j)?;
         let kind = match &j.joint_type {
@@ -384,22 +467,13 @@ pub fn chain(text: &str, base: Option<&str>, tip: Option<&str>) -> Result<UrdfCh
     }
     if joints.is_empty() {
         return Err(link_err(
-            &tip,
+            tip,
             format!("only fixed joints lie between {base:?} and it"),
         ));
     }
-    let on_path: BTreeSet<usize> = path.iter().copied().collect();
-    let ignored = (0..robot.joints.len())
-        .filter(|k| !on_path.contains(k))
-        .map(|k| robot.joints[k].name.clone())
-        .collect();
-    Ok(UrdfChain {
-        robot_name: robot.name,
-        base_link: base,
-        tip_link: tip,
+    Ok(Movable {
         joints,
         tip: pending,
         folded,
-        ignored,
     })
 }
