@@ -135,7 +135,7 @@ pub struct RunSummary {
     pub latency: [LatencySummary; LATENCY_COUNT],
     pub dead_nodes_cleaned: u64,
     /// Which tier of the fast solver answered how often (all zero with the reference
-    /// solver): SVD answers are the ticks that cost microseconds instead of ~250 ns.
+    /// solver): SVD answers are the slow ticks (docs/benchmarks.md).
     pub solver_tiers: FastStats,
 }
 
