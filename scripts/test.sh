@@ -5,8 +5,8 @@
 #    127.0.0.1; benches and examples are built and smoke-run). .ci/run checks the default
 #    build (without the bridge) apart: clippy, and the portable-lanes run.
 # 2. The Python client's suite (pytest) against the real daemon, in a virtual environment
-#    this script creates and fills from PyPI (clients/python/requirements-test.txt:
-#    iceoryx2==0.10.0, numpy, pytest, vermin, prometheus-client, ruckig, pin, eclipse-zenoh).
+#    this script creates and fills from PyPI: the client itself with its `test` extra
+#    (clients/python/pyproject.toml, the one list of its dependencies).
 # The last line is the total over all suites, "N passed, M failed".
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -26,7 +26,7 @@ venv=target/pyvenv
 if [ ! -x "$venv/bin/python" ]; then
   python3 -m venv "$venv"
 fi
-"$venv/bin/pip" install --quiet --disable-pip-version-check -r clients/python/requirements-test.txt
+"$venv/bin/pip" install --quiet --disable-pip-version-check "./clients/python[test]"
 # The binary the Python suite runs: with the bridge (tests/test_bridge.py).
 cargo build --release --quiet --features zenoh
 pylog=$(mktemp)

@@ -85,6 +85,9 @@ def test_names_and_codes_match_the_rust_table():
     for s in dump["statuses"]:
         assert s["flag"] == (0 if s["code"] == 0 else 1 << s["code"]), s
     assert {r["code"]: r["name"] for r in dump["reject_reasons"]} == sc.REJECT_REASONS
+    # The IntEnums are the same table: a status code from the wire is a `Status`.
+    assert {s["code"]: sc.Status(s["code"]).name for s in dump["statuses"]} == sc.STATUS_NAMES
+    assert {r["code"]: sc.RejectReason(r["code"]).name for r in dump["reject_reasons"]} == sc.REJECT_REASONS
     assert {c["code"]: c["topic"] for c in dump["channels"]} == sc.CHANNELS
     assert {m["code"]: m["name"] for m in dump["modes"]} == sc.MODES
     assert dump["latency"] == sc.LATENCY_NAMES
@@ -291,3 +294,12 @@ def test_a_pose_step_converges_through_real_processes(prefix):
         assert status.rejected_pose == 0 and status.hard_stops == 0
     finally:
         stop(daemon, sim)
+
+
+def test_a_client_as_a_context_manager_closes_its_node(prefix):
+    """Leaving the `with` block drops the node and its ports; the prefix's files can then go
+    while the process lives on."""
+    with sc.Client("irb1400", iceoryx_prefix=prefix, node_name="ctx-test") as c:
+        c.send_twist([0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+        assert c.node is not None
+    assert c.node is None and not c._ports

@@ -101,7 +101,7 @@ THIRD_PARTY = [
 @pytest.mark.parametrize("rel,tip,tags", THIRD_PARTY)
 def test_third_party_urdfs_match_pinocchio(rel, tip, tags):
     urdf = ERD / rel
-    assert urdf.is_file(), f"example-robot-data is installed (requirements-test.txt): {urdf}"
+    assert urdf.is_file(), f"example-robot-data is installed (the `test` extra of pyproject.toml): {urdf}"
     text = urdf.read_text()
     for tag in tags:
         assert tag in text, f"{rel} has {tag}"

@@ -1,0 +1,186 @@
+"""The IPC contract of docs/ipc-contract.md: its names, codes and payload types, field for
+field as ctypes structures. `tests/test_client.py` compares every entry with what the Rust
+side prints (`servoloop contract --json`). Units: SI, angles in rad, stamps
+CLOCK_MONOTONIC ns (`time.monotonic_ns()`)."""
+
+from __future__ import annotations
+
+import ctypes
+from enum import IntEnum
+from typing import Dict, List, Tuple, Type
+
+# The contract's names and codes, mirrored from the Rust side's one table
+# (`servoloop contract --json`); tests/test_client.py compares every entry against it.
+CONTRACT_VERSION = 5
+MAX_JOINTS = 8
+FRAME_BASE = 0
+FRAME_TOOL = 1
+FLAG_FINAL = 1 << 31
+# The event services carry only the default event id 0: whoever creates one gives it one
+# counter, so each wait drains one instead of iceoryx2's default 256.
+EVENT_ID_MAX_VALUE = 0
+# PoseCommand.frame (version 4): base frame only.
+POSE_FRAME_BASE = 0
+
+
+class Status(IntEnum):
+    """`JointRates.status` and `ServoStatus.status` (docs/ipc-contract.md, "Status codes")."""
+
+    OK = 0
+    DAMPED = 1
+    SCALED = 2
+    JOINT_LIMIT = 3
+    COMMAND_TIMEOUT = 4
+    STALE_JOINT_STATE = 5
+    INVALID_INPUT = 6
+    NO_COMMAND = 7
+    SOURCE_CONFLICT = 8
+    ARRIVED = 9
+    RAMPING = 10
+
+
+# code -> name, as `servoloop contract --json` lists them.
+STATUS_NAMES: Dict[int, str] = {s.value: s.name for s in Status}
+TOPIC_JOINT_STATE = "joint_state"
+TOPIC_TWIST_COMMAND = "twist_command"
+TOPIC_JOG_COMMAND = "jog_command"
+TOPIC_POSE_COMMAND = "pose_command"
+TOPIC_JOINT_RATES = "joint_rates"
+TOPIC_STATUS = "status"
+
+
+class RejectReason(IntEnum):
+    """`ServoStatus.last_reject_reason` (0 = none yet; docs/ipc-contract.md, "Rejected messages")."""
+
+    NON_FINITE = 1
+    WRONG_DOF = 2
+    OUT_OF_RANGE = 3
+    FUTURE_STAMP = 4
+    BAD_FRAME = 5
+    BAD_QUATERNION = 6
+    UNREACHABLE = 7
+    NON_FINITE_JACOBIAN = 8
+
+
+REJECT_REASONS: Dict[int, str] = {r.value: r.name for r in RejectReason}
+# ServoStatus.last_reject_channel -> the topic the message came on.
+CHANNELS = {1: TOPIC_JOINT_STATE, 2: TOPIC_TWIST_COMMAND, 3: TOPIC_JOG_COMMAND, 4: TOPIC_POSE_COMMAND}
+# ServoStatus.mode.
+MODES = {0: "clocked", 1: "triggered", 2: "polling", 3: "predictive"}
+# ServoStatus.latency, in index order (version 3: six entries).
+LATENCY_NAMES: List[str] = ["wake", "compute", "tick", "input_age", "prediction_error", "spin"]
+
+_u32, _u64, _f64 = ctypes.c_uint32, ctypes.c_uint64, ctypes.c_double
+_joints = _f64 * MAX_JOINTS
+
+
+class JointState(ctypes.Structure):
+    """Measured joint positions (rad) and velocities (rad/s), from the controller."""
+
+    _fields_ = [("seq", _u64), ("stamp_ns", _u64), ("dof", _u32), ("reserved", _u32),
+                ("position", _joints), ("velocity", _joints)]
+
+    @staticmethod
+    def type_name() -> str:
+        return "servoloop::JointState"
+
+
+class TwistCommand(ctypes.Structure):
+    """Tool-point twist: linear (m/s) and angular (rad/s), axes of `frame` (0 base, 1 tool)."""
+
+    _fields_ = [("seq", _u64), ("stamp_ns", _u64), ("frame", _u32), ("reserved", _u32),
+                ("linear", _f64 * 3), ("angular", _f64 * 3)]
+
+    @staticmethod
+    def type_name() -> str:
+        return "servoloop::TwistCommand"
+
+
+class JointJogCommand(ctypes.Structure):
+    """Joint rates (rad/s)."""
+
+    _fields_ = [("seq", _u64), ("stamp_ns", _u64), ("dof", _u32), ("reserved", _u32),
+                ("velocity", _joints)]
+
+    @staticmethod
+    def type_name() -> str:
+        return "servoloop::JointJogCommand"
+
+
+class PoseCommand(ctypes.Structure):
+    """Target tool pose (version 4): position (m) and orientation, a unit quaternion x, y, z, w,
+    both in the base frame (`frame` 0). Keep publishing it: it times out like a twist."""
+
+    _fields_ = [("seq", _u64), ("stamp_ns", _u64), ("frame", _u32), ("reserved", _u32),
+                ("position", _f64 * 3), ("orientation", _f64 * 4)]
+
+    @staticmethod
+    def type_name() -> str:
+        return "servoloop::PoseCommand"
+
+
+class JointRates(ctypes.Structure):
+    """The daemon's joint-rate commands (rad/s) and what it knows about them."""
+
+    _fields_ = [("seq", _u64), ("stamp_ns", _u64), ("joint_state_seq", _u64),
+                ("joint_state_stamp_ns", _u64), ("command_seq", _u64), ("dof", _u32),
+                ("status", _u32), ("flags", _u32), ("reserved", _u32), ("velocity", _joints),
+                ("sigma_min", _f64), ("damping", _f64), ("scale", _f64)]
+
+    @staticmethod
+    def type_name() -> str:
+        return "servoloop::JointRates"
+
+
+class LatencySummary(ctypes.Structure):
+    _fields_ = [("count", _u64), ("p50_ns", _u64), ("p99_ns", _u64), ("p999_ns", _u64),
+                ("max_ns", _u64)]
+
+    @staticmethod
+    def type_name() -> str:
+        return "servoloop::LatencySummary"
+
+
+class ServoStatus(ctypes.Structure):
+    """Telemetry, every 20 ms: counters and latency percentiles."""
+
+    _fields_ = [("seq", _u64), ("stamp_ns", _u64), ("contract_version", _u32), ("status", _u32),
+                ("flags", _u32), ("dof", _u32), ("mode", _u32), ("last_reject_reason", _u32),
+                ("last_reject_channel", _u32), ("reserved", _u32), ("rate_hz", _f64),
+                ("ticks", _u64), ("missed_periods", _u64), ("rejected_joint_state", _u64),
+                ("rejected_twist", _u64), ("rejected_jog", _u64), ("status_changes", _u64),
+                ("publisher_restarts", _u64), ("last_joint_state_seq", _u64),
+                ("last_command_seq", _u64), ("sigma_min", _f64), ("damping", _f64),
+                ("scale", _f64), ("latency", LatencySummary * 6),
+                # contract version 2
+                ("rejected_foreign_source", _u64), ("source_takeovers", _u64),
+                ("send_failures", _u64), ("notify_failures", _u64), ("receive_failures", _u64),
+                # contract version 3
+                ("joint_state_period", _f64), ("clock_drift_ppm", _f64),
+                ("arrivals_on_time", _u64), ("arrivals_early", _u64), ("arrivals_late", _u64),
+                ("phase_lock", _u32), ("reserved2", _u32),
+                # contract version 4
+                ("rejected_pose", _u64), ("hard_stops", _u64),
+                ("pose_error_linear", _f64), ("pose_error_angular", _f64),
+                # contract version 5
+                ("histogram_write_failures", _u64), ("coalesced_ticks", _u64),
+                ("solve_failures", _u64)]
+
+    @staticmethod
+    def type_name() -> str:
+        return "servoloop::ServoStatus"
+
+
+# topic -> (payload type, has an event service of the same name).
+SERVICES: Dict[str, Tuple[Type[ctypes.Structure], bool]] = {
+    TOPIC_JOINT_STATE: (JointState, True),
+    TOPIC_TWIST_COMMAND: (TwistCommand, False),
+    TOPIC_JOG_COMMAND: (JointJogCommand, False),
+    TOPIC_POSE_COMMAND: (PoseCommand, False),
+    TOPIC_JOINT_RATES: (JointRates, True),
+    TOPIC_STATUS: (ServoStatus, False),
+}
+
+
+def service_name(robot: str, topic: str) -> str:
+    return f"servoloop/{robot}/{topic}"
