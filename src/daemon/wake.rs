@@ -329,9 +329,8 @@ impl PhaseLock {
         if let Some(plan) = self.a.plan(deadline.saturating_sub(period / 2)) {
             // The event ends the wait when the sample comes; the deadline only has to be
             // after the latest usual arrival, and far enough after it that the next wait
-            // re-arms the timer before it fires: a timer that expired during the tick cost
-            // it an interrupt (on this VM an exit; runs with the deadline at the window's
-            // end had a tick p50 of 14 us against 4-7 us in triggered mode).
+            // re-arms the timer before it fires: a timer that expires during the tick costs
+            // it an interrupt (on a VM, an exit).
             let target = plan.window_end_ns + period / DEADLINE_AFTER_WINDOW;
             let offset = wrap(target as i64 - deadline as i64, period as i64);
             let max = (MAX_SLEW * period as f64) as i64;

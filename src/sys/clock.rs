@@ -132,10 +132,9 @@ impl Ticker {
 ///
 /// Why: a wait with a short timeout arms a kernel timer on each call, and it is usually the
 /// CPU's earliest, so arming it and cancelling it when the event comes first each reprogram
-/// the timer hardware. On a virtual machine each reprogram is a VM exit: on the development
-/// machine a simulator that waited for its answers with `ppoll` timeouts of under a period
-/// had a round trip of 35-40 us p50, against 16-21 us with a 10 ms timeout (alternating
-/// runs of `bench --mode triggered`; docs/ipc-contract.md). A cycle timer is armed once per
+/// the timer hardware. On a virtual machine each reprogram is a VM exit, which doubled a
+/// waiting simulator's round trip (docs/ipc-contract.md, "Waiting for the answer"). A
+/// cycle timer is armed once per
 /// cycle, ahead of time, and is not cancelled when the event wins: the wait itself sets no
 /// timer.
 pub struct CycleTimer {

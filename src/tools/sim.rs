@@ -437,9 +437,7 @@ pub fn run(config: &Config, opts: &SimOptions, shutdown: &AtomicBool) -> Result<
             // exactly (the event wait is not precise enough to clock the robot). A
             // simulator that blocks for its answers ends that wait on the cycle timer; one
             // that spins for them first (`--spin-us`) rarely blocks, and keeps the plain
-            // timeout and sleep: with the cycle timer, predictive runs at 10 kHz were
-            // slower (round trip p50 3.9-11.6 us against 3.3-3.9 us, alternating runs;
-            // the cause was not found).
+            // timeout and sleep, which measured faster for it.
             let deadline = ticker.next_deadline_ns();
             let wait_end = deadline - guard_ns;
             loop {
