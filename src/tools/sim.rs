@@ -350,180 +350,265 @@ fn write_round_trip(dir: &std::path::Path, h: &hdrhistogram::Histogram<u64>) -> 
 /// cycle wait -> take the answer -> watchdog -> integrate -> publish reads best in order,
 /// and its state (the pending answer, the round-trip matcher) is shared by every step.
 pub fn run(config: &Config, opts: &SimOptions, shutdown: &AtomicBool) -> Result<SimSummary, IpcError> {
-    let robot = config.robot().name.as_str();
-    let icfg = ipc::iceoryx_config(opts.prefix.as_deref())?;
-    let node = ipc::create_node(&format!("servoloop-sim-{robot}"), &icfg)?;
-    node.try_cleanup_dead_nodes();
-    let js_pub = ipc::publisher::<JointState, _>(&node, robot, TOPIC_JOINT_STATE)?;
-    let js_event = ipc::notifier(&node, robot, TOPIC_JOINT_STATE)?;
-    let rates_sub = ipc::subscriber::<JointRates>(&node, robot, TOPIC_JOINT_RATES)?;
-    // Always listen: between its own ticks the simulator waits on the rates event, so the
-    // round trip is measured at the answer's arrival, not at the next tick.
-    let rates_listener = ipc::listener(&node, robot, TOPIC_JOINT_RATES)?;
-
-    let period_ns = (1e9 / opts.rate_hz).round() as u64;
-    // Never busy-wait more than half of each cycle: at 10 kHz, 200 us would be all of it.
-    let cycle_spin_ns = opts.cycle_spin_ns.min(period_ns / 2);
-    let delay_ticks = (opts.delay * opts.rate_hz).round() as usize;
-    let mut model = SimModel::new(config, opts.initial, opts.lag, delay_ticks);
-    let mut noise = Noise(opts.seed);
-    let mut round_trip = crate::daemon::latency::new_histogram();
-    let mut summary = SimSummary::default();
-    let n = config.robot().dof();
-    let timeout_ns = (opts.command_timeout * 1e9) as u64;
-    let mut cmd = JointVec::zeros();
-    let mut last_rates_ns: Option<u64> = None;
-    let mut stopped_for_timeout = false;
-    let mut matcher = RoundTrip::new(1024);
-    let mut pending: Option<JointRates> = None;
-    let mut seq = 0u64;
-    let mut last_stamp = 0u64;
-
-    let start = monotonic_ns();
-    let end = opts.duration.map(|d| start + d.as_nanos() as u64);
-    let mut ticker = Ticker::new(period_ns, start);
-    // How long before each deadline the wait for answers ends (the cycle timer fires).
-    const GUARD_NS: u64 = 200_000;
-    let guard_ns = GUARD_NS.min(period_ns / 4).max(cycle_spin_ns);
-    // Ends each blocking wait for answers without a timeout of the wait's own: a short
-    // timeout reprograms the timer hardware twice per answer, which on a VM costs more than
-    // the whole round trip (sys::clock::CycleTimer). Armed once per cycle, off the
-    // answer's path.
-    let mut cycle_timer = if opts.spin_ns == 0 {
-        let mut t = CycleTimer::new().map_err(|e| IpcError {
-            what: "creating the simulator's cycle timer".into(),
-            detail: e.to_string(),
-        })?;
-        t.arm_at(ticker.next_deadline_ns() - guard_ns);
-        Some(t)
-    } else {
-        None
-    };
-    let mut last_ns = start;
-    tracing::info!(
-        robot,
-        rate_hz = opts.rate_hz,
-        on_rates = opts.on_rates,
-        lag = opts.lag,
-        delay = opts.delay,
-        noise = opts.noise,
-        "servoloop sim started"
-    );
-
-    while !shutdown.load(Ordering::Relaxed) && end.is_none_or(|e| monotonic_ns() < e) {
-        let mut take = |pending: &mut Option<JointRates>| {
-            let (newest, _) = ipc::receive_newest(&rates_sub);
-            if let Some(r) = newest {
-                if let Some(rt) = matcher.answered(r.joint_state_seq, monotonic_ns()) {
-                    round_trip.saturating_record(rt.max(1));
-                }
-                summary.rates_received += 1;
-                *pending = Some(r);
-            }
-        };
-        if opts.spin_ns > 0 && seq > 0 {
-            // Catch the answer to the last sample without an event wake-up, never past
-            // the next deadline.
-            let until = (last_stamp + opts.spin_ns).min(ticker.next_deadline_ns());
-            if ipc::spin_until_ready(&rates_sub, until) {
-                take(&mut pending);
-            }
-        }
+    let mut sim = SimLoop::start(config, opts)?;
+    while !shutdown.load(Ordering::Relaxed) && sim.end.is_none_or(|e| monotonic_ns() < e) {
+        sim.catch_answer();
         if opts.on_rates {
-            ipc::wait_event(&rates_listener, period_ns);
-            take(&mut pending);
+            ipc::wait_event(&sim.ports.rates_listener, sim.period_ns);
+            sim.take();
         } else {
-            // Wait for answers until shortly before the next deadline, then sleep to it
-            // exactly (the event wait is not precise enough to clock the robot). A
-            // simulator that blocks for its answers ends that wait on the cycle timer; one
-            // that spins for them first (`--spin-us`) rarely blocks, and keeps the plain
-            // timeout and sleep, which measured faster for it.
-            let deadline = ticker.next_deadline_ns();
-            let wait_end = deadline - guard_ns;
-            loop {
-                let now = monotonic_ns();
-                let answered = pending.is_some_and(|r: JointRates| r.joint_state_seq == seq);
-                if answered || now >= wait_end || shutdown.load(Ordering::Relaxed) {
-                    break;
-                }
-                match &cycle_timer {
-                    Some(t) => ipc::wait_event_or_timer(&rates_listener, t),
-                    None => ipc::wait_event(&rates_listener, wait_end - now),
-                };
-                take(&mut pending);
-            }
-            if let Some(t) = &cycle_timer {
-                t.wait();
-            }
-            if cycle_spin_ns > 0 {
-                // Busy-wait to the deadline, taking answers as they come (their round
-                // trip measured when they arrive, not at the next cycle). The next cycle's
-                // timer is armed here, where the spin absorbs its cost.
-                crate::sys::clock::sleep_until(deadline.saturating_sub(cycle_spin_ns));
-                if let Some(t) = &mut cycle_timer {
-                    t.arm_at(deadline + period_ns - guard_ns);
-                }
-                while monotonic_ns() < deadline {
-                    if rates_sub.has_samples().unwrap_or(false) {
-                        take(&mut pending);
-                    }
-                    std::hint::spin_loop();
-                }
-                ticker.wait_precise(0);
-            } else {
-                ticker.wait();
-            }
-            // After missed periods the ticker skipped ahead: follow it.
-            let next_end = ticker.next_deadline_ns() - guard_ns;
-            if let Some(t) = &mut cycle_timer
-                && t.at_ns() != next_end
-            {
-                t.arm_at(next_end);
-            }
-            take(&mut pending);
+            sim.wait_for_the_cycle(shutdown);
         }
-        let now = monotonic_ns();
-        summary.ticks += 1;
-        if let Some(r) = pending.take() {
-            cmd = model.check_command(&r);
-            last_rates_ns = Some(now);
-            stopped_for_timeout = false;
-        }
-        if last_rates_ns.is_some_and(|t| now.saturating_sub(t) > timeout_ns) && !stopped_for_timeout {
-            // The servo went quiet: stop as a real controller would.
-            stopped_for_timeout = true;
-            summary.servo_timeouts += 1;
-            cmd = JointVec::zeros();
-        }
-        let dt = (now - last_ns) as f64 * 1e-9;
-        last_ns = now;
-        model.advance(&cmd, dt);
+        sim.cycle();
+    }
+    sim.finish()
+}
 
-        seq += 1;
-        let stamp = monotonic_ns();
-        let js = measured(&model, n, seq, stamp, opts.noise, &mut noise);
-        if ipc::send(&js_pub, js).is_ok() {
-            summary.published += 1;
-            matcher.sent(seq, stamp);
+/// The simulator's ports: it publishes joint states and reads the rates, and always
+/// listens on the rates event, so that between its own ticks it waits for the answer and
+/// measures the round trip at the answer's arrival, not at the next tick.
+struct SimPorts {
+    _node: iceoryx2::node::Node<ipc::Ipc>,
+    js_pub: ipc::Pub<JointState>,
+    js_event: iceoryx2::port::notifier::Notifier<ipc::Ipc>,
+    rates_sub: ipc::Sub<JointRates>,
+    rates_listener: iceoryx2::port::listener::Listener<ipc::Ipc>,
+}
+
+/// The simulator's loop: the robot model, its clock, and what it has measured.
+struct SimLoop<'a> {
+    opts: &'a SimOptions,
+    ports: SimPorts,
+    model: SimModel,
+    noise: Noise,
+    round_trip: hdrhistogram::Histogram<u64>,
+    summary: SimSummary,
+    n: usize,
+    period_ns: u64,
+    cycle_spin_ns: u64,
+    timeout_ns: u64,
+    /// The command in force, and when the servo last answered.
+    cmd: JointVec,
+    last_rates_ns: Option<u64>,
+    stopped_for_timeout: bool,
+    matcher: RoundTrip,
+    /// Rates received and not yet applied.
+    pending: Option<JointRates>,
+    seq: u64,
+    last_stamp: u64,
+    end: Option<u64>,
+    ticker: Ticker,
+    /// How long before each deadline the wait for answers ends.
+    guard_ns: u64,
+    /// Ends each blocking wait for answers without a timeout of the wait's own: a short
+    /// timeout reprograms the timer hardware twice per answer, which on a VM costs more
+    /// than the whole round trip (sys::clock::CycleTimer). Armed once per cycle, off the
+    /// answer's path; none when the simulator spins for its answers.
+    cycle_timer: Option<CycleTimer>,
+    last_ns: u64,
+}
+
+impl<'a> SimLoop<'a> {
+    fn start(config: &Config, opts: &'a SimOptions) -> Result<Self, IpcError> {
+        let robot = config.robot().name.as_str();
+        let icfg = ipc::iceoryx_config(opts.prefix.as_deref())?;
+        let node = ipc::create_node(&format!("servoloop-sim-{robot}"), &icfg)?;
+        node.try_cleanup_dead_nodes();
+        let ports = SimPorts {
+            js_pub: ipc::publisher::<JointState, _>(&node, robot, TOPIC_JOINT_STATE)?,
+            js_event: ipc::notifier(&node, robot, TOPIC_JOINT_STATE)?,
+            rates_sub: ipc::subscriber::<JointRates>(&node, robot, TOPIC_JOINT_RATES)?,
+            rates_listener: ipc::listener(&node, robot, TOPIC_JOINT_RATES)?,
+            _node: node,
+        };
+        let period_ns = (1e9 / opts.rate_hz).round() as u64;
+        // Never busy-wait more than half of each cycle: at 10 kHz, 200 us would be all of it.
+        let cycle_spin_ns = opts.cycle_spin_ns.min(period_ns / 2);
+        let delay_ticks = (opts.delay * opts.rate_hz).round() as usize;
+        let start = monotonic_ns();
+        let ticker = Ticker::new(period_ns, start);
+        const GUARD_NS: u64 = 200_000;
+        let guard_ns = GUARD_NS.min(period_ns / 4).max(cycle_spin_ns);
+        let cycle_timer = if opts.spin_ns == 0 {
+            let mut t = CycleTimer::new().map_err(|e| IpcError {
+                what: "creating the simulator's cycle timer".into(),
+                detail: e.to_string(),
+            })?;
+            t.arm_at(ticker.next_deadline_ns() - guard_ns);
+            Some(t)
+        } else {
+            None
+        };
+        tracing::info!(
+            robot,
+            rate_hz = opts.rate_hz,
+            on_rates = opts.on_rates,
+            lag = opts.lag,
+            delay = opts.delay,
+            noise = opts.noise,
+            "servoloop sim started"
+        );
+        Ok(Self {
+            opts,
+            ports,
+            model: SimModel::new(config, opts.initial, opts.lag, delay_ticks),
+            noise: Noise(opts.seed),
+            round_trip: crate::daemon::latency::new_histogram(),
+            summary: SimSummary::default(),
+            n: config.robot().dof(),
+            period_ns,
+            cycle_spin_ns,
+            timeout_ns: (opts.command_timeout * 1e9) as u64,
+            cmd: JointVec::zeros(),
+            last_rates_ns: None,
+            stopped_for_timeout: false,
+            matcher: RoundTrip::new(1024),
+            pending: None,
+            seq: 0,
+            last_stamp: 0,
+            end: opts.duration.map(|d| start + d.as_nanos() as u64),
+            ticker,
+            guard_ns,
+            cycle_timer,
+            last_ns: start,
+        })
+    }
+
+    /// Takes the newest rates, if any, recording the round trip of the sample they answer.
+    fn take(&mut self) {
+        let (newest, _) = ipc::receive_newest(&self.ports.rates_sub);
+        if let Some(r) = newest {
+            if let Some(rt) = self.matcher.answered(r.joint_state_seq, monotonic_ns()) {
+                self.round_trip.saturating_record(rt.max(1));
+            }
+            self.summary.rates_received += 1;
+            self.pending = Some(r);
         }
-        let _ = js_event.notify();
-        last_stamp = stamp;
     }
-    summary.violations = model.violations.clone();
-    summary.final_joints = model.q.iter().take(n).copied().collect();
-    summary.max_jerk = model.max_jerk.iter().take(n).copied().collect();
-    summary.round_trip = crate::daemon::latency::summarize(&round_trip);
-    if let Some(dir) = &opts.histogram_dir {
-        write_round_trip(dir, &round_trip).map_err(|e| IpcError {
-            what: format!("writing {}", dir.display()),
-            detail: e.to_string(),
-        })?;
+
+    /// With `--spin-us`: catches the answer to the last sample without an event wake-up,
+    /// never past the next deadline.
+    fn catch_answer(&mut self) {
+        if self.opts.spin_ns > 0 && self.seq > 0 {
+            let until = (self.last_stamp + self.opts.spin_ns).min(self.ticker.next_deadline_ns());
+            if ipc::spin_until_ready(&self.ports.rates_sub, until) {
+                self.take();
+            }
+        }
     }
-    tracing::info!(
-        ticks = summary.ticks,
-        violations = summary.violations.total(),
-        servo_timeouts = summary.servo_timeouts,
-        "servoloop sim stopped"
-    );
-    Ok(summary)
+
+    /// Waits for answers until shortly before the next deadline, then sleeps to it exactly
+    /// (the event wait is not precise enough to clock the robot). A simulator that blocks
+    /// for its answers ends that wait on the cycle timer; one that spins for them first
+    /// (`--spin-us`) rarely blocks, and keeps the plain timeout and sleep, which measured
+    /// faster for it.
+    fn wait_for_the_cycle(&mut self, shutdown: &AtomicBool) {
+        let deadline = self.ticker.next_deadline_ns();
+        let wait_end = deadline - self.guard_ns;
+        loop {
+            let now = monotonic_ns();
+            let answered = self.pending.is_some_and(|r| r.joint_state_seq == self.seq);
+            if answered || now >= wait_end || shutdown.load(Ordering::Relaxed) {
+                break;
+            }
+            match &self.cycle_timer {
+                Some(t) => ipc::wait_event_or_timer(&self.ports.rates_listener, t),
+                None => ipc::wait_event(&self.ports.rates_listener, wait_end - now),
+            };
+            self.take();
+        }
+        if let Some(t) = &self.cycle_timer {
+            t.wait();
+        }
+        if self.cycle_spin_ns > 0 {
+            // Busy-wait to the deadline, taking answers as they come (their round trip
+            // measured when they arrive, not at the next cycle). The next cycle's timer is
+            // armed here, where the spin absorbs its cost.
+            crate::sys::clock::sleep_until(deadline.saturating_sub(self.cycle_spin_ns));
+            let next = deadline + self.period_ns - self.guard_ns;
+            if let Some(t) = &mut self.cycle_timer {
+                t.arm_at(next);
+            }
+            while monotonic_ns() < deadline {
+                if self.ports.rates_sub.has_samples().unwrap_or(false) {
+                    self.take();
+                }
+                std::hint::spin_loop();
+            }
+            self.ticker.wait_precise(0);
+        } else {
+            self.ticker.wait();
+        }
+        // After missed periods the ticker skipped ahead: follow it.
+        let next_end = self.ticker.next_deadline_ns() - self.guard_ns;
+        if let Some(t) = &mut self.cycle_timer
+            && t.at_ns() != next_end
+        {
+            t.arm_at(next_end);
+        }
+        self.take();
+    }
+
+    /// One cycle of the robot: apply the newest answer (or stop when the servo went quiet,
+    /// as a real controller would), integrate, publish the measured joints and notify.
+    fn cycle(&mut self) {
+        let now = monotonic_ns();
+        self.summary.ticks += 1;
+        if let Some(r) = self.pending.take() {
+            self.cmd = self.model.check_command(&r);
+            self.last_rates_ns = Some(now);
+            self.stopped_for_timeout = false;
+        }
+        if self
+            .last_rates_ns
+            .is_some_and(|t| now.saturating_sub(t) > self.timeout_ns)
+            && !self.stopped_for_timeout
+        {
+            self.stopped_for_timeout = true;
+            self.summary.servo_timeouts += 1;
+            self.cmd = JointVec::zeros();
+        }
+        let dt = (now - self.last_ns) as f64 * 1e-9;
+        self.last_ns = now;
+        self.model.advance(&self.cmd, dt);
+        self.seq += 1;
+        let stamp = monotonic_ns();
+        let js = measured(
+            &self.model,
+            self.n,
+            self.seq,
+            stamp,
+            self.opts.noise,
+            &mut self.noise,
+        );
+        if ipc::send(&self.ports.js_pub, js).is_ok() {
+            self.summary.published += 1;
+            self.matcher.sent(self.seq, stamp);
+        }
+        let _ = self.ports.js_event.notify();
+        self.last_stamp = stamp;
+    }
+
+    /// The summary, and the round-trip histogram written when asked for.
+    fn finish(mut self) -> Result<SimSummary, IpcError> {
+        let n = self.n;
+        let summary = &mut self.summary;
+        summary.violations = self.model.violations.clone();
+        summary.final_joints = self.model.q.iter().take(n).copied().collect();
+        summary.max_jerk = self.model.max_jerk.iter().take(n).copied().collect();
+        summary.round_trip = crate::daemon::latency::summarize(&self.round_trip);
+        if let Some(dir) = &self.opts.histogram_dir {
+            write_round_trip(dir, &self.round_trip).map_err(|e| IpcError {
+                what: format!("writing {}", dir.display()),
+                detail: e.to_string(),
+            })?;
+        }
+        tracing::info!(
+            ticks = summary.ticks,
+            violations = summary.violations.total(),
+            servo_timeouts = summary.servo_timeouts,
+            "servoloop sim stopped"
+        );
+        Ok(self.summary)
+    }
 }
