@@ -40,8 +40,8 @@ use servoloop::config::PoseSettings;
 use servoloop::config::{Config, Overrides, SolverKind};
 use servoloop::contract::{FRAME_BASE, JointState, PoseCommand, TwistCommand};
 use servoloop::kinematics::irb1400::Irb1400Params;
-use servoloop::kinematics::{Jacobian, JointVec, Twist, joint_vec, rotation_between};
-use servoloop::servo::step::{Inputs, Servo};
+use servoloop::kinematics::{Jacobian, JointVec, Twist, joint_vec};
+use servoloop::servo::step::{Inputs, Servo, pose_twist};
 use std::hint::black_box;
 
 const TICK_NS: u64 = 1_000_000;
@@ -275,7 +275,8 @@ fn bench_step(c: &mut Criterion) {
 
 /// `pose_floor/servoloop`'s body, out of line so that callgrind can count it
 /// (`--toggle-collect='step::pose_error_floor'`): the tool pose (base frame, off the
-/// closed-form Jacobian), the errors (m, rad; base frame), the capped twist (m/s, rad/s).
+/// closed-form Jacobian), then the step's `pose_twist` (the errors, the arrival test, the
+/// capped twist).
 #[inline(never)]
 fn pose_error_floor(
     cf: &Irb1400Params,
@@ -285,8 +286,20 @@ fn pose_error_floor(
     target: &(Vector3<f64>, Matrix3<f64>),
 ) -> Twist {
     let (rot, point) = cf.flange_pose(q, j);
-    let e_lin = target.0 - point;
-    capped_twist(p, &e_lin, &rotation_between(&target.1, &rot))
+    // The step's own tracker, without the feedforward (a fixed target): the same
+    // function `Servo::step` calls.
+    let mut flags = 0;
+    let still = (Vector3::zeros(), Vector3::zeros());
+    let orientation = Rotation3::from_matrix_unchecked(target.1);
+    let (twist, _) = pose_twist(
+        p,
+        &still,
+        &(rot, point),
+        (&target.0, &orientation, 0),
+        0,
+        &mut flags,
+    );
+    twist
 }
 
 /// The same twist by the textbook route: the tool's rotation as a quaternion, the error

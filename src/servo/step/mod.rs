@@ -35,6 +35,9 @@ mod input;
 mod output;
 mod pose;
 
+/// The pose tracker's twist, for the benchmark that measures it alone (`pose_floor/*`).
+pub use pose::pose_twist;
+
 use crate::servo::analysis::classify;
 use crate::solver::SingularityClass;
 use crate::solver::fast::FastSolver;

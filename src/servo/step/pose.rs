@@ -58,7 +58,7 @@ impl Servo {
 /// (rotation, point), `target` the pose command's (position, orientation, stamp), all in the
 /// base frame; `target_velocity` the feedforward's estimate (m/s, rad/s, base frame).
 #[inline(always)]
-pub(super) fn pose_twist(
+pub fn pose_twist(
     p: &crate::config::PoseSettings,
     target_velocity: &(Vector3<f64>, Vector3<f64>),
     tool: &(Matrix3<f64>, Vector3<f64>),
