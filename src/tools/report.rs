@@ -133,10 +133,8 @@ pub fn analysis_text(config: &Config, q: &JointVec, a: &Analysis) -> String {
 /// it came from, each joint's kinematics and limits with the rule that gave each limit,
 /// the joints a URDF has off the chain.
 pub fn robot_summary(config: &Config) -> String {
-    use crate::config::ModelSource;
     use crate::kinematics::JointKind;
-    let r = &config.robot();
-    let sv = &config.servo();
+    let r = config.robot();
     let mut s = String::new();
     let _ = writeln!(s, "{}: valid", config.source());
     let kinds = |k: JointKind| (0..r.dof()).filter(|&i| r.chain.kind(i) == k).count();
@@ -153,6 +151,16 @@ pub fn robot_summary(config: &Config) -> String {
             "none"
         }
     );
+    model_table(&mut s, r);
+    limits_table(&mut s, r);
+    servo_settings(&mut s, config);
+    s
+}
+
+/// The model: the DH table, or the URDF chain's joints (origin and axis) with what was
+/// folded in and what was left out.
+fn model_table(s: &mut String, r: &crate::config::RobotModel) {
+    use crate::config::ModelSource;
     match &r.model {
         ModelSource::Dh(rows) => {
             let _ = writeln!(s, "model: standard DH table");
@@ -206,6 +214,10 @@ pub fn robot_summary(config: &Config) -> String {
             }
         }
     }
+}
+
+/// Each joint's limits and the rule that gave each one.
+fn limits_table(s: &mut String, r: &crate::config::RobotModel) {
     let _ = writeln!(
         s,
         "{:<20} {:>9} {:>9} {:>9} {:>9} {:>9}  limits from",
@@ -233,6 +245,12 @@ pub fn robot_summary(config: &Config) -> String {
             src.jerk.describe(),
         );
     }
+}
+
+/// The servo's settings that shape the motion: null space, task mask, tool, rate and
+/// timeouts, damping.
+fn servo_settings(s: &mut String, config: &Config) {
+    let (r, sv) = (config.robot(), config.servo());
     if sv.nullspace.is_on() {
         let _ = writeln!(
             s,
@@ -278,7 +296,6 @@ pub fn robot_summary(config: &Config) -> String {
         "damping: {:?}, eps {}, lambda_max {}",
         sv.damping.variant, sv.damping.eps, sv.damping.lambda_max
     );
-    s
 }
 
 /// `servoloop contract`: every payload type's layout as a table.
