@@ -9,7 +9,7 @@ mod bridge_remote;
 #[allow(dead_code, unused_imports)]
 mod common;
 
-use bridge_remote::{Remote, bridge, counter, eventually, example};
+use bridge_remote::{Remote, bridge, counter, eventually, example, free_port};
 use common::ipc::{PrefixGuard, unique_prefix};
 use common::spawn;
 use servoloop::contract::ServoStatus;
@@ -67,11 +67,7 @@ fn a_flood_is_rate_limited_and_does_not_delay_the_loop() {
     // The sender connects to the bridge itself, on an endpoint of its own: the flood then
     // crosses only the CPUs given to the bridge and the sender, not this test process's
     // (unpinned) Zenoh threads.
-    let flood_port = std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
+    let flood_port = free_port();
     let flood_endpoint = format!("tcp/127.0.0.1:{flood_port}");
     let _b = bridge(
         &prefix,

@@ -4,7 +4,7 @@
 //! simulator are the usual ones, each test on its own iceoryx2 prefix. The flood test is
 //! tests/bridge_flood.rs: it compares missed periods, so it runs alone.
 
-use crate::bridge_remote::{Remote, bridge, counter, eventually, example};
+use crate::bridge_remote::{Remote, bridge, counter, eventually, example, free_port};
 use crate::common::ipc::{PrefixGuard, unique_prefix};
 use crate::common::spawn;
 use servoloop::contract::{
@@ -623,11 +623,7 @@ fn a_tls_bridge_serves_a_client_of_its_ca_and_refuses_any_other() {
     }
     let cell = tmp.0.join("cell");
     let other = tmp.0.join("other");
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
+    let port = free_port();
     let endpoint = format!("tls/localhost:{port}");
     let bridge_config = tmp.0.join("bridge.json5");
     std::fs::write(

@@ -12,6 +12,15 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use zenoh::Wait;
 
+/// A TCP port free on 127.0.0.1 now (the OS's pick; a test binds it moments later).
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
 /// The remote host: a Zenoh session listening on a free loopback port.
 pub struct Remote {
     pub session: zenoh::Session,
@@ -20,11 +29,7 @@ pub struct Remote {
 
 impl Remote {
     pub fn new() -> Self {
-        let port = std::net::TcpListener::bind("127.0.0.1:0")
-            .unwrap()
-            .local_addr()
-            .unwrap()
-            .port();
+        let port = free_port();
         let endpoint = format!("tcp/127.0.0.1:{port}");
         let mut c = zenoh::Config::default();
         c.insert_json5("mode", "\"peer\"").unwrap();
