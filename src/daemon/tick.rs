@@ -167,8 +167,9 @@ impl LoopState {
             reserved2: 0,
             rejected_pose: c.rejected_pose,
             hard_stops: c.hard_stops,
-            pose_error_linear: servo.pose_error().0,
-            pose_error_angular: servo.pose_error().1,
+            // The wire's -1 says "no pose command in force".
+            pose_error_linear: servo.pose_error().map_or(-1.0, |e| e.linear),
+            pose_error_angular: servo.pose_error().map_or(-1.0, |e| e.angular),
             histogram_write_failures: self.histogram_write_failures,
             coalesced_ticks: c.coalesced_ticks,
             solve_failures: c.solve_failures,

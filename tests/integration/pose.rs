@@ -98,7 +98,8 @@ fn a_step_target_converges_without_overshoot() {
         assert_ne!(last.flags & StatusCode::Arrived.flag(), 0);
         // The step's error is measured at the joint state it answered (one tick before the
         // arm's latest advance): within a tick's motion of ours.
-        let (lin, ang) = lp.servo.pose_error();
+        let e = lp.servo.pose_error().expect("a pose command in force");
+        let (lin, ang) = (e.linear, e.angular);
         assert!(
             (lin - e_lin).abs() < 1e-4 && (ang - e_ang).abs() < 1e-3,
             "{lin} {ang} vs {e_lin} {e_ang}"
@@ -277,7 +278,7 @@ fn pose_commands_take_part_in_command_selection_and_time_out() {
     };
     let out = lp.servo.step(&inputs, lp.now).rates;
     assert_eq!(out.command_seq, 3, "the jog has the latest stamp");
-    assert_eq!(lp.servo.pose_error(), (-1.0, -1.0));
+    assert_eq!(lp.servo.pose_error(), None);
     // A fresh pose takes over again, then goes silent: timeout after 0.1 s, then zero.
     lp.tick(Some(pose(5, lp.now + TICK_NS, target, &r0)));
     let sent = lp.now;

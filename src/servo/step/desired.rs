@@ -86,7 +86,7 @@ impl Servo {
                         now_ns,
                         flags,
                     );
-                    self.pose_error = error;
+                    self.pose_error = Some(error);
                     (twist, None)
                 }
                 None => (Twist::zeros(), None),

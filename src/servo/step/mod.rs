@@ -36,7 +36,7 @@ mod output;
 mod pose;
 
 /// The pose tracker's twist, for the benchmark that measures it alone (`pose_floor/*`).
-pub use pose::pose_twist;
+pub use pose::{PoseError, pose_twist};
 
 use crate::servo::analysis::classify;
 use crate::solver::SingularityClass;
@@ -193,7 +193,7 @@ pub struct Servo {
     /// The last message produced, for the status.
     last: JointRates,
     /// This tick's pose error (m, rad) while a pose command is in force, else (-1, -1).
-    pose_error: (f64, f64),
+    pose_error: Option<PoseError>,
     /// The newest accepted pose target (stamp ns, position, orientation), for the
     /// feedforward's differences.
     last_target: Option<(u64, Vector3<f64>, Rotation3<f64>)>,
@@ -248,7 +248,7 @@ impl Servo {
             jacobian: Jacobian::zeros(),
             out_seq: 0,
             last: JointRates::default(),
-            pose_error: (-1.0, -1.0),
+            pose_error: None,
             last_target: None,
             target_velocity: (Vector3::zeros(), Vector3::zeros()),
             counters: StepCounters::default(),
@@ -256,9 +256,9 @@ impl Servo {
         }
     }
 
-    /// While a pose command is in force, the latest tick's distance to the target (m) and
-    /// rotation angle from it (rad); (-1, -1) otherwise.
-    pub fn pose_error(&self) -> (f64, f64) {
+    /// While a pose command is in force, the latest tick's distance to the target and
+    /// rotation angle from it.
+    pub fn pose_error(&self) -> Option<PoseError> {
         self.pose_error
     }
 
@@ -407,7 +407,7 @@ impl Servo {
             ..JointRates::default()
         };
 
-        self.pose_error = (-1.0, -1.0);
+        self.pose_error = None;
         let fresh_state = self
             .joint_state
             .as_ref()

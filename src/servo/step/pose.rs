@@ -9,6 +9,15 @@ use crate::contract::StatusCode;
 use crate::kinematics::{Twist, product_vee_trace, rotation_between};
 use nalgebra::{Matrix3, Rotation3, Vector3};
 
+/// How far the tool is from a pose target.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PoseError {
+    /// The distance from the tool point to the target (m).
+    pub linear: f64,
+    /// The rotation angle from the tool orientation to the target's (rad).
+    pub angular: f64,
+}
+
 /// The pose feedforward's low-pass time constant (s): about one frame of a 30 Hz camera.
 const TARGET_VELOCITY_TAU: f64 = 0.033;
 
@@ -65,7 +74,7 @@ pub fn pose_twist(
     target: (&Vector3<f64>, &Rotation3<f64>, u64),
     now_ns: u64,
     flags: &mut u32,
-) -> (Twist, (f64, f64)) {
+) -> (Twist, PoseError) {
     let (tool_rot, tool_point) = tool;
     let (position, orientation, stamp_ns) = target;
     // With the feedforward, the target where it is now (moved on by its velocity since
@@ -97,6 +106,9 @@ pub fn pose_twist(
     // The error's square roots are off the critical path: only reported.
     (
         Twist::new(v.x, v.y, v.z, w.x, w.y, w.z),
-        (d_lin2.sqrt(), d_rot2.sqrt()),
+        PoseError {
+            linear: d_lin2.sqrt(),
+            angular: d_rot2.sqrt(),
+        },
     )
 }
