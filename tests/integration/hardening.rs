@@ -3,7 +3,7 @@
 //! switch a safety rule off, robot files that cannot exhaust it, command-line tools that
 //! exit cleanly on a closed pipe, limits that hold in wall-clock time.
 
-use crate::common::ipc::{Client, Daemon, PrefixGuard, unique_prefix};
+use crate::common::ipc::{PrefixGuard, started, unique_prefix};
 use crate::common::{TempDir, servoloop, spawn};
 use std::os::unix::fs::PermissionsExt as _;
 use std::path::Path;
@@ -39,23 +39,21 @@ fn assert_refused(code: Option<i32>, stderr: &str, needles: &[&str]) {
 /// status, the loop goes on, and SIGTERM still ends the process within a second.
 #[test]
 fn a_vanished_histogram_directory_is_counted_and_the_daemon_still_stops() {
-    let prefix = unique_prefix("hdgone");
-    let _g = PrefixGuard(prefix.clone());
     let tmp = TempDir::new("hdgone");
     let dir = tmp.0.join("hd");
-    let d = Daemon::spawn(
-        &prefix,
+    let dir_arg = dir.to_str().unwrap().to_string();
+    let (_g, d, mut c) = started(
+        "hdgone",
         &[
             "--histogram-dir",
-            dir.to_str().unwrap(),
+            &dir_arg,
             "--histogram-log-max-bytes",
             "4096",
             "--summary-interval",
             "0.01",
         ],
+        true,
     );
-    let mut c = Client::controller(&prefix, "hdgone");
-    c.q = crate::common::home();
     c.pump_until(
         Duration::from_secs(10),
         "serving",
@@ -101,11 +99,8 @@ fn an_unwritable_histogram_directory_warns_unless_strict() {
     let file = tmp.0.join("file");
     std::fs::write(&file, "").unwrap();
     let bad = file.join("hd");
-    let prefix = unique_prefix("hdbad");
-    let _g = PrefixGuard(prefix.clone());
-    let d = Daemon::spawn(&prefix, &["--histogram-dir", bad.to_str().unwrap()]);
-    let mut c = Client::controller(&prefix, "hdbad");
-    c.q = crate::common::home();
+    let bad_arg = bad.to_str().unwrap().to_string();
+    let (_g, d, mut c) = started("hdbad", &["--histogram-dir", &bad_arg], true);
     c.pump_until(
         Duration::from_secs(10),
         "a status with the failure counted",
@@ -199,17 +194,8 @@ fn the_instance_lock_refuses_a_planted_symlink() {
 /// no user but its own can write it.
 #[test]
 fn the_global_management_segment_is_not_writable_by_other_users() {
-    let prefix = unique_prefix("gmgmt");
-    let _g = PrefixGuard(prefix.clone());
-    let d = Daemon::spawn(&prefix, &[]);
-    let mut c = Client::controller(&prefix, "gmgmt");
-    c.q = crate::common::home();
-    c.pump_until(
-        Duration::from_secs(10),
-        "serving",
-        |_| {},
-        |r, _| r.joint_state_seq > 5,
-    );
+    let (g, d, c) = started("gmgmt", &[], true);
+    let prefix = g.0.clone();
     let cfg = servoloop::ipc::iceoryx_config(Some(&prefix)).unwrap();
     let files = servoloop::ipc::global_mgmt_files(&cfg);
     assert_eq!(files.len(), 1, "{files:?}");

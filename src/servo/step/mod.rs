@@ -225,7 +225,7 @@ impl Servo {
             prev_qdot: JointVec::zeros(),
             prev_accel: JointVec::zeros(),
             shaper: JerkShaper::new(&config.robot().limits, 1.0 / s.rate_hz),
-            step_budget: (s.mode != crate::config::LoopMode::Clocked).then_some(output::STEP_BUDGET_START),
+            step_budget: (s.mode != crate::config::LoopMode::Clocked).then_some(output::STEP_BUDGET_MAX),
             last_tick_ns: None,
             last_seq: [None; Channel::COUNT],
             invalid: [false; Channel::COUNT],

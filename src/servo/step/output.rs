@@ -11,10 +11,8 @@ use crate::kinematics::JointVec;
 
 /// The most output steps the budget banks: after a pause, the next step may come at
 /// `COALESCE_PERIOD_FRACTION` of a period after the one before it, never sooner.
-const STEP_BUDGET_MAX: f64 = 2.0 - crate::contract::COALESCE_PERIOD_FRACTION;
-
-/// The budget a new servo starts with: a whole step, and the bank full.
-pub(super) const STEP_BUDGET_START: f64 = STEP_BUDGET_MAX;
+/// A new servo starts with the bank full.
+pub(super) const STEP_BUDGET_MAX: f64 = 2.0 - crate::contract::COALESCE_PERIOD_FRACTION;
 
 impl Servo {
     /// Whether the output stage may step at `now_ns`: always in the clocked mode; in the
