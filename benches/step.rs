@@ -73,51 +73,61 @@ fn config(robot: Option<&str>, kind: SolverKind, nullspace: bool) -> Config {
 }
 
 /// As `config`; `jerk: false` strips the robot's jerk limits (the baseline every figure
-/// before the jerk stage was measured on).
+/// before the jerk stage was measured on). The variants are edits of the parsed TOML
+/// table, by key, each checked to have found its key: a reformatted file cannot silently
+/// bench the wrong variant.
 fn config_jerk(robot: Option<&str>, kind: SolverKind, nullspace: bool, jerk: bool) -> Config {
     let overrides = Overrides {
         solver: Some(kind),
         ..Overrides::default()
     };
-    match robot {
-        None => {
-            let text = servoloop::config::DEFAULT_CONFIG_TOML;
-            let text: String = if jerk {
-                text.to_string()
-            } else {
-                text.lines()
-                    .filter(|l| !l.starts_with("jerk_limit"))
-                    .collect::<Vec<_>>()
-                    .join("\n")
-            };
-            let c = Config::from_toml(&text, "bench", &overrides).unwrap();
-            assert_eq!(c.robot().limits.jerk_limited(), jerk);
-            c
-        }
+    let (mut table, name): (toml::Table, &str) = match robot {
+        None => (servoloop::config::DEFAULT_CONFIG_TOML.parse().unwrap(), "bench"),
         Some(name) => {
             let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/robots");
             let text = std::fs::read_to_string(dir.join(format!("{name}.toml"))).unwrap();
+            let mut table: toml::Table = text.parse().unwrap();
             let urdf = dir.join(format!("{name}.urdf")).display().to_string();
-            let mut text = text.replace(&format!("urdf = \"{name}.urdf\""), &format!("urdf = {urdf:?}"));
-            if !nullspace {
-                text = text.replace("\ngain = 1.0\n", "\ngain = 0.0\n");
-            }
-            if !jerk {
-                text = text
-                    .lines()
-                    .filter(|l| !l.starts_with("jerk_limit"))
-                    .collect::<Vec<_>>()
-                    .join("\n");
-            }
-            let c = Config::from_toml(&text, name, &overrides).unwrap();
-            // The text edits above are checked by their effect: a file whose formatting
-            // changed would otherwise bench the wrong variant without a word.
-            assert_eq!(c.robot().limits.jerk_limited(), jerk, "{name}: jerk limits");
+            let robot = table["robot"].as_table_mut().unwrap();
             assert!(
-                nullspace || !c.servo().nullspace.is_on(),
-                "{name}: null space left on"
+                robot.insert("urdf".into(), urdf.into()).is_some(),
+                "{name}: robot.urdf"
             );
-            c
+            (table, name)
+        }
+    };
+    // The default robot has no null-space task to switch off.
+    if !nullspace && let Some(ns) = table.get_mut("servo").and_then(|s| s.get_mut("nullspace")) {
+        let ns = ns.as_table_mut().unwrap();
+        assert!(
+            ns.insert("gain".into(), 0.0.into()).is_some(),
+            "{name}: servo.nullspace.gain"
+        );
+    }
+    if !jerk {
+        strip_jerk_limits(&mut table);
+    }
+    let text = toml::to_string(&table).unwrap();
+    let c = Config::from_toml(&text, name, &overrides).unwrap();
+    assert_eq!(c.robot().limits.jerk_limited(), jerk, "{name}: jerk limits");
+    assert!(
+        nullspace || !c.servo().nullspace.is_on(),
+        "{name}: null space left on"
+    );
+    c
+}
+
+/// Removes every `jerk_limit` key: in `[[joints]]` (a DH robot) and in
+/// `[joint_limits.NAME]` (a URDF robot's limit overrides).
+fn strip_jerk_limits(table: &mut toml::Table) {
+    if let Some(joints) = table.get_mut("joints").and_then(|j| j.as_array_mut()) {
+        for j in joints {
+            j.as_table_mut().unwrap().remove("jerk_limit");
+        }
+    }
+    if let Some(limits) = table.get_mut("joint_limits").and_then(|l| l.as_table_mut()) {
+        for (_, l) in limits.iter_mut() {
+            l.as_table_mut().unwrap().remove("jerk_limit");
         }
     }
 }

@@ -3,7 +3,12 @@
 //! and the whole validated into a [`Config`]; every error names the file, the key and
 //! the reason.
 
-use super::*;
+use std::path::Path;
+
+use super::{
+    Config, ConfigError, ConfigSource, DEFAULT_CONFIG_NAME, DEFAULT_CONFIG_TOML, Overrides,
+    URDF_DEFAULTS_TOML, URDF_NAME_PLACEHOLDER, raw, urdf, validate,
+};
 
 /// A configuration file larger than this is refused unread (the shipped ones are 2-6 KiB).
 pub const MAX_CONFIG_BYTES: u64 = 1 << 20;

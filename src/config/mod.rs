@@ -21,7 +21,7 @@ use crate::kinematics::limits::JointLimits;
 use crate::kinematics::{Chain, DhJoint, JointVec};
 use crate::solver::Damping;
 use serde::Deserialize;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 pub use load::{MAX_CONFIG_BYTES, MAX_URDF_BYTES, read_bounded};
 pub use validate::validate_name;

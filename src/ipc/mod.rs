@@ -351,7 +351,7 @@ impl ClientPorts {
 
 /// Blocks until `listener` has an event or `timeout_ns` passes, then consumes its events;
 /// true if there was one. Precise to the timer's resolution: iceoryx2 0.10's own
-/// `timed_wait` times out through `SO_RCVTIMEO`, in whole scheduler ticks (measured here,
+/// `timed_wait` times out through `SO_RCVTIMEO`, in whole scheduler ticks (on a kernel with
 /// CONFIG_HZ=250: any timeout under 8 ms lasts 8 ms), so this waits on the listener's
 /// socket with `ppoll` instead, whose timeout is a high-resolution timer.
 pub fn wait_event(listener: &Listener<Ipc>, timeout_ns: u64) -> bool {

@@ -86,7 +86,7 @@ fn assert_clean(scenario: &str, code: Option<i32>, r: &Value) {
 /// Tracking tolerance. The tool point lags the command by at most one command period
 /// (10 ms at 100 Hz) plus a servo and a simulator period (1 ms each), so the path offset is
 /// about |V| * 12 ms: 0.6 mm for the 5 cm/s line, 0.9 mm for the circle (7.9 cm/s). The
-/// limits add 2 mm of headroom for this VM's scheduling spikes (several ms, see
+/// limits add 2 mm of headroom for a VM's scheduling spikes (several ms, see
 /// docs/benchmarks.md): a servo that lost track would be off by centimetres. Moments when a
 /// stalled process made the servo time out are left out by the demo (`untracked_samples`,
 /// the path reference restarts), and velocity errors are judged by their median: one
