@@ -107,8 +107,16 @@ fn config_jerk(robot: Option<&str>, kind: SolverKind, nullspace: bool, jerk: boo
     if !jerk {
         strip_jerk_limits(&mut table);
     }
+    // The shipped body models are switched off: these variants measure the step as it
+    // was before the collision layer (`fast_panda_collision` measures it with one).
+    let collision = table.get_mut("collision").and_then(|c| c.as_table_mut());
+    assert!(collision.is_some(), "{name}: a [collision] section");
+    if let Some(c) = collision {
+        c.insert("self_collision".into(), false.into());
+    }
     let text = toml::to_string(&table).unwrap();
     let c = Config::from_toml(&text, name, &overrides).unwrap();
+    assert!(!c.collision().is_on(), "{name}: collision left on");
     assert_eq!(c.robot().limits.jerk_limited(), jerk, "{name}: jerk limits");
     assert!(
         nullspace || !c.servo().nullspace.is_on(),
@@ -237,6 +245,77 @@ fn bench_command(
     });
 }
 
+/// The Panda of `fast_panda` with its shipped body model (self-collision on) and five
+/// obstacles around
+/// `robot_path`'s motion: a table 10 cm under the hand's lowest point on the path, a wall
+/// behind the base, a sphere and a pole beside the arm, a box above it. 99 pairs are
+/// listed (44 self pairs, 11 moving bodies x 5 obstacles).
+fn panda_collision(path: &[[f64; 8]]) -> Config {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/robots");
+    let text = std::fs::read_to_string(dir.join("panda.toml")).unwrap();
+    let mut table: toml::Table = text.parse().unwrap();
+    let urdf = dir.join("panda.urdf").display().to_string();
+    table["robot"]
+        .as_table_mut()
+        .unwrap()
+        .insert("urdf".into(), urdf.into());
+    // The same step as `fast_panda` (no jerk limits, no null-space task), plus the body.
+    strip_jerk_limits(&mut table);
+    let ns = table["servo"]["nullspace"].as_table_mut().unwrap();
+    assert!(ns.insert("gain".into(), 0.0.into()).is_some());
+    let plain = Config::from_toml(&toml::to_string(&table).unwrap(), "panda", &Overrides::default()).unwrap();
+    let chain = &plain.robot().chain;
+    let low = path
+        .iter()
+        .map(|q| {
+            chain
+                .moving_frames(&servoloop::kinematics::joint_vec(&q[..7]))
+                .tool_point
+                .z
+        })
+        .fold(f64::INFINITY, f64::min);
+    let obstacles: toml::Value = toml::from_str::<toml::Table>(&format!(
+        r#"obstacles = [
+            {{ name = "table", box = {{ center = [0.6, 0.0, {}], size = [0.8, 1.2, 0.1] }} }},
+            {{ name = "wall", halfspace = {{ point = [-0.3, 0.0, 0.0], normal = [1.0, 0.0, 0.0] }} }},
+            {{ name = "ball", sphere = {{ center = [0.3, 0.4, 0.5], radius = 0.1 }} }},
+            {{ name = "pole", capsule = {{ a = [0.2, -0.45, 0.0], b = [0.2, -0.45, 1.0], radius = 0.04 }} }},
+            {{ name = "shelf", box = {{ center = [0.4, 0.0, 1.2], size = [0.4, 0.6, 0.05] }} }},
+        ]"#,
+        low - 0.15 - 0.05
+    ))
+    .unwrap()["obstacles"]
+        .clone();
+    table["collision"]
+        .as_table_mut()
+        .unwrap()
+        .insert("obstacles".into(), obstacles);
+    let c = Config::from_toml(&toml::to_string(&table).unwrap(), "panda", &Overrides::default()).unwrap();
+    assert!(c.collision().is_on());
+    c
+}
+
+/// How many pairs a tick lists and checks exactly (after the broad phase), on average
+/// over `path`, printed beside the benchmark so its per-pair cost can be read off.
+fn pairs_on_path(config: &Config, path: &[[f64; 8]]) -> (f64, f64) {
+    let mut e = servoloop::collision::Evaluation::default();
+    let (mut listed, mut checked) = (0u64, 0u64);
+    for q in path {
+        servoloop::collision::evaluate(
+            config.collision(),
+            &config.robot().chain,
+            &servoloop::kinematics::joint_vec(&q[..7]),
+            &mut e,
+        );
+        listed += u64::from(e.pairs_listed);
+        checked += u64::from(e.pairs_checked);
+    }
+    (
+        listed as f64 / path.len() as f64,
+        checked as f64 / path.len() as f64,
+    )
+}
+
 fn bench_group(c: &mut Criterion, group_name: &str, positions: &[[f64; 8]], robots: bool) {
     let mut group = c.benchmark_group(group_name);
     // Without jerk limits: the same work as before they existed (see `fast_jerk`).
@@ -263,6 +342,15 @@ fn bench_group(c: &mut Criterion, group_name: &str, positions: &[[f64; 8]], robo
             let c = config(Some(robot), kind, nullspace);
             bench_one(&mut group, name, &c, &robot_path(&c, 2000));
         }
+        // `fast_panda` with its body model and five obstacles: the collision layer's cost.
+        let plain = config(Some("panda"), SolverKind::Fast, false);
+        let path = robot_path(&plain, 2000);
+        let c = panda_collision(&path);
+        let (listed, checked) = pairs_on_path(&c, &path);
+        eprintln!(
+            "step/fast_panda_collision: {listed:.1} pairs listed, {checked:.1} checked exactly per tick (mean over the path)"
+        );
+        bench_one(&mut group, "fast_panda_collision", &c, &path);
     }
     group.finish();
 }

@@ -20,6 +20,7 @@
 //! for this crate's binary, tests and benches, and may change with them.
 
 pub mod cli;
+pub mod collision;
 pub mod config;
 pub mod contract;
 pub mod daemon;

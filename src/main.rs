@@ -7,8 +7,8 @@ use anyhow::Context as _;
 use clap::Parser as _;
 use servoloop::cli::UsageError;
 use servoloop::cli::args::{
-    AnalyzeArgs, BenchArgs, BenchPongArgs, BridgeArgs, Cli, Command, ContractArgs, DemoArgs, RunArgs,
-    SendArgs, SimArgs, StatsArgs,
+    AnalyzeArgs, BenchArgs, BenchPongArgs, BridgeArgs, Cli, CollisionArgs, Command, ContractArgs, DemoArgs,
+    RunArgs, SendArgs, SimArgs, StatsArgs,
 };
 use servoloop::config::{Config, ConfigError, ConfigSource, Overrides};
 use servoloop::sys::signals::{SHUTDOWN, install_signal_handlers};
@@ -40,10 +40,27 @@ fn run(a: RunArgs, config: &ConfigSource) -> anyhow::Result<()> {
 }
 
 fn check(config: &ConfigSource) -> anyhow::Result<()> {
-    out!(
-        "{}",
-        report::robot_summary(&Config::load(config, &Overrides::default())?)
-    );
+    let config = Config::load(config, &Overrides::default())?;
+    out!("{}", report::robot_summary(&config));
+    out!("{}", servoloop::tools::collision::summary(&config));
+    Ok(())
+}
+
+fn collision(a: CollisionArgs, config: &ConfigSource) -> anyhow::Result<()> {
+    use servoloop::tools::collision;
+    if a.query {
+        let mut input = String::new();
+        std::io::Read::read_to_string(&mut std::io::stdin(), &mut input).context("reading standard input")?;
+        let out = collision::query(&input).map_err(|e| UsageError(format!("--query: {e}")))?;
+        outln!("{out}");
+        return Ok(());
+    }
+    let config = Config::load(config, &Overrides::default())?;
+    if a.suggest {
+        out!("{}", collision::suggest(&config, a.samples as usize, a.seed));
+    } else {
+        out!("{}", collision::summary(&config));
+    }
     Ok(())
 }
 
@@ -236,7 +253,9 @@ fn analyze(a: AnalyzeArgs, config: &ConfigSource) -> anyhow::Result<()> {
     let analysis = servoloop::servo::analysis::analyze(&config, &q, twist.as_ref(), wrench.as_ref())
         .context("solving the damped least-squares problem")?;
     if a.json {
-        outln!("{}", report::analysis_json(&config, &q, &analysis));
+        let mut json = report::analysis_json(&config, &q, &analysis);
+        json["collision"] = servoloop::tools::collision::analysis_json(&config, &q);
+        outln!("{json}");
     } else {
         out!("{}", report::analysis_text(&config, &q, &analysis));
     }
@@ -258,6 +277,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Command::Bridge(a) => bridge(a),
         Command::Contract(a) => contract(a, config),
         Command::Analyze(a) => analyze(a, config),
+        Command::Collision(a) => collision(a, config),
     }
 }
 

@@ -654,3 +654,63 @@ fn the_step_of_every_shipped_robot_allocates_nothing() {
         );
     }
 }
+
+/// The step with the default robot's body model (self-collision), obstacles and a
+/// workspace box near the stream's motion allocates nothing either: the damper ran (rows
+/// changed the rates) on ticks inside the counted window.
+#[test]
+fn the_step_with_a_body_model_and_obstacles_allocates_nothing() {
+    let base = servoloop::config::Config::from_toml(
+        servoloop::config::DEFAULT_CONFIG_TOML,
+        "alloc",
+        &Default::default(),
+    )
+    .unwrap();
+    let q = servoloop::kinematics::joint_vec(&[0.0, 0.45, 0.3, 0.0, 0.0, 1.5]);
+    let p = base.robot().chain.moving_frames(&q).tool_point;
+    let text = format!(
+        "{}\n[[collision.obstacles]]\nname = \"table\"\nhalfspace = {{ point = [0.0, 0.0, {}], normal = [0.0, 0.0, 1.0] }}\n\
+         [[collision.obstacles]]\nname = \"ball\"\nsphere = {{ center = [{}, {}, {}], radius = 0.05 }}\n\
+         [collision.workspace]\nmin = [{}, {}, {}]\nmax = [{}, {}, {}]\n",
+        servoloop::config::DEFAULT_CONFIG_TOML,
+        p.z - 0.15,
+        p.x + 0.15,
+        p.y,
+        p.z,
+        p.x - 0.3,
+        p.y - 0.3,
+        p.z - 0.3,
+        p.x + 0.1,
+        p.y + 0.3,
+        p.z + 0.3,
+    );
+    let config = servoloop::config::Config::from_toml(&text, "alloc", &Default::default()).unwrap();
+    assert!(config.collision().is_on());
+    let mut servo = Servo::new(&config);
+    let mut stream = Stream { k: 0, js_seq: 0 };
+    let mut now = 1_000_000_000u64;
+    for _ in 0..50_000 {
+        now += TICK_NS;
+        let inputs = stream.inputs(now);
+        servo.step(&inputs, now);
+    }
+    let inputs: Vec<Inputs> = (0..50_000)
+        .map(|i| stream.inputs(now + (i as u64 + 1) * TICK_NS))
+        .collect();
+    let before = servo.counters.collision_limited_ticks;
+    let (allocs, bytes, _) = count(|| {
+        for inp in &inputs {
+            now += TICK_NS;
+            std::hint::black_box(servo.step(std::hint::black_box(inp), now));
+        }
+    });
+    assert_eq!(
+        (allocs, bytes),
+        (0, 0),
+        "the step with collision checking allocated"
+    );
+    assert!(
+        servo.counters.collision_limited_ticks > before,
+        "the damper changed no rate in the counted window: the test would prove nothing"
+    );
+}

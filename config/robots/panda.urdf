@@ -24,18 +24,82 @@
       q6 [-0.0175, 3.7525], q7 +-2.8973 rad; qdot_max 2.1750 (joints 1-4), 2.6100 (5-7) rad/s.
   Acceleration (15, 7.5, 10, 12.5, 15, 20, 20 rad/s^2) is in config/robots/panda.toml.
   Effort (tau_max): 87 N m (joints 1-4), 12 N m (5-7); not used by the servo.
+  Collision bodies: Franka's own coarse self-collision capsules, the ones the robot's
+  firmware checks (franka_description, robots/common/franka_arm.xacro and
+  end_effectors/common/franka_hand.xacro, `self_collision_geometries`: centre, direction,
+  cylinder length and radius per link, safety distance 0), each written here as the
+  <cylinder> of the capsule: servoloop turns a cylinder into the capsule on its axis
+  with its radius, which is exactly Franka's capsule. Link 7's second capsule (the
+  connector) is turned by the pi/4 of link7_sc's joint.
 -->
 <robot name="panda">
-  <link name="panda_link0"/>
-  <link name="panda_link1"/>
-  <link name="panda_link2"/>
-  <link name="panda_link3"/>
-  <link name="panda_link4"/>
-  <link name="panda_link5"/>
-  <link name="panda_link6"/>
-  <link name="panda_link7"/>
+  <link name="panda_link0">
+    <collision>
+      <origin xyz="-0.075 0 0.06" rpy="0 1.5707963267948966 0"/>
+      <geometry><cylinder radius="0.06" length="0.03"/></geometry>
+    </collision>
+  </link>
+  <link name="panda_link1">
+    <collision>
+      <origin xyz="0 0 -0.1915" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.06" length="0.283"/></geometry>
+    </collision>
+  </link>
+  <link name="panda_link2">
+    <collision>
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.06" length="0.12"/></geometry>
+    </collision>
+  </link>
+  <link name="panda_link3">
+    <collision>
+      <origin xyz="0 0 -0.145" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.06" length="0.15"/></geometry>
+    </collision>
+  </link>
+  <link name="panda_link4">
+    <collision>
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.06" length="0.12"/></geometry>
+    </collision>
+  </link>
+  <link name="panda_link5">
+    <collision>
+      <origin xyz="0 0 -0.26" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.06" length="0.1"/></geometry>
+    </collision>
+    <collision>
+      <origin xyz="0 0.08 -0.13" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.025" length="0.14"/></geometry>
+    </collision>
+  </link>
+  <link name="panda_link6">
+    <collision>
+      <origin xyz="0 0 -0.03" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.05" length="0.08"/></geometry>
+    </collision>
+  </link>
+  <link name="panda_link7">
+    <collision>
+      <origin xyz="0 0 0.01" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.04" length="0.14"/></geometry>
+    </collision>
+    <collision>
+      <origin xyz="0.04242640687119285 0.04242640687119285 0.082" rpy="0 1.5707963267948966 0.7853981633974483"/>
+      <geometry><cylinder radius="0.03" length="0.01"/></geometry>
+    </collision>
+  </link>
   <link name="panda_link8"/>
-  <link name="panda_hand"/>
+  <link name="panda_hand">
+    <collision>
+      <origin xyz="0 0 0.04" rpy="1.5707963267948966 0 0"/>
+      <geometry><cylinder radius="0.04" length="0.1"/></geometry>
+    </collision>
+    <collision>
+      <origin xyz="0 0 0.10" rpy="1.5707963267948966 0 0"/>
+      <geometry><cylinder radius="0.02" length="0.1"/></geometry>
+    </collision>
+  </link>
   <link name="panda_hand_tcp"/>
   <link name="panda_leftfinger"/>
   <link name="panda_rightfinger"/>

@@ -79,6 +79,8 @@ pub enum Command {
     Contract(ContractArgs),
     /// Kinematics and the damped solve at one configuration.
     Analyze(AnalyzeArgs),
+    /// The body model: suggested `collision.allowed` pairs, or distances of given shapes.
+    Collision(CollisionArgs),
 }
 
 /// `servoloop bridge`'s default `--max-command-rate` (Hz per robot and command kind).
@@ -458,6 +460,24 @@ pub struct ContractArgs {
     /// Machine-readable form, for clients in other languages to check themselves.
     #[arg(long)]
     pub json: bool,
+}
+
+#[derive(Args, Debug, Clone, PartialEq)]
+pub struct CollisionArgs {
+    /// Sample configurations within the position limits and print the link pairs to put
+    /// in `collision.allowed` (always in contact, or near at the simulator's start pose).
+    #[arg(long)]
+    pub suggest: bool,
+    /// How many configurations `--suggest` samples.
+    #[arg(long, value_name = "N", default_value_t = 10_000, value_parser = clap::value_parser!(u64).range(1..=10_000_000))]
+    pub samples: u64,
+    /// The sampler's seed (the same seed gives the same list).
+    #[arg(long, value_name = "N", default_value_t = 1)]
+    pub seed: u64,
+    /// Read a JSON array of shape pairs on standard input and print their distances,
+    /// normals and closest points (docs/collision.md, "Checking the geometry").
+    #[arg(long, conflicts_with = "suggest")]
+    pub query: bool,
 }
 
 #[derive(Args, Debug, Clone, PartialEq)]

@@ -9,6 +9,7 @@
 //!
 //! Units are SI throughout: m, rad, s, rad/s, rad/s^2.
 
+mod collision;
 mod load;
 pub mod ranges;
 mod raw;
@@ -16,6 +17,7 @@ mod robot;
 pub mod urdf;
 mod validate;
 
+use crate::collision::CollisionModel;
 use crate::kinematics::irb1400::Irb1400Params;
 use crate::kinematics::limits::JointLimits;
 use crate::kinematics::{Chain, DhJoint, JointVec};
@@ -284,6 +286,8 @@ pub struct ServoSettings {
     /// `servo.max_spin`), the bound on its CPU use beyond the tick itself.
     pub max_spin: f64,
     pub pose: PoseSettings,
+    /// `servo.tool_speed_limit` (m/s): the tool point's speed cap, when set.
+    pub tool_speed_limit: Option<f64>,
 }
 
 /// Pose tracking (`servo.pose`): how a pose error becomes a twist, when the target counts
@@ -380,6 +384,8 @@ pub struct Config {
     realtime: RtOptions,
     /// `demo.scenario`, a path already made relative to the working directory.
     demo_scenario: Option<String>,
+    /// The body model, the cell and the damper's parameters (`[collision]`).
+    collision: CollisionModel,
 }
 
 /// Command-line values that replace configuration keys. They are applied to the raw file
@@ -471,6 +477,9 @@ impl Config {
     }
     pub fn realtime(&self) -> &RtOptions {
         &self.realtime
+    }
+    pub fn collision(&self) -> &CollisionModel {
+        &self.collision
     }
     /// `servoloop demo`'s default scenario (`demo.scenario`): a built-in name or a path.
     pub fn demo_scenario(&self) -> Option<&str> {

@@ -28,6 +28,105 @@ pub(super) struct RawConfig {
     pub realtime: Option<RawRealtime>,
     #[serde(default)]
     pub demo: Option<RawDemo>,
+    /// The body model, the cell and the velocity damper (docs/collision.md). Absent: the
+    /// URDF's `<collision>` bodies and self-collision with the default parameters.
+    #[serde(default)]
+    pub collision: Option<RawCollision>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawCollision {
+    /// `d_i` (m): pairs closer than this are constrained (default 0.10).
+    pub influence_distance: Option<f64>,
+    /// `d_s` (m): the distance the damper keeps (default 0.02).
+    pub security_distance: Option<f64>,
+    /// `xi` (m/s): the approach speed allowed at `d_i` (default 0.5).
+    pub gain: Option<f64>,
+    /// `a` (m/s^2): the braking a faster approach starts early enough for (default 2).
+    pub deceleration: Option<f64>,
+    /// Check the robot's bodies against each other (default true).
+    pub self_collision: Option<bool>,
+    /// Link pairs never checked against each other (SRDF `disable_collisions`).
+    #[serde(default)]
+    pub allowed: Vec<[String; 2]>,
+    /// The tool point's keep-in box, base frame (m).
+    pub workspace: Option<RawWorkspace>,
+    /// Bodies per link; those of a link replace its URDF `<collision>` bodies.
+    #[serde(default)]
+    pub bodies: Vec<RawBody>,
+    /// Obstacles and virtual walls, base frame.
+    #[serde(default)]
+    pub obstacles: Vec<RawObstacle>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawWorkspace {
+    pub min: [f64; 3],
+    pub max: [f64; 3],
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawBody {
+    /// A link on the chain (URDF link name; `base`, `link1`.. for a DH table).
+    pub link: String,
+    /// Exactly one of `capsule` and `sphere`, in the link's frame (m).
+    pub capsule: Option<RawCapsule>,
+    pub sphere: Option<RawSphere>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawCapsule {
+    pub a: [f64; 3],
+    pub b: [f64; 3],
+    pub radius: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawSphere {
+    pub center: [f64; 3],
+    pub radius: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawObstacle {
+    pub name: String,
+    /// Exactly one shape, base frame (m).
+    pub sphere: Option<RawSphere>,
+    pub capsule: Option<RawCapsule>,
+    pub halfspace: Option<RawHalfSpace>,
+    #[serde(rename = "box")]
+    pub cuboid: Option<RawBox>,
+    /// The damper's parameters for this obstacle (default: the section's).
+    pub influence_distance: Option<f64>,
+    pub security_distance: Option<f64>,
+    pub gain: Option<f64>,
+    pub deceleration: Option<f64>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawHalfSpace {
+    /// A point on the boundary plane.
+    pub point: [f64; 3],
+    /// Points into the free side (any length > 0; normalised).
+    pub normal: [f64; 3],
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawBox {
+    pub center: [f64; 3],
+    /// Full extents along the box's own axes (m).
+    pub size: [f64; 3],
+    /// The box's orientation, URDF roll-pitch-yaw (rad).
+    #[serde(default)]
+    pub rpy: [f64; 3],
 }
 
 #[derive(Debug, Deserialize)]
@@ -158,6 +257,9 @@ pub(super) struct RawServo {
     pub command_timeout: f64,
     /// A joint state older than this (s) gives zero rates.
     pub state_timeout: f64,
+    /// The tool point's speed cap (m/s; absent: none): the whole rate vector is scaled
+    /// down when the tool point would move faster (ISO 10218-1's 0.25 m/s reduced speed).
+    pub tool_speed_limit: Option<f64>,
     /// No motion toward a bound closer than this (rad); less than half of every range.
     pub position_margin: f64,
     pub damping: RawDamping,

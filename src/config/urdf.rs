@@ -4,7 +4,8 @@
 //! Parsing is `urdf-rs`'s; everything the servo relies on is checked here, and each
 //! problem is one [`UrdfError`] naming the element (`joint "name"` or `link "name"`) and
 //! the reason, which `config` turns into a `ConfigError` naming the URDF file (exit 2).
-//! Visual, collision, inertial, gazebo and transmission elements are not read.
+//! The `<collision>` elements of the links on the path are read for the body model
+//! (`UrdfLink`); visual, inertial, gazebo and transmission elements are not read.
 
 use crate::kinematics::{JointKind, JointSpec, MAX_DOF};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
@@ -63,6 +64,66 @@ pub struct UrdfChain {
     pub folded: Vec<String>,
     /// Joints not on the path (fingers, sensors, other branches).
     pub ignored: Vec<String>,
+    /// The links on the path, base first, with where each is carried and its
+    /// `<collision>` elements.
+    pub links: Vec<UrdfLink>,
+}
+
+/// A link on the path: which movable joint carries it and its collision geometry.
+#[derive(Clone, Debug, PartialEq)]
+pub struct UrdfLink {
+    pub name: String,
+    /// Index of the movable joint whose child frame carries it (`None`: the base, or a
+    /// link fixed to it).
+    pub carrier: Option<usize>,
+    /// The link's frame in the carrier's child-link frame (or the base link's frame):
+    /// the fixed joints since the carrier, composed.
+    pub in_carrier: Isometry3<f64>,
+    /// `<collision>` elements: origin (in the link frame) and geometry.
+    pub collisions: Vec<(Isometry3<f64>, UrdfGeometry)>,
+}
+
+/// A `<collision><geometry>` (m).
+#[derive(Clone, Debug, PartialEq)]
+pub enum UrdfGeometry {
+    Sphere {
+        radius: f64,
+    },
+    /// Along the link frame's z, centred on the origin.
+    Cylinder {
+        radius: f64,
+        length: f64,
+    },
+    Capsule {
+        radius: f64,
+        length: f64,
+    },
+    Box {
+        size: [f64; 3],
+    },
+    Mesh {
+        filename: String,
+    },
+}
+
+impl UrdfGeometry {
+    fn of(g: &urdf_rs::Geometry) -> Self {
+        match g {
+            urdf_rs::Geometry::Sphere { radius } => Self::Sphere { radius: *radius },
+            urdf_rs::Geometry::Cylinder { radius, length } => Self::Cylinder {
+                radius: *radius,
+                length: *length,
+            },
+            urdf_rs::Geometry::Capsule { radius, length } => Self::Capsule {
+                radius: *radius,
+                length: *length,
+            },
+            urdf_rs::Geometry::Box { size } => Self::Box { size: size.0 },
+            urdf_rs::Geometry::Mesh { filename, .. } => Self::Mesh {
+                filename: filename.clone(),
+            },
+        }
+    }
 }
 
 fn finite3(name: &str, what: &str, v: &[f64; 3]) -> Result<Vector3<f64>, UrdfError> {
@@ -203,7 +264,23 @@ pub fn chain(text: &str, base: Option<&str>, tip: Option<&str>) -> Result<UrdfCh
         joints,
         tip: tip_pose,
         folded,
+        links: carried,
     } = movable_joints(&robot, &path, &base, &tip)?;
+    let mut links = Vec::with_capacity(carried.len());
+    for (name, carrier, in_carrier) in carried {
+        let mut collisions = Vec::new();
+        if let Some(l) = robot.links.iter().find(|l| l.name == name) {
+            for c in &l.collision {
+                collisions.push((pose_of(&name, &c.origin)?, UrdfGeometry::of(&c.geometry)));
+            }
+        }
+        links.push(UrdfLink {
+            name,
+            carrier,
+            in_carrier,
+            collisions,
+        });
+    }
     let on_path: BTreeSet<usize> = path.iter().copied().collect();
     let ignored = (0..robot.joints.len())
         .filter(|k| !on_path.contains(k))
@@ -217,7 +294,31 @@ pub fn chain(text: &str, base: Option<&str>, tip: Option<&str>) -> Result<UrdfCh
         tip: tip_pose,
         folded,
         ignored,
+        links,
     })
+}
+
+/// A `<collision><origin>` as an isometry, checked like a joint's origin.
+fn pose_of(link: &str, p: &urdf_rs::Pose) -> Result<Isometry3<f64>, UrdfError> {
+    let xyz = p.xyz.0;
+    let rpy = p.rpy.0;
+    if !xyz.iter().chain(rpy.iter()).all(|v| v.is_finite()) {
+        return Err(link_err(
+            link,
+            format!("<collision><origin> must be finite, got xyz {xyz:?} rpy {rpy:?}"),
+        ));
+    }
+    let max = super::ranges::bounds::LENGTH_M;
+    if xyz.iter().any(|v| v.abs() > max) {
+        return Err(link_err(
+            link,
+            format!("<collision><origin xyz> beyond {max} m: {xyz:?}"),
+        ));
+    }
+    Ok(Isometry3::from_parts(
+        Translation3::new(xyz[0], xyz[1], xyz[2]),
+        UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2]),
+    ))
 }
 
 /// A URDF's links and joints as a tree: each link's parent joint and each link's child
@@ -372,6 +473,8 @@ struct Movable {
     tip: Isometry3<f64>,
     /// The fixed joints folded in.
     folded: Vec<String>,
+    /// The links on the path: name, carrier joint, pose in the carrier's child frame.
+    links: Vec<(String, Option<usize>, Isometry3<f64>)>,
 }
 
 /// The movable joints on `path` with their limits, fixed joints folded into the next
@@ -384,6 +487,7 @@ fn movable_joints(
 ) -> Result<Movable, UrdfError> {
     let mut joints = Vec::new();
     let mut folded = Vec::new();
+    let mut links = vec![(base.to_string(), None, Isometry3::identity())];
     // Fixed transforms since the last movable joint.
     let mut pending = Isometry3::identity();
     for &k in path {
@@ -393,6 +497,7 @@ fn movable_joints(
             urdf_rs::JointType::Fixed => {
                 pending *= o;
                 folded.push(j.name.clone());
+                links.push((j.child.link.clone(), joints.len().checked_sub(1), pending));
                 continue;
             }
             urdf_rs::JointType::Revolute | urdf_rs::JointType::Continuous => JointKind::Revolute,
@@ -458,6 +563,11 @@ fn movable_joints(
             acceleration: (l.acceleration > 0.0 && l.acceleration.is_finite()).then_some(l.acceleration),
         });
         pending = Isometry3::identity();
+        links.push((
+            j.child.link.clone(),
+            Some(joints.len() - 1),
+            Isometry3::identity(),
+        ));
         if joints.len() > MAX_DOF {
             return Err(joint_err(
                 &j.name,
@@ -475,5 +585,6 @@ fn movable_joints(
         joints,
         tip: pending,
         folded,
+        links,
     })
 }

@@ -55,6 +55,7 @@ pub(super) fn validate(raw: RawConfig, urdf: Option<&(String, UrdfChain)>) -> Re
         Some((file, chain)) => urdf_robot(&raw.robot, file, chain, &raw.joint_limits, &raw.tool)?,
     };
     let servo = servo(&raw.servo, &mut robot)?;
+    let collision = super::collision::collision(raw.collision.as_ref(), &robot.chain, urdf.map(|(_, c)| c))?;
     let sim_initial = sim_initial(raw.sim.as_ref(), &robot.limits)?;
     let realtime = realtime(raw.realtime.as_ref())?;
     Ok(Config {
@@ -64,6 +65,7 @@ pub(super) fn validate(raw: RawConfig, urdf: Option<&(String, UrdfChain)>) -> Re
         sim_initial,
         realtime,
         demo_scenario: None,
+        collision,
     })
 }
 
@@ -234,6 +236,10 @@ fn servo(s: &RawServo, robot: &mut RobotModel) -> Result<ServoSettings, Invalid>
         )?,
         damping,
         input,
+        tool_speed_limit: s
+            .tool_speed_limit
+            .map(|v| positive_at_most("servo.tool_speed_limit", v, bounds::LINEAR_SPEED, "m/s"))
+            .transpose()?,
     })
 }
 

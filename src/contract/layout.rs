@@ -173,6 +173,13 @@ pub fn layouts() -> Vec<TypeLayout> {
                 field!(ServoStatus, histogram_write_failures, "u64", 1),
                 field!(ServoStatus, coalesced_ticks, "u64", 1),
                 field!(ServoStatus, solve_failures, "u64", 1),
+                field!(ServoStatus, min_distance, "f64", 1),
+                field!(ServoStatus, min_pair_kind, "u32", 1),
+                field!(ServoStatus, min_pair_body, "u32", 1),
+                field!(ServoStatus, min_pair_other, "u32", 1),
+                field!(ServoStatus, reserved3, "u32", 1),
+                field!(ServoStatus, collision_limited_ticks, "u64", 1),
+                field!(ServoStatus, tool_speed_limited_ticks, "u64", 1),
             ],
         ),
     ]

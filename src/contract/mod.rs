@@ -1,4 +1,4 @@
-//! The IPC contract, version 5: payload types, service names, QoS and status codes.
+//! The IPC contract, version 6: payload types, service names, QoS and status codes.
 //! This is public API; `docs/ipc-contract.md` documents it byte by byte and
 //! `tests/integration/contract_layout.rs` pins every size, alignment and offset.
 //!
@@ -15,7 +15,7 @@ pub mod table;
 pub use layout::{FieldLayout, TypeLayout, layouts};
 
 /// Version of this contract; carried in [`ServoStatus::contract_version`].
-pub const CONTRACT_VERSION: u32 = 5;
+pub const CONTRACT_VERSION: u32 = 6;
 /// Joint arrays are this long on the wire, whatever the robot's `dof`.
 pub const MAX_JOINTS: usize = 8;
 // The servo writes a chain's joints straight into the wire arrays: they must be as long
@@ -346,6 +346,42 @@ pub struct ServoStatus {
     /// Ticks whose Jacobian or solve was not finite (reason NON_FINITE_JACOBIAN): the rates
     /// were zero.
     pub solve_failures: u64,
+    // Contract version 6 (appended).
+    /// The smallest distance between the robot's bodies and anything checked (each other,
+    /// the obstacles, the tool point and the workspace faces) at the latest tick (m;
+    /// negative: overlapping). [`MIN_DISTANCE_NONE`] when no pair came within the broad
+    /// phase's reach, -1 when collision checking is off.
+    pub min_distance: f64,
+    /// The pair at `min_distance`: [`PairKind`] code, then the robot body's index and the
+    /// other's (a body index, an obstacle index, or the workspace face: `2 * axis + 1` for
+    /// the upper face of that axis, `2 * axis` for the lower). `servoloop check` lists
+    /// the indices.
+    pub min_pair_kind: u32,
+    pub min_pair_body: u32,
+    pub min_pair_other: u32,
+    pub reserved3: u32,
+    /// Ticks where the velocity damper changed the rates (COLLISION_LIMITED).
+    pub collision_limited_ticks: u64,
+    /// Ticks where `servo.tool_speed_limit` scaled the rates down.
+    pub tool_speed_limited_ticks: u64,
+}
+
+/// [`ServoStatus::min_distance`] when no pair was near enough to be measured: every pair
+/// is at least its influence distance apart.
+pub const MIN_DISTANCE_NONE: f64 = 1.0e9;
+
+/// What [`ServoStatus::min_pair_kind`] names (contract version 6).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum PairKind {
+    /// No pair measured (or collision checking off).
+    None = 0,
+    /// Two of the robot's bodies.
+    SelfCollision = 1,
+    /// A body and an obstacle.
+    Obstacle = 2,
+    /// The tool point and a face of the workspace box.
+    Workspace = 3,
 }
 
 /// The output stage steps its time law at most once per this fraction of the nominal
@@ -371,7 +407,8 @@ pub enum StatusCode {
     Ok = 0,
     /// Near a singularity: damping is on.
     Damped = 1,
-    /// The velocity or acceleration limit scaled the motion.
+    /// The velocity or acceleration limit (or, from contract version 6, the tool speed
+    /// cap) scaled the motion.
     Scaled = 2,
     /// A joint's position limit cut its rate.
     JointLimit = 3,
@@ -392,6 +429,9 @@ pub enum StatusCode {
     /// The jerk-limited output stage is still on its way to the rates the limits allow: the
     /// output lags the command by the ramp (contract version 4).
     Ramping = 10,
+    /// The velocity damper slowed an approach to an obstacle, the robot's own body or a
+    /// workspace face (contract version 6).
+    CollisionLimited = 11,
 }
 
 /// Most severe first (ARRIVED and RAMPING are news, not problems: anything else is
@@ -400,13 +440,15 @@ pub enum StatusCode {
 /// input (a bug to fix on the client side); then a second command source fighting the one
 /// in control (a deployment bug: two programs think they drive the arm); then the two
 /// "not moving because no valid command" states; then the limits that shape an otherwise
-/// valid motion.
-pub const SEVERITY_ORDER: [StatusCode; 11] = [
+/// valid motion, the collision layer's first (it is the one a user must see: the arm is
+/// near something).
+pub const SEVERITY_ORDER: [StatusCode; 12] = [
     StatusCode::StaleJointState,
     StatusCode::InvalidInput,
     StatusCode::SourceConflict,
     StatusCode::CommandTimeout,
     StatusCode::NoCommand,
+    StatusCode::CollisionLimited,
     StatusCode::JointLimit,
     StatusCode::Scaled,
     StatusCode::Damped,
@@ -449,6 +491,7 @@ impl StatusCode {
             StatusCode::SourceConflict => "SOURCE_CONFLICT",
             StatusCode::Arrived => "ARRIVED",
             StatusCode::Ramping => "RAMPING",
+            StatusCode::CollisionLimited => "COLLISION_LIMITED",
         }
     }
 }

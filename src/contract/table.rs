@@ -109,6 +109,13 @@ pub fn contract_json(robot: &str) -> Value {
         "channels": channels,
         "statuses": statuses,
         "reject_reasons": reasons,
+        "pair_kinds": [
+            { "code": PairKind::None as u32, "name": "none" },
+            { "code": PairKind::SelfCollision as u32, "name": "self" },
+            { "code": PairKind::Obstacle as u32, "name": "obstacle" },
+            { "code": PairKind::Workspace as u32, "name": "workspace" },
+        ],
+        "min_distance_none": MIN_DISTANCE_NONE,
         "services": services,
         "types": layouts(),
     })

@@ -4,15 +4,16 @@
 //! is counted and handed to the telemetry thread.
 
 use super::handover::{IoCounters, LoopSide, Snapshot, Summaries};
+use crate::collision::PairRef;
 use crate::config::{Config, LoopMode};
 use crate::contract::{
     CONTRACT_VERSION, JointJogCommand, JointRates, JointState, LATENCY_COMPUTE, LATENCY_COUNT,
-    LATENCY_INPUT_AGE, LATENCY_TICK, LatencySummary, PoseCommand, STATUS_PERIOD_NS, ServoStatus,
-    TwistCommand,
+    LATENCY_INPUT_AGE, LATENCY_TICK, LatencySummary, MIN_DISTANCE_NONE, PairKind, PoseCommand,
+    STATUS_PERIOD_NS, ServoStatus, TwistCommand,
 };
 use crate::ipc::{self, Ipc, Pub, PubSubService, Sub};
 use crate::servo::arbiter::{SourceArbiter, Verdict};
-use crate::servo::step::{Inputs, Servo};
+use crate::servo::step::{CollisionReport, Inputs, Servo};
 use crate::sys::clock::monotonic_ns;
 use iceoryx2::port::notifier::Notifier;
 
@@ -124,6 +125,8 @@ impl LoopState {
             .last_reject
             .map(|(ch, r)| (ch as u32, r as u32))
             .unwrap_or((0, 0));
+        let (min_distance, kind, body, other) =
+            collision_fields(servo.collision_report(), servo.collision_on());
         ServoStatus {
             seq: self.status_seq,
             stamp_ns: now,
@@ -173,6 +176,34 @@ impl LoopState {
             histogram_write_failures: self.histogram_write_failures,
             coalesced_ticks: c.coalesced_ticks,
             solve_failures: c.solve_failures,
+            min_distance,
+            min_pair_kind: kind as u32,
+            min_pair_body: body,
+            min_pair_other: other,
+            reserved3: 0,
+            collision_limited_ticks: c.collision_limited_ticks,
+            tool_speed_limited_ticks: c.tool_speed_limited_ticks,
+        }
+    }
+}
+
+/// The collision guard's latest report as the status's fields: distance, pair kind, body,
+/// other (docs/ipc-contract.md, v6).
+pub fn collision_fields(report: Option<CollisionReport>, on: bool) -> (f64, PairKind, u32, u32) {
+    let Some(r) = report.filter(|_| on) else {
+        return (-1.0, PairKind::None, 0, 0);
+    };
+    let d = if r.min_distance.is_finite() {
+        r.min_distance
+    } else {
+        MIN_DISTANCE_NONE
+    };
+    match r.min_pair {
+        None => (d, PairKind::None, 0, 0),
+        Some(PairRef::Bodies(a, b)) => (d, PairKind::SelfCollision, a.into(), b.into()),
+        Some(PairRef::Obstacle(a, o)) => (d, PairKind::Obstacle, a.into(), o.into()),
+        Some(PairRef::Workspace(axis, upper)) => {
+            (d, PairKind::Workspace, 0, 2 * u32::from(axis) + u32::from(upper))
         }
     }
 }

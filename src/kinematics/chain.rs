@@ -65,6 +65,16 @@ pub struct ChainFrames {
     pub tool_point: Vector3<f64>,
 }
 
+/// The moving frame of every joint at one configuration, and the tool point (base frame).
+#[derive(Clone, Copy, Debug)]
+pub struct MovingFrames {
+    /// `rot[i]`: joint `i`'s moving frame; its z column is the joint axis.
+    pub rot: [Matrix3<f64>; MAX_DOF],
+    /// `pos[i]`: its origin (a point on the axis).
+    pub pos: [Vector3<f64>; MAX_DOF],
+    pub tool_point: Vector3<f64>,
+}
+
 /// A rigid transform as a rotation matrix and a translation: the form every tick
 /// multiplies with (exact and cheaper than a quaternion for repeated vector products).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -410,6 +420,42 @@ impl Chain {
         }
         let rot = Matrix3::from_columns(&[Vector3::from(c[0]), Vector3::from(c[1]), Vector3::from(c[2])]);
         (rot, Vector3::from(pos))
+    }
+
+    /// Every joint's moving frame at `q` (after its motion; z along its axis, the frame
+    /// bodies on the links it moves are fixed in) and the tool point, base frame.
+    pub fn moving_frames(&self, q: &JointVec) -> MovingFrames {
+        let mut out = MovingFrames {
+            rot: [Matrix3::identity(); MAX_DOF],
+            pos: [Vector3::zeros(); MAX_DOF],
+            tool_point: Vector3::zeros(),
+        };
+        let (mut rot, mut pos) = (Matrix3::identity(), Vector3::zeros());
+        for i in 0..self.dof {
+            let f = &self.fixed[i];
+            pos += rot * f.trans;
+            rot *= f.rot;
+            match self.kinds[i] {
+                JointKind::Revolute => {
+                    let (s, c) = q[i].sin_cos();
+                    let (x, y) = (rot.column(0).into_owned(), rot.column(1).into_owned());
+                    rot.set_column(0, &(x * c + y * s));
+                    rot.set_column(1, &(y * c - x * s));
+                }
+                JointKind::Prismatic => pos += rot.column(2) * q[i],
+            }
+            out.rot[i] = rot;
+            out.pos[i] = pos;
+        }
+        out.tool_point = pos + rot * self.tool_in_last.trans;
+        out
+    }
+
+    /// The rotation that takes a vector in joint `i`'s URDF child-link frame into its
+    /// moving frame as stored here (z along the axis): bodies given in a URDF link frame
+    /// are turned by it once, at load time.
+    pub fn link_to_moving(&self, i: usize) -> Matrix3<f64> {
+        frame_with_z(&self.specs[i].axis).transpose()
     }
 
     /// Forward kinematics: the tool frame's rotation and the tool point, base frame.

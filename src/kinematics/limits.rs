@@ -310,6 +310,36 @@ impl JointLimits {
             position_limited,
         }
     }
+
+    /// The speeds each joint may move at toward its upper and its lower bound (rad/s, at
+    /// least 0) that step 3 leaves alone at `q`, whatever the speed: its braking profile
+    /// planned for a joint at its full velocity limit (the most lag), without the
+    /// early/late relaxation. Rates within them pass step 3 unchanged, which lets the
+    /// collision damper solve with the position limits as constraints of its own.
+    pub fn position_caps(&self, q: &JointVec, dt: f64, lags: Option<&JointVec>) -> (JointVec, JointVec) {
+        let n = self.dof.min(MAX_DOF);
+        let (mut up, mut down) = (JointVec::zeros(), JointVec::zeros());
+        for i in 0..n {
+            let toward = self.velocity[i];
+            let lag = if self.jerk_limited() {
+                lags.map_or_else(|| self.jerk_lag(i), |l| l[i]) + toward * dt
+            } else {
+                0.0
+            };
+            let a_soft = BRAKING_FRACTION * self.acceleration[i];
+            let cap = |dist: f64| {
+                let soft = dist - self.position_margin - lag;
+                if toward * (toward / (2.0 * a_soft) + dt) <= soft {
+                    toward
+                } else {
+                    Self::braking_speed(soft, a_soft, dt).clamp(0.0, toward)
+                }
+            };
+            up[i] = cap(self.upper[i] - q[i]);
+            down[i] = cap(q[i] - self.lower[i]);
+        }
+        (up, down)
+    }
 }
 
 #[cfg(test)]

@@ -32,7 +32,7 @@ pub mod jerk;
 pub mod limits;
 mod rotations;
 
-pub use chain::{Chain, ChainError, ChainFrames, JointKind, JointSpec};
+pub use chain::{Chain, ChainError, ChainFrames, JointKind, JointSpec, MovingFrames};
 pub use dh::DhJoint;
 pub use rotations::{
     product_vee_trace, quaternion_matrix, rotation_between, rotation_vector, shift_reference_point, skew,

@@ -130,6 +130,18 @@ fn counters(r: &mut Registry, s: &ServoStatus) {
     );
     counter(
         r,
+        "collision_limited_ticks",
+        "Ticks the velocity damper changed the rates (COLLISION_LIMITED; contract v6)",
+        s.collision_limited_ticks,
+    );
+    counter(
+        r,
+        "tool_speed_limited_ticks",
+        "Ticks the tool speed cap scaled the rates down (contract v6)",
+        s.tool_speed_limited_ticks,
+    );
+    counter(
+        r,
         "rejected_foreign_source",
         "Command samples rejected because another publisher is in control",
         s.rejected_foreign_source,
@@ -235,6 +247,18 @@ fn gauges(r: &mut Registry, s: &ServoStatus) {
         "clock_drift_ppm",
         "The controller's clock against the loop's (ppm; contract v3)",
         s.clock_drift_ppm,
+    );
+    gauge(
+        r,
+        "min_distance_meters",
+        "Smallest distance of the robot's bodies to anything checked (m; 1e9: nothing near; -1: collision checking off; contract v6)",
+        s.min_distance,
+    );
+    gauge(
+        r,
+        "min_pair_kind",
+        "What the nearest pair is: 0 none, 1 self, 2 obstacle, 3 workspace (contract v6)",
+        f64::from(s.min_pair_kind),
     );
     gauge(
         r,

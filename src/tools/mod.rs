@@ -3,6 +3,7 @@
 pub mod bench;
 pub mod bridge;
 pub mod child;
+pub mod collision;
 pub mod demo;
 pub mod metrics;
 pub mod report;

@@ -72,6 +72,7 @@ pub fn render(s: &ServoStatus) -> String {
         "coalesced ticks (samples faster than the rate) {}",
         s.coalesced_ticks
     );
+    let _ = writeln!(out, "{}", collision_line(s));
     let _ = writeln!(
         out,
         "sigma_min {:.5}  damping {:.5}  scale {:.4}",
@@ -179,6 +180,36 @@ pub fn status_json(s: &ServoStatus) -> serde_json::Value {
         "pose_error_linear": s.pose_error_linear, "pose_error_angular": s.pose_error_angular,
         "histogram_write_failures": s.histogram_write_failures,
         "coalesced_ticks": s.coalesced_ticks, "solve_failures": s.solve_failures,
+        "min_distance": s.min_distance, "min_pair_kind": s.min_pair_kind,
+        "min_pair_body": s.min_pair_body, "min_pair_other": s.min_pair_other,
+        "collision_limited_ticks": s.collision_limited_ticks,
+        "tool_speed_limited_ticks": s.tool_speed_limited_ticks,
         "latency": lat,
     })
+}
+
+/// The collision line of the live view: the nearest pair and the counters.
+fn collision_line(s: &ServoStatus) -> String {
+    use crate::contract::{MIN_DISTANCE_NONE, PairKind};
+    let pair = match s.min_pair_kind {
+        k if k == PairKind::SelfCollision as u32 => {
+            format!("body {} - body {}", s.min_pair_body, s.min_pair_other)
+        }
+        k if k == PairKind::Obstacle as u32 => {
+            format!("body {} - obstacle {}", s.min_pair_body, s.min_pair_other)
+        }
+        k if k == PairKind::Workspace as u32 => format!("tool point - workspace face {}", s.min_pair_other),
+        _ => "none near".into(),
+    };
+    let distance = if s.min_distance < 0.0 && s.min_pair_kind == PairKind::None as u32 {
+        "off".to_string()
+    } else if s.min_distance >= MIN_DISTANCE_NONE {
+        "none within reach".to_string()
+    } else {
+        format!("{:.1} mm ({pair})", s.min_distance * 1e3)
+    };
+    format!(
+        "collision: nearest {distance}  limited ticks {}  tool speed capped ticks {}",
+        s.collision_limited_ticks, s.tool_speed_limited_ticks
+    )
 }

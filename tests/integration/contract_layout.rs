@@ -50,7 +50,23 @@ fn pose_command_has_its_documented_size_and_offsets() {
     assert_eq!(offset_of!(PoseCommand, position), 24);
     assert_eq!(offset_of!(PoseCommand, orientation), 48);
     assert_eq!(POSE_FRAME_BASE, 0);
-    assert_eq!(CONTRACT_VERSION, 5);
+    assert_eq!(CONTRACT_VERSION, 6);
+}
+
+#[test]
+fn pair_kinds_and_the_no_pair_distance_have_their_wire_values() {
+    use servoloop::contract::{MIN_DISTANCE_NONE, PairKind};
+    let kinds = [
+        PairKind::None,
+        PairKind::SelfCollision,
+        PairKind::Obstacle,
+        PairKind::Workspace,
+    ]
+    .map(|k| k as u32);
+    assert_eq!(kinds, [0, 1, 2, 3]);
+    assert_eq!(MIN_DISTANCE_NONE, 1.0e9);
+    assert_eq!(StatusCode::CollisionLimited.flag(), 1 << 11);
+    assert_eq!(StatusCode::CollisionLimited.name(), "COLLISION_LIMITED");
 }
 
 #[test]
@@ -80,7 +96,7 @@ fn servo_status_has_its_documented_size_and_offsets() {
         (size_of::<LatencySummary>(), align_of::<LatencySummary>()),
         (40, 8)
     );
-    assert_eq!((size_of::<ServoStatus>(), align_of::<ServoStatus>()), (536, 8));
+    assert_eq!((size_of::<ServoStatus>(), align_of::<ServoStatus>()), (576, 8));
     let offsets = [
         offset_of!(ServoStatus, seq),
         offset_of!(ServoStatus, stamp_ns),
@@ -125,13 +141,20 @@ fn servo_status_has_its_documented_size_and_offsets() {
         offset_of!(ServoStatus, histogram_write_failures),
         offset_of!(ServoStatus, coalesced_ticks),
         offset_of!(ServoStatus, solve_failures),
+        offset_of!(ServoStatus, min_distance),
+        offset_of!(ServoStatus, min_pair_kind),
+        offset_of!(ServoStatus, min_pair_body),
+        offset_of!(ServoStatus, min_pair_other),
+        offset_of!(ServoStatus, reserved3),
+        offset_of!(ServoStatus, collision_limited_ticks),
+        offset_of!(ServoStatus, tool_speed_limited_ticks),
     ];
     assert_eq!(
         offsets,
         [
             0, 8, 16, 20, 24, 28, 32, 36, 40, 44, 48, 56, 64, 72, 80, 88, 96, 104, 112, 120, 128, 136, 144,
             152, 392, 400, 408, 416, 424, 432, 440, 448, 456, 464, 472, 476, 480, 488, 496, 504, 512, 520,
-            528
+            528, 536, 544, 548, 552, 556, 560, 568
         ]
     );
 }
@@ -178,11 +201,17 @@ fn status_codes_have_their_wire_values_and_severity_order() {
         StatusCode::SourceConflict,
         StatusCode::Arrived,
         StatusCode::Ramping,
+        StatusCode::CollisionLimited,
     ]
     .iter()
     .map(|c| *c as u32)
     .collect();
-    assert_eq!(codes, [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10]);
+    assert_eq!(codes, [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11]);
+    // COLLISION_LIMITED is the most severe of the limits that shape a valid motion: it
+    // says the arm is near something.
+    let at = |c| SEVERITY_ORDER.iter().position(|x| *x == c).unwrap();
+    assert_eq!(at(StatusCode::CollisionLimited) + 1, at(StatusCode::JointLimit));
+    assert_eq!(at(StatusCode::NoCommand) + 1, at(StatusCode::CollisionLimited));
     // RAMPING, then ARRIVED, are the least severe conditions: any other is reported over
     // them.
     assert_eq!(SEVERITY_ORDER[SEVERITY_ORDER.len() - 2], StatusCode::Ramping);

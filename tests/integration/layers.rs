@@ -10,6 +10,7 @@ use std::path::Path;
 const LAYERS: &[&str] = &[
     "kinematics",
     "solver",
+    "collision",
     "config",
     "contract",
     "servo",

@@ -16,6 +16,8 @@ mod bridge_remote;
 mod cli;
 // Every argv rendered for a child parses back; bad arguments exit 2 before a child starts.
 mod cli_args;
+// The collision layer through the pure step: obstacles, walls, its own body, the cap.
+mod collision;
 // Shared helpers: the seeded RNG, configurations, the real-daemon harness.
 mod common;
 // The IPC contract's sizes, offsets, codes and names, as documented.

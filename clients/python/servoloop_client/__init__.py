@@ -8,10 +8,10 @@ Everything is re-exported here: `import servoloop_client as sc`.
 from .client import Client
 from .contract import (
     CHANNELS, CONTRACT_VERSION, EVENT_ID_MAX_VALUE, FLAG_FINAL, FRAME_BASE, FRAME_TOOL,
-    LATENCY_NAMES, MAX_JOINTS, MODES, POSE_FRAME_BASE, REJECT_REASONS, SERVICES, STATUS_NAMES,
+    LATENCY_NAMES, MAX_JOINTS, MIN_DISTANCE_NONE, MODES, POSE_FRAME_BASE, REJECT_REASONS, SERVICES, STATUS_NAMES,
     TOPIC_JOG_COMMAND, TOPIC_JOINT_RATES, TOPIC_JOINT_STATE, TOPIC_POSE_COMMAND, TOPIC_STATUS,
     TOPIC_TWIST_COMMAND, JointJogCommand, JointRates, JointState, LatencySummary, PoseCommand,
-    RejectReason, ServoStatus, Status, TwistCommand, service_name,
+    PairKind, RejectReason, ServoStatus, Status, TwistCommand, service_name,
 )
 from .wire import PAYLOAD_TYPES, WIRE_ENCODING, from_wire, to_wire, version_attachment, wire_encoding
 
@@ -22,5 +22,5 @@ __all__ = [
     "JointState", "TwistCommand", "JointJogCommand", "PoseCommand", "JointRates", "LatencySummary",
     "ServoStatus", "Client", "service_name", "LATENCY_NAMES", "WIRE_ENCODING", "wire_encoding",
     "to_wire", "from_wire", "version_attachment", "PAYLOAD_TYPES", "EVENT_ID_MAX_VALUE", "Status",
-    "RejectReason",
+    "RejectReason", "PairKind", "MIN_DISTANCE_NONE",
 ]

@@ -11,7 +11,7 @@ from typing import Dict, List, Tuple, Type
 
 # The contract's names and codes, mirrored from the Rust side's one table
 # (`servoloop contract --json`); tests/test_client.py compares every entry against it.
-CONTRACT_VERSION = 5
+CONTRACT_VERSION = 6
 MAX_JOINTS = 8
 FRAME_BASE = 0
 FRAME_TOOL = 1
@@ -21,6 +21,17 @@ FLAG_FINAL = 1 << 31
 EVENT_ID_MAX_VALUE = 0
 # PoseCommand.frame (version 4): base frame only.
 POSE_FRAME_BASE = 0
+# ServoStatus.min_distance (version 6) when no pair came within the broad phase's reach.
+MIN_DISTANCE_NONE = 1.0e9
+
+
+class PairKind(IntEnum):
+    """`ServoStatus.min_pair_kind` (version 6): what `min_pair_body` meets."""
+
+    NONE = 0
+    SELF = 1
+    OBSTACLE = 2
+    WORKSPACE = 3
 
 
 class Status(IntEnum):
@@ -37,6 +48,7 @@ class Status(IntEnum):
     SOURCE_CONFLICT = 8
     ARRIVED = 9
     RAMPING = 10
+    COLLISION_LIMITED = 11
 
 
 # code -> name, as `servoloop contract --json` lists them.
@@ -164,7 +176,11 @@ class ServoStatus(ctypes.Structure):
                 ("pose_error_linear", _f64), ("pose_error_angular", _f64),
                 # contract version 5
                 ("histogram_write_failures", _u64), ("coalesced_ticks", _u64),
-                ("solve_failures", _u64)]
+                ("solve_failures", _u64),
+                # contract version 6
+                ("min_distance", _f64), ("min_pair_kind", _u32), ("min_pair_body", _u32),
+                ("min_pair_other", _u32), ("reserved3", _u32),
+                ("collision_limited_ticks", _u64), ("tool_speed_limited_ticks", _u64)]
 
     @staticmethod
     def type_name() -> str:

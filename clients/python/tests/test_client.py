@@ -91,6 +91,8 @@ def test_names_and_codes_match_the_rust_table():
     assert {c["code"]: c["topic"] for c in dump["channels"]} == sc.CHANNELS
     assert {m["code"]: m["name"] for m in dump["modes"]} == sc.MODES
     assert dump["latency"] == sc.LATENCY_NAMES
+    assert {k["code"]: k["name"] for k in dump["pair_kinds"]} == {k.value: k.name.lower() for k in sc.PairKind}
+    assert dump["min_distance_none"] == sc.MIN_DISTANCE_NONE
     services = {s["topic"]: (s["type_name"], s["has_event"]) for s in dump["services"]}
     assert services == {t: (cls.type_name(), ev) for t, (cls, ev) in sc.SERVICES.items()}
     for s in dump["services"]:

@@ -77,13 +77,22 @@ def test_metrics_page_parses_and_matches_the_status(daemon, prefix):
     assert value("servoloop_hard_stops") == status.hard_stops
     assert value("servoloop_pose_error_meters") == status.pose_error_linear == -1.0
     assert value("servoloop_pose_error_radians") == status.pose_error_angular == -1.0
+    # Contract v6: the default robot's body is checked against itself; the counters and
+    # the nearest distance come from the same status (the distance may move between
+    # the scrape and the read only if the arm moves, and HOME is held still).
+    assert value("servoloop_collision_limited_ticks") == status.collision_limited_ticks
+    assert value("servoloop_tool_speed_limited_ticks") == status.tool_speed_limited_ticks
+    assert value("servoloop_min_pair_kind") == status.min_pair_kind
+    assert abs(value("servoloop_min_distance_meters") - status.min_distance) < 1e-9
     for name in ["servoloop_rejected_foreign_source", "servoloop_send_failures",
                  "servoloop_notify_failures", "servoloop_receive_failures", "servoloop_missed_periods",
-                 "servoloop_joint_state_arrivals", "servoloop_hard_stops"]:
+                 "servoloop_joint_state_arrivals", "servoloop_hard_stops",
+                 "servoloop_collision_limited_ticks", "servoloop_tool_speed_limited_ticks"]:
         assert families[name].type == "counter", name
     for name in ["servoloop_status_code", "servoloop_sigma_min", "servoloop_damping", "servoloop_scale",
                  "servoloop_joint_state_period_seconds", "servoloop_clock_drift_ppm",
-                 "servoloop_pose_error_meters", "servoloop_pose_error_radians"]:
+                 "servoloop_pose_error_meters", "servoloop_pose_error_radians",
+                 "servoloop_min_distance_meters", "servoloop_min_pair_kind"]:
         assert families[name].type == "gauge", name
     # A clocked daemon does not learn the joint-state period (contract v3).
     assert value("servoloop_joint_state_period_seconds") == status.joint_state_period == 0.0

@@ -31,11 +31,13 @@ use crate::contract::{
 use crate::kinematics::jerk::JerkShaper;
 use crate::kinematics::{Jacobian, JointVec, Twist};
 mod desired;
+mod guard;
 mod input;
 mod output;
 mod pose;
 
 /// The pose tracker's twist, for the benchmark that measures it alone (`pose_floor/*`).
+pub use guard::CollisionReport;
 pub use pose::{PoseError, pose_twist};
 
 use crate::servo::analysis::classify;
@@ -76,6 +78,10 @@ pub struct StepCounters {
     pub coalesced_ticks: u64,
     /// Ticks whose Jacobian or solve was not finite: zero rates, NON_FINITE_JACOBIAN.
     pub solve_failures: u64,
+    /// Ticks where the velocity damper changed the rates (COLLISION_LIMITED).
+    pub collision_limited_ticks: u64,
+    /// Ticks where the tool speed cap scaled the rates down.
+    pub tool_speed_limited_ticks: u64,
 }
 
 /// The command in force.
@@ -201,6 +207,15 @@ pub struct Servo {
     /// low-passed; zero for a fixed target.
     target_velocity: (Vector3<f64>, Vector3<f64>),
     pub counters: StepCounters,
+    /// The body model and the cell, when anything is checked (`CollisionModel::is_on`).
+    collision: Option<crate::collision::CollisionModel>,
+    /// The latest evaluation: a field so that its rows are not zeroed every tick.
+    collision_eval: crate::collision::Evaluation,
+    collision_report: Option<CollisionReport>,
+    /// How far the output stage's rates lag a change of its target (s): a tick, plus,
+    /// with jerk limits, the longest time any joint takes to reach its full acceleration
+    /// (`amax / jmax`). The damper's braking term starts that much earlier.
+    output_lag: f64,
     /// Last rejection (channel, reason), for the status.
     pub last_reject: Option<(Channel, RejectReason)>,
 }
@@ -252,6 +267,17 @@ impl Servo {
             last_target: None,
             target_velocity: (Vector3::zeros(), Vector3::zeros()),
             counters: StepCounters::default(),
+            collision: config.collision().is_on().then(|| config.collision().clone()),
+            collision_eval: crate::collision::Evaluation::default(),
+            collision_report: None,
+            output_lag: {
+                let l = &config.robot().limits;
+                let ramp = (0..config.robot().dof())
+                    .filter(|&i| l.jerk[i] > 0.0)
+                    .map(|i| l.acceleration[i] / l.jerk[i])
+                    .fold(0.0, f64::max);
+                1.0 / s.rate_hz + ramp
+            },
             last_reject: None,
         }
     }
@@ -462,6 +488,7 @@ impl Servo {
         if lambda > 0.0 && self.tracks_twist() && !command_expired {
             flags |= StatusCode::Damped.flag();
         }
+        let (desired, with_secondary) = self.guard(&q, &desired, with_secondary, &mut flags);
         let (published, velocity_scale) = self.output_stage(&q, &desired, with_secondary, &mut flags);
         // All MAX_JOINTS entries (zero past dof): a fixed-size copy, no memcpy call.
         out.velocity = std::array::from_fn(|i| published[i]);

@@ -1,0 +1,131 @@
+//! The collision guard, between the solve and the output stage: the velocity damper
+//! (`collision::project`: the least change of the desired rates that keeps every pair
+//! within its influence distance from approaching faster than the damper allows) and the
+//! tool speed cap (the whole rate vector scaled so the tool point moves no faster than
+//! `servo.tool_speed_limit`).
+//!
+//! Both run on the desired rates, before the output stage. The stages after them keep
+//! what they guarantee, up to the change of the geometry within a tick: every damper
+//! bound is `<= 0`, so the velocity stage's common scale `s <= 1` keeps each row, and the
+//! acceleration and jerk stages move the published rates along the line from the previous
+//! ones toward these, each a convex combination of two rate vectors that met the rows
+//! (the rows are half-spaces) and the cap (a norm). The null-space motion, which the
+//! output stage adds afterwards as a share of it, is kept when the whole of it added
+//! still meets every row, and dropped otherwise.
+//!
+//! Invariant: no allocation, no clock, no I/O, no panic on any input.
+
+use super::Servo;
+use crate::collision::damper::JointBox;
+use crate::collision::{Motion, PairRef, evaluate_at, project};
+use crate::contract::StatusCode;
+use crate::kinematics::{JointKind, JointVec, MovingFrames};
+use nalgebra::Vector3;
+
+/// What the guard saw at the latest tick, for the status.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CollisionReport {
+    /// The smallest distance measured (m); infinite when no pair passed the broad phase.
+    pub min_distance: f64,
+    pub min_pair: Option<PairRef>,
+    /// Pairs the exact query ran on, and pairs listed, at the latest tick.
+    pub pairs_checked: u32,
+    pub pairs_listed: u32,
+}
+
+impl Servo {
+    /// The desired rates after the damper and the tool speed cap, and whether the
+    /// secondary motion may still be added. Flags COLLISION_LIMITED (a damper row changed
+    /// the rates) and SCALED (the cap did).
+    #[inline]
+    pub(super) fn guard(
+        &mut self,
+        q: &JointVec,
+        desired: &JointVec,
+        with_secondary: bool,
+        flags: &mut u32,
+    ) -> (JointVec, bool) {
+        let cap = self.settings.tool_speed_limit;
+        if self.collision.is_none() && cap.is_none() {
+            return (*desired, with_secondary);
+        }
+        let frames = self.robot.chain.moving_frames(q);
+        let (mut x, mut sec) = (*desired, with_secondary);
+        if let Some(model) = &self.collision {
+            let eval = &mut self.collision_eval;
+            let motion = Motion {
+                prev: &self.prev_qdot,
+                lag: self.output_lag,
+                acceleration: &self.robot.limits.acceleration,
+            };
+            evaluate_at(model, &self.robot.chain, &frames, &motion, eval);
+            self.collision_report = Some(CollisionReport {
+                min_distance: eval.min_distance,
+                min_pair: eval.min_pair,
+                pairs_checked: eval.pairs_checked,
+                pairs_listed: eval.pairs_listed,
+            });
+            if eval.n_rows > 0 {
+                let lags = self.shaper.as_ref().map(|s| &s.braking_lag);
+                let (up, down) = self.robot.limits.position_caps(q, self.dt, lags);
+                let joints = JointBox {
+                    up,
+                    down,
+                    dof: self.robot.dof(),
+                };
+                let out = project(&x, eval.rows(), Some(&joints));
+                if out.limited {
+                    *flags |= StatusCode::CollisionLimited.flag();
+                    self.counters.collision_limited_ticks += 1;
+                }
+                x = out.qdot;
+                // The output stage adds a share s in [0, 1] of the null-space motion: the
+                // line from x to x + secondary. Both ends meeting every row and the box, so
+                // does every point between (the rows are half-spaces); otherwise none of it.
+                let with = x + self.secondary;
+                sec &= crate::collision::damper::satisfies(&with, eval.rows(), Some(&joints));
+            }
+        }
+        if let Some(cap) = cap {
+            let speed = tool_speed(&self.robot.chain, &frames, &x);
+            let with = if sec {
+                tool_speed(&self.robot.chain, &frames, &(x + self.secondary))
+            } else {
+                0.0
+            };
+            if with > cap {
+                sec = false;
+            }
+            if speed > cap {
+                x *= cap / speed;
+                *flags |= StatusCode::Scaled.flag();
+                self.counters.tool_speed_limited_ticks += 1;
+            }
+        }
+        (x, sec)
+    }
+
+    /// What the collision guard measured at the latest tick; `None` when collision
+    /// checking is off (or no tick has run).
+    pub fn collision_report(&self) -> Option<CollisionReport> {
+        self.collision_report
+    }
+
+    /// Whether collision checking is on (a body model with something to meet).
+    pub fn collision_on(&self) -> bool {
+        self.collision.is_some()
+    }
+}
+
+/// The tool point's linear speed at rates `qdot` (m/s).
+fn tool_speed(chain: &crate::kinematics::Chain, f: &MovingFrames, qdot: &JointVec) -> f64 {
+    let mut v = Vector3::zeros();
+    for j in 0..chain.dof() {
+        let z = f.rot[j].column(2).into_owned();
+        v += match chain.kind(j) {
+            JointKind::Revolute => z.cross(&(f.tool_point - f.pos[j])) * qdot[j],
+            JointKind::Prismatic => z * qdot[j],
+        };
+    }
+    v.norm()
+}

@@ -1,0 +1,330 @@
+//! `servoloop collision`, and the collision parts of `check` and `analyze --json`: the
+//! body model per link, the pairs near a configuration, the suggested `allowed` pairs
+//! from sampled configurations (MoveIt's setup assistant's idea), and a distance query
+//! on explicit shapes (what the Python suite checks against coal).
+
+use crate::collision::distance::{Contact, swept_box, swept_halfspace, swept_swept};
+use crate::collision::model::ObstacleShape;
+use crate::collision::{Evaluation, OrientedBox, PairRef, SweptSphere, evaluate};
+use crate::config::Config;
+use crate::kinematics::JointVec;
+use nalgebra::{Matrix3, Vector3};
+use serde_json::{Value, json};
+use std::fmt::Write as _;
+
+fn v3(v: &Vector3<f64>) -> [f64; 3] {
+    [v.x, v.y, v.z]
+}
+
+/// A pair's two names: the robot body, and the body, obstacle or workspace face it meets.
+pub fn pair_names(config: &Config, pair: PairRef) -> (String, String) {
+    let m = config.collision();
+    match pair {
+        PairRef::Bodies(a, b) => (m.body_name(a.into()), m.body_name(b.into())),
+        PairRef::Obstacle(a, o) => (
+            m.body_name(a.into()),
+            m.obstacle_names.get(usize::from(o)).cloned().unwrap_or_default(),
+        ),
+        PairRef::Workspace(axis, upper) => (
+            "tool point".into(),
+            format!(
+                "workspace {}{}",
+                if upper { "max " } else { "min " },
+                ["x", "y", "z"][usize::from(axis) % 3]
+            ),
+        ),
+    }
+}
+
+/// `check`'s collision section: the damper's parameters, the bodies per link with their
+/// source, the self pairs, the obstacles and the workspace.
+pub fn summary(config: &Config) -> String {
+    let m = config.collision();
+    let mut s = String::new();
+    let p = &m.params;
+    let _ = writeln!(
+        s,
+        "collision: {} (influence {} m, security {} m, gain {} m/s); {} bodies, {} self pairs, {} obstacles{}",
+        if m.is_on() { "on" } else { "off" },
+        p.influence,
+        p.security,
+        p.gain,
+        m.body.bodies.len(),
+        m.body.self_pairs.len(),
+        m.obstacles.len(),
+        if m.workspace.is_some() {
+            ", workspace box"
+        } else {
+            ""
+        }
+    );
+    for (li, l) in m.body.links.iter().enumerate() {
+        let bodies: Vec<usize> = (0..m.body.bodies.len())
+            .filter(|&i| m.body.bodies[i].link == li)
+            .collect();
+        if bodies.is_empty() {
+            continue;
+        }
+        let source = m
+            .body
+            .sources
+            .iter()
+            .find(|(k, _)| *k == li)
+            .map_or("", |(_, src)| src.as_str());
+        let _ = writeln!(s, "  {} ({source}):", l.name);
+        for i in bodies {
+            let b = &m.body.bodies[i].shape;
+            let _ = writeln!(
+                s,
+                "    [{i}] {} radius {:.4} m, segment {:.4} m",
+                if b.a == b.b { "sphere" } else { "capsule" },
+                b.radius,
+                (b.b - b.a).norm()
+            );
+        }
+    }
+    for (k, o) in m.obstacles.iter().enumerate() {
+        let _ = writeln!(
+            s,
+            "  obstacle [{k}] {:?}: {} (influence {} m, security {} m)",
+            m.obstacle_names[k],
+            o.shape.kind(),
+            o.params.influence,
+            o.params.security
+        );
+    }
+    if let Some(w) = &m.workspace {
+        let _ = writeln!(
+            s,
+            "  workspace: tool point within {:?} .. {:?} m",
+            v3(&w.min),
+            v3(&w.max)
+        );
+    }
+    if let Some(ts) = config.servo().tool_speed_limit {
+        let _ = writeln!(s, "  tool speed limit: {ts} m/s");
+    }
+    for w in &m.warnings {
+        let _ = writeln!(s, "  warning: {w}");
+    }
+    s
+}
+
+/// `analyze --json`'s `collision`: every pair within its influence distance at `q`, with
+/// names, distance, normal and closest points, and the minimum.
+pub fn analysis_json(config: &Config, q: &JointVec) -> Value {
+    let m = config.collision();
+    let mut e = Evaluation::default();
+    evaluate(m, &config.robot().chain, q, &mut e);
+    let pairs: Vec<Value> = e
+        .rows()
+        .iter()
+        .map(|r| {
+            let (a, b) = pair_names(config, r.pair);
+            json!({
+                "body": a, "other": b, "distance": r.distance,
+                "normal": v3(&r.contact.normal),
+                "point_body": v3(&r.contact.on_body), "point_other": v3(&r.contact.on_other),
+            })
+        })
+        .collect();
+    let min = e.min_pair.map(|p| {
+        let (a, b) = pair_names(config, p);
+        json!({ "body": a, "other": b, "distance": e.min_distance })
+    });
+    json!({
+        "on": m.is_on(),
+        "pairs": pairs,
+        "min": min,
+        "pairs_listed": e.pairs_listed,
+        "pairs_checked": e.pairs_checked,
+    })
+}
+
+/// Every self pair's distance at `q` (no broad phase), for `--suggest` and the tests.
+pub fn self_distances(config: &Config, q: &JointVec) -> Vec<f64> {
+    let m = config.collision();
+    let f = config.robot().chain.moving_frames(q);
+    let place = |i: usize| {
+        let b = &m.body.bodies[i];
+        match b.carrier {
+            Some(c) => SweptSphere {
+                a: f.rot[c] * b.shape.a + f.pos[c],
+                b: f.rot[c] * b.shape.b + f.pos[c],
+                radius: b.shape.radius,
+            },
+            None => b.shape,
+        }
+    };
+    m.body
+        .self_pairs
+        .iter()
+        .map(|&(i, j)| swept_swept(&place(i.into()), &place(j.into())).distance)
+        .collect()
+}
+
+/// `servoloop collision --suggest`: samples `samples` configurations uniformly within the
+/// position limits (a seeded generator: the same list each run) and lists the link pairs
+/// always within the security distance (in contact by construction: allow them) and those
+/// within the influence distance at the simulator's start pose (the damper would slow
+/// every motion from there), as a `collision.allowed` line to paste.
+pub fn suggest(config: &Config, samples: usize, seed: u64) -> String {
+    let m = config.collision();
+    let r = config.robot();
+    let n = r.dof();
+    let pairs = &m.body.self_pairs;
+    let mut always = vec![true; pairs.len()];
+    let mut never_near = vec![true; pairs.len()];
+    let mut rng = seed | 1;
+    let mut next = || {
+        // xorshift64*: enough for sampling a box, and no dependency.
+        rng ^= rng >> 12;
+        rng ^= rng << 25;
+        rng ^= rng >> 27;
+        (rng.wrapping_mul(0x2545_f491_4f6c_dd1d) >> 11) as f64 / (1u64 << 53) as f64
+    };
+    for _ in 0..samples {
+        let mut q = JointVec::zeros();
+        for i in 0..n {
+            let (lo, hi) = (
+                r.limits.lower[i].max(-std::f64::consts::PI),
+                r.limits.upper[i].min(std::f64::consts::PI),
+            );
+            q[i] = lo + (hi - lo) * next();
+        }
+        for (k, d) in self_distances(config, &q).into_iter().enumerate() {
+            always[k] &= d < m.params.security;
+            never_near[k] &= d >= m.params.influence;
+        }
+    }
+    let at_start = self_distances(config, config.sim_initial());
+    let link_pair = |k: usize| {
+        let (i, j) = pairs[k];
+        let l = |b: u16| m.body.links[m.body.bodies[usize::from(b)].link].name.clone();
+        (l(i), l(j))
+    };
+    let mut out = String::new();
+    let mut allow: Vec<(String, String)> = m.body.allowed.clone();
+    let configured = allow.len();
+    let _ = writeln!(
+        out,
+        "# {samples} configurations sampled within the position limits (seed {seed}); {} self pairs",
+        pairs.len()
+    );
+    for k in 0..pairs.len() {
+        let (a, b) = link_pair(k);
+        let why = if always[k] {
+            Some("always within the security distance")
+        } else if at_start[k] < m.params.influence {
+            Some("within the influence distance at sim.initial_joints")
+        } else {
+            None
+        };
+        if let Some(why) = why {
+            let _ = writeln!(out, "# {a} - {b}: {why}");
+            if !allow.contains(&(a.clone(), b.clone())) {
+                allow.push((a, b));
+            }
+        }
+    }
+    let never = never_near.iter().filter(|x| **x).count();
+    let _ = writeln!(
+        out,
+        "# {never} pairs were never within the influence distance (kept: a sample is not a proof)"
+    );
+    let list: Vec<String> = allow.iter().map(|(a, b)| format!("[{a:?}, {b:?}]")).collect();
+    let _ = writeln!(
+        out,
+        "# {configured} pairs configured, {} suggested: the whole list",
+        allow.len() - configured
+    );
+    let _ = writeln!(out, "allowed = [{}]", list.join(", "));
+    out
+}
+
+/// One shape of a distance query, as JSON: `{"sphere": {"center", "radius"}}`,
+/// `{"capsule": {"a", "b", "radius"}}`, `{"halfspace": {"point", "normal"}}` or
+/// `{"box": {"center", "rotation" (row-major 3x3), "half"}}`.
+enum Shape {
+    Swept(SweptSphere),
+    Obstacle(ObstacleShape),
+}
+
+fn parse_shape(v: &Value) -> Result<Shape, String> {
+    let vec = |v: &Value, k: &str| -> Result<Vector3<f64>, String> {
+        let a = v.get(k).and_then(Value::as_array).ok_or(format!("missing {k}"))?;
+        let x: Vec<f64> = a.iter().filter_map(Value::as_f64).collect();
+        if x.len() != 3 {
+            return Err(format!("{k} must have 3 numbers"));
+        }
+        Ok(Vector3::new(x[0], x[1], x[2]))
+    };
+    let num = |v: &Value, k: &str| v.get(k).and_then(Value::as_f64).ok_or(format!("missing {k}"));
+    if let Some(s) = v.get("sphere") {
+        let c = vec(s, "center")?;
+        return Ok(Shape::Swept(SweptSphere {
+            a: c,
+            b: c,
+            radius: num(s, "radius")?,
+        }));
+    }
+    if let Some(s) = v.get("capsule") {
+        return Ok(Shape::Swept(SweptSphere {
+            a: vec(s, "a")?,
+            b: vec(s, "b")?,
+            radius: num(s, "radius")?,
+        }));
+    }
+    if let Some(s) = v.get("halfspace") {
+        let n = vec(s, "normal")?;
+        return Ok(Shape::Obstacle(ObstacleShape::HalfSpace {
+            point: vec(s, "point")?,
+            normal: n.normalize(),
+        }));
+    }
+    if let Some(s) = v.get("box") {
+        let r: Vec<f64> = s
+            .get("rotation")
+            .and_then(Value::as_array)
+            .ok_or("missing rotation")?
+            .iter()
+            .filter_map(Value::as_f64)
+            .collect();
+        if r.len() != 9 {
+            return Err("rotation must have 9 numbers (row-major)".into());
+        }
+        return Ok(Shape::Obstacle(ObstacleShape::Box(OrientedBox {
+            center: vec(s, "center")?,
+            rotation: Matrix3::from_row_slice(&r),
+            half: vec(s, "half")?,
+        })));
+    }
+    Err("a shape is one of sphere, capsule, halfspace, box".into())
+}
+
+fn contact_json(c: &Contact) -> Value {
+    json!({ "distance": c.distance, "normal": v3(&c.normal), "point_body": v3(&c.on_body), "point_other": v3(&c.on_other) })
+}
+
+/// `servoloop collision --query`: a JSON array of `[body, other]` pairs (the body a sphere
+/// or a capsule) -> a JSON array of contacts, in order.
+pub fn query(input: &str) -> Result<Value, String> {
+    let pairs: Vec<[Value; 2]> =
+        serde_json::from_str(input).map_err(|e| format!("not a JSON array of pairs: {e}"))?;
+    let mut out = Vec::with_capacity(pairs.len());
+    for (k, [a, b]) in pairs.iter().enumerate() {
+        let Shape::Swept(body) = parse_shape(a).map_err(|e| format!("pair {k}: {e}"))? else {
+            return Err(format!("pair {k}: the first shape must be a sphere or a capsule"));
+        };
+        let c = match parse_shape(b).map_err(|e| format!("pair {k}: {e}"))? {
+            Shape::Swept(s) => swept_swept(&body, &s),
+            Shape::Obstacle(ObstacleShape::HalfSpace { point, normal }) => {
+                swept_halfspace(&body, &point, &normal)
+            }
+            Shape::Obstacle(ObstacleShape::Box(bx)) => swept_box(&body, &bx),
+            Shape::Obstacle(ObstacleShape::Swept(s)) => swept_swept(&body, &s),
+        };
+        out.push(contact_json(&c));
+    }
+    Ok(Value::Array(out))
+}
