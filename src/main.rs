@@ -56,7 +56,10 @@ fn collision(a: CollisionArgs, config: &ConfigSource) -> anyhow::Result<()> {
         return Ok(());
     }
     let config = Config::load(config, &Overrides::default())?;
-    if a.suggest {
+    if let Some(runs) = a.sweep {
+        let report = servoloop::tools::sweep::sweep(&config, runs as usize, a.ticks as usize, a.seed);
+        outln!("{}", serde_json::to_string(&report)?);
+    } else if a.suggest {
         out!("{}", collision::suggest(&config, a.samples as usize, a.seed));
     } else {
         out!("{}", collision::summary(&config));

@@ -478,6 +478,14 @@ pub struct CollisionArgs {
     /// normals and closest points (docs/collision.md, "Checking the geometry").
     #[arg(long, conflicts_with = "suggest")]
     pub query: bool,
+    /// Run N seeded safety runs (the step and the simulated robot: twists at random
+    /// obstacles, jogs into the arm's own body) and print the worst distance below the
+    /// security distance and every limit broken, as JSON (scripts/collision-sweep.sh).
+    #[arg(long, value_name = "N", conflicts_with_all = ["suggest", "query"], value_parser = clap::value_parser!(u64).range(1..=10_000_000))]
+    pub sweep: Option<u64>,
+    /// Ticks per `--sweep` run.
+    #[arg(long, value_name = "N", default_value_t = 2000, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
+    pub ticks: u64,
 }
 
 #[derive(Args, Debug, Clone, PartialEq)]

@@ -409,6 +409,13 @@ pub fn evaluate_at(
                 for e in ends(&placed[i], &c.on_body) {
                     row_of(out, query(&e), pair, i, None, p, reach);
                 }
+                // A capsule obstacle's own ends, against the body: where the two lie
+                // parallel, the stretch that binds may end at the obstacle's ends.
+                if let ObstacleShape::Swept(s) = &o.shape {
+                    for e in ends(s, &c.on_other) {
+                        row_of(out, swept_swept(&placed[i], &e), pair, i, None, p, reach);
+                    }
+                }
             }
         }
     }

@@ -11,6 +11,7 @@ pub mod scenario;
 pub mod send;
 pub mod sim;
 pub mod stats;
+pub mod sweep;
 
 /// Writes `args` to standard output and flushes: a closed pipe or a full disk is an error
 /// to return (`main` exits quietly on a closed pipe, 1 on any other), never a panic as

@@ -519,3 +519,69 @@ fn a_malformed_body_or_obstacle_is_refused_naming_its_key() {
         "{stderr}"
     );
 }
+
+/// The randomized sweep (`servoloop collision --sweep`): the real step driving the
+/// loopback simulator's robot (its own limit checks, one tick of lag), a twist at the full
+/// input speed straight at a random sphere, capsule, half-space or box in front of the tool,
+/// or a single-joint jog at the full velocity limit into the arm's own body. Over 1,000
+/// Panda runs and 500 UR5e runs: no distance below `d_s` by more than `CORNER_TOL` (the
+/// worst is a capsule across the path, which the tool slides around: the same lag as at a
+/// corner), and no rate breaks a limit. scripts/collision-sweep.sh runs 100,000.
+#[test]
+fn a_thousand_random_approaches_keep_the_security_distance_and_every_limit() {
+    for (robot, runs) in [("panda", 1000), ("ur5e", 500)] {
+        let config = crate::common::shipped(robot);
+        let r = servoloop::tools::sweep::sweep(&config, runs, 1500, 1);
+        eprintln!("{robot}: {r:?}");
+        assert_eq!(r.violations.total(), 0, "{robot}: {:?}", r.violations);
+        assert!(
+            r.worst_margin >= -CORNER_TOL,
+            "{robot}: {} m inside d_s in run {} ({})",
+            -r.worst_margin,
+            r.worst_run,
+            r.worst_kind
+        );
+        assert!(
+            r.limited_runs * 3 >= runs,
+            "{robot}: the damper acted in only {} runs",
+            r.limited_runs
+        );
+    }
+}
+
+/// A new obstacle table replaces the configured one (what the sweep and, later, the
+/// obstacles service use), within the table's capacity, and only with a body to check.
+#[test]
+fn a_new_obstacle_table_replaces_the_configured_one_within_its_capacity() {
+    use servoloop::servo::step::SetObstaclesError;
+    let config = panda_with(&table(0.25));
+    let mut sim = Sim::new(config.clone(), ready());
+    for _ in 0..3000 {
+        sim.tick(&Cmd::Twist([0.0, 0.0, -0.5, 0.0, 0.0, 0.0]));
+    }
+    let stopped = sim.tool().z;
+    // Without the table the same command goes on down.
+    assert_eq!(sim.servo.set_obstacles(&[]), Ok(()));
+    for _ in 0..200 {
+        sim.tick(&Cmd::Twist([0.0, 0.0, -0.5, 0.0, 0.0, 0.0]));
+    }
+    assert!(sim.tool().z < stopped - 0.02, "{} then {}", stopped, sim.tool().z);
+    let o = config.collision().obstacles[0];
+    assert_eq!(
+        sim.servo.set_obstacles(&[o; 17]),
+        Err(SetObstaclesError::TooMany(17))
+    );
+    // The default robot without its [collision] section has no body.
+    let text = servoloop::config::DEFAULT_CONFIG_TOML;
+    let bodiless = Config::from_toml(
+        &text[..text.find("[collision]").unwrap()],
+        "x",
+        &Default::default(),
+    )
+    .unwrap();
+    assert!(bodiless.collision().body.bodies.is_empty());
+    assert_eq!(
+        Servo::new(&bodiless).set_obstacles(&[o]),
+        Err(SetObstaclesError::NoBody)
+    );
+}

@@ -46,12 +46,13 @@ impl Servo {
         flags: &mut u32,
     ) -> (JointVec, bool) {
         let cap = self.settings.tool_speed_limit;
-        if self.collision.is_none() && cap.is_none() {
+        let checking = self.collision.as_ref().is_some_and(|m| m.is_on());
+        if !checking && cap.is_none() {
             return (*desired, with_secondary);
         }
         let frames = self.robot.chain.moving_frames(q);
         let (mut x, mut sec) = (*desired, with_secondary);
-        if let Some(model) = &self.collision {
+        if let Some(model) = self.collision.as_ref().filter(|m| m.is_on()) {
             let eval = &mut self.collision_eval;
             let motion = Motion {
                 prev: &self.prev_qdot,
@@ -113,8 +114,36 @@ impl Servo {
 
     /// Whether collision checking is on (a body model with something to meet).
     pub fn collision_on(&self) -> bool {
-        self.collision.is_some()
+        self.collision.as_ref().is_some_and(|m| m.is_on())
     }
+
+    /// Replaces the cell's obstacles (the configured ones, or the previous table) with
+    /// `obstacles`, already validated. Allocates nothing: the table has room for
+    /// `MAX_OBSTACLES`. Refused (the table unchanged) with more than that, or without a
+    /// body model to check them against.
+    pub fn set_obstacles(
+        &mut self,
+        obstacles: &[crate::collision::Obstacle],
+    ) -> Result<(), SetObstaclesError> {
+        let Some(model) = self.collision.as_mut().filter(|m| !m.body.bodies.is_empty()) else {
+            return Err(SetObstaclesError::NoBody);
+        };
+        if obstacles.len() > crate::collision::model::MAX_OBSTACLES {
+            return Err(SetObstaclesError::TooMany(obstacles.len()));
+        }
+        model.obstacles.clear();
+        model.obstacles.extend_from_slice(obstacles);
+        Ok(())
+    }
+}
+
+/// Why [`Servo::set_obstacles`] refused a table.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum SetObstaclesError {
+    #[error("the robot has no body model to check obstacles against")]
+    NoBody,
+    #[error("{0} obstacles, more than the {max} the table holds", max = crate::collision::model::MAX_OBSTACLES)]
+    TooMany(usize),
 }
 
 /// The tool point's linear speed at rates `qdot` (m/s).

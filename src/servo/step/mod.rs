@@ -37,7 +37,7 @@ mod output;
 mod pose;
 
 /// The pose tracker's twist, for the benchmark that measures it alone (`pose_floor/*`).
-pub use guard::CollisionReport;
+pub use guard::{CollisionReport, SetObstaclesError};
 pub use pose::{PoseError, pose_twist};
 
 use crate::servo::analysis::classify;
@@ -207,7 +207,9 @@ pub struct Servo {
     /// low-passed; zero for a fixed target.
     target_velocity: (Vector3<f64>, Vector3<f64>),
     pub counters: StepCounters,
-    /// The body model and the cell, when anything is checked (`CollisionModel::is_on`).
+    /// The body model and the cell, when there is a body or a workspace box to check
+    /// (`Servo::set_obstacles` can give the body something to meet later); its obstacle
+    /// table has room for `MAX_OBSTACLES`, so replacing it allocates nothing.
     collision: Option<crate::collision::CollisionModel>,
     /// The latest evaluation: a field so that its rows are not zeroed every tick.
     collision_eval: crate::collision::Evaluation,
@@ -267,7 +269,15 @@ impl Servo {
             last_target: None,
             target_velocity: (Vector3::zeros(), Vector3::zeros()),
             counters: StepCounters::default(),
-            collision: config.collision().is_on().then(|| config.collision().clone()),
+            collision: {
+                let m = config.collision();
+                (!m.body.bodies.is_empty() || m.workspace.is_some()).then(|| {
+                    let mut m = m.clone();
+                    let room = crate::collision::model::MAX_OBSTACLES;
+                    m.obstacles.reserve_exact(room.saturating_sub(m.obstacles.len()));
+                    m
+                })
+            },
             collision_eval: crate::collision::Evaluation::default(),
             collision_report: None,
             output_lag: {
