@@ -56,7 +56,16 @@ fn collision(a: CollisionArgs, config: &ConfigSource) -> anyhow::Result<()> {
         return Ok(());
     }
     let config = Config::load(config, &Overrides::default())?;
-    if let Some(runs) = a.sweep {
+    if let (Some(state), Some(run)) = (a.replay, a.run) {
+        let worst = servoloop::tools::sweep::replay(
+            &config,
+            state,
+            run as usize,
+            a.ticks as usize,
+            &mut std::io::stderr(),
+        );
+        outln!("{{\"worst_margin\": {worst}}}");
+    } else if let Some(runs) = a.sweep {
         let report = servoloop::tools::sweep::sweep(&config, runs as usize, a.ticks as usize, a.seed);
         outln!("{}", serde_json::to_string(&report)?);
     } else if a.suggest {

@@ -483,6 +483,13 @@ pub struct CollisionArgs {
     /// security distance and every limit broken, as JSON (scripts/collision-sweep.sh).
     #[arg(long, value_name = "N", conflicts_with_all = ["suggest", "query"], value_parser = clap::value_parser!(u64).range(1..=10_000_000))]
     pub sweep: Option<u64>,
+    /// Run again the one sweep run that starts from this generator state (a report's
+    /// `worst_state`; `--run` its index), tracing every tick to standard error.
+    #[arg(long, value_name = "STATE", requires = "run")]
+    pub replay: Option<u64>,
+    /// The replayed run's index (a report's `worst_run`).
+    #[arg(long, value_name = "K")]
+    pub run: Option<u64>,
     /// Ticks per `--sweep` run.
     #[arg(long, value_name = "N", default_value_t = 2000, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
     pub ticks: u64,

@@ -152,6 +152,8 @@ mod tests {
         Row {
             a: crate::kinematics::joint_vec(a),
             b,
+            b_plain: b,
+            slack: 0.0,
             distance: 0.05,
             pair: PairRef::Workspace(0, false),
             contact: Contact {

@@ -23,8 +23,8 @@ pub use distance::{Contact, OrientedBox, SweptSphere};
 pub use model::{Body, BodyModel, CollisionModel, DamperParams, Obstacle, ObstacleShape, Workspace};
 pub use world::{Evaluation, Motion, PairRef, Row, evaluate, evaluate_at};
 
-/// The most damper rows one tick solves: the nearest contacts within reach.
-/// A near pair gives up to three (its closest points and a capsule's two ends); sixteen
-/// covers a hand against a table and a wall, or an arm folding onto itself; farther
-/// contacts wait for a tick in which they are among the nearest.
+/// The most damper rows one tick solves: the most urgent contacts within reach (the least
+/// slack between the closing speed the previous rates give and the speed allowed), so a
+/// pair closing fast is never crowded out by near pairs that hold still. A near pair gives
+/// up to five rows (its closest points and the capsules' ends).
 pub const MAX_ROWS: usize = 16;

@@ -2,7 +2,8 @@
 //! every pair's distance (a bounding-sphere test first, the exact query only for the pairs
 //! that pass it), and, for the nearest pairs within reach, the damper rows
 //! `a . qdot >= b` with `a = n^T (J(p_body) - J(p_other))` (the other term only for a body
-//! of the robot) and `b = -DamperParams::allowed(d)`.
+//! of the robot) and `b = -DamperParams::allowed(d)`, the most urgent kept when there are
+//! more than `MAX_ROWS` (`Row::slack`).
 //!
 //! A pair is within reach inside its influence distance, or inside its stopping distance
 //! at the speed the previous rates close it at (`DamperParams::reach`); that speed is
@@ -34,8 +35,15 @@ pub enum PairRef {
 pub struct Row {
     /// `d' = a . qdot`: the rate of change of the pair's distance.
     pub a: JointVec,
-    /// `a . qdot >= b` keeps the pair apart (`b <= 0`).
+    /// The bound the projection asks for: `b_plain` raised by the lag compensation.
     pub b: f64,
+    /// The damper's own bound, `-allowed(d) <= 0`: what zero rates always meet, and what
+    /// the projection guarantees when `b` cannot be met.
+    pub b_plain: f64,
+    /// How far the previous rates are from breaking the row, `a . prev - b_plain` (m/s):
+    /// the rows kept when there are more than `MAX_ROWS` are the most urgent (least slack),
+    /// so a pair closing fast is never crowded out by near pairs that hold still.
+    pub slack: f64,
     pub distance: f64,
     pub pair: PairRef,
     pub contact: Contact,
@@ -44,7 +52,7 @@ pub struct Row {
 /// One configuration's evaluation.
 #[derive(Clone, Copy, Debug)]
 pub struct Evaluation {
-    /// The nearest contacts within reach, nearest first.
+    /// The most urgent contacts within reach, nearest first.
     pub rows: [Row; MAX_ROWS],
     pub n_rows: usize,
     /// The smallest distance of any pair checked (m); infinite when nothing is near
@@ -70,6 +78,8 @@ impl Default for Evaluation {
             rows: [Row {
                 a: JointVec::zeros(),
                 b: 0.0,
+                b_plain: 0.0,
+                slack: f64::INFINITY,
                 distance: f64::INFINITY,
                 pair: PairRef::Workspace(0, false),
                 contact: c,
@@ -88,21 +98,21 @@ impl Evaluation {
         &self.rows[..self.n_rows]
     }
 
-    /// Whether a contact at `distance` would be kept: a free slot, or nearer than the
-    /// farthest kept (checked before its row is computed).
+    /// Whether a row of urgency `slack` would be kept: a free slot, or more urgent than the
+    /// least urgent kept.
     #[inline]
-    fn wants(&self, distance: f64) -> bool {
-        self.n_rows < MAX_ROWS || distance < self.rows[MAX_ROWS - 1].distance
+    fn wants(&self, slack: f64) -> bool {
+        self.n_rows < MAX_ROWS || slack < self.rows[MAX_ROWS - 1].slack
     }
 
-    /// Keeps `row` if it is among the `MAX_ROWS` nearest so far (sorted insertion: the
-    /// projection meets the nearest rows first, which is the order it converges fastest in).
+    /// Keeps `row` if it is among the `MAX_ROWS` most urgent so far (sorted insertion: the
+    /// projection meets the most urgent rows first).
     fn offer(&mut self, row: Row) {
-        if !self.wants(row.distance) {
+        if !self.wants(row.slack) {
             return;
         }
         let mut i = self.n_rows.min(MAX_ROWS - 1);
-        while i > 0 && self.rows[i - 1].distance > row.distance {
+        while i > 0 && self.rows[i - 1].slack > row.slack {
             self.rows[i] = self.rows[i - 1];
             i -= 1;
         }
@@ -323,7 +333,7 @@ pub fn evaluate_at(
                   reach: f64| {
         out.pairs_checked += 1;
         out.note(c.distance, pair);
-        if c.distance >= reach || !out.wants(c.distance) {
+        if c.distance >= reach {
             return;
         }
         let mut a = JointVec::zeros();
@@ -331,13 +341,12 @@ pub fn evaluate_at(
         if let Some(o) = other {
             point_row(f, chain, bodies[o].carrier, &c.on_other, &(-c.normal), &mut a);
         }
+        let plain = -params.allowed(c.distance, motion.lag, braking(&a, motion.acceleration));
         out.offer(Row {
             a,
-            b: lag_compensated(
-                &a,
-                -params.allowed(c.distance, motion.lag, braking(&a, motion.acceleration)),
-                prev,
-            ),
+            b: lag_compensated(&a, plain, prev),
+            b_plain: plain,
+            slack: a.dot(prev) - plain,
             distance: c.distance,
             pair,
             contact: c,
@@ -434,20 +443,19 @@ pub fn evaluate_at(
                 out.pairs_checked += 1;
                 let pair = PairRef::Workspace(axis as u8, upper);
                 out.note(d, pair);
-                if d >= reach || !out.wants(d) {
+                if d >= reach {
                     continue;
                 }
                 let mut n = Vector3::zeros();
                 n[axis] = if upper { -1.0 } else { 1.0 };
                 let mut a = JointVec::zeros();
                 point_row(f, chain, last, &tp, &n, &mut a);
+                let plain = -params.allowed(d, motion.lag, braking(&a, motion.acceleration));
                 out.offer(Row {
                     a,
-                    b: lag_compensated(
-                        &a,
-                        -params.allowed(d, motion.lag, braking(&a, motion.acceleration)),
-                        prev,
-                    ),
+                    b: lag_compensated(&a, plain, prev),
+                    b_plain: plain,
+                    slack: a.dot(prev) - plain,
                     distance: d,
                     pair,
                     contact: Contact {
@@ -458,6 +466,16 @@ pub fn evaluate_at(
                     },
                 });
             }
+        }
+    }
+    // Kept by urgency; solved nearest first, the order the ascent converges fastest in
+    // (the nearest rows are the ones the others must make room for).
+    let rows = &mut out.rows[..out.n_rows];
+    for i in 1..rows.len() {
+        let mut j = i;
+        while j > 0 && rows[j - 1].distance > rows[j].distance {
+            rows.swap(j - 1, j);
+            j -= 1;
         }
     }
 }

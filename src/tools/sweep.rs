@@ -25,6 +25,8 @@ pub struct SweepReport {
     /// The run it happened in, and what that run did.
     pub worst_run: usize,
     pub worst_kind: String,
+    /// The generator's state at the start of the worst run: `replay` runs it again.
+    pub worst_state: u64,
     /// Runs in which the damper changed the rates at least once.
     pub limited_runs: usize,
     /// Every limit the published rates broke, over all runs (the simulator's checks).
@@ -108,12 +110,6 @@ fn obstacle_at(rng: &mut Rng, p: &Vector3<f64>, dir: &Vector3<f64>, gap: f64, co
 
 /// Runs `runs` seeded runs of `ticks` ticks each on `config`'s robot.
 pub fn sweep(config: &Config, runs: usize, ticks: usize, seed: u64) -> SweepReport {
-    let n = config.robot().dof();
-    let ds = config.collision().params.security;
-    let dt = 1.0 / config.servo().rate_hz;
-    let tick_ns = (dt * 1e9).round() as u64;
-    let vmax = config.servo().input.max_linear_speed;
-    let start = *config.sim_initial();
     let mut rng = Rng(seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1);
     let mut report = SweepReport {
         runs,
@@ -122,6 +118,53 @@ pub fn sweep(config: &Config, runs: usize, ticks: usize, seed: u64) -> SweepRepo
     };
     let mut eval = Evaluation::default();
     for run in 0..runs {
+        let state = rng.0;
+        let (margin, kind, limited, violations) = one_run(config, &mut rng, run, ticks, &mut eval, None);
+        if margin < report.worst_margin {
+            report.worst_margin = margin;
+            report.worst_run = run;
+            report.worst_kind = kind;
+            report.worst_state = state;
+        }
+        report.limited_runs += usize::from(limited);
+        let v = &violations;
+        let r = &mut report.violations;
+        r.velocity += v.velocity;
+        r.acceleration += v.acceleration;
+        r.jerk += v.jerk;
+        r.position += v.position;
+        r.non_finite += v.non_finite;
+        if r.first_acceleration.is_none() {
+            r.first_acceleration.clone_from(&v.first_acceleration);
+        }
+    }
+    report
+}
+
+/// Runs the one run that starts from generator state `state` (a report's `worst_state`;
+/// `run` its index, which picks twist or jog), writing one line per tick to `trace`.
+pub fn replay(config: &Config, state: u64, run: usize, ticks: usize, trace: &mut dyn std::io::Write) -> f64 {
+    let mut eval = Evaluation::default();
+    one_run(config, &mut Rng(state), run, ticks, &mut eval, Some(trace)).0
+}
+
+/// One run: (worst margin, what it did, whether the damper acted, the limits broken).
+fn one_run(
+    config: &Config,
+    rng: &mut Rng,
+    run: usize,
+    ticks: usize,
+    eval: &mut Evaluation,
+    mut trace: Option<&mut dyn std::io::Write>,
+) -> (f64, String, bool, Violations) {
+    let n = config.robot().dof();
+    let ds = config.collision().params.security;
+    let dt = 1.0 / config.servo().rate_hz;
+    let tick_ns = (dt * 1e9).round() as u64;
+    let vmax = config.servo().input.max_linear_speed;
+    let start = *config.sim_initial();
+    let mut worst = f64::INFINITY;
+    {
         let mut servo = Servo::new(config);
         let mut sim = SimModel::new(config, start, 0.0, 0);
         let mut model = config.collision().clone();
@@ -135,11 +178,11 @@ pub fn sweep(config: &Config, runs: usize, ticks: usize, seed: u64) -> SweepRepo
         } else {
             let dir = rng.unit();
             let gap = rng.uniform(0.12, 0.35);
-            let o = obstacle_at(&mut rng, &tool, &dir, gap, config);
+            let o = obstacle_at(rng, &tool, &dir, gap, config);
             let kind = format!("twist at a {}", o.shape.kind());
             // A placement that already touches the arm is no test of an approach.
             model.obstacles = vec![o];
-            evaluate(&model, &config.robot().chain, &start, &mut eval);
+            evaluate(&model, &config.robot().chain, &start, eval);
             if eval.min_distance < config.collision().params.influence {
                 model.obstacles.clear();
                 (kind, Vector3::zeros(), JointVec::zeros())
@@ -184,25 +227,22 @@ pub fn sweep(config: &Config, runs: usize, ticks: usize, seed: u64) -> SweepRepo
             let rates: JointRates = out.rates;
             let cmd = sim.check_command(&rates);
             sim.advance(&cmd, dt);
-            evaluate(&model, &config.robot().chain, &sim.q, &mut eval);
+            evaluate(&model, &config.robot().chain, &sim.q, eval);
             let margin = eval.min_distance - ds;
-            if margin < report.worst_margin {
-                report.worst_margin = margin;
-                report.worst_run = run;
-                report.worst_kind = kind.clone();
+            worst = worst.min(margin);
+            if let Some(t) = trace.as_mut() {
+                let _ = writeln!(
+                    t,
+                    "{k} margin {margin:.5} pair {:?} flags {:#x} servo sees {:?} q {:?}",
+                    eval.min_pair,
+                    out.rates.flags,
+                    servo
+                        .collision_report()
+                        .map(|r| (r.min_distance, r.min_pair, r.pairs_checked)),
+                    &sim.q.as_slice()[..n]
+                );
             }
         }
-        report.limited_runs += usize::from(limited);
-        let v = &sim.violations;
-        let r = &mut report.violations;
-        r.velocity += v.velocity;
-        r.acceleration += v.acceleration;
-        r.jerk += v.jerk;
-        r.position += v.position;
-        r.non_finite += v.non_finite;
-        if r.first_acceleration.is_none() {
-            r.first_acceleration.clone_from(&v.first_acceleration);
-        }
+        (worst, kind, limited, sim.violations)
     }
-    report
 }
