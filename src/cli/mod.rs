@@ -11,6 +11,7 @@
 
 pub mod args;
 pub mod argv;
+mod parse;
 
 use crate::config::{Config, ConfigError, ConfigSource, Overrides};
 use crate::daemon::DaemonOptions;

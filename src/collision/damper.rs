@@ -7,12 +7,14 @@
 //! each `lambda_i` to its optimum given the others. One active row is exact after the
 //! first sweep (the projection onto one half-space); several converge geometrically, and
 //! the sweeps stop when no row is violated by more than `TOL` or after `MAX_SWEEPS`.
-//! Every `b_i <= 0`, so `x = 0` is always feasible, and every feasible `x` scaled by
-//! `s in [0, 1]` stays feasible: whatever violation the sweeps leave is removed by the
-//! largest such scale, which stops the approaching motion rather than break a row.
+//! The damper's own bounds are all `<= 0`, so `x = 0` meets them, and a rate vector that
+//! meets them still does scaled by `s in [0, 1]`: whatever violation the sweeps leave is
+//! removed by the largest such scale, which stops the approaching motion rather than break
+//! a row. A row the lag compensation raised above zero (`world::lag_compensated`) and left
+//! unmet scales the rates to zero.
 //!
 //! Invariant: no allocation, no panic, at most `MAX_SWEEPS * rows` row updates; the
-//! result satisfies every row to `TOL` (m/s) for finite inputs.
+//! result meets every uncompensated bound to `TOL` (m/s) for finite inputs.
 
 use super::world::Row;
 use crate::kinematics::JointVec;
@@ -111,7 +113,7 @@ pub fn project(desired: &JointVec, rows: &[Row], joints: Option<&JointBox>) -> D
     for r in &rows[..n] {
         let ax = r.a.dot(&x);
         if ax < r.b - TOL {
-            // ax < b <= 0: s <= b / ax, in [0, 1).
+            // ax < b: s <= b / ax when b <= 0, in [0, 1); 0 when b > 0.
             scale = scale.min((r.b / ax).clamp(0.0, 1.0));
         }
     }
@@ -152,7 +154,6 @@ mod tests {
         Row {
             a: crate::kinematics::joint_vec(a),
             b,
-            b_plain: b,
             slack: 0.0,
             distance: 0.05,
             pair: PairRef::Workspace(0, false),

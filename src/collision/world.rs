@@ -35,12 +35,10 @@ pub enum PairRef {
 pub struct Row {
     /// `d' = a . qdot`: the rate of change of the pair's distance.
     pub a: JointVec,
-    /// The bound the projection asks for: `b_plain` raised by the lag compensation.
+    /// The bound the projection asks for: the damper's own bound, `-allowed(d) <= 0`,
+    /// raised by the lag compensation (`lag_compensated`).
     pub b: f64,
-    /// The damper's own bound, `-allowed(d) <= 0`: what zero rates always meet, and what
-    /// the projection guarantees when `b` cannot be met.
-    pub b_plain: f64,
-    /// How far the previous rates are from breaking the row, `a . prev - b_plain` (m/s):
+    /// How far the previous rates are from breaking the row, `a . prev + allowed(d)` (m/s):
     /// the rows kept when there are more than `MAX_ROWS` are the most urgent (least slack),
     /// so a pair closing fast is never crowded out by near pairs that hold still.
     pub slack: f64,
@@ -78,7 +76,6 @@ impl Default for Evaluation {
             rows: [Row {
                 a: JointVec::zeros(),
                 b: 0.0,
-                b_plain: 0.0,
                 slack: f64::INFINITY,
                 distance: f64::INFINITY,
                 pair: PairRef::Workspace(0, false),
@@ -345,7 +342,6 @@ pub fn evaluate_at(
         out.offer(Row {
             a,
             b: lag_compensated(&a, plain, prev),
-            b_plain: plain,
             slack: a.dot(prev) - plain,
             distance: c.distance,
             pair,
@@ -454,7 +450,6 @@ pub fn evaluate_at(
                 out.offer(Row {
                     a,
                     b: lag_compensated(&a, plain, prev),
-                    b_plain: plain,
                     slack: a.dot(prev) - plain,
                     distance: d,
                     pair,

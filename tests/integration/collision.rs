@@ -165,7 +165,7 @@ const KEEP_TOL: f64 = 1.0e-3;
 /// jerk lag: the published rates run behind it, toward the wall the target only just
 /// clears. The rows ask for ten times the previous tick's shortfall on top of the bound
 /// (`collision::world::lag_compensated`), which holds the drift to millimetres: the worst
-/// of the 256 seeded runs below came 7.9 mm inside `d_s` (the test prints it). This is
+/// of the 256 seeded runs below came 7.6 mm inside `d_s` (the test prints it). This is
 /// the tolerance the damper keeps at corners; docs/collision.md states it.
 const CORNER_TOL: f64 = 10.0e-3;
 

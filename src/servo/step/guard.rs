@@ -5,8 +5,8 @@
 //! `servo.tool_speed_limit`).
 //!
 //! Both run on the desired rates, before the output stage. The stages after them keep
-//! what they guarantee, up to the change of the geometry within a tick: every damper
-//! bound is `<= 0`, so the velocity stage's common scale `s <= 1` keeps each row, and the
+//! what they guarantee, up to the change of the geometry within a tick: the damper's own
+//! bounds are `<= 0`, so the velocity stage's common scale `s <= 1` keeps each, and the
 //! acceleration and jerk stages move the published rates along the line from the previous
 //! ones toward these, each a convex combination of two rate vectors that met the rows
 //! (the rows are half-spaces) and the cap (a norm). The null-space motion, which the
