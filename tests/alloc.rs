@@ -656,8 +656,9 @@ fn the_step_of_every_shipped_robot_allocates_nothing() {
 }
 
 /// The step with the default robot's body model (self-collision), obstacles and a
-/// workspace box near the stream's motion allocates nothing either: the damper ran (rows
-/// changed the rates) on ticks inside the counted window.
+/// workspace box near the stream's motion allocates nothing either, nor does taking or
+/// rejecting an obstacle table: the damper ran (rows changed the rates) on ticks inside
+/// the counted window.
 #[test]
 fn the_step_with_a_body_model_and_obstacles_allocates_nothing() {
     let base = servoloop::config::Config::from_toml(
@@ -697,10 +698,23 @@ fn the_step_with_a_body_model_and_obstacles_allocates_nothing() {
     let inputs: Vec<Inputs> = (0..50_000)
         .map(|i| stream.inputs(now + (i as u64 + 1) * TICK_NS))
         .collect();
+    // Obstacle tables offered inside the window (the obstacles service): a good one
+    // (a second ball beside the first) and a rejected one (a NaN radius), in turn.
+    use servoloop::contract::{ObstacleEntry, ObstacleTable};
+    let ball = ObstacleEntry::sphere(1, [p.x + 0.15, p.y + 0.1, p.z], 0.05);
+    let mut bad = ball;
+    bad.params[3] = f64::NAN;
+    let tables = [
+        ObstacleTable::new(1, 0, &[ball]),
+        ObstacleTable::new(2, 0, &[ball, bad]),
+    ];
     let before = servo.counters.collision_limited_ticks;
     let (allocs, bytes, _) = count(|| {
-        for inp in &inputs {
+        for (i, inp) in inputs.iter().enumerate() {
             now += TICK_NS;
+            if i % 1000 == 0 {
+                let _ = std::hint::black_box(servo.offer_obstacles(&tables[(i / 1000) % 2], now));
+            }
             std::hint::black_box(servo.step(std::hint::black_box(inp), now));
         }
     });
@@ -712,5 +726,10 @@ fn the_step_with_a_body_model_and_obstacles_allocates_nothing() {
     assert!(
         servo.counters.collision_limited_ticks > before,
         "the damper changed no rate in the counted window: the test would prove nothing"
+    );
+    assert_eq!(
+        (servo.counters.obstacle_tables, servo.counters.rejected_obstacles),
+        (25, 25),
+        "every table offered was taken or rejected"
     );
 }

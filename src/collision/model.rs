@@ -12,8 +12,11 @@ use nalgebra::Vector3;
 
 /// The most bodies a robot may have: enough for two or three per link of an 8-joint arm.
 pub const MAX_BODIES: usize = 32;
-/// The most obstacles (configured and, at run time, published) the cell may hold.
-pub const MAX_OBSTACLES: usize = 16;
+/// The most obstacles `collision.obstacles` may configure.
+pub const MAX_CONFIGURED_OBSTACLES: usize = 16;
+/// The most obstacles the cell holds at run time: the configured static ones and a full
+/// obstacle table (`contract::MAX_OBSTACLE_ENTRIES`).
+pub const MAX_OBSTACLES: usize = 32;
 
 /// The velocity damper's parameters. A pair at distance `d` may close at most at
 ///
@@ -161,6 +164,9 @@ pub struct CollisionModel {
     pub obstacles: Vec<Obstacle>,
     /// `collision.obstacles[].name`, in the same order.
     pub obstacle_names: Vec<String>,
+    /// `collision.obstacles[].dynamic`, in the same order: replaced by the first
+    /// obstacle table (the obstacles service).
+    pub obstacle_dynamic: Vec<bool>,
     pub workspace: Option<Workspace>,
     /// The damper's parameters for self-collision pairs and the workspace, and the
     /// default of every obstacle.

@@ -13,8 +13,8 @@ use super::raw::{RawBox, RawCapsule, RawCollision, RawSphere};
 use super::urdf::{UrdfChain, UrdfGeometry};
 use super::validate::Invalid;
 use crate::collision::model::{
-    Body, BodySource, CollisionModel, DEFAULT_PARAMS, DamperParams, Link, MAX_BODIES, MAX_OBSTACLES,
-    Obstacle, ObstacleShape, Workspace,
+    Body, BodySource, CollisionModel, DEFAULT_PARAMS, DamperParams, Link, MAX_BODIES,
+    MAX_CONFIGURED_OBSTACLES, Obstacle, ObstacleShape, Workspace,
 };
 use crate::collision::{OrientedBox, SweptSphere};
 use crate::kinematics::Chain;
@@ -369,10 +369,10 @@ fn self_pairs(
 }
 
 fn obstacles(c: &RawCollision, model: &mut CollisionModel) -> Result<(), Invalid> {
-    if c.obstacles.len() > MAX_OBSTACLES {
+    if c.obstacles.len() > MAX_CONFIGURED_OBSTACLES {
         return Err((
             "collision.obstacles".into(),
-            format!("at most {MAX_OBSTACLES}, got {}", c.obstacles.len()),
+            format!("at most {MAX_CONFIGURED_OBSTACLES}, got {}", c.obstacles.len()),
         ));
     }
     for (k, o) in c.obstacles.iter().enumerate() {
@@ -411,6 +411,7 @@ fn obstacles(c: &RawCollision, model: &mut CollisionModel) -> Result<(), Invalid
         let params = params(&key, given, &model.params)?;
         model.obstacles.push(Obstacle { shape, params });
         model.obstacle_names.push(o.name.clone());
+        model.obstacle_dynamic.push(o.dynamic);
     }
     Ok(())
 }

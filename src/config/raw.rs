@@ -107,6 +107,10 @@ pub(super) struct RawObstacle {
     pub security_distance: Option<f64>,
     pub gain: Option<f64>,
     pub deceleration: Option<f64>,
+    /// Replaced by the first table on the obstacles service (a placeholder for what
+    /// perception will publish); static otherwise.
+    #[serde(default)]
+    pub dynamic: bool,
 }
 
 #[derive(Debug, Deserialize)]

@@ -19,6 +19,9 @@ pub enum PairKind {
     Obstacle = 2,
     /// The tool point and a face of the workspace box.
     Workspace = 3,
+    /// A body and an obstacle of the newest obstacle table: the other index is its slot
+    /// in that table (contract version 7).
+    DynamicObstacle = 4,
 }
 
 /// Conditions, in code order. Severity order (most severe first) is [`SEVERITY_ORDER`].
@@ -141,10 +144,19 @@ pub enum RejectReason {
     /// evaluated at.
     #[error("the Jacobian or the solve at this joint state is not finite (the rates are zero)")]
     NonFiniteJacobian = 8,
+    /// Contract version 7: an obstacle table entry of unknown kind or `enabled` value, a
+    /// zero normal, a radius or extent not above zero, or influence and security distances
+    /// out of order.
+    #[error("an obstacle's shape is unknown or degenerate")]
+    BadShape = 9,
+    /// Contract version 7: an obstacle table for a robot without a body model, or more
+    /// obstacles than the cell holds.
+    #[error("the obstacle table cannot be checked (no body model, or too many obstacles)")]
+    ObstaclesRefused = 10,
 }
 
 impl RejectReason {
-    pub const ALL: [RejectReason; 8] = [
+    pub const ALL: [RejectReason; 10] = [
         Self::NonFinite,
         Self::WrongDof,
         Self::OutOfRange,
@@ -153,6 +165,8 @@ impl RejectReason {
         Self::BadQuaternion,
         Self::Unreachable,
         Self::NonFiniteJacobian,
+        Self::BadShape,
+        Self::ObstaclesRefused,
     ];
     /// The name clients show (upper snake case, like the status names).
     pub fn name(self) -> &'static str {
@@ -165,6 +179,8 @@ impl RejectReason {
             Self::BadQuaternion => "BAD_QUATERNION",
             Self::Unreachable => "UNREACHABLE",
             Self::NonFiniteJacobian => "NON_FINITE_JACOBIAN",
+            Self::BadShape => "BAD_SHAPE",
+            Self::ObstaclesRefused => "OBSTACLES_REFUSED",
         }
     }
 }

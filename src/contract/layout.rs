@@ -180,6 +180,38 @@ pub fn layouts() -> Vec<TypeLayout> {
                 field!(ServoStatus, reserved3, "u32", 1),
                 field!(ServoStatus, collision_limited_ticks, "u64", 1),
                 field!(ServoStatus, tool_speed_limited_ticks, "u64", 1),
+                field!(ServoStatus, obstacle_tables, "u64", 1),
+                field!(ServoStatus, rejected_obstacles, "u64", 1),
+                field!(ServoStatus, obstacle_table_seq, "u64", 1),
+                field!(ServoStatus, dynamic_obstacles, "u32", 1),
+                field!(ServoStatus, reserved4, "u32", 1),
+            ],
+        ),
+        type_layout::<ObstacleEntry>(
+            "ObstacleEntry",
+            vec![
+                field!(ObstacleEntry, kind, "u32", 1),
+                field!(ObstacleEntry, enabled, "u32", 1),
+                field!(ObstacleEntry, id, "u32", 1),
+                field!(ObstacleEntry, reserved, "u32", 1),
+                field!(ObstacleEntry, params, "f64", 10),
+                field!(ObstacleEntry, influence_distance, "f64", 1),
+                field!(ObstacleEntry, security_distance, "f64", 1),
+            ],
+        ),
+        type_layout::<ObstacleTable>(
+            "ObstacleTable",
+            vec![
+                field!(ObstacleTable, seq, "u64", 1),
+                field!(ObstacleTable, stamp_ns, "u64", 1),
+                field!(ObstacleTable, count, "u32", 1),
+                field!(ObstacleTable, reserved, "u32", 1),
+                field!(
+                    ObstacleTable,
+                    entries,
+                    "servoloop::ObstacleEntry",
+                    MAX_OBSTACLE_ENTRIES
+                ),
             ],
         ),
     ]

@@ -1,4 +1,4 @@
-//! The IPC contract, version 6: payload types, service names, QoS and status codes.
+//! The IPC contract, version 7: payload types, service names, QoS and status codes.
 //! This is public API; `docs/ipc-contract.md` documents it byte by byte and
 //! `tests/integration/contract_layout.rs` pins every size, alignment and offset.
 //!
@@ -11,13 +11,18 @@ use iceoryx2::prelude::ZeroCopySend;
 
 mod codes;
 mod layout;
+mod obstacles;
 pub mod table;
 
 pub use codes::{MIN_DISTANCE_NONE, PairKind, RejectReason, SEVERITY_ORDER, StatusCode};
 pub use layout::{FieldLayout, TypeLayout, layouts};
+pub use obstacles::{
+    MAX_OBSTACLE_ENTRIES, OBSTACLE_BOX, OBSTACLE_CAPSULE, OBSTACLE_HALFSPACE, OBSTACLE_NONE, OBSTACLE_SPHERE,
+    ObstacleEntry, ObstacleTable,
+};
 
 /// Version of this contract; carried in [`ServoStatus::contract_version`].
-pub const CONTRACT_VERSION: u32 = 6;
+pub const CONTRACT_VERSION: u32 = 7;
 /// Joint arrays are this long on the wire, whatever the robot's `dof`.
 pub const MAX_JOINTS: usize = 8;
 // The servo writes a chain's joints straight into the wire arrays: they must be as long
@@ -230,6 +235,8 @@ pub const CHANNEL_TWIST: u32 = Channel::Twist as u32;
 pub const CHANNEL_JOG: u32 = Channel::Jog as u32;
 /// Contract version 4.
 pub const CHANNEL_POSE: u32 = Channel::Pose as u32;
+/// Contract version 7.
+pub const CHANNEL_OBSTACLES: u32 = Channel::Obstacles as u32;
 
 /// The servo's input channels.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -239,10 +246,17 @@ pub enum Channel {
     Twist = 2,
     Jog = 3,
     Pose = 4,
+    Obstacles = 5,
 }
 
 impl Channel {
-    pub const ALL: [Channel; 4] = [Self::JointState, Self::Twist, Self::Jog, Self::Pose];
+    pub const ALL: [Channel; 5] = [
+        Self::JointState,
+        Self::Twist,
+        Self::Jog,
+        Self::Pose,
+        Self::Obstacles,
+    ];
     pub const COUNT: usize = Self::ALL.len();
     /// 0-based, for per-channel arrays.
     pub const fn index(self) -> usize {
@@ -255,6 +269,7 @@ impl Channel {
             Self::Twist => TOPIC_TWIST_COMMAND,
             Self::Jog => TOPIC_JOG_COMMAND,
             Self::Pose => TOPIC_POSE_COMMAND,
+            Self::Obstacles => TOPIC_OBSTACLES,
         }
     }
 }
@@ -366,6 +381,16 @@ pub struct ServoStatus {
     pub collision_limited_ticks: u64,
     /// Ticks where `servo.tool_speed_limit` scaled the rates down.
     pub tool_speed_limited_ticks: u64,
+    // Contract version 7 (appended).
+    /// Obstacle tables accepted and rejected (see `last_reject_reason`; a rejected table
+    /// changes nothing).
+    pub obstacle_tables: u64,
+    pub rejected_obstacles: u64,
+    /// The `seq` of the table in force (0: none yet).
+    pub obstacle_table_seq: u64,
+    /// Its enabled entries: the dynamic obstacles being checked.
+    pub dynamic_obstacles: u32,
+    pub reserved4: u32,
 }
 
 /// The output stage steps its time law at most once per this fraction of the nominal
@@ -404,6 +429,8 @@ pub const TOPIC_JOG_COMMAND: &str = "jog_command";
 pub const TOPIC_POSE_COMMAND: &str = "pose_command";
 pub const TOPIC_JOINT_RATES: &str = "joint_rates";
 pub const TOPIC_STATUS: &str = "status";
+/// Contract version 7.
+pub const TOPIC_OBSTACLES: &str = "obstacles";
 
 /// A payload type of the contract whose bytes are its wire form off the host (the Zenoh
 /// bridge): `#[repr(C)]`, little-endian, and without padding (every byte is a field's,
@@ -433,6 +460,9 @@ unsafe impl WirePayload for PoseCommand {
 }
 unsafe impl WirePayload for JointRates {
     const TYPE_NAME: &'static str = "servoloop::JointRates";
+}
+unsafe impl WirePayload for ObstacleTable {
+    const TYPE_NAME: &'static str = "servoloop::ObstacleTable";
 }
 unsafe impl WirePayload for ServoStatus {
     const TYPE_NAME: &'static str = "servoloop::ServoStatus";

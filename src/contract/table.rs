@@ -16,7 +16,7 @@ pub struct Service {
     pub has_event: bool,
 }
 
-pub const SERVICES: [Service; 6] = [
+pub const SERVICES: [Service; 7] = [
     Service {
         topic: TOPIC_JOINT_STATE,
         type_name: "servoloop::JointState",
@@ -35,6 +35,11 @@ pub const SERVICES: [Service; 6] = [
     Service {
         topic: TOPIC_POSE_COMMAND,
         type_name: "servoloop::PoseCommand",
+        has_event: false,
+    },
+    Service {
+        topic: TOPIC_OBSTACLES,
+        type_name: "servoloop::ObstacleTable",
         has_event: false,
     },
     Service {
@@ -114,6 +119,15 @@ pub fn contract_json(robot: &str) -> Value {
             { "code": PairKind::SelfCollision as u32, "name": "self" },
             { "code": PairKind::Obstacle as u32, "name": "obstacle" },
             { "code": PairKind::Workspace as u32, "name": "workspace" },
+            { "code": PairKind::DynamicObstacle as u32, "name": "dynamic_obstacle" },
+        ],
+        "max_obstacle_entries": MAX_OBSTACLE_ENTRIES,
+        "obstacle_kinds": [
+            { "code": OBSTACLE_NONE, "name": "none" },
+            { "code": OBSTACLE_SPHERE, "name": "sphere" },
+            { "code": OBSTACLE_CAPSULE, "name": "capsule" },
+            { "code": OBSTACLE_BOX, "name": "box" },
+            { "code": OBSTACLE_HALFSPACE, "name": "halfspace" },
         ],
         "min_distance_none": MIN_DISTANCE_NONE,
         "services": services,

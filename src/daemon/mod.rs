@@ -28,7 +28,7 @@ mod wake;
 
 use crate::config::{Config, LoopMode, RtOptions};
 use crate::contract::{
-    LATENCY_COUNT, LatencySummary, TOPIC_JOG_COMMAND, TOPIC_JOINT_RATES, TOPIC_JOINT_STATE,
+    LATENCY_COUNT, LatencySummary, TOPIC_JOG_COMMAND, TOPIC_JOINT_RATES, TOPIC_JOINT_STATE, TOPIC_OBSTACLES,
     TOPIC_POSE_COMMAND, TOPIC_STATUS, TOPIC_TWIST_COMMAND,
 };
 use crate::ipc::{self, Ipc, IpcError};
@@ -392,6 +392,7 @@ fn open_ports(
         twist: ipc::subscriber(node, robot, TOPIC_TWIST_COMMAND)?,
         jog: ipc::subscriber(node, robot, TOPIC_JOG_COMMAND)?,
         pose: ipc::subscriber(node, robot, TOPIC_POSE_COMMAND)?,
+        obstacles: ipc::subscriber(node, robot, TOPIC_OBSTACLES)?,
         rates: ipc::publisher(node, robot, TOPIC_JOINT_RATES)?,
         rates_event: ipc::notifier(node, robot, TOPIC_JOINT_RATES)?,
         status: ipc::publisher(node, robot, TOPIC_STATUS)?,

@@ -201,6 +201,7 @@ impl Events {
                 c.rejected_twist,
                 c.rejected_jog,
                 c.rejected_pose,
+                c.rejected_obstacles,
             ]
         };
         for ch in Channel::ALL {
@@ -399,6 +400,8 @@ pub(super) fn log_summary(label: &str, s: &RunSummary) {
         rejected_twist = c.rejected_twist,
         rejected_jog = c.rejected_jog,
         rejected_pose = c.rejected_pose,
+        rejected_obstacles = c.rejected_obstacles,
+        obstacle_tables = c.obstacle_tables,
         hard_stops = c.hard_stops,
         rejected_foreign_source = c.rejected_foreign_source,
         source_takeovers = io.source_takeovers,

@@ -4,16 +4,15 @@
 //! is counted and handed to the telemetry thread.
 
 use super::handover::{IoCounters, LoopSide, Snapshot, Summaries};
-use crate::collision::PairRef;
 use crate::config::{Config, LoopMode};
 use crate::contract::{
     CONTRACT_VERSION, JointJogCommand, JointRates, JointState, LATENCY_COMPUTE, LATENCY_COUNT,
-    LATENCY_INPUT_AGE, LATENCY_TICK, LatencySummary, MIN_DISTANCE_NONE, PairKind, PoseCommand,
-    STATUS_PERIOD_NS, ServoStatus, TwistCommand,
+    LATENCY_INPUT_AGE, LATENCY_TICK, LatencySummary, ObstacleTable, PoseCommand, STATUS_PERIOD_NS,
+    ServoStatus, TwistCommand,
 };
 use crate::ipc::{self, Ipc, Pub, PubSubService, Sub};
 use crate::servo::arbiter::{SourceArbiter, Verdict};
-use crate::servo::step::{CollisionReport, Inputs, Servo};
+use crate::servo::step::{Inputs, Servo};
 use crate::sys::clock::monotonic_ns;
 use iceoryx2::port::notifier::Notifier;
 
@@ -27,6 +26,7 @@ pub(super) struct Ports {
     pub twist: Sub<TwistCommand>,
     pub jog: Sub<JointJogCommand>,
     pub pose: Sub<PoseCommand>,
+    pub obstacles: Sub<ObstacleTable>,
     pub rates: Pub<JointRates>,
     pub rates_event: Notifier<Ipc>,
     pub status: Pub<ServoStatus>,
@@ -125,8 +125,8 @@ impl LoopState {
             .last_reject
             .map(|(ch, r)| (ch as u32, r as u32))
             .unwrap_or((0, 0));
-        let (min_distance, kind, body, other) =
-            collision_fields(servo.collision_report(), servo.collision_on());
+        let (min_distance, kind, body, other) = servo.collision_fields();
+        let (obstacle_table_seq, dynamic_obstacles) = servo.obstacle_table();
         ServoStatus {
             seq: self.status_seq,
             stamp_ns: now,
@@ -183,27 +183,11 @@ impl LoopState {
             reserved3: 0,
             collision_limited_ticks: c.collision_limited_ticks,
             tool_speed_limited_ticks: c.tool_speed_limited_ticks,
-        }
-    }
-}
-
-/// The collision guard's latest report as the status's fields: distance, pair kind, body,
-/// other (docs/ipc-contract.md, v6).
-pub fn collision_fields(report: Option<CollisionReport>, on: bool) -> (f64, PairKind, u32, u32) {
-    let Some(r) = report.filter(|_| on) else {
-        return (-1.0, PairKind::None, 0, 0);
-    };
-    let d = if r.min_distance.is_finite() {
-        r.min_distance
-    } else {
-        MIN_DISTANCE_NONE
-    };
-    match r.min_pair {
-        None => (d, PairKind::None, 0, 0),
-        Some(PairRef::Bodies(a, b)) => (d, PairKind::SelfCollision, a.into(), b.into()),
-        Some(PairRef::Obstacle(a, o)) => (d, PairKind::Obstacle, a.into(), o.into()),
-        Some(PairRef::Workspace(axis, upper)) => {
-            (d, PairKind::Workspace, 0, 2 * u32::from(axis) + u32::from(upper))
+            obstacle_tables: c.obstacle_tables,
+            rejected_obstacles: c.rejected_obstacles,
+            obstacle_table_seq,
+            dynamic_obstacles,
+            reserved4: 0,
         }
     }
 }
@@ -280,6 +264,15 @@ fn receive(ports: &Ports, ls: &mut LoopState, servo: &mut Servo, now: u64) -> In
         &mut foreign,
     );
     servo.reject_foreign(foreign, now);
+    // The newest table only (a table replaces the one before it); a rejected one is
+    // counted by the servo and changes nothing.
+    let (table, received) = ipc::receive_newest(&ports.obstacles);
+    if received.is_err() {
+        ls.io.receive_failures += 1;
+    }
+    if let Some(table) = &table {
+        let _ = servo.offer_obstacles(table, now);
+    }
     Inputs {
         joint_state,
         twist,

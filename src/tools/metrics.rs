@@ -102,6 +102,7 @@ fn counters(r: &mut Registry, s: &ServoStatus) {
             ("twist_command", s.rejected_twist),
             ("jog_command", s.rejected_jog),
             ("pose_command", s.rejected_pose),
+            ("obstacles", s.rejected_obstacles),
         ],
     );
     counter(
@@ -139,6 +140,12 @@ fn counters(r: &mut Registry, s: &ServoStatus) {
         "tool_speed_limited_ticks",
         "Ticks the tool speed cap scaled the rates down (contract v6)",
         s.tool_speed_limited_ticks,
+    );
+    counter(
+        r,
+        "obstacle_tables",
+        "Obstacle tables taken from the obstacles service (contract v7)",
+        s.obstacle_tables,
     );
     counter(
         r,
@@ -257,8 +264,14 @@ fn gauges(r: &mut Registry, s: &ServoStatus) {
     gauge(
         r,
         "min_pair_kind",
-        "What the nearest pair is: 0 none, 1 self, 2 obstacle, 3 workspace (contract v6)",
+        "What the nearest pair is: 0 none, 1 self, 2 obstacle, 3 workspace, 4 obstacle table entry (contract v7)",
         f64::from(s.min_pair_kind),
+    );
+    gauge(
+        r,
+        "dynamic_obstacles",
+        "Entries of the obstacle table in force that are checked (contract v7)",
+        f64::from(s.dynamic_obstacles),
     );
     gauge(
         r,

@@ -36,11 +36,12 @@ pub fn render(s: &ServoStatus) -> String {
     );
     let _ = writeln!(
         out,
-        "rejected: joint_state {}  twist {}  jog {}  pose {}  (last reason {} on channel {})",
+        "rejected: joint_state {}  twist {}  jog {}  pose {}  obstacles {}  (last reason {} on channel {})",
         s.rejected_joint_state,
         s.rejected_twist,
         s.rejected_jog,
         s.rejected_pose,
+        s.rejected_obstacles,
         s.last_reject_reason,
         s.last_reject_channel
     );
@@ -162,7 +163,7 @@ pub fn status_json(s: &ServoStatus) -> serde_json::Value {
         .zip(s.latency.iter())
         .map(|(n, l)| (n.to_string(), serde_json::to_value(l).unwrap_or_default()))
         .collect();
-    serde_json::json!({
+    let mut v = serde_json::json!({
         "seq": s.seq, "status": s.status, "flags": s.flags, "ticks": s.ticks,
         "missed_periods": s.missed_periods, "rejected_joint_state": s.rejected_joint_state,
         "rejected_twist": s.rejected_twist, "rejected_jog": s.rejected_jog,
@@ -185,7 +186,18 @@ pub fn status_json(s: &ServoStatus) -> serde_json::Value {
         "collision_limited_ticks": s.collision_limited_ticks,
         "tool_speed_limited_ticks": s.tool_speed_limited_ticks,
         "latency": lat,
-    })
+    });
+    // Contract version 7 (apart: one `json!` of every field passes the macro's recursion
+    // limit).
+    for (k, x) in [
+        ("obstacle_tables", s.obstacle_tables),
+        ("rejected_obstacles", s.rejected_obstacles),
+        ("obstacle_table_seq", s.obstacle_table_seq),
+        ("dynamic_obstacles", u64::from(s.dynamic_obstacles)),
+    ] {
+        v[k] = x.into();
+    }
+    v
 }
 
 /// The collision line of the live view: the nearest pair and the counters.
@@ -199,6 +211,12 @@ fn collision_line(s: &ServoStatus) -> String {
             format!("body {} - obstacle {}", s.min_pair_body, s.min_pair_other)
         }
         k if k == PairKind::Workspace as u32 => format!("tool point - workspace face {}", s.min_pair_other),
+        k if k == PairKind::DynamicObstacle as u32 => {
+            format!(
+                "body {} - obstacle table slot {}",
+                s.min_pair_body, s.min_pair_other
+            )
+        }
         _ => "none near".into(),
     };
     let distance = if s.min_distance < 0.0 && s.min_pair_kind == PairKind::None as u32 {
@@ -209,7 +227,13 @@ fn collision_line(s: &ServoStatus) -> String {
         format!("{:.1} mm ({pair})", s.min_distance * 1e3)
     };
     format!(
-        "collision: nearest {distance}  limited ticks {}  tool speed capped ticks {}",
-        s.collision_limited_ticks, s.tool_speed_limited_ticks
+        "collision: nearest {distance}  limited ticks {}  tool speed capped ticks {}  obstacle table \
+         seq {} ({} checked, {} taken, {} rejected)",
+        s.collision_limited_ticks,
+        s.tool_speed_limited_ticks,
+        s.obstacle_table_seq,
+        s.dynamic_obstacles,
+        s.obstacle_tables,
+        s.rejected_obstacles
     )
 }

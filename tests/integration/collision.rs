@@ -15,7 +15,7 @@ const TICK_NS: u64 = 1_000_000;
 const DT: f64 = 1e-3;
 
 /// The Panda's shipped TOML with `extra` appended to its `[collision]` section.
-fn panda_with(extra: &str) -> Config {
+pub(crate) fn panda_with(extra: &str) -> Config {
     let allowed = r#"allowed = [["panda_link1", "panda_link3"], ["panda_link3", "panda_link5"]]"#;
     shipped_toml_with("panda", allowed, &format!("{allowed}\n{extra}"))
 }
@@ -42,7 +42,7 @@ fn placed(config: &Config, q: &JointVec) -> Vec<SweptSphere> {
 /// The smallest distance of any moving body to obstacle `k` at `q`, every body queried
 /// (the base's bodies are not checked against the cell: nothing can move them).
 /// The lowest point of the hand's bodies at `q` (m, base z).
-fn hand_bottom(config: &Config, q: &JointVec) -> f64 {
+pub(crate) fn hand_bottom(config: &Config, q: &JointVec) -> f64 {
     let m = config.collision();
     placed(config, q)
         .iter()
@@ -76,23 +76,23 @@ fn self_distance(config: &Config, q: &JointVec) -> f64 {
 }
 
 /// A servo, a clock, and a robot that moves by the published rates each tick.
-struct Sim {
-    config: Config,
-    servo: Servo,
-    q: JointVec,
-    now: u64,
+pub(crate) struct Sim {
+    pub(crate) config: Config,
+    pub(crate) servo: Servo,
+    pub(crate) q: JointVec,
+    pub(crate) now: u64,
     seq: u64,
     /// Every status flag seen.
-    flags: u32,
+    pub(crate) flags: u32,
 }
 
-enum Cmd {
+pub(crate) enum Cmd {
     Twist([f64; 6]),
     Jog(JointVec),
 }
 
 impl Sim {
-    fn new(config: Config, q: JointVec) -> Self {
+    pub(crate) fn new(config: Config, q: JointVec) -> Self {
         Self {
             servo: Servo::new(&config),
             config,
@@ -104,7 +104,7 @@ impl Sim {
     }
 
     /// One tick: the joint state, the command, the step; the robot moves by the rates.
-    fn tick(&mut self, cmd: &Cmd) -> JointVec {
+    pub(crate) fn tick(&mut self, cmd: &Cmd) -> JointVec {
         self.now += TICK_NS;
         self.seq += 1;
         let n = self.config.robot().dof();
@@ -135,21 +135,21 @@ impl Sim {
         qdot
     }
 
-    fn tool(&self) -> nalgebra::Vector3<f64> {
+    pub(crate) fn tool(&self) -> nalgebra::Vector3<f64> {
         self.config.robot().chain.moving_frames(&self.q).tool_point
     }
 }
 
 /// A table top at height `z` under the hand (a box from x = 0.2 m on, clear of the
 /// base column, whose capsule reaches below the mounting plane).
-fn table(z: f64) -> String {
+pub(crate) fn table(z: f64) -> String {
     format!(
         "[[collision.obstacles]]\nname = \"table\"\nbox = {{ center = [0.65, 0.0, {}], size = [0.8, 1.2, 0.2] }}\n",
         z - 0.1
     )
 }
 
-fn ready() -> JointVec {
+pub(crate) fn ready() -> JointVec {
     // Franka's ready pose (the Panda's `sim.initial_joints`).
     use std::f64::consts::{FRAC_PI_2, FRAC_PI_4};
     servoloop::kinematics::joint_vec(&[0.0, -FRAC_PI_4, 0.0, -3.0 * FRAC_PI_4, 0.0, FRAC_PI_2, FRAC_PI_4])
@@ -158,7 +158,7 @@ fn ready() -> JointVec {
 /// Tolerance on the kept distance: the jerk-limited output lags the damper's target by
 /// up to a few ticks at the end of a 0.5 m/s approach (0.5 m/s * 2 ms = 1 mm), and a
 /// follower integrating at 1 kHz adds a second-order error far below that.
-const KEEP_TOL: f64 = 1.0e-3;
+pub(crate) const KEEP_TOL: f64 = 1.0e-3;
 
 /// At a corner of walls the damper redirects the motion along the free direction, tick
 /// after tick, and the output stage follows the moving target with its acceleration and
@@ -554,8 +554,8 @@ fn a_thousand_random_approaches_keep_the_security_distance_and_every_limit() {
     }
 }
 
-/// A new obstacle table replaces the configured one (what the sweep and, later, the
-/// obstacles service use), within the table's capacity, and only with a body to check.
+/// A new obstacle list replaces the configured one (what the sweep uses), within the
+/// cell's capacity, and only with a body to check.
 #[test]
 fn a_new_obstacle_table_replaces_the_configured_one_within_its_capacity() {
     use servoloop::servo::step::SetObstaclesError;
@@ -573,8 +573,8 @@ fn a_new_obstacle_table_replaces_the_configured_one_within_its_capacity() {
     assert!(sim.tool().z < stopped - 0.02, "{} then {}", stopped, sim.tool().z);
     let o = config.collision().obstacles[0];
     assert_eq!(
-        sim.servo.set_obstacles(&[o; 17]),
-        Err(SetObstaclesError::TooMany(17))
+        sim.servo.set_obstacles(&[o; 33]),
+        Err(SetObstaclesError::TooMany(33))
     );
     // The default robot without its [collision] section has no body.
     let text = servoloop::config::DEFAULT_CONFIG_TOML;

@@ -50,7 +50,7 @@ fn pose_command_has_its_documented_size_and_offsets() {
     assert_eq!(offset_of!(PoseCommand, position), 24);
     assert_eq!(offset_of!(PoseCommand, orientation), 48);
     assert_eq!(POSE_FRAME_BASE, 0);
-    assert_eq!(CONTRACT_VERSION, 6);
+    assert_eq!(CONTRACT_VERSION, 7);
 }
 
 #[test]
@@ -61,9 +61,10 @@ fn pair_kinds_and_the_no_pair_distance_have_their_wire_values() {
         PairKind::SelfCollision,
         PairKind::Obstacle,
         PairKind::Workspace,
+        PairKind::DynamicObstacle,
     ]
     .map(|k| k as u32);
-    assert_eq!(kinds, [0, 1, 2, 3]);
+    assert_eq!(kinds, [0, 1, 2, 3, 4]);
     assert_eq!(MIN_DISTANCE_NONE, 1.0e9);
     assert_eq!(StatusCode::CollisionLimited.flag(), 1 << 11);
     assert_eq!(StatusCode::CollisionLimited.name(), "COLLISION_LIMITED");
@@ -96,7 +97,7 @@ fn servo_status_has_its_documented_size_and_offsets() {
         (size_of::<LatencySummary>(), align_of::<LatencySummary>()),
         (40, 8)
     );
-    assert_eq!((size_of::<ServoStatus>(), align_of::<ServoStatus>()), (576, 8));
+    assert_eq!((size_of::<ServoStatus>(), align_of::<ServoStatus>()), (608, 8));
     let offsets = [
         offset_of!(ServoStatus, seq),
         offset_of!(ServoStatus, stamp_ns),
@@ -148,15 +149,57 @@ fn servo_status_has_its_documented_size_and_offsets() {
         offset_of!(ServoStatus, reserved3),
         offset_of!(ServoStatus, collision_limited_ticks),
         offset_of!(ServoStatus, tool_speed_limited_ticks),
+        offset_of!(ServoStatus, obstacle_tables),
+        offset_of!(ServoStatus, rejected_obstacles),
+        offset_of!(ServoStatus, obstacle_table_seq),
+        offset_of!(ServoStatus, dynamic_obstacles),
+        offset_of!(ServoStatus, reserved4),
     ];
     assert_eq!(
         offsets,
         [
             0, 8, 16, 20, 24, 28, 32, 36, 40, 44, 48, 56, 64, 72, 80, 88, 96, 104, 112, 120, 128, 136, 144,
             152, 392, 400, 408, 416, 424, 432, 440, 448, 456, 464, 472, 476, 480, 488, 496, 504, 512, 520,
-            528, 536, 544, 548, 552, 556, 560, 568
+            528, 536, 544, 548, 552, 556, 560, 568, 576, 584, 592, 600, 604
         ]
     );
+}
+
+/// Contract version 7: the obstacles service's table, byte by byte.
+#[test]
+fn obstacle_table_has_its_documented_size_and_offsets() {
+    assert_eq!(
+        (size_of::<ObstacleEntry>(), align_of::<ObstacleEntry>()),
+        (112, 8)
+    );
+    assert_eq!(offset_of!(ObstacleEntry, kind), 0);
+    assert_eq!(offset_of!(ObstacleEntry, enabled), 4);
+    assert_eq!(offset_of!(ObstacleEntry, id), 8);
+    assert_eq!(offset_of!(ObstacleEntry, reserved), 12);
+    assert_eq!(offset_of!(ObstacleEntry, params), 16);
+    assert_eq!(offset_of!(ObstacleEntry, influence_distance), 96);
+    assert_eq!(offset_of!(ObstacleEntry, security_distance), 104);
+    assert_eq!(
+        (size_of::<ObstacleTable>(), align_of::<ObstacleTable>()),
+        (1816, 8)
+    );
+    assert_eq!(offset_of!(ObstacleTable, seq), 0);
+    assert_eq!(offset_of!(ObstacleTable, stamp_ns), 8);
+    assert_eq!(offset_of!(ObstacleTable, count), 16);
+    assert_eq!(offset_of!(ObstacleTable, reserved), 20);
+    assert_eq!(offset_of!(ObstacleTable, entries), 24);
+    assert_eq!(MAX_OBSTACLE_ENTRIES, 16);
+    let kinds = [
+        OBSTACLE_NONE,
+        OBSTACLE_SPHERE,
+        OBSTACLE_CAPSULE,
+        OBSTACLE_BOX,
+        OBSTACLE_HALFSPACE,
+    ];
+    assert_eq!(kinds, [0, 1, 2, 3, 4]);
+    assert_eq!(CHANNEL_OBSTACLES, 5);
+    assert_eq!(RejectReason::BadShape as u32, 9);
+    assert_eq!(RejectReason::ObstaclesRefused as u32, 10);
 }
 
 /// The machine-readable dump (`servoloop contract --json`) agrees with the compiler and has
@@ -174,7 +217,9 @@ fn layout_dump_is_complete_and_gapless() {
             "servoloop::PoseCommand",
             "servoloop::JointRates",
             "servoloop::LatencySummary",
-            "servoloop::ServoStatus"
+            "servoloop::ServoStatus",
+            "servoloop::ObstacleEntry",
+            "servoloop::ObstacleTable"
         ]
     );
     for t in &layouts {
@@ -221,7 +266,7 @@ fn status_codes_have_their_wire_values_and_severity_order() {
         StatusCode::Damped
     );
     let reasons: Vec<u32> = RejectReason::ALL.iter().map(|r| *r as u32).collect();
-    assert_eq!(reasons, [1, 2, 3, 4, 5, 6, 7, 8]);
+    assert_eq!(reasons, [1, 2, 3, 4, 5, 6, 7, 8, 9, 10]);
     assert_eq!(RejectReason::NonFiniteJacobian.name(), "NON_FINITE_JACOBIAN");
     assert_eq!(CHANNEL_POSE, 4);
     assert_eq!(StatusCode::Damped.flag(), 0b10);
@@ -249,6 +294,7 @@ fn service_names_follow_the_documented_pattern() {
             "servoloop/irb1400/twist_command",
             "servoloop/irb1400/jog_command",
             "servoloop/irb1400/pose_command",
+            "servoloop/irb1400/obstacles",
             "servoloop/irb1400/joint_rates",
             "servoloop/irb1400/status"
         ]
@@ -313,6 +359,11 @@ fn wire_payloads_are_the_shared_memory_bytes() {
         velocity: [-0.1; MAX_JOINTS],
         ..JointRates::default()
     });
+    check(ObstacleTable::new(
+        4,
+        5,
+        &[ObstacleEntry::sphere(7, [0.5, 0.0, 0.2], 0.1)],
+    ));
     check(ServoStatus {
         seq: 11,
         contract_version: CONTRACT_VERSION,

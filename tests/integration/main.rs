@@ -34,6 +34,8 @@ mod faults;
 mod hardening;
 // Histogram files and the tools that read them (`stats`, `bench`).
 mod histograms;
+// The obstacles service: tables through the pure step and the real daemon.
+mod obstacles;
 // The jerk-limited output stage: its bounds, its time law, against its properties.
 mod jerk;
 // Forward kinematics and Jacobians: the chain, the closed form, the recursions.

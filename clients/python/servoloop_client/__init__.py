@@ -5,13 +5,15 @@
 Everything is re-exported here: `import servoloop_client as sc`.
 """
 
-from .client import Client
+from .client import Client, box, capsule, halfspace, sphere
 from .contract import (
     CHANNELS, CONTRACT_VERSION, EVENT_ID_MAX_VALUE, FLAG_FINAL, FRAME_BASE, FRAME_TOOL,
     LATENCY_NAMES, MAX_JOINTS, MIN_DISTANCE_NONE, MODES, POSE_FRAME_BASE, REJECT_REASONS, SERVICES, STATUS_NAMES,
     TOPIC_JOG_COMMAND, TOPIC_JOINT_RATES, TOPIC_JOINT_STATE, TOPIC_POSE_COMMAND, TOPIC_STATUS,
     TOPIC_TWIST_COMMAND, JointJogCommand, JointRates, JointState, LatencySummary, PoseCommand,
     PairKind, RejectReason, ServoStatus, Status, TwistCommand, service_name,
+    MAX_OBSTACLE_ENTRIES, OBSTACLE_BOX, OBSTACLE_CAPSULE, OBSTACLE_HALFSPACE, OBSTACLE_KINDS,
+    OBSTACLE_NONE, OBSTACLE_SPHERE, TOPIC_OBSTACLES, ObstacleEntry, ObstacleTable,
 )
 from .wire import PAYLOAD_TYPES, WIRE_ENCODING, from_wire, to_wire, version_attachment, wire_encoding
 
@@ -22,5 +24,7 @@ __all__ = [
     "JointState", "TwistCommand", "JointJogCommand", "PoseCommand", "JointRates", "LatencySummary",
     "ServoStatus", "Client", "service_name", "LATENCY_NAMES", "WIRE_ENCODING", "wire_encoding",
     "to_wire", "from_wire", "version_attachment", "PAYLOAD_TYPES", "EVENT_ID_MAX_VALUE", "Status",
-    "RejectReason", "PairKind", "MIN_DISTANCE_NONE",
+    "RejectReason", "PairKind", "MIN_DISTANCE_NONE", "MAX_OBSTACLE_ENTRIES", "OBSTACLE_NONE",
+    "OBSTACLE_SPHERE", "OBSTACLE_CAPSULE", "OBSTACLE_BOX", "OBSTACLE_HALFSPACE", "OBSTACLE_KINDS",
+    "TOPIC_OBSTACLES", "ObstacleEntry", "ObstacleTable", "sphere", "capsule", "box", "halfspace",
 ]

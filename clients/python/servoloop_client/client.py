@@ -9,9 +9,11 @@ from typing import Any, Callable, Dict, Optional, Sequence, Type, TypeVar
 import iceoryx2 as iox2
 
 from .contract import (
-    EVENT_ID_MAX_VALUE, FRAME_BASE, POSE_FRAME_BASE, TOPIC_JOG_COMMAND, TOPIC_JOINT_RATES,
-    TOPIC_JOINT_STATE, TOPIC_POSE_COMMAND, TOPIC_STATUS, TOPIC_TWIST_COMMAND, JointJogCommand,
-    JointRates, JointState, PoseCommand, ServoStatus, TwistCommand, service_name,
+    EVENT_ID_MAX_VALUE, FRAME_BASE, MAX_OBSTACLE_ENTRIES, OBSTACLE_BOX, OBSTACLE_CAPSULE,
+    OBSTACLE_HALFSPACE, OBSTACLE_SPHERE, POSE_FRAME_BASE, TOPIC_JOG_COMMAND, TOPIC_JOINT_RATES,
+    TOPIC_JOINT_STATE, TOPIC_OBSTACLES, TOPIC_POSE_COMMAND, TOPIC_STATUS, TOPIC_TWIST_COMMAND,
+    JointJogCommand, JointRates, JointState, ObstacleEntry, ObstacleTable, PoseCommand, ServoStatus,
+    TwistCommand, service_name,
 )
 
 T = TypeVar("T")
@@ -36,7 +38,7 @@ class Client:
         self.robot = robot
         self.node = (iox2.NodeBuilder.new().name(iox2.NodeName.new(node_name)).config(cfg)
                      .create(iox2.ServiceType.Ipc))
-        self._seq: Dict[str, int] = {"twist": 0, "jog": 0, "pose": 0, "state": 0}
+        self._seq: Dict[str, int] = {"twist": 0, "jog": 0, "pose": 0, "state": 0, "obstacles": 0}
         self._ports: Dict[Any, Any] = {}
 
     def close(self) -> None:
@@ -97,6 +99,19 @@ class Client:
         msg.position[:] = [float(v) for v in position]
         msg.orientation[:] = [float(v) for v in orientation]
         self._publish(TOPIC_POSE_COMMAND, PoseCommand, msg)
+        return msg.seq
+
+    def send_obstacles(self, entries: Sequence[ObstacleEntry]) -> int:
+        """Publishes the cell's dynamic obstacles (at most MAX_OBSTACLE_ENTRIES, base frame,
+        m), replacing the previous table; an empty list clears them. Build the entries with
+        `sphere`, `capsule`, `box` and `halfspace` below. Returns the table's seq."""
+        if len(entries) > MAX_OBSTACLE_ENTRIES:
+            raise ValueError(f"at most {MAX_OBSTACLE_ENTRIES} obstacles, got {len(entries)}")
+        self._seq["obstacles"] += 1
+        msg = ObstacleTable(seq=self._seq["obstacles"], stamp_ns=time.monotonic_ns(), count=len(entries))
+        for i, e in enumerate(entries):
+            msg.entries[i] = e
+        self._publish(TOPIC_OBSTACLES, ObstacleTable, msg)
         return msg.seq
 
     # -- controller stand-in ----------------------------------------------------------
@@ -170,3 +185,34 @@ class Client:
                               lambda: self._event(TOPIC_JOINT_RATES).listener_builder().create())
         events = listener.timed_wait(iox2.Duration.from_micros(int(timeout_s * 1e6)))
         return bool(events)
+
+
+def _entry(kind: int, params: Sequence[float], id: int, influence: float, security: float) -> ObstacleEntry:
+    e = ObstacleEntry(kind=kind, enabled=1, id=id, influence_distance=influence,
+                      security_distance=security)
+    e.params[: len(params)] = [float(v) for v in params]
+    return e
+
+
+def sphere(center: Sequence[float], radius: float, id: int = 0,
+           influence: float = 0.0, security: float = 0.0) -> ObstacleEntry:
+    """A sphere obstacle (m); `influence` and `security` 0: the daemon's configured ones."""
+    return _entry(OBSTACLE_SPHERE, [*center, radius], id, influence, security)
+
+
+def capsule(a: Sequence[float], b: Sequence[float], radius: float, id: int = 0,
+            influence: float = 0.0, security: float = 0.0) -> ObstacleEntry:
+    """The segment a-b swept by `radius` (m)."""
+    return _entry(OBSTACLE_CAPSULE, [*a, *b, radius], id, influence, security)
+
+
+def box(center: Sequence[float], size: Sequence[float], orientation: Sequence[float] = (0.0, 0.0, 0.0, 1.0),
+        id: int = 0, influence: float = 0.0, security: float = 0.0) -> ObstacleEntry:
+    """A box: centre, full extents along its own axes (m), orientation quaternion x, y, z, w."""
+    return _entry(OBSTACLE_BOX, [*center, *size, *orientation], id, influence, security)
+
+
+def halfspace(point: Sequence[float], normal: Sequence[float], id: int = 0,
+              influence: float = 0.0, security: float = 0.0) -> ObstacleEntry:
+    """Everything behind the plane through `point`; `normal` points into the free side."""
+    return _entry(OBSTACLE_HALFSPACE, [*point, *normal], id, influence, security)

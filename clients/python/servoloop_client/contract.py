@@ -11,7 +11,7 @@ from typing import Dict, List, Tuple, Type
 
 # The contract's names and codes, mirrored from the Rust side's one table
 # (`servoloop contract --json`); tests/test_client.py compares every entry against it.
-CONTRACT_VERSION = 6
+CONTRACT_VERSION = 7
 MAX_JOINTS = 8
 FRAME_BASE = 0
 FRAME_TOOL = 1
@@ -23,6 +23,15 @@ EVENT_ID_MAX_VALUE = 0
 POSE_FRAME_BASE = 0
 # ServoStatus.min_distance (version 6) when no pair came within the broad phase's reach.
 MIN_DISTANCE_NONE = 1.0e9
+# The obstacles service (version 7): entries per table, and ObstacleEntry.kind.
+MAX_OBSTACLE_ENTRIES = 16
+OBSTACLE_NONE = 0
+OBSTACLE_SPHERE = 1     # params: cx, cy, cz, radius
+OBSTACLE_CAPSULE = 2    # params: ax, ay, az, bx, by, bz, radius
+OBSTACLE_BOX = 3        # params: cx, cy, cz, sx, sy, sz (full extents), qx, qy, qz, qw
+OBSTACLE_HALFSPACE = 4  # params: px, py, pz, nx, ny, nz (normal into the free side)
+OBSTACLE_KINDS = {OBSTACLE_NONE: "none", OBSTACLE_SPHERE: "sphere", OBSTACLE_CAPSULE: "capsule",
+                  OBSTACLE_BOX: "box", OBSTACLE_HALFSPACE: "halfspace"}
 
 
 class PairKind(IntEnum):
@@ -32,6 +41,8 @@ class PairKind(IntEnum):
     SELF = 1
     OBSTACLE = 2
     WORKSPACE = 3
+    # version 7: `min_pair_other` is the entry's slot in the newest obstacle table
+    DYNAMIC_OBSTACLE = 4
 
 
 class Status(IntEnum):
@@ -59,6 +70,7 @@ TOPIC_JOG_COMMAND = "jog_command"
 TOPIC_POSE_COMMAND = "pose_command"
 TOPIC_JOINT_RATES = "joint_rates"
 TOPIC_STATUS = "status"
+TOPIC_OBSTACLES = "obstacles"
 
 
 class RejectReason(IntEnum):
@@ -72,11 +84,14 @@ class RejectReason(IntEnum):
     BAD_QUATERNION = 6
     UNREACHABLE = 7
     NON_FINITE_JACOBIAN = 8
+    BAD_SHAPE = 9
+    OBSTACLES_REFUSED = 10
 
 
 REJECT_REASONS: Dict[int, str] = {r.value: r.name for r in RejectReason}
 # ServoStatus.last_reject_channel -> the topic the message came on.
-CHANNELS = {1: TOPIC_JOINT_STATE, 2: TOPIC_TWIST_COMMAND, 3: TOPIC_JOG_COMMAND, 4: TOPIC_POSE_COMMAND}
+CHANNELS = {1: TOPIC_JOINT_STATE, 2: TOPIC_TWIST_COMMAND, 3: TOPIC_JOG_COMMAND, 4: TOPIC_POSE_COMMAND,
+            5: TOPIC_OBSTACLES}
 # ServoStatus.mode.
 MODES = {0: "clocked", 1: "triggered", 2: "polling", 3: "predictive"}
 # ServoStatus.latency, in index order (version 3: six entries).
@@ -180,11 +195,39 @@ class ServoStatus(ctypes.Structure):
                 # contract version 6
                 ("min_distance", _f64), ("min_pair_kind", _u32), ("min_pair_body", _u32),
                 ("min_pair_other", _u32), ("reserved3", _u32),
-                ("collision_limited_ticks", _u64), ("tool_speed_limited_ticks", _u64)]
+                ("collision_limited_ticks", _u64), ("tool_speed_limited_ticks", _u64),
+                # contract version 7
+                ("obstacle_tables", _u64), ("rejected_obstacles", _u64),
+                ("obstacle_table_seq", _u64), ("dynamic_obstacles", _u32), ("reserved4", _u32)]
 
     @staticmethod
     def type_name() -> str:
         return "servoloop::ServoStatus"
+
+
+class ObstacleEntry(ctypes.Structure):
+    """One obstacle of a table (version 7), base frame, m: `kind` an OBSTACLE_* code, `params`
+    as its comment says, `enabled` 1 (0: kept but not checked), `id` the publisher's own
+    code; `influence_distance` and `security_distance` both 0 for the configured ones."""
+
+    _fields_ = [("kind", _u32), ("enabled", _u32), ("id", _u32), ("reserved", _u32),
+                ("params", _f64 * 10), ("influence_distance", _f64), ("security_distance", _f64)]
+
+    @staticmethod
+    def type_name() -> str:
+        return "servoloop::ObstacleEntry"
+
+
+class ObstacleTable(ctypes.Structure):
+    """The cell's dynamic obstacles (version 7): `count` entries; the newest table replaces
+    the previous one. A table does not time out; an empty one clears the obstacles."""
+
+    _fields_ = [("seq", _u64), ("stamp_ns", _u64), ("count", _u32), ("reserved", _u32),
+                ("entries", ObstacleEntry * MAX_OBSTACLE_ENTRIES)]
+
+    @staticmethod
+    def type_name() -> str:
+        return "servoloop::ObstacleTable"
 
 
 # topic -> (payload type, has an event service of the same name).
@@ -193,6 +236,7 @@ SERVICES: Dict[str, Tuple[Type[ctypes.Structure], bool]] = {
     TOPIC_TWIST_COMMAND: (TwistCommand, False),
     TOPIC_JOG_COMMAND: (JointJogCommand, False),
     TOPIC_POSE_COMMAND: (PoseCommand, False),
+    TOPIC_OBSTACLES: (ObstacleTable, False),
     TOPIC_JOINT_RATES: (JointRates, True),
     TOPIC_STATUS: (ServoStatus, False),
 }

@@ -93,6 +93,8 @@ def test_names_and_codes_match_the_rust_table():
     assert dump["latency"] == sc.LATENCY_NAMES
     assert {k["code"]: k["name"] for k in dump["pair_kinds"]} == {k.value: k.name.lower() for k in sc.PairKind}
     assert dump["min_distance_none"] == sc.MIN_DISTANCE_NONE
+    assert dump["max_obstacle_entries"] == sc.MAX_OBSTACLE_ENTRIES
+    assert {k["code"]: k["name"] for k in dump["obstacle_kinds"]} == sc.OBSTACLE_KINDS
     services = {s["topic"]: (s["type_name"], s["has_event"]) for s in dump["services"]}
     assert services == {t: (cls.type_name(), ev) for t, (cls, ev) in sc.SERVICES.items()}
     for s in dump["services"]:
@@ -120,7 +122,7 @@ def test_layout_matches_the_rust_side():
     dump = contract_dump()
     classes = {c.type_name(): c for c in
                (sc.JointState, sc.TwistCommand, sc.JointJogCommand, sc.PoseCommand, sc.JointRates,
-                sc.LatencySummary, sc.ServoStatus)}
+                sc.LatencySummary, sc.ServoStatus, sc.ObstacleEntry, sc.ObstacleTable)}
     assert set(classes) == {t["type_name"] for t in dump["types"]}
     for t in dump["types"]:
         cls = classes[t["type_name"]]
@@ -174,6 +176,43 @@ def test_nan_twist_is_rejected_and_counted(daemon, prefix):
     assert rates.command_seq in (before.command_seq, last_good[0]), "the last good command stays in force"
     assert np.allclose(rates.velocity[:6], before.velocity[:6], atol=1e-12)
     assert status.last_reject_channel == 2 and status.last_reject_reason == 1
+
+
+def test_an_obstacle_table_from_python_is_taken_rejected_and_cleared(daemon, prefix):
+    """The obstacles service (version 7) from the Python client: a slab under the default
+    robot's tool makes a downward twist COLLISION_LIMITED, a table with a NaN is rejected
+    and counted (the slab stays), and an empty table clears it."""
+    client = sc.Client(iceoryx_prefix=prefix)
+    down = lambda: client.send_twist([0.0, 0.0, -0.2], [0.0, 0.0, 0.0])
+    # The tool point at HOME from the independent DH forward kinematics.
+    cfg = tomllib.loads((ROOT / "config" / "irb1400.toml").read_text())
+    T = np.eye(4)
+    for qi, j in zip(HOME, cfg["joints"]):
+        th, a, al, d = qi + j["theta_offset"], j["a"], j["alpha"], j["d"]
+        T = T @ np.array([
+            [math.cos(th), -math.sin(th) * math.cos(al), math.sin(th) * math.sin(al), a * math.cos(th)],
+            [math.sin(th), math.cos(th) * math.cos(al), -math.cos(th) * math.sin(al), a * math.sin(th)],
+            [0.0, math.sin(al), math.cos(al), d], [0.0, 0.0, 0.0, 1.0]])
+    x, y, z = T[:3, 3]
+    slab = sc.box([x, y, z - 0.1], [0.2, 0.2, 0.1], id=7)
+    vz = lambda r: (dh_jacobian(HOME) @ np.array(r.velocity[:6]))[2]
+    limited = 1 << sc.Status.COLLISION_LIMITED
+
+    def with_slab():
+        down()
+        client.send_obstacles([slab])
+
+    _, status = pump(client, lambda r, s: r.flags & limited and vz(r) > -0.02 and s is not None
+                     and s.dynamic_obstacles == 1 and s.min_pair_kind == sc.PairKind.DYNAMIC_OBSTACLE
+                     and s.min_pair_other == 0, each=with_slab)
+    assert status.obstacle_tables >= 1 and status.contract_version == 7
+    bad = sc.sphere([x, y, z], float("nan"))
+    client.send_obstacles([slab, bad])
+    _, status = pump(client, lambda r, s: s is not None and s.rejected_obstacles == 1, each=down)
+    assert status.last_reject_channel == 5 and status.last_reject_reason == sc.RejectReason.NON_FINITE
+    assert status.dynamic_obstacles == 1, "the rejected table changed nothing"
+    client.send_obstacles([])
+    pump(client, lambda r, s: vz(r) < -0.19 and s is not None and s.dynamic_obstacles == 0, each=down)
 
 
 def test_jog_and_waiting_for_the_rates_event(daemon, prefix):

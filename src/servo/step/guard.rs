@@ -116,34 +116,6 @@ impl Servo {
     pub fn collision_on(&self) -> bool {
         self.collision.as_ref().is_some_and(|m| m.is_on())
     }
-
-    /// Replaces the cell's obstacles (the configured ones, or the previous table) with
-    /// `obstacles`, already validated. Allocates nothing: the table has room for
-    /// `MAX_OBSTACLES`. Refused (the table unchanged) with more than that, or without a
-    /// body model to check them against.
-    pub fn set_obstacles(
-        &mut self,
-        obstacles: &[crate::collision::Obstacle],
-    ) -> Result<(), SetObstaclesError> {
-        let Some(model) = self.collision.as_mut().filter(|m| !m.body.bodies.is_empty()) else {
-            return Err(SetObstaclesError::NoBody);
-        };
-        if obstacles.len() > crate::collision::model::MAX_OBSTACLES {
-            return Err(SetObstaclesError::TooMany(obstacles.len()));
-        }
-        model.obstacles.clear();
-        model.obstacles.extend_from_slice(obstacles);
-        Ok(())
-    }
-}
-
-/// Why [`Servo::set_obstacles`] refused a table.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
-pub enum SetObstaclesError {
-    #[error("the robot has no body model to check obstacles against")]
-    NoBody,
-    #[error("{0} obstacles, more than the {max} the table holds", max = crate::collision::model::MAX_OBSTACLES)]
-    TooMany(usize),
 }
 
 /// The tool point's linear speed at rates `qdot` (m/s).

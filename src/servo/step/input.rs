@@ -39,7 +39,7 @@ impl Servo {
         Ok(())
     }
 
-    fn check_stamp(&self, stamp_ns: u64, now_ns: u64) -> Result<(), RejectReason> {
+    pub(super) fn check_stamp(&self, stamp_ns: u64, now_ns: u64) -> Result<(), RejectReason> {
         if stamp_ns > now_ns.saturating_add(self.max_future_ns) {
             Err(RejectReason::FutureStamp)
         } else {

@@ -33,11 +33,13 @@ use crate::kinematics::{Jacobian, JointVec, Twist};
 mod desired;
 mod guard;
 mod input;
+mod obstacles;
 mod output;
 mod pose;
 
 /// The pose tracker's twist, for the benchmark that measures it alone (`pose_floor/*`).
-pub use guard::{CollisionReport, SetObstaclesError};
+pub use guard::CollisionReport;
+pub use obstacles::{SetObstaclesError, entry_obstacle};
 pub use pose::{PoseError, pose_twist};
 
 use crate::servo::analysis::classify;
@@ -82,6 +84,9 @@ pub struct StepCounters {
     pub collision_limited_ticks: u64,
     /// Ticks where the tool speed cap scaled the rates down.
     pub tool_speed_limited_ticks: u64,
+    /// Obstacle tables taken and rejected (`offer_obstacles`).
+    pub obstacle_tables: u64,
+    pub rejected_obstacles: u64,
 }
 
 /// The command in force.
@@ -214,6 +219,8 @@ pub struct Servo {
     /// The latest evaluation: a field so that its rows are not zeroed every tick.
     collision_eval: crate::collision::Evaluation,
     collision_report: Option<CollisionReport>,
+    /// The configured obstacles, and where each obstacle of the cell came from.
+    cell: obstacles::Cell,
     /// How far the output stage's rates lag a change of its target (s): a tick, plus,
     /// with jerk limits, the longest time any joint takes to reach its full acceleration
     /// (`amax / jmax`). The damper's braking term starts that much earlier.
@@ -280,6 +287,7 @@ impl Servo {
             },
             collision_eval: crate::collision::Evaluation::default(),
             collision_report: None,
+            cell: obstacles::Cell::new(Some(config.collision())),
             output_lag: {
                 let l = &config.robot().limits;
                 let ramp = (0..config.robot().dof())
@@ -515,6 +523,7 @@ impl Servo {
             Channel::Twist => self.counters.rejected_twist += 1,
             Channel::Jog => self.counters.rejected_jog += 1,
             Channel::Pose => self.counters.rejected_pose += 1,
+            Channel::Obstacles => self.counters.rejected_obstacles += 1,
         }
         self.invalid[channel.index()] = true;
         self.last_reject = Some((channel, reason));
