@@ -9,9 +9,9 @@
 //! so a client that asks for more than this fails to open.
 
 use crate::contract::{
-    EVENT_ID_MAX_VALUE, JointJogCommand, JointRates, JointState, PoseCommand, ServoStatus, TOPIC_JOG_COMMAND,
-    TOPIC_JOINT_RATES, TOPIC_JOINT_STATE, TOPIC_POSE_COMMAND, TOPIC_STATUS, TOPIC_TWIST_COMMAND,
-    TwistCommand, service_name,
+    EVENT_ID_MAX_VALUE, JointJogCommand, JointRates, JointState, ObstacleTable, PoseCommand, ServoStatus,
+    TOPIC_JOG_COMMAND, TOPIC_JOINT_RATES, TOPIC_JOINT_STATE, TOPIC_OBSTACLES, TOPIC_POSE_COMMAND,
+    TOPIC_STATUS, TOPIC_TWIST_COMMAND, TwistCommand, service_name,
 };
 use iceoryx2::node::Node;
 use iceoryx2::port::listener::Listener;
@@ -323,6 +323,9 @@ impl ClientPorts {
     }
     pub fn pose_publisher(&self) -> Result<Pub<PoseCommand>, IpcError> {
         publisher(&self.node, &self.robot, TOPIC_POSE_COMMAND)
+    }
+    pub fn obstacles_publisher(&self) -> Result<Pub<ObstacleTable>, IpcError> {
+        publisher(&self.node, &self.robot, TOPIC_OBSTACLES)
     }
     pub fn joint_state_subscriber(&self) -> Result<Sub<JointState>, IpcError> {
         subscriber(&self.node, &self.robot, TOPIC_JOINT_STATE)

@@ -6,7 +6,9 @@
 //! [`Scenario::command_at`] function says what to publish at time `t` (pure).
 
 use crate::config::ConfigError;
-use crate::contract::TwistFrame;
+use crate::contract::{
+    MAX_OBSTACLE_ENTRIES, OBSTACLE_BOX, OBSTACLE_CAPSULE, OBSTACLE_SPHERE, ObstacleEntry, TwistFrame,
+};
 use crate::kinematics::MAX_DOF;
 use serde::Deserialize;
 use std::path::Path;
@@ -32,6 +34,8 @@ pub const BUILTIN: &[(&str, &str)] = &[
     ("timeout", include_str!("../../config/scenarios/timeout.toml")),
     ("garbage", include_str!("../../config/scenarios/garbage.toml")),
     ("pose", include_str!("../../config/scenarios/pose.toml")),
+    // The cell through the obstacles service: a table and a box, for any arm with a body.
+    ("table", include_str!("../../config/scenarios/table.toml")),
     // The shipped robots' own tours (their TOMLs' `[demo] scenario`).
     ("ur5e_tour", include_str!("../../config/scenarios/ur5e_tour.toml")),
     (
@@ -54,6 +58,52 @@ struct RawScenario {
     #[serde(default)]
     initial_joints: Option<Vec<f64>>,
     segments: Vec<RawSegment>,
+    /// Obstacles the demo publishes on the obstacles service before the first segment.
+    #[serde(default)]
+    obstacles: Vec<RawObstacle>,
+}
+
+/// A scenario's obstacle: a name and one shape, its points relative to the tool point at
+/// the scenario's start (base axes, m), so one scenario fits every robot.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawObstacle {
+    name: String,
+    sphere: Option<RawSphere>,
+    capsule: Option<RawCapsule>,
+    #[serde(rename = "box")]
+    cuboid: Option<RawBox>,
+    halfspace: Option<RawHalfSpace>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawSphere {
+    center: [f64; 3],
+    radius: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawCapsule {
+    a: [f64; 3],
+    b: [f64; 3],
+    radius: f64,
+}
+
+/// Axis-aligned in the base frame.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawBox {
+    center: [f64; 3],
+    size: [f64; 3],
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawHalfSpace {
+    point: [f64; 3],
+    normal: [f64; 3],
 }
 
 #[derive(Debug, Deserialize)]
@@ -153,6 +203,62 @@ pub struct Scenario {
     /// Start configuration for the simulator (rad), if the scenario needs one.
     pub initial_joints: Option<Vec<f64>>,
     pub segments: Vec<Segment>,
+    /// Obstacles to publish on the obstacles service before the first segment: names and
+    /// entries whose points are relative to the tool point at the start (see
+    /// [`ScenarioObstacle::placed`]).
+    pub obstacles: Vec<ScenarioObstacle>,
+}
+
+/// One of a scenario's obstacles, checked as the daemon checks a table's entries.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ScenarioObstacle {
+    pub name: String,
+    pub entry: ObstacleEntry,
+}
+
+impl ScenarioObstacle {
+    /// The entry with its points moved by `origin` (the tool point at the start, m).
+    pub fn placed(&self, origin: [f64; 3]) -> ObstacleEntry {
+        let mut e = self.entry;
+        let points: &[usize] = match e.kind {
+            OBSTACLE_CAPSULE => &[0, 3],
+            _ => &[0],
+        };
+        for &at in points {
+            for k in 0..3 {
+                e.params[at + k] += origin[k];
+            }
+        }
+        e
+    }
+}
+
+/// A scenario obstacle's entry, checked: `(key under obstacles[i], reason)` otherwise.
+fn obstacle_entry(o: &RawObstacle) -> Result<ObstacleEntry, (String, String)> {
+    let e = match (&o.sphere, &o.capsule, &o.cuboid, &o.halfspace) {
+        (Some(s), None, None, None) => ObstacleEntry::sphere(0, s.center, s.radius),
+        (None, Some(c), None, None) => ObstacleEntry::capsule(0, c.a, c.b, c.radius),
+        (None, None, Some(b), None) => ObstacleEntry::cuboid(0, b.center, b.size, [0.0, 0.0, 0.0, 1.0]),
+        (None, None, None, Some(h)) => ObstacleEntry::halfspace(0, h.point, h.normal),
+        _ => {
+            return Err((
+                String::new(),
+                "give exactly one of `sphere`, `capsule`, `box` and `halfspace`".into(),
+            ));
+        }
+    };
+    crate::servo::step::entry_obstacle(&e, &Default::default())
+        .map(|_| e)
+        .map_err(|r| (format!(".{}", shape_key(&e)), r.to_string()))
+}
+
+fn shape_key(e: &ObstacleEntry) -> &'static str {
+    match e.kind {
+        OBSTACLE_SPHERE => "sphere",
+        OBSTACLE_CAPSULE => "capsule",
+        OBSTACLE_BOX => "box",
+        _ => "halfspace",
+    }
 }
 
 /// One command to publish.
@@ -239,12 +345,31 @@ impl Scenario {
             });
             start += s.duration;
         }
+        if raw.obstacles.len() > MAX_OBSTACLE_ENTRIES {
+            return Err(err(
+                "obstacles".into(),
+                format!(
+                    "at most {MAX_OBSTACLE_ENTRIES} (one obstacle table), got {}",
+                    raw.obstacles.len()
+                ),
+            ));
+        }
+        let mut obstacles = Vec::new();
+        for (i, o) in raw.obstacles.iter().enumerate() {
+            let entry = obstacle_entry(o).map_err(|(k, reason)| err(format!("obstacles[{i}]{k}"), reason))?;
+            let id = i as u32;
+            obstacles.push(ScenarioObstacle {
+                name: o.name.clone(),
+                entry: ObstacleEntry { id, ..entry },
+            });
+        }
         Ok(Self {
             name: raw.name,
             description: raw.description,
             command_rate_hz: rate,
             initial_joints: raw.initial_joints,
             segments,
+            obstacles,
         })
     }
 

@@ -356,3 +356,65 @@ fn the_pose_scenario_arrives_and_tracks_the_camera() {
         "ARRIVED reported"
     );
 }
+
+/// `demo --scenario table` on the Panda and the UR5e (the cell through the obstacles
+/// service): the tool goes down onto the table and stops at `d_s` (within 3 mm: it got
+/// there, and by `VIOLATION_TOL_M` never inside), slides along it with the command's
+/// tangential part, stops at `d_s` from the box, and no joint state came inside either
+/// obstacle's security distance.
+#[test]
+fn the_table_scenario_stops_at_the_table_and_the_box_and_slides_along_the_table() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    for robot in ["panda", "ur5e"] {
+        let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+        let out = crate::common::servoloop()
+            .arg("--config")
+            .arg(root.join(format!("config/robots/{robot}.toml")))
+            .args(["demo", "--scenario", "table", "--json", "--quiet"])
+            .env("RUST_LOG", "warn")
+            .output()
+            .unwrap();
+        let r: Value = serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
+            panic!(
+                "{robot}: no JSON report ({e}); stderr {}",
+                String::from_utf8_lossy(&out.stderr)
+            )
+        });
+        assert_clean(robot, out.status.code(), &r);
+        let obstacles = r["obstacles"].as_array().expect("an obstacle report");
+        let names: Vec<&str> = obstacles.iter().map(|o| o["name"].as_str().unwrap()).collect();
+        assert_eq!(names, ["table", "box"], "{robot}");
+        for o in obstacles {
+            let (d, ds) = (f(&o["min_distance_m"]), f(&o["security_distance_m"]));
+            assert_eq!(o["violations"], 0, "{robot}: {o}");
+            assert!(
+                d >= ds - servoloop::tools::demo::VIOLATION_TOL_M && d < ds + 3e-3,
+                "{robot}: {} nearest {d} m, d_s {ds}",
+                o["name"]
+            );
+        }
+        let travel = |name: &str| -> Vec<f64> {
+            segment(&r, name)["tool_travel_m"]
+                .as_array()
+                .unwrap_or_else(|| panic!("{robot}: {name} travel"))
+                .iter()
+                .map(f)
+                .collect()
+        };
+        let down = segment(&r, "down_onto_table");
+        assert!(
+            statuses(down).contains(&"COLLISION_LIMITED".to_string()),
+            "{robot}: {down}"
+        );
+        assert!(
+            travel("down_onto_table")[2] < -0.04,
+            "{robot}: went down {:?}",
+            travel("down_onto_table")
+        );
+        assert!(
+            travel("slide_along_table")[1] > 0.02,
+            "{robot}: slid {:?}",
+            travel("slide_along_table")
+        );
+    }
+}

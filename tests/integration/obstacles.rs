@@ -387,3 +387,49 @@ fn a_box_entry_is_placed_by_its_quaternion() {
     );
     assert_eq!(b.center, nalgebra::Vector3::new(1.0, 2.0, 3.0));
 }
+
+/// A scenario's obstacles are checked as the daemon checks a table's entries, at load:
+/// each error names the file, the key under `obstacles[i]` and the reason; placed at
+/// the start's tool point, only their points move.
+#[test]
+fn a_scenario_obstacle_is_checked_at_load_and_placed_at_the_start() {
+    use servoloop::tools::scenario::Scenario;
+    let base = "name = \"x\"\ncommand_rate_hz = 100.0\n[[segments]]\nname = \"h\"\nkind = \"hold\"\nduration = 1.0\n";
+    for (obstacle, key, reason) in [
+        (
+            "sphere = { center = [0.0, 0.0, 0.0], radius = 0.0 }",
+            "obstacles[0].sphere",
+            "degenerate",
+        ),
+        (
+            "halfspace = { point = [0.0, 0.0, 0.0], normal = [0.0, 0.0, 0.0] }",
+            "obstacles[0].halfspace",
+            "degenerate",
+        ),
+        (
+            "box = { center = [1e4, 0.0, 0.0], size = [0.1, 0.1, 0.1] }",
+            "obstacles[0].box",
+            "physical range",
+        ),
+        ("", "obstacles[0]", "exactly one"),
+        (
+            "sphere = { center = [0.0, 0.0, 0.0], radius = 0.1 }\ncolour = 1",
+            "obstacles[0].colour",
+            "unknown field",
+        ),
+    ] {
+        let text = format!("{base}[[obstacles]]\nname = \"o\"\n{obstacle}\n");
+        let e = Scenario::from_toml(&text, "mine.toml").expect_err(obstacle);
+        assert_eq!(
+            (e.file.as_str(), e.key.as_str()),
+            ("mine.toml", key),
+            "{obstacle}: {e}"
+        );
+        assert!(e.reason.contains(reason), "{obstacle}: {e}");
+    }
+    let table = Scenario::load("table").unwrap();
+    let names: Vec<&str> = table.obstacles.iter().map(|o| o.name.as_str()).collect();
+    assert_eq!(names, ["table", "box"]);
+    let placed = table.obstacles[0].placed([1.0, 2.0, 3.0]);
+    assert_eq!(&placed.params[..6], &[1.0, 2.0, 2.78, 0.4, 0.5, 0.2]);
+}

@@ -7,15 +7,19 @@
 //! Beside the contract it reads one thing: the simulator's `--summary-json` line
 //! (`tools::sim::SimSummary`, documented in docs/benchmarks.md).
 
+mod cell;
 mod recorder;
 mod report;
 
+pub use cell::{ObstacleReport, VIOLATION_TOL_M};
 pub use report::{DemoReport, SegmentReport};
 
 use crate::cli::args::{DemoArgs, IpcArgs, RunArgs, SimArgs, SimRobotArgs};
 use crate::cli::argv::argv;
 use crate::config::{Config, ConfigSource, LoopMode};
-use crate::contract::{JointJogCommand, JointRates, POSE_FRAME_BASE, PoseCommand, StatusCode, TwistCommand};
+use crate::contract::{
+    JointJogCommand, JointRates, ObstacleTable, POSE_FRAME_BASE, PoseCommand, StatusCode, TwistCommand,
+};
 use crate::ipc::{ClientPorts, IpcError, Pub, Sub, receive_newest, send};
 use crate::sys::clock::{Ticker, monotonic_ns};
 use crate::tools::child::{Child, Output};
@@ -65,6 +69,8 @@ pub enum DemoError {
     },
     #[error("{0} did not come up within 10 s")]
     NotReady(&'static str),
+    #[error("the daemon did not take the scenario's obstacle table: {0}")]
+    ObstaclesRefused(String),
     #[error("{what} exited with {code:?}: {stderr}")]
     ChildFailed {
         what: String,
@@ -89,6 +95,7 @@ struct DemoPorts {
     twist: Pub<TwistCommand>,
     jog: Pub<JointJogCommand>,
     pose: Pub<PoseCommand>,
+    obstacles: Pub<ObstacleTable>,
     joint_state: Sub<crate::contract::JointState>,
     rates: Sub<JointRates>,
     status: Sub<crate::contract::ServoStatus>,
@@ -102,6 +109,7 @@ impl DemoPorts {
             twist: ports.twist_publisher()?,
             jog: ports.jog_publisher()?,
             pose: ports.pose_publisher()?,
+            obstacles: ports.obstacles_publisher()?,
             joint_state: ports.joint_state_subscriber()?,
             rates: ports.rates_subscriber()?,
             status: ports.status_subscriber()?,
@@ -123,19 +131,66 @@ fn children_args(config: &Config, opts: &DemoOptions, prefix: &str) -> (RunArgs,
         summary_interval: 0.0,
         ..RunArgs::default()
     };
-    let n = config.robot().dof();
-    let initial = match &opts.scenario.initial_joints {
-        Some(q) => q.clone(),
-        None => config.sim_initial().iter().take(n).copied().collect(),
-    };
     let sim = SimArgs {
         ipc,
         summary_json: true,
-        initial: Some(initial),
+        initial: Some(initial_joints(config, opts)),
         robot_model: opts.sim_robot.clone(),
         ..SimArgs::default()
     };
     (daemon, sim)
+}
+
+/// Where the simulator starts (rad).
+fn initial_joints(config: &Config, opts: &DemoOptions) -> Vec<f64> {
+    let n = config.robot().dof();
+    match &opts.scenario.initial_joints {
+        Some(q) => q.clone(),
+        None => config.sim_initial().iter().take(n).copied().collect(),
+    }
+}
+
+/// Publishes the scenario's obstacles, placed at the tool point of the start pose, and
+/// waits until the daemon's status shows it took them; returns them for the report.
+fn publish_cell(
+    config: &Config,
+    opts: &DemoOptions,
+    ports: &DemoPorts,
+) -> Result<Vec<(String, crate::collision::Obstacle)>, DemoError> {
+    let q0 = crate::kinematics::joint_vec(&initial_joints(config, opts));
+    let p0 = config.robot().chain.moving_frames(&q0).tool_point;
+    let origin = [p0.x, p0.y, p0.z];
+    let sc = &opts.scenario;
+    let entries: Vec<_> = sc.obstacles.iter().map(|o| o.placed(origin)).collect();
+    let refused = |why: String| DemoError::ObstaclesRefused(why);
+    let mut cell = Vec::new();
+    for (o, e) in sc.obstacles.iter().zip(&entries) {
+        match crate::servo::step::entry_obstacle(e, &config.collision().params) {
+            Ok(Some(obstacle)) => cell.push((o.name.clone(), obstacle)),
+            Ok(None) => {}
+            Err(r) => return Err(refused(format!("obstacle {}: {r}", o.name))),
+        }
+    }
+    send(&ports.obstacles, ObstacleTable::new(1, monotonic_ns(), &entries))?;
+    let by = Instant::now() + Duration::from_secs(5);
+    loop {
+        if let (Some(s), _) = receive_newest(&ports.status) {
+            if s.obstacle_table_seq == 1 {
+                return Ok(cell);
+            }
+            if s.rejected_obstacles > 0 {
+                let reason = crate::contract::RejectReason::ALL
+                    .iter()
+                    .find(|r| **r as u32 == s.last_reject_reason)
+                    .map_or("unknown".to_string(), |r| r.to_string());
+                return Err(refused(reason));
+            }
+        }
+        if Instant::now() > by {
+            return Err(refused("no status showed it within 5 s".into()));
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
 }
 
 fn spawn(what: &'static str, args: Vec<String>) -> Result<Child, DemoError> {
@@ -185,6 +240,14 @@ fn run_on_prefix(config: &Config, opts: &DemoOptions, prefix: &str) -> Result<De
     ];
     wait_ready(&ports, &mut children)?;
     let mut rec = Recorder::new(config, &opts.scenario);
+    if !opts.scenario.obstacles.is_empty() || !config.collision().obstacles.is_empty() {
+        let published = if opts.scenario.obstacles.is_empty() {
+            Vec::new()
+        } else {
+            publish_cell(config, opts, &ports)?
+        };
+        rec.cell = Some(cell::CellWatch::new(config, published));
+    }
     play(config, opts, &ports, &mut rec);
     let [daemon, sim] = children.map(|c| c.expect("both alive after wait_ready"));
     // Stop both: the daemon publishes its final zero, the simulator reports.

@@ -29,6 +29,8 @@ pub(super) struct Recorder<'a> {
     /// anchor its targets are relative to.
     anchors: Vec<Option<(nalgebra::Vector3<f64>, nalgebra::Matrix3<f64>)>>,
     pose_acc: Vec<PoseAcc>,
+    /// The obstacles' distances, when the run has a cell to watch.
+    pub(super) cell: Option<super::cell::CellWatch>,
 }
 
 /// Pose tracking in one segment, accumulated.
@@ -76,6 +78,7 @@ impl<'a> Recorder<'a> {
             status: None,
             anchors: vec![None; scenario.segments.len()],
             pose_acc: vec![PoseAcc::default(); scenario.segments.len()],
+            cell: None,
         }
     }
 
@@ -133,6 +136,9 @@ impl<'a> Recorder<'a> {
         let t = js.stamp_ns.saturating_sub(t0) as f64 * 1e-9;
         let q = crate::kinematics::joint_vec(&js.position[..n]);
         let qv: Vec<f64> = q.iter().take(n).copied().collect();
+        if let Some(cell) = &mut self.cell {
+            cell.sample(self.config, &q);
+        }
         let chain = &self.config.robot().chain;
         if let Some(p) = self.config.robot().closed_form {
             let d = p.singularity_distances(&q);
@@ -321,6 +327,28 @@ impl<'a> Recorder<'a> {
                     p.final_linear_error_m * 1e3,
                     p.final_angular_error_rad
                 ));
+            }
+        }
+        let chain = &self.config.robot().chain;
+        for g in &mut self.report.segments {
+            if !g.joints_start.is_empty() && !g.joints_end.is_empty() {
+                let at = |q: &[f64]| chain.moving_frames(&crate::kinematics::joint_vec(q)).tool_point;
+                let d = at(&g.joints_end) - at(&g.joints_start);
+                g.tool_travel_m = Some([d.x, d.y, d.z]);
+            }
+        }
+        if let Some(cell) = self.cell.take() {
+            self.report.obstacles = cell.finish();
+            for o in &self.report.obstacles {
+                if o.violations > 0 {
+                    self.report.failures.push(format!(
+                        "{} joint states inside obstacle {}'s security distance ({:.1} mm; nearest {:.1} mm)",
+                        o.violations,
+                        o.name,
+                        o.security_distance_m * 1e3,
+                        o.min_distance_m * 1e3
+                    ));
+                }
             }
         }
         let l = &self.config.robot().limits;

@@ -29,6 +29,8 @@ pub struct SegmentReport {
     /// after each.
     pub untracked_samples: u64,
     pub sigma_min_min: Option<f64>,
+    /// The tool point's displacement over the segment (m, base frame): end minus start.
+    pub tool_travel_m: Option<[f64; 3]>,
 }
 
 /// Pose tracking in one pose segment, from the joint states the simulator published (the
@@ -84,6 +86,9 @@ pub struct DemoReport {
     pub jerk_limits: Vec<f64>,
     /// Pose segments: tracking figures (see [`PoseReport`]).
     pub pose: Vec<PoseReport>,
+    /// Every obstacle of the cell (configured, and the scenario's as published): its
+    /// smallest distance to the robot's moving bodies and the samples inside its `d_s`.
+    pub obstacles: Vec<super::cell::ObstacleReport>,
     /// What made the run fail (empty: passed).
     pub failures: Vec<String>,
 }
@@ -113,6 +118,15 @@ impl std::fmt::Display for DemoReport {
             }
             if g.untracked_samples > 0 {
                 write!(f, " ({} samples untracked)", g.untracked_samples)?;
+            }
+            if let Some([x, y, z]) = g.tool_travel_m {
+                write!(
+                    f,
+                    ", tool moved [{:.1}, {:.1}, {:.1}] mm",
+                    x * 1e3,
+                    y * 1e3,
+                    z * 1e3
+                )?;
             }
             writeln!(f)?;
         }
@@ -167,6 +181,17 @@ impl std::fmt::Display for DemoReport {
                 write!(f, ", arrived after {t:.2} s")?;
             }
             writeln!(f)?;
+        }
+        for o in &r.obstacles {
+            writeln!(
+                f,
+                "obstacle {:<14} ({}) nearest {:.1} mm, d_s {:.1} mm, {} samples inside d_s",
+                o.name,
+                o.source,
+                o.min_distance_m * 1e3,
+                o.security_distance_m * 1e3,
+                o.violations
+            )?;
         }
         if let Some(sim) = &r.sim {
             writeln!(
