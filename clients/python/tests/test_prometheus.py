@@ -84,15 +84,20 @@ def test_metrics_page_parses_and_matches_the_status(daemon, prefix):
     assert value("servoloop_tool_speed_limited_ticks") == status.tool_speed_limited_ticks
     assert value("servoloop_min_pair_kind") == status.min_pair_kind
     assert abs(value("servoloop_min_distance_meters") - status.min_distance) < 1e-9
+    # Contract v7: no obstacle table was published.
+    assert value("servoloop_rejected_messages", channel="obstacles") == status.rejected_obstacles == 0
+    assert value("servoloop_obstacle_tables") == status.obstacle_tables == 0
+    assert value("servoloop_dynamic_obstacles") == status.dynamic_obstacles == 0
     for name in ["servoloop_rejected_foreign_source", "servoloop_send_failures",
                  "servoloop_notify_failures", "servoloop_receive_failures", "servoloop_missed_periods",
                  "servoloop_joint_state_arrivals", "servoloop_hard_stops",
-                 "servoloop_collision_limited_ticks", "servoloop_tool_speed_limited_ticks"]:
+                 "servoloop_collision_limited_ticks", "servoloop_tool_speed_limited_ticks",
+                 "servoloop_obstacle_tables"]:
         assert families[name].type == "counter", name
     for name in ["servoloop_status_code", "servoloop_sigma_min", "servoloop_damping", "servoloop_scale",
                  "servoloop_joint_state_period_seconds", "servoloop_clock_drift_ppm",
                  "servoloop_pose_error_meters", "servoloop_pose_error_radians",
-                 "servoloop_min_distance_meters", "servoloop_min_pair_kind"]:
+                 "servoloop_min_distance_meters", "servoloop_min_pair_kind", "servoloop_dynamic_obstacles"]:
         assert families[name].type == "gauge", name
     # A clocked daemon does not learn the joint-state period (contract v3).
     assert value("servoloop_joint_state_period_seconds") == status.joint_state_period == 0.0
