@@ -19,15 +19,20 @@ fn demo(scenario: &str) -> (Option<i32>, Value) {
 /// `demo --scenario S --json --quiet` plus `extra` (a less ideal robot: `--lag S`, ...).
 fn demo_with(scenario: &str, extra: &[&str]) -> (Option<i32>, Value) {
     let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let out = crate::common::servoloop()
-        .args(["demo", "--scenario", scenario, "--json", "--quiet"])
-        .args(extra)
-        .env("RUST_LOG", "warn")
-        .output()
-        .unwrap();
+    demo_report(
+        scenario,
+        crate::common::servoloop()
+            .args(["demo", "--scenario", scenario, "--json", "--quiet"])
+            .args(extra),
+    )
+}
+
+/// Runs a `demo ... --json` command (quiet log); its exit code and JSON report.
+fn demo_report(what: &str, cmd: &mut std::process::Command) -> (Option<i32>, Value) {
+    let out = cmd.env("RUST_LOG", "warn").output().unwrap();
     let report: Value = serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
         panic!(
-            "{scenario}: no JSON report ({e}); stderr {}",
+            "{what}: no JSON report ({e}); stderr {}",
             String::from_utf8_lossy(&out.stderr)
         )
     });
@@ -367,20 +372,14 @@ fn the_table_scenario_stops_at_the_table_and_the_box_and_slides_along_the_table(
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     for robot in ["panda", "ur5e"] {
         let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-        let out = crate::common::servoloop()
-            .arg("--config")
-            .arg(root.join(format!("config/robots/{robot}.toml")))
-            .args(["demo", "--scenario", "table", "--json", "--quiet"])
-            .env("RUST_LOG", "warn")
-            .output()
-            .unwrap();
-        let r: Value = serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
-            panic!(
-                "{robot}: no JSON report ({e}); stderr {}",
-                String::from_utf8_lossy(&out.stderr)
-            )
-        });
-        assert_clean(robot, out.status.code(), &r);
+        let (code, r) = demo_report(
+            robot,
+            crate::common::servoloop()
+                .arg("--config")
+                .arg(root.join(format!("config/robots/{robot}.toml")))
+                .args(["demo", "--scenario", "table", "--json", "--quiet"]),
+        );
+        assert_clean(robot, code, &r);
         let obstacles = r["obstacles"].as_array().expect("an obstacle report");
         let names: Vec<&str> = obstacles.iter().map(|o| o["name"].as_str().unwrap()).collect();
         assert_eq!(names, ["table", "box"], "{robot}");

@@ -185,15 +185,7 @@ def test_an_obstacle_table_from_python_is_taken_rejected_and_cleared(daemon, pre
     client = sc.Client(iceoryx_prefix=prefix)
     down = lambda: client.send_twist([0.0, 0.0, -0.2], [0.0, 0.0, 0.0])
     # The tool point at HOME from the independent DH forward kinematics.
-    cfg = tomllib.loads((ROOT / "config" / "irb1400.toml").read_text())
-    T = np.eye(4)
-    for qi, j in zip(HOME, cfg["joints"]):
-        th, a, al, d = qi + j["theta_offset"], j["a"], j["alpha"], j["d"]
-        T = T @ np.array([
-            [math.cos(th), -math.sin(th) * math.cos(al), math.sin(th) * math.sin(al), a * math.cos(th)],
-            [math.sin(th), math.cos(th) * math.cos(al), -math.cos(th) * math.sin(al), a * math.sin(th)],
-            [0.0, math.sin(al), math.cos(al), d], [0.0, 0.0, 0.0, 1.0]])
-    x, y, z = T[:3, 3]
+    (x, y, z), _ = dh_pose(HOME)
     slab = sc.box([x, y, z - 0.1], [0.2, 0.2, 0.1], id=7)
     vz = lambda r: (dh_jacobian(HOME) @ np.array(r.velocity[:6]))[2]
     limited = 1 << sc.Status.COLLISION_LIMITED
