@@ -1,9 +1,9 @@
-//! The velocity damper's solve: the joint rates nearest the desired ones (Euclidean, in
-//! rad/s and m/s: the metric the damped least-squares solve minimises) that satisfy every
-//! row `a_i . qdot >= b_i`.
+//! The velocity damper's solve: the joint rates nearest the desired ones, in a metric `W`
+//! the caller chooses (the step uses the damped least-squares solve's own for a twist,
+//! the Euclidean one for a jog), that satisfy every row `a_i . qdot >= b_i`.
 //!
-//! The problem `min |x - x_d|^2, A x >= b` is solved in its dual by Hildreth's
-//! coordinate ascent: `x = x_d + sum_i lambda_i a_i`, `lambda >= 0`, each sweep setting
+//! The problem `min (x - x_d)^T W (x - x_d), A x >= b` is solved in its dual by Hildreth's
+//! coordinate ascent: `x = x_d + sum_i lambda_i W^-1 a_i`, `lambda >= 0`, each sweep setting
 //! each `lambda_i` to its optimum given the others. One active row is exact after the
 //! first sweep (the projection onto one half-space); several converge geometrically, and
 //! the sweeps stop when no row is violated by more than `TOL` or after `MAX_SWEEPS`.
@@ -55,8 +55,26 @@ pub fn satisfies(x: &JointVec, rows: &[Row], joints: Option<&JointBox>) -> bool 
         && joints.is_none_or(|j| (0..j.dof).all(|i| x[i] <= j.up[i] + TOL && x[i] >= -j.down[i] - TOL))
 }
 
-/// The rates nearest `desired` that satisfy every row and, when given, the joint box.
+/// The projection's metric, `W^-1` (padded with the identity past the robot's joints).
+pub type MetricInverse =
+    nalgebra::SMatrix<f64, { crate::kinematics::MAX_DOF }, { crate::kinematics::MAX_DOF }>;
+
+/// The rates nearest `desired` (Euclidean) that satisfy every row and, when given, the
+/// joint box.
 pub fn project(desired: &JointVec, rows: &[Row], joints: Option<&JointBox>) -> DamperOutcome {
+    project_in(desired, rows, joints, MetricInverse::identity)
+}
+
+/// The rates nearest `desired` in the metric `W` (`min (x - x_d)^T W (x - x_d)`, given
+/// as `winv() = W^-1`, symmetric positive definite, computed only when `desired` breaks
+/// a row) that satisfy every row and, when given, the joint box. In that metric the step of a row `a . x >= b` is along `W^-1 a`: the
+/// dual ascent is Hildreth's with `a_i . W^-1 a_j` in place of `a_i . a_j`.
+pub fn project_in(
+    desired: &JointVec,
+    rows: &[Row],
+    joints: Option<&JointBox>,
+    winv: impl FnOnce() -> MetricInverse,
+) -> DamperOutcome {
     let mut x = *desired;
     let mut lambda = [0.0f64; super::MAX_ROWS];
     // The box's multipliers: `mu_up[i]` for `x_i <= up_i`, `mu_down[i]` for `x_i >= -down_i`.
@@ -71,12 +89,20 @@ pub fn project(desired: &JointVec, rows: &[Row], joints: Option<&JointBox>) -> D
             sweeps: 0,
         };
     }
+    let winv = &winv();
+    // Each row's step direction `W^-1 a` and its length in the metric, `a . W^-1 a`.
+    let mut step = [JointVec::zeros(); super::MAX_ROWS];
+    let mut weight = [0.0f64; super::MAX_ROWS];
+    for (i, r) in rows[..n].iter().enumerate() {
+        step[i] = winv * r.a;
+        weight[i] = r.a.dot(&step[i]);
+    }
     let mut sweeps = 0;
     for _ in 0..MAX_SWEEPS {
         sweeps += 1;
         let mut worst = 0.0f64;
         for (i, r) in rows[..n].iter().enumerate() {
-            let aa = r.a.norm_squared();
+            let aa = weight[i];
             if aa.is_nan() || aa <= 0.0 {
                 continue;
             }
@@ -84,24 +110,33 @@ pub fn project(desired: &JointVec, rows: &[Row], joints: Option<&JointBox>) -> D
             worst = worst.max(gap);
             let new = (lambda[i] + gap / aa).max(0.0);
             if new != lambda[i] {
-                x += r.a * (new - lambda[i]);
+                x += step[i] * (new - lambda[i]);
                 lambda[i] = new;
                 limited = true;
             }
         }
         if let Some(j) = joints {
-            // Rows -e_i (x_i <= up_i) and +e_i (x_i >= -down_i), |a|^2 = 1.
-            for i in 0..j.dof {
-                let gap = x[i] - j.up[i];
+            // Rows -e_k (x_k <= up_k) and +e_k (x_k >= -down_k): steps along -+ column k
+            // of W^-1, of length W^-1_kk.
+            for k in 0..j.dof {
+                let kk = winv[(k, k)];
+                if kk.is_nan() || kk <= 0.0 {
+                    continue;
+                }
+                let gap = x[k] - j.up[k];
                 worst = worst.max(gap);
-                let new = (mu_up[i] + gap).max(0.0);
-                x[i] -= new - mu_up[i];
-                mu_up[i] = new;
-                let gap = -j.down[i] - x[i];
+                let new = (mu_up[k] + gap / kk).max(0.0);
+                if new != mu_up[k] {
+                    x -= winv.column(k) * (new - mu_up[k]);
+                    mu_up[k] = new;
+                }
+                let gap = -j.down[k] - x[k];
                 worst = worst.max(gap);
-                let new = (mu_down[i] + gap).max(0.0);
-                x[i] += new - mu_down[i];
-                mu_down[i] = new;
+                let new = (mu_down[k] + gap / kk).max(0.0);
+                if new != mu_down[k] {
+                    x += winv.column(k) * (new - mu_down[k]);
+                    mu_down[k] = new;
+                }
             }
         }
         if worst <= TOL {
@@ -172,6 +207,23 @@ mod tests {
         // -x0 >= -0.25: x0 at most 0.25; the nearest point moves x0 alone.
         let out = project(&d, &[row(&[-1.0, 0.0], -0.25)], None);
         assert_eq!(out.qdot, crate::kinematics::joint_vec(&[0.25, 1.0]));
+        assert!(out.limited);
+    }
+
+    #[test]
+    fn in_another_metric_one_row_is_met_by_the_nearest_rates_of_that_metric() {
+        // W = diag(1, 1/4): moving x1 costs a quarter of moving x0. The nearest point of
+        // x0 + x1 <= 1 to (1, 1) moves x1 four times as far as x0: (0.8, 0.2), which the
+        // Lagrange conditions 2 dx0 = mu, dx1 / 2 = mu, dx0 + dx1 = -1 give.
+        let d = crate::kinematics::joint_vec(&[1.0, 1.0]);
+        let mut winv = MetricInverse::identity();
+        winv[(1, 1)] = 4.0;
+        let out = project_in(&d, &[row(&[-1.0, -1.0], -1.0)], None, || winv);
+        assert!(
+            (out.qdot[0] - 0.8).abs() < 1e-12 && (out.qdot[1] - 0.2).abs() < 1e-12,
+            "{:?}",
+            out.qdot
+        );
         assert!(out.limited);
     }
 

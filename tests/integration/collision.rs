@@ -163,11 +163,13 @@ pub(crate) const KEEP_TOL: f64 = 1.0e-3;
 /// At a corner of walls the damper redirects the motion along the free direction, tick
 /// after tick, and the output stage follows the moving target with its acceleration and
 /// jerk lag: the published rates run behind it, toward the wall the target only just
-/// clears. The rows ask for ten times the previous tick's shortfall on top of the bound
-/// (`collision::world::lag_compensated`), which holds the drift to millimetres: the worst
-/// of the 256 seeded runs below came 7.6 mm inside `d_s` (the test prints it). This is
-/// the tolerance the damper keeps at corners; docs/collision.md states it.
-const CORNER_TOL: f64 = 10.0e-3;
+/// clears. Two things hold that lag off the walls: the rows ask for ten times the previous
+/// tick's shortfall on top of the bound (`collision::world::lag_compensated`), and the
+/// projection's metric (the twist's) changes only the twist's component into a wall, so
+/// the redirected target moves along the walls, not at them. The worst of the 256 seeded
+/// runs below stays 0.02 mm outside `d_s` (the test prints it). The tolerance is
+/// KEEP_TOL's lag, doubled for two walls.
+const CORNER_TOL: f64 = 2.0e-3;
 
 #[test]
 fn a_full_speed_twist_at_a_table_stops_at_the_security_distance() {
@@ -525,11 +527,10 @@ fn a_malformed_body_or_obstacle_is_refused_naming_its_key() {
 /// input speed (2 m/s) straight at a random sphere, capsule, half-space or box in front of
 /// the tool, or a single-joint jog at the full velocity limit into the arm's own body.
 /// Over 1,000 Panda and 500 UR5e runs no rate breaks a limit, and no distance falls below
-/// `d_s` by more than `SWEEP_TOL`: the worst of these runs came 14.4 mm inside it (a capsule
-/// across the path, which the tool slides around: the output stage's lag, as at a corner).
-/// This is a measured bound, not a guarantee: 20,000 Panda runs found 23.5 mm (a 2 m/s twist
-/// at a wall), 3.5 mm into the surface; docs/collision.md states it.
-/// scripts/collision-sweep.sh runs 100,000.
+/// `d_s` by more than `SWEEP_TOL`: the worst of these runs came 9.7 mm inside it (UR5e, a
+/// capsule across the path, which the tool slides around: the output stage's lag, as at a
+/// corner); the Panda's stay outside. This is a measured bound, not a guarantee:
+/// scripts/collision-sweep.sh runs 100,000 per robot, and docs/collision.md quotes them.
 const SWEEP_TOL: f64 = 15.0e-3;
 
 #[test]

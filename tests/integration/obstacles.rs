@@ -34,8 +34,7 @@ fn drive_down(sim: &mut Sim, ticks: usize) -> f64 {
 }
 
 /// Drives straight down onto a table top at `z` until the hand is within 1 mm of `d_s`
-/// above it, at most 3 s; the lowest the hand came (m, base z). Stopping there keeps the
-/// arm from drifting along the table (docs/collision.md) between the phases of a test.
+/// above it, at most 3 s; the lowest the hand came (m, base z).
 fn descend_onto(sim: &mut Sim, z: f64) -> f64 {
     let ds = sim.config.collision().params.security;
     let mut lowest = f64::INFINITY;
@@ -63,8 +62,7 @@ fn a_published_floor_stops_an_approach_at_the_security_distance_and_is_reported_
     let t = published(&sim, 1, &[off, off, floor(12, z)]);
     assert_eq!(sim.servo.offer_obstacles(&t, sim.now), Ok(()));
     assert_eq!(sim.servo.obstacle_table(), (1, 1));
-    // One second: the hand reaches d_s. (Pressed on into the table, the least change
-    // of the rates lets the arm drift along it; docs/collision.md.)
+    // One second: the hand reaches d_s.
     let lowest = drive_down(&mut sim, 1000) - z;
     let end = hand_bottom(&sim.config, &sim.q) - z;
     assert!(lowest >= ds - KEEP_TOL, "came within {lowest} m (d_s {ds})");
@@ -101,19 +99,14 @@ fn a_table_replaces_the_previous_one_and_the_dynamic_obstacles_but_not_the_stati
     // An empty table removes the dynamic floor; the static table stays.
     let empty = published(&sim, 1, &[]);
     assert_eq!(sim.servo.offer_obstacles(&empty, sim.now), Ok(()));
-    // Whether it gets down to the static table depends on the arm's own body, which the
-    // drift along the first table brought nearer (docs/collision.md): past the dynamic one,
-    // and never through the static one, is what the table decides.
     let second = descend_onto(&mut sim, 0.32);
     assert!(
-        second < 0.40 + ds - 5e-3,
-        "still held by the removed dynamic table: {second}"
-    );
-    assert!(
-        second >= 0.32 + ds - KEEP_TOL,
-        "came within {} m of the static table",
+        (second - 0.32 - ds).abs() < 1e-3,
+        "held {} m above the static table",
         second - 0.32
     );
+    let (_, kind, _, other) = sim.servo.collision_fields();
+    assert_eq!((kind, other), (PairKind::Obstacle, 0));
     // A published table top 1 cm under the hand (inside d_s) replaces the empty table:
     // the descent is refused at once, a retreat is not.
     let here = hand_bottom(&sim.config, &sim.q);
@@ -432,4 +425,28 @@ fn a_scenario_obstacle_is_checked_at_load_and_placed_at_the_start() {
     assert_eq!(names, ["table", "box"]);
     let placed = table.obstacles[0].placed([1.0, 2.0, 3.0]);
     assert_eq!(&placed.params[..6], &[1.0, 2.0, 2.78, 0.4, 0.5, 0.2]);
+}
+
+/// Pressed on into a table by a twist straight at it, the tool stands still: the damper's
+/// change of the rates is the twist change nearest the command's (the solve's own metric),
+/// so the rest of the twist (zero) is kept. Over 2.5 s of pressing after contact the tool
+/// moves less than 3 mm along the table and turns less than 3 mrad (measured: 0.6 mm/s
+/// and 0.2 mrad/s, the share the metric's joint weight leaves; in the Euclidean joint
+/// metric the arm slides a few cm/s along the table until its own body stops it).
+#[test]
+fn pressing_on_into_a_table_keeps_the_tool_still() {
+    let config = panda_with(&table(0.32));
+    let ds = config.collision().params.security;
+    let mut sim = Sim::new(config, ready());
+    let lowest = descend_onto(&mut sim, 0.32);
+    assert!((lowest - 0.32 - ds).abs() < 1e-3, "reached {lowest}");
+    let frames = |sim: &Sim| sim.config.robot().chain.frames(&sim.q);
+    let (p0, r0) = (sim.tool(), frames(&sim).tool_rot);
+    drive_down(&mut sim, 2500);
+    let (p1, r1) = (sim.tool(), frames(&sim).tool_rot);
+    let slide = ((p1 - p0).x.powi(2) + (p1 - p0).y.powi(2)).sqrt();
+    let turn = nalgebra::Rotation3::from_matrix_unchecked(r1 * r0.transpose()).angle();
+    assert!(slide < 3e-3, "slid {slide} m");
+    assert!(turn < 3e-3, "turned {turn} rad");
+    assert!(hand_bottom(&sim.config, &sim.q) - 0.32 >= ds - KEEP_TOL);
 }

@@ -16,8 +16,8 @@
 //! Invariant: no allocation, no clock, no I/O, no panic on any input.
 
 use super::Servo;
-use crate::collision::damper::JointBox;
-use crate::collision::{Motion, PairRef, evaluate_at, project};
+use crate::collision::damper::{JointBox, MetricInverse, project_in};
+use crate::collision::{Motion, PairRef, evaluate_at};
 use crate::contract::StatusCode;
 use crate::kinematics::{JointKind, JointVec, MovingFrames};
 use nalgebra::Vector3;
@@ -52,6 +52,7 @@ impl Servo {
         }
         let frames = self.robot.chain.moving_frames(q);
         let (mut x, mut sec) = (*desired, with_secondary);
+        let twist = self.tracks_twist();
         if let Some(model) = self.collision.as_ref().filter(|m| m.is_on()) {
             let eval = &mut self.collision_eval;
             let motion = Motion {
@@ -74,7 +75,15 @@ impl Servo {
                     down,
                     dof: self.robot.dof(),
                 };
-                let out = project(&x, eval.rows(), Some(&joints));
+                let jacobian = &self.jacobian;
+                let winv = || {
+                    if twist {
+                        twist_metric_inverse(jacobian)
+                    } else {
+                        MetricInverse::identity()
+                    }
+                };
+                let out = project_in(&x, eval.rows(), Some(&joints), winv);
                 if out.limited {
                     *flags |= StatusCode::CollisionLimited.flag();
                     self.counters.collision_limited_ticks += 1;
@@ -116,6 +125,33 @@ impl Servo {
     pub fn collision_on(&self) -> bool {
         self.collision.as_ref().is_some_and(|m| m.is_on())
     }
+}
+
+/// How many metres a rad/s of the tool's angular velocity weighs against a m/s of its
+/// linear one in the damper's metric (the length whose tip speed it is). Long against the
+/// arms' bodies, so a contact a hand's length off the tool point is met by a translation
+/// of the tool, not by turning it: pressed on into a table, the Panda's tool turns by
+/// 0.0002 rad/s (1 m: 0.018 rad/s; tests/integration/obstacles.rs).
+pub const ANGULAR_WEIGHT_M: f64 = 3.0;
+/// What a rad/s of any joint costs besides its effect on the twist (m): it keeps motion
+/// in the null space, and along a task mask's untracked rows, from being free, and `W`
+/// invertible at a singularity. Small, so the twist change dominates: pressed into a
+/// table, the Panda's tool slides 0.6 mm/s (0.1 m: 5 mm/s).
+pub const JOINT_WEIGHT_M: f64 = 0.03;
+
+/// The metric of the damper's projection for a twist command, inverted: `W = J^T S J +
+/// mu^2 I` with `S = diag(1, 1, 1, w^2, w^2, w^2)`, the damped least-squares solve's own
+/// (its damping replaced by `mu`). In it a change of the rates costs what it changes of
+/// the tool's twist: a row stops the approach by the twist change nearest the command's,
+/// and the rest of the twist is kept (in the Euclidean joint metric it is not, and an arm
+/// pressed into a surface drifts along it).
+fn twist_metric_inverse(j: &crate::kinematics::Jacobian) -> MetricInverse {
+    let mut sj = *j;
+    for r in 3..6 {
+        sj.row_mut(r).scale_mut(ANGULAR_WEIGHT_M);
+    }
+    let w = sj.transpose() * sj + MetricInverse::identity() * (JOINT_WEIGHT_M * JOINT_WEIGHT_M);
+    nalgebra::Cholesky::new(w).map_or_else(MetricInverse::identity, |c| c.inverse())
 }
 
 /// The tool point's linear speed at rates `qdot` (m/s).
