@@ -251,6 +251,14 @@ fn bench_command(
 /// behind the base, a sphere and a pole beside the arm, a box above it. 99 pairs are
 /// listed (44 self pairs, 11 moving bodies x 5 obstacles).
 fn panda_collision(path: &[[f64; 8]]) -> Config {
+    let table = panda_collision_table(path);
+    let c = Config::from_toml(&toml::to_string(&table).unwrap(), "panda", &Overrides::default()).unwrap();
+    assert!(c.collision().is_on());
+    c
+}
+
+/// `panda_collision`'s configuration as a TOML table.
+fn panda_collision_table(path: &[[f64; 8]]) -> toml::Table {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/robots");
     let text = std::fs::read_to_string(dir.join("panda.toml")).unwrap();
     let mut table: toml::Table = text.parse().unwrap();
@@ -290,9 +298,70 @@ fn panda_collision(path: &[[f64; 8]]) -> Config {
         .as_table_mut()
         .unwrap()
         .insert("obstacles".into(), obstacles);
-    let c = Config::from_toml(&toml::to_string(&table).unwrap(), "panda", &Overrides::default()).unwrap();
-    assert!(c.collision().is_on());
+    table
+}
+
+/// `panda_collision`'s cell plus a wall facing the benchmark's twist (+x): a half-space
+/// 4 cm beyond the hand's farthest reach along x on `path`, so its bodies are within the
+/// influence distance (10 cm) over most of the path and approaching it.
+fn panda_pressed(path: &[[f64; 8]]) -> Config {
+    let base = panda_collision(path);
+    let chain = &base.robot().chain;
+    let reach = path
+        .iter()
+        .map(|q| {
+            chain
+                .moving_frames(&servoloop::kinematics::joint_vec(&q[..7]))
+                .tool_point
+                .x
+        })
+        .fold(f64::NEG_INFINITY, f64::max);
+    let mut table = panda_collision_table(path);
+    let front: toml::Table = toml::from_str(&format!(
+        "name = \"front\"\nhalfspace = {{ point = [{}, 0.0, 0.0], normal = [-1.0, 0.0, 0.0] }}",
+        reach + 0.04 + 0.05
+    ))
+    .unwrap();
+    table["collision"]["obstacles"]
+        .as_array_mut()
+        .unwrap()
+        .push(front.into());
+    let text = toml::to_string(&table).unwrap();
+    let c = Config::from_toml(&text, "panda", &Overrides::default()).unwrap();
+    assert_eq!(c.collision().obstacles.len(), 6);
     c
+}
+
+/// The share of ticks on `path` (the benchmark's inputs) where the damper changed the
+/// rates.
+fn limited_share(config: &Config, path: &[[f64; 8]]) -> f64 {
+    let mut s = Servo::new(config);
+    let mut now = 1_000_000_000u64;
+    for (k, position) in path.iter().enumerate() {
+        now += TICK_NS;
+        let inputs = Inputs {
+            joint_state: Some(JointState {
+                seq: k as u64 + 1,
+                stamp_ns: now,
+                dof: 7,
+                reserved: 0,
+                position: *position,
+                velocity: [0.0; 8],
+            }),
+            twist: Some(TwistCommand {
+                seq: k as u64 + 1,
+                stamp_ns: now,
+                frame: FRAME_BASE,
+                reserved: 0,
+                linear: [0.05, -0.02, 0.03],
+                angular: [0.0, 0.1, 0.2],
+            }),
+            jog: None,
+            pose: None,
+        };
+        s.step(&inputs, now);
+    }
+    s.counters.collision_limited_ticks as f64 / path.len() as f64
 }
 
 /// How many pairs a tick lists and checks exactly (after the broad phase), on average
@@ -351,6 +420,16 @@ fn bench_group(c: &mut Criterion, group_name: &str, positions: &[[f64; 8]], robo
             "step/fast_panda_collision: {listed:.1} pairs listed, {checked:.1} checked exactly per tick (mean over the path)"
         );
         bench_one(&mut group, "fast_panda_collision", &c, &path);
+        // The same with a wall where the twist goes (+x), near enough that the damper
+        // changes the rates on most ticks: the projection's cost (the metric's Cholesky,
+        // the ascent's sweeps) on top of the checks.
+        let pressed = panda_pressed(&path);
+        let limited = limited_share(&pressed, &path);
+        eprintln!(
+            "step/fast_panda_pressed: the damper changed the rates on {:.0}% of ticks",
+            limited * 100.0
+        );
+        bench_one(&mut group, "fast_panda_pressed", &pressed, &path);
     }
     group.finish();
 }
