@@ -208,6 +208,8 @@ fn bench_command(
             now += TICK_NS;
             let position = positions[k % positions.len()];
             let (target, orientation) = targets[k % positions.len()];
+            // Built in place, not by `twist_inputs` and a struct update: the harness's own
+            // copies would be timed with the step.
             let inputs = Inputs {
                 joint_state: Some(JointState {
                     seq: k as u64,
@@ -245,6 +247,41 @@ fn bench_command(
     });
 }
 
+/// Tick `k`'s inputs: the joint state `position` and the benchmarks' twist (5 cm/s,
+/// 0.25 rad/s, base frame), both stamped `now`; what `bench_command` builds in place.
+fn twist_inputs(k: u64, now: u64, dof: u32, position: [f64; 8]) -> Inputs {
+    Inputs {
+        joint_state: Some(JointState {
+            seq: k,
+            stamp_ns: now,
+            dof,
+            reserved: 0,
+            position,
+            velocity: [0.0; 8],
+        }),
+        twist: Some(TwistCommand {
+            seq: k,
+            stamp_ns: now,
+            frame: FRAME_BASE,
+            reserved: 0,
+            linear: [0.05, -0.02, 0.03],
+            angular: [0.0, 0.1, 0.2],
+        }),
+        jog: None,
+        pose: None,
+    }
+}
+
+/// The tool point at each position of a Panda `path` (base frame).
+fn panda_tool_points<'a>(c: &'a Config, path: &'a [[f64; 8]]) -> impl Iterator<Item = Vector3<f64>> + 'a {
+    path.iter().map(|q| {
+        c.robot()
+            .chain
+            .moving_frames(&servoloop::kinematics::joint_vec(&q[..7]))
+            .tool_point
+    })
+}
+
 /// The Panda of `fast_panda` with its shipped body model (self-collision on) and five
 /// obstacles around
 /// `robot_path`'s motion: a table 10 cm under the hand's lowest point on the path, a wall
@@ -272,15 +309,8 @@ fn panda_collision_table(path: &[[f64; 8]]) -> toml::Table {
     let ns = table["servo"]["nullspace"].as_table_mut().unwrap();
     assert!(ns.insert("gain".into(), 0.0.into()).is_some());
     let plain = Config::from_toml(&toml::to_string(&table).unwrap(), "panda", &Overrides::default()).unwrap();
-    let chain = &plain.robot().chain;
-    let low = path
-        .iter()
-        .map(|q| {
-            chain
-                .moving_frames(&servoloop::kinematics::joint_vec(&q[..7]))
-                .tool_point
-                .z
-        })
+    let low = panda_tool_points(&plain, path)
+        .map(|p| p.z)
         .fold(f64::INFINITY, f64::min);
     let obstacles: toml::Value = toml::from_str::<toml::Table>(&format!(
         r#"obstacles = [
@@ -306,15 +336,8 @@ fn panda_collision_table(path: &[[f64; 8]]) -> toml::Table {
 /// influence distance (10 cm) over most of the path and approaching it.
 fn panda_pressed(path: &[[f64; 8]]) -> Config {
     let base = panda_collision(path);
-    let chain = &base.robot().chain;
-    let reach = path
-        .iter()
-        .map(|q| {
-            chain
-                .moving_frames(&servoloop::kinematics::joint_vec(&q[..7]))
-                .tool_point
-                .x
-        })
+    let reach = panda_tool_points(&base, path)
+        .map(|p| p.x)
         .fold(f64::NEG_INFINITY, f64::max);
     let mut table = panda_collision_table(path);
     let front: toml::Table = toml::from_str(&format!(
@@ -339,27 +362,7 @@ fn limited_share(config: &Config, path: &[[f64; 8]]) -> f64 {
     let mut now = 1_000_000_000u64;
     for (k, position) in path.iter().enumerate() {
         now += TICK_NS;
-        let inputs = Inputs {
-            joint_state: Some(JointState {
-                seq: k as u64 + 1,
-                stamp_ns: now,
-                dof: 7,
-                reserved: 0,
-                position: *position,
-                velocity: [0.0; 8],
-            }),
-            twist: Some(TwistCommand {
-                seq: k as u64 + 1,
-                stamp_ns: now,
-                frame: FRAME_BASE,
-                reserved: 0,
-                linear: [0.05, -0.02, 0.03],
-                angular: [0.0, 0.1, 0.2],
-            }),
-            jog: None,
-            pose: None,
-        };
-        s.step(&inputs, now);
+        s.step(&twist_inputs(k as u64 + 1, now, 7, *position), now);
     }
     s.counters.collision_limited_ticks as f64 / path.len() as f64
 }
