@@ -8,8 +8,8 @@ use crate::bridge_remote::{Remote, bridge, counter, eventually, example, free_po
 use crate::common::ipc::{PrefixGuard, unique_prefix};
 use crate::common::spawn;
 use servoloop::contract::{
-    CONTRACT_VERSION, JointJogCommand, JointRates, JointState, ServoStatus, StatusCode, TwistCommand,
-    TwistFrame,
+    CONTRACT_VERSION, JointJogCommand, JointRates, JointState, ObstacleEntry, ObstacleTable, ServoStatus,
+    StatusCode, TwistCommand, TwistFrame,
 };
 use servoloop::ipc::{ClientPorts, receive_each};
 use servoloop::tools::bridge::key;
@@ -128,6 +128,20 @@ fn a_remote_twist_is_tracked_and_the_status_arrives_intact() {
     });
     let remote_seen = status.lock().unwrap();
     assert!(remote_seen.iter().all(|s| s.contract_version == CONTRACT_VERSION));
+    drop(remote_seen);
+
+    // A remote perception process's obstacle table reaches the daemon through the same
+    // gate (contract v7): the status the bridge sends back shows it in force.
+    let table = ObstacleTable::new(7, 0, &[ObstacleEntry::sphere(1, [1.5, 1.5, 1.5], 0.1)]);
+    eventually(Duration::from_secs(5), "the remote table in force", || {
+        remote.send("arm", "obstacles", &table, Duration::ZERO);
+        std::thread::sleep(Duration::from_millis(20));
+        status
+            .lock()
+            .unwrap()
+            .iter()
+            .any(|s| s.obstacle_table_seq == 7 && s.dynamic_obstacles == 1)
+    });
 }
 
 /// Without --accept-commands nothing reaches the daemon: it stays at NO_COMMAND, and the

@@ -155,7 +155,7 @@ pub fn burst_of(rate: f64) -> f64 {
 pub struct InboundGate {
     accept: bool,
     max_age_ns: u64,
-    buckets: [TokenBucket; 3],
+    buckets: [TokenBucket; 4],
 }
 
 /// Whether a Zenoh endpoint (`proto/address[#config]`) can be reached only from this host:
@@ -218,11 +218,12 @@ impl InboundGate {
         Self {
             accept: o.accept_commands,
             max_age_ns: o.max_command_age.as_nanos() as u64,
-            buckets: [bucket; 3],
+            buckets: [bucket; 4],
         }
     }
 
-    /// The verdict on one command of kind `channel` (twist, jog or pose).
+    /// The verdict on one command of kind `channel` (twist, jog or pose), or one obstacle
+    /// table, each kind with its own rate budget.
     pub fn judge(&mut self, channel: Channel, a: Arrival, now_ns: u64) -> Verdict {
         if !self.accept {
             return Verdict::Ignored;
@@ -239,6 +240,7 @@ impl InboundGate {
         let i = match channel {
             Channel::Twist => 0,
             Channel::Jog => 1,
+            Channel::Obstacles => 3,
             _ => 2,
         };
         if self.buckets[i].take(now_ns) {

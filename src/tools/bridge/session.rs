@@ -10,9 +10,9 @@ compile_error!("the bridge carries the contract's little-endian bytes: little-en
 
 use super::{Arrival, BridgeOptions, Counters, InboundGate, StreamState, Verdict};
 use crate::contract::{
-    Channel, JointJogCommand, JointRates, JointState, PoseCommand, ServoStatus, TOPIC_JOG_COMMAND,
-    TOPIC_JOINT_RATES, TOPIC_JOINT_STATE, TOPIC_POSE_COMMAND, TOPIC_STATUS, TOPIC_TWIST_COMMAND,
-    TwistCommand, WirePayload, payload_bytes, payload_from_bytes,
+    Channel, JointJogCommand, JointRates, JointState, ObstacleTable, PoseCommand, ServoStatus,
+    TOPIC_JOG_COMMAND, TOPIC_JOINT_RATES, TOPIC_JOINT_STATE, TOPIC_OBSTACLES, TOPIC_POSE_COMMAND,
+    TOPIC_STATUS, TOPIC_TWIST_COMMAND, TwistCommand, WirePayload, payload_bytes, payload_from_bytes,
 };
 use crate::ipc::{self, Ipc, IpcError, SharedIpc, Sub, monotonic_ns};
 use iceoryx2::port::listener::Listener;
@@ -150,6 +150,7 @@ struct CommandPorts {
     twist: Option<SharedPub<TwistCommand>>,
     jog: Option<SharedPub<JointJogCommand>>,
     pose: Option<SharedPub<PoseCommand>>,
+    obstacles: Option<SharedPub<ObstacleTable>>,
 }
 
 type SharedPub<T> = iceoryx2::port::publisher::Publisher<SharedIpc, T, ()>;
@@ -185,6 +186,8 @@ macro_rules! command {
 command!(TwistCommand, TOPIC_TWIST_COMMAND, twist);
 command!(JointJogCommand, TOPIC_JOG_COMMAND, jog);
 command!(PoseCommand, TOPIC_POSE_COMMAND, pose);
+// Not a command, but an input the same gate guards: a remote perception process.
+command!(ObstacleTable, TOPIC_OBSTACLES, obstacles);
 
 /// The arrival side of one robot's inbound commands.
 struct InboundSide {
@@ -321,6 +324,7 @@ impl Outbound {
         subscribe!(TwistCommand, Channel::Twist);
         subscribe!(JointJogCommand, Channel::Jog);
         subscribe!(PoseCommand, Channel::Pose);
+        subscribe!(ObstacleTable, Channel::Obstacles);
         Ok(Self {
             robot: robot.to_string(),
             status: ipc::subscriber(node, robot, TOPIC_STATUS)?,
