@@ -86,11 +86,16 @@ pub fn summary(config: &Config) -> String {
     for (k, o) in m.obstacles.iter().enumerate() {
         let _ = writeln!(
             s,
-            "  obstacle [{k}] {:?}: {} (influence {} m, security {} m)",
+            "  obstacle [{k}] {:?}: {} (influence {} m, security {} m){}",
             m.obstacle_names[k],
             o.shape.kind(),
             o.params.influence,
-            o.params.security
+            o.params.security,
+            if m.obstacle_dynamic.get(k) == Some(&true) {
+                ", dynamic: replaced by the first obstacle table"
+            } else {
+                ""
+            }
         );
     }
     if let Some(w) = &m.workspace {

@@ -450,3 +450,39 @@ fn pressing_on_into_a_table_keeps_the_tool_still() {
     assert!(turn < 3e-3, "turned {turn} rad");
     assert!(hand_bottom(&sim.config, &sim.q) - 0.32 >= ds - KEEP_TOL);
 }
+
+/// `servoloop check` says which configured obstacles the first table replaces.
+#[test]
+fn check_marks_the_dynamic_obstacles() {
+    let dir = crate::common::TempDir::new("dynchk");
+    let path = dir.0.join("cell.toml");
+    let text = format!(
+        "{}\n[[collision.obstacles]]\nname = \"placeholder\"\ndynamic = true\n\
+         sphere = {{ center = [0.8, 0.0, 0.3], radius = 0.05 }}\n\
+         [[collision.obstacles]]\nname = \"pillar\"\n\
+         capsule = {{ a = [-0.5, 0.5, 0.0], b = [-0.5, 0.5, 1.0], radius = 0.05 }}\n",
+        servoloop::config::DEFAULT_CONFIG_TOML
+    );
+    std::fs::write(&path, text).unwrap();
+    let out = crate::common::servoloop()
+        .arg("--config")
+        .arg(&path)
+        .arg("check")
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout} {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let line = |name: &str| {
+        stdout
+            .lines()
+            .find(|l| l.contains(&format!("{name:?}")))
+            .unwrap_or_else(|| panic!("no line for {name}: {stdout}"))
+            .to_string()
+    };
+    assert!(line("placeholder").contains("dynamic"), "{stdout}");
+    assert!(!line("pillar").contains("dynamic"), "{stdout}");
+}
