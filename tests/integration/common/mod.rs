@@ -134,10 +134,11 @@ pub fn shipped_toml_with(name: &str, from: &str, to: &str) -> Config {
         &format!("urdf = \"{name}.urdf\""),
         &format!("urdf = {:?}", urdf.display().to_string()),
     );
-    let path = tmp.join(format!(
-        "{name}-{:x}.toml",
-        Rng::new(from.len() as u64 ^ to.len() as u64).next_u64()
-    ));
+    // One file per call: tests run in parallel, and two with the same edit must not
+    // write, read and remove each other's copy.
+    static CALLS: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
+    let call = CALLS.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+    let path = tmp.join(format!("{name}-{call}.toml"));
     std::fs::write(&path, edited).unwrap();
     let c = Config::load(
         &servoloop::config::ConfigSource::toml(&path),
