@@ -149,9 +149,8 @@ pub enum RejectReason {
     /// out of order.
     #[error("an obstacle's shape is unknown or degenerate")]
     BadShape = 9,
-    /// Contract version 7: an obstacle table for a robot without a body model, or more
-    /// obstacles than the cell holds.
-    #[error("the obstacle table cannot be checked (no body model, or too many obstacles)")]
+    /// Contract version 7: an obstacle table for a robot without a body model.
+    #[error("the robot has no body model to check the obstacle table against")]
     ObstaclesRefused = 10,
 }
 

@@ -8,7 +8,9 @@
 //! room for `MAX_OBSTACLES`, the origins are an array), no panic on any input.
 
 use super::Servo;
-use crate::collision::model::{DamperParams, MAX_OBSTACLES, Obstacle, ObstacleShape};
+use crate::collision::model::{
+    DamperParams, MAX_CONFIGURED_OBSTACLES, MAX_OBSTACLES, Obstacle, ObstacleShape,
+};
 use crate::collision::{OrientedBox, PairRef, SweptSphere};
 use crate::contract::{
     Channel, MAX_OBSTACLE_ENTRIES, OBSTACLE_BOX, OBSTACLE_CAPSULE, OBSTACLE_HALFSPACE, OBSTACLE_SPHERE,
@@ -23,6 +25,10 @@ const MAX_LENGTH_M: f64 = crate::config::ranges::bounds::LENGTH_M;
 const MAX_INFLUENCE_M: f64 = 2.0;
 /// How far a box's quaternion may be from unit norm, as a pose command's.
 const QUATERNION_TOLERANCE: f64 = 1e-3;
+
+// The configured obstacles (config refuses more than MAX_CONFIGURED_OBSTACLES) and a full
+// table always fit in the room the servo reserves: taking a table never allocates.
+const _: () = assert!(MAX_CONFIGURED_OBSTACLES + MAX_OBSTACLE_ENTRIES <= MAX_OBSTACLES);
 
 /// Where each obstacle of the cell came from, for the status: the configuration (its
 /// index in `collision.obstacles`) or the newest table (its slot).
@@ -218,12 +224,6 @@ impl Servo {
         let mut parsed = [None; MAX_OBSTACLE_ENTRIES];
         for (p, e) in parsed.iter_mut().zip(&table.entries[..count]) {
             *p = entry_obstacle(e, &model.params)?;
-        }
-        // The configured static obstacles (at most MAX_CONFIGURED_OBSTACLES) and a full
-        // table always fit; checked all the same, as the list must never grow.
-        let statics = self.cell.configured.iter().filter(|(_, d)| !d).count();
-        if statics + parsed.iter().flatten().count() > MAX_OBSTACLES {
-            return Err(RejectReason::ObstaclesRefused);
         }
         Ok(parsed)
     }
