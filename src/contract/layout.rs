@@ -185,6 +185,12 @@ pub fn layouts() -> Vec<TypeLayout> {
                 field!(ServoStatus, obstacle_table_seq, "u64", 1),
                 field!(ServoStatus, dynamic_obstacles, "u32", 1),
                 field!(ServoStatus, reserved4, "u32", 1),
+                field!(ServoStatus, samples_answered, "u64", 1),
+                field!(ServoStatus, samples_answered_late, "u64", 1),
+                field!(ServoStatus, samples_skipped, "u64", 1),
+                field!(ServoStatus, wake_fallbacks, "u64", 1),
+                field!(ServoStatus, wake_state, "u32", 1),
+                field!(ServoStatus, reserved5, "u32", 1),
             ],
         ),
         type_layout::<ObstacleEntry>(

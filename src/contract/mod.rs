@@ -22,7 +22,7 @@ pub use obstacles::{
 };
 
 /// Version of this contract; carried in [`ServoStatus::contract_version`].
-pub const CONTRACT_VERSION: u32 = 7;
+pub const CONTRACT_VERSION: u32 = 8;
 /// Joint arrays are this long on the wire, whatever the robot's `dof`.
 pub const MAX_JOINTS: usize = 8;
 // The servo writes a chain's joints straight into the wire arrays: they must be as long
@@ -391,7 +391,29 @@ pub struct ServoStatus {
     /// Its enabled entries: the dynamic obstacles being checked.
     pub dynamic_obstacles: u32,
     pub reserved4: u32,
+    // Contract version 8 (appended).
+    /// Joint states answered: distinct `seq`s some tick's rates named (a sample answered
+    /// again counts once).
+    pub samples_answered: u64,
+    /// Of those, the ones whose first answer left more than one controller sample interval
+    /// (measured from the stamps) after the sample's stamp: after the next sample was due.
+    pub samples_answered_late: u64,
+    /// Joint states never answered: gaps between the answered `seq`s (the latest-value
+    /// buffer kept only a newer sample, or the sample was rejected).
+    pub samples_skipped: u64,
+    /// Times predictive mode found the machine's wake-ups too slow for its prediction to
+    /// pay and went over to waiting on the event alone (`wake_state` 1).
+    pub wake_fallbacks: u64,
+    /// How the loop waits now: 0 as configured; 1 predictive mode behaving as triggered
+    /// ([`WAKE_STATE_AS_TRIGGERED`]; docs/commands.md, "Choosing a loop mode").
+    pub wake_state: u32,
+    pub reserved5: u32,
 }
+
+/// `ServoStatus.wake_state`: the loop waits as its mode says.
+pub const WAKE_STATE_AS_CONFIGURED: u32 = 0;
+/// `ServoStatus.wake_state`: predictive mode waiting on the event alone, as triggered mode.
+pub const WAKE_STATE_AS_TRIGGERED: u32 = 1;
 
 /// The output stage steps its time law at most once per this fraction of the nominal
 /// period (a budget of steps earned at one per period, at most 1.25 banked): a controller

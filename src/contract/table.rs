@@ -130,6 +130,10 @@ pub fn contract_json(robot: &str) -> Value {
             { "code": OBSTACLE_HALFSPACE, "name": "halfspace" },
         ],
         "min_distance_none": MIN_DISTANCE_NONE,
+        "wake_states": [
+            { "code": WAKE_STATE_AS_CONFIGURED, "name": "as_configured" },
+            { "code": WAKE_STATE_AS_TRIGGERED, "name": "as_triggered" },
+        ],
         "services": services,
         "types": layouts(),
     })

@@ -3,12 +3,13 @@
 //! allocates (beyond iceoryx2's per-sample loan) or touches a file: what is worth logging
 //! is counted and handed to the telemetry thread.
 
+use super::answers::AnswerLedger;
 use super::handover::{IoCounters, LoopSide, Snapshot, Summaries};
 use crate::config::{Config, LoopMode};
 use crate::contract::{
     CONTRACT_VERSION, JointJogCommand, JointRates, JointState, LATENCY_COMPUTE, LATENCY_COUNT,
     LATENCY_INPUT_AGE, LATENCY_TICK, LatencySummary, ObstacleTable, PoseCommand, STATUS_PERIOD_NS,
-    ServoStatus, TwistCommand,
+    ServoStatus, TwistCommand, WAKE_STATE_AS_CONFIGURED, WAKE_STATE_AS_TRIGGERED,
 };
 use crate::ipc::{self, Ipc, Pub, PubSubService, Sub};
 use crate::servo::arbiter::{SourceArbiter, Verdict};
@@ -40,12 +41,17 @@ pub(super) struct WakeInfo {
     pub early: u64,
     pub late: u64,
     pub phase_lock: bool,
+    /// Predictive mode's fallbacks to the event wait, and whether it is in one now.
+    pub fallbacks: u64,
+    pub as_triggered: bool,
 }
 
 /// The loop's own bookkeeping beside the servo state.
 pub(super) struct LoopState {
     pub wake: WakeInfo,
     pub missed_periods: u64,
+    /// How each joint state was answered, as the controller feels it.
+    pub answers: AnswerLedger,
     pub io: IoCounters,
     status_seq: u64,
     next_status_ns: u64,
@@ -73,6 +79,7 @@ impl LoopState {
                 ..WakeInfo::default()
             },
             missed_periods: 0,
+            answers: AnswerLedger::new(),
             io: IoCounters::default(),
             status_seq: 0,
             next_status_ns: 0,
@@ -103,6 +110,8 @@ impl LoopState {
             missed_periods: self.missed_periods,
             solver_tiers: servo.fast.stats,
             last_reject: servo.last_reject,
+            wake_fallbacks: self.wake.fallbacks,
+            wake_as_triggered: self.wake.as_triggered,
             last: false,
         }
     }
@@ -188,6 +197,16 @@ impl LoopState {
             obstacle_table_seq,
             dynamic_obstacles,
             reserved4: 0,
+            samples_answered: self.answers.counts.answered,
+            samples_answered_late: self.answers.counts.late,
+            samples_skipped: self.answers.counts.skipped,
+            wake_fallbacks: self.wake.fallbacks,
+            wake_state: if self.wake.as_triggered {
+                WAKE_STATE_AS_TRIGGERED
+            } else {
+                WAKE_STATE_AS_CONFIGURED
+            },
+            reserved5: 0,
         }
     }
 }
@@ -306,6 +325,10 @@ pub(super) fn tick(
         ls.io.notify_failures += 1;
     }
     let t_sent = monotonic_ns();
+    if out.rates.joint_state_stamp_ns != 0 {
+        ls.answers
+            .answered(out.rates.joint_state_seq, out.rates.joint_state_stamp_ns, t_sent);
+    }
 
     let latency = &mut hist.active().latency;
     latency.record(LATENCY_COMPUTE, t_out - t_in);

@@ -147,6 +147,23 @@ fn counters(r: &mut Registry, s: &ServoStatus) {
         "Obstacle tables taken from the obstacles service (contract v7)",
         s.obstacle_tables,
     );
+    labelled_counter(
+        r,
+        "joint_states",
+        "Joint states by how they were answered: answered (in time or late), late (after the next sample was due), skipped (never answered) (contract v8)",
+        "answer",
+        &[
+            ("answered", s.samples_answered),
+            ("late", s.samples_answered_late),
+            ("skipped", s.samples_skipped),
+        ],
+    );
+    counter(
+        r,
+        "wake_fallbacks",
+        "Times predictive mode went over to the event wait alone, the machine's wake-ups too slow for the prediction (contract v8)",
+        s.wake_fallbacks,
+    );
     counter(
         r,
         "rejected_foreign_source",
@@ -231,6 +248,12 @@ fn gauges(r: &mut Registry, s: &ServoStatus) {
         s.scale,
     );
     gauge(r, "rate_hz", "Configured loop rate (Hz)", s.rate_hz);
+    gauge(
+        r,
+        "wake_state",
+        "0: the loop waits as its mode says; 1: predictive mode behaving as triggered (contract v8)",
+        f64::from(s.wake_state),
+    );
     gauge(
         r,
         "pose_error_meters",

@@ -2,7 +2,7 @@
 //! another process, refreshing in place. A client of the status service like any other.
 
 use crate::config::LoopMode;
-use crate::contract::{SEVERITY_ORDER, ServoStatus, StatusCode};
+use crate::contract::{SEVERITY_ORDER, ServoStatus, StatusCode, WAKE_STATE_AS_TRIGGERED};
 use crate::daemon::latency::LATENCY_NAMES;
 use crate::ipc::{ClientPorts, IpcError, receive_newest};
 use crate::tools::report::{latency_header, latency_row};
@@ -78,6 +78,19 @@ pub fn render(s: &ServoStatus) -> String {
         out,
         "sigma_min {:.5}  damping {:.5}  scale {:.4}",
         s.sigma_min, s.damping, s.scale
+    );
+    let _ = writeln!(
+        out,
+        "joint states answered {}  late {}  never {}{}",
+        s.samples_answered,
+        s.samples_answered_late,
+        s.samples_skipped,
+        match (s.wake_state, s.wake_fallbacks) {
+            (WAKE_STATE_AS_TRIGGERED, n) =>
+                format!("  predictive mode behaving as triggered (fallbacks {n})"),
+            (_, 0) => String::new(),
+            (_, n) => format!("  predictive fallbacks {n}"),
+        }
     );
     if s.joint_state_period > 0.0 || s.phase_lock != 0 {
         let _ = writeln!(
@@ -194,6 +207,12 @@ pub fn status_json(s: &ServoStatus) -> serde_json::Value {
         ("rejected_obstacles", s.rejected_obstacles),
         ("obstacle_table_seq", s.obstacle_table_seq),
         ("dynamic_obstacles", u64::from(s.dynamic_obstacles)),
+        // Contract version 8.
+        ("samples_answered", s.samples_answered),
+        ("samples_answered_late", s.samples_answered_late),
+        ("samples_skipped", s.samples_skipped),
+        ("wake_fallbacks", s.wake_fallbacks),
+        ("wake_state", u64::from(s.wake_state)),
     ] {
         v[k] = x.into();
     }

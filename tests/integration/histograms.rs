@@ -178,6 +178,38 @@ fn round_trip_matching_survives_dropped_samples() {
     assert_eq!(m.answered(0, 30_000), None);
 }
 
+/// The controller's tally: counted from the first answered sample; an answer after the
+/// next sample was sent is late, a sample no answer named is never answered, and the last
+/// sample sent is left out while its answer may still be on its way.
+#[test]
+fn the_answer_tally_counts_in_time_late_and_never_answered_samples() {
+    use servoloop::tools::sim::AnswerTally;
+    let mut m = RoundTrip::new(64);
+    m.sent(1, 1000); // before the servo's first tick: never answered, not counted
+    m.sent(2, 2000);
+    assert!(m.answered(2, 2100).is_some()); // in time
+    m.sent(3, 3000);
+    m.sent(4, 4000);
+    assert!(m.answered(3, 4100).is_some()); // after 4 was sent: late
+    assert!(m.answered(4, 4200).is_some()); // in time
+    m.sent(5, 5000); // never answered
+    m.sent(6, 6000);
+    assert!(m.answered(6, 6100).is_some());
+    m.sent(7, 7000); // the last one, unanswered: left out
+    let t = m.tally();
+    assert_eq!(
+        t,
+        AnswerTally {
+            counted: 5,
+            in_time: 3,
+            late: 1,
+            never: 1
+        }
+    );
+    assert!(m.answered(7, 7100).is_some());
+    assert_eq!((m.tally().counted, m.tally().in_time), (6, 4));
+}
+
 /// `servoloop stats --once --json` from another process shows the daemon's counters.
 #[test]
 fn stats_shows_a_running_daemon() {

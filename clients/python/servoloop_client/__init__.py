@@ -14,6 +14,7 @@ from .contract import (
     PairKind, RejectReason, ServoStatus, Status, TwistCommand, service_name,
     MAX_OBSTACLE_ENTRIES, OBSTACLE_BOX, OBSTACLE_CAPSULE, OBSTACLE_HALFSPACE, OBSTACLE_KINDS,
     OBSTACLE_NONE, OBSTACLE_SPHERE, TOPIC_OBSTACLES, ObstacleEntry, ObstacleTable,
+    WAKE_STATE_AS_CONFIGURED, WAKE_STATE_AS_TRIGGERED, WAKE_STATES,
 )
 from .wire import PAYLOAD_TYPES, WIRE_ENCODING, from_wire, to_wire, version_attachment, wire_encoding
 
@@ -24,7 +25,8 @@ __all__ = [
     "JointState", "TwistCommand", "JointJogCommand", "PoseCommand", "JointRates", "LatencySummary",
     "ServoStatus", "Client", "service_name", "LATENCY_NAMES", "WIRE_ENCODING", "wire_encoding",
     "to_wire", "from_wire", "version_attachment", "PAYLOAD_TYPES", "EVENT_ID_MAX_VALUE", "Status",
-    "RejectReason", "PairKind", "MIN_DISTANCE_NONE", "MAX_OBSTACLE_ENTRIES", "OBSTACLE_NONE",
+    "RejectReason", "PairKind", "MIN_DISTANCE_NONE", "WAKE_STATE_AS_CONFIGURED",
+    "WAKE_STATE_AS_TRIGGERED", "WAKE_STATES", "MAX_OBSTACLE_ENTRIES", "OBSTACLE_NONE",
     "OBSTACLE_SPHERE", "OBSTACLE_CAPSULE", "OBSTACLE_BOX", "OBSTACLE_HALFSPACE", "OBSTACLE_KINDS",
     "TOPIC_OBSTACLES", "ObstacleEntry", "ObstacleTable", "sphere", "capsule", "box", "halfspace",
 ]

@@ -11,7 +11,7 @@ from typing import Dict, List, Tuple, Type
 
 # The contract's names and codes, mirrored from the Rust side's one table
 # (`servoloop contract --json`); tests/test_client.py compares every entry against it.
-CONTRACT_VERSION = 7
+CONTRACT_VERSION = 8
 MAX_JOINTS = 8
 FRAME_BASE = 0
 FRAME_TOOL = 1
@@ -94,6 +94,11 @@ CHANNELS = {1: TOPIC_JOINT_STATE, 2: TOPIC_TWIST_COMMAND, 3: TOPIC_JOG_COMMAND, 
             5: TOPIC_OBSTACLES}
 # ServoStatus.mode.
 MODES = {0: "clocked", 1: "triggered", 2: "polling", 3: "predictive"}
+# ServoStatus.wake_state (contract version 8): 1 = predictive mode waiting on the event
+# alone, as triggered mode, because the machine's wake-ups made the prediction not pay.
+WAKE_STATE_AS_CONFIGURED = 0
+WAKE_STATE_AS_TRIGGERED = 1
+WAKE_STATES = {WAKE_STATE_AS_CONFIGURED: "as_configured", WAKE_STATE_AS_TRIGGERED: "as_triggered"}
 # ServoStatus.latency, in index order (version 3: six entries).
 LATENCY_NAMES: List[str] = ["wake", "compute", "tick", "input_age", "prediction_error", "spin"]
 
@@ -198,7 +203,11 @@ class ServoStatus(ctypes.Structure):
                 ("collision_limited_ticks", _u64), ("tool_speed_limited_ticks", _u64),
                 # contract version 7
                 ("obstacle_tables", _u64), ("rejected_obstacles", _u64),
-                ("obstacle_table_seq", _u64), ("dynamic_obstacles", _u32), ("reserved4", _u32)]
+                ("obstacle_table_seq", _u64), ("dynamic_obstacles", _u32), ("reserved4", _u32),
+                # contract version 8
+                ("samples_answered", _u64), ("samples_answered_late", _u64),
+                ("samples_skipped", _u64), ("wake_fallbacks", _u64),
+                ("wake_state", _u32), ("reserved5", _u32)]
 
     @staticmethod
     def type_name() -> str:

@@ -95,6 +95,7 @@ def test_names_and_codes_match_the_rust_table():
     assert dump["min_distance_none"] == sc.MIN_DISTANCE_NONE
     assert dump["max_obstacle_entries"] == sc.MAX_OBSTACLE_ENTRIES
     assert {k["code"]: k["name"] for k in dump["obstacle_kinds"]} == sc.OBSTACLE_KINDS
+    assert {k["code"]: k["name"] for k in dump["wake_states"]} == sc.WAKE_STATES
     services = {s["topic"]: (s["type_name"], s["has_event"]) for s in dump["services"]}
     assert services == {t: (cls.type_name(), ev) for t, (cls, ev) in sc.SERVICES.items()}
     for s in dump["services"]:
@@ -197,7 +198,7 @@ def test_an_obstacle_table_from_python_is_taken_rejected_and_cleared(daemon, pre
     _, status = pump(client, lambda r, s: r.flags & limited and vz(r) > -0.02 and s is not None
                      and s.dynamic_obstacles == 1 and s.min_pair_kind == sc.PairKind.DYNAMIC_OBSTACLE
                      and s.min_pair_other == 0, each=with_slab)
-    assert status.obstacle_tables >= 1 and status.contract_version == 7
+    assert status.obstacle_tables >= 1 and status.contract_version == sc.CONTRACT_VERSION == 8
     bad = sc.sphere([x, y, z], float("nan"))
     client.send_obstacles([slab, bad])
     _, status = pump(client, lambda r, s: s is not None and s.rejected_obstacles == 1, each=down)

@@ -99,6 +99,23 @@ pub struct SimSummary {
     /// every three consecutive commands (consecutive seqs, none of them an exempt stop).
     #[serde(default)]
     pub max_jerk: Vec<f64>,
+    /// What a controller feels ([`AnswerTally`]): the samples counted, and of them those
+    /// answered before the next was published, after it, and never.
+    #[serde(default)]
+    pub answers: AnswerTally,
+}
+
+/// Each published joint state, from the first one the servo answered to the last one the
+/// simulator published (that one left out unless answered: the simulator stops right after
+/// publishing it), by how its first answer came: before the next sample was published (in
+/// time), after it (late: the controller's next cycle ran on the previous command), or
+/// never (no answer named it).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct AnswerTally {
+    pub counted: u64,
+    pub in_time: u64,
+    pub late: u64,
+    pub never: u64,
 }
 
 /// Matches answers to samples: JointRates name the joint sample they answer by
@@ -110,18 +127,33 @@ pub struct SimSummary {
 pub struct RoundTrip {
     /// (seq, stamp, answered) by seq modulo the window; pre-allocated.
     window: Vec<(u64, u64, bool)>,
+    /// The newest seq sent, and the first one answered.
+    newest: u64,
+    first_answered: Option<u64>,
+    /// Answers from `first_answered` on: before the next sample was sent, and after.
+    in_time: u64,
+    late: u64,
+    /// Whether the newest sample was answered.
+    newest_answered: bool,
 }
 
 impl RoundTrip {
     pub fn new(window: usize) -> Self {
         Self {
             window: vec![(0, 0, false); window.max(1)],
+            newest: 0,
+            first_answered: None,
+            in_time: 0,
+            late: 0,
+            newest_answered: false,
         }
     }
 
     pub fn sent(&mut self, seq: u64, stamp_ns: u64) {
         let n = self.window.len();
         self.window[(seq as usize) % n] = (seq, stamp_ns, false);
+        self.newest = seq;
+        self.newest_answered = false;
     }
 
     /// The round trip (ns) if `joint_state_seq` is a sample in the window not answered yet.
@@ -132,7 +164,35 @@ impl RoundTrip {
             return None;
         }
         slot.2 = true;
+        let first = *self.first_answered.get_or_insert(joint_state_seq);
+        if joint_state_seq >= first {
+            if joint_state_seq == self.newest {
+                self.in_time += 1;
+                self.newest_answered = true;
+            } else {
+                self.late += 1;
+            }
+        }
         Some(arrival_ns.saturating_sub(slot.1))
+    }
+
+    /// The tally so far (see [`AnswerTally`]).
+    pub fn tally(&self) -> AnswerTally {
+        let Some(first) = self.first_answered else {
+            return AnswerTally::default();
+        };
+        let last = if self.newest_answered {
+            self.newest
+        } else {
+            self.newest.saturating_sub(1)
+        };
+        let counted = (last + 1).saturating_sub(first);
+        AnswerTally {
+            counted,
+            in_time: self.in_time,
+            late: self.late,
+            never: counted.saturating_sub(self.in_time + self.late),
+        }
     }
 }
 
@@ -395,6 +455,7 @@ impl<'a> SimLoop<'a> {
         summary.final_joints = self.model.q.iter().take(n).copied().collect();
         summary.max_jerk = self.model.max_jerk.iter().take(n).copied().collect();
         summary.round_trip = crate::daemon::latency::summarize(&self.round_trip);
+        summary.answers = self.matcher.tally();
         if let Some(dir) = &self.opts.histogram_dir {
             write_round_trip(dir, &self.round_trip).map_err(|e| IpcError {
                 what: format!("writing {}", dir.display()),
