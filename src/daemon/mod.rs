@@ -17,6 +17,7 @@
 //! `sys::clock::monotonic_ns` and stops when the `shutdown` flag is set (by SIGINT/SIGTERM
 //! in the binary, by the test that runs it in a thread) or the optional duration has passed.
 
+pub mod answers;
 pub mod handover;
 pub mod histlog;
 pub mod latency;
@@ -24,6 +25,7 @@ mod lock;
 pub mod predict;
 mod telemetry;
 mod tick;
+pub mod verdict;
 mod wake;
 
 use crate::config::{Config, LoopMode, RtOptions};
@@ -201,6 +203,18 @@ impl Daemon {
             }
         };
         let mode = config.servo().mode;
+        if mode == LoopMode::Polling
+            && config.realtime().fifo_priority.is_some()
+            && let Some(us) = crate::sys::rt::rt_throttling_us()
+        {
+            tracing::warn!(
+                "polling mode at SCHED_FIFO with the kernel's real-time throttling on \
+                 (kernel.sched_rt_runtime_us = {us}): a loop that never sleeps is stopped for \
+                 the rest of each second once it has run that long (about 5% of the samples \
+                 skipped); set it to -1 on a machine with a CPU for the loop, or use predictive \
+                 mode (docs/realtime.md)"
+            );
+        }
         let servo = Servo::new(config);
         let warm = servo.clone();
         let state = LoopState::new(config, servo.command_timeout_ns(), handover_ns, start);
@@ -283,6 +297,8 @@ impl Daemon {
                 self.state.wake.early,
                 self.state.wake.late,
             ) = (c.exact, c.early, c.late);
+            let v = a.verdict();
+            (self.state.wake.fallbacks, self.state.wake.as_triggered) = (v.fallbacks, v.as_triggered);
         }
         true
     }
@@ -373,11 +389,12 @@ fn open(config: &Config, icfg: &iceoryx2::config::Config) -> Result<Opened, Daem
 }
 
 /// What the wake strategy waits on, where its mode needs it: the joint-state listener and
-/// the cycle timer.
+/// the cycle timer (predictive mode and the phase lock).
 type WaitPorts = (Option<Listener<Ipc>>, Option<CycleTimer>);
 
 /// Every port the loop uses, the joint-state listener in the modes that wait on its event
-/// (triggered, predictive, the phase lock), and the phase lock's cycle timer.
+/// (triggered, predictive, the phase lock), and the cycle timer of predictive mode and the
+/// phase lock.
 fn open_ports(
     node: &Node<Ipc>,
     robot: &str,
@@ -403,9 +420,9 @@ fn open_ports(
         LoopMode::Clocked if phase_locked => Some(ipc::listener(node, robot, TOPIC_JOINT_STATE)?),
         LoopMode::Clocked | LoopMode::Polling => None,
     };
-    let timer = if phase_locked {
+    let timer = if phase_locked || mode == LoopMode::Predictive {
         Some(CycleTimer::new().map_err(|e| IpcError {
-            what: "creating the phase lock's cycle timer (timerfd)".into(),
+            what: "creating the wait's cycle timer (timerfd)".into(),
             detail: e.to_string(),
         })?)
     } else {

@@ -179,7 +179,7 @@ struct Events {
     logged_first_reject: [bool; Channel::COUNT],
     /// When each kind was last logged (ns): restarts, takeovers, send, notify, receive,
     /// foreign commands.
-    last_logged: [Option<u64>; 6],
+    last_logged: [Option<u64>; 7],
 }
 
 impl Events {
@@ -256,6 +256,16 @@ impl Events {
             tracing::warn!(
                 total = c.rejected_foreign_source,
                 "rejected commands from a second source while another is in control"
+            );
+        }
+        if s.wake_fallbacks > seen.wake_fallbacks && self.due(6, now) {
+            tracing::warn!(
+                total = s.wake_fallbacks,
+                "predictive mode: this machine's wake-ups are too slow or too irregular for \
+                 the prediction to pay (the spin caught under half of the samples it \
+                 expected): waiting on the event alone, as triggered mode, and trying again \
+                 every {} samples (status wake_state; logged at most every 10 s)",
+                super::verdict::RETRY_AFTER
             );
         }
         self.seen = *s;

@@ -3,24 +3,40 @@
 //!
 //! Predictive mode and the phase lock share [`Anticipation`]: the arrival predictor
 //! (`daemon::predict`) and the measured lateness of the loop's own sleeps; predictive
-//! mode adds a bounded spin (the phase lock never spins: see [`PhaseLock`]). A predictive
-//! wait sleeps (absolute-deadline `clock_nanosleep`) until the guard
-//! before the next expected arrival, minus the sleep's own usual lateness; busy-polls the
-//! joint-state buffer until the sample arrives or the window after the expected time ends
-//! (at most `max_spin` of polling per tick; the step is replayed and the command
-//! subscribers looked at once meanwhile, to warm the caches); then blocks on the joint-state event until the next expected arrival, so
-//! a late sample still wakes it at once. After
-//! [`SILENT_WINDOWS`] empty windows in a row the controller counts as silent: the loop
-//! stops predicting and only blocks on the event (no CPU), with the watchdog deadline, so
-//! staleness is still published on time.
+//! mode adds a bounded spin (the phase lock never spins: see [`PhaseLock`]).
+//!
+//! A predictive wait waits on the joint-state event and a cycle timer at once until the
+//! guard before the next expected arrival, less the sleep's usual lateness (so a sample
+//! that comes early, or one the plan did not expect, ends the wait when it comes: no wait
+//! of this mode is one a sample cannot end); busy-polls the joint-state buffer until the
+//! sample arrives or the window after the expected time ends (at most `max_spin` of
+//! polling per tick; the step is replayed and the command subscribers looked at once
+//! meanwhile, to warm the caches); then waits on the event again, so a late sample still
+//! wakes it at once. After [`SILENT_WINDOWS`] empty windows in a row the controller counts
+//! as silent: the loop stops predicting and only blocks on the event (no CPU), with the
+//! watchdog deadline, so staleness is still published on time.
+//!
+//! The rule that sizes the spin: it starts `guard + lead` before the expected arrival and
+//! ends `window` after it, where `guard` and `window` are the recent early and late
+//! errors of the arrivals ([`crate::daemon::predict::COVERAGE`] quantiles, plus the
+//! spread of the transport's delay), and `lead` the [`OVERSHOOT_COVERAGE`] quantile of the
+//! recent lateness of the loop's own timer wake-ups, capped so that `guard`, `window` and
+//! the lateness from its [`OVERSHOOT_FLOOR`] quantile up fit in `max_spin`. Slower or more
+//! irregular wake-ups widen it, up to the budget.
+//!
+//! When the prediction does not pay (the spin catches under half of the samples as they
+//! arrive: wake-ups too slow or too irregular), the mode waits on the event alone, exactly
+//! as triggered mode (`ServoStatus.wake_state` 1, `wake_fallbacks`, a log line), and tries
+//! predicting again later: the rule is [`super::verdict`]'s.
 
 use super::predict::{ArrivalPredictor, RecentQuantiles, Seen};
 use super::tick::Ports;
+use super::verdict::Verdict;
 use crate::config::LoopMode;
-use crate::contract::{LATENCY_PREDICTION_ERROR, LATENCY_SPIN, LATENCY_WAKE};
+use crate::contract::{COALESCE_PERIOD_FRACTION, LATENCY_PREDICTION_ERROR, LATENCY_SPIN, LATENCY_WAKE};
 use crate::daemon::latency::LatencySet;
 use crate::ipc::Ipc;
-use crate::sys::clock::{CycleTimer, Ticker, monotonic_ns, sleep_until};
+use crate::sys::clock::{CycleTimer, Ticker, monotonic_ns};
 use iceoryx2::port::listener::Listener;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
@@ -80,6 +96,8 @@ pub struct Anticipation {
     last_window_end_ns: u64,
     /// Polling time in this wait (ns).
     spin_ns: u64,
+    /// Whether the prediction pays (predictive mode only).
+    verdict: Verdict,
 }
 
 impl Anticipation {
@@ -94,7 +112,13 @@ impl Anticipation {
             last_seq: 0,
             last_window_end_ns: 0,
             spin_ns: 0,
+            verdict: Verdict::default(),
         }
+    }
+
+    /// Whether predicting pays, and the fallbacks so far.
+    pub fn verdict(&self) -> Verdict {
+        self.verdict
     }
 
     /// True while the controller counts as silent (the loop only blocks).
@@ -105,7 +129,7 @@ impl Anticipation {
     /// The plan for the next arrival after `now` that is still ahead of its window: none
     /// while learning or while the controller is silent.
     pub fn plan(&self, now: u64) -> Option<Plan> {
-        if self.silent() {
+        if self.silent() || self.verdict.as_triggered {
             return None;
         }
         let period = self.predictor.period_ns()? as u64;
@@ -195,6 +219,9 @@ impl Anticipation {
             return;
         };
         self.empty_windows = 0;
+        if self.spins && seq != self.last_seq {
+            self.verdict.seen(seen);
+        }
         self.last_seq = seq;
         if let Some(e) = self.predictor.observe(seq, stamp, t, seen) {
             latency.record(LATENCY_PREDICTION_ERROR, e.unsigned_abs());
@@ -225,6 +252,8 @@ enum Last {
 pub(super) struct Predictive {
     pub a: Anticipation,
     listener: Listener<Ipc>,
+    /// Ends the wait before the spin, beside the event (see `CycleTimer`).
+    timer: CycleTimer,
     watchdog_ns: u64,
     last_tick_ns: u64,
 }
@@ -265,15 +294,22 @@ impl Predictive {
                 continue;
             };
             if now < plan.sleep_until_ns {
+                // On the event and the clock at once: a sample that comes before the plan
+                // (early, late from the window before, or one the plan skipped) ends the
+                // wait when it comes.
                 let target = plan.sleep_until_ns.min(watchdog_at);
-                if last == Last::WindowEnded {
-                    // A late sample may still come: wait on its event, not the clock.
-                    block(&self.listener, target - now);
-                    continue;
+                if self.timer.at_ns() != target {
+                    self.timer.arm_at(target);
                 }
-                sleep_until(target);
-                self.a.slept(target, monotonic_ns(), latency);
-                last = Last::Slept;
+                crate::ipc::wait_event_or_timer(&self.listener, &self.timer);
+                let t = monotonic_ns();
+                if t >= target {
+                    // The timer's wake-up: its lateness sizes the next plans.
+                    self.a.slept(target, t, latency);
+                    if last != Last::WindowEnded {
+                        last = Last::Slept;
+                    }
+                }
                 continue;
             }
             match self
@@ -314,6 +350,9 @@ pub(super) struct PhaseLock {
     /// Armed at each period's deadline: the wait on the event ends there without a
     /// timeout of its own (see `CycleTimer`).
     timer: CycleTimer,
+    /// When the previous tick ran (ns): a sample may end the wait from
+    /// [`crate::contract::COALESCE_PERIOD_FRACTION`] of a period after it.
+    last_tick_ns: u64,
 }
 
 impl PhaseLock {
@@ -337,8 +376,12 @@ impl PhaseLock {
             self.ticker.shift(offset.clamp(-max, max));
         }
         let deadline = self.ticker.next_deadline_ns();
-        // Samples that came after this belong to this period.
+        // Samples that came after this belong to this period; so does one that came
+        // before it but after the previous tick, once the least spacing of two ticks has
+        // passed (two samples in one period of the slewed grid: each gets its tick, as
+        // the output stage's own spacing allows, instead of the first one overwritten).
         let opens = deadline.saturating_sub(period);
+        let spaced = self.last_tick_ns + (COALESCE_PERIOD_FRACTION * period as f64) as u64;
         if self.timer.at_ns() != deadline {
             self.timer.arm_at(deadline);
         }
@@ -350,8 +393,14 @@ impl PhaseLock {
             if now >= deadline {
                 break false;
             }
-            if now > opens && ready(ports) {
-                break true;
+            if ready(ports) {
+                if now > opens || now >= spaced {
+                    break true;
+                }
+                // Too soon after the previous tick: wake when it no longer is.
+                if self.timer.at_ns() != spaced {
+                    self.timer.arm_at(spaced.min(deadline));
+                }
             }
             crate::ipc::wait_event_or_timer(&self.listener, &self.timer);
         };
@@ -364,6 +413,7 @@ impl PhaseLock {
             tick
         };
         *missed_periods += tick.missed;
+        self.last_tick_ns = tick.wake_ns;
         let seen = if early {
             // Woken by its event: its arrival to within one wake-up.
             Seen::Exact
@@ -415,8 +465,8 @@ pub(super) struct WakeSettings {
 
 impl Wake {
     /// `listener` is needed (and only used) in triggered and predictive mode and by the
-    /// phase lock, `timer` by the phase lock (`daemon::open_ports` makes what the mode
-    /// needs; without them a phase lock would be a plain ticker).
+    /// phase lock, `timer` by predictive mode and the phase lock (`daemon::open_ports`
+    /// makes what the mode needs; without them a phase lock would be a plain ticker).
     pub(super) fn new(s: &WakeSettings, listener: Option<Listener<Ipc>>, timer: Option<CycleTimer>) -> Self {
         // Never wait less than 1 ms for a sample: a tiny state timeout must not make the
         // event wait spin.
@@ -426,9 +476,10 @@ impl Wake {
                 listener,
                 watchdog: Duration::from_nanos(watchdog_ns),
             },
-            (LoopMode::Predictive, Some(listener), _) => Self::Predictive(Predictive {
+            (LoopMode::Predictive, Some(listener), Some(timer)) => Self::Predictive(Predictive {
                 a: Anticipation::new(s.max_spin_ns, true),
                 listener,
+                timer,
                 watchdog_ns,
                 last_tick_ns: s.start_ns,
             }),
@@ -439,6 +490,7 @@ impl Wake {
                     ticker: Ticker::new(s.period_ns, s.start_ns),
                     listener,
                     timer,
+                    last_tick_ns: s.start_ns,
                 })
             }
             _ => Self::Clocked(Ticker::new(s.period_ns, s.start_ns)),

@@ -213,6 +213,13 @@ pub fn current_cpu_dma_latency() -> Option<i32> {
     Some(i32::from_ne_bytes(b))
 }
 
+/// The kernel's real-time throttling budget (`kernel.sched_rt_runtime_us`, us of every
+/// `sched_rt_period_us`), or `None` when it is off (-1) or cannot be read.
+pub fn rt_throttling_us() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/sys/kernel/sched_rt_runtime_us").ok()?;
+    s.trim().parse::<i64>().ok().filter(|v| *v >= 0).map(|v| v as u64)
+}
+
 /// CPUs this machine has (configured, online or not): valid affinity numbers are below it.
 pub fn configured_cpus() -> usize {
     // SAFETY: sysconf is a plain query.

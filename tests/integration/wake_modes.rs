@@ -41,13 +41,20 @@ fn newest_status(c: &Client, within: Duration) -> ServoStatus {
 
 /// A controller at `period_ns` for `n` samples; each sample's answer awaited with
 /// `ipc::AnswerWait` (spin, then the event). Returns how many answers named their sample.
-fn control(c: &mut Client, period_ns: u64, n: u64, spin: Duration) -> u64 {
+/// `cycle_spin`: the controller's cycle on time to the microsecond (it busy-waits that
+/// long before each deadline, as one driven by a hardware clock), or with the OS timer's
+/// jitter (zero).
+fn control(c: &mut Client, period_ns: u64, n: u64, spin: Duration, cycle_spin: Duration) -> u64 {
     let mut wait = c.ports.answer_wait(spin).unwrap();
     let notifier = c.ports.joint_state_notifier().unwrap();
     let mut ticker = Ticker::new(period_ns, monotonic_ns());
     let mut named = 0;
     for _ in 0..n {
-        ticker.wait();
+        if cycle_spin.is_zero() {
+            ticker.wait();
+        } else {
+            ticker.wait_precise(cycle_spin.as_nanos() as u64);
+        }
         c.publish_joint_state();
         notifier.notify().unwrap();
         // Every answer up to the one for this sample: a clocked daemon answers each
@@ -105,7 +112,16 @@ fn go_silent(c: &mut Client, pid: u32, quiet: Duration) -> (Duration, f64, u64) 
 #[test]
 fn predictive_mode_answers_each_sample_and_rests_when_the_controller_stops() {
     let (_g, daemon, mut c) = started("predictive", &["--mode", "predictive"]);
-    let named = control(&mut c, 1_000_000, 600, Duration::from_micros(300));
+    // The counts from here: the start-up pump's first sample may come before the first tick.
+    let s0 = newest_status(&c, T);
+    // A regular controller, what predictive mode is for (docs/commands.md).
+    let named = control(
+        &mut c,
+        1_000_000,
+        600,
+        Duration::from_micros(300),
+        Duration::from_micros(200),
+    );
     let (stale_after, cpu, ticks) = go_silent(&mut c, daemon.child.id(), Duration::from_secs(2));
     assert_eq!(named, 600, "every joint state answered by name");
     let s = newest_status(&c, T);
@@ -118,8 +134,25 @@ fn predictive_mode_answers_each_sample_and_rests_when_the_controller_stops() {
     );
     // Each sample after the first few (learned from before predictions begin) is counted
     // as caught by the spin, there before it, or after its window.
+    // A machine whose wake-ups made the prediction not pay falls back to the event wait
+    // (wake_fallbacks), after a verdict over 64 predicted samples each time; the samples
+    // answered so are not classified.
     let counted = s.arrivals_on_time + s.arrivals_early + s.arrivals_late;
-    assert!(counted >= 590, "{counted} arrivals counted");
+    if s.wake_fallbacks == 0 {
+        assert!(counted >= 590, "{counted} arrivals counted");
+    } else {
+        assert!(
+            counted >= 64 * s.wake_fallbacks,
+            "{counted} arrivals counted, {} fallbacks",
+            s.wake_fallbacks
+        );
+    }
+    // Every sample was named by an answer, so the daemon's own count (contract v8) has
+    // them all and no gap; whether an answer came late is the machine's, not asserted.
+    let answered = s.samples_answered - s0.samples_answered;
+    assert!(answered >= 600, "{answered} answered");
+    assert_eq!(s.samples_skipped - s0.samples_skipped, 0);
+    assert!(s.samples_answered_late - s0.samples_answered_late <= answered);
     assert!(
         stale_after >= Duration::from_millis(45) && stale_after < Duration::from_millis(150),
         "STALE after {stale_after:?}"
@@ -143,11 +176,14 @@ fn predictive_mode_answers_each_sample_and_rests_when_the_controller_stops() {
 #[test]
 fn phase_locked_mode_answers_each_sample_and_keeps_its_rate_when_the_controller_stops() {
     let (_g, daemon, mut c) = started("phaselock", &["--mode", "clocked", "--phase-lock"]);
-    let named = control(&mut c, 2_000_000, 300, Duration::ZERO);
+    let s0 = newest_status(&c, T);
+    let named = control(&mut c, 2_000_000, 300, Duration::ZERO, Duration::ZERO);
     let (stale_after, _, ticks) = go_silent(&mut c, daemon.child.id(), Duration::from_secs(2));
     assert_eq!(named, 300, "every joint state answered by name");
     let s = newest_status(&c, T);
     assert_eq!((s.mode, s.phase_lock), (0, 1), "clocked, phase-locked");
+    assert!(s.samples_answered - s0.samples_answered >= 300);
+    assert_eq!(s.samples_skipped - s0.samples_skipped, 0);
     assert!(
         (s.joint_state_period - 2e-3).abs() < 1e-4,
         "learned period {} s",
@@ -167,7 +203,10 @@ fn phase_locked_mode_answers_each_sample_and_keeps_its_rate_when_the_controller_
         &["--mode", "clocked", "--phase-lock", "--rate", "25"],
     );
     // A 10 Hz controller: every sample named by one of the 25 Hz ticks.
-    assert_eq!(control(&mut c, 100_000_000, 20, Duration::ZERO), 20);
+    assert_eq!(
+        control(&mut c, 100_000_000, 20, Duration::ZERO, Duration::ZERO),
+        20
+    );
     let (_, cpu, ticks) = go_silent(&mut c, daemon.child.id(), Duration::from_secs(2));
     assert!(
         cpu < 0.01,
@@ -227,4 +266,39 @@ fn the_answer_wait_on_a_cycle_timer_gets_each_answer_and_ends_when_the_timer_fir
         "returned {} ms after the timer",
         (ended - at) / 1_000_000
     );
+}
+
+/// The daemon's answer counters (contract v8) with the shipped default mode (clocked,
+/// phase-locked): a controller that skips seqs (its samples 2..=5 overwritten before any
+/// tick, as seen from the daemon) shows them as never answered, and the samples around
+/// them as answered.
+#[test]
+fn samples_the_daemon_never_saw_are_counted_as_skipped() {
+    let (_g, _daemon, mut c) = started("answers", &[]);
+    let s0 = newest_status(&c, T);
+    let notifier = c.ports.joint_state_notifier().unwrap();
+    let mut wait = c.ports.answer_wait(Duration::ZERO).unwrap();
+    let mut send = |c: &mut Client| {
+        c.publish_joint_state();
+        notifier.notify().unwrap();
+        let want = c.js_seq;
+        let start = Instant::now();
+        while start.elapsed() < T {
+            if wait
+                .wait_for(want, Duration::from_millis(100))
+                .is_some_and(|r| r.joint_state_seq == want)
+            {
+                return;
+            }
+        }
+        panic!("no answer to sample {want}");
+    };
+    send(&mut c);
+    c.js_seq += 4; // samples 2..=5 never published: to the daemon, gaps
+    send(&mut c);
+    send(&mut c);
+    let s = newest_status(&c, T);
+    assert_eq!(s.phase_lock, 1, "the shipped default is the phase lock");
+    assert_eq!(s.samples_answered - s0.samples_answered, 3);
+    assert_eq!(s.samples_skipped - s0.samples_skipped, 4);
 }
