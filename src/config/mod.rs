@@ -368,6 +368,14 @@ impl RtOptions {
             ..Self::default()
         }
     }
+
+    /// [`RtOptions::tool`] at a SCHED_FIFO priority (1..=99; 0 or none: normal scheduling).
+    pub fn tool_fifo(cpu: Option<usize>, fifo_priority: Option<i64>) -> Self {
+        Self {
+            fifo_priority: fifo_priority.filter(|p| (1..=99).contains(p)).map(|p| p as i32),
+            ..Self::tool(cpu)
+        }
+    }
 }
 
 /// The whole validated configuration. Read-only: built only by [`Config::load`] and
@@ -400,6 +408,8 @@ pub struct Overrides {
     pub mode: Option<LoopMode>,
     /// `--phase-lock`: `servo.phase_lock = true`.
     pub phase_lock: bool,
+    /// `--no-phase-lock`: `servo.phase_lock = false` (the plain clocked mode).
+    pub no_phase_lock: bool,
     /// `--max-spin`: `servo.max_spin`.
     pub max_spin: Option<f64>,
     /// `servo.solver` (benchmarks and tests compare the two).
@@ -432,6 +442,10 @@ impl Overrides {
         if self.phase_lock {
             raw.servo.phase_lock = true;
             applied.push(("servo.phase_lock", "--phase-lock"));
+        }
+        if self.no_phase_lock {
+            raw.servo.phase_lock = false;
+            applied.push(("servo.phase_lock", "--no-phase-lock"));
         }
         if let Some(s) = self.max_spin {
             raw.servo.max_spin = Some(s);

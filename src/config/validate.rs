@@ -193,12 +193,6 @@ fn servo(s: &RawServo, robot: &mut RobotModel) -> Result<ServoSettings, Invalid>
             "must track at least one of vx vy vz wx wy wz".into(),
         ));
     }
-    if s.phase_lock && s.mode != LoopMode::Clocked {
-        return Err((
-            "servo.phase_lock".into(),
-            format!("applies to the clocked mode only, not to mode {}", s.mode),
-        ));
-    }
     let period = 1.0 / rate_hz;
     let max_spin = match s.max_spin {
         Some(v) => {
@@ -215,7 +209,8 @@ fn servo(s: &RawServo, robot: &mut RobotModel) -> Result<ServoSettings, Invalid>
     };
     Ok(ServoSettings {
         pose,
-        phase_lock: s.phase_lock,
+        // The clocked mode's option: the other modes wait for the samples themselves.
+        phase_lock: s.phase_lock && s.mode == LoopMode::Clocked,
         max_spin,
         task_mask,
         nullspace,

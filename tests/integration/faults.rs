@@ -5,7 +5,7 @@
 use crate::common::home;
 use crate::common::ipc::{Client, Daemon, PrefixGuard, count_prefix_files, unique_prefix};
 use iceoryx2::prelude::*;
-use servoloop::contract::{JointRates, StatusCode, TwistCommand};
+use servoloop::contract::{JointRates, ServoStatus, StatusCode, TwistCommand};
 use std::time::{Duration, Instant};
 
 const T: Duration = Duration::from_secs(10);
@@ -131,13 +131,13 @@ fn mismatched_payload_types_are_refused_and_the_daemon_goes_on() {
     c.pump_until(T, "still serving", |_| {}, |r, _| r.seq > before + 50);
 }
 
-/// Both cores busy with a CPU hog: the daemon keeps running and its counters stay
-/// consistent: every period is either a tick or a counted missed period.
-#[test]
-fn under_load_the_counters_stay_consistent() {
+/// Two CPU hogs at normal priority for 3 s beside a daemon started with `args` and a
+/// client publishing a joint state about every millisecond. Returns the statuses from
+/// before and after the load.
+fn under_load(args: &[&str]) -> (ServoStatus, ServoStatus) {
     let prefix = unique_prefix("load");
     let _g = PrefixGuard(prefix.clone());
-    let _d = Daemon::spawn(&prefix, &[]);
+    let _d = Daemon::spawn(&prefix, args);
     let mut c = Client::new(&prefix, "test-client");
     c.q = home();
     c.pump_until(T, "serving", |_| {}, |r, _| r.joint_state_seq > 0);
@@ -156,9 +156,12 @@ fn under_load_the_counters_stay_consistent() {
             })
         })
         .collect();
+    // Each sample notified, as the contract asks of a joint-state publisher.
+    let notifier = c.ports.joint_state_notifier().unwrap();
     let deadline = Instant::now() + Duration::from_secs(3);
     while Instant::now() < deadline {
         c.publish_joint_state();
+        notifier.notify().unwrap();
         c.poll();
         std::thread::sleep(Duration::from_millis(1));
     }
@@ -171,10 +174,27 @@ fn under_load_the_counters_stay_consistent() {
     c.pump_until(
         T,
         "a fresh status",
-        |_| {},
+        |_| {
+            notifier.notify().unwrap();
+        },
         |_, s| s.is_some_and(|s| s.seq > seq + 1),
     );
     let s1 = c.last_status.unwrap();
+    // The two statuses bracket the whole loaded stretch (a status left over from before it
+    // would make the counts vacuous); the 0.1 s allows for their 20 ms publication.
+    let elapsed = (s1.stamp_ns - s0.stamp_ns) as f64 * 1e-9;
+    assert!(
+        elapsed >= 2.9,
+        "the statuses span {elapsed:.2} s of the 3 s under load"
+    );
+    (s0, s1)
+}
+
+/// The plain clocked mode under load: the daemon keeps running and its counters stay
+/// consistent: every period of its fixed grid is either a tick or a counted missed period.
+#[test]
+fn under_load_the_counters_stay_consistent() {
+    let (s0, s1) = under_load(&["--no-phase-lock"]);
     let elapsed = (s1.stamp_ns - s0.stamp_ns) as f64 * 1e-9;
     let periods = (s1.ticks - s0.ticks) + (s1.missed_periods - s0.missed_periods);
     eprintln!(
@@ -184,12 +204,6 @@ fn under_load_the_counters_stay_consistent() {
         s1.missed_periods - s0.missed_periods,
         s1.latency[0].p999_ns / 1000
     );
-    // The two statuses bracket the whole loaded stretch (a status left over from before it
-    // would make the count below vacuous); the 0.1 s allows for their 20 ms publication.
-    assert!(
-        elapsed >= 2.9,
-        "the statuses span {elapsed:.2} s of the 3 s under load"
-    );
     // Every 1 ms period is a tick or a missed period: within 2% of the elapsed time (the
     // two status stamps are taken at ticks, up to one period off each).
     let expected = elapsed * 1000.0;
@@ -197,6 +211,32 @@ fn under_load_the_counters_stay_consistent() {
         (periods as f64 - expected).abs() <= 0.02 * expected + 2.0,
         "{periods} periods in {elapsed} s"
     );
+}
+
+/// The shipped default (clocked, phase-locked, SCHED_FIFO 80) under the same load: every
+/// joint state the client published is answered, each by a tick of its own, but for the
+/// machine's own stalls (below). (The client's own period, about 1.1 ms at normal priority beside the hogs, is
+/// what the phase lock follows, so its ticks are not counted against the 1 kHz grid.)
+#[test]
+fn under_load_the_default_mode_answers_every_sample() {
+    let (s0, s1) = under_load(&[]);
+    assert_eq!(s1.phase_lock, 1);
+    let answered = s1.samples_answered - s0.samples_answered;
+    eprintln!(
+        "under load, phase-locked: {answered} answered, {} late, {} skipped, {} ticks",
+        s1.samples_answered_late - s0.samples_answered_late,
+        s1.samples_skipped - s0.samples_skipped,
+        s1.ticks - s0.ticks
+    );
+    // At least one sample per 1.5 ms of the 3 s: the client kept publishing.
+    assert!(answered >= 2000, "{answered} answered");
+    // At most 0.1% never answered: the machine's own stalls (on a VM the vCPU itself is
+    // sometimes descheduled for milliseconds: the plain clocked test above counts them as
+    // missed periods) skip a sample in any mode; a phase lock that ended its wait only on
+    // a sample of its grid's current period (two in one period: the first overwritten)
+    // skipped up to 0.46% here (13 of 2808).
+    let skipped = s1.samples_skipped - s0.samples_skipped;
+    assert!(skipped * 1000 <= answered, "{skipped} of {answered} skipped");
 }
 
 /// A CPU the machine does not have, or a priority out of range, is a usage error (exit 2,

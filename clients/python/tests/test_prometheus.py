@@ -88,19 +88,29 @@ def test_metrics_page_parses_and_matches_the_status(daemon, prefix):
     assert value("servoloop_rejected_messages", channel="obstacles") == status.rejected_obstacles == 0
     assert value("servoloop_obstacle_tables") == status.obstacle_tables == 0
     assert value("servoloop_dynamic_obstacles") == status.dynamic_obstacles == 0
+    # Contract v8: the joint states published were answered (the status was read before
+    # the scrape, so the scrape's count is at least its); the clocked mode never falls back.
+    assert value("servoloop_joint_states", answer="answered") >= status.samples_answered > 100
+    assert value("servoloop_wake_state") == status.wake_state == sc.WAKE_STATE_AS_CONFIGURED
+    assert value("servoloop_wake_fallbacks") == status.wake_fallbacks == 0
     for name in ["servoloop_rejected_foreign_source", "servoloop_send_failures",
                  "servoloop_notify_failures", "servoloop_receive_failures", "servoloop_missed_periods",
                  "servoloop_joint_state_arrivals", "servoloop_hard_stops",
                  "servoloop_collision_limited_ticks", "servoloop_tool_speed_limited_ticks",
-                 "servoloop_obstacle_tables"]:
+                 "servoloop_obstacle_tables", "servoloop_joint_states", "servoloop_wake_fallbacks"]:
         assert families[name].type == "counter", name
     for name in ["servoloop_status_code", "servoloop_sigma_min", "servoloop_damping", "servoloop_scale",
                  "servoloop_joint_state_period_seconds", "servoloop_clock_drift_ppm",
                  "servoloop_pose_error_meters", "servoloop_pose_error_radians",
-                 "servoloop_min_distance_meters", "servoloop_min_pair_kind", "servoloop_dynamic_obstacles"]:
+                 "servoloop_min_distance_meters", "servoloop_min_pair_kind", "servoloop_dynamic_obstacles",
+                 "servoloop_wake_state"]:
         assert families[name].type == "gauge", name
-    # A clocked daemon does not learn the joint-state period (contract v3).
-    assert value("servoloop_joint_state_period_seconds") == status.joint_state_period == 0.0
+    # The shipped default, the phase lock, learns the joint-state period (contract v3):
+    # this client's, about 1 ms (its sleeps of 1 ms plus the work around them); the fit
+    # moves by well under 1 us between the status read and the scrape.
+    assert status.phase_lock == 1
+    assert abs(value("servoloop_joint_state_period_seconds") - status.joint_state_period) < 1e-5
+    assert 0.9e-3 < status.joint_state_period < 2e-3
     # A scrape and a status read moments apart: sigma_min at HOME does not move.
     assert abs(value("servoloop_sigma_min") - status.sigma_min) < 1e-9
     active = {s.labels["status"]: s.value for s in families["servoloop_status_active"].samples}
@@ -114,9 +124,15 @@ def test_metrics_page_parses_and_matches_the_status(daemon, prefix):
              if s.labels.get("stage") == stage and "quantile" in s.labels}
         assert list(q) == ["0.5", "0.99", "0.999", "1.0"], (stage, q)
         count = [s.value for s in lat.samples if s.name.endswith("_count") and s.labels["stage"] == stage]
-        if stage in ("prediction_error", "spin"):
-            # Recorded by predictive mode and the phase lock only: empty in this clocked run.
+        if stage == "spin":
+            # Recorded by predictive mode only: empty under the phase lock.
             assert count == [0] and set(q.values()) == {0.0}, (stage, q)
+            continue
+        if stage == "prediction_error":
+            # The phase lock's: how far each stamp fell from its prediction (this client
+            # sleeps its period with the OS timer's jitter: up to a millisecond).
+            assert count and count[0] > 100, stage
+            assert 0 <= q["0.5"] <= q["0.99"] <= q["0.999"] <= q["1.0"] < 0.01, (stage, q)
             continue
         assert 0 < q["0.5"] <= q["0.99"] <= q["0.999"] <= q["1.0"] < 60, (stage, q)
         assert count and count[0] > 100, stage
