@@ -80,8 +80,11 @@ fn sim(a: SimArgs, config: &ConfigSource) -> anyhow::Result<()> {
     let config = a.ipc.load_config(config)?;
     let opts = sim::SimOptions::new(&a, &config)?;
     install_signal_handlers();
-    let rt = servoloop::sys::rt::apply(&servoloop::sys::rt::RtOptions::tool(a.cpu))?;
+    let rt = servoloop::sys::rt::apply(&servoloop::sys::rt::RtOptions::tool_fifo(a.cpu, a.fifo_priority))?;
     tracing::info!("simulator real-time setup: {}", rt.summary());
+    for e in &rt.failed {
+        tracing::warn!("simulator real-time setup: {e}");
+    }
     let summary = sim::run(&config, &opts, &SHUTDOWN).context("simulator")?;
     if a.summary_json {
         outln!("{}", serde_json::to_string(&summary)?);
@@ -107,6 +110,8 @@ fn bench(a: BenchArgs, config: &ConfigSource) -> anyhow::Result<()> {
     let overrides = Overrides {
         rate_hz: Some(a.rate),
         mode: Some(a.mode),
+        phase_lock: a.phase_lock,
+        no_phase_lock: a.no_phase_lock,
         fifo_priority: a.fifo_priority,
         ..Overrides::default()
     };
@@ -126,7 +131,7 @@ fn bench(a: BenchArgs, config: &ConfigSource) -> anyhow::Result<()> {
 
 fn bench_pong(a: BenchPongArgs) -> anyhow::Result<()> {
     install_signal_handlers();
-    let _ = servoloop::sys::rt::apply(&servoloop::sys::rt::RtOptions::tool(a.cpu));
+    let _ = servoloop::sys::rt::apply(&servoloop::sys::rt::RtOptions::tool_fifo(a.cpu, a.fifo_priority));
     if let Some(endpoint) = &a.zenoh {
         #[cfg(feature = "zenoh")]
         return servoloop::tools::bench::bridge::pong_zenoh(endpoint, &SHUTDOWN).context("bench pong");

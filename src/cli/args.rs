@@ -190,8 +190,12 @@ pub struct RunArgs {
     #[arg(long, value_enum)]
     pub mode: Option<LoopMode>,
     /// Clocked mode: lock the ticks' phase to the joint-state arrivals (servo.phase_lock).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "no_phase_lock")]
     pub phase_lock: bool,
+    /// Clocked mode without the phase lock (servo.phase_lock = false): a tick on every
+    /// deadline of a fixed grid, whenever the samples come.
+    #[arg(long)]
+    pub no_phase_lock: bool,
     /// Predictive mode: the most busy-polling per tick (s); overrides
     /// servo.max_spin.
     #[arg(long, value_name = "S", value_parser = seconds)]
@@ -233,6 +237,7 @@ impl Default for RunArgs {
             rate: None,
             mode: None,
             phase_lock: false,
+            no_phase_lock: false,
             max_spin: None,
             duration: None,
             summary_interval: DEFAULT_SUMMARY_INTERVAL_S,
@@ -299,6 +304,10 @@ pub struct SimArgs {
     /// Pin the simulator to this CPU.
     #[arg(long)]
     pub cpu: Option<usize>,
+    /// Run the simulator at this SCHED_FIFO priority (a controller's co-process is a
+    /// real-time task); none: normal scheduling.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(i64).range(1..=99))]
+    pub fifo_priority: Option<i64>,
 }
 
 impl Default for SimArgs {
@@ -317,6 +326,7 @@ impl Default for SimArgs {
             seed: 1,
             histogram_dir: None,
             cpu: None,
+            fifo_priority: None,
         }
     }
 }
@@ -406,9 +416,13 @@ pub struct BenchArgs {
     /// The daemon's mode (the baselines wake the same way).
     #[arg(long, value_enum, default_value_t = LoopMode::Clocked)]
     pub mode: LoopMode,
-    /// Clocked mode with the phase lock (servo.phase_lock).
-    #[arg(long)]
+    /// Clocked mode with the phase lock (servo.phase_lock; the shipped configurations'
+    /// default).
+    #[arg(long, conflicts_with = "no_phase_lock")]
     pub phase_lock: bool,
+    /// Clocked mode without the phase lock.
+    #[arg(long)]
+    pub no_phase_lock: bool,
     /// The simulator's spin for each answer before it blocks on the event (us). Default:
     /// nine tenths of a period in polling and predictive runs (the client side waits as
     /// fast as the servo), 0 otherwise.
@@ -428,6 +442,22 @@ pub struct BenchArgs {
     /// SCHED_FIFO priority for the daemon.
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(i64).range(0..=99))]
     pub fifo_priority: Option<i64>,
+    /// SCHED_FIFO priority of the simulator and of the ping side of the baselines (the
+    /// controller's co-process); default: none when idle, 70 with `--load`.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(i64).range(0..=99))]
+    pub sim_fifo_priority: Option<i64>,
+    /// For the whole run, baselines included: N busy threads at normal priority on every
+    /// CPU (a controller PC doing other work).
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    pub load: usize,
+    /// With `--load`: each busy thread streams through a 32 MiB buffer of its own (a
+    /// memory-bandwidth hog) instead of spinning in its cache.
+    #[arg(long, requires = "load")]
+    pub load_memory: bool,
+    /// N arms on this host: N daemons (robot names `arm1`..`armN`) and N simulators at
+    /// once, each arm's round trip and missed samples side by side.
+    #[arg(long, value_name = "N", default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=8))]
+    pub arms: u32,
     /// Where the .hgrm files, the interval log and the SVG plot go.
     #[arg(long, default_value = "bench-out")]
     pub out: PathBuf,
@@ -457,6 +487,9 @@ pub struct BenchPongArgs {
     pub zenoh: Option<String>,
     #[arg(long)]
     pub cpu: Option<usize>,
+    /// SCHED_FIFO priority (the daemon's, when the pong stands in for it).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(i64).range(1..=99))]
+    pub fifo_priority: Option<i64>,
 }
 
 #[derive(Args, Debug, Clone, Default, PartialEq)]

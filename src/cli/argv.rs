@@ -67,6 +67,7 @@ impl ChildArgs for RunArgs {
         opt(argv, "--rate", self.rate);
         opt(argv, "--mode", self.mode);
         flag(argv, "--phase-lock", self.phase_lock);
+        flag(argv, "--no-phase-lock", self.no_phase_lock);
         opt(argv, "--max-spin", self.max_spin);
         opt(argv, "--duration", self.duration);
         opt(argv, "--summary-interval", Some(self.summary_interval));
@@ -106,6 +107,7 @@ impl ChildArgs for SimArgs {
             self.histogram_dir.as_ref().map(|p| p.display()),
         );
         opt(argv, "--cpu", self.cpu);
+        opt(argv, "--fifo-priority", self.fifo_priority);
     }
 }
 
@@ -118,6 +120,7 @@ impl ChildArgs for BenchPongArgs {
         opt(argv, "--relay", self.relay.as_ref());
         opt(argv, "--zenoh", self.zenoh.as_ref());
         opt(argv, "--cpu", self.cpu);
+        opt(argv, "--fifo-priority", self.fifo_priority);
     }
 }
 

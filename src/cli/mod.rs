@@ -64,6 +64,7 @@ impl RunArgs {
             rate_hz: self.rate,
             mode: self.mode,
             phase_lock: self.phase_lock,
+            no_phase_lock: self.no_phase_lock,
             max_spin: self.max_spin,
             fifo_priority: self.fifo_priority,
             cpus: (!self.cpu.is_empty()).then(|| self.cpu.iter().map(|&c| c as i64).collect()),

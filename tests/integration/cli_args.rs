@@ -36,6 +36,7 @@ fn every_run_option() -> RunArgs {
         rate: Some(2500.5),
         mode: Some(LoopMode::Clocked),
         phase_lock: true,
+        no_phase_lock: false,
         max_spin: Some(0.0001 + 0.0002),
         duration: Some(1.25),
         summary_interval: 0.1 + 0.2, // not exactly representable: must still round-trip
@@ -69,6 +70,7 @@ fn every_sim_option() -> SimArgs {
         seed: 42,
         histogram_dir: Some(PathBuf::from("out")),
         cpu: Some(1),
+        fifo_priority: Some(70),
     }
 }
 
@@ -111,6 +113,7 @@ fn bench_pong_args_round_trip_through_the_parser() {
             relay: Some("arm".into()),
             zenoh: Some("tcp/127.0.0.1:7447".into()),
             cpu: Some(0),
+            fifo_priority: Some(80),
         },
     ] {
         assert_eq!(parse_back(None, &args).command, Command::BenchPong(args));

@@ -249,15 +249,20 @@ fn stats_shows_a_running_daemon() {
     assert!(String::from_utf8_lossy(&text.stdout).contains("missed periods"));
 }
 
-/// `servoloop bench --json`: every metric and baseline, the ratios, and the files.
+/// `servoloop bench --json` under `--load 1` with `--arms 2`: every metric and baseline,
+/// the ratios at every percentile, the counts from both sides, each arm, and the files.
 #[test]
-fn bench_json_has_every_metric_and_baseline() {
+fn bench_json_has_every_metric_baseline_count_and_arm() {
     let dir = TempDir::new("bench");
     let out = crate::common::servoloop()
         .args([
             "bench",
             "--duration",
             "0.6",
+            "--load",
+            "1",
+            "--arms",
+            "2",
             "--json",
             "--out",
             dir.0.to_str().unwrap(),
@@ -279,7 +284,30 @@ fn bench_json_has_every_metric_and_baseline() {
     keys("metrics", &["wake", "compute", "tick", "input_age", "round_trip"]);
     keys("baselines", &["timer", "iceoryx2_pingpong", "udp_pingpong"]);
     for m in ["wake", "round_trip"] {
-        assert!(v["ratios"][m]["p50"].as_f64().unwrap() > 0.0, "ratio {m}");
+        for q in ["p50", "p99", "p999", "max"] {
+            assert!(v["ratios"][m][q].as_f64().unwrap() > 0.0, "ratio {m} {q}");
+        }
+    }
+    // What the controller felt, from both sides (contract v8 for the daemon's).
+    let tally = |a: &serde_json::Value| {
+        let n = |k: &str| a[k].as_u64().unwrap();
+        assert!(n("counted") > 0, "{a}");
+        assert_eq!(n("in_time") + n("late") + n("never"), n("counted"), "{a}");
+    };
+    tally(&v["answers"]);
+    assert!(v["daemon_answers"]["answered"].as_u64().unwrap() > 0);
+    // `--load 1`: one busy thread per CPU for the whole run.
+    let cpus = std::thread::available_parallelism().unwrap().get() as u64;
+    assert_eq!(v["load_threads"].as_u64(), Some(cpus));
+    // `--arms 2`: two daemons and simulators at once, each with its own counts.
+    let arms = v["arms"].as_array().unwrap();
+    assert_eq!(arms.len(), 2);
+    for (i, a) in arms.iter().enumerate() {
+        assert_eq!(a["robot"], format!("arm{}", i + 1));
+        assert!(a["round_trip"]["count"].as_u64().unwrap() > 0, "{a}");
+        assert!(a["p50_vs_single"].as_f64().unwrap() > 0.0);
+        tally(&a["answers"]);
+        assert!(dir.0.join(format!("arm{}/sim/round_trip.hgrm", i + 1)).exists());
     }
     for f in v["files"].as_array().unwrap() {
         assert!(std::path::Path::new(f.as_str().unwrap()).exists(), "{f}");

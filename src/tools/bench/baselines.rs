@@ -135,6 +135,12 @@ pub fn relay_udp(
     })
 }
 
+/// The calling thread as the ping side, the controller: the simulator's scheduling.
+fn peer_thread(opts: &BenchOptions) {
+    let _ = crate::sys::rt::normal_thread();
+    let _ = crate::sys::rt::apply(&crate::sys::rt::RtOptions::tool_fifo(opts.sim_cpu, opts.sim_fifo));
+}
+
 fn spawn_pong(args: &BenchPongArgs) -> Result<Child, BenchError> {
     Ok(Child::servoloop(
         "bench-pong",
@@ -200,6 +206,7 @@ pub(super) fn iceoryx_pingpong(
     prefix: &str,
     polling: bool,
 ) -> Result<(Histogram<u64>, (f64, f64)), BenchError> {
+    peer_thread(opts);
     let cfg = ipc::iceoryx_config(Some(prefix))?;
     let node = ipc::create_node("servoloop-bench-ping", &cfg)?;
     let ping = ipc::publisher::<JointState, _>(&node, "bench", "ping")?;
@@ -213,6 +220,11 @@ pub(super) fn iceoryx_pingpong(
         polling,
         udp: None,
         cpu: opts.daemon_cpu,
+        // The event pong at the daemon's priority; the busy-polling one at normal
+        // priority: at SCHED_FIFO a loop that never sleeps is stopped by the kernel's
+        // real-time throttling for the rest of each second once it ran 0.95 s, which is
+        // the kernel's floor, not the transport's (docs/realtime.md).
+        fifo_priority: if polling { None } else { opts.daemon_fifo },
     })?;
     let mut h = new_histogram();
     let meter = CpuMeter::start(&child);
@@ -260,6 +272,7 @@ pub(super) fn iceoryx_pingpong(
 
 /// Baseline 3: UDP loopback ping-pong round trip, and the CPU use of both sides.
 pub fn udp_pingpong(opts: &BenchOptions) -> Result<(Histogram<u64>, (f64, f64)), BenchError> {
+    peer_thread(opts);
     let sock = UdpSocket::bind("127.0.0.1:0")?;
     let probe = UdpSocket::bind("127.0.0.1:0")?;
     let port = probe.local_addr()?.port();
@@ -271,6 +284,7 @@ pub fn udp_pingpong(opts: &BenchOptions) -> Result<(Histogram<u64>, (f64, f64)),
         polling: false,
         udp: Some(port),
         cpu: opts.daemon_cpu,
+        fifo_priority: opts.daemon_fifo,
     })?;
     sock.connect(("127.0.0.1", port))?;
     sock.set_read_timeout(Some(Duration::from_millis(100)))?;

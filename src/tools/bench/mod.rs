@@ -12,27 +12,29 @@
 //! 3. One table (text or JSON), `.hgrm` files, and an SVG plot ([`plot`]) of the
 //!    percentile distributions on log scales.
 
+mod arms;
 mod baselines;
 #[cfg(feature = "zenoh")]
 pub mod bridge;
+mod load;
 mod plot;
+mod table;
+
+pub use table::{answers_line, idle_state_line};
 
 pub use baselines::{pong_iceoryx, pong_udp, relay_udp, timer_floor, udp_pingpong};
 
-use crate::cli::args::{BenchArgs, IpcArgs, RunArgs, SimArgs};
-use crate::cli::argv::argv;
+use crate::cli::args::BenchArgs;
 use crate::config::{Config, ConfigSource, LoopMode};
-use crate::contract::{LatencySummary, ServoStatus, TOPIC_STATUS};
+use crate::contract::{LatencySummary, ServoStatus};
 use crate::daemon::histlog::{NS_PER_US, read_interval_log, write_hgrm};
 use crate::daemon::latency::{LATENCY_NAMES, new_histogram, summarize};
-use crate::ipc::{self, IpcError, receive_newest};
-use crate::tools::child::Child;
-use crate::tools::report::{latency_header, latency_row};
-use crate::tools::sim::SimSummary;
+use crate::ipc::IpcError;
+use crate::tools::sim::{AnswerTally, SimSummary};
 use hdrhistogram::Histogram;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 #[derive(Clone, Debug)]
 pub struct BenchOptions {
@@ -48,6 +50,16 @@ pub struct BenchOptions {
     pub daemon_cpu: Option<usize>,
     pub sim_cpu: Option<usize>,
     pub fifo_priority: Option<i64>,
+    /// The daemon's effective SCHED_FIFO priority (the configuration's, after the
+    /// overrides): the timer floor and the pong side of the baselines run at it.
+    pub daemon_fifo: Option<i64>,
+    /// The simulator's and the baselines' ping side's SCHED_FIFO priority.
+    pub sim_fifo: Option<i64>,
+    /// Busy threads per CPU for the whole run, and whether they stream through memory.
+    pub load: usize,
+    pub load_memory: bool,
+    /// Daemon and simulator pairs run at once.
+    pub arms: u32,
     pub out_dir: PathBuf,
     /// Passed to the children.
     pub source: ConfigSource,
@@ -65,7 +77,7 @@ impl BenchOptions {
             duration: Duration::from_secs_f64(a.duration),
             rate_hz: a.rate,
             mode: a.mode,
-            phase_lock: a.phase_lock,
+            phase_lock: config.servo().phase_lock,
             // The servo's fast modes are measured with a client that waits as fast: the
             // busy-poll baseline's ping spins for its pong too. Never past its next cycle.
             sim_cycle_spin_us: a.sim_cycle_spin_us,
@@ -79,6 +91,15 @@ impl BenchOptions {
             daemon_cpu: a.cpu,
             sim_cpu: a.sim_cpu,
             fifo_priority: a.fifo_priority,
+            daemon_fifo: config.realtime().fifo_priority.map(i64::from),
+            // A controller's co-process beside other work is a real-time task too.
+            sim_fifo: a
+                .sim_fifo_priority
+                .or((a.load > 0).then_some(SIM_FIFO_UNDER_LOAD))
+                .filter(|p| *p > 0),
+            load: a.load,
+            load_memory: a.load_memory,
+            arms: a.arms,
             out_dir: a.out.clone(),
             source: source.clone(),
             robot: config.robot().name.clone(),
@@ -86,6 +107,48 @@ impl BenchOptions {
         }
     }
 }
+
+impl BenchOptions {
+    /// Just enough to measure one ping-pong floor (`demo`): the loop's rate, the
+    /// daemon's priority, everything else as a bench without options.
+    pub fn floor_only(rate_hz: f64, duration: Duration, daemon_fifo: Option<i64>) -> Self {
+        Self {
+            duration,
+            rate_hz,
+            mode: LoopMode::Triggered,
+            phase_lock: false,
+            sim_spin_us: 0,
+            sim_cycle_spin_us: 0,
+            daemon_cpu: None,
+            sim_cpu: None,
+            fifo_priority: None,
+            daemon_fifo,
+            sim_fifo: None,
+            load: 0,
+            load_memory: false,
+            arms: 1,
+            out_dir: PathBuf::new(),
+            source: ConfigSource::default(),
+            robot: String::new(),
+            cpu_dma_latency_us: None,
+        }
+    }
+}
+
+/// The iceoryx2 ping-pong floor alone (event wake-ups, or both sides busy-polling) on
+/// `prefix`: what `demo` prints its round trip beside.
+pub fn pingpong_floor(
+    opts: &BenchOptions,
+    prefix: &str,
+    polling: bool,
+) -> Result<LatencySummary, BenchError> {
+    let (h, _) = baselines::iceoryx_pingpong(opts, prefix, polling)?;
+    Ok(summarize(&h))
+}
+
+/// The simulator's SCHED_FIFO priority under `--load` unless given: below the daemon's
+/// shipped 80, above every normal task.
+pub const SIM_FIFO_UNDER_LOAD: i64 = 70;
 
 #[derive(Debug, thiserror::Error)]
 pub enum BenchError {
@@ -128,18 +191,51 @@ pub struct BenchReport {
     pub ticks: u64,
     /// Joint states the simulator published (at `rate_hz` for `duration_s`, if it kept up).
     pub sim_published: u64,
+    /// What the controller felt: each sample from the servo's first answer on, answered
+    /// before the next sample, after it, or never (the simulator's count).
+    pub answers: AnswerTally,
+    /// The same from the daemon's side (its status counters, contract v8): samples
+    /// answered, answered after the next was due, never answered (gaps in the seqs it saw);
+    /// and predictive mode's fallbacks to the event wait.
+    pub daemon_answers: DaemonAnswers,
+    /// `--load`: busy threads in all (per CPU times CPUs), and whether they hog memory.
+    pub load_threads: usize,
+    pub load_memory: bool,
+    /// The SCHED_FIFO priorities of the daemon and of the simulator (none: normal).
+    pub daemon_fifo: Option<i64>,
+    pub sim_fifo: Option<i64>,
+    /// `--arms N` (N > 1): each arm, run all at once after the single arm of the table.
+    pub arms: Vec<arms::ArmReport>,
     /// The idle-state exit latency limit (us) in force during the whole run (the bench's
     /// own request, `BenchOptions::cpu_dma_latency_us`), or `None` if none was held.
     pub cpu_dma_latency_us: Option<u32>,
     pub files: Vec<String>,
 }
 
+/// The daemon's answer counters, from its last status.
+#[derive(Clone, Copy, Debug, Default, serde::Serialize)]
+pub struct DaemonAnswers {
+    pub answered: u64,
+    pub late: u64,
+    pub skipped: u64,
+    pub wake_fallbacks: u64,
+    pub wake_state: u32,
+}
+
+impl DaemonAnswers {
+    pub fn of(s: &ServoStatus) -> Self {
+        Self {
+            answered: s.samples_answered,
+            late: s.samples_answered_late,
+            skipped: s.samples_skipped,
+            wake_fallbacks: s.wake_fallbacks,
+            wake_state: s.wake_state,
+        }
+    }
+}
+
 /// A percentile curve for the plot: (quantile, value in us).
 type Curve = (String, Vec<(f64, f64)>);
-
-fn pin(cpu: Option<usize>) {
-    let _ = crate::sys::rt::apply(&crate::sys::rt::RtOptions::tool(cpu));
-}
 
 /// A child's CPU time so far (ns).
 pub(super) fn cpu_ns(pid: u32) -> Option<u64> {
@@ -186,8 +282,10 @@ impl Bench<'_> {
 
     fn baselines(&mut self, prefix: &str) -> Result<(), BenchError> {
         let (d, cpu, rate) = (self.opts.duration, self.opts.daemon_cpu, self.opts.rate_hz);
+        let fifo = self.opts.daemon_fifo;
         let floor = std::thread::spawn(move || {
-            pin(cpu);
+            // The daemon's wake-up: its CPU and priority.
+            let _ = crate::sys::rt::apply(&crate::sys::rt::RtOptions::tool_fifo(cpu, fifo));
             timer_floor(rate, d)
         })
         .join()
@@ -213,92 +311,53 @@ impl Bench<'_> {
         self.report.cpu.insert(format!("{key}.pong"), pong);
     }
 
-    /// The children's arguments, typed (rendered to argv by `cli::argv`).
-    fn children_args(&self, prefix: &str) -> (RunArgs, SimArgs) {
-        let o = self.opts;
-        let ipc = IpcArgs {
+    /// Runs one arm (daemon and simulator) for the duration; returns the simulator's
+    /// summary.
+    fn servo(&mut self, prefix: &str) -> Result<SimSummary, BenchError> {
+        let arm = arms::Arm {
             robot: None,
-            iceoryx_prefix: Some(prefix.into()),
+            dir: self.opts.out_dir.clone(),
         };
-        let daemon = RunArgs {
-            ipc: ipc.clone(),
-            rate: Some(o.rate_hz),
-            mode: Some(o.mode),
-            phase_lock: o.phase_lock,
-            summary_interval: 0.0,
-            fifo_priority: o.fifo_priority,
-            cpu: o.daemon_cpu.into_iter().collect(),
-            histogram_dir: Some(o.out_dir.join("daemon")),
-            ..RunArgs::default()
-        };
-        let sim = SimArgs {
-            ipc,
-            rate: o.rate_hz,
-            summary_json: true,
-            spin_us: o.sim_spin_us,
-            cycle_spin_us: o.sim_cycle_spin_us,
-            histogram_dir: Some(o.out_dir.join("sim")),
-            cpu: o.sim_cpu,
-            ..SimArgs::default()
-        };
-        (daemon, sim)
-    }
-
-    /// Runs daemon and simulator for the duration; returns the simulator's stdout.
-    fn servo(&mut self, prefix: &str) -> Result<String, BenchError> {
-        let (dargs, sargs) = self.children_args(prefix);
-        let config = &self.opts.source;
-        let daemon = Child::servoloop("daemon", &argv(config, &dargs))?;
-        let sim = Child::servoloop("simulator", &argv(config, &sargs))?;
-        let cfg = ipc::iceoryx_config(Some(prefix))?;
-        let node = ipc::create_node("servoloop-bench", &cfg)?;
-        let status = ipc::subscriber::<ServoStatus>(&node, &self.opts.robot, TOPIC_STATUS)?;
-        // CPU per tick over the steady part only (start-up work excluded): from the first
-        // status after 0.5 s to the last one.
-        let mut last: Option<ServoStatus> = None;
-        let mut first: Option<(ServoStatus, u64)> = None;
-        let mut sim_first: Option<(Instant, u64)> = None;
-        let t_start = Instant::now();
-        while t_start.elapsed() < self.opts.duration {
-            if let (Some(s), _) = receive_newest(&status) {
-                if first.is_none() && t_start.elapsed() > Duration::from_millis(500) {
-                    first = cpu_ns(daemon.id()).map(|c| (s, c));
-                    sim_first = cpu_ns(sim.id()).map(|c| (Instant::now(), c));
-                }
-                last = Some(s);
-            }
-            std::thread::sleep(Duration::from_millis(20));
+        let mut out = arms::run(self.opts, prefix, &[arm])?;
+        let a = out.pop().ok_or_else(|| BenchError::Failed("no arm ran".into()))?;
+        if let Some(c) = a.sim_cpu {
+            self.report.cpu.insert("simulator".into(), c);
         }
-        let cpu_end = cpu_ns(daemon.id());
-        let t_end = Instant::now();
-        if let (Some((t0, c0)), Some(c1)) = (sim_first, cpu_ns(sim.id())) {
-            let wall = t_end.duration_since(t0).as_nanos().max(1) as f64;
-            self.report
-                .cpu
-                .insert("simulator".into(), c1.saturating_sub(c0) as f64 / wall);
-            if let (Some((_, d0)), Some(d1)) = (first, cpu_end) {
-                self.report
-                    .cpu
-                    .insert("daemon".into(), d1.saturating_sub(d0) as f64 / wall);
-            }
+        if let Some(c) = a.daemon_cpu {
+            self.report.cpu.insert("daemon".into(), c);
         }
-        let sim_out = stop_child(sim)?;
-        stop_child(daemon)?;
-        if let Some(s) = last {
+        if let Some(s) = a.last_status {
             self.report.ticks = s.ticks;
             self.report.missed_periods = s.missed_periods;
-            if let (Some((s0, c0)), Some(c1)) = (first, cpu_end)
-                && s.ticks > s0.ticks
-            {
-                self.report.daemon_cpu_ns_per_tick =
-                    c1.saturating_sub(c0) as f64 / (s.ticks - s0.ticks) as f64;
-            }
+            self.report.daemon_answers = DaemonAnswers::of(&s);
         }
-        Ok(sim_out)
+        self.report.daemon_cpu_ns_per_tick = a.cpu_ns_per_tick;
+        Ok(a.sim)
+    }
+
+    /// `--arms N` (N > 1): N arms at once, after the single one, each against it.
+    fn several_arms(&mut self, prefix: &str) -> Result<(), BenchError> {
+        let n = self.opts.arms;
+        let names: Vec<String> = (1..=n).map(|i| format!("arm{i}")).collect();
+        let list: Vec<arms::Arm> = names
+            .iter()
+            .map(|name| arms::Arm {
+                robot: Some(name.clone()),
+                dir: self.opts.out_dir.join(name),
+            })
+            .collect();
+        let outcomes = arms::run(self.opts, prefix, &list)?;
+        let single = self.report.metrics.get("round_trip").copied().unwrap_or_default();
+        self.report.arms = names
+            .iter()
+            .zip(&outcomes)
+            .map(|(name, a)| arms::ArmReport::of(name, a, &single))
+            .collect();
+        Ok(())
     }
 
     /// The daemon's interval log, read back and summed per tag; the simulator's summary.
-    fn read_back(&mut self, sim_out: &str) -> Result<(), BenchError> {
+    fn read_back(&mut self, sim: SimSummary) -> Result<(), BenchError> {
         let (ddir, sdir) = (self.opts.out_dir.join("daemon"), self.opts.out_dir.join("sim"));
         let log = std::fs::read(ddir.join("servoloop.hlog"))?;
         let mut sums: Vec<Histogram<u64>> = LATENCY_NAMES.iter().map(|_| new_histogram()).collect();
@@ -323,13 +382,9 @@ impl Bench<'_> {
                 .iter()
                 .map(|n| ddir.join(format!("{n}.hgrm")).display().to_string()),
         );
-        let sim: SimSummary = sim_out
-            .lines()
-            .rev()
-            .find_map(|l| serde_json::from_str(l).ok())
-            .ok_or_else(|| BenchError::Failed("no summary from the simulator".into()))?;
         self.report.metrics.insert("round_trip".into(), sim.round_trip);
         self.report.sim_published = sim.published;
+        self.report.answers = sim.answers;
         let rt_file = sdir.join("round_trip.hgrm");
         let rt_curve = curve_from_hgrm(&std::fs::read_to_string(&rt_file)?);
         self.curves.push(("servo: round trip (sim)".into(), rt_curve));
@@ -363,18 +418,6 @@ impl Bench<'_> {
     }
 }
 
-fn stop_child(child: Child) -> Result<String, BenchError> {
-    let name = child.name().to_string();
-    let out = child.stop(Duration::from_secs(10));
-    if !out.success() {
-        return Err(BenchError::Failed(format!(
-            "{name} exited with {:?}: {}",
-            out.code, out.stderr
-        )));
-    }
-    Ok(out.stdout)
-}
-
 /// Runs the whole benchmark.
 /// Holds the daemon's idle-state request in this process for the whole bench (the
 /// baselines run before and after the daemon): what was held, if anything.
@@ -401,14 +444,28 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport, BenchError> {
             rate_hz: opts.rate_hz,
             duration_s: opts.duration.as_secs_f64(),
             cpu_dma_latency_us,
+            daemon_fifo: opts.daemon_fifo,
+            sim_fifo: opts.sim_fifo,
             ..Default::default()
         },
         curves: Vec::new(),
     };
+    // The load runs from before the first baseline to after the last arm.
+    let load = load::Load::start(opts.load, opts.load_memory)?;
+    bench.report.load_threads = load.threads();
+    bench.report.load_memory = opts.load_memory;
     let result = bench
         .baselines(&prefix)
         .and_then(|()| bench.servo(&prefix))
-        .and_then(|out| bench.read_back(&out));
+        .and_then(|sim| bench.read_back(sim))
+        .and_then(|()| {
+            if opts.arms > 1 {
+                bench.several_arms(&prefix)
+            } else {
+                Ok(())
+            }
+        });
+    load.stop();
     crate::ipc::remove_prefix_files(&prefix);
     result?;
     bench.ratios();
@@ -430,70 +487,4 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport, BenchError> {
     std::fs::write(&plot, plot::svg_plot(&title, &bench.curves))?;
     bench.report.files.push(plot.display().to_string());
     Ok(bench.report)
-}
-
-/// The table as text.
-/// The machine state every figure of a run was measured in.
-pub fn idle_state_line(held: Option<u32>) -> String {
-    match held {
-        Some(us) => format!(
-            "idle states: exit latency <= {us} us requested for the whole run (realtime.cpu_dma_latency_us)"
-        ),
-        None => "idle states: the machine's own (no cpu_dma_latency request held)".into(),
-    }
-}
-
-impl std::fmt::Display for BenchReport {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        let r = self;
-        writeln!(
-            f,
-            "servoloop bench: mode {}{}, {} Hz, {:.1} s",
-            r.mode,
-            if r.phase_lock { " (phase-locked)" } else { "" },
-            r.rate_hz,
-            r.duration_s
-        )?;
-        writeln!(f, "{}", idle_state_line(r.cpu_dma_latency_us))?;
-        writeln!(f, "{}   ratio p50 / p99 (baseline)", latency_header("", 28))?;
-        for (kind, map) in [("metric", &r.metrics), ("baseline", &r.baselines)] {
-            for (name, row) in map.iter() {
-                let ratio = match r.ratios.get(name) {
-                    Some(x) if kind == "metric" => format!("   {:.2} / {:.2} ({})", x.p50, x.p99, x.baseline),
-                    _ => String::new(),
-                };
-                writeln!(f, "{}{ratio}", latency_row(&format!("{kind}: {name}"), 28, row))?;
-            }
-        }
-        if let Some(x) = r.ratios.get("round_trip_vs_busy_poll") {
-            writeln!(
-                f,
-                "round trip vs busy-poll ping-pong: p50 {:.2}, p99 {:.2}",
-                x.p50, x.p99
-            )?;
-        }
-        if let Some(x) = r.ratios.get("round_trip_vs_udp") {
-            writeln!(
-                f,
-                "round trip vs UDP ping-pong: p50 {:.2}, p99 {:.2}",
-                x.p50, x.p99
-            )?;
-        }
-        writeln!(
-            f,
-            "daemon CPU time per tick: {:.1} us; ticks {}, missed periods {} (bare timer loop: {}); joint states published {}",
-            r.daemon_cpu_ns_per_tick / 1e3,
-            r.ticks,
-            r.missed_periods,
-            r.timer_missed_periods,
-            r.sim_published
-        )?;
-        let cpu: Vec<String> = r
-            .cpu
-            .iter()
-            .map(|(k, v)| format!("{k} {:.1}%", v * 100.0))
-            .collect();
-        writeln!(f, "CPU (% of one core): {}", cpu.join(", "))?;
-        writeln!(f, "files: {}", r.files.join(", "))
-    }
 }

@@ -267,7 +267,19 @@ fn run_on_prefix(config: &Config, opts: &DemoOptions, prefix: &str) -> Result<De
         .lines()
         .rev()
         .find_map(|l| serde_json::from_str(l).ok());
-    Ok(rec.finish(sim))
+    let mut report = rec.finish(sim);
+    let s = config.servo();
+    report.mode = format!("{}{}", s.mode, if s.phase_lock { ", phase-locked" } else { "" });
+    // The round trip's floor on this machine, now: one second of the event ping-pong at
+    // the loop's rate, its pong at the daemon's priority. A failure to measure it loses
+    // the comparison, not the demo.
+    let floor = crate::tools::bench::BenchOptions::floor_only(
+        s.rate_hz,
+        Duration::from_secs(1),
+        config.realtime().fifo_priority.map(i64::from),
+    );
+    report.floor = crate::tools::bench::pingpong_floor(&floor, prefix, false).ok();
+    Ok(report)
 }
 
 /// Plays the scenario: its commands at its rate, recording what comes back.

@@ -89,6 +89,11 @@ pub struct DemoReport {
     /// Every obstacle of the cell (configured, and the scenario's as published): its
     /// smallest distance to the robot's moving bodies and the samples inside its `d_s`.
     pub obstacles: Vec<super::cell::ObstacleReport>,
+    /// The loop's mode as run (`clocked (phase-locked)`, `triggered`, ...).
+    pub mode: String,
+    /// The iceoryx2 event ping-pong measured right after the run on the same machine: the
+    /// floor of the simulator's round trip (it waits for its answers on the event).
+    pub floor: Option<crate::contract::LatencySummary>,
     /// What made the run fail (empty: passed).
     pub failures: Vec<String>,
 }
@@ -201,6 +206,27 @@ impl std::fmt::Display for DemoReport {
                 sim.violations.total(),
                 sim.round_trip
             )?;
+            if let Some(fl) = &r.floor {
+                let us = |ns: u64| ns as f64 / 1e3;
+                let rt = &sim.round_trip;
+                writeln!(
+                    f,
+                    "round trip ({}) p50 {:.1} us, p99 {:.1} us; its floor, the event ping-pong \
+                     measured just after: p50 {:.1} us, p99 {:.1} us (ratio {:.2} / {:.2}); \
+                     answered in time {} of {}, late {}, never {}",
+                    r.mode,
+                    us(rt.p50_ns),
+                    us(rt.p99_ns),
+                    us(fl.p50_ns),
+                    us(fl.p99_ns),
+                    rt.p50_ns as f64 / fl.p50_ns.max(1) as f64,
+                    rt.p99_ns as f64 / fl.p99_ns.max(1) as f64,
+                    sim.answers.in_time,
+                    sim.answers.counted,
+                    sim.answers.late,
+                    sim.answers.never
+                )?;
+            }
             if !r.jerk_limits.is_empty() && sim.max_jerk.len() == r.jerk_limits.len() {
                 let per_joint: Vec<String> = sim
                     .max_jerk
