@@ -458,6 +458,10 @@ pub struct BenchArgs {
     /// once, each arm's round trip and missed samples side by side.
     #[arg(long, value_name = "N", default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=8))]
     pub arms: u32,
+    /// After the main run, every mode (the phase lock, triggered, predictive, polling) one
+    /// after the other against the floors of the same run.
+    #[arg(long)]
+    pub all_modes: bool,
     /// Where the .hgrm files, the interval log and the SVG plot go.
     #[arg(long, default_value = "bench-out")]
     pub out: PathBuf,

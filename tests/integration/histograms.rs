@@ -249,8 +249,9 @@ fn stats_shows_a_running_daemon() {
     assert!(String::from_utf8_lossy(&text.stdout).contains("missed periods"));
 }
 
-/// `servoloop bench --json` under `--load 1` with `--arms 2`: every metric and baseline,
-/// the ratios at every percentile, the counts from both sides, each arm, and the files.
+/// `servoloop bench --json` under `--load 1` with `--arms 2 --all-modes`: every metric and
+/// baseline, the ratios at every percentile, the counts from both sides, each arm, each
+/// mode, and the files.
 #[test]
 fn bench_json_has_every_metric_baseline_count_and_arm() {
     let dir = TempDir::new("bench");
@@ -263,6 +264,7 @@ fn bench_json_has_every_metric_baseline_count_and_arm() {
             "1",
             "--arms",
             "2",
+            "--all-modes",
             "--json",
             "--out",
             dir.0.to_str().unwrap(),
@@ -308,6 +310,18 @@ fn bench_json_has_every_metric_baseline_count_and_arm() {
         assert!(a["p50_vs_single"].as_f64().unwrap() > 0.0);
         tally(&a["answers"]);
         assert!(dir.0.join(format!("arm{}/sim/round_trip.hgrm", i + 1)).exists());
+    }
+    // `--all-modes`: the four modes, each against its floor of this run.
+    let modes: Vec<_> = v["modes"].as_array().unwrap().iter().collect();
+    let names: Vec<_> = modes.iter().map(|m| m["mode"].as_str().unwrap()).collect();
+    assert_eq!(
+        names,
+        ["clocked (phase-locked)", "triggered", "predictive", "polling"]
+    );
+    for m in modes {
+        assert!(m["round_trip"]["count"].as_u64().unwrap() > 0, "{m}");
+        assert!(m["p99_vs_floor"].as_f64().unwrap() > 0.0, "{m}");
+        tally(&m["answers"]);
     }
     for f in v["files"].as_array().unwrap() {
         assert!(std::path::Path::new(f.as_str().unwrap()).exists(), "{f}");

@@ -17,6 +17,7 @@ mod baselines;
 #[cfg(feature = "zenoh")]
 pub mod bridge;
 mod load;
+mod modes;
 mod plot;
 mod table;
 
@@ -43,8 +44,12 @@ pub struct BenchOptions {
     pub mode: LoopMode,
     /// Clocked mode with the phase lock.
     pub phase_lock: bool,
-    /// The simulator's spin for each answer (us).
+    /// The simulator's spin for each answer (us), and the command line's (`--all-modes`
+    /// sets it per mode when none was given).
     pub sim_spin_us: u64,
+    pub sim_spin_given: Option<u64>,
+    /// `--all-modes`: every mode after the main run, against the same floors.
+    pub all_modes: bool,
     /// The simulator's busy-wait before each publication (us).
     pub sim_cycle_spin_us: u64,
     pub daemon_cpu: Option<usize>,
@@ -81,13 +86,9 @@ impl BenchOptions {
             // The servo's fast modes are measured with a client that waits as fast: the
             // busy-poll baseline's ping spins for its pong too. Never past its next cycle.
             sim_cycle_spin_us: a.sim_cycle_spin_us,
-            sim_spin_us: a.sim_spin_us.unwrap_or(
-                if matches!(a.mode, LoopMode::Polling | LoopMode::Predictive) {
-                    (0.9e6 / a.rate) as u64
-                } else {
-                    0
-                },
-            ),
+            sim_spin_us: modes::sim_spin_us(a.sim_spin_us, a.mode, a.rate),
+            sim_spin_given: a.sim_spin_us,
+            all_modes: a.all_modes,
             daemon_cpu: a.cpu,
             sim_cpu: a.sim_cpu,
             fifo_priority: a.fifo_priority,
@@ -118,6 +119,8 @@ impl BenchOptions {
             mode: LoopMode::Triggered,
             phase_lock: false,
             sim_spin_us: 0,
+            sim_spin_given: None,
+            all_modes: false,
             sim_cycle_spin_us: 0,
             daemon_cpu: None,
             sim_cpu: None,
@@ -206,6 +209,8 @@ pub struct BenchReport {
     pub sim_fifo: Option<i64>,
     /// `--arms N` (N > 1): each arm, run all at once after the single arm of the table.
     pub arms: Vec<arms::ArmReport>,
+    /// `--all-modes`: every mode, one after the other, against the floors of this run.
+    pub modes: Vec<modes::ModeReport>,
     /// The idle-state exit latency limit (us) in force during the whole run (the bench's
     /// own request, `BenchOptions::cpu_dma_latency_us`), or `None` if none was held.
     pub cpu_dma_latency_us: Option<u32>,
@@ -461,6 +466,13 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport, BenchError> {
         .and_then(|()| {
             if opts.arms > 1 {
                 bench.several_arms(&prefix)
+            } else {
+                Ok(())
+            }
+        })
+        .and_then(|()| {
+            if opts.all_modes {
+                modes::run(opts, &prefix, &mut bench.report)
             } else {
                 Ok(())
             }

@@ -117,6 +117,35 @@ impl std::fmt::Display for BenchReport {
             .map(|(k, v)| format!("{k} {:.1}%", v * 100.0))
             .collect();
         writeln!(f, "CPU (% of one core): {}", cpu.join(", "))?;
+        if !r.modes.is_empty() {
+            writeln!(f, "every mode, one after the other, against the floors above:")?;
+            for m in &r.modes {
+                writeln!(
+                    f,
+                    "  {:<24} round trip p50 {:.1} us ({:.2}x {}), p99 {:.1} us ({:.2}x); counted {}, \
+                     late {}, never {}; missed periods {}; daemon CPU {:.1}%{}",
+                    m.mode,
+                    m.round_trip.p50_ns as f64 / 1e3,
+                    m.p50_vs_floor,
+                    m.floor,
+                    m.round_trip.p99_ns as f64 / 1e3,
+                    m.p99_vs_floor,
+                    m.answers.counted,
+                    m.answers.late,
+                    m.answers.never,
+                    m.missed_periods,
+                    m.daemon_cpu * 100.0,
+                    if m.daemon_answers.wake_fallbacks > 0 {
+                        format!(
+                            "; fell back to the event wait {} times",
+                            m.daemon_answers.wake_fallbacks
+                        )
+                    } else {
+                        String::new()
+                    }
+                )?;
+            }
+        }
         if !r.arms.is_empty() {
             writeln!(
                 f,

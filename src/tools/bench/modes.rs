@@ -1,0 +1,84 @@
+//! `bench --all-modes`: after the main run, every mode a user would choose, one after the
+//! other against the floors measured once at the start of the same run: the comparison
+//! the modes' figures are meant for, on a machine whose noise moves from one run to the
+//! next.
+
+use super::arms::{self, Arm};
+use super::{BenchError, BenchOptions, BenchReport, DaemonAnswers};
+use crate::config::LoopMode;
+use crate::contract::LatencySummary;
+use crate::tools::sim::AnswerTally;
+
+/// The modes compared, in the order they run: the shipped default first.
+pub const MODES: [(LoopMode, bool); 4] = [
+    (LoopMode::Clocked, true),
+    (LoopMode::Triggered, false),
+    (LoopMode::Predictive, false),
+    (LoopMode::Polling, false),
+];
+
+/// One mode's row (JSON `modes`).
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct ModeReport {
+    pub mode: String,
+    /// The baseline it is compared with: the event ping-pong (the phase lock, triggered)
+    /// or the busy-poll one (predictive, polling).
+    pub floor: String,
+    pub round_trip: LatencySummary,
+    pub p50_vs_floor: f64,
+    pub p99_vs_floor: f64,
+    pub answers: AnswerTally,
+    pub daemon_answers: DaemonAnswers,
+    pub missed_periods: u64,
+    /// The daemon's CPU use over the steady part (fraction of one core).
+    pub daemon_cpu: f64,
+}
+
+/// The simulator's spin for each answer in `mode`, unless the command line gave one: as
+/// fast as the servo's own wait (nine tenths of a period for the spinning modes).
+pub fn sim_spin_us(given: Option<u64>, mode: LoopMode, rate_hz: f64) -> u64 {
+    given.unwrap_or(if matches!(mode, LoopMode::Polling | LoopMode::Predictive) {
+        (0.9e6 / rate_hz) as u64
+    } else {
+        0
+    })
+}
+
+/// Runs every mode of [`MODES`] and fills `report.modes`.
+pub(super) fn run(o: &BenchOptions, prefix: &str, report: &mut BenchReport) -> Result<(), BenchError> {
+    for (mode, phase_lock) in MODES {
+        let name = format!("{mode}{}", if phase_lock { " (phase-locked)" } else { "" });
+        let opts = BenchOptions {
+            mode,
+            phase_lock,
+            sim_spin_us: sim_spin_us(o.sim_spin_given, mode, o.rate_hz),
+            ..o.clone()
+        };
+        let dir = o.out_dir.join("modes").join(if phase_lock {
+            "phase-lock".to_string()
+        } else {
+            mode.to_string()
+        });
+        let mut out = arms::run(&opts, prefix, &[Arm { robot: None, dir }])?;
+        let a = out.pop().ok_or_else(|| BenchError::Failed("no arm ran".into()))?;
+        let floor = if matches!(mode, LoopMode::Polling | LoopMode::Predictive) {
+            "iceoryx2_busy_poll"
+        } else {
+            "iceoryx2_pingpong"
+        };
+        let f = report.baselines.get(floor).copied().unwrap_or_default();
+        let rt = a.sim.round_trip;
+        report.modes.push(ModeReport {
+            mode: name,
+            floor: floor.into(),
+            round_trip: rt,
+            p50_vs_floor: rt.p50_ns as f64 / f.p50_ns.max(1) as f64,
+            p99_vs_floor: rt.p99_ns as f64 / f.p99_ns.max(1) as f64,
+            answers: a.sim.answers,
+            daemon_answers: a.last_status.as_ref().map(DaemonAnswers::of).unwrap_or_default(),
+            missed_periods: a.last_status.map_or(0, |s| s.missed_periods),
+            daemon_cpu: a.daemon_cpu.unwrap_or(f64::NAN),
+        });
+    }
+    Ok(())
+}
