@@ -107,7 +107,10 @@ impl<'a> Recorder<'a> {
         let target_r = nalgebra::Rotation3::from_scaled_axis(nalgebra::Vector3::from(rotation))
             * nalgebra::Rotation3::from_matrix_unchecked(r0);
         let e_lin = (target_p - p).norm();
-        let e_ang = (target_r * nalgebra::Rotation3::from_matrix_unchecked(r.transpose())).angle();
+        // The angle of target * r^T as the servo reads it: the rotation vector's norm, not
+        // nalgebra's acos of (trace - 1) / 2, which rounding past 1 turns to NaN when the
+        // two are a few 1e-8 rad apart.
+        let e_ang = crate::kinematics::rotation_between(target_r.matrix(), &r).norm();
         let tol = &self.config.servo().pose;
         let fixed = matches!(
             self.scenario.segments[idx].kind,
