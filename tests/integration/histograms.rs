@@ -307,7 +307,7 @@ fn bench_json_has_every_metric_baseline_count_and_arm() {
     for (i, a) in arms.iter().enumerate() {
         assert_eq!(a["robot"], format!("arm{}", i + 1));
         assert!(a["round_trip"]["count"].as_u64().unwrap() > 0, "{a}");
-        assert!(a["p50_vs_single"].as_f64().unwrap() > 0.0);
+        assert!(a["p50_ratio"].as_f64().unwrap() > 0.0);
         tally(&a["answers"]);
         assert!(dir.0.join(format!("arm{}/sim/round_trip.hgrm", i + 1)).exists());
     }
@@ -320,7 +320,7 @@ fn bench_json_has_every_metric_baseline_count_and_arm() {
     );
     for m in modes {
         assert!(m["round_trip"]["count"].as_u64().unwrap() > 0, "{m}");
-        assert!(m["p99_vs_floor"].as_f64().unwrap() > 0.0, "{m}");
+        assert!(m["p99_ratio"].as_f64().unwrap() > 0.0, "{m}");
         tally(&m["answers"]);
     }
     for f in v["files"].as_array().unwrap() {

@@ -13,6 +13,9 @@ use crate::tools::sim::{AnswerTally, SimSummary};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
+/// How long the daemons may take to publish their first status.
+const START_TIMEOUT: Duration = Duration::from_secs(10);
+
 /// One arm to run: its robot name (`None`: the configuration's) and its output folder
 /// (`daemon/` and `sim/` go under it).
 pub(super) struct Arm {
@@ -31,19 +34,28 @@ pub(super) struct ArmOutcome {
     pub cpu_ns_per_tick: f64,
 }
 
-/// One arm's row of `bench --arms N` (JSON `arms`).
+/// What one arm measured, against a reference round trip of the same run (the single
+/// arm's for `--arms`, the mode's floor for `--all-modes`).
 #[derive(Clone, Debug, Default, serde::Serialize)]
-pub struct ArmReport {
-    pub robot: String,
+pub struct ArmFigures {
     pub round_trip: LatencySummary,
-    /// This arm's round-trip p50 and p99 over the single arm's of the same run.
-    pub p50_vs_single: f64,
-    pub p99_vs_single: f64,
+    /// The round trip's p50 and p99 over the reference's.
+    pub p50_ratio: f64,
+    pub p99_ratio: f64,
     pub answers: AnswerTally,
     pub daemon_answers: DaemonAnswers,
     pub missed_periods: u64,
     pub ticks: u64,
+    /// The daemon's CPU use over the steady part (fraction of one core).
     pub daemon_cpu: f64,
+}
+
+/// One arm's row of `bench --arms N` (JSON `arms`): its figures against the single arm.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct ArmReport {
+    pub robot: String,
+    #[serde(flatten)]
+    pub figures: ArmFigures,
 }
 
 /// The children's arguments for one arm, typed (rendered to argv by `cli::argv`).
@@ -94,10 +106,21 @@ pub(super) fn run(o: &BenchOptions, prefix: &str, arms: &[Arm]) -> Result<Vec<Ar
         let robot = arm.robot.as_deref().unwrap_or(&o.robot);
         status.push(ipc::subscriber::<ServoStatus>(&node, robot, TOPIC_STATUS)?);
     }
-    // CPU per tick over the steady part only (start-up work excluded): from the first
-    // status after 0.5 s to the last one.
+    // The duration counts from when every daemon is up (its first status): a daemon that
+    // starts slowly on a loaded machine must not eat the measurement.
     let n = arms.len();
     let mut last: Vec<Option<ServoStatus>> = vec![None; n];
+    let up_by = Instant::now() + START_TIMEOUT;
+    while last.iter().any(Option::is_none) && Instant::now() < up_by {
+        for (i, sub) in status.iter().enumerate() {
+            if let (Some(s), _) = receive_newest(sub) {
+                last[i] = Some(s);
+            }
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    // CPU per tick over the steady part only (start-up work excluded): from the first
+    // status after 0.5 s to the last one.
     let mut first: Vec<Option<(ServoStatus, u64, u64, Instant)>> = vec![None; n];
     let t_start = Instant::now();
     while t_start.elapsed() < o.duration {
@@ -173,14 +196,13 @@ fn stop_child(child: Child) -> Result<String, BenchError> {
     Ok(out.stdout)
 }
 
-impl ArmReport {
-    pub(super) fn of(robot: &str, a: &ArmOutcome, single: &LatencySummary) -> Self {
+impl ArmFigures {
+    pub(super) fn of(a: &ArmOutcome, reference: &LatencySummary) -> Self {
         let rt = a.sim.round_trip;
         Self {
-            robot: robot.into(),
             round_trip: rt,
-            p50_vs_single: rt.p50_ns as f64 / single.p50_ns.max(1) as f64,
-            p99_vs_single: rt.p99_ns as f64 / single.p99_ns.max(1) as f64,
+            p50_ratio: rt.p50_ns as f64 / reference.p50_ns.max(1) as f64,
+            p99_ratio: rt.p99_ns as f64 / reference.p99_ns.max(1) as f64,
             answers: a.sim.answers,
             daemon_answers: a.last_status.as_ref().map(DaemonAnswers::of).unwrap_or_default(),
             missed_periods: a.last_status.map_or(0, |s| s.missed_periods),

@@ -356,7 +356,10 @@ impl Bench<'_> {
         self.report.arms = names
             .iter()
             .zip(&outcomes)
-            .map(|(name, a)| arms::ArmReport::of(name, a, &single))
+            .map(|(name, a)| arms::ArmReport {
+                robot: name.clone(),
+                figures: arms::ArmFigures::of(a, &single),
+            })
             .collect();
         Ok(())
     }

@@ -3,11 +3,9 @@
 //! the modes' figures are meant for, on a machine whose noise moves from one run to the
 //! next.
 
-use super::arms::{self, Arm};
-use super::{BenchError, BenchOptions, BenchReport, DaemonAnswers};
+use super::arms::{self, Arm, ArmFigures};
+use super::{BenchError, BenchOptions, BenchReport};
 use crate::config::LoopMode;
-use crate::contract::LatencySummary;
-use crate::tools::sim::AnswerTally;
 
 /// The modes compared, in the order they run: the shipped default first.
 pub const MODES: [(LoopMode, bool); 4] = [
@@ -17,21 +15,15 @@ pub const MODES: [(LoopMode, bool); 4] = [
     (LoopMode::Polling, false),
 ];
 
-/// One mode's row (JSON `modes`).
+/// One mode's row (JSON `modes`): its figures against its floor.
 #[derive(Clone, Debug, Default, serde::Serialize)]
 pub struct ModeReport {
     pub mode: String,
     /// The baseline it is compared with: the event ping-pong (the phase lock, triggered)
     /// or the busy-poll one (predictive, polling).
     pub floor: String,
-    pub round_trip: LatencySummary,
-    pub p50_vs_floor: f64,
-    pub p99_vs_floor: f64,
-    pub answers: AnswerTally,
-    pub daemon_answers: DaemonAnswers,
-    pub missed_periods: u64,
-    /// The daemon's CPU use over the steady part (fraction of one core).
-    pub daemon_cpu: f64,
+    #[serde(flatten)]
+    pub figures: ArmFigures,
 }
 
 /// The simulator's spin for each answer in `mode`, unless the command line gave one: as
@@ -67,17 +59,10 @@ pub(super) fn run(o: &BenchOptions, prefix: &str, report: &mut BenchReport) -> R
             "iceoryx2_pingpong"
         };
         let f = report.baselines.get(floor).copied().unwrap_or_default();
-        let rt = a.sim.round_trip;
         report.modes.push(ModeReport {
             mode: name,
             floor: floor.into(),
-            round_trip: rt,
-            p50_vs_floor: rt.p50_ns as f64 / f.p50_ns.max(1) as f64,
-            p99_vs_floor: rt.p99_ns as f64 / f.p99_ns.max(1) as f64,
-            answers: a.sim.answers,
-            daemon_answers: a.last_status.as_ref().map(DaemonAnswers::of).unwrap_or_default(),
-            missed_periods: a.last_status.map_or(0, |s| s.missed_periods),
-            daemon_cpu: a.daemon_cpu.unwrap_or(f64::NAN),
+            figures: ArmFigures::of(&a, &f),
         });
     }
     Ok(())

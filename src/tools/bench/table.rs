@@ -1,6 +1,7 @@
 //! `bench`'s table as text: the rows, the ratios to the floors, what the controller felt,
 //! the machine state and the arms.
 
+use super::arms::ArmFigures;
 use super::{BenchReport, DaemonAnswers, Ratio};
 use crate::tools::report::{latency_header, latency_row};
 use crate::tools::sim::AnswerTally;
@@ -120,30 +121,8 @@ impl std::fmt::Display for BenchReport {
         if !r.modes.is_empty() {
             writeln!(f, "every mode, one after the other, against the floors above:")?;
             for m in &r.modes {
-                writeln!(
-                    f,
-                    "  {:<24} round trip p50 {:.1} us ({:.2}x {}), p99 {:.1} us ({:.2}x); counted {}, \
-                     late {}, never {}; missed periods {}; daemon CPU {:.1}%{}",
-                    m.mode,
-                    m.round_trip.p50_ns as f64 / 1e3,
-                    m.p50_vs_floor,
-                    m.floor,
-                    m.round_trip.p99_ns as f64 / 1e3,
-                    m.p99_vs_floor,
-                    m.answers.counted,
-                    m.answers.late,
-                    m.answers.never,
-                    m.missed_periods,
-                    m.daemon_cpu * 100.0,
-                    if m.daemon_answers.wake_fallbacks > 0 {
-                        format!(
-                            "; fell back to the event wait {} times",
-                            m.daemon_answers.wake_fallbacks
-                        )
-                    } else {
-                        String::new()
-                    }
-                )?;
+                let what = format!("{:<24}", m.mode);
+                writeln!(f, "{}", row(&what, &m.floor, &m.figures))?;
             }
         }
         if !r.arms.is_empty() {
@@ -153,24 +132,32 @@ impl std::fmt::Display for BenchReport {
                 r.arms.len()
             )?;
             for a in &r.arms {
-                writeln!(
-                    f,
-                    "  {}: round trip p50 {:.1} us ({:.2}x), p99 {:.1} us ({:.2}x), max {:.1} us; \
-                     counted {}, late {}, never {}; missed periods {}; daemon CPU {:.1}%",
-                    a.robot,
-                    a.round_trip.p50_ns as f64 / 1e3,
-                    a.p50_vs_single,
-                    a.round_trip.p99_ns as f64 / 1e3,
-                    a.p99_vs_single,
-                    a.round_trip.max_ns as f64 / 1e3,
-                    a.answers.counted,
-                    a.answers.late,
-                    a.answers.never,
-                    a.missed_periods,
-                    a.daemon_cpu * 100.0
-                )?;
+                writeln!(f, "{}", row(&a.robot, "the single arm", &a.figures))?;
             }
         }
         writeln!(f, "files: {}", r.files.join(", "))
     }
+}
+
+/// One arm's or mode's line: the round trip against its reference, the counts, the CPU.
+fn row(what: &str, reference: &str, a: &ArmFigures) -> String {
+    let us = |ns: u64| ns as f64 / 1e3;
+    format!(
+        "  {what}: round trip p50 {:.1} us ({:.2}x {reference}), p99 {:.1} us ({:.2}x), max {:.1} us; \
+         counted {}, late {}, never {}; missed periods {}; daemon CPU {:.1}%{}",
+        us(a.round_trip.p50_ns),
+        a.p50_ratio,
+        us(a.round_trip.p99_ns),
+        a.p99_ratio,
+        us(a.round_trip.max_ns),
+        a.answers.counted,
+        a.answers.late,
+        a.answers.never,
+        a.missed_periods,
+        a.daemon_cpu * 100.0,
+        match a.daemon_answers.wake_fallbacks {
+            0 => String::new(),
+            n => format!("; fell back to the event wait {n} times"),
+        }
+    )
 }
