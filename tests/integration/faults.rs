@@ -223,20 +223,25 @@ fn under_load_the_default_mode_answers_every_sample() {
     assert_eq!(s1.phase_lock, 1);
     let answered = s1.samples_answered - s0.samples_answered;
     eprintln!(
-        "under load, phase-locked: {answered} answered, {} late, {} skipped, {} ticks",
+        "under load, phase-locked: {answered} answered, {} late, {} skipped, {} ticks, {} missed periods",
         s1.samples_answered_late - s0.samples_answered_late,
         s1.samples_skipped - s0.samples_skipped,
-        s1.ticks - s0.ticks
+        s1.ticks - s0.ticks,
+        s1.missed_periods - s0.missed_periods
     );
     // At least one sample per 1.5 ms of the 3 s: the client kept publishing.
     assert!(answered >= 2000, "{answered} answered");
-    // At most 0.1% never answered: the machine's own stalls (on a VM the vCPU itself is
-    // sometimes descheduled for milliseconds: the plain clocked test above counts them as
-    // missed periods) skip a sample in any mode; a phase lock that ended its wait only on
-    // a sample of its grid's current period (two in one period: the first overwritten)
-    // skipped up to 0.46% here (13 of 2808).
+    // At most 0.1% never answered, beyond the periods the loop itself missed: the
+    // machine's own stalls (on a VM the vCPU is sometimes descheduled for milliseconds)
+    // skip a sample per missed period in any mode. A phase lock that ended its wait only
+    // on a sample of its grid's current period (two in one period: the first
+    // overwritten) skipped up to 0.46% here (13 of 2808) with no missed period.
     let skipped = s1.samples_skipped - s0.samples_skipped;
-    assert!(skipped * 1000 <= answered, "{skipped} of {answered} skipped");
+    let missed = s1.missed_periods - s0.missed_periods;
+    assert!(
+        skipped * 1000 <= answered + 1000 * missed,
+        "{skipped} of {answered} skipped, {missed} periods missed"
+    );
 }
 
 /// A CPU the machine does not have, or a priority out of range, is a usage error (exit 2,
