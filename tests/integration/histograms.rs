@@ -249,7 +249,7 @@ fn stats_shows_a_running_daemon() {
     assert!(String::from_utf8_lossy(&text.stdout).contains("missed periods"));
 }
 
-/// `servoloop bench --json` under `--load 1` with `--arms 2 --all-modes`: every metric and
+/// `servoloop bench --json` with `--arms 2 --all-modes`: every metric and
 /// baseline, the ratios at every percentile, the counts from both sides, each arm, each
 /// mode, and the files.
 #[test]
@@ -260,8 +260,6 @@ fn bench_json_has_every_metric_baseline_count_and_arm() {
             "bench",
             "--duration",
             "0.6",
-            "--load",
-            "1",
             "--arms",
             "2",
             "--all-modes",
@@ -298,9 +296,9 @@ fn bench_json_has_every_metric_baseline_count_and_arm() {
     };
     tally(&v["answers"]);
     assert!(v["daemon_answers"]["answered"].as_u64().unwrap() > 0);
-    // `--load 1`: one busy thread per CPU for the whole run.
-    let cpus = std::thread::available_parallelism().unwrap().get() as u64;
-    assert_eq!(v["load_threads"].as_u64(), Some(cpus));
+    // No `--load` (the load itself is tested in `tools::bench::load`: six seconds of busy
+    // threads on every CPU would load every other test running beside this one).
+    assert_eq!(v["load_threads"].as_u64(), Some(0));
     // `--arms 2`: two daemons and simulators at once, each with its own counts.
     let arms = v["arms"].as_array().unwrap();
     assert_eq!(arms.len(), 2);

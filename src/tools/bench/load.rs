@@ -84,3 +84,21 @@ fn busy(cpu: usize, memory: bool, stop: &AtomicBool) {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::Load;
+
+    /// The threads are started on every CPU, counted in the report, and all joined at stop
+    /// (a thread that never saw the stop flag would hang the test).
+    #[test]
+    fn a_load_runs_its_threads_on_every_cpu_and_stops_them_all() {
+        for memory in [false, true] {
+            let load = Load::start(2, memory).unwrap();
+            assert_eq!(load.threads(), 2 * crate::sys::rt::configured_cpus());
+            std::thread::sleep(std::time::Duration::from_millis(20));
+            load.stop();
+        }
+        assert_eq!(Load::start(0, false).unwrap().threads(), 0);
+    }
+}
