@@ -44,9 +44,8 @@ pub struct Snapshot {
     pub missed_periods: u64,
     pub solver_tiers: FastStats,
     pub last_reject: Option<(Channel, RejectReason)>,
-    /// Predictive mode's fallbacks to the event wait so far, and whether it is in one.
+    /// Predictive mode's fallbacks to the event wait so far (logged when it grows).
     pub wake_fallbacks: u64,
-    pub wake_as_triggered: bool,
     /// The daemon is stopping: this is the last interval.
     pub last: bool,
 }

@@ -111,7 +111,6 @@ impl LoopState {
             solver_tiers: servo.fast.stats,
             last_reject: servo.last_reject,
             wake_fallbacks: self.wake.fallbacks,
-            wake_as_triggered: self.wake.as_triggered,
             last: false,
         }
     }

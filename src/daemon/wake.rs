@@ -127,7 +127,8 @@ impl Anticipation {
     }
 
     /// The plan for the next arrival after `now` that is still ahead of its window: none
-    /// while learning or while the controller is silent.
+    /// while learning, while the controller is silent, or while the verdict says the
+    /// prediction does not pay.
     pub fn plan(&self, now: u64) -> Option<Plan> {
         if self.silent() || self.verdict.as_triggered {
             return None;
@@ -336,10 +337,12 @@ impl Predictive {
 /// after the next expected sample: the predicted arrival, plus the window (the late
 /// quantile), plus [`DEADLINE_AFTER_WINDOW`]'s share of a period. The loop waits for that
 /// deadline on the joint-state event and a cycle timer at once: a sample of this period
-/// (one that came after the previous deadline) ends the wait when it comes, as in
-/// triggered mode; otherwise the deadline does, and the tick answers the previous sample,
-/// as the plain clocked mode would. One tick per period either way, and the same rate
-/// when the controller is silent (a plain ticker). No spinning: it costs no CPU beyond
+/// (one that came after the previous deadline, or after the previous tick once
+/// [`COALESCE_PERIOD_FRACTION`] of a period has passed since it) ends the wait when it
+/// comes, as in triggered mode; otherwise the deadline does, and the tick answers the
+/// previous sample, as the plain clocked mode would. A tick per period on average, never
+/// two closer than that fraction, and the same rate when the controller is silent (a plain
+/// ticker). No spinning: it costs no CPU beyond
 /// the ticks (a spin after an early timer wake-up was tried before the event: a wake-up
 /// before the sample then found the previous one there half the time and answered it,
 /// which locked the loop a period behind).

@@ -80,7 +80,7 @@ fn children_args(o: &BenchOptions, prefix: &str, arm: &Arm) -> (RunArgs, SimArgs
         ipc,
         rate: o.rate_hz,
         summary_json: true,
-        spin_us: o.sim_spin_us,
+        spin_us: super::modes::sim_spin_us(o.sim_spin_us, o.mode, o.rate_hz),
         cycle_spin_us: o.sim_cycle_spin_us,
         histogram_dir: Some(arm.dir.join("sim")),
         cpu: o.sim_cpu,

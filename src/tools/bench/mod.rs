@@ -44,10 +44,9 @@ pub struct BenchOptions {
     pub mode: LoopMode,
     /// Clocked mode with the phase lock.
     pub phase_lock: bool,
-    /// The simulator's spin for each answer (us), and the command line's (`--all-modes`
-    /// sets it per mode when none was given).
-    pub sim_spin_us: u64,
-    pub sim_spin_given: Option<u64>,
+    /// The simulator's spin for each answer (us) as given; none: per mode
+    /// ([`modes::sim_spin_us`]).
+    pub sim_spin_us: Option<u64>,
     /// `--all-modes`: every mode after the main run, against the same floors.
     pub all_modes: bool,
     /// The simulator's busy-wait before each publication (us).
@@ -83,11 +82,8 @@ impl BenchOptions {
             rate_hz: a.rate,
             mode: a.mode,
             phase_lock: config.servo().phase_lock,
-            // The servo's fast modes are measured with a client that waits as fast: the
-            // busy-poll baseline's ping spins for its pong too. Never past its next cycle.
             sim_cycle_spin_us: a.sim_cycle_spin_us,
-            sim_spin_us: modes::sim_spin_us(a.sim_spin_us, a.mode, a.rate),
-            sim_spin_given: a.sim_spin_us,
+            sim_spin_us: a.sim_spin_us,
             all_modes: a.all_modes,
             daemon_cpu: a.cpu,
             sim_cpu: a.sim_cpu,
@@ -118,8 +114,7 @@ impl BenchOptions {
             rate_hz,
             mode: LoopMode::Triggered,
             phase_lock: false,
-            sim_spin_us: 0,
-            sim_spin_given: None,
+            sim_spin_us: None,
             all_modes: false,
             sim_cycle_spin_us: 0,
             daemon_cpu: None,

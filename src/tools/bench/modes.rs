@@ -26,8 +26,9 @@ pub struct ModeReport {
     pub figures: ArmFigures,
 }
 
-/// The simulator's spin for each answer in `mode`, unless the command line gave one: as
-/// fast as the servo's own wait (nine tenths of a period for the spinning modes).
+/// The simulator's spin for each answer in `mode`, unless the command line gave one: the
+/// spinning modes are measured with a client that waits as fast (the busy-poll baseline's
+/// ping spins for its pong too), nine tenths of a period, never past its next cycle.
 pub fn sim_spin_us(given: Option<u64>, mode: LoopMode, rate_hz: f64) -> u64 {
     given.unwrap_or(if matches!(mode, LoopMode::Polling | LoopMode::Predictive) {
         (0.9e6 / rate_hz) as u64
@@ -43,7 +44,6 @@ pub(super) fn run(o: &BenchOptions, prefix: &str, report: &mut BenchReport) -> R
         let opts = BenchOptions {
             mode,
             phase_lock,
-            sim_spin_us: sim_spin_us(o.sim_spin_given, mode, o.rate_hz),
             ..o.clone()
         };
         let dir = o.out_dir.join("modes").join(if phase_lock {
