@@ -8,7 +8,7 @@ use clap::Parser as _;
 use servoloop::cli::UsageError;
 use servoloop::cli::args::{
     AnalyzeArgs, BenchArgs, BenchPongArgs, BridgeArgs, Cli, CollisionArgs, Command, ContractArgs, DemoArgs,
-    RunArgs, SendArgs, SimArgs, StatsArgs,
+    PlotArgs, ReplayArgs, RunArgs, SendArgs, SimArgs, StatsArgs,
 };
 use servoloop::config::{Config, ConfigError, ConfigSource, Overrides};
 use servoloop::sys::signals::{SHUTDOWN, install_signal_handlers};
@@ -30,6 +30,7 @@ macro_rules! outln {
 struct DemoFailed(String);
 
 fn run(a: RunArgs, config: &ConfigSource) -> anyhow::Result<()> {
+    a.validate()?;
     let config = Config::load(config, &a.overrides())?;
     install_signal_handlers();
     match servoloop::daemon::run(&config, &a.daemon_options(), &SHUTDOWN) {
@@ -281,6 +282,7 @@ fn analyze(a: AnalyzeArgs, config: &ConfigSource) -> anyhow::Result<()> {
 
 fn dispatch(cli: Cli) -> anyhow::Result<()> {
     let source = cli.source();
+    let cli_config = (source != ConfigSource::default()).then(|| source.clone());
     let config = &source;
     match cli.command {
         Command::Run(a) => run(a, config),
@@ -295,7 +297,59 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Command::Contract(a) => contract(a, config),
         Command::Analyze(a) => analyze(a, config),
         Command::Collision(a) => collision(a, config),
+        Command::Replay(a) => replay(a, &cli_config),
+        Command::Plot(a) => plot(a),
     }
+}
+
+/// The replayed outputs differ from the recorded ones: exit code 1.
+#[derive(Debug, thiserror::Error)]
+#[error("the replay differs from the recording")]
+struct ReplayDiffers;
+
+/// `--config`/`--urdf` replace the recorded configuration when given.
+fn replay(a: ReplayArgs, given: &Option<ConfigSource>) -> anyhow::Result<()> {
+    use servoloop::tools::{recording, replay};
+    let rec = recording::read(&a.files).map_err(|e| UsageError(e.to_string()))?;
+    for (file, why) in &rec.cut_short {
+        eprintln!(
+            "servoloop: {} ends early ({why}): replaying what it holds",
+            file.display()
+        );
+    }
+    let config = match given {
+        Some(source) => Config::load(source, &Overrides::default())?,
+        None => Config::from_recorded(
+            &servoloop::config::RecordedConfig {
+                raw_json: rec.meta.get("config_json").cloned().unwrap_or_default(),
+                urdf: rec.meta.get("urdf").cloned(),
+            },
+            &format!("{} (recorded configuration)", rec.files[0].display()),
+        )?,
+    };
+    let report = replay::replay(&rec, &config).map_err(|e| UsageError(e.to_string()))?;
+    out!("{report}");
+    if report.identical() {
+        Ok(())
+    } else {
+        Err(ReplayDiffers.into())
+    }
+}
+
+fn plot(a: PlotArgs) -> anyhow::Result<()> {
+    use servoloop::tools::{plot, recording};
+    let rec = recording::read(&a.files).map_err(|e| UsageError(e.to_string()))?;
+    let ticks = plot::span(&rec, a.from, a.to);
+    let title = format!(
+        "{}: {}",
+        rec.meta.get("robot").map_or("?", String::as_str),
+        rec.files[0].display()
+    );
+    let svg = plot::svg(&ticks, &rec.joint_names(), &title);
+    let out = a.output.unwrap_or_else(|| rec.files[0].with_extension("svg"));
+    std::fs::write(&out, svg).with_context(|| format!("writing {}", out.display()))?;
+    outln!("{}: {} ticks", out.display(), ticks.len());
+    Ok(())
 }
 
 fn closed_pipe(e: &anyhow::Error) -> bool {

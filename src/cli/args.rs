@@ -17,6 +17,8 @@ use crate::daemon::histlog::DEFAULT_LOG_MAX_BYTES;
 use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
 
+pub use super::recording::{PlotArgs, RecordArgs, ReplayArgs};
+
 /// `servoloop run`'s default `--summary-interval` (s).
 pub const DEFAULT_SUMMARY_INTERVAL_S: f64 = 10.0;
 /// `servoloop sim`'s default `--rate` (Hz).
@@ -85,6 +87,11 @@ pub enum Command {
     Analyze(AnalyzeArgs),
     /// The body model: suggested `collision.allowed` pairs, or distances of given shapes.
     Collision(CollisionArgs),
+    /// Run a recording's inputs through this version's step and compare every output bit
+    /// for bit (exit 0: identical; 1: the first tick that differs is printed).
+    Replay(ReplayArgs),
+    /// Draw a recording's joint rates, sigma_min and status as an SVG.
+    Plot(PlotArgs),
 }
 
 /// `servoloop bridge`'s default `--max-command-rate` (Hz per robot and command kind).
@@ -227,6 +234,8 @@ pub struct RunArgs {
     #[arg(long, value_name = "BYTES", default_value_t = DEFAULT_LOG_MAX_BYTES,
           value_parser = clap::value_parser!(u64).range(4096..))]
     pub histogram_log_max_bytes: u64,
+    #[command(flatten)]
+    pub recording: RecordArgs,
 }
 
 impl Default for RunArgs {
@@ -247,6 +256,7 @@ impl Default for RunArgs {
             strict_rt: false,
             histogram_dir: None,
             histogram_log_max_bytes: DEFAULT_LOG_MAX_BYTES,
+            recording: RecordArgs::default(),
         }
     }
 }
@@ -353,6 +363,10 @@ pub struct DemoArgs {
     /// No progress line on stderr.
     #[arg(long)]
     pub quiet: bool,
+    /// Record the daemon's ticks here (`run --record`), then replay them and draw them
+    /// (DIR/demo.svg); a replay that differs fails the demo.
+    #[arg(long, value_name = "DIR")]
+    pub record: Option<PathBuf>,
 }
 
 #[derive(Args, Debug, Clone, PartialEq)]

@@ -85,6 +85,16 @@ impl ChildArgs for RunArgs {
             "--histogram-log-max-bytes",
             Some(self.histogram_log_max_bytes),
         );
+        let r = &self.recording;
+        opt(argv, "--record", r.record.as_ref().map(|p| p.display()));
+        opt(argv, "--record-file-bytes", Some(r.record_file_bytes));
+        opt(argv, "--record-max-bytes", Some(r.record_max_bytes));
+        opt(argv, "--black-box-seconds", Some(r.black_box_seconds));
+        opt(
+            argv,
+            "--black-box-dir",
+            r.black_box_dir.as_ref().map(|p| p.display()),
+        );
     }
 }
 

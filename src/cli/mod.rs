@@ -12,9 +12,12 @@
 pub mod args;
 pub mod argv;
 mod parse;
+pub mod recording;
 
 use crate::config::{Config, ConfigError, ConfigSource, Overrides};
 use crate::daemon::DaemonOptions;
+use crate::daemon::record::file::Rotation;
+use crate::daemon::record::thread::RecorderMode;
 use crate::kinematics::{JointVec, joint_vec};
 use args::{IpcArgs, RunArgs};
 
@@ -81,6 +84,41 @@ impl RunArgs {
             summary_interval: Some(seconds(self.summary_interval)).filter(|d| !d.is_zero()),
             histogram_dir: self.histogram_dir.clone(),
             histogram_log_max_bytes: self.histogram_log_max_bytes,
+            recorder: self.recorder_mode(),
         }
+    }
+
+    /// What the flight recorder does with these flags.
+    pub fn recorder_mode(&self) -> Option<RecorderMode> {
+        let r = &self.recording;
+        match &r.record {
+            Some(dir) => Some(RecorderMode::Files(Rotation {
+                dir: dir.clone(),
+                file_max_bytes: r.record_file_bytes,
+                total_max_bytes: r.record_max_bytes,
+                prefix: "servoloop-".into(),
+            })),
+            None if r.black_box_seconds > 0.0 => Some(RecorderMode::BlackBox {
+                seconds: r.black_box_seconds,
+                dir: r
+                    .black_box_dir
+                    .clone()
+                    .unwrap_or_else(crate::daemon::record::default_black_box_dir),
+            }),
+            None => None,
+        }
+    }
+
+    /// The checks between flags that clap does not make.
+    pub fn validate(&self) -> Result<(), UsageError> {
+        let r = &self.recording;
+        if r.record.is_some() && r.record_max_bytes < 2 * r.record_file_bytes {
+            return Err(UsageError(format!(
+                "--record-max-bytes {} is less than twice --record-file-bytes {}: the file \
+                 being written and the one before it must fit",
+                r.record_max_bytes, r.record_file_bytes
+            )));
+        }
+        Ok(())
     }
 }

@@ -6,7 +6,7 @@
 use std::path::Path;
 
 use super::{
-    Config, ConfigError, ConfigSource, DEFAULT_CONFIG_NAME, DEFAULT_CONFIG_TOML, Overrides,
+    Config, ConfigError, ConfigSource, DEFAULT_CONFIG_NAME, DEFAULT_CONFIG_TOML, Overrides, RecordedConfig,
     URDF_DEFAULTS_TOML, URDF_NAME_PLACEHOLDER, raw, urdf, validate,
 };
 
@@ -54,7 +54,7 @@ impl Config {
                 })?;
                 let dir = p.parent().unwrap_or(Path::new(""));
                 let raw = parse_raw(&text, &name)?;
-                finish(raw, &name, dir, overrides, false)
+                finish(raw, &name, dir, overrides, false, &read_urdf)
             }
             (None, Some(u)) => {
                 let name = format!("<--urdf {} with config/urdf_defaults.toml>", u.display());
@@ -62,7 +62,7 @@ impl Config {
                 raw.robot.urdf = Some(u.display().to_string());
                 raw.robot.base_link = source.base_link.clone();
                 raw.robot.tip_link = source.tip_link.clone();
-                finish(raw, &name, Path::new(""), overrides, true)
+                finish(raw, &name, Path::new(""), overrides, true, &read_urdf)
             }
         }
     }
@@ -76,8 +76,30 @@ impl Config {
     /// TOML text named `file`; a `[robot] urdf` path is relative to the current directory.
     pub fn from_toml(text: &str, file: &str, overrides: &Overrides) -> Result<Self, ConfigError> {
         let raw = parse_raw(text, file)?;
-        finish(raw, file, Path::new(""), overrides, false)
+        finish(raw, file, Path::new(""), overrides, false, &read_urdf)
     }
+
+    /// The configuration a recording stored ([`Config::recorded`]): the file schema after
+    /// the command line's overrides, as JSON, and the URDF's text. Every check runs again,
+    /// so a recording from an older version that this one would refuse is refused here
+    /// too; `file` names the recording in errors.
+    pub fn from_recorded(recorded: &RecordedConfig, file: &str) -> Result<Self, ConfigError> {
+        let raw: raw::RawConfig = serde_json::from_str(&recorded.raw_json).map_err(|e| ConfigError {
+            file: file.to_string(),
+            key: "(recorded configuration)".into(),
+            reason: e.to_string(),
+        })?;
+        let urdf = recorded.urdf.clone();
+        let stored = move |_: &Path| {
+            urdf.clone()
+                .ok_or_else(|| "the recording holds no URDF".to_string())
+        };
+        finish(raw, file, Path::new(""), &Overrides::default(), false, &stored)
+    }
+}
+
+fn read_urdf(path: &Path) -> Result<String, String> {
+    read_bounded(path, MAX_URDF_BYTES)
 }
 
 fn parse_raw(text: &str, file: &str) -> Result<raw::RawConfig, ConfigError> {
@@ -106,6 +128,7 @@ fn finish(
     dir: &Path,
     overrides: &Overrides,
     name_from_urdf: bool,
+    read_urdf: &dyn Fn(&Path) -> Result<String, String>,
 ) -> Result<Config, ConfigError> {
     let err = |key: &str, reason: String| ConfigError {
         file: file.to_string(),
@@ -124,7 +147,7 @@ fn finish(
             }
             let path = dir.join(rel);
             let shown = path.display().to_string();
-            let text = read_bounded(&path, MAX_URDF_BYTES).map_err(|e| ConfigError {
+            let text = read_urdf(&path).map_err(|e| ConfigError {
                 file: shown.clone(),
                 key: "(file)".into(),
                 reason: format!("the URDF (robot.urdf = {rel:?}): {e}"),
@@ -142,7 +165,7 @@ fn finish(
             if name_from_urdf && overrides.robot_name.is_none() && raw.robot.name == URDF_NAME_PLACEHOLDER {
                 raw.robot.name = service_name(&chain.robot_name);
             }
-            Some((shown, chain))
+            Some((shown, chain, text))
         }
     };
     if urdf.is_none() && !raw.joint_limits.is_empty() {
@@ -159,6 +182,13 @@ fn finish(
             s.clone()
         }
     });
+    // What a recording stores to rebuild this configuration (`replay`): the schema with
+    // the overrides applied, and the URDF's text rather than its path.
+    let recorded = RecordedConfig {
+        raw_json: serde_json::to_string(&raw).map_err(|e| err("(configuration)", e.to_string()))?,
+        urdf: urdf.as_ref().map(|(_, _, text)| text.clone()),
+    };
+    let urdf = urdf.map(|(shown, chain, _)| (shown, chain));
     let mut config = validate::validate(raw, urdf.as_ref()).map_err(|e| match e.file {
         Some(f) => ConfigError {
             file: f,
@@ -173,6 +203,7 @@ fn finish(
     })?;
     config.source = file.to_string();
     config.demo_scenario = demo_scenario;
+    config.recorded = std::sync::Arc::new(recorded);
     Ok(config)
 }
 

@@ -137,7 +137,7 @@ impl std::fmt::Display for LoopMode {
 }
 
 /// Which implementation of the damped solve the servo step uses (`servo.solver`).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, serde::Serialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum SolverKind {
     /// Closed-form Jacobian where the robot has one, LDL^T of J^T J, sigma_min by
@@ -158,7 +158,7 @@ impl SolverKind {
 }
 
 /// `robot.closed_form`: which closed-form kinematics apply, if any.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, serde::Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum ClosedForm {
     #[default]
@@ -394,6 +394,18 @@ pub struct Config {
     demo_scenario: Option<String>,
     /// The body model, the cell and the damper's parameters (`[collision]`).
     collision: CollisionModel,
+    /// What rebuilds this configuration from a recording (`replay`). Shared: a `Config`
+    /// is cloned into every tool and thread, the URDF text need not be.
+    recorded: std::sync::Arc<RecordedConfig>,
+}
+
+/// A configuration as a recording stores it: the file schema after the command line's
+/// overrides (JSON, floats round-trip exactly) and the URDF's text when it has one.
+/// [`Config::from_recorded`] turns it back into the same `Config`.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct RecordedConfig {
+    pub raw_json: String,
+    pub urdf: Option<String>,
 }
 
 /// Command-line values that replace configuration keys. They are applied to the raw file
@@ -491,6 +503,10 @@ impl Config {
     }
     pub fn realtime(&self) -> &RtOptions {
         &self.realtime
+    }
+    /// What a recording stores to rebuild this configuration.
+    pub fn recorded(&self) -> &RecordedConfig {
+        &self.recorded
     }
     pub fn collision(&self) -> &CollisionModel {
         &self.collision

@@ -4,9 +4,9 @@
 
 use super::{ClosedForm, LoopMode, SolverKind};
 use crate::solver::DampingVariant;
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub(super) struct RawConfig {
     pub robot: RawRobot,
@@ -34,7 +34,7 @@ pub(super) struct RawConfig {
     pub collision: Option<RawCollision>,
 }
 
-#[derive(Debug, Default, Deserialize)]
+#[derive(Debug, Default, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub(super) struct RawCollision {
     /// `d_i` (m): pairs closer than this are constrained (default 0.10).
@@ -60,14 +60,14 @@ pub(super) struct RawCollision {
     pub obstacles: Vec<RawObstacle>,
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub(super) struct RawWorkspace {
     pub min: [f64; 3],
     pub max: [f64; 3],
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub(super) struct RawBody {
     /// A link on the chain (URDF link name; `base`, `link1`.. for a DH table).
@@ -77,7 +77,7 @@ pub(super) struct RawBody {
     pub sphere: Option<RawSphere>,
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub(super) struct RawCapsule {
     pub a: [f64; 3],
@@ -85,14 +85,14 @@ pub(super) struct RawCapsule {
     pub radius: f64,
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub(super) struct RawSphere {
     pub center: [f64; 3],
     pub radius: f64,
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub(super) struct RawObstacle {
     pub name: String,
@@ -113,7 +113,7 @@ pub(super) struct RawObstacle {
     pub dynamic: bool,
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub(super) struct RawHalfSpace {
     /// A point on the boundary plane.
@@ -122,7 +122,7 @@ pub(super) struct RawHalfSpace {
     pub normal: [f64; 3],
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub(super) struct RawBox {
     pub center: [f64; 3],
@@ -133,7 +133,7 @@ pub(super) struct RawBox {
     pub rpy: [f64; 3],
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub(super) struct RawDemo {
     /// `servoloop demo`'s scenario when `--scenario` is not given: a built-in name, or a
@@ -141,7 +141,7 @@ pub(super) struct RawDemo {
     pub scenario: String,
 }
 
-#[derive(Debug, Default, Deserialize)]
+#[derive(Debug, Default, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub(super) struct RawRealtime {
     /// `mlockall(MCL_CURRENT | MCL_FUTURE)` before any port exists.
@@ -168,14 +168,14 @@ pub(super) struct RawRealtime {
     pub strict: bool,
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub(super) struct RawSim {
     /// Where `servoloop sim` starts (rad), one per joint, inside the ranges.
     pub initial_joints: Vec<f64>,
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub(super) struct RawRobot {
     /// Service-name component: `[a-z0-9_-]{1,32}`.
@@ -199,7 +199,7 @@ pub(super) struct RawRobot {
 
 /// Limits of one URDF joint that replace or complete the URDF's `<limit>`; every key is
 /// optional. Units: rad (m for prismatic joints), /s, /s^2.
-#[derive(Debug, Default, Deserialize)]
+#[derive(Debug, Default, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub(super) struct RawJointLimits {
     pub position_min: Option<f64>,
@@ -212,7 +212,7 @@ pub(super) struct RawJointLimits {
     pub jerk_limit: Option<f64>,
 }
 
-#[derive(Debug, Default, Deserialize)]
+#[derive(Debug, Default, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub(super) struct RawTool {
     /// Tool point in the flange frame (m).
@@ -224,7 +224,7 @@ pub(super) struct RawTool {
 }
 
 /// Standard DH: `A_i = Rz(q_i + theta_offset) Tz(d) Tx(a) Rx(alpha)` (m, rad).
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub(super) struct RawJoint {
     /// Unique, non-empty.
@@ -246,7 +246,7 @@ pub(super) struct RawJoint {
     pub jerk_limit: Option<f64>,
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub(super) struct RawServo {
     /// Loop rate (Hz), `MIN_RATE_HZ..=MAX_RATE_HZ`.
@@ -291,7 +291,7 @@ pub(super) struct RawServo {
 /// How a pose target becomes a twist: `v = gain_linear * (p* - p)` capped at
 /// `max_linear_speed`, `w = gain_angular * axis-angle(R* R^T)` capped at
 /// `max_angular_speed` (base frame). Every key optional.
-#[derive(Debug, Default, Deserialize)]
+#[derive(Debug, Default, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub(super) struct RawPose {
     /// 1/s, > 0. Default 5 (the error falls by e in 0.2 s). Higher tracks a moving target
@@ -318,7 +318,7 @@ pub(super) struct RawPose {
     pub feedforward: Option<bool>,
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub(super) struct RawNullspace {
     /// 1/s: the secondary joint rate is `gain * (target - q)`, projected into the null
@@ -330,7 +330,7 @@ pub(super) struct RawNullspace {
     pub posture: Option<Vec<f64>>,
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub(super) struct RawDamping {
     /// `uniform` (one lambda, the text's eq. 2.75) or `selective` (each small singular
@@ -342,7 +342,7 @@ pub(super) struct RawDamping {
     pub lambda_max: f64,
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub(super) struct RawInput {
     /// Twists faster than this (m/s) are rejected.

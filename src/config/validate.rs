@@ -66,6 +66,7 @@ pub(super) fn validate(raw: RawConfig, urdf: Option<&(String, UrdfChain)>) -> Re
         realtime,
         demo_scenario: None,
         collision,
+        recorded: Default::default(),
     })
 }
 

@@ -191,6 +191,10 @@ pub fn layouts() -> Vec<TypeLayout> {
                 field!(ServoStatus, wake_fallbacks, "u64", 1),
                 field!(ServoStatus, wake_state, "u32", 1),
                 field!(ServoStatus, reserved5, "u32", 1),
+                field!(ServoStatus, records_dropped, "u64", 1),
+                field!(ServoStatus, record_write_failures, "u64", 1),
+                field!(ServoStatus, recorder, "u32", 1),
+                field!(ServoStatus, reserved6, "u32", 1),
             ],
         ),
         type_layout::<ObstacleEntry>(

@@ -22,7 +22,7 @@ pub use obstacles::{
 };
 
 /// Version of this contract; carried in [`ServoStatus::contract_version`].
-pub const CONTRACT_VERSION: u32 = 8;
+pub const CONTRACT_VERSION: u32 = 9;
 /// Joint arrays are this long on the wire, whatever the robot's `dof`.
 pub const MAX_JOINTS: usize = 8;
 // The servo writes a chain's joints straight into the wire arrays: they must be as long
@@ -408,7 +408,25 @@ pub struct ServoStatus {
     /// ([`WAKE_STATE_AS_TRIGGERED`]; docs/commands.md, "Choosing a loop mode").
     pub wake_state: u32,
     pub reserved5: u32,
+    // Contract version 9 (appended).
+    /// Tick records the flight recorder lost because its ring was full (the loop never
+    /// waits for the recorder; the files carry the same count).
+    pub records_dropped: u64,
+    /// Recording or black-box files that could not be written (disk full, permissions):
+    /// each is logged at most once per 10 s and retried.
+    pub record_write_failures: u64,
+    /// What the recorder does: [`RECORDER_OFF`], [`RECORDER_BLACK_BOX`] or
+    /// [`RECORDER_FILES`].
+    pub recorder: u32,
+    pub reserved6: u32,
 }
+
+/// `ServoStatus.recorder`: no flight recorder (`--black-box-seconds 0`, no `--record`).
+pub const RECORDER_OFF: u32 = 0;
+/// `ServoStatus.recorder`: the last seconds in memory, written on a fault (the default).
+pub const RECORDER_BLACK_BOX: u32 = 1;
+/// `ServoStatus.recorder`: every tick to rotated MCAP files (`--record DIR`).
+pub const RECORDER_FILES: u32 = 2;
 
 /// `ServoStatus.wake_state`: the loop waits as its mode says.
 pub const WAKE_STATE_AS_CONFIGURED: u32 = 0;

@@ -134,6 +134,11 @@ pub fn contract_json(robot: &str) -> Value {
             { "code": WAKE_STATE_AS_CONFIGURED, "name": "as_configured" },
             { "code": WAKE_STATE_AS_TRIGGERED, "name": "as_triggered" },
         ],
+        "recorder_states": [
+            { "code": RECORDER_OFF, "name": "off" },
+            { "code": RECORDER_BLACK_BOX, "name": "black_box" },
+            { "code": RECORDER_FILES, "name": "files" },
+        ],
         "services": services,
         "types": layouts(),
     })

@@ -23,6 +23,7 @@ pub mod histlog;
 pub mod latency;
 mod lock;
 pub mod predict;
+pub mod record;
 mod telemetry;
 mod tick;
 pub mod verdict;
@@ -43,6 +44,7 @@ use iceoryx2::node::Node;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::SemanticString as _;
 use lock::InstanceLock;
+use record::thread::{Recorder, RecorderMode};
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -58,6 +60,9 @@ const HANDOVER_NS: u64 = 100_000_000;
 /// (its last file writes included); past that the daemon exits without its figures
 /// rather than not at all.
 const TELEMETRY_EXIT_TIMEOUT: Duration = Duration::from_millis(500);
+/// At exit, the recorder gets this long to write what is left, close its file and write a
+/// pending black box (10 s at 10 kHz compresses in well under a second).
+const RECORDER_EXIT_TIMEOUT: Duration = Duration::from_secs(5);
 
 /// Options that are not part of the robot configuration.
 #[derive(Clone, Debug)]
@@ -73,6 +78,8 @@ pub struct DaemonOptions {
     pub histogram_dir: Option<PathBuf>,
     /// The interval log is rotated (to `servoloop.hlog.1`) when it reaches this size.
     pub histogram_log_max_bytes: u64,
+    /// The flight recorder: every tick to files, or the black box (None: off).
+    pub recorder: Option<RecorderMode>,
 }
 
 impl Default for DaemonOptions {
@@ -83,6 +90,10 @@ impl Default for DaemonOptions {
             summary_interval: None,
             histogram_dir: None,
             histogram_log_max_bytes: histlog::DEFAULT_LOG_MAX_BYTES,
+            recorder: Some(RecorderMode::BlackBox {
+                seconds: record::DEFAULT_BLACK_BOX_SECONDS,
+                dir: record::default_black_box_dir(),
+            }),
         }
     }
 }
@@ -106,6 +117,8 @@ pub enum DaemonError {
     Realtime(#[from] crate::sys::rt::RtError),
     #[error("histogram directory {path}: {source}")]
     Histograms { path: String, source: std::io::Error },
+    #[error("starting the recorder thread: {0}")]
+    Recorder(std::io::Error),
 }
 
 impl DaemonError {
@@ -156,6 +169,7 @@ pub struct Daemon {
     summaries: Arc<Summaries>,
     wake: Wake,
     telemetry: Telemetry,
+    recorder: Option<Recorder>,
     end_ns: Option<u64>,
     dead_nodes_cleaned: u64,
     // Dropped last: the services outlive nothing that uses them.
@@ -185,6 +199,9 @@ impl Daemon {
             poll: Duration::from_nanos((handover_ns / 4).clamp(500_000, 20_000_000)),
         };
         let hist_err = DaemonError::histograms(opts.histogram_dir.as_deref());
+        // Before any thread starts, so every thread inherits the mask: SIGUSR1 stays
+        // pending for the recorder and interrupts no wait of the loop.
+        record::thread::block_dump_signal();
         // Before the real-time setup, so it inherits none of it.
         let telemetry = Telemetry::spawn(
             TelemetrySide::new(shared.clone()),
@@ -192,6 +209,21 @@ impl Daemon {
             telemetry_opts,
         )
         .map_err(hist_err)?;
+        let recorder = match &opts.recorder {
+            None => None,
+            Some(mode) => {
+                let (tx, rx) = record::rings(config.servo().rate_hz);
+                let r = Recorder::spawn(
+                    rx,
+                    mode.clone(),
+                    record::run_metadata(config, &prefix),
+                    config.robot().joint_names.clone(),
+                    config.servo().rate_hz,
+                )
+                .map_err(DaemonError::Recorder)?;
+                Some((r, tx, mode.clone()))
+            }
+        };
         let mut hist = LoopSide::new(shared);
         let (node, ports, listener, timer, cleaned) = match open(config, &icfg) {
             Ok(opened) => opened,
@@ -199,6 +231,9 @@ impl Daemon {
                 // Stop the telemetry thread before reporting the error.
                 hist.hand_over_last(handover::Snapshot::default(), TELEMETRY_EXIT_TIMEOUT);
                 let _ = telemetry.join(TELEMETRY_EXIT_TIMEOUT);
+                if let Some((r, _, _)) = recorder {
+                    let _ = r.finish(RECORDER_EXIT_TIMEOUT);
+                }
                 return Err(e);
             }
         };
@@ -217,7 +252,16 @@ impl Daemon {
         }
         let servo = Servo::new(config);
         let warm = servo.clone();
-        let state = LoopState::new(config, servo.command_timeout_ns(), handover_ns, start);
+        let mut state = LoopState::new(config, servo.command_timeout_ns(), handover_ns, start);
+        let recorder = recorder.map(|(r, tx, mode)| {
+            state.record = Some(tx);
+            state.record_failures = Some(r.shared().clone());
+            state.recorder_state = match mode {
+                RecorderMode::Files(_) => crate::contract::RECORDER_FILES,
+                RecorderMode::BlackBox { .. } => crate::contract::RECORDER_BLACK_BOX,
+            };
+            r
+        });
         let period_ns = (1e9 / config.servo().rate_hz).round() as u64;
         let state_timeout_ns = (config.servo().state_timeout * 1e9) as u64;
         tracing::info!(
@@ -249,6 +293,7 @@ impl Daemon {
             hist,
             summaries,
             telemetry,
+            recorder,
             dead_nodes_cleaned: cleaned.cleanups,
             _node: node,
             _lock: lock,
@@ -339,6 +384,9 @@ impl Daemon {
                 }
             }
         };
+        if let Some(r) = self.recorder.take() {
+            let _ = r.finish(RECORDER_EXIT_TIMEOUT);
+        }
         self.summaries.store(&done.latency);
         self.state
             .publish_status(&self.ports, &self.servo, &self.summaries, monotonic_ns());

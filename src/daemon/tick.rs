@@ -5,6 +5,7 @@
 
 use super::answers::AnswerLedger;
 use super::handover::{IoCounters, LoopSide, Snapshot, Summaries};
+use super::record::{self, RecordTx, TickRecord};
 use crate::config::{Config, LoopMode};
 use crate::contract::{
     CONTRACT_VERSION, JointJogCommand, JointRates, JointState, LATENCY_COMPUTE, LATENCY_COUNT,
@@ -69,6 +70,11 @@ pub(super) struct LoopState {
     mode: LoopMode,
     rate_hz: f64,
     dof: u32,
+    /// The flight recorder's ring (None: recorder off), and its file-write failures.
+    pub record: Option<RecordTx>,
+    pub record_failures: Option<std::sync::Arc<record::thread::RecorderShared>>,
+    /// `ServoStatus.recorder`.
+    pub recorder_state: u32,
 }
 
 impl LoopState {
@@ -93,6 +99,9 @@ impl LoopState {
             mode: config.servo().mode,
             rate_hz: config.servo().rate_hz,
             dof: config.robot().dof() as u32,
+            record: None,
+            record_failures: None,
+            recorder_state: crate::contract::RECORDER_OFF,
         }
     }
 
@@ -206,6 +215,13 @@ impl LoopState {
                 WAKE_STATE_AS_CONFIGURED
             },
             reserved5: 0,
+            records_dropped: self.record.as_ref().map_or(0, RecordTx::dropped),
+            record_write_failures: self
+                .record_failures
+                .as_ref()
+                .map_or(0, |f| f.write_failures.load(std::sync::atomic::Ordering::Relaxed)),
+            recorder: self.recorder_state,
+            reserved6: 0,
         }
     }
 }
@@ -247,8 +263,15 @@ fn receive_command<T: Copy + std::fmt::Debug + iceoryx2::prelude::ZeroCopySend +
     newest
 }
 
+/// What arrived since the previous tick beyond the step's inputs, for the recorder.
+#[derive(Default)]
+struct Received {
+    foreign: u32,
+    table: Option<ObstacleTable>,
+}
+
 /// Everything that arrived since the previous tick.
-fn receive(ports: &Ports, ls: &mut LoopState, servo: &mut Servo, now: u64) -> Inputs {
+fn receive(ports: &Ports, ls: &mut LoopState, servo: &mut Servo, now: u64) -> (Inputs, Received) {
     let (joint_state, received) = ipc::receive_newest(&ports.joint_state);
     if received.is_err() {
         ls.io.receive_failures += 1;
@@ -291,11 +314,45 @@ fn receive(ports: &Ports, ls: &mut LoopState, servo: &mut Servo, now: u64) -> In
     if let Some(table) = &table {
         let _ = servo.offer_obstacles(table, now);
     }
-    Inputs {
-        joint_state,
-        twist,
-        jog,
-        pose,
+    (
+        Inputs {
+            joint_state,
+            twist,
+            jog,
+            pose,
+        },
+        Received { foreign, table },
+    )
+}
+
+/// The tick's record for the flight recorder: what the step took and gave.
+fn record_of(
+    inputs: &Inputs,
+    received: &Received,
+    out: &JointRates,
+    tick: u64,
+    times: [u64; 4],
+) -> TickRecord {
+    let bit = |on: bool, bit: u32| if on { bit } else { 0 };
+    let present = bit(inputs.joint_state.is_some(), record::HAS_JOINT_STATE)
+        | bit(inputs.twist.is_some(), record::HAS_TWIST)
+        | bit(inputs.jog.is_some(), record::HAS_JOG)
+        | bit(inputs.pose.is_some(), record::HAS_POSE)
+        | bit(received.table.is_some(), record::HAS_OBSTACLES);
+    TickRecord {
+        tick,
+        wake_ns: times[0],
+        input_ns: times[1],
+        output_ns: times[2],
+        sent_ns: times[3],
+        present,
+        foreign: received.foreign,
+        dropped_before: 0,
+        joint_state: inputs.joint_state.unwrap_or_default(),
+        twist: inputs.twist.unwrap_or_default(),
+        jog: inputs.jog.unwrap_or_default(),
+        pose: inputs.pose.unwrap_or_default(),
+        rates: *out,
     }
 }
 
@@ -309,7 +366,7 @@ pub(super) fn tick(
     summaries: &Summaries,
     wake: u64,
 ) -> Inputs {
-    let inputs = receive(ports, ls, servo, wake);
+    let (inputs, received) = receive(ports, ls, servo, wake);
     let t_in = monotonic_ns();
     // The step judges stamps and ages against a clock read after the inputs were taken:
     // judged against `wake`, a command published during a stall between the wake-up and
@@ -327,6 +384,17 @@ pub(super) fn tick(
     if out.rates.joint_state_stamp_ns != 0 {
         ls.answers
             .answered(out.rates.joint_state_seq, out.rates.joint_state_stamp_ns, t_sent);
+    }
+
+    if let Some(rec) = &mut ls.record {
+        let r = record_of(
+            &inputs,
+            &received,
+            &out.rates,
+            servo.counters.ticks,
+            [wake, t_in, t_out, t_sent],
+        );
+        rec.push(r, received.table.as_ref());
     }
 
     let latency = &mut hist.active().latency;

@@ -46,6 +46,13 @@ fn every_run_option() -> RunArgs {
         strict_rt: true,
         histogram_dir: Some(PathBuf::from("/tmp/some dir/h")),
         histogram_log_max_bytes: 1 << 20,
+        recording: servoloop::cli::args::RecordArgs {
+            record: Some(PathBuf::from("/tmp/rec dir")),
+            record_file_bytes: 3 << 20,
+            record_max_bytes: 7 << 20,
+            black_box_seconds: 2.5,
+            black_box_dir: Some(PathBuf::from("/tmp/bb dir")),
+        },
     }
 }
 

@@ -50,6 +50,8 @@ mod many_robots;
 mod pose;
 // The arrival predictor on synthetic sequences.
 mod predict;
+// The flight recorder: recordings replayed bit for bit, the black box, the disk bound.
+mod recording;
 // Every shipped robot and URDF loading, end to end.
 mod robots;
 // The simulator's robot model (lag, delay, noise, limit counts).

@@ -11,7 +11,7 @@ from typing import Dict, List, Tuple, Type
 
 # The contract's names and codes, mirrored from the Rust side's one table
 # (`servoloop contract --json`); tests/test_client.py compares every entry against it.
-CONTRACT_VERSION = 8
+CONTRACT_VERSION = 9
 MAX_JOINTS = 8
 FRAME_BASE = 0
 FRAME_TOOL = 1
@@ -99,6 +99,11 @@ MODES = {0: "clocked", 1: "triggered", 2: "polling", 3: "predictive"}
 WAKE_STATE_AS_CONFIGURED = 0
 WAKE_STATE_AS_TRIGGERED = 1
 WAKE_STATES = {WAKE_STATE_AS_CONFIGURED: "as_configured", WAKE_STATE_AS_TRIGGERED: "as_triggered"}
+# ServoStatus.recorder (contract version 9): what the flight recorder does.
+RECORDER_OFF = 0
+RECORDER_BLACK_BOX = 1
+RECORDER_FILES = 2
+RECORDER_STATES = {RECORDER_OFF: "off", RECORDER_BLACK_BOX: "black_box", RECORDER_FILES: "files"}
 # ServoStatus.latency, in index order (version 3: six entries).
 LATENCY_NAMES: List[str] = ["wake", "compute", "tick", "input_age", "prediction_error", "spin"]
 
@@ -207,7 +212,10 @@ class ServoStatus(ctypes.Structure):
                 # contract version 8
                 ("samples_answered", _u64), ("samples_answered_late", _u64),
                 ("samples_skipped", _u64), ("wake_fallbacks", _u64),
-                ("wake_state", _u32), ("reserved5", _u32)]
+                ("wake_state", _u32), ("reserved5", _u32),
+                # contract version 9
+                ("records_dropped", _u64), ("record_write_failures", _u64),
+                ("recorder", _u32), ("reserved6", _u32)]
 
     @staticmethod
     def type_name() -> str:

@@ -96,6 +96,7 @@ def test_names_and_codes_match_the_rust_table():
     assert dump["max_obstacle_entries"] == sc.MAX_OBSTACLE_ENTRIES
     assert {k["code"]: k["name"] for k in dump["obstacle_kinds"]} == sc.OBSTACLE_KINDS
     assert {k["code"]: k["name"] for k in dump["wake_states"]} == sc.WAKE_STATES
+    assert {k["code"]: k["name"] for k in dump["recorder_states"]} == sc.RECORDER_STATES
     services = {s["topic"]: (s["type_name"], s["has_event"]) for s in dump["services"]}
     assert services == {t: (cls.type_name(), ev) for t, (cls, ev) in sc.SERVICES.items()}
     for s in dump["services"]:

@@ -45,6 +45,8 @@ pub struct DemoOptions {
     pub sim_robot: SimRobotArgs,
     /// Progress line on stderr.
     pub progress: bool,
+    /// The daemon records here; the demo replays and plots the recording.
+    pub record: Option<std::path::PathBuf>,
 }
 
 impl DemoOptions {
@@ -56,6 +58,7 @@ impl DemoOptions {
             mode: a.mode,
             sim_robot: a.robot_model.clone(),
             progress: !a.quiet,
+            record: a.record.clone(),
         }
     }
 }
@@ -87,7 +90,54 @@ pub fn run(config: &Config, opts: &DemoOptions) -> Result<DemoReport, DemoError>
     let prefix = format!("sldemo{}_", std::process::id());
     let result = run_on_prefix(config, opts, &prefix);
     crate::ipc::remove_prefix_files(&prefix);
-    result
+    let mut report = result?;
+    if let Some(dir) = &opts.record {
+        let r = recorded(dir);
+        if let Err(e) = &r.replay {
+            report.failures.push(format!("replay of the recording: {e}"));
+        }
+        report.recording = Some(r);
+    }
+    Ok(report)
+}
+
+/// The demo's recording replayed through this binary's step and drawn.
+fn recorded(dir: &std::path::Path) -> report::RecordingReport {
+    use crate::tools::{plot, recording, replay};
+    let mut out = report::RecordingReport {
+        dir: dir.display().to_string(),
+        ..report::RecordingReport::default()
+    };
+    let rec = match recording::read(&[dir.to_path_buf()]) {
+        Ok(rec) => rec,
+        Err(e) => {
+            out.replay = Err(e.to_string());
+            return out;
+        }
+    };
+    out.files = rec.files.len();
+    out.ticks = rec.ticks.len() as u64;
+    out.records_dropped = rec.records_dropped;
+    let recorded = crate::config::RecordedConfig {
+        raw_json: rec.meta.get("config_json").cloned().unwrap_or_default(),
+        urdf: rec.meta.get("urdf").cloned(),
+    };
+    out.replay = Config::from_recorded(&recorded, &out.dir)
+        .map_err(|e| e.to_string())
+        .and_then(|config| replay::replay(&rec, &config).map_err(|e| e.to_string()))
+        .and_then(|r| {
+            if r.identical() {
+                Ok(r.ticks)
+            } else {
+                Err(r.to_string().trim().to_string())
+            }
+        });
+    let svg = dir.join("demo.svg");
+    let title = format!("{} demo", rec.meta.get("robot").map_or("?", String::as_str));
+    if std::fs::write(&svg, plot::svg(&rec.ticks, &rec.joint_names(), &title)).is_ok() {
+        out.plot = Some(svg.display().to_string());
+    }
+    out
 }
 
 /// The demo's own ports: a command source and an observer of everything else.
@@ -129,6 +179,10 @@ fn children_args(config: &Config, opts: &DemoOptions, prefix: &str) -> (RunArgs,
         rate: opts.rate_hz,
         mode: opts.mode,
         summary_interval: 0.0,
+        recording: crate::cli::args::RecordArgs {
+            record: opts.record.clone(),
+            ..Default::default()
+        },
         ..RunArgs::default()
     };
     let sim = SimArgs {

@@ -94,8 +94,36 @@ pub struct DemoReport {
     /// The iceoryx2 event ping-pong measured right after the run on the same machine: the
     /// floor of the simulator's round trip (it waits for its answers on the event).
     pub floor: Option<crate::contract::LatencySummary>,
+    /// `demo --record`: the recording, its replay and its plot.
+    pub recording: Option<RecordingReport>,
     /// What made the run fail (empty: passed).
     pub failures: Vec<String>,
+}
+
+/// `demo --record DIR`: what the daemon recorded and what `replay` made of it.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct RecordingReport {
+    pub dir: String,
+    pub files: usize,
+    pub ticks: u64,
+    pub records_dropped: u64,
+    /// Ok(ticks replayed, every output identical) or what differed.
+    pub replay: Result<u64, String>,
+    /// The SVG drawn from it.
+    pub plot: Option<String>,
+}
+
+impl Default for RecordingReport {
+    fn default() -> Self {
+        Self {
+            dir: String::new(),
+            files: 0,
+            ticks: 0,
+            records_dropped: 0,
+            replay: Err("not replayed".into()),
+            plot: None,
+        }
+    }
 }
 
 /// How long into a segment before velocity errors count (s): the acceleration ramp.
@@ -236,6 +264,20 @@ impl std::fmt::Display for DemoReport {
                     .map(|(i, (j, l))| format!("j{} {:.0}/{:.0}", i + 1, j, l))
                     .collect();
                 writeln!(f, "largest jerk (rad/s^3, seen/limit): {}", per_joint.join(", "))?;
+            }
+        }
+        if let Some(rec) = &r.recording {
+            write!(
+                f,
+                "recording {}: {} files, {} ticks ({} dropped); replay: ",
+                rec.dir, rec.files, rec.ticks, rec.records_dropped
+            )?;
+            match &rec.replay {
+                Ok(n) => writeln!(f, "identical ({n} ticks)")?,
+                Err(e) => writeln!(f, "{e}")?,
+            }
+            if let Some(p) = &rec.plot {
+                writeln!(f, "plot: {p}")?;
             }
         }
         if r.failures.is_empty() {

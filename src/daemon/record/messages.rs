@@ -1,0 +1,604 @@
+//! What a recording holds: its channels, their schemas (ROS 2 message definitions,
+//! `ros2msg`, so Foxglove, PlotJuggler and rosbag2's tools decode them) and the CDR of
+//! each message. Standard messages where one fits (`sensor_msgs/msg/JointState`,
+//! `geometry_msgs/msg/TwistStamped` and `PoseStamped`, `control_msgs/msg/JointJog`);
+//! `servoloop_msgs/msg/*` for the rest, defined here.
+//!
+//! `/servoloop/tick` is the record itself, every contract field as it was on the wire: it
+//! is what `replay` reads. The other channels are views of it for plots.
+
+use super::cdr::{CdrError, CdrReader, CdrWriter};
+use super::{HAS_JOG, HAS_JOINT_STATE, HAS_POSE, HAS_TWIST, TableRecord, TickRecord};
+use crate::contract::MAX_OBSTACLE_ENTRIES;
+use crate::contract::{
+    FRAME_TOOL, JointJogCommand, JointRates, JointState, MAX_JOINTS, ObstacleEntry, ObstacleTable,
+    PoseCommand, TwistCommand,
+};
+
+const SEP: &str = "================================================================================\n";
+
+const TIME: &str = "MSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n";
+const HEADER: &str = "MSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n";
+const VECTOR3: &str = "MSG: geometry_msgs/Vector3\nfloat64 x\nfloat64 y\nfloat64 z\n";
+
+/// One channel: its topic, its schema's name and text.
+#[derive(Clone, Copy, Debug)]
+pub struct ChannelDef {
+    pub topic: &'static str,
+    pub schema: &'static str,
+    pub definition: fn() -> String,
+}
+
+/// Each channel's index in [`CHANNELS`].
+pub const JOINT_STATES: usize = 0;
+pub const TWIST: usize = 1;
+pub const JOG: usize = 2;
+pub const POSE: usize = 3;
+pub const RATES: usize = 4;
+pub const STATUS: usize = 5;
+pub const TIMINGS: usize = 6;
+pub const TICK: usize = 7;
+pub const OBSTACLES: usize = 8;
+
+pub const CHANNELS: [ChannelDef; 9] = [
+    ChannelDef {
+        topic: "/joint_states",
+        schema: "sensor_msgs/msg/JointState",
+        definition: joint_state_definition,
+    },
+    ChannelDef {
+        topic: "/servoloop/twist_cmd",
+        schema: "geometry_msgs/msg/TwistStamped",
+        definition: || {
+            format!(
+                "std_msgs/Header header\ngeometry_msgs/Twist twist\n{SEP}{HEADER}{SEP}{TIME}{SEP}\
+                 MSG: geometry_msgs/Twist\ngeometry_msgs/Vector3 linear\ngeometry_msgs/Vector3 angular\n\
+                 {SEP}{VECTOR3}"
+            )
+        },
+    },
+    ChannelDef {
+        topic: "/servoloop/jog_cmd",
+        schema: "control_msgs/msg/JointJog",
+        definition: || {
+            format!(
+                "std_msgs/Header header\nstring[] joint_names\nfloat64[] displacements\n\
+                 float64[] velocities\nfloat64 duration\n{SEP}{HEADER}{SEP}{TIME}"
+            )
+        },
+    },
+    ChannelDef {
+        topic: "/servoloop/pose_cmd",
+        schema: "geometry_msgs/msg/PoseStamped",
+        definition: || {
+            format!(
+                "std_msgs/Header header\ngeometry_msgs/Pose pose\n{SEP}{HEADER}{SEP}{TIME}{SEP}\
+                 MSG: geometry_msgs/Pose\ngeometry_msgs/Point position\ngeometry_msgs/Quaternion orientation\n\
+                 {SEP}MSG: geometry_msgs/Point\nfloat64 x\nfloat64 y\nfloat64 z\n\
+                 {SEP}MSG: geometry_msgs/Quaternion\nfloat64 x\nfloat64 y\nfloat64 z\nfloat64 w\n"
+            )
+        },
+    },
+    ChannelDef {
+        topic: "/servoloop/rates",
+        schema: "sensor_msgs/msg/JointState",
+        definition: joint_state_definition,
+    },
+    ChannelDef {
+        topic: "/servoloop/status",
+        schema: "servoloop_msgs/msg/Status",
+        definition: || STATUS_DEFINITION.to_string(),
+    },
+    ChannelDef {
+        topic: "/servoloop/timings",
+        schema: "servoloop_msgs/msg/Timings",
+        definition: || TIMINGS_DEFINITION.to_string(),
+    },
+    ChannelDef {
+        topic: "/servoloop/tick",
+        schema: "servoloop_msgs/msg/Tick",
+        definition: || TICK_DEFINITION.to_string(),
+    },
+    ChannelDef {
+        topic: "/servoloop/obstacles",
+        schema: "servoloop_msgs/msg/ObstacleTable",
+        definition: || {
+            format!("{OBSTACLES_DEFINITION}{SEP}MSG: servoloop_msgs/ObstacleEntry\n{ENTRY_DEFINITION}")
+        },
+    },
+];
+
+fn joint_state_definition() -> String {
+    format!(
+        "std_msgs/Header header\nstring[] name\nfloat64[] position\nfloat64[] velocity\nfloat64[] effort\n\
+         {SEP}{HEADER}{SEP}{TIME}"
+    )
+}
+
+const STATUS_DEFINITION: &str = "\
+# One per tick: what the servo reported (docs/ipc-contract.md, JointRates and status codes).
+uint64 tick
+# The most severe condition (a status code) and one bit per active condition.
+uint32 status
+uint32 flags
+# Smallest singular value of J; damping applied; the velocity limit's scale.
+float64 sigma_min
+float64 damping
+float64 scale
+uint64 joint_state_seq
+uint64 command_seq
+# Tick records the recorder lost before this one (its ring was full).
+uint64 records_dropped
+";
+
+const TIMINGS_DEFINITION: &str = "\
+# One per tick, CLOCK_MONOTONIC ns: the wake-up, the step's now, after the step, after the send.
+uint64 tick
+uint64 wake_ns
+uint64 input_ns
+uint64 output_ns
+uint64 sent_ns
+# The step alone and the whole tick (us).
+float64 compute_us
+float64 tick_us
+";
+
+const TICK_DEFINITION: &str = "\
+# One per tick: every input the step took and the message it published, field for field as
+# on the wire (docs/ipc-contract.md); what `servoloop replay` runs the step on.
+uint64 tick
+uint64 wake_ns
+uint64 input_ns
+uint64 output_ns
+uint64 sent_ns
+# Inputs that arrived this tick: 1 joint state, 2 twist, 4 jog, 8 pose, 16 obstacle table.
+uint32 present
+# Command samples from a publisher not in control.
+uint32 foreign
+uint64 dropped_before
+uint64 js_seq
+uint64 js_stamp_ns
+uint32 js_dof
+uint32 js_reserved
+float64[8] js_position
+float64[8] js_velocity
+uint64 twist_seq
+uint64 twist_stamp_ns
+uint32 twist_frame
+uint32 twist_reserved
+float64[3] twist_linear
+float64[3] twist_angular
+uint64 jog_seq
+uint64 jog_stamp_ns
+uint32 jog_dof
+uint32 jog_reserved
+float64[8] jog_velocity
+uint64 pose_seq
+uint64 pose_stamp_ns
+uint32 pose_frame
+uint32 pose_reserved
+float64[3] pose_position
+float64[4] pose_orientation
+uint64 rates_seq
+uint64 rates_stamp_ns
+uint64 rates_joint_state_seq
+uint64 rates_joint_state_stamp_ns
+uint64 rates_command_seq
+uint32 rates_dof
+uint32 rates_status
+uint32 rates_flags
+uint32 rates_reserved
+float64[8] rates_velocity
+float64 rates_sigma_min
+float64 rates_damping
+float64 rates_scale
+";
+
+const OBSTACLES_DEFINITION: &str = "\
+# An obstacle table as the servo took it (docs/ipc-contract.md, the obstacles service).
+uint64 tick
+uint64 seq
+uint64 stamp_ns
+uint32 count
+uint32 reserved
+servoloop_msgs/ObstacleEntry[16] entries
+";
+
+const ENTRY_DEFINITION: &str = "\
+uint32 kind
+uint32 enabled
+uint32 id
+uint32 reserved
+float64[10] params
+float64 influence_distance
+float64 security_distance
+";
+
+/// Encodes the messages of one tick record; its buffers are reused (no allocation per
+/// message once they have grown to the largest one).
+pub struct Encoder {
+    joint_names: Vec<String>,
+    dof: usize,
+    buf: Vec<u8>,
+}
+
+/// One encoded message: its channel index, log time and publish time (ns); the bytes are
+/// in the encoder's buffer until the next call.
+pub struct Encoded {
+    pub channel: usize,
+    pub log_time: u64,
+    pub publish_time: u64,
+}
+
+impl Encoder {
+    pub fn new(joint_names: &[String]) -> Self {
+        Self {
+            joint_names: joint_names.to_vec(),
+            dof: joint_names.len().min(MAX_JOINTS),
+            buf: Vec::with_capacity(4096),
+        }
+    }
+
+    pub fn bytes(&self) -> &[u8] {
+        &self.buf
+    }
+
+    /// Every message of `r`, each handed to `sink` with its bytes.
+    pub fn each<E>(
+        &mut self,
+        r: &TickRecord,
+        mut sink: impl FnMut(&Encoded, &[u8]) -> Result<(), E>,
+    ) -> Result<(), E> {
+        let log = r.sent_ns;
+        let n = self.dof;
+        if r.present & HAS_JOINT_STATE != 0 {
+            let js = &r.joint_state;
+            let mut w = CdrWriter::start(&mut self.buf);
+            w.header(js.stamp_ns, "");
+            w.string_seq(self.joint_names.iter().map(String::as_str));
+            w.f64_seq(&js.position[..n]);
+            w.f64_seq(&js.velocity[..n]);
+            w.f64_seq(&[]);
+            sink(&at(JOINT_STATES, log, js.stamp_ns), &self.buf)?;
+        }
+        if r.present & HAS_TWIST != 0 {
+            let t = &r.twist;
+            let mut w = CdrWriter::start(&mut self.buf);
+            w.header(t.stamp_ns, if t.frame == FRAME_TOOL { "tool" } else { "base" });
+            w.f64_array(&t.linear);
+            w.f64_array(&t.angular);
+            sink(&at(TWIST, log, t.stamp_ns), &self.buf)?;
+        }
+        if r.present & HAS_JOG != 0 {
+            let j = &r.jog;
+            let mut w = CdrWriter::start(&mut self.buf);
+            w.header(j.stamp_ns, "");
+            w.string_seq(self.joint_names.iter().map(String::as_str));
+            w.f64_seq(&[]);
+            w.f64_seq(&j.velocity[..n]);
+            w.f64(0.0);
+            sink(&at(JOG, log, j.stamp_ns), &self.buf)?;
+        }
+        if r.present & HAS_POSE != 0 {
+            let p = &r.pose;
+            let mut w = CdrWriter::start(&mut self.buf);
+            w.header(p.stamp_ns, "base");
+            w.f64_array(&p.position);
+            w.f64_array(&p.orientation);
+            sink(&at(POSE, log, p.stamp_ns), &self.buf)?;
+        }
+        let rates = &r.rates;
+        let mut w = CdrWriter::start(&mut self.buf);
+        w.header(rates.stamp_ns, "");
+        w.string_seq(self.joint_names.iter().map(String::as_str));
+        w.f64_seq(&[]);
+        w.f64_seq(&rates.velocity[..n]);
+        w.f64_seq(&[]);
+        sink(&at(RATES, log, rates.stamp_ns), &self.buf)?;
+
+        let mut w = CdrWriter::start(&mut self.buf);
+        w.u64(r.tick);
+        w.u32(rates.status);
+        w.u32(rates.flags);
+        w.f64(rates.sigma_min);
+        w.f64(rates.damping);
+        w.f64(rates.scale);
+        w.u64(rates.joint_state_seq);
+        w.u64(rates.command_seq);
+        w.u64(r.dropped_before);
+        sink(&at(STATUS, log, rates.stamp_ns), &self.buf)?;
+
+        let mut w = CdrWriter::start(&mut self.buf);
+        w.u64(r.tick);
+        w.u64(r.wake_ns);
+        w.u64(r.input_ns);
+        w.u64(r.output_ns);
+        w.u64(r.sent_ns);
+        w.f64(r.output_ns.saturating_sub(r.input_ns) as f64 * 1e-3);
+        w.f64(r.sent_ns.saturating_sub(r.wake_ns) as f64 * 1e-3);
+        sink(&at(TIMINGS, log, r.wake_ns), &self.buf)?;
+
+        encode_tick(r, &mut self.buf);
+        sink(&at(TICK, log, r.wake_ns), &self.buf)
+    }
+
+    /// An obstacle table's message (logged at the tick's wake-up, `wake_ns`).
+    pub fn table(&mut self, t: &TableRecord, wake_ns: u64) -> Encoded {
+        let mut w = CdrWriter::start(&mut self.buf);
+        w.u64(t.tick);
+        w.u64(t.table.seq);
+        w.u64(t.table.stamp_ns);
+        w.u32(t.table.count);
+        w.u32(t.table.reserved);
+        for e in &t.table.entries {
+            w.u32(e.kind);
+            w.u32(e.enabled);
+            w.u32(e.id);
+            w.u32(e.reserved);
+            w.f64_array(&e.params);
+            w.f64(e.influence_distance);
+            w.f64(e.security_distance);
+        }
+        at(OBSTACLES, wake_ns, t.table.stamp_ns)
+    }
+}
+
+fn at(channel: usize, log_time: u64, publish_time: u64) -> Encoded {
+    Encoded {
+        channel,
+        log_time,
+        publish_time,
+    }
+}
+
+/// `/servoloop/tick`'s CDR of `r`.
+pub fn encode_tick(r: &TickRecord, buf: &mut Vec<u8>) {
+    let mut w = CdrWriter::start(buf);
+    w.u64(r.tick);
+    w.u64(r.wake_ns);
+    w.u64(r.input_ns);
+    w.u64(r.output_ns);
+    w.u64(r.sent_ns);
+    w.u32(r.present);
+    w.u32(r.foreign);
+    w.u64(r.dropped_before);
+    let js = &r.joint_state;
+    w.u64(js.seq);
+    w.u64(js.stamp_ns);
+    w.u32(js.dof);
+    w.u32(js.reserved);
+    w.f64_array(&js.position);
+    w.f64_array(&js.velocity);
+    let t = &r.twist;
+    w.u64(t.seq);
+    w.u64(t.stamp_ns);
+    w.u32(t.frame);
+    w.u32(t.reserved);
+    w.f64_array(&t.linear);
+    w.f64_array(&t.angular);
+    let j = &r.jog;
+    w.u64(j.seq);
+    w.u64(j.stamp_ns);
+    w.u32(j.dof);
+    w.u32(j.reserved);
+    w.f64_array(&j.velocity);
+    let p = &r.pose;
+    w.u64(p.seq);
+    w.u64(p.stamp_ns);
+    w.u32(p.frame);
+    w.u32(p.reserved);
+    w.f64_array(&p.position);
+    w.f64_array(&p.orientation);
+    encode_rates(&mut w, &r.rates);
+}
+
+fn encode_rates(w: &mut CdrWriter<'_>, m: &JointRates) {
+    w.u64(m.seq);
+    w.u64(m.stamp_ns);
+    w.u64(m.joint_state_seq);
+    w.u64(m.joint_state_stamp_ns);
+    w.u64(m.command_seq);
+    w.u32(m.dof);
+    w.u32(m.status);
+    w.u32(m.flags);
+    w.u32(m.reserved);
+    w.f64_array(&m.velocity);
+    w.f64(m.sigma_min);
+    w.f64(m.damping);
+    w.f64(m.scale);
+}
+
+/// A `/servoloop/tick` message back into its record.
+pub fn decode_tick(data: &[u8]) -> Result<TickRecord, CdrError> {
+    let mut r = CdrReader::new(data)?;
+    let mut t = TickRecord {
+        tick: r.u64()?,
+        wake_ns: r.u64()?,
+        input_ns: r.u64()?,
+        output_ns: r.u64()?,
+        sent_ns: r.u64()?,
+        present: r.u32()?,
+        foreign: r.u32()?,
+        dropped_before: r.u64()?,
+        ..TickRecord::default()
+    };
+    let mut js = JointState {
+        seq: r.u64()?,
+        stamp_ns: r.u64()?,
+        dof: r.u32()?,
+        reserved: r.u32()?,
+        ..JointState::default()
+    };
+    r.f64_array(&mut js.position)?;
+    r.f64_array(&mut js.velocity)?;
+    t.joint_state = js;
+    let mut tw = TwistCommand {
+        seq: r.u64()?,
+        stamp_ns: r.u64()?,
+        frame: r.u32()?,
+        reserved: r.u32()?,
+        ..TwistCommand::default()
+    };
+    r.f64_array(&mut tw.linear)?;
+    r.f64_array(&mut tw.angular)?;
+    t.twist = tw;
+    let mut jog = JointJogCommand {
+        seq: r.u64()?,
+        stamp_ns: r.u64()?,
+        dof: r.u32()?,
+        reserved: r.u32()?,
+        ..JointJogCommand::default()
+    };
+    r.f64_array(&mut jog.velocity)?;
+    t.jog = jog;
+    let mut pose = PoseCommand {
+        seq: r.u64()?,
+        stamp_ns: r.u64()?,
+        frame: r.u32()?,
+        reserved: r.u32()?,
+        ..PoseCommand::default()
+    };
+    r.f64_array(&mut pose.position)?;
+    r.f64_array(&mut pose.orientation)?;
+    t.pose = pose;
+    t.rates = decode_rates(&mut r)?;
+    Ok(t)
+}
+
+fn decode_rates(r: &mut CdrReader<'_>) -> Result<JointRates, CdrError> {
+    let mut m = JointRates {
+        seq: r.u64()?,
+        stamp_ns: r.u64()?,
+        joint_state_seq: r.u64()?,
+        joint_state_stamp_ns: r.u64()?,
+        command_seq: r.u64()?,
+        dof: r.u32()?,
+        status: r.u32()?,
+        flags: r.u32()?,
+        reserved: r.u32()?,
+        ..JointRates::default()
+    };
+    r.f64_array(&mut m.velocity)?;
+    m.sigma_min = r.f64()?;
+    m.damping = r.f64()?;
+    m.scale = r.f64()?;
+    Ok(m)
+}
+
+/// A `/servoloop/obstacles` message back into its record.
+pub fn decode_table(data: &[u8]) -> Result<TableRecord, CdrError> {
+    let mut r = CdrReader::new(data)?;
+    let tick = r.u64()?;
+    let mut table = ObstacleTable {
+        seq: r.u64()?,
+        stamp_ns: r.u64()?,
+        count: r.u32()?,
+        reserved: r.u32()?,
+        ..ObstacleTable::default()
+    };
+    for e in table.entries.iter_mut().take(MAX_OBSTACLE_ENTRIES) {
+        let mut entry = ObstacleEntry {
+            kind: r.u32()?,
+            enabled: r.u32()?,
+            id: r.u32()?,
+            reserved: r.u32()?,
+            ..ObstacleEntry::default()
+        };
+        r.f64_array(&mut entry.params)?;
+        entry.influence_distance = r.f64()?;
+        entry.security_distance = r.f64()?;
+        *e = entry;
+    }
+    Ok(TableRecord { tick, table })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn record() -> TickRecord {
+        let mut r = TickRecord {
+            tick: 42,
+            wake_ns: 1_000,
+            input_ns: 1_200,
+            output_ns: 3_500,
+            sent_ns: 4_000,
+            present: HAS_JOINT_STATE | HAS_TWIST | HAS_POSE,
+            foreign: 2,
+            dropped_before: 3,
+            ..TickRecord::default()
+        };
+        r.joint_state.seq = 7;
+        r.joint_state.position[5] = -0.125;
+        r.joint_state.velocity[7] = f64::MIN_POSITIVE;
+        r.twist.linear = [0.1, -0.2, 1e-300];
+        r.twist.frame = FRAME_TOOL;
+        r.jog.velocity[0] = 3.0;
+        r.pose.orientation = [0.0, 0.0, 0.0, 1.0];
+        r.rates.velocity[3] = std::f64::consts::PI;
+        r.rates.status = 11;
+        r.rates.sigma_min = -1.0;
+        r
+    }
+
+    #[test]
+    fn a_tick_record_survives_its_encoding_bit_for_bit() {
+        let r = record();
+        let mut buf = Vec::new();
+        encode_tick(&r, &mut buf);
+        let back = decode_tick(&buf).unwrap();
+        assert_eq!(back, r);
+        // Every field on the wire, nothing more: the header and 8-byte-aligned fields.
+        assert!(decode_tick(&buf[..buf.len() - 1]).is_err());
+    }
+
+    #[test]
+    fn an_obstacle_table_survives_its_encoding() {
+        let mut t = TableRecord {
+            tick: 9,
+            ..TableRecord::default()
+        };
+        t.table.seq = 3;
+        t.table.count = 1;
+        t.table.entries[0] = ObstacleEntry::sphere(5, [0.5, 0.0, 0.4], 0.1);
+        let mut e = Encoder::new(&["a".to_string()]);
+        let enc = e.table(&t, 77);
+        assert_eq!((enc.channel, enc.log_time), (OBSTACLES, 77));
+        assert_eq!(decode_table(e.bytes()).unwrap(), t);
+    }
+
+    #[test]
+    fn every_tick_writes_rates_status_timings_and_the_tick_and_the_inputs_that_came() {
+        let mut e = Encoder::new(&["j1".into(), "j2".into()]);
+        let mut seen = Vec::new();
+        e.each::<()>(&record(), |m, _| {
+            seen.push(m.channel);
+            Ok(())
+        })
+        .unwrap();
+        assert_eq!(seen, [JOINT_STATES, TWIST, POSE, RATES, STATUS, TIMINGS, TICK]);
+    }
+
+    #[test]
+    fn every_schema_names_the_definitions_it_uses() {
+        for c in CHANNELS {
+            let text = (c.definition)();
+            for line in text
+                .lines()
+                .filter(|l| !l.starts_with('#') && !l.starts_with("MSG:"))
+            {
+                let Some(ty) = line.split_whitespace().next() else {
+                    continue;
+                };
+                let base = ty.split('[').next().unwrap_or(ty);
+                if base.contains('/') {
+                    assert!(
+                        text.contains(&format!("MSG: {base}\n")),
+                        "{}: {base} used but not defined",
+                        c.topic
+                    );
+                }
+            }
+        }
+    }
+}
