@@ -338,6 +338,40 @@ fn the_real_loop_with_default_options_allocates_only_iceoryx2_loans() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// The real loop recording every tick to MCAP files (`run --record`): the push into the
+/// recorder's ring allocates nothing; the loop thread's allocations are iceoryx2's loans.
+#[test]
+fn the_real_loop_recording_every_tick_allocates_only_iceoryx2_loans() {
+    use servoloop::cli::args::RunArgs;
+    use servoloop::daemon::Daemon;
+    let prefix = format!("sltallocrec{}_", std::process::id());
+    let _g = Cleanup(prefix.clone());
+    let dir = std::env::temp_dir().join(format!("servoloop-alloc-rec-{}", std::process::id()));
+    let mut args = RunArgs::default();
+    args.ipc.iceoryx_prefix = Some(prefix.clone());
+    args.recording.record = Some(dir.clone());
+    let config = servoloop::config::Config::default_irb1400();
+    let mut daemon = Daemon::start(&config, &args.daemon_options()).unwrap();
+    let (allocs, samples, ticks) = loop_allocations(&mut daemon, &prefix, Duration::from_secs(3));
+    assert!(ticks > 1_500, "{ticks} ticks");
+    assert_eq!(
+        allocs, samples,
+        "{allocs} allocations for {samples} published samples"
+    );
+    daemon.finish().unwrap();
+    // The recorder did write them (off the loop).
+    let files = servoloop::daemon::record::file::recordings(&dir, "servoloop-").unwrap();
+    assert_eq!(files.len(), 1, "{files:?}");
+    let rec = servoloop::tools::recording::read(&[dir.clone()]).unwrap();
+    assert!(
+        rec.ticks.len() as u64 > ticks,
+        "{} ticks recorded",
+        rec.ticks.len()
+    );
+    assert_eq!(rec.records_dropped, 0);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// The real loop in one of the modes that wait on the joint-state event, with `mode` and
 /// `phase_lock` (0 = off) from the command line's overrides, fed for 3 s after a 1 s
 /// warm-up: the loop thread allocates one block per published sample and nothing else.

@@ -166,6 +166,24 @@ fn counters(r: &mut Registry, s: &ServoStatus) {
     );
     counter(
         r,
+        "records_dropped",
+        "Tick records the flight recorder lost because its ring was full (contract v9)",
+        s.records_dropped,
+    );
+    counter(
+        r,
+        "record_write_failures",
+        "Recording or black-box files that could not be written (contract v9)",
+        s.record_write_failures,
+    );
+    gauge(
+        r,
+        "recorder",
+        "The flight recorder: 0 off, 1 black box in memory, 2 every tick to files (contract v9)",
+        f64::from(s.recorder),
+    );
+    counter(
+        r,
         "rejected_foreign_source",
         "Command samples rejected because another publisher is in control",
         s.rejected_foreign_source,

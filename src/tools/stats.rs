@@ -92,6 +92,17 @@ pub fn render(s: &ServoStatus) -> String {
             (_, n) => format!("  predictive fallbacks {n}"),
         }
     );
+    let _ = writeln!(
+        out,
+        "recorder {}  records dropped {}  write failures {}",
+        match s.recorder {
+            crate::contract::RECORDER_FILES => "recording every tick",
+            crate::contract::RECORDER_BLACK_BOX => "black box",
+            _ => "off",
+        },
+        s.records_dropped,
+        s.record_write_failures
+    );
     if s.joint_state_period > 0.0 || s.phase_lock != 0 {
         let _ = writeln!(
             out,
@@ -213,6 +224,10 @@ pub fn status_json(s: &ServoStatus) -> serde_json::Value {
         ("samples_skipped", s.samples_skipped),
         ("wake_fallbacks", s.wake_fallbacks),
         ("wake_state", u64::from(s.wake_state)),
+        // Contract version 9.
+        ("records_dropped", s.records_dropped),
+        ("record_write_failures", s.record_write_failures),
+        ("recorder", u64::from(s.recorder)),
     ] {
         v[k] = x.into();
     }

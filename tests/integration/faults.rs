@@ -386,6 +386,8 @@ fn only_the_loop_thread_is_real_time() {
         }
     }
     assert!(threads.iter().any(|t| t.1 == "servoloop-telem"), "{threads:?}");
+    // The default black box's recorder: normal priority, every CPU, like the telemetry.
+    assert!(threads.iter().any(|t| t.1 == "servoloop-rec"), "{threads:?}");
     drop(d);
     let _ = std::fs::remove_dir_all("/tmp/servoloop-threads-test");
 }
@@ -413,23 +415,40 @@ fn loop_io(pid: u32) -> (u64, u64) {
 /// call at all in that time: the telemetry thread does all of it.
 #[test]
 fn the_loop_thread_does_no_io_with_the_default_options() {
-    let prefix = unique_prefix("loopio");
+    loop_thread_io_check("loopio", &[]);
+}
+
+/// The same with `--record`: the recorder thread writes the MCAP files meanwhile, the
+/// loop thread still makes no read or write system call.
+#[test]
+fn the_loop_thread_does_no_io_while_every_tick_is_recorded() {
+    let dir = std::env::temp_dir().join(format!("servoloop-loopio-rec-{}", std::process::id()));
+    loop_thread_io_check("loopiorec", &["--record".into(), dir.display().to_string()]);
+    let rec = servoloop::tools::recording::read(&[dir.clone()]).unwrap();
+    assert!(rec.ticks.len() > 10_000, "{} ticks recorded", rec.ticks.len());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+fn loop_thread_io_check(tag: &str, extra: &[String]) {
+    let prefix = unique_prefix(tag);
     let _g = PrefixGuard(prefix.clone());
-    let dir = std::env::temp_dir().join(format!("servoloop-loopio-{}", std::process::id()));
+    let dir = std::env::temp_dir().join(format!("servoloop-{tag}-{}", std::process::id()));
+    let mut args = vec![
+        "run".into(),
+        "--iceoryx-prefix".into(),
+        prefix.clone(),
+        "--histogram-dir".into(),
+        dir.display().to_string(),
+    ];
+    args.extend_from_slice(extra);
     let d = servoloop::tools::child::Child::spawn(
         "daemon",
         std::path::Path::new(env!("CARGO_BIN_EXE_servoloop")),
-        &[
-            "run".into(),
-            "--iceoryx-prefix".into(),
-            prefix.clone(),
-            "--histogram-dir".into(),
-            dir.display().to_string(),
-        ],
+        &args,
         Some("info"),
     )
     .unwrap();
-    let mut c = Client::controller(&prefix, "test-loopio");
+    let mut c = Client::controller(&prefix, &format!("test-{tag}"));
     c.q = home();
     c.pump_until(T, "serving", |_| {}, |r, _| r.joint_state_seq > 100);
     let pid = d.id();

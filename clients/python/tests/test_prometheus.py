@@ -93,17 +93,22 @@ def test_metrics_page_parses_and_matches_the_status(daemon, prefix):
     assert value("servoloop_joint_states", answer="answered") >= status.samples_answered > 100
     assert value("servoloop_wake_state") == status.wake_state == sc.WAKE_STATE_AS_CONFIGURED
     assert value("servoloop_wake_fallbacks") == status.wake_fallbacks == 0
+    # Contract v9: the default recorder is the black box, and it keeps up.
+    assert value("servoloop_recorder") == status.recorder == sc.RECORDER_BLACK_BOX
+    assert value("servoloop_records_dropped") == status.records_dropped == 0
+    assert value("servoloop_record_write_failures") == status.record_write_failures == 0
     for name in ["servoloop_rejected_foreign_source", "servoloop_send_failures",
                  "servoloop_notify_failures", "servoloop_receive_failures", "servoloop_missed_periods",
                  "servoloop_joint_state_arrivals", "servoloop_hard_stops",
                  "servoloop_collision_limited_ticks", "servoloop_tool_speed_limited_ticks",
-                 "servoloop_obstacle_tables", "servoloop_joint_states", "servoloop_wake_fallbacks"]:
+                 "servoloop_obstacle_tables", "servoloop_joint_states", "servoloop_wake_fallbacks",
+                 "servoloop_records_dropped", "servoloop_record_write_failures"]:
         assert families[name].type == "counter", name
     for name in ["servoloop_status_code", "servoloop_sigma_min", "servoloop_damping", "servoloop_scale",
                  "servoloop_joint_state_period_seconds", "servoloop_clock_drift_ppm",
                  "servoloop_pose_error_meters", "servoloop_pose_error_radians",
                  "servoloop_min_distance_meters", "servoloop_min_pair_kind", "servoloop_dynamic_obstacles",
-                 "servoloop_wake_state"]:
+                 "servoloop_wake_state", "servoloop_recorder"]:
         assert families[name].type == "gauge", name
     # The shipped default, the phase lock, learns the joint-state period (contract v3):
     # this client's, about 1 ms (its sleeps of 1 ms plus the work around them); the fit

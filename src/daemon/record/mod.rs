@@ -240,6 +240,13 @@ mod tests {
     }
 
     #[test]
+    fn a_record_is_608_bytes_every_contract_message_whole() {
+        // 7 words of tick and times, then JointState 152, TwistCommand 72,
+        // JointJogCommand 88, PoseCommand 80, JointRates 160: what a push copies.
+        assert_eq!(std::mem::size_of::<TickRecord>(), 608);
+    }
+
+    #[test]
     fn the_ring_holds_half_a_second_at_the_loop_rate() {
         assert_eq!(ring_capacity(1000.0), 1024);
         assert_eq!(ring_capacity(10_000.0), 8192);
