@@ -1,32 +1,49 @@
 //! The flight recorder's cost on the loop thread (docs/recording.md):
 //!
-//! - `record/push`: one tick's record (a full 608-byte `TickRecord`, every input present)
-//!   pushed into the ring, the consumer draining between batches outside the timing, as
-//!   the recorder thread does between the loop's ticks;
+//! - `record/push`: what the loop adds to a tick: the record built from the tick's inputs
+//!   and output (`TickRecord::of`, every input present: all 608 bytes copied) and pushed
+//!   into the ring, the consumer draining between batches outside the timing, as the
+//!   recorder thread does between the loop's ticks;
 //! - `record/push_full`: a push into a full ring (the record dropped and counted), the
 //!   cost when the recorder falls behind;
 //! - `record/encode`: the recorder thread's work per tick (every message's CDR), which
 //!   is off the loop thread; beside it for scale.
 
 use criterion::{Criterion, criterion_group, criterion_main};
+use servoloop::contract::{JointJogCommand, JointRates, JointState, PoseCommand, TwistCommand};
 use servoloop::daemon::record::messages::Encoder;
-use servoloop::daemon::record::{self, HAS_JOG, HAS_JOINT_STATE, HAS_POSE, HAS_TWIST, TickRecord};
+use servoloop::daemon::record::{self, TickRecord};
+use servoloop::servo::step::Inputs;
 use std::hint::black_box;
 use std::time::{Duration, Instant};
 
-fn a_record(tick: u64) -> TickRecord {
-    let mut r = TickRecord {
-        tick,
-        wake_ns: tick * 100_000,
-        input_ns: tick * 100_000 + 2_000,
-        output_ns: tick * 100_000 + 9_000,
-        sent_ns: tick * 100_000 + 11_000,
-        present: HAS_JOINT_STATE | HAS_TWIST | HAS_JOG | HAS_POSE,
-        ..TickRecord::default()
+fn inputs() -> Inputs {
+    let mut js = JointState {
+        seq: 9,
+        stamp_ns: 1_000,
+        dof: 6,
+        ..JointState::default()
     };
-    r.joint_state.position = [0.1; 8];
-    r.rates.velocity = [0.2; 8];
-    r
+    js.position = [0.1; 8];
+    Inputs {
+        joint_state: Some(js),
+        twist: Some(TwistCommand::default()),
+        jog: Some(JointJogCommand::default()),
+        pose: Some(PoseCommand::default()),
+    }
+}
+
+fn a_record(tick: u64) -> TickRecord {
+    let mut rates = JointRates::default();
+    rates.velocity = [0.2; 8];
+    TickRecord::of(
+        &inputs(),
+        0,
+        false,
+        &rates,
+        tick,
+        [tick, tick + 2, tick + 9, tick + 11],
+    )
 }
 
 fn bench_record(c: &mut Criterion) {
@@ -37,14 +54,14 @@ fn bench_record(c: &mut Criterion) {
         b.iter_custom(|iters| {
             let mut total = Duration::ZERO;
             let mut done = 0;
+            let (inputs, mut rates) = (inputs(), JointRates::default());
             while done < iters {
                 let n = batch.min(iters - done);
-                let r = a_record(done);
                 let t = Instant::now();
                 for i in 0..n {
-                    let mut r = r;
-                    r.tick = i;
-                    tx.push(black_box(r), None);
+                    rates.seq = i;
+                    let r = TickRecord::of(black_box(&inputs), 0, false, black_box(&rates), i, [i, i, i, i]);
+                    tx.push(r, None);
                 }
                 total += t.elapsed();
                 while rx.ticks.pop().is_ok() {}

@@ -325,37 +325,6 @@ fn receive(ports: &Ports, ls: &mut LoopState, servo: &mut Servo, now: u64) -> (I
     )
 }
 
-/// The tick's record for the flight recorder: what the step took and gave.
-fn record_of(
-    inputs: &Inputs,
-    received: &Received,
-    out: &JointRates,
-    tick: u64,
-    times: [u64; 4],
-) -> TickRecord {
-    let bit = |on: bool, bit: u32| if on { bit } else { 0 };
-    let present = bit(inputs.joint_state.is_some(), record::HAS_JOINT_STATE)
-        | bit(inputs.twist.is_some(), record::HAS_TWIST)
-        | bit(inputs.jog.is_some(), record::HAS_JOG)
-        | bit(inputs.pose.is_some(), record::HAS_POSE)
-        | bit(received.table.is_some(), record::HAS_OBSTACLES);
-    TickRecord {
-        tick,
-        wake_ns: times[0],
-        input_ns: times[1],
-        output_ns: times[2],
-        sent_ns: times[3],
-        present,
-        foreign: received.foreign,
-        dropped_before: 0,
-        joint_state: inputs.joint_state.unwrap_or_default(),
-        twist: inputs.twist.unwrap_or_default(),
-        jog: inputs.jog.unwrap_or_default(),
-        pose: inputs.pose.unwrap_or_default(),
-        rates: *out,
-    }
-}
-
 /// One tick after the wake-up at `wake` (ns). Returns what it received (the arrival
 /// predictor needs the joint state's seq; the cache warm-up replays the inputs).
 pub(super) fn tick(
@@ -387,9 +356,10 @@ pub(super) fn tick(
     }
 
     if let Some(rec) = &mut ls.record {
-        let r = record_of(
+        let r = TickRecord::of(
             &inputs,
-            &received,
+            received.foreign,
+            received.table.is_some(),
             &out.rates,
             servo.counters.ticks,
             [wake, t_in, t_out, t_sent],

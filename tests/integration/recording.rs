@@ -257,15 +257,28 @@ fn a_rotated_recording_keeps_its_directory_within_the_bound() {
     let mut most = 0u64;
     let mut names = std::collections::BTreeSet::new();
     let start = Instant::now();
+    let mut rss_early = None;
     while start.elapsed() < Duration::from_secs(12) {
         std::thread::sleep(Duration::from_millis(200));
+        if rss_early.is_none() && start.elapsed() > Duration::from_secs(4) {
+            rss_early = Some(rss_kib(daemon.id()));
+        }
         let listed = servoloop::daemon::record::file::recordings(&rec, "servoloop-").unwrap_or_default();
         most = most.max(listed.iter().map(|(_, n)| n).sum());
         names.extend(listed.into_iter().map(|(p, _)| p));
     }
+    let rss_late = rss_kib(daemon.id());
     let _ = sim.stop(Duration::from_secs(5));
     let out = daemon.stop(Duration::from_secs(10));
     assert_eq!(out.code, Some(0), "{}", out.stderr);
+    // Memory is flat across rotations: the writer's indexes go with each file. 4 MiB is
+    // what a few chunk buffers and the allocator's slack may move; a leak of the records
+    // themselves would be 8 MiB more by now (100 bytes a tick at 4 kHz for 8 s).
+    let early = rss_early.unwrap();
+    assert!(
+        rss_late < early + 4096,
+        "RSS {early} KiB at 4 s, {rss_late} KiB at 12 s"
+    );
     let left = servoloop::daemon::record::file::recordings(&rec, "servoloop-").unwrap();
     assert!(
         names.len() >= 5,
@@ -326,4 +339,14 @@ fn every_shipped_configuration_comes_back_unchanged_from_what_a_recording_stores
         assert_eq!(back.collision(), c.collision(), "{name}");
         assert_eq!(back.recorded(), c.recorded(), "{name}");
     }
+}
+
+/// The resident set of a process (KiB).
+fn rss_kib(pid: u32) -> u64 {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap();
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+        .unwrap()
 }

@@ -21,6 +21,7 @@ pub mod messages;
 pub mod thread;
 
 use crate::contract::{JointJogCommand, JointRates, JointState, ObstacleTable, PoseCommand, TwistCommand};
+use crate::servo::step::Inputs;
 
 /// [`TickRecord::present`]: which inputs arrived this tick.
 pub const HAS_JOINT_STATE: u32 = 1;
@@ -54,6 +55,43 @@ pub struct TickRecord {
     pub pose: PoseCommand,
     /// What the step published.
     pub rates: JointRates,
+}
+
+impl TickRecord {
+    /// The tick's record: what the step took (`inputs`, the `foreign` samples, whether a
+    /// table was offered) and gave (`rates`), at the tick's four clock readings (wake-up,
+    /// the step's now, after the step, after the send).
+    #[inline]
+    pub fn of(
+        inputs: &Inputs,
+        foreign: u32,
+        table: bool,
+        rates: &JointRates,
+        tick: u64,
+        times: [u64; 4],
+    ) -> Self {
+        let bit = |on: bool, bit: u32| if on { bit } else { 0 };
+        let present = bit(inputs.joint_state.is_some(), HAS_JOINT_STATE)
+            | bit(inputs.twist.is_some(), HAS_TWIST)
+            | bit(inputs.jog.is_some(), HAS_JOG)
+            | bit(inputs.pose.is_some(), HAS_POSE)
+            | bit(table, HAS_OBSTACLES);
+        Self {
+            tick,
+            wake_ns: times[0],
+            input_ns: times[1],
+            output_ns: times[2],
+            sent_ns: times[3],
+            present,
+            foreign,
+            dropped_before: 0,
+            joint_state: inputs.joint_state.unwrap_or_default(),
+            twist: inputs.twist.unwrap_or_default(),
+            jog: inputs.jog.unwrap_or_default(),
+            pose: inputs.pose.unwrap_or_default(),
+            rates: *rates,
+        }
+    }
 }
 
 /// An obstacle table and the tick that took it.
