@@ -34,8 +34,10 @@ fn inputs() -> Inputs {
 }
 
 fn a_record(tick: u64) -> TickRecord {
-    let mut rates = JointRates::default();
-    rates.velocity = [0.2; 8];
+    let rates = JointRates {
+        velocity: [0.2; 8],
+        ..JointRates::default()
+    };
     TickRecord::of(
         &inputs(),
         0,

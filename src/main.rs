@@ -32,6 +32,7 @@ struct DemoFailed(String);
 fn run(a: RunArgs, config: &ConfigSource) -> anyhow::Result<()> {
     a.validate()?;
     let config = Config::load(config, &a.overrides())?;
+    a.validate_for_rate(config.servo().rate_hz)?;
     install_signal_handlers();
     match servoloop::daemon::run(&config, &a.daemon_options(), &SHUTDOWN) {
         Ok(_) => Ok(()),

@@ -362,7 +362,7 @@ fn the_real_loop_recording_every_tick_allocates_only_iceoryx2_loans() {
     // The recorder did write them (off the loop).
     let files = servoloop::daemon::record::file::recordings(&dir, "servoloop-").unwrap();
     assert_eq!(files.len(), 1, "{files:?}");
-    let rec = servoloop::tools::recording::read(&[dir.clone()]).unwrap();
+    let rec = servoloop::tools::recording::read(std::slice::from_ref(&dir)).unwrap();
     assert!(
         rec.ticks.len() as u64 > ticks,
         "{} ticks recorded",

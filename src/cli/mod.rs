@@ -60,6 +60,9 @@ impl IpcArgs {
     }
 }
 
+/// The black box's largest window, in ticks: 2^20 (640 MB).
+pub const MAX_BLACK_BOX_RECORDS: u64 = 1 << 20;
+
 impl RunArgs {
     /// Every configuration key `run` overrides.
     pub fn overrides(&self) -> Overrides {
@@ -107,6 +110,22 @@ impl RunArgs {
             }),
             None => None,
         }
+    }
+
+    /// The black box at the loop's rate fits in memory: at most
+    /// [`MAX_BLACK_BOX_RECORDS`] records (608 bytes each, allocated and locked at start).
+    pub fn validate_for_rate(&self, rate_hz: f64) -> Result<(), UsageError> {
+        let r = &self.recording;
+        let records = (r.black_box_seconds * rate_hz).ceil();
+        if r.record.is_none() && records > MAX_BLACK_BOX_RECORDS as f64 {
+            return Err(UsageError(format!(
+                "--black-box-seconds {} at {rate_hz} Hz keeps {records} ticks in memory ({:.0} MB): \
+                 at most {MAX_BLACK_BOX_RECORDS}; use --record DIR for longer",
+                r.black_box_seconds,
+                records * std::mem::size_of::<crate::daemon::record::TickRecord>() as f64 / 1e6
+            )));
+        }
+        Ok(())
     }
 
     /// The checks between flags that clap does not make.

@@ -70,7 +70,7 @@ pub fn svg(ticks: &[TickRecord], joint_names: &[String], title: &str) -> String 
         let _ = writeln!(s, r#"<text x="{LEFT}" y="60">no ticks in this span</text></svg>"#);
         return s;
     };
-    let seconds = (last.wake_ns - first.wake_ns) as f64 * 1e-9;
+    let seconds = last.wake_ns.saturating_sub(first.wake_ns) as f64 * 1e-9;
     let dof = joint_names.len().clamp(1, MAX_JOINTS);
     let x = |c: usize| LEFT + c as f64 * WIDTH / COLUMNS as f64;
 

@@ -424,7 +424,7 @@ fn the_loop_thread_does_no_io_with_the_default_options() {
 fn the_loop_thread_does_no_io_while_every_tick_is_recorded() {
     let dir = std::env::temp_dir().join(format!("servoloop-loopio-rec-{}", std::process::id()));
     loop_thread_io_check("loopiorec", &["--record".into(), dir.display().to_string()]);
-    let rec = servoloop::tools::recording::read(&[dir.clone()]).unwrap();
+    let rec = servoloop::tools::recording::read(std::slice::from_ref(&dir)).unwrap();
     assert!(rec.ticks.len() > 10_000, "{} ticks recorded", rec.ticks.len());
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -350,3 +350,72 @@ fn rss_kib(pid: u32) -> u64 {
         .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
         .unwrap()
 }
+
+#[test]
+fn files_that_are_not_servoloop_recordings_are_refused_with_their_name_and_exit_2() {
+    let dir = TempDir::new("rec-bad");
+    let garbage = dir.0.join("garbage.mcap");
+    std::fs::write(&garbage, b"not an mcap file at all").unwrap();
+    // The magic and a header, then nothing: an MCAP file that is not ours.
+    let foreign = dir.0.join("foreign.mcap");
+    {
+        let mut w =
+            mcap::Writer::new(std::io::BufWriter::new(std::fs::File::create(&foreign).unwrap())).unwrap();
+        w.finish().unwrap();
+    }
+    let truncated = dir.0.join("truncated.mcap");
+    std::fs::write(&truncated, &mcap::MAGIC[..5]).unwrap();
+    for (file, why) in [
+        (&garbage, "not an MCAP file"),
+        (&foreign, "not a servoloop recording"),
+        (&truncated, "not an MCAP file"),
+    ] {
+        for cmd in ["replay", "plot"] {
+            let out = servoloop().arg(cmd).arg(file).output().unwrap();
+            let err = String::from_utf8_lossy(&out.stderr);
+            assert_eq!(out.status.code(), Some(2), "{cmd} {}: {err}", file.display());
+            assert!(
+                err.contains(&file.display().to_string()) && err.contains(why),
+                "{cmd}: {err}"
+            );
+        }
+    }
+    let empty = dir.0.join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    let out = servoloop().arg("replay").arg(&empty).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no servoloop recording"));
+}
+
+#[test]
+fn a_black_box_that_would_not_fit_in_memory_is_refused_before_the_daemon_starts() {
+    let out = servoloop()
+        .args([
+            "run",
+            "--rate",
+            "20000",
+            "--black-box-seconds",
+            "600",
+            "--duration",
+            "1",
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("--black-box-seconds 600 at 20000 Hz"), "{err}");
+    let out = servoloop()
+        .args([
+            "run",
+            "--record",
+            "/tmp/x",
+            "--record-file-bytes",
+            "4194304",
+            "--record-max-bytes",
+            "4194304",
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("less than twice --record-file-bytes"));
+}
