@@ -1,7 +1,7 @@
 //! The flight recorder's cost on the loop thread (docs/recording.md):
 //!
 //! - `record/push`: what the loop adds to a tick: the record built from the tick's inputs
-//!   and output (`TickRecord::of`, every input present: all 608 bytes copied) and pushed
+//!   and output (`TickRecord::of`, every input present: all 592 bytes copied) and pushed
 //!   into the ring, the consumer draining between batches outside the timing, as the
 //!   recorder thread does between the loop's ticks;
 //! - `record/push_full`: a push into a full ring (the record dropped and counted), the

@@ -60,7 +60,7 @@ impl IpcArgs {
     }
 }
 
-/// The black box's largest window, in ticks: 2^20 (640 MB).
+/// The black box's largest window, in ticks: 2^20 (621 MB).
 pub const MAX_BLACK_BOX_RECORDS: u64 = 1 << 20;
 
 impl RunArgs {
@@ -113,7 +113,7 @@ impl RunArgs {
     }
 
     /// The black box at the loop's rate fits in memory: at most
-    /// [`MAX_BLACK_BOX_RECORDS`] records (608 bytes each, allocated and locked at start).
+    /// [`MAX_BLACK_BOX_RECORDS`] records (592 bytes each, allocated and locked at start).
     pub fn validate_for_rate(&self, rate_hz: f64) -> Result<(), UsageError> {
         let r = &self.recording;
         let records = (r.black_box_seconds * rate_hz).ceil();

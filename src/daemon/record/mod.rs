@@ -278,10 +278,10 @@ mod tests {
     }
 
     #[test]
-    fn a_record_is_608_bytes_every_contract_message_whole() {
-        // 7 words of tick and times, then JointState 152, TwistCommand 72,
-        // JointJogCommand 88, PoseCommand 80, JointRates 160: what a push copies.
-        assert_eq!(std::mem::size_of::<TickRecord>(), 608);
+    fn a_record_is_592_bytes_every_contract_message_whole() {
+        // 56 bytes of tick, times and counts, then JointState 152, TwistCommand 72,
+        // JointJogCommand 88, PoseCommand 80, JointRates 144: what a push copies.
+        assert_eq!(std::mem::size_of::<TickRecord>(), 592);
     }
 
     #[test]
