@@ -286,10 +286,11 @@ fn a_rotated_recording_keeps_its_directory_within_the_bound() {
         names.len()
     );
     assert!(left.len() < names.len(), "nothing was removed: {left:?}");
-    // The bound holds at every look, the file being written included: a file ends at the
-    // first chunk past --record-file-bytes (a chunk compresses 1 MiB to well under that).
+    // The bound holds at every look, the file being written included, give or take the
+    // chunk that carries a file past --record-file-bytes (1 MiB of messages compressed:
+    // well under 1 MiB).
     assert!(
-        most <= total_max + file_max,
+        most <= total_max + (1 << 20),
         "{most} bytes on disk, bound {total_max}"
     );
     // Every file left is complete and readable.
