@@ -18,6 +18,7 @@ pub mod blackbox;
 pub mod cdr;
 pub mod file;
 pub mod messages;
+pub mod schemas;
 pub mod thread;
 
 use crate::contract::{JointJogCommand, JointRates, JointState, ObstacleTable, PoseCommand, TwistCommand};
