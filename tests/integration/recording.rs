@@ -420,3 +420,44 @@ fn a_black_box_that_would_not_fit_in_memory_is_refused_before_the_daemon_starts(
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("less than twice --record-file-bytes"));
 }
+
+#[test]
+fn a_daemon_dropped_without_finish_still_closes_its_recording() {
+    use servoloop::config::{Config, Overrides};
+    let prefix = unique_prefix("recdrop");
+    let _g = PrefixGuard(prefix.clone());
+    let dir = TempDir::new("recdrop");
+    let mut args = servoloop::cli::args::RunArgs::default();
+    args.ipc.iceoryx_prefix = Some(prefix);
+    args.recording.record = Some(dir.0.clone());
+    // No SCHED_FIFO and no mlockall for this test's thread: it shares the test binary.
+    let overrides = Overrides {
+        fifo_priority: Some(0),
+        no_mlock: true,
+        ..Overrides::default()
+    };
+    let config =
+        Config::from_toml(servoloop::config::DEFAULT_CONFIG_TOML, "irb1400.toml", &overrides).unwrap();
+    let never = std::sync::atomic::AtomicBool::new(false);
+    let mut daemon = servoloop::daemon::Daemon::start(&config, &args.daemon_options()).unwrap();
+    for _ in 0..200 {
+        assert!(daemon.tick(&never));
+    }
+    drop(daemon);
+    // The recorder sees the loop's end of the ring gone, drains it and closes the file
+    // with its summary, as at a normal stop.
+    let start = Instant::now();
+    loop {
+        let rec = servoloop::tools::recording::read(std::slice::from_ref(&dir.0));
+        if let Ok(rec) = &rec
+            && rec.cut_short.is_empty()
+            && rec.ticks.len() == 200
+        {
+            let bytes = std::fs::read(&rec.files[0]).unwrap();
+            assert!(bytes.ends_with(mcap::MAGIC), "the file has its footer");
+            break;
+        }
+        assert!(start.elapsed() < Duration::from_secs(5), "{rec:?}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}

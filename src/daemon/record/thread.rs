@@ -222,7 +222,9 @@ impl Worker {
             if dump_requested() {
                 self.write_black_box(Reason::Signal);
             }
-            if stopping {
+            // A daemon dropped without `finish` drops the loop's end of the ring: what was
+            // pushed is drained above, and the file is closed as at a normal stop.
+            if stopping || rx.ticks.is_abandoned() {
                 break;
             }
             std::thread::sleep(DRAIN_PERIOD);
