@@ -269,8 +269,15 @@ fn a_rotated_recording_keeps_its_directory_within_the_bound() {
     }
     let rss_late = rss_kib(daemon.id());
     let _ = sim.stop(Duration::from_secs(5));
+    // The joint state goes stale (state_timeout): the log names the file that holds it.
+    std::thread::sleep(Duration::from_millis(500));
     let out = daemon.stop(Duration::from_secs(10));
     assert_eq!(out.code, Some(0), "{}", out.stderr);
+    assert!(
+        out.stderr.contains("status STALE_JOINT_STATE at tick") && out.stderr.contains("in the recording"),
+        "{}",
+        out.stderr
+    );
     // Memory is flat across rotations: the writer's indexes go with each file. 4 MiB is
     // what a few chunk buffers and the allocator's slack may move; a leak of the records
     // themselves would be 8 MiB more by now (100 bytes a tick at 4 kHz for 8 s).

@@ -243,8 +243,12 @@ impl Worker {
         self.dropped = r.dropped_before;
         match &self.mode {
             RecorderMode::Files(rot) => {
-                let rot = rot.clone();
-                self.write_file(&rot, r, table);
+                let max = rot.file_max_bytes;
+                self.write_file(max, r, table);
+                // A fault entered: the log says which file holds it.
+                if let Some(reason) = self.trigger.observe(r, 0) {
+                    self.write_black_box(reason);
+                }
             }
             RecorderMode::BlackBox { .. } => {
                 if let Some(w) = &mut self.window {
@@ -284,12 +288,18 @@ impl Worker {
         }
     }
 
-    fn write_file(&mut self, rot: &Rotation, r: &TickRecord, table: Option<&TableRecord>) {
+    /// Writes `r` to the current file (opening the next one first when there is none),
+    /// and closes the file once it holds `file_max_bytes`.
+    fn write_file(&mut self, file_max_bytes: u64, r: &TickRecord, table: Option<&TableRecord>) {
         if self.file.is_none() {
             if self.retry_at.is_some_and(|t| Instant::now() < t) {
                 return;
             }
-            match self.open_next(rot, r.tick) {
+            let RecorderMode::Files(rot) = &self.mode else {
+                return;
+            };
+            let rot = rot.clone();
+            match self.open_next(&rot, r.tick) {
                 Ok(f) => {
                     tracing::info!(file = %f.path().display(), "recording");
                     self.file = Some(f);
@@ -309,7 +319,7 @@ impl Worker {
         }
         let result = result.and_then(|()| f.write_tick(&mut self.enc, r));
         self.out.ticks_written += u64::from(result.is_ok());
-        let full = f.bytes() >= rot.file_max_bytes;
+        let full = f.bytes() >= file_max_bytes;
         if let Err(e) = result {
             self.file = None;
             self.failed(&e);
@@ -351,6 +361,7 @@ impl Worker {
             self.window = Some(window);
             return;
         }
+        let end = self.end_meta();
         let enc = &mut self.enc;
         let first = window.iter().next().map_or(0, |r| r.tick);
         let written = (|| -> Result<PathBuf, RecordError> {
@@ -387,7 +398,6 @@ impl Worker {
                 }
                 f.write_tick(enc, r)?;
             }
-            let end = BTreeMap::from([("records_dropped".to_string(), self.dropped.to_string())]);
             f.finish(&end)
         })();
         match written {
