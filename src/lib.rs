@@ -7,6 +7,7 @@
 //!   joint limits; the damped least-squares solve (SVD reference, certified fast path).
 //! - [`config`]: TOML -> validated, read-only [`Config`].
 //! - [`contract`]: the wire types, names and codes (data only, no I/O). Public API.
+//! - [`ros2`]: ROS 2 on the wire: CDR, the messages, type hashes, rmw_zenoh's names.
 //! - [`servo`]: the pure step, `(state, inputs, now) -> output`, and one-pose analysis.
 //! - [`sys`]: the clock, real-time setup, signals. [`ipc`]: iceoryx2 ports and QoS.
 //! - [`daemon`]: the loop around the step (wake strategies, tick, histograms).
@@ -26,6 +27,7 @@ pub mod contract;
 pub mod daemon;
 pub mod ipc;
 pub mod kinematics;
+pub mod ros2;
 pub mod servo;
 pub mod solver;
 pub mod sys;

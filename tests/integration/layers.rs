@@ -13,6 +13,7 @@ const LAYERS: &[&str] = &[
     "collision",
     "config",
     "contract",
+    "ros2",
     "servo",
     "sys",
     "ipc",
@@ -51,7 +52,7 @@ fn imports(module: &str) -> BTreeSet<String> {
         for (i, _) in text.match_indices("crate::") {
             let name: String = text[i + 7..]
                 .chars()
-                .take_while(|c| c.is_ascii_lowercase() || *c == '_')
+                .take_while(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || *c == '_')
                 .collect();
             if !name.is_empty() && name != module {
                 found.insert(name);

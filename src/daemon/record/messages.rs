@@ -2,13 +2,13 @@
 //! [`super::schemas`]): a tick record into its messages, and `/servoloop/tick` and
 //! `/servoloop/obstacles` back into records for `replay`.
 
-use super::cdr::{CdrError, CdrReader, CdrWriter};
 use super::{HAS_JOG, HAS_JOINT_STATE, HAS_POSE, HAS_TWIST, TableRecord, TickRecord};
 use crate::contract::MAX_OBSTACLE_ENTRIES;
 use crate::contract::{
     FRAME_TOOL, JointJogCommand, JointRates, JointState, MAX_JOINTS, ObstacleEntry, ObstacleTable,
     PoseCommand, TwistCommand,
 };
+use crate::ros2::cdr::{CdrError, CdrReader, CdrWriter};
 
 pub use super::schemas::*;
 

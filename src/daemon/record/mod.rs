@@ -15,7 +15,6 @@
 //! status and in the file; the loop never waits for the recorder.
 
 pub mod blackbox;
-pub mod cdr;
 pub mod file;
 pub mod messages;
 pub mod schemas;

@@ -3,10 +3,11 @@
 //! header; a string is a `u32` length that counts its terminating NUL, the bytes, the NUL;
 //! a sequence is a `u32` count and its elements; a fixed array is its elements.
 //!
-//! Written by hand rather than with a serde CDR crate: the recorder writes every message
-//! into one reused buffer (no allocation per message), and the handful of message types
-//! the recorder writes need nothing more. The Python suite checks the bytes against
-//! rosbags' own serializer.
+//! Written by hand rather than with a serde CDR crate: the recorder and the ROS 2 bridge
+//! write every message into one reused buffer and read strings and sequences borrowed
+//! from the received bytes (no allocation per message), and the handful of message types
+//! they carry need nothing more. The Python suite checks the bytes against rosbags' own
+//! serializer and deserializer.
 
 /// The encapsulation header of little-endian plain CDR.
 pub const HEADER_LE: [u8; 4] = [0x00, 0x01, 0x00, 0x00];
@@ -102,6 +103,10 @@ pub enum CdrError {
     Truncated(usize),
     #[error("a sequence of {0} elements, more than the message can hold")]
     Length(u32),
+    #[error("a string at byte {0} without its terminating NUL, or not UTF-8")]
+    String(usize),
+    #[error("{0} bytes after the last field")]
+    Trailing(usize),
 }
 
 /// Reads CDR written as [`CdrWriter`] writes it.
@@ -139,6 +144,9 @@ impl<'a> CdrReader<'a> {
     pub fn u8(&mut self) -> Result<u8, CdrError> {
         Ok(self.take(1, 1)?[0])
     }
+    pub fn i8(&mut self) -> Result<i8, CdrError> {
+        Ok(self.take(1, 1)?[0] as i8)
+    }
     pub fn u32(&mut self) -> Result<u32, CdrError> {
         Ok(u32::from_le_bytes(
             self.take(4, 4)?.try_into().unwrap_or_default(),
@@ -163,6 +171,47 @@ impl<'a> CdrReader<'a> {
     pub fn f64_array(&mut self, out: &mut [f64]) -> Result<(), CdrError> {
         for x in out.iter_mut() {
             *x = self.f64()?;
+        }
+        Ok(())
+    }
+    /// A string, borrowed: its length counts the NUL, which must be there, and nothing
+    /// before it may be NUL or invalid UTF-8.
+    pub fn string(&mut self) -> Result<&'a str, CdrError> {
+        let at = self.pos + 4;
+        let n = self.u32()?;
+        if n as usize > self.data.len() {
+            return Err(CdrError::Length(n));
+        }
+        let raw = self.take(1, n as usize)?;
+        match raw.split_last() {
+            Some((0, text)) if !text.contains(&0) => {
+                std::str::from_utf8(text).map_err(|_| CdrError::String(at))
+            }
+            _ => Err(CdrError::String(at)),
+        }
+    }
+    /// A sequence's element count, refused above `max` (what the receiver can hold) or
+    /// above what the bytes left could hold at `min_size` bytes an element.
+    pub fn count(&mut self, max: usize, min_size: usize) -> Result<usize, CdrError> {
+        let n = self.u32()?;
+        let room = (self.data.len() - self.pos.min(self.data.len())) / min_size.max(1);
+        if n as usize > max || n as usize > room {
+            return Err(CdrError::Length(n));
+        }
+        Ok(n as usize)
+    }
+    /// A `float64[]` into the front of `out`: its length, or an error when longer.
+    pub fn f64_seq(&mut self, out: &mut [f64]) -> Result<usize, CdrError> {
+        let n = self.count(out.len(), 8)?;
+        self.f64_array(&mut out[..n])?;
+        Ok(n)
+    }
+    /// The message ends here: the bytes after the last field are at most the padding
+    /// rosbags and Fast CDR add to round the message to 4 bytes.
+    pub fn finish(&self) -> Result<(), CdrError> {
+        let left = self.data.len().saturating_sub(self.pos);
+        if left > 3 {
+            return Err(CdrError::Trailing(left));
         }
         Ok(())
     }
