@@ -189,8 +189,21 @@ fn demo(a: DemoArgs, config_path: &ConfigSource) -> anyhow::Result<()> {
 /// The bridge; a Zenoh configuration error exits 2 like any bad argument. Prints each
 /// robot's counters (JSON, one line per robot) when it stops.
 #[cfg(feature = "zenoh")]
-fn bridge(a: BridgeArgs) -> anyhow::Result<()> {
+fn bridge(a: BridgeArgs, config: &ConfigSource) -> anyhow::Result<()> {
     use servoloop::tools::bridge::session::{self, BridgeError};
+    if a.ros2.ros2 {
+        let config = Config::load(config, &Overrides::default())?;
+        let o = servoloop::tools::bridge::ros2::Ros2Options::new(&a, &config).map_err(UsageError)?;
+        install_signal_handlers();
+        return match servoloop::tools::bridge::ros2_session::run(&o, &SHUTDOWN) {
+            Ok(counters) => {
+                outln!("{counters}");
+                Ok(())
+            }
+            Err(e @ BridgeError::Config { .. }) => Err(UsageError(e.to_string()).into()),
+            Err(e) => Err(anyhow::Error::new(e).context("bridge --ros2")),
+        };
+    }
     install_signal_handlers();
     match session::run(&servoloop::tools::bridge::BridgeOptions::new(&a), &SHUTDOWN) {
         Ok(served) => {
@@ -225,11 +238,56 @@ fn bridge_bench(_: &bench::BenchOptions, _: bool) -> anyhow::Result<()> {
 }
 
 #[cfg(not(feature = "zenoh"))]
-fn bridge(_: BridgeArgs) -> anyhow::Result<()> {
+fn bridge(_: BridgeArgs, _: &ConfigSource) -> anyhow::Result<()> {
     Err(UsageError(
         "this servoloop was built without the bridge: cargo build --release --features zenoh".into(),
     )
     .into())
+}
+
+/// `ros2-msg`: type hashes, or stdin's lines converted one by one (exit 1 if any line
+/// could not be).
+fn ros2_msg(a: servoloop::cli::args::Ros2MsgArgs) -> anyhow::Result<()> {
+    use servoloop::tools::ros2msg;
+    use std::io::BufRead;
+    if a.types {
+        outln!("{}", ros2msg::types_json());
+        return Ok(());
+    }
+    let ty = a.msg_type.unwrap_or_default();
+    if !ros2msg::TYPES.contains(&ty.as_str()) {
+        return Err(UsageError(format!("--type: {}", ros2msg::MsgError::Type(ty))).into());
+    }
+    if a.decode == a.encode {
+        return Err(UsageError("say --decode or --encode".into()).into());
+    }
+    let mut failed = 0usize;
+    let mut buf = Vec::new();
+    for line in std::io::stdin().lock().lines() {
+        let line = line.context("reading stdin")?;
+        let result = if a.decode {
+            ros2msg::unhex(&line)
+                .ok_or_else(|| "not hex".to_string())
+                .and_then(|b| ros2msg::decode(&ty, &b).map_err(|e| e.to_string()))
+                .map(|v| v.to_string())
+        } else {
+            serde_json::from_str(&line)
+                .map_err(|e| e.to_string())
+                .and_then(|v| ros2msg::encode(&ty, &v, &mut buf).map_err(|e| e.to_string()))
+                .map(|()| ros2msg::hex(&buf))
+        };
+        match result {
+            Ok(out) => outln!("{out}"),
+            Err(e) => {
+                failed += 1;
+                outln!("{}", serde_json::json!({ "error": e }));
+            }
+        }
+    }
+    if failed > 0 {
+        return Err(DemoFailed(format!("{failed} lines could not be converted")).into());
+    }
+    Ok(())
 }
 
 fn contract(a: ContractArgs, config: &ConfigSource) -> anyhow::Result<()> {
@@ -294,7 +352,8 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Command::Stats(a) => stats(a, config),
         Command::Bench(a) => bench(a, config),
         Command::BenchPong(a) => bench_pong(a),
-        Command::Bridge(a) => bridge(a),
+        Command::Bridge(a) => bridge(a, config),
+        Command::Ros2Msg(a) => ros2_msg(a),
         Command::Contract(a) => contract(a, config),
         Command::Analyze(a) => analyze(a, config),
         Command::Collision(a) => collision(a, config),

@@ -18,6 +18,7 @@ use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
 
 pub use super::recording::{PlotArgs, RecordArgs, ReplayArgs};
+pub use super::ros2::{Ros2Args, Ros2MsgArgs};
 
 /// `servoloop run`'s default `--summary-interval` (s).
 pub const DEFAULT_SUMMARY_INTERVAL_S: f64 = 10.0;
@@ -59,6 +60,8 @@ impl Cli {
     }
 }
 
+// Parsed once per process: the size of the largest variant costs nothing.
+#[allow(clippy::large_enum_variant)]
 #[derive(Subcommand, Debug, Clone, PartialEq)]
 pub enum Command {
     /// Run the servo daemon (iceoryx2 services servoloop/ROBOT/...).
@@ -92,6 +95,8 @@ pub enum Command {
     Replay(ReplayArgs),
     /// Draw a recording's joint rates, sigma_min and status as an SVG.
     Plot(PlotArgs),
+    /// The bridge's ROS 2 messages: CDR to JSON and back, and their type hashes.
+    Ros2Msg(Ros2MsgArgs),
 }
 
 /// `servoloop bridge`'s default `--max-command-rate` (Hz per robot and command kind).
@@ -151,6 +156,8 @@ pub struct BridgeArgs {
     /// work it causes, off the daemon's CPU.
     #[arg(long, value_name = "CPU,...", value_delimiter = ',')]
     pub cpu: Vec<usize>,
+    #[command(flatten)]
+    pub ros2: Ros2Args,
 }
 
 impl Default for BridgeArgs {
@@ -171,6 +178,7 @@ impl Default for BridgeArgs {
             duration: None,
             nice: 10,
             cpu: Vec::new(),
+            ros2: Ros2Args::default(),
         }
     }
 }

@@ -161,5 +161,24 @@ impl ChildArgs for BridgeArgs {
         opt(argv, "--duration", self.duration);
         opt(argv, "--nice", Some(self.nice));
         opt(argv, "--cpu", (!self.cpu.is_empty()).then(|| list(&self.cpu)));
+        let r = &self.ros2;
+        flag(argv, "--ros2", r.ros2);
+        opt(argv, "--ros-domain", Some(r.ros_domain));
+        opt(argv, "--ros-namespace", Some(&r.ros_namespace));
+        opt(argv, "--ros-node-name", Some(&r.ros_node_name));
+        opt(argv, "--ros-twist-topic", Some(&r.ros_twist_topic));
+        opt(argv, "--ros-jog-topic", Some(&r.ros_jog_topic));
+        opt(argv, "--ros-pose-topic", Some(&r.ros_pose_topic));
+        opt(argv, "--ros-status-topic", Some(&r.ros_status_topic));
+        opt(argv, "--ros-rates-topic", Some(&r.ros_rates_topic));
+        opt(
+            argv,
+            "--ros-rates-joints",
+            (!r.ros_rates_joints.is_empty()).then(|| list(&r.ros_rates_joints)),
+        );
+        opt(argv, "--ros-joint-states-topic", Some(&r.ros_joint_states_topic));
+        flag(argv, "--ros-joint-states", r.ros_joint_states);
+        opt(argv, "--ros-base-frame", r.ros_base_frame.as_ref());
+        opt(argv, "--ros-tool-frame", r.ros_tool_frame.as_ref());
     }
 }

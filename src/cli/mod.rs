@@ -13,6 +13,7 @@ pub mod args;
 pub mod argv;
 mod parse;
 pub mod recording;
+pub mod ros2;
 
 use crate::config::{Config, ConfigError, ConfigSource, Overrides};
 use crate::daemon::DaemonOptions;

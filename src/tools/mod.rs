@@ -10,6 +10,7 @@ pub mod plot;
 pub mod recording;
 pub mod replay;
 pub mod report;
+pub mod ros2msg;
 pub mod scenario;
 pub mod send;
 pub mod sim;

@@ -250,6 +250,22 @@ fn bridge_args_round_trip_through_the_parser() {
             duration: Some(1.5),
             nice: 5,
             cpu: vec![0, 1],
+            ros2: servoloop::cli::args::Ros2Args {
+                ros2: true,
+                ros_domain: 42,
+                ros_namespace: "/cell1".into(),
+                ros_node_name: "arm".into(),
+                ros_twist_topic: "/teleop/twist".into(),
+                ros_jog_topic: "jog".into(),
+                ros_pose_topic: "~/pose".into(),
+                ros_status_topic: "~/s".into(),
+                ros_rates_topic: "/forward_velocity_controller/commands".into(),
+                ros_rates_joints: vec!["j2".into(), "j1".into()],
+                ros_joint_states_topic: "/robot/joint_states".into(),
+                ros_joint_states: true,
+                ros_base_frame: Some("world".into()),
+                ros_tool_frame: Some("flange".into()),
+            },
         },
     ] {
         assert_eq!(parse_back(None, &args).command, Command::Bridge(args));

@@ -17,6 +17,9 @@
 //! is built and tested in the default build too; the sessions are in `session.rs`, behind
 //! the `zenoh` feature.
 
+pub mod ros2;
+#[cfg(feature = "zenoh")]
+pub mod ros2_session;
 #[cfg(feature = "zenoh")]
 pub mod session;
 
@@ -109,6 +112,9 @@ pub enum Verdict {
     Stale,
     /// Over `max_command_rate`.
     RateLimited,
+    /// Well formed, but what it says cannot be forwarded (`--ros2`: an unknown frame or
+    /// joint, a non-finite number).
+    Rejected,
 }
 
 /// A token bucket: `rate` tokens per second, at most `burst` stored. Time is injected.
@@ -155,7 +161,7 @@ pub fn burst_of(rate: f64) -> f64 {
 pub struct InboundGate {
     accept: bool,
     max_age_ns: u64,
-    buckets: [TokenBucket; 4],
+    buckets: [TokenBucket; 5],
 }
 
 /// Whether a Zenoh endpoint (`proto/address[#config]`) can be reached only from this host:
@@ -218,12 +224,18 @@ impl InboundGate {
         Self {
             accept: o.accept_commands,
             max_age_ns: o.max_command_age.as_nanos() as u64,
-            buckets: [bucket; 4],
+            buckets: [bucket; 5],
         }
     }
 
-    /// The verdict on one command of kind `channel` (twist, jog or pose), or one obstacle
-    /// table, each kind with its own rate budget.
+    /// Whether commands are taken at all (`accept_commands`).
+    pub fn accepts(&self) -> bool {
+        self.accept
+    }
+
+    /// The verdict on one command of kind `channel` (twist, jog or pose), one obstacle
+    /// table or one joint state (`--ros2 --ros-joint-states`), each kind with its own rate
+    /// budget.
     pub fn judge(&mut self, channel: Channel, a: Arrival, now_ns: u64) -> Verdict {
         if !self.accept {
             return Verdict::Ignored;
@@ -241,7 +253,8 @@ impl InboundGate {
             Channel::Twist => 0,
             Channel::Jog => 1,
             Channel::Obstacles => 3,
-            _ => 2,
+            Channel::JointState => 4,
+            Channel::Pose => 2,
         };
         if self.buckets[i].take(now_ns) {
             Verdict::Forward
@@ -269,6 +282,7 @@ pub struct Counters {
     pub commands_malformed: AtomicU64,
     pub commands_stale: AtomicU64,
     pub commands_rate_limited: AtomicU64,
+    pub commands_rejected: AtomicU64,
     /// Forwarded by the gate but lost on the way into the local service (the publish
     /// failed).
     pub commands_lost: AtomicU64,
@@ -289,6 +303,7 @@ impl Counters {
             Verdict::Malformed => &self.commands_malformed,
             Verdict::Stale => &self.commands_stale,
             Verdict::RateLimited => &self.commands_rate_limited,
+            Verdict::Rejected => &self.commands_rejected,
         });
         self.commands_in.fetch_add(1, Ordering::Release);
     }
@@ -313,6 +328,7 @@ impl Counters {
             "commands_malformed": g(&self.commands_malformed),
             "commands_stale": g(&self.commands_stale),
             "commands_rate_limited": g(&self.commands_rate_limited),
+            "commands_rejected": g(&self.commands_rejected),
             "commands_lost": g(&self.commands_lost),
         })
     }

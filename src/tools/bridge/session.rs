@@ -36,7 +36,7 @@ pub enum BridgeError {
     Ipc(#[from] IpcError),
 }
 
-fn zenoh_err(what: &str, e: impl std::fmt::Display) -> BridgeError {
+pub(super) fn zenoh_err(what: &str, e: impl std::fmt::Display) -> BridgeError {
     BridgeError::Zenoh(format!("{what}: {e}"))
 }
 
@@ -146,15 +146,17 @@ pub fn discover(cfg: &iceoryx2::config::Config) -> Vec<String> {
 /// A robot's command publishers, made on the first forwarded command of each kind (so a
 /// bridge that never forwards one is never a command source).
 #[derive(Default)]
-struct CommandPorts {
+pub(super) struct CommandPorts {
     twist: Option<SharedPub<TwistCommand>>,
     jog: Option<SharedPub<JointJogCommand>>,
     pose: Option<SharedPub<PoseCommand>>,
     obstacles: Option<SharedPub<ObstacleTable>>,
+    /// `--ros2 --ros-joint-states` only.
+    joint_state: Option<SharedPub<JointState>>,
 }
 
 type SharedPub<T> = iceoryx2::port::publisher::Publisher<SharedIpc, T, ()>;
-type SharedNode = Arc<iceoryx2::node::Node<SharedIpc>>;
+pub(super) type SharedNode = Arc<iceoryx2::node::Node<SharedIpc>>;
 
 /// The inbound side of one robot: its gate and its publishers, behind one mutex (Zenoh may
 /// call back on more than one thread; the robot's commands stay one source, in order).
@@ -164,7 +166,7 @@ struct Gated {
 }
 
 /// A command kind: which of the robot's publishers carries it.
-trait Command: WirePayload + std::fmt::Debug + iceoryx2::prelude::ZeroCopySend {
+pub(super) trait Command: WirePayload + std::fmt::Debug + iceoryx2::prelude::ZeroCopySend {
     const TOPIC: &'static str;
     fn slot(p: &mut CommandPorts) -> &mut Option<SharedPub<Self>>;
     fn restamp(&mut self, now_ns: u64);
@@ -186,8 +188,10 @@ macro_rules! command {
 command!(TwistCommand, TOPIC_TWIST_COMMAND, twist);
 command!(JointJogCommand, TOPIC_JOG_COMMAND, jog);
 command!(PoseCommand, TOPIC_POSE_COMMAND, pose);
-// Not a command, but an input the same gate guards: a remote perception process.
+// Not commands, but inputs the same gate guards: a remote perception process, and a
+// ROS 2 robot's joint states.
 command!(ObstacleTable, TOPIC_OBSTACLES, obstacles);
+command!(JointState, TOPIC_JOINT_STATE, joint_state);
 
 /// The arrival side of one robot's inbound commands.
 struct InboundSide {
@@ -236,7 +240,7 @@ impl InboundSide {
     }
 }
 
-fn publish<T: Command>(
+pub(super) fn publish<T: Command>(
     slot: &mut Option<SharedPub<T>>,
     node: &iceoryx2::node::Node<SharedIpc>,
     robot: &str,
@@ -390,33 +394,10 @@ pub type Served = Vec<(String, serde_json::Value)>;
 /// Runs the bridge until `shutdown` (or `o.duration`). Robots found later (with
 /// `o.robots` empty) are added as they appear.
 pub fn run(o: &BridgeOptions, shutdown: &AtomicBool) -> Result<Served, BridgeError> {
-    // Before any thread exists: Zenoh's threads inherit both (Linux: nice and affinity are
-    // per thread, copied at creation).
-    if !o.cpus.is_empty() {
-        let rt = crate::config::RtOptions {
-            cpus: o.cpus.clone(),
-            ..Default::default()
-        };
-        let report = crate::sys::rt::apply(&rt).map_err(|e| zenoh_err("pinning", e))?;
-        for e in &report.failed {
-            tracing::warn!("{}: {}", e.step, e.reason);
-        }
-    }
-    // SAFETY: setpriority on this thread only.
-    if o.nice != 0 && unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, o.nice) } != 0 {
-        tracing::warn!(
-            "could not set nice {}: {}",
-            o.nice,
-            std::io::Error::last_os_error()
-        );
-    }
+    lower_priority(o)?;
     let cfg = ipc::iceoryx_config(o.prefix.as_deref())?;
     let node = ipc::create_node("servoloop-bridge", &cfg)?;
-    // A bridge killed with SIGKILL leaves its ports behind: remove them before opening ours.
-    let cleaned = node.try_cleanup_dead_nodes();
-    if cleaned.cleanups > 0 {
-        tracing::info!(cleaned = cleaned.cleanups, "removed dead iceoryx2 nodes");
-    }
+    clean_dead_nodes(&node);
     let session = zenoh::open(zenoh_config(o)?)
         .wait()
         .map_err(|e| zenoh_err("opening the session", e))?;
@@ -478,4 +459,36 @@ pub fn run(o: &BridgeOptions, shutdown: &AtomicBool) -> Result<Served, BridgeErr
     drop(robots);
     let _ = session.close().wait();
     result.map(|()| served)
+}
+
+/// The bridge's CPUs and nice value, before any thread exists: Zenoh's threads inherit
+/// both (Linux: nice and affinity are per thread, copied at creation).
+pub(super) fn lower_priority(o: &BridgeOptions) -> Result<(), BridgeError> {
+    if !o.cpus.is_empty() {
+        let rt = crate::config::RtOptions {
+            cpus: o.cpus.clone(),
+            ..Default::default()
+        };
+        let report = crate::sys::rt::apply(&rt).map_err(|e| zenoh_err("pinning", e))?;
+        for e in &report.failed {
+            tracing::warn!("{}: {}", e.step, e.reason);
+        }
+    }
+    // SAFETY: setpriority on this thread only.
+    if o.nice != 0 && unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, o.nice) } != 0 {
+        tracing::warn!(
+            "could not set nice {}: {}",
+            o.nice,
+            std::io::Error::last_os_error()
+        );
+    }
+    Ok(())
+}
+
+/// A bridge killed with SIGKILL leaves its ports behind: remove them before opening ours.
+pub(super) fn clean_dead_nodes(node: &iceoryx2::node::Node<Ipc>) {
+    let cleaned = node.try_cleanup_dead_nodes();
+    if cleaned.cleanups > 0 {
+        tracing::info!(cleaned = cleaned.cleanups, "removed dead iceoryx2 nodes");
+    }
 }
