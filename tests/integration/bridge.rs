@@ -503,6 +503,8 @@ fn bench_bridge_measures_every_round_trip_beside_udp() {
     let p50 = |k: &str| v["round_trips"][k]["p50_ns"].as_u64().unwrap() as f64;
     let relay = v["bridge_over_udp_relay"].as_f64().unwrap();
     assert!((relay - p50("bridge_daemon") / p50("udp_daemon")).abs() <= 1e-9 * relay.max(1.0));
+    let ros2 = v["ros2_over_bridge_echo"].as_f64().unwrap();
+    assert!((ros2 - p50("ros2") / p50("bridge_echo")).abs() <= 1e-9 * ros2.max(1.0));
     for k in [
         "udp",
         "zenoh_pingpong",
@@ -510,6 +512,7 @@ fn bench_bridge_measures_every_round_trip_beside_udp() {
         "bridge_echo",
         "bridge_daemon",
         "udp_daemon",
+        "ros2",
     ] {
         let row = &v["round_trips"][k];
         let count = row["count"].as_u64().unwrap_or(0);
@@ -703,4 +706,36 @@ fn a_tls_bridge_serves_a_client_of_its_ca_and_refuses_any_other() {
         leaked.lock().unwrap().is_empty(),
         "a client of another CA received the status"
     );
+}
+
+/// `--ros2`'s names are checked against ROS 2's rules and the robot's joints before
+/// anything starts: a bad one exits 2 naming the option; --ros-joint-states needs
+/// --accept-commands; the exposure rule holds for ROS 2 commands too.
+#[test]
+fn ros2_names_and_joints_are_checked_before_the_node_starts() {
+    for (args, expect) in [
+        (vec!["--ros-namespace", "/cell 1"], "--ros-namespace"),
+        (vec!["--ros-node-name", "a/b"], "--ros-node-name"),
+        (vec!["--ros-twist-topic", "/a//b"], "--ros-twist-topic"),
+        (vec!["--ros-rates-joints", "axis1,axis2"], "name all 6 joints"),
+        (
+            vec!["--ros-rates-joints", "axis1,axis1,axis2,axis3,axis4,axis5"],
+            "named twice",
+        ),
+        (vec!["--robot", "a", "--robot", "b"], "one robot per ROS 2 node"),
+        (vec!["--ros-joint-states"], "--accept-commands"),
+        (
+            vec!["--listen", "tcp/0.0.0.0:0", "--accept-commands"],
+            "--insecure",
+        ),
+    ] {
+        let out = crate::common::servoloop()
+            .args(["bridge", "--ros2", "--duration", "0.5"])
+            .args(&args)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(stderr.contains(expect), "{args:?}: {stderr}");
+    }
 }

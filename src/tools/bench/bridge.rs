@@ -16,8 +16,11 @@
 //! - `udp_daemon`: the same daemon through a hand-written UDP bridge instead (`bench-pong
 //!   --udp PORT --relay ROBOT`: the contract's bytes in datagrams, re-stamped and published
 //!   on arrival, rates sent back on the rates event), paced the same way: what the Zenoh
-//!   bridge costs against the alternative users would write themselves.
+//!   bridge costs against the alternative users would write themselves;
+//! - `ros2`: `bridge_echo`'s path through `bridge --ros2`, from a ROS 2 participant
+//!   (`bridge_ros2.rs`): what speaking ROS 2 costs over the native keys.
 
+use super::pacing::{answered_round_trips, paced_round_trips, warm_up};
 use super::{BenchError, BenchOptions, udp_pingpong};
 use crate::cli::args::{BenchPongArgs, BridgeArgs, IpcArgs, RunArgs, SimArgs};
 use crate::cli::argv::argv;
@@ -26,7 +29,7 @@ use crate::contract::{
     CONTRACT_VERSION, JointRates, LatencySummary, TOPIC_JOINT_RATES, TOPIC_TWIST_COMMAND, TwistCommand,
     TwistFrame, payload_bytes, payload_from_bytes,
 };
-use crate::daemon::latency::{new_histogram, summarize};
+use crate::daemon::latency::summarize;
 use crate::ipc::{self, ClientPorts, monotonic_ns};
 use crate::tools::bridge::session::encoding_of;
 use crate::tools::child::Child;
@@ -50,6 +53,9 @@ pub struct BridgeBenchReport {
     /// `bridge_daemon`'s p50 over `udp_daemon`'s: the Zenoh bridge against a hand-written
     /// UDP bridge to the same daemon.
     pub bridge_over_udp_relay: f64,
+    /// `ros2`'s p50 over `bridge_echo`'s: `bridge --ros2` (CDR, rmw_zenoh's keys and
+    /// attachments) against the native bridge, the same echo behind both.
+    pub ros2_over_bridge_echo: f64,
     /// As `BenchReport::cpu_dma_latency_us`: the idle-state request held for the whole run.
     pub cpu_dma_latency_us: Option<u32>,
 }
@@ -90,6 +96,11 @@ impl std::fmt::Display for BridgeBenchReport {
             "bridge_daemon p50 / udp_daemon p50: {:.2} (the Zenoh bridge against a hand-written UDP bridge to the same daemon)",
             self.bridge_over_udp_relay
         )?;
+        writeln!(
+            f,
+            "ros2 p50 / bridge_echo p50: {:.2} (bridge --ros2 against the native bridge, the same echo behind both)",
+            self.ros2_over_bridge_echo
+        )?;
         for (name, n) in &self.lost {
             if *n > 0 {
                 writeln!(f, "{name}: {n} round trips lost")?;
@@ -101,45 +112,6 @@ impl std::fmt::Display for BridgeBenchReport {
 
 fn failed(what: &str, e: impl std::fmt::Display) -> BenchError {
     BenchError::Failed(format!("{what}: {e}"))
-}
-
-/// When to send the next command: one per period; with `random_phase`, each a further
-/// random part of a period after its slot (an answer that comes once per tick would
-/// otherwise pace the sends onto the tick's phase: each command sent just after a tick,
-/// waiting a whole period).
-struct Pacer {
-    period: u64,
-    next: u64,
-    random_phase: bool,
-    /// xorshift64: the phases need only be spread evenly, not be unpredictable.
-    rng: u64,
-}
-
-impl Pacer {
-    fn new(rate_hz: f64, random_phase: bool) -> Self {
-        let now = monotonic_ns();
-        Self {
-            period: (1e9 / rate_hz) as u64,
-            next: now,
-            random_phase,
-            rng: now | 1,
-        }
-    }
-
-    fn wait(&mut self) {
-        let mut at = self.next;
-        if self.random_phase {
-            self.rng ^= self.rng << 13;
-            self.rng ^= self.rng >> 7;
-            self.rng ^= self.rng << 17;
-            at = at.max(monotonic_ns()) + self.rng % self.period;
-        }
-        let now = monotonic_ns();
-        if now < at {
-            std::thread::sleep(Duration::from_nanos(at - now));
-        }
-        self.next = self.next.max(at) + self.period;
-    }
 }
 
 /// The bench's command: a base-frame twist of zero (the arm holds still), numbered `seq`.
@@ -233,37 +205,6 @@ fn udp_round_trips(
     )
 }
 
-/// One command a period for `duration` (seqs from `first_seq + 1`), each timed from its
-/// send to the first answer that names it or a later one, and given up (counted lost)
-/// after 100 ms. `send` sends seq k and returns when it did (ns); `answer` waits for the
-/// answer to seq k until the deadline (ns) and returns when it came. `random_phase`: each
-/// send waits a further random part of a period after its slot (an answer that comes once
-/// per tick would otherwise pace the sends onto the tick's phase: each command sent just
-/// after a tick, waiting a whole period).
-fn paced_round_trips(
-    rate_hz: f64,
-    duration: Duration,
-    first_seq: u64,
-    random_phase: bool,
-    mut send: impl FnMut(u64) -> Result<u64, BenchError>,
-    mut answer: impl FnMut(u64, u64) -> Result<Option<u64>, BenchError>,
-) -> Result<(Histogram<u64>, u64), BenchError> {
-    let mut h = new_histogram();
-    let mut pacer = Pacer::new(rate_hz, random_phase);
-    let end = monotonic_ns() + duration.as_nanos() as u64;
-    let (mut seq, mut lost) = (first_seq, 0);
-    while monotonic_ns() < end {
-        pacer.wait();
-        seq += 1;
-        let sent = send(seq)?;
-        match answer(seq, sent + 100_000_000)? {
-            Some(at) => h.saturating_record(at.saturating_sub(sent).max(1)),
-            None => lost += 1,
-        }
-    }
-    Ok((h, lost))
-}
-
 /// The remote side: a listening session and the rates that come back.
 struct Remote {
     session: zenoh::Session,
@@ -321,8 +262,6 @@ impl Remote {
             .map_err(|e| failed("zenoh put", e))
     }
 
-    /// Paced round trips for `duration` (see [`paced_round_trips`]): send seq k, wait for
-    /// rates with command_seq >= k.
     fn round_trips(
         &self,
         rate_hz: f64,
@@ -330,44 +269,29 @@ impl Remote {
         first_seq: u64,
         random_phase: bool,
     ) -> Result<(Histogram<u64>, u64), BenchError> {
-        paced_round_trips(
+        answered_round_trips(
             rate_hz,
             duration,
             first_seq,
             random_phase,
-            |seq| {
-                let sent = monotonic_ns();
-                self.send(seq)?;
-                Ok(sent)
-            },
-            |seq, deadline| loop {
-                let left = deadline.saturating_sub(monotonic_ns());
-                match self.answers.recv_timeout(Duration::from_nanos(left)) {
-                    Ok((s, at)) if s >= seq => return Ok(Some(at)),
-                    Ok(_) => {}
-                    Err(_) => return Ok(None),
-                }
-            },
+            |seq| self.send(seq),
+            &self.answers,
         )
     }
 
-    /// Sends until an answer comes (the bridge is connected and its subscriptions known).
     fn warm_up(&self) -> Result<(), BenchError> {
-        for seq in 1..=200 {
-            self.send(seq)?;
-            if let Ok((s, _)) = self.answers.recv_timeout(Duration::from_millis(50))
-                && s > 0
-            {
-                while self.answers.try_recv().is_ok() {}
-                return Ok(());
-            }
-        }
-        Err(BenchError::Failed("no answer over the bridge within 10 s".into()))
+        warm_up(|seq| self.send(seq), &self.answers)
     }
 }
 
-fn bridge_child(prefix: &str, robot: &str, endpoint: &str) -> Result<Child, BenchError> {
-    let args = BridgeArgs {
+/// A bridge child for `robot` connected to `endpoint`; `ros2`: `bridge --ros2`.
+pub(super) fn bridge_child(
+    prefix: &str,
+    robot: &str,
+    endpoint: &str,
+    ros2: bool,
+) -> Result<Child, BenchError> {
+    let mut args = BridgeArgs {
         robots: vec![robot.into()],
         iceoryx_prefix: Some(prefix.into()),
         connect: vec![endpoint.into()],
@@ -377,14 +301,17 @@ fn bridge_child(prefix: &str, robot: &str, endpoint: &str) -> Result<Child, Benc
         max_command_rate: 1_000_000.0,
         ..BridgeArgs::default()
     };
+    args.ros2.ros2 = ros2;
     Ok(Child::servoloop(
         "bridge",
         &argv(&ConfigSource::default(), &args),
     )?)
 }
 
-/// The local echo: answers each twist at once with rates of the same `command_seq`.
-fn echo(prefix: String, robot: String, stop: Arc<AtomicBool>) -> Result<(), BenchError> {
+/// The local echo: answers each twist at once with rates of the same `command_seq`, and
+/// the twist's `linear[0]` as the first joint's rate (a ROS 2 rates message has no
+/// `command_seq`: the `ros2` row numbers its twists there).
+pub(super) fn echo(prefix: String, robot: String, stop: Arc<AtomicBool>) -> Result<(), BenchError> {
     let ports = ClientPorts::new("bench-bridge-echo", &robot, Some(&prefix))?;
     let sub = ipc::subscriber::<TwistCommand>(&ports.node, &robot, TOPIC_TWIST_COMMAND)?;
     let rates = ipc::publisher::<JointRates, _>(&ports.node, &robot, TOPIC_JOINT_RATES)?;
@@ -399,6 +326,7 @@ fn echo(prefix: String, robot: String, stop: Arc<AtomicBool>) -> Result<(), Benc
                     seq: n,
                     stamp_ns: monotonic_ns(),
                     command_seq: t.seq,
+                    velocity: [t.linear[0], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
                     ..JointRates::default()
                 },
             )?;
@@ -445,6 +373,7 @@ pub fn pong_zenoh(endpoint: &str, shutdown: &AtomicBool) -> Result<(), BenchErro
                     seq: t.seq,
                     stamp_ns: monotonic_ns(),
                     command_seq: t.seq,
+                    velocity: [t.linear[0], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
                     ..JointRates::default()
                 };
                 let _ = rates
@@ -520,19 +449,28 @@ pub fn run(opts: &BenchOptions) -> Result<BridgeBenchReport, BenchError> {
     let result = (|| {
         let remote = Remote::new(robot)?;
         std::thread::sleep(Duration::from_millis(200));
-        let bridge = bridge_child(&prefix, robot, &remote.endpoint)?;
+        let bridge = bridge_child(&prefix, robot, &remote.endpoint, false)?;
         remote.warm_up()?;
-        let (h, lost) = remote.round_trips(opts.rate_hz, opts.duration, 1000, false)?;
+        let native = remote.round_trips(opts.rate_hz, opts.duration, 1000, false)?;
         let _ = bridge.stop(Duration::from_secs(5));
-        Ok::<_, BenchError>((h, lost))
+        // The same echo through `bridge --ros2`, from a ROS 2 participant.
+        let ros = super::bridge_ros2::RosRemote::new()?;
+        std::thread::sleep(Duration::from_millis(200));
+        let bridge = bridge_child(&prefix, robot, &ros.endpoint, true)?;
+        ros.warm_up()?;
+        let ros2 = ros.round_trips(opts.rate_hz, opts.duration)?;
+        let _ = bridge.stop(Duration::from_secs(5));
+        Ok::<_, BenchError>((native, ros2))
     })();
     stop.store(true, Ordering::Relaxed);
     let echoed = echo_thread.join().map_err(|_| failed("echo", "panicked"))?;
     ipc::remove_prefix_files(&prefix);
-    let (h, lost) = result?;
+    let ((h, lost), (hr, lost_r)) = result?;
     echoed?;
     report.round_trips.insert("bridge_echo".into(), summarize(&h));
     report.lost.insert("bridge_echo".into(), lost);
+    report.round_trips.insert("ros2".into(), summarize(&hr));
+    report.lost.insert("ros2".into(), lost_r);
 
     // The bridge with the real daemon.
     let prefix = format!("slbenchbd{}_", std::process::id());
@@ -559,7 +497,7 @@ pub fn run(opts: &BenchOptions) -> Result<BridgeBenchReport, BenchError> {
         let sim = Child::servoloop("sim", &argv(&source, &sim_args))?;
         let remote = Remote::new(robot)?;
         std::thread::sleep(Duration::from_millis(300));
-        let bridge = bridge_child(&prefix, robot, &remote.endpoint)?;
+        let bridge = bridge_child(&prefix, robot, &remote.endpoint, false)?;
         remote.warm_up()?;
         let bridged = remote.round_trips(opts.rate_hz, opts.duration, 1000, true)?;
         let _ = bridge.stop(Duration::from_secs(5));
@@ -593,5 +531,7 @@ pub fn run(opts: &BenchOptions) -> Result<BridgeBenchReport, BenchError> {
         .collect();
     report.bridge_over_udp_relay = report.round_trips["bridge_daemon"].p50_ns as f64
         / report.round_trips["udp_daemon"].p50_ns.max(1) as f64;
+    report.ros2_over_bridge_echo =
+        report.round_trips["ros2"].p50_ns as f64 / report.round_trips["bridge_echo"].p50_ns.max(1) as f64;
     Ok(report)
 }

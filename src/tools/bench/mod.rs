@@ -16,8 +16,12 @@ mod arms;
 mod baselines;
 #[cfg(feature = "zenoh")]
 pub mod bridge;
+#[cfg(feature = "zenoh")]
+pub mod bridge_ros2;
 mod load;
 mod modes;
+#[cfg(feature = "zenoh")]
+mod pacing;
 mod plot;
 mod table;
 
