@@ -1,4 +1,5 @@
-//! The IPC contract, version 7: payload types, service names, QoS and status codes.
+//! The IPC contract (version [`CONTRACT_VERSION`]): payload types, service names, QoS and
+//! status codes.
 //! This is public API; `docs/ipc-contract.md` documents it byte by byte and
 //! `tests/integration/contract_layout.rs` pins every size, alignment and offset.
 //!
