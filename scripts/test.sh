@@ -7,6 +7,8 @@
 # 2. The Python client's suite (pytest) against the real daemon, in a virtual environment
 #    this script creates and fills from PyPI: the client itself with its `test` extra
 #    (clients/python/pyproject.toml, the one list of its dependencies).
+# 3. scripts/ros2-interop.sh: `bridge --ros2` against a real ROS 2 with rmw_zenoh where one
+#    is installed; elsewhere it says it was skipped (not counted as a pass).
 # The last line is the total over all suites, "N passed, M failed".
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -39,6 +41,8 @@ if [ "${py_passed:-0}" -eq 0 ]; then
   echo "python suite ran no test" >&2
   status=1
 fi
+
+SERVOLOOP_BIN="$PWD/target/release/servoloop" scripts/ros2-interop.sh || { status=1; failed=$((failed + 1)); }
 
 echo
 echo "total: $((passed + py_passed)) passed, $((failed + py_failed)) failed"
