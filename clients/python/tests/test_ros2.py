@@ -302,12 +302,25 @@ RATES = "/servoloop/joint_rates"
 TWIST = "/servoloop/delta_twist_cmds"
 
 
-def test_a_ros_2_twist_moves_the_simulated_arm_through_the_bridge_and_stops_with_it(prefix, store):
+def start_rig(prefix, store, *bridge_args, sim=True):
+    """A daemon, the simulator at HOME (unless `sim` is off), `bridge --ros2` and a peer."""
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    d = start(prefix, "run")
-    s = start(prefix, "sim", "--initial", ",".join(map(str, HOME)))
-    b = start_bridge(prefix, endpoint, "--accept-commands")
-    peer = RosPeer(endpoint, store)
+    procs = [start(prefix, "run")]
+    if sim:
+        procs.append(start(prefix, "sim", "--initial", ",".join(map(str, HOME))))
+    b = start_bridge(prefix, endpoint, *bridge_args)
+    return procs, b, RosPeer(endpoint, store)
+
+
+def stop_rig(procs, b, peer):
+    peer.close()
+    counters = bridge_counters(b)
+    stop(*reversed(procs))
+    return counters
+
+
+def test_a_ros_2_twist_moves_the_simulated_arm_through_the_bridge_and_stops_with_it(prefix, store):
+    procs, b, peer = start_rig(prefix, store, "--accept-commands")
     try:
         peer.subscribe(RATES, "std_msgs/msg/Float64MultiArray")
         peer.subscribe("/joint_states", "sensor_msgs/msg/JointState")
@@ -375,18 +388,12 @@ def test_a_ros_2_twist_moves_the_simulated_arm_through_the_bridge_and_stops_with
                                   ("MP", "%joint_states", "sensor_msgs::msg::dds_::JointState_")]:
             assert any(f"/{kind}/%/%/servoloop/{topic}/{name}/RIHS01_" in t for t in tokens), (kind, topic, tokens)
     finally:
-        peer.close()
-        counters = bridge_counters(b)
-        stop(s, d)
+        counters = stop_rig(procs, b, peer)
     assert counters["commands_forwarded"] > 150 and counters["commands_malformed"] == 0, counters
 
 
 def test_hostile_ros_2_messages_are_dropped_and_counted_and_never_move_the_arm(prefix, store):
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    d = start(prefix, "run")
-    s = start(prefix, "sim", "--initial", ",".join(map(str, HOME)))
-    b = start_bridge(prefix, endpoint, "--accept-commands")
-    peer = RosPeer(endpoint, store)
+    procs, b, peer = start_rig(prefix, store, "--accept-commands")
     t = store.types
     header = t["std_msgs/msg/Header"](stamp=t["builtin_interfaces/msg/Time"](sec=0, nanosec=0), frame_id="base_link")
     try:
@@ -423,9 +430,7 @@ def test_hostile_ros_2_messages_are_dropped_and_counted_and_never_move_the_arm(p
         moved = [p for _, p, _ in peer.samples(RATES) if np.any(np.abs(store.deserialize_cdr(p, F).data) > 0)]
         assert peer.samples(RATES) and not moved, "a hostile message moved the arm"
     finally:
-        peer.close()
-        counters = bridge_counters(b)
-        stop(s, d)
+        counters = stop_rig(procs, b, peer)
     assert counters["commands_malformed"] == rounds * len(malformed), counters
     assert counters["commands_rejected"] == rounds * len(rejected), counters
     assert counters["commands_forwarded"] == 0, counters
@@ -434,12 +439,10 @@ def test_hostile_ros_2_messages_are_dropped_and_counted_and_never_move_the_arm(p
 def test_a_ros2_control_robot_feeds_the_joint_states_by_name(prefix, store):
     """--ros-joint-states: a JointState naming the joints in another order is the daemon's
     joint state; the rates go out in the controller's order (--ros-rates-joints)."""
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    d = start(prefix, "run")
     order = list(reversed(JOINTS))
-    b = start_bridge(prefix, endpoint, "--accept-commands", "--ros-joint-states",
-                     "--ros-rates-topic", "/forward_velocity_controller/commands", "--ros-rates-joints", ",".join(order))
-    peer = RosPeer(endpoint, store)
+    procs, b, peer = start_rig(prefix, store, "--accept-commands", "--ros-joint-states", "--ros-rates-topic",
+                               "/forward_velocity_controller/commands", "--ros-rates-joints", ",".join(order),
+                               sim=False)
     t = store.types
     F = "std_msgs/msg/Float64MultiArray"
     try:
@@ -464,7 +467,5 @@ def test_a_ros2_control_robot_feeds_the_joint_states_by_name(prefix, store):
         residual = np.linalg.norm(dh_jacobian(HOME) @ qdot - np.array(v)) / np.linalg.norm(v)
         assert residual < 1e-6, residual
     finally:
-        peer.close()
-        counters = bridge_counters(b)
-        stop(d)
+        counters = stop_rig(procs, b, peer)
     assert counters["commands_rejected"] == 0 and counters["commands_malformed"] == 0, counters

@@ -214,20 +214,27 @@ struct Remote {
     robot: String,
 }
 
+/// A Zenoh session in peer mode, multicast scouting off, listening on a free loopback port
+/// (timestamps on): the bench's remote side, and the endpoint a bridge child connects to.
+pub(super) fn loopback_session() -> Result<(zenoh::Session, String), BenchError> {
+    let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let mut c = zenoh::Config::default();
+    for (k, v) in [
+        ("mode", "\"peer\"".to_string()),
+        ("scouting/multicast/enabled", "false".to_string()),
+        ("listen/endpoints", format!("[\"{endpoint}\"]")),
+        ("timestamping/enabled", "true".to_string()),
+    ] {
+        c.insert_json5(k, &v).map_err(|e| failed("zenoh config", e))?;
+    }
+    let session = zenoh::open(c).wait().map_err(|e| failed("zenoh session", e))?;
+    Ok((session, endpoint))
+}
+
 impl Remote {
     fn new(robot: &str) -> Result<Self, BenchError> {
-        let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
-        let endpoint = format!("tcp/127.0.0.1:{port}");
-        let mut c = zenoh::Config::default();
-        for (k, v) in [
-            ("mode", "\"peer\"".to_string()),
-            ("scouting/multicast/enabled", "false".to_string()),
-            ("listen/endpoints", format!("[\"{endpoint}\"]")),
-            ("timestamping/enabled", "true".to_string()),
-        ] {
-            c.insert_json5(k, &v).map_err(|e| failed("zenoh config", e))?;
-        }
-        let session = zenoh::open(c).wait().map_err(|e| failed("zenoh session", e))?;
+        let (session, endpoint) = loopback_session()?;
         let (tx, answers) = channel();
         let sub = session
             .declare_subscriber(crate::tools::bridge::key(robot, TOPIC_JOINT_RATES))

@@ -33,17 +33,7 @@ pub(super) struct RosRemote {
 impl RosRemote {
     /// Listens on a free loopback port; the node's topics are `bridge --ros2`'s defaults.
     pub fn new() -> Result<Self, BenchError> {
-        let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
-        let endpoint = format!("tcp/127.0.0.1:{port}");
-        let mut c = zenoh::Config::default();
-        for (k, v) in [
-            ("mode", "\"peer\"".to_string()),
-            ("scouting/multicast/enabled", "false".to_string()),
-            ("listen/endpoints", format!("[\"{endpoint}\"]")),
-        ] {
-            c.insert_json5(k, &v).map_err(|e| failed("zenoh config", e))?;
-        }
-        let session = zenoh::open(c).wait().map_err(|e| failed("zenoh session", e))?;
+        let (session, endpoint) = super::bridge::loopback_session()?;
         let key =
             |topic: &str, ty: &str| topic_key(0, topic, ty).ok_or_else(|| failed(topic, "no type hash"));
         let (tx, answers) = channel();
