@@ -202,16 +202,37 @@ impl Attachment {
     }
 
     /// The attachment of a received sample: exactly [`ATTACHMENT_LEN`] bytes with a GID
-    /// count of 16, or `None`.
+    /// count of 16, or rmw_zenoh's earlier form, each value behind its name (what Jazzy's
+    /// rmw_zenoh_cpp up to 0.2.3 sends); otherwise `None`.
     pub fn parse(b: &[u8]) -> Option<Self> {
-        if b.len() != ATTACHMENT_LEN || b[16] != 16 {
-            return None;
+        if b.len() == ATTACHMENT_LEN && b[16] == 16 {
+            return Some(Self {
+                sequence_number: i64::from_le_bytes(b[..8].try_into().ok()?),
+                source_timestamp: i64::from_le_bytes(b[8..16].try_into().ok()?),
+                gid: b[17..].try_into().ok()?,
+            });
         }
-        Some(Self {
-            sequence_number: i64::from_le_bytes(b[..8].try_into().ok()?),
-            source_timestamp: i64::from_le_bytes(b[8..16].try_into().ok()?),
-            gid: b[17..].try_into().ok()?,
-        })
+        Self::parse_named(b)
+    }
+
+    /// `"sequence_number"`, i64, `"source_timestamp"`, i64, `"source_gid"`, the GID: each
+    /// name a LEB128 length (one byte here) and its bytes.
+    fn parse_named(b: &[u8]) -> Option<Self> {
+        fn name<'a>(b: &'a [u8], n: &str) -> Option<&'a [u8]> {
+            let (len, tail) = b.split_first()?;
+            (*len as usize == n.len()).then_some(())?;
+            tail.strip_prefix(n.as_bytes())
+        }
+        let (seq, rest) = name(b, "sequence_number")?.split_first_chunk::<8>()?;
+        let (ts, rest) = name(rest, "source_timestamp")?.split_first_chunk::<8>()?;
+        match name(rest, "source_gid")? {
+            [16, gid @ ..] if gid.len() == 16 => Some(Self {
+                sequence_number: i64::from_le_bytes(*seq),
+                source_timestamp: i64::from_le_bytes(*ts),
+                gid: gid.try_into().ok()?,
+            }),
+            _ => None,
+        }
     }
 }
 
@@ -301,6 +322,21 @@ mod tests {
         let mut bad = b;
         bad[16] = 15;
         assert_eq!(Attachment::parse(&bad), None);
+        // The earlier form, names before values (rmw_zenoh_cpp <= 0.2.3).
+        let mut named = Vec::new();
+        for (n, v) in [("sequence_number", 7i64), ("source_timestamp", -1)] {
+            named.push(n.len() as u8);
+            named.extend(n.as_bytes());
+            named.extend(v.to_le_bytes());
+        }
+        named.push(10);
+        named.extend(b"source_gid");
+        named.push(16);
+        named.extend([9; 16]);
+        assert_eq!(Attachment::parse(&named), Some(a));
+        assert_eq!(Attachment::parse(&named[..named.len() - 1]), None);
+        named[1] = b'S';
+        assert_eq!(Attachment::parse(&named), None);
     }
 
     /// XXH3-128 as the reference implementation computes it (the values are those of
