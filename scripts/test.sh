@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # The README's test command: everything CI tests, runnable on a fresh machine.
-# 1. cargo test over every target, with the `zenoh` feature (unit, property, integration
-#    tests with real daemon processes on isolated iceoryx2 prefixes, the Zenoh bridge's on
-#    127.0.0.1; benches and examples are built and smoke-run). .ci/run checks the default
-#    build (without the bridge) apart: clippy, and the portable-lanes run.
+# 1. cargo test over every target, with the `zenoh` and `egm` features (unit, property,
+#    integration tests with real daemon processes on isolated iceoryx2 prefixes, the Zenoh
+#    bridge's and the EGM adapter's on 127.0.0.1; benches and examples are built and
+#    smoke-run). .ci/run checks the default build (without them) apart: clippy, and the
+#    portable-lanes run.
 # 2. The Python client's suite (pytest) against the real daemon, in a virtual environment
 #    this script creates and fills from PyPI: the client itself with its `test` extra
 #    (clients/python/pyproject.toml, the one list of its dependencies).
@@ -19,8 +20,8 @@ status=0
 
 # The bridge's tests run examples/remote_teleop as a remote sender process: built first, as
 # a plain binary (cargo test builds examples as test harnesses under hashed names).
-cargo build --release --quiet --features zenoh --examples
-cargo test --release --all-targets --features zenoh 2>&1 | tee "$log" || status=$?
+cargo build --release --quiet --features zenoh,egm --examples
+cargo test --release --all-targets --features zenoh,egm 2>&1 | tee "$log" || status=$?
 passed=$( (grep -Eo 'test result: [a-zA-Z]+\. [0-9]+ passed' "$log" || true) | grep -Eo '[0-9]+ passed' | awk '{s+=$1} END {print s+0}')
 failed=$( (grep -Eo '[0-9]+ failed;' "$log" || true) | (grep -Eo '[0-9]+' || true) | awk '{s+=$1} END {print s+0}')
 
@@ -29,8 +30,9 @@ if [ ! -x "$venv/bin/python" ]; then
   python3 -m venv "$venv"
 fi
 "$venv/bin/pip" install --quiet --disable-pip-version-check "./clients/python[test]"
-# The binary the Python suite runs: with the bridge (tests/test_bridge.py).
-cargo build --release --quiet --features zenoh
+# The binary the Python suite runs: with the bridge and EGM (tests/test_bridge.py,
+# tests/test_ros2.py, tests/test_egm.py).
+cargo build --release --quiet --features zenoh,egm
 pylog=$(mktemp)
 trap 'rm -f "$log" "$pylog"' EXIT
 PYTHONPATH=clients/python SERVOLOOP_BIN="$PWD/target/release/servoloop" \

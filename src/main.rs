@@ -122,6 +122,9 @@ fn bench(a: BenchArgs, config: &ConfigSource) -> anyhow::Result<()> {
     if a.bridge {
         return bridge_bench(&opts, a.json);
     }
+    if a.interface.is_some() {
+        return interface_bench(&opts, &config_checked, a.json);
+    }
     let report = bench::run(&opts).context("bench")?;
     if a.json {
         outln!("{}", serde_json::to_string_pretty(&report)?);
@@ -228,6 +231,26 @@ fn bridge_bench(opts: &bench::BenchOptions, json: bool) -> anyhow::Result<()> {
     Ok(())
 }
 
+#[cfg(feature = "egm")]
+fn interface_bench(opts: &bench::BenchOptions, config: &Config, json: bool) -> anyhow::Result<()> {
+    let report = servoloop::tools::bench::interface::run(opts, config).context("bench --interface")?;
+    if json {
+        outln!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        out!("{report}");
+    }
+    Ok(())
+}
+
+#[cfg(not(feature = "egm"))]
+fn interface_bench(_: &bench::BenchOptions, _: &Config, _: bool) -> anyhow::Result<()> {
+    Err(UsageError(
+        "bench --interface: this servoloop was built without EGM: cargo build --release --features egm"
+            .into(),
+    )
+    .into())
+}
+
 #[cfg(not(feature = "zenoh"))]
 fn bridge_bench(_: &bench::BenchOptions, _: bool) -> anyhow::Result<()> {
     Err(UsageError(
@@ -243,6 +266,95 @@ fn bridge(_: BridgeArgs, _: &ConfigSource) -> anyhow::Result<()> {
         "this servoloop was built without the bridge: cargo build --release --features zenoh".into(),
     )
     .into())
+}
+
+/// `egm`: the adapter until a signal; its counts as one JSON line at exit.
+#[cfg(feature = "egm")]
+fn egm(a: servoloop::cli::args::EgmArgs, config: &ConfigSource) -> anyhow::Result<()> {
+    use servoloop::tools::egm::adapter;
+    let config = Config::load(config, &Overrides::default())?;
+    let o = adapter::AdapterOptions {
+        robot: a.ipc.robot.clone().unwrap_or_else(|| config.robot().name.clone()),
+        prefix: a.ipc.iceoryx_prefix.clone(),
+        listen: a.listen,
+        map: config.egm().clone(),
+        cycle_s: a.cycle,
+        answer_timeout: std::time::Duration::from_secs_f64(a.answer_timeout.unwrap_or(a.cycle / 2.0)),
+        duration: a.duration.map(std::time::Duration::from_secs_f64),
+    };
+    install_signal_handlers();
+    real_time("egm adapter", a.cpu, a.fifo_priority)?;
+    let report = adapter::run(&o, &SHUTDOWN).context("egm")?;
+    outln!("{}", report.json());
+    Ok(())
+}
+
+/// `emulate egm`: the robot side until a signal or the duration; its counts as JSON.
+#[cfg(feature = "egm")]
+fn emulate(a: servoloop::cli::args::EmulateArgs, config: &ConfigSource) -> anyhow::Result<()> {
+    use servoloop::cli::args::EmulateKind;
+    use servoloop::tools::egm::emulator;
+    let config = Config::load(config, &Overrides::default())?;
+    let EmulateKind::Egm(e) = a.kind;
+    let map = config.egm();
+    let dof = config.robot().dof();
+    let q: Vec<f64> = match &e.initial {
+        Some(q) => {
+            servoloop::cli::joint_list("initial", q, dof)?;
+            q.clone()
+        }
+        None => config.sim_initial().iter().take(dof).copied().collect(),
+    };
+    let limits: Vec<f64> = (0..dof).map(|i| config.robot().limits.velocity[i]).collect();
+    let o = emulator::EmulatorOptions {
+        target: e.target,
+        cycle: std::time::Duration::from_secs_f64(e.cycle),
+        initial_deg: map.to_egm_positions(&q, map.axes()),
+        lag: emulator::Lag {
+            dead_s: e.dead_time,
+            tau_s: e.time_constant,
+        },
+        comm_timeout: std::time::Duration::from_secs_f64(e.comm_timeout),
+        max_speed_deg_s: map
+            .to_egm_speeds(&limits, map.axes())
+            .iter()
+            .map(|v| v.abs())
+            .collect(),
+        max_position_deviation_deg: e.max_position_deviation,
+        duration: e.duration.map(std::time::Duration::from_secs_f64),
+    };
+    install_signal_handlers();
+    real_time("egm emulator", e.cpu, e.fifo_priority)?;
+    let report = emulator::run(&o, &SHUTDOWN).context("emulate egm")?;
+    outln!("{}", serde_json::to_string(&report)?);
+    Ok(())
+}
+
+/// A tool's CPU and SCHED_FIFO priority, as `sim` takes them; what failed is logged.
+#[cfg(feature = "egm")]
+fn real_time(what: &str, cpu: Option<usize>, fifo: Option<i64>) -> anyhow::Result<()> {
+    let rt = servoloop::sys::rt::apply(&servoloop::sys::rt::RtOptions::tool_fifo(cpu, fifo))?;
+    tracing::info!("{what} real-time setup: {}", rt.summary());
+    for e in &rt.failed {
+        tracing::warn!("{what} real-time setup: {e}");
+    }
+    Ok(())
+}
+
+#[cfg(not(feature = "egm"))]
+fn egm(_: servoloop::cli::args::EgmArgs, _: &ConfigSource) -> anyhow::Result<()> {
+    Err(
+        UsageError("this servoloop was built without EGM: cargo build --release --features egm".into())
+            .into(),
+    )
+}
+
+#[cfg(not(feature = "egm"))]
+fn emulate(_: servoloop::cli::args::EmulateArgs, _: &ConfigSource) -> anyhow::Result<()> {
+    Err(
+        UsageError("this servoloop was built without EGM: cargo build --release --features egm".into())
+            .into(),
+    )
 }
 
 /// `ros2-msg`: type hashes, or stdin's lines converted one by one (exit 1 if any line
@@ -354,6 +466,8 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Command::BenchPong(a) => bench_pong(a),
         Command::Bridge(a) => bridge(a, config),
         Command::Ros2Msg(a) => ros2_msg(a),
+        Command::Egm(a) => egm(a, config),
+        Command::Emulate(a) => emulate(a, config),
         Command::Contract(a) => contract(a, config),
         Command::Analyze(a) => analyze(a, config),
         Command::Collision(a) => collision(a, config),

@@ -17,6 +17,7 @@ use crate::daemon::histlog::DEFAULT_LOG_MAX_BYTES;
 use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
 
+pub use super::interface::{EgmArgs, EmulateArgs, EmulateEgmArgs, EmulateKind};
 pub use super::recording::{PlotArgs, RecordArgs, ReplayArgs};
 pub use super::ros2::{Ros2Args, Ros2MsgArgs};
 
@@ -97,6 +98,18 @@ pub enum Command {
     Plot(PlotArgs),
     /// The bridge's ROS 2 messages: CDR to JSON and back, and their type hashes.
     Ros2Msg(Ros2MsgArgs),
+    /// The sensor side of ABB EGM: the controller's joints in, the daemon's rates back as
+    /// EGM's speed and position references (built with the cargo feature `egm`).
+    Egm(EgmArgs),
+    /// A robot controller's side of an interface, for tests and demos: `emulate egm`.
+    Emulate(EmulateArgs),
+}
+
+/// A robot controller's interface (`bench --interface`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Interface {
+    /// ABB Externally Guided Motion.
+    Egm,
 }
 
 /// `servoloop bridge`'s default `--max-command-rate` (Hz per robot and command kind).
@@ -493,6 +506,10 @@ pub struct BenchArgs {
     /// bridge` over loopback Zenoh, beside UDP ping-pong (built with `--features zenoh`).
     #[arg(long)]
     pub bridge: bool,
+    /// Instead: a robot interface's adapter, this process as the controller at its cycle,
+    /// beside UDP's round trip and the daemon's (built with `--features egm`).
+    #[arg(long, value_enum, conflicts_with = "bridge")]
+    pub interface: Option<Interface>,
 }
 
 #[derive(Args, Debug, Clone, Default, PartialEq)]

@@ -3,7 +3,7 @@
 //! rendering back with `Cli::try_parse_from` and compares, so a renamed flag fails there,
 //! not at run time in a child.
 
-use super::args::{BenchPongArgs, BridgeArgs, IpcArgs, RunArgs, SimArgs, SimRobotArgs};
+use super::args::{BenchPongArgs, BridgeArgs, EgmArgs, IpcArgs, RunArgs, SimArgs, SimRobotArgs};
 use crate::config::ConfigSource;
 
 /// A subcommand this binary starts as a child of itself.
@@ -180,5 +180,18 @@ impl ChildArgs for BridgeArgs {
         flag(argv, "--ros-joint-states", r.ros_joint_states);
         opt(argv, "--ros-base-frame", r.ros_base_frame.as_ref());
         opt(argv, "--ros-tool-frame", r.ros_tool_frame.as_ref());
+    }
+}
+
+impl ChildArgs for EgmArgs {
+    const SUBCOMMAND: &'static str = "egm";
+    fn push_options(&self, argv: &mut Vec<String>) {
+        self.ipc.push_options(argv);
+        opt(argv, "--listen", Some(self.listen));
+        opt(argv, "--cycle", Some(self.cycle));
+        opt(argv, "--answer-timeout", self.answer_timeout);
+        opt(argv, "--duration", self.duration);
+        opt(argv, "--cpu", self.cpu);
+        opt(argv, "--fifo-priority", self.fifo_priority);
     }
 }

@@ -10,6 +10,7 @@
 //! Units are SI throughout: m, rad, s, rad/s, rad/s^2.
 
 mod collision;
+mod interface;
 mod load;
 pub mod ranges;
 mod raw;
@@ -25,6 +26,7 @@ use crate::solver::Damping;
 use serde::Deserialize;
 use std::path::PathBuf;
 
+pub use interface::{AxisMap, JointMap};
 pub use load::{MAX_CONFIG_BYTES, MAX_URDF_BYTES, read_bounded};
 pub use validate::validate_name;
 
@@ -394,6 +396,8 @@ pub struct Config {
     demo_scenario: Option<String>,
     /// The body model, the cell and the damper's parameters (`[collision]`).
     collision: CollisionModel,
+    /// The EGM adapter's joint map (`[egm]`, identity by default).
+    egm: JointMap,
     /// What rebuilds this configuration from a recording (`replay`). Shared: a `Config`
     /// is cloned into every tool and thread, the URDF text need not be.
     recorded: std::sync::Arc<RecordedConfig>,
@@ -500,6 +504,9 @@ impl Config {
     /// Where the simulator starts (rad).
     pub fn sim_initial(&self) -> &JointVec {
         &self.sim_initial
+    }
+    pub fn egm(&self) -> &JointMap {
+        &self.egm
     }
     pub fn realtime(&self) -> &RtOptions {
         &self.realtime

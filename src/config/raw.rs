@@ -32,6 +32,10 @@ pub(super) struct RawConfig {
     /// URDF's `<collision>` bodies and self-collision with the default parameters.
     #[serde(default)]
     pub collision: Option<RawCollision>,
+    /// The EGM adapter's joint map (`servoloop egm`, docs/interfaces.md). Absent: EGM
+    /// axis i is joint i, same direction, same zero.
+    #[serde(default)]
+    pub egm: Option<RawEgm>,
 }
 
 #[derive(Debug, Default, Deserialize, Serialize)]
@@ -166,6 +170,19 @@ pub(super) struct RawRealtime {
     /// Any real-time step that fails is fatal (exit 2) instead of a warning.
     #[serde(default)]
     pub strict: bool,
+}
+
+/// `[egm]`: `q = sign * rad(egm axis) + offset` per joint. Each list, when given, has one
+/// entry per joint, in joint order.
+#[derive(Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawEgm {
+    /// The EGM axis (1..=8) each joint reads; default 1, 2, 3, ...
+    pub axes: Option<Vec<usize>>,
+    /// +1 or -1 per joint: whether the robot counts the joint the model's way; default +1.
+    pub signs: Option<Vec<f64>>,
+    /// The model's position (rad) where the robot's axis reads 0; default 0.
+    pub offsets: Option<Vec<f64>>,
 }
 
 #[derive(Debug, Deserialize, Serialize)]

@@ -58,6 +58,7 @@ pub(super) fn validate(raw: RawConfig, urdf: Option<&(String, UrdfChain)>) -> Re
     let collision = super::collision::collision(raw.collision.as_ref(), &robot.chain, urdf.map(|(_, c)| c))?;
     let sim_initial = sim_initial(raw.sim.as_ref(), &robot.limits)?;
     let realtime = realtime(raw.realtime.as_ref())?;
+    let egm = super::interface::egm_map(raw.egm.as_ref(), robot.dof())?;
     Ok(Config {
         source: String::new(),
         robot,
@@ -66,6 +67,7 @@ pub(super) fn validate(raw: RawConfig, urdf: Option<&(String, UrdfChain)>) -> Re
         realtime,
         demo_scenario: None,
         collision,
+        egm,
         recorded: Default::default(),
     })
 }

@@ -5,6 +5,8 @@ pub mod bridge;
 pub mod child;
 pub mod collision;
 pub mod demo;
+#[cfg(feature = "egm")]
+pub mod egm;
 pub mod metrics;
 pub mod plot;
 pub mod recording;

@@ -14,6 +14,9 @@ mod bridge;
 mod bridge_remote;
 // The binary's subcommands and their errors, through the real binary.
 mod cli;
+// The EGM adapter and the emulated controller, with a real daemon (feature `egm`).
+#[cfg(feature = "egm")]
+mod egm;
 // Every argv rendered for a child parses back; bad arguments exit 2 before a child starts.
 mod cli_args;
 // The collision layer through the pure step: obstacles, walls, its own body, the cap.

@@ -18,6 +18,8 @@ mod baselines;
 pub mod bridge;
 #[cfg(feature = "zenoh")]
 pub mod bridge_ros2;
+#[cfg(feature = "egm")]
+pub mod interface;
 mod load;
 mod modes;
 #[cfg(feature = "zenoh")]

@@ -1,0 +1,204 @@
+"""`servoloop egm` against an independent implementation of EGM's wire format: proto/egm.proto
+compiled by protobuf's own compiler (grpcio-tools' protoc) and Google's Python protobuf
+runtime. This file plays the robot controller: it sends what a controller sends and
+decodes every reply; a real daemon answers through the adapter."""
+
+import importlib
+import json
+import math
+import os
+import socket
+import subprocess
+import sys
+import time
+
+import pytest
+
+import servoloop_client as sc
+from conftest import ROOT, servoloop_bin, start, stop
+from test_client import HOME
+
+
+@pytest.fixture(scope="module")
+def egm(tmp_path_factory):
+    from grpc_tools import protoc
+    out = tmp_path_factory.mktemp("egm_pb2")
+    rc = protoc.main(["protoc", f"-I{ROOT / 'proto'}", f"--python_out={out}", str(ROOT / "proto" / "egm.proto")])
+    assert rc == 0
+    sys.path.insert(0, str(out))
+    try:
+        return importlib.import_module("egm_pb2")
+    finally:
+        sys.path.remove(str(out))
+
+
+def free_udp_port():
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def robot_message(egm, seqno, joints_deg):
+    m = egm.EgmRobot()
+    m.header.seqno = seqno
+    m.header.tm = seqno * 4
+    m.header.mtype = egm.EgmHeader.MSGTYPE_DATA
+    m.feedBack.joints.joints.extend(joints_deg)
+    m.planned.joints.joints.extend(joints_deg)
+    m.motorState.state = egm.EgmMotorState.MOTORS_ON
+    m.mciState.state = egm.EgmMCIState.MCI_RUNNING
+    m.rapidExecState.state = egm.EgmRapidCtrlExecState.RAPID_RUNNING
+    return m.SerializeToString()
+
+
+def start_adapter(prefix, port):
+    proc = subprocess.Popen([servoloop_bin(), "egm", "--iceoryx-prefix", prefix, "--listen", f"127.0.0.1:{port}",
+                             "--fifo-priority", "70"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "RUST_LOG": "warn"})
+    time.sleep(0.3)
+    assert proc.poll() is None, proc.stderr.read()
+    return proc
+
+
+def adapter_report(proc):
+    proc.terminate()
+    out, err = proc.communicate(timeout=10)
+    assert proc.returncode == 0, err
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def test_a_jog_comes_back_as_degrees_per_second_and_a_position_one_cycle_ahead(prefix, egm):
+    port = free_udp_port()
+    d = start(prefix, "run", "--mode", "triggered")
+    a = start_adapter(prefix, port)
+    client = sc.Client(iceoryx_prefix=prefix)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.connect(("127.0.0.1", port))
+    sock.settimeout(0.004)
+    home_deg = [math.degrees(q) for q in HOME]
+    replies, seqno = [], 0
+    try:
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 1.5:  # a controller at 250 Hz
+            seqno += 1
+            client.send_jog([0.1, 0.0, -0.2, 0.0, 0.0, 0.0])
+            sock.send(robot_message(egm, seqno, home_deg))
+            try:
+                r = egm.EgmSensor()
+                r.ParseFromString(sock.recv(65536))
+                replies.append((seqno, r))
+            except socket.timeout:
+                pass
+            time.sleep(0.004)
+    finally:
+        sock.close()
+        report = adapter_report(a)
+        stop(d)
+    assert len(replies) > 0.9 * seqno, (len(replies), seqno)
+    # Every reply answers its own message: the header echoes the sequence number and time.
+    assert all(r.header.seqno == s and r.header.tm == s * 4 for s, r in replies)
+    assert all(r.header.mtype == egm.EgmHeader.MSGTYPE_CORRECTION for _, r in replies)
+    # After the jerk-limited ramp: 0.1 rad/s is 5.729578 deg/s, -0.2 rad/s -11.459156.
+    _, last = replies[-1]
+    speed = list(last.speedRef.joints.joints)
+    assert len(speed) == 6
+    assert abs(speed[0] - math.degrees(0.1)) < 1e-9 and abs(speed[2] - math.degrees(-0.2)) < 1e-9, speed
+    assert all(abs(v) < 1e-12 for v in (speed[1], speed[3], speed[4], speed[5])), speed
+    # The position reference: the measured position plus one 4 ms cycle of the speed.
+    pos = list(last.planned.joints.joints)
+    for p, h, v in zip(pos, home_deg, speed):
+        assert abs(p - (h + v * 0.004)) < 1e-9, (p, h, v)
+    assert report["malformed"] == 0 and report["answered"] > 0.9 * report["messages"], report
+
+
+def test_malformed_truncated_oversized_and_out_of_order_packets_are_counted_and_never_move(prefix, egm):
+    port = free_udp_port()
+    d = start(prefix, "run")
+    a = start_adapter(prefix, port)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.connect(("127.0.0.1", port))
+    sock.settimeout(0.05)
+    good = robot_message(egm, 100, [math.degrees(q) for q in HOME])
+    nan = robot_message(egm, 101, [float("nan")] + [0.0] * 5)
+    five = robot_message(egm, 102, [0.0] * 5)
+    bad = [b"\xff\xff\xff\xff", good[:7], good[:-3], b"\x00" * 65000, nan, five]
+    try:
+        for _ in range(10):
+            for p in bad:
+                sock.send(p)
+        time.sleep(0.2)
+        answered = 0
+        try:
+            while True:
+                sock.recv(65536)
+                answered += 1
+        except socket.timeout:
+            pass
+        assert answered == 0, "a bad packet was answered"
+        # The adapter is alive and answers good ones, out of order or not, with zero speed
+        # (no command: nothing moves).
+        for s in (200, 199, 201):
+            sock.send(robot_message(egm, s, [math.degrees(q) for q in HOME]))
+            r = egm.EgmSensor()
+            r.ParseFromString(sock.recv(65536))
+            assert r.header.seqno == s
+            assert all(v == 0.0 for v in r.speedRef.joints.joints)
+    finally:
+        sock.close()
+        report = adapter_report(a)
+        stop(d)
+    assert report["malformed"] + report["missing_fields"] == 40, report
+    assert report["bad_joints"] == 20, report
+    assert report["sequence_gaps"] >= 2, report
+
+
+def test_killing_the_daemon_gives_zero_speed_at_once_and_a_restart_resumes(prefix, egm):
+    """The daemon dies during a jog: the adapter's very next reply has zero speed at the
+    measured position (its answer timeout is half a cycle); a new daemon resumes."""
+    port = free_udp_port()
+    d = start(prefix, "run", "--mode", "triggered")
+    a = start_adapter(prefix, port)
+    client = sc.Client(iceoryx_prefix=prefix)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.connect(("127.0.0.1", port))
+    sock.settimeout(0.004)
+    home_deg = [math.degrees(q) for q in HOME]
+    seqno = [0]
+
+    def cycle():
+        seqno[0] += 1
+        client.send_jog([0.1, 0.0, 0.0, 0.0, 0.0, 0.0])
+        sock.send(robot_message(egm, seqno[0], home_deg))
+        try:
+            r = egm.EgmSensor()
+            r.ParseFromString(sock.recv(65536))
+            return r
+        except socket.timeout:
+            return None
+        finally:
+            time.sleep(0.004)
+
+    def run_for(seconds):
+        out, t0 = [], time.monotonic()
+        while time.monotonic() - t0 < seconds:
+            out.append((seqno[0] + 1, cycle()))
+        return out
+
+    try:
+        moving = run_for(1.0)
+        assert moving[-1][1] is not None and moving[-1][1].speedRef.joints.joints[0] > 5.0, moving[-1]
+        stop(d)
+        after = [r for _, r in run_for(0.3)]
+        # Every reply after the daemon is gone: zero speed at the measured position.
+        assert after and all(r is not None for r in after), "replies go on without the daemon"
+        for r in after:
+            assert all(v == 0.0 for v in r.speedRef.joints.joints), r
+            assert all(abs(p - h) < 1e-9 for p, h in zip(r.planned.joints.joints, home_deg)), r
+        d = start(prefix, "run", "--mode", "triggered")
+        resumed = run_for(1.5)
+        assert resumed[-1][1] is not None and resumed[-1][1].speedRef.joints.joints[0] > 5.0, resumed[-1]
+    finally:
+        sock.close()
+        adapter_report(a)
+        stop(d)

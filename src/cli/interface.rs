@@ -1,0 +1,86 @@
+//! The robot interfaces' arguments: `servoloop egm` (the EGM adapter) and `servoloop
+//! emulate egm` (the robot side, for tests and demos). Both built with the cargo feature
+//! `egm`; the joint map is the configuration's `[egm]` table.
+
+use super::args::IpcArgs;
+use super::parse::{number, positive_seconds, seconds};
+use clap::{Args, Subcommand};
+
+/// The UDP port EGM's examples use for the sensor (the UdpUc device's remote port).
+pub const DEFAULT_EGM_PORT: u16 = 6510;
+
+/// `servoloop egm`.
+#[derive(Args, Debug, Clone, PartialEq)]
+pub struct EgmArgs {
+    #[command(flatten)]
+    pub ipc: IpcArgs,
+    /// Where the controller's messages come (its UdpUc device: this host and port).
+    #[arg(long, value_name = "ADDR:PORT", default_value_t = std::net::SocketAddr::from(([0, 0, 0, 0], DEFAULT_EGM_PORT)))]
+    pub listen: std::net::SocketAddr,
+    /// The EGM cycle (s): 0.004 at EGM's fastest; the position reference is one cycle
+    /// ahead along the speed reference.
+    #[arg(long, value_name = "S", value_parser = positive_seconds, default_value_t = 0.004)]
+    pub cycle: f64,
+    /// The longest wait for the daemon's answer before a zero-speed reply (s); half a
+    /// cycle by default, which keeps every reply within the cycle.
+    #[arg(long, value_name = "S", value_parser = positive_seconds)]
+    pub answer_timeout: Option<f64>,
+    /// Stop after this many seconds (as on SIGTERM).
+    #[arg(long, value_name = "S", value_parser = seconds)]
+    pub duration: Option<f64>,
+    /// Pin to this CPU.
+    #[arg(long)]
+    pub cpu: Option<usize>,
+    /// Run at this SCHED_FIFO priority (a controller's co-process is a real-time task);
+    /// none: normal scheduling.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(i64).range(1..=99))]
+    pub fifo_priority: Option<i64>,
+}
+
+/// `servoloop emulate <interface>`.
+#[derive(Subcommand, Debug, Clone, PartialEq)]
+pub enum EmulateKind {
+    /// An ABB controller's side of EGM: its messages every cycle, its lag, its stop rules.
+    Egm(EmulateEgmArgs),
+}
+
+#[derive(Args, Debug, Clone, PartialEq)]
+pub struct EmulateArgs {
+    #[command(subcommand)]
+    pub kind: EmulateKind,
+}
+
+#[derive(Args, Debug, Clone, PartialEq)]
+pub struct EmulateEgmArgs {
+    /// The adapter's address.
+    #[arg(long, value_name = "ADDR:PORT", default_value_t = std::net::SocketAddr::from(([127, 0, 0, 1], DEFAULT_EGM_PORT)))]
+    pub target: std::net::SocketAddr,
+    /// The EGM cycle (s).
+    #[arg(long, value_name = "S", value_parser = positive_seconds, default_value_t = 0.004)]
+    pub cycle: f64,
+    /// Start joints q1,...,qn (rad, the model's); default sim.initial_joints.
+    #[arg(long, value_name = "Q1,...,QN", allow_hyphen_values = true, value_delimiter = ',', value_parser = number)]
+    pub initial: Option<Vec<f64>>,
+    /// Command-to-motion dead time (s).
+    #[arg(long, value_name = "S", value_parser = seconds, default_value_t = 0.012)]
+    pub dead_time: f64,
+    /// Command-to-motion first-order time constant (s).
+    #[arg(long, value_name = "S", value_parser = seconds, default_value_t = 0.036)]
+    pub time_constant: f64,
+    /// No valid reply for this long stops the motion (EGMSetupUC's \CommTimeout).
+    #[arg(long, value_name = "S", value_parser = positive_seconds, default_value_t = 1.0)]
+    pub comm_timeout: f64,
+    /// A position reference further than this from the joint stops the motion (deg).
+    #[arg(long, value_name = "DEG", value_parser = positive_seconds, default_value_t = 5.0)]
+    pub max_position_deviation: f64,
+    /// Stop after this many seconds, print the counts as JSON.
+    #[arg(long, value_name = "S", value_parser = seconds)]
+    pub duration: Option<f64>,
+    /// Pin to this CPU.
+    #[arg(long)]
+    pub cpu: Option<usize>,
+    /// Run at this SCHED_FIFO priority (a controller's co-process is a real-time task);
+    /// none: normal scheduling.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(i64).range(1..=99))]
+    pub fifo_priority: Option<i64>,
+}

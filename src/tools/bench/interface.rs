@@ -1,0 +1,243 @@
+//! `servoloop bench --interface egm` (feature `egm`): the EGM adapter's cost, beside what
+//! its parts cost in the same run (docs/benchmarks.md, "A robot interface"). This process
+//! plays the robot controller at EGM's 4 ms cycle against a real adapter child and a real
+//! daemon (triggered mode, as an EGM setup runs it):
+//!
+//! - `udp`: the bare UDP ping-pong of this machine (the floor of any UDP interface);
+//! - `daemon_triggered`: a joint state published and its rates taken, in this process
+//!   (the daemon's own part of each EGM cycle);
+//! - `egm_round_trip`: an `EgmRobot` sent to the adapter, its `EgmSensor` received (UDP
+//!   both ways, the adapter's decode, publish, wait, encode, and the daemon's answer);
+//! - `egm_in_to_out`: the adapter's own figure, robot message in to reply out.
+//!
+//! `round_trip_over_parts` is `egm_round_trip`'s p50 over `udp`'s plus
+//! `daemon_triggered`'s; `in_to_out_p99_over_cycle` the adapter's p99 over the cycle.
+
+use super::{BenchError, BenchOptions, udp_pingpong};
+use crate::cli::args::{EgmArgs, IpcArgs, RunArgs};
+use crate::cli::argv::argv;
+use crate::config::{Config, ConfigSource, LoopMode};
+use crate::contract::LatencySummary;
+use crate::daemon::latency::{new_histogram, summarize};
+use crate::ipc::{self, ClientPorts, monotonic_ns};
+use crate::tools::child::Child;
+use crate::tools::egm::wire::{EgmFeedBack, EgmHeader, EgmJoints, EgmRobot, EgmSensor, MessageType};
+use std::collections::BTreeMap;
+use std::time::Duration;
+
+/// EGM's cycle at its fastest.
+const CYCLE: Duration = Duration::from_millis(4);
+
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct InterfaceBenchReport {
+    pub interface: String,
+    pub cycle_ms: f64,
+    pub duration_s: f64,
+    pub round_trips: BTreeMap<String, LatencySummary>,
+    /// Round trips without an answer within the cycle.
+    pub lost: BTreeMap<String, u64>,
+    pub round_trip_over_parts: f64,
+    pub in_to_out_p99_over_cycle: f64,
+    pub cpu_dma_latency_us: Option<u32>,
+}
+
+impl std::fmt::Display for InterfaceBenchReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(
+            f,
+            "servoloop bench --interface {}: {} ms cycle, {} s per measurement (us)",
+            self.interface, self.cycle_ms, self.duration_s
+        )?;
+        writeln!(f, "{}", super::idle_state_line(self.cpu_dma_latency_us))?;
+        writeln!(
+            f,
+            "{:<18} {:>8} {:>9} {:>9} {:>9} {:>9} {:>6}",
+            "round trip", "count", "p50", "p99", "p99.9", "max", "lost"
+        )?;
+        for (name, s) in &self.round_trips {
+            let us = |ns: u64| ns as f64 / 1e3;
+            writeln!(
+                f,
+                "{:<18} {:>8} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>6}",
+                name,
+                s.count,
+                us(s.p50_ns),
+                us(s.p99_ns),
+                us(s.p999_ns),
+                us(s.max_ns),
+                self.lost.get(name).copied().unwrap_or(0)
+            )?;
+        }
+        writeln!(
+            f,
+            "egm_round_trip p50 / (udp + daemon_triggered) p50: {:.2}; egm_in_to_out p99 / cycle: {:.3}",
+            self.round_trip_over_parts, self.in_to_out_p99_over_cycle
+        )
+    }
+}
+
+fn failed(what: &str, e: impl std::fmt::Display) -> BenchError {
+    BenchError::Failed(format!("{what}: {e}"))
+}
+
+/// Sleeps to the next multiple of `period` after `next`, returning the new slot.
+fn pace(next: &mut u64, period: u64) {
+    *next += period;
+    let now = monotonic_ns();
+    if *next > now {
+        std::thread::sleep(Duration::from_nanos(*next - now));
+    } else {
+        *next = now;
+    }
+}
+
+pub fn run(opts: &BenchOptions, config: &Config) -> Result<InterfaceBenchReport, BenchError> {
+    let mut report = InterfaceBenchReport {
+        interface: "egm".into(),
+        cycle_ms: CYCLE.as_secs_f64() * 1e3,
+        duration_s: opts.duration.as_secs_f64(),
+        cpu_dma_latency_us: super::hold_machine_state(opts),
+        ..Default::default()
+    };
+    let (udp, _) = udp_pingpong(opts)?;
+    report.round_trips.insert("udp".into(), summarize(&udp));
+
+    let prefix = format!("slbenchegm{}_", std::process::id());
+    let source = ConfigSource::default();
+    let daemon_args = RunArgs {
+        ipc: IpcArgs {
+            robot: None,
+            iceoryx_prefix: Some(prefix.clone()),
+        },
+        rate: Some(opts.rate_hz),
+        mode: Some(LoopMode::Triggered),
+        summary_interval: 0.0,
+        ..RunArgs::default()
+    };
+    let result = (|| {
+        let daemon = Child::servoloop("daemon", &argv(&source, &daemon_args))?;
+        std::thread::sleep(Duration::from_millis(300));
+        let robot = config.robot().name.clone();
+        let q = *config.sim_initial();
+        let period = CYCLE.as_nanos() as u64;
+        // The daemon's part: a joint state in, its rates out, paced at the cycle.
+        let (h_daemon, lost_daemon) = {
+            let ports = ClientPorts::new("bench-egm-parts", &robot, Some(&prefix))?;
+            let js = ports.joint_state_publisher()?;
+            let notify = ports.joint_state_notifier()?;
+            let mut answers = ports.answer_wait(Duration::ZERO)?;
+            let (mut h, mut lost, mut seq) = (new_histogram(), 0u64, 1_000_000u64);
+            let (end, mut next) = (monotonic_ns() + opts.duration.as_nanos() as u64, monotonic_ns());
+            while monotonic_ns() < end {
+                pace(&mut next, period);
+                seq += 1;
+                let t0 = monotonic_ns();
+                let mut state = crate::contract::JointState {
+                    seq,
+                    stamp_ns: t0,
+                    dof: config.robot().dof() as u32,
+                    ..Default::default()
+                };
+                state.position[..q.len().min(8)].copy_from_slice(&q.as_slice()[..q.len().min(8)]);
+                ipc::send(&js, state)?;
+                let _ = notify.notify();
+                match answers.wait_for(seq, CYCLE) {
+                    Some(_) => h.saturating_record(monotonic_ns().saturating_sub(t0).max(1)),
+                    None => lost += 1,
+                }
+            }
+            (h, lost)
+        };
+        // The adapter's path, this process as the controller.
+        let port = std::net::UdpSocket::bind("127.0.0.1:0")?.local_addr()?.port();
+        let listen: std::net::SocketAddr = ([127, 0, 0, 1], port).into();
+        let egm_args = EgmArgs {
+            ipc: IpcArgs {
+                robot: None,
+                iceoryx_prefix: Some(prefix.clone()),
+            },
+            listen,
+            cycle: CYCLE.as_secs_f64(),
+            answer_timeout: None,
+            duration: None,
+            cpu: None,
+            fifo_priority: opts.daemon_fifo,
+        };
+        let adapter = Child::servoloop("egm", &argv(&source, &egm_args))?;
+        std::thread::sleep(Duration::from_millis(300));
+        let sock = std::net::UdpSocket::bind("127.0.0.1:0")?;
+        sock.connect(listen)?;
+        sock.set_read_timeout(Some(CYCLE))?;
+        let deg: Vec<f64> = config.egm().to_egm_positions(q.as_slice(), 0);
+        let (mut h, mut lost, mut buf) = (new_histogram(), 0u64, vec![0u8; 65536]);
+        let (end, mut next) = (monotonic_ns() + opts.duration.as_nanos() as u64, monotonic_ns());
+        let mut seqno = 0u32;
+        while monotonic_ns() < end {
+            pace(&mut next, period);
+            seqno += 1;
+            let msg = EgmRobot {
+                header: Some(EgmHeader {
+                    seqno: Some(seqno),
+                    tm: Some(seqno * 4),
+                    mtype: Some(MessageType::Data as i32),
+                }),
+                feed_back: Some(EgmFeedBack {
+                    joints: Some(EgmJoints { joints: deg.clone() }),
+                    ..Default::default()
+                }),
+                ..Default::default()
+            };
+            let bytes = prost::Message::encode_to_vec(&msg);
+            let t0 = monotonic_ns();
+            sock.send(&bytes)?;
+            let answered = loop {
+                match sock.recv(&mut buf) {
+                    Ok(n) => {
+                        let r: Result<EgmSensor, _> = prost::Message::decode(&buf[..n]);
+                        if r.ok().and_then(|r| r.header).and_then(|h| h.seqno) == Some(seqno) {
+                            break true;
+                        }
+                    }
+                    Err(_) => break false,
+                }
+            };
+            if answered {
+                h.saturating_record(monotonic_ns().saturating_sub(t0).max(1));
+            } else {
+                lost += 1;
+            }
+        }
+        let out = adapter.stop(Duration::from_secs(5));
+        let _ = daemon.stop(Duration::from_secs(5));
+        let adapter_json: serde_json::Value = out
+            .stdout
+            .lines()
+            .last()
+            .and_then(|l| serde_json::from_str(l).ok())
+            .ok_or_else(|| failed("the adapter's report", &out.stderr))?;
+        Ok::<_, BenchError>(((h_daemon, lost_daemon), (h, lost), adapter_json))
+    })();
+    ipc::remove_prefix_files(&prefix);
+    let ((hd, ld), (he, le), a) = result?;
+    report
+        .round_trips
+        .insert("daemon_triggered".into(), summarize(&hd));
+    report.lost.insert("daemon_triggered".into(), ld);
+    report.round_trips.insert("egm_round_trip".into(), summarize(&he));
+    report.lost.insert("egm_round_trip".into(), le);
+    let ns = |k: &str| a[k].as_u64().unwrap_or(0);
+    report.round_trips.insert(
+        "egm_in_to_out".into(),
+        LatencySummary {
+            count: ns("messages"),
+            p50_ns: ns("in_to_out_p50_ns"),
+            p99_ns: ns("in_to_out_p99_ns"),
+            p999_ns: ns("in_to_out_p999_ns"),
+            max_ns: ns("in_to_out_max_ns"),
+        },
+    );
+    let parts = report.round_trips["udp"].p50_ns + report.round_trips["daemon_triggered"].p50_ns;
+    report.round_trip_over_parts = report.round_trips["egm_round_trip"].p50_ns as f64 / parts.max(1) as f64;
+    report.in_to_out_p99_over_cycle = ns("in_to_out_p99_ns") as f64 / CYCLE.as_nanos() as f64;
+    Ok(report)
+}

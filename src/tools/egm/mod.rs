@@ -1,0 +1,197 @@
+//! `servoloop egm` (feature `egm`): the sensor side of ABB Externally Guided Motion in
+//! joint mode, as a client of the contract like any controller co-process
+//! (docs/interfaces.md). Each `EgmRobot` from the controller becomes a joint state; the
+//! daemon's answer to that very sample becomes the `EgmSensor` reply: the speed reference
+//! (deg/s) and the position reference one cycle ahead along it (deg), so the robot's
+//! position correction and its speed feed-forward agree. No answer in time: zero speed at
+//! the measured position, never a held velocity.
+//!
+//! This module is the part without sockets (the joint map and the translation, both
+//! pure); `adapter.rs` is the UDP loop, `emulator.rs` the robot side for tests and demos.
+
+pub mod adapter;
+pub mod emulator;
+pub mod wire;
+
+pub use crate::config::{AxisMap, JointMap};
+use crate::contract::{JointRates, JointState, MAX_JOINTS};
+use wire::{EgmHeader, EgmJoints, EgmPlanned, EgmRobot, EgmSensor, EgmSpeedRef, MessageType};
+
+/// Why a controller message was not turned into a joint state.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Reject {
+    /// Not protobuf, or not an `EgmRobot`.
+    Decode,
+    /// No header sequence number, or no feedback joints.
+    Missing,
+    /// Fewer feedback axes than the map needs, or a NaN or infinite value.
+    Joints,
+}
+
+/// What the adapter takes from one `EgmRobot`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Sample {
+    pub seqno: u32,
+    /// The controller's clock (ms), echoed in the reply's header.
+    pub tm: u32,
+    /// Feedback positions in chain order (rad).
+    pub q: [f64; MAX_JOINTS],
+    /// The number of EGM axes the robot sent (the reply sends as many).
+    pub axes: usize,
+}
+
+/// Reads one datagram.
+pub fn read_robot(bytes: &[u8], map: &JointMap) -> Result<Sample, Reject> {
+    let m: EgmRobot = prost::Message::decode(bytes).map_err(|_| Reject::Decode)?;
+    let header = m.header.as_ref().ok_or(Reject::Missing)?;
+    let seqno = header.seqno.ok_or(Reject::Missing)?;
+    let joints = m
+        .feed_back
+        .as_ref()
+        .and_then(|f| f.joints.as_ref())
+        .ok_or(Reject::Missing)?;
+    let q = map.to_chain(&joints.joints).ok_or(Reject::Joints)?;
+    Ok(Sample {
+        seqno,
+        tm: header.tm.unwrap_or(0),
+        q,
+        axes: joints.joints.len(),
+    })
+}
+
+/// The joint state published for a sample (stamped by the caller).
+pub fn joint_state(s: &Sample, map: &JointMap, seq: u64, stamp_ns: u64) -> JointState {
+    JointState {
+        seq,
+        stamp_ns,
+        dof: map.dof() as u32,
+        position: s.q,
+        ..Default::default()
+    }
+}
+
+/// The reply to sample `s`: with the daemon's answer, its rates (deg/s) and the position
+/// one `cycle_s` along them (deg); without one, zero speed at the measured position.
+pub fn reply(s: &Sample, answer: Option<&JointRates>, map: &JointMap, cycle_s: f64) -> EgmSensor {
+    let dof = map.dof();
+    let qdot: [f64; MAX_JOINTS] = answer.map_or([0.0; MAX_JOINTS], |r| r.velocity);
+    let mut target = s.q;
+    for i in 0..dof {
+        target[i] += qdot[i] * cycle_s;
+    }
+    EgmSensor {
+        header: Some(EgmHeader {
+            seqno: Some(s.seqno),
+            tm: Some(s.tm),
+            mtype: Some(MessageType::Correction as i32),
+        }),
+        planned: Some(EgmPlanned {
+            joints: Some(EgmJoints {
+                joints: map.to_egm_positions(&target[..dof], s.axes),
+            }),
+            ..Default::default()
+        }),
+        speed_ref: Some(EgmSpeedRef {
+            joints: Some(EgmJoints {
+                joints: map.to_egm_speeds(&qdot[..dof], s.axes),
+            }),
+            ..Default::default()
+        }),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use prost::Message;
+
+    fn robot(seqno: u32, joints: Vec<f64>) -> Vec<u8> {
+        EgmRobot {
+            header: Some(EgmHeader {
+                seqno: Some(seqno),
+                tm: Some(77),
+                mtype: Some(MessageType::Data as i32),
+            }),
+            feed_back: Some(wire::EgmFeedBack {
+                joints: Some(EgmJoints { joints }),
+                ..Default::default()
+            }),
+            ..Default::default()
+        }
+        .encode_to_vec()
+    }
+
+    /// The unit checks: 1 rad/s appears as 57.2958 deg/s in speedRef, and the
+    /// position reference moves by rate x cycle, in degrees (to 1e-9).
+    #[test]
+    fn a_rate_of_one_radian_per_second_is_57_2958_degrees_per_second() {
+        let map = JointMap::identity(6);
+        let s = read_robot(&robot(5, vec![10.0, 0.0, 0.0, 0.0, 0.0, 0.0]), &map).unwrap();
+        assert!((s.q[0] - 10f64.to_radians()).abs() < 1e-15);
+        let rates = JointRates {
+            velocity: [1.0, -0.5, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            ..Default::default()
+        };
+        let r = reply(&s, Some(&rates), &map, 0.004);
+        let speed = &r.speed_ref.unwrap().joints.unwrap().joints;
+        assert!((speed[0] - 57.29577951308232).abs() < 1e-9, "{speed:?}");
+        assert!((speed[1] + 28.64788975654116).abs() < 1e-9);
+        let pos = &r.planned.unwrap().joints.unwrap().joints;
+        assert!(
+            (pos[0] - (10.0 + 57.29577951308232 * 0.004)).abs() < 1e-9,
+            "{pos:?}"
+        );
+        assert_eq!(r.header.unwrap().seqno, Some(5));
+    }
+
+    #[test]
+    fn without_an_answer_the_reply_is_zero_speed_at_the_measured_position() {
+        let map = JointMap::identity(6);
+        let s = read_robot(&robot(1, vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0]), &map).unwrap();
+        let r = reply(&s, None, &map, 0.004);
+        assert_eq!(r.speed_ref.unwrap().joints.unwrap().joints, vec![0.0; 6]);
+        let pos = r.planned.unwrap().joints.unwrap().joints;
+        for (p, want) in pos.iter().zip([1.0, 2.0, 3.0, 4.0, 5.0, 6.0]) {
+            assert!((p - want).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn the_map_applies_sign_and_offset_both_ways() {
+        let mut map = JointMap::identity(2);
+        map.joints[0] = AxisMap {
+            axis: 1,
+            sign: -1.0,
+            offset: 0.5,
+        };
+        map.joints[1].axis = 0;
+        let q = map.to_chain(&[90.0, 45.0]).unwrap();
+        assert!((q[0] - (-45f64.to_radians() + 0.5)).abs() < 1e-15);
+        assert!((q[1] - 90f64.to_radians()).abs() < 1e-15);
+        let back = map.to_egm_positions(&q[..2], 2);
+        assert!(
+            (back[0] - 90.0).abs() < 1e-12 && (back[1] - 45.0).abs() < 1e-12,
+            "{back:?}"
+        );
+        assert_eq!(map.to_egm_speeds(&[1.0, 0.0], 2)[1], -57.29577951308232);
+    }
+
+    #[test]
+    fn garbage_short_and_non_finite_messages_are_refused() {
+        let map = JointMap::identity(6);
+        assert_eq!(read_robot(&[0xff, 0xff, 0xff], &map), Err(Reject::Decode));
+        assert_eq!(read_robot(&[], &map), Err(Reject::Missing));
+        assert_eq!(read_robot(&robot(1, vec![0.0; 5]), &map), Err(Reject::Joints));
+        assert_eq!(
+            read_robot(&robot(1, vec![0.0, f64::NAN, 0.0, 0.0, 0.0, 0.0]), &map),
+            Err(Reject::Joints)
+        );
+        let full = robot(1, vec![0.0; 6]);
+        for n in 0..full.len() {
+            // A truncated message never reads as a whole one.
+            if let Ok(s) = read_robot(&full[..n], &map) {
+                panic!("{n} bytes read as {s:?}");
+            }
+        }
+    }
+}
