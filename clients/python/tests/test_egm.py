@@ -68,14 +68,20 @@ def adapter_report(proc):
     return json.loads(out.strip().splitlines()[-1])
 
 
-def test_a_jog_comes_back_as_degrees_per_second_and_a_position_one_cycle_ahead(prefix, egm):
+def start_rig(prefix):
+    """A daemon in triggered mode, the adapter, a command client, and this test's socket
+    as the controller's (a 4 ms receive timeout: one cycle)."""
     port = free_udp_port()
     d = start(prefix, "run", "--mode", "triggered")
     a = start_adapter(prefix, port)
-    client = sc.Client(iceoryx_prefix=prefix)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.connect(("127.0.0.1", port))
     sock.settimeout(0.004)
+    return d, a, sc.Client(iceoryx_prefix=prefix), sock
+
+
+def test_a_jog_comes_back_as_degrees_per_second_and_a_position_one_cycle_ahead(prefix, egm):
+    d, a, client, sock = start_rig(prefix)
     home_deg = [math.degrees(q) for q in HOME]
     replies, seqno = [], 0
     try:
@@ -156,13 +162,7 @@ def test_malformed_truncated_oversized_and_out_of_order_packets_are_counted_and_
 def test_killing_the_daemon_gives_zero_speed_at_once_and_a_restart_resumes(prefix, egm):
     """The daemon dies during a jog: the adapter's very next reply has zero speed at the
     measured position (its answer timeout is half a cycle); a new daemon resumes."""
-    port = free_udp_port()
-    d = start(prefix, "run", "--mode", "triggered")
-    a = start_adapter(prefix, port)
-    client = sc.Client(iceoryx_prefix=prefix)
-    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sock.connect(("127.0.0.1", port))
-    sock.settimeout(0.004)
+    d, a, client, sock = start_rig(prefix)
     home_deg = [math.degrees(q) for q in HOME]
     seqno = [0]
 

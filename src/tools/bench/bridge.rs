@@ -72,25 +72,9 @@ impl std::fmt::Display for BridgeBenchReport {
             "{}",
             crate::tools::bench::idle_state_line(self.cpu_dma_latency_us)
         )?;
-        writeln!(
-            f,
-            "{:<20} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9}",
-            "round trip", "count", "p50", "p99", "p99.9", "max", "p50/udp"
-        )?;
-        for (name, s) in &self.round_trips {
-            let us = |ns: u64| ns as f64 / 1e3;
-            writeln!(
-                f,
-                "{:<20} {:>8} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.2}",
-                name,
-                s.count,
-                us(s.p50_ns),
-                us(s.p99_ns),
-                us(s.p999_ns),
-                us(s.max_ns),
-                self.p50_over_udp.get(name).copied().unwrap_or(1.0)
-            )?;
-        }
+        super::round_trip_table(f, &self.round_trips, "p50/udp", |name| {
+            format!("{:.2}", self.p50_over_udp.get(name).copied().unwrap_or(1.0))
+        })?;
         writeln!(
             f,
             "bridge_daemon p50 / udp_daemon p50: {:.2} (the Zenoh bridge against a hand-written UDP bridge to the same daemon)",

@@ -49,25 +49,9 @@ impl std::fmt::Display for InterfaceBenchReport {
             self.interface, self.cycle_ms, self.duration_s
         )?;
         writeln!(f, "{}", super::idle_state_line(self.cpu_dma_latency_us))?;
-        writeln!(
-            f,
-            "{:<18} {:>8} {:>9} {:>9} {:>9} {:>9} {:>6}",
-            "round trip", "count", "p50", "p99", "p99.9", "max", "lost"
-        )?;
-        for (name, s) in &self.round_trips {
-            let us = |ns: u64| ns as f64 / 1e3;
-            writeln!(
-                f,
-                "{:<18} {:>8} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>6}",
-                name,
-                s.count,
-                us(s.p50_ns),
-                us(s.p99_ns),
-                us(s.p999_ns),
-                us(s.max_ns),
-                self.lost.get(name).copied().unwrap_or(0)
-            )?;
-        }
+        super::round_trip_table(f, &self.round_trips, "lost", |name| {
+            self.lost.get(name).copied().unwrap_or(0).to_string()
+        })?;
         writeln!(
             f,
             "egm_round_trip p50 / (udp + daemon_triggered) p50: {:.2}; egm_in_to_out p99 / cycle: {:.3}",

@@ -430,6 +430,32 @@ impl Bench<'_> {
 /// Runs the whole benchmark.
 /// Holds the daemon's idle-state request in this process for the whole bench (the
 /// baselines run before and after the daemon): what was held, if anything.
+/// A table of round trips (us), one row per entry: count, p50, p99, p99.9, max, and a
+/// last column `extra_name` whose value `extra` gives per row (`bench --bridge`,
+/// `bench --interface`).
+pub fn round_trip_table(
+    f: &mut std::fmt::Formatter<'_>,
+    rows: &std::collections::BTreeMap<String, crate::contract::LatencySummary>,
+    extra_name: &str,
+    extra: impl Fn(&str) -> String,
+) -> std::fmt::Result {
+    writeln!(
+        f,
+        "{:<20} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9}",
+        "round trip", "count", "p50", "p99", "p99.9", "max", extra_name
+    )?;
+    for (name, s) in rows {
+        let [p50, p99, p999, max] = s.percentiles_us();
+        writeln!(
+            f,
+            "{name:<20} {:>8} {p50:>9.1} {p99:>9.1} {p999:>9.1} {max:>9.1} {:>9}",
+            s.count,
+            extra(name)
+        )?;
+    }
+    Ok(())
+}
+
 pub fn hold_machine_state(opts: &BenchOptions) -> Option<u32> {
     let us = opts.cpu_dma_latency_us?;
     match crate::sys::rt::hold_cpu_dma_latency(us) {

@@ -49,15 +49,8 @@ pub struct EgmQuaternion {
     pub u3: f64,
 }
 
-#[derive(Clone, PartialEq, prost::Message)]
-pub struct EgmEuler {
-    #[prost(double, required, tag = "1")]
-    pub x: f64,
-    #[prost(double, required, tag = "2")]
-    pub y: f64,
-    #[prost(double, required, tag = "3")]
-    pub z: f64,
-}
+/// Euler angles (deg): the same fields as [`EgmCartesian`], so the same bytes.
+pub type EgmEuler = EgmCartesian;
 
 #[derive(Clone, PartialEq, prost::Message)]
 pub struct EgmClock {
@@ -111,17 +104,9 @@ pub struct EgmSpeedRef {
     pub external_joints: Option<EgmJoints>,
 }
 
-#[derive(Clone, PartialEq, prost::Message)]
-pub struct EgmFeedBack {
-    #[prost(message, optional, tag = "1")]
-    pub joints: Option<EgmJoints>,
-    #[prost(message, optional, tag = "2")]
-    pub cartesian: Option<EgmPose>,
-    #[prost(message, optional, tag = "3")]
-    pub external_joints: Option<EgmJoints>,
-    #[prost(message, optional, tag = "4")]
-    pub time: Option<EgmClock>,
-}
+/// The measured position. The same fields, numbers and types as [`EgmPlanned`] in
+/// ABB's definition, so the same bytes: one Rust type for both.
+pub type EgmFeedBack = EgmPlanned;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, prost::Enumeration)]
 #[repr(i32)]
