@@ -283,7 +283,7 @@ fn egm(a: servoloop::cli::args::EgmArgs, config: &ConfigSource) -> anyhow::Resul
         duration: a.duration.map(std::time::Duration::from_secs_f64),
     };
     install_signal_handlers();
-    real_time("egm adapter", a.cpu, a.fifo_priority)?;
+    real_time("egm adapter", a.rt.cpu, a.rt.fifo_priority)?;
     let report = adapter::run(&o, &SHUTDOWN).context("egm")?;
     outln!("{}", report.json());
     Ok(())
@@ -324,7 +324,7 @@ fn emulate(a: servoloop::cli::args::EmulateArgs, config: &ConfigSource) -> anyho
         duration: e.duration.map(std::time::Duration::from_secs_f64),
     };
     install_signal_handlers();
-    real_time("egm emulator", e.cpu, e.fifo_priority)?;
+    real_time("egm emulator", e.rt.cpu, e.rt.fifo_priority)?;
     let report = emulator::run(&o, &SHUTDOWN).context("emulate egm")?;
     outln!("{}", serde_json::to_string(&report)?);
     Ok(())

@@ -191,7 +191,7 @@ impl ChildArgs for EgmArgs {
         opt(argv, "--cycle", Some(self.cycle));
         opt(argv, "--answer-timeout", self.answer_timeout);
         opt(argv, "--duration", self.duration);
-        opt(argv, "--cpu", self.cpu);
-        opt(argv, "--fifo-priority", self.fifo_priority);
+        opt(argv, "--cpu", self.rt.cpu);
+        opt(argv, "--fifo-priority", self.rt.fifo_priority);
     }
 }

@@ -9,6 +9,19 @@ use clap::{Args, Subcommand};
 /// The UDP port EGM's examples use for the sensor (the UdpUc device's remote port).
 pub const DEFAULT_EGM_PORT: u16 = 6510;
 
+/// A tool's CPU and scheduling, as a controller's co-process or the controller itself
+/// would run.
+#[derive(Args, Debug, Clone, Default, PartialEq)]
+pub struct ToolRtArgs {
+    /// Pin to this CPU.
+    #[arg(long)]
+    pub cpu: Option<usize>,
+    /// Run at this SCHED_FIFO priority (a controller's co-process is a real-time task);
+    /// none: normal scheduling.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(i64).range(1..=99))]
+    pub fifo_priority: Option<i64>,
+}
+
 /// `servoloop egm`.
 #[derive(Args, Debug, Clone, PartialEq)]
 pub struct EgmArgs {
@@ -28,13 +41,8 @@ pub struct EgmArgs {
     /// Stop after this many seconds (as on SIGTERM).
     #[arg(long, value_name = "S", value_parser = seconds)]
     pub duration: Option<f64>,
-    /// Pin to this CPU.
-    #[arg(long)]
-    pub cpu: Option<usize>,
-    /// Run at this SCHED_FIFO priority (a controller's co-process is a real-time task);
-    /// none: normal scheduling.
-    #[arg(long, value_name = "N", value_parser = clap::value_parser!(i64).range(1..=99))]
-    pub fifo_priority: Option<i64>,
+    #[command(flatten)]
+    pub rt: ToolRtArgs,
 }
 
 /// `servoloop emulate <interface>`.
@@ -76,11 +84,6 @@ pub struct EmulateEgmArgs {
     /// Stop after this many seconds, print the counts as JSON.
     #[arg(long, value_name = "S", value_parser = seconds)]
     pub duration: Option<f64>,
-    /// Pin to this CPU.
-    #[arg(long)]
-    pub cpu: Option<usize>,
-    /// Run at this SCHED_FIFO priority (a controller's co-process is a real-time task);
-    /// none: normal scheduling.
-    #[arg(long, value_name = "N", value_parser = clap::value_parser!(i64).range(1..=99))]
-    pub fifo_priority: Option<i64>,
+    #[command(flatten)]
+    pub rt: ToolRtArgs,
 }

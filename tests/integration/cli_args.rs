@@ -273,3 +273,24 @@ fn bridge_args_round_trip_through_the_parser() {
     let bridge = Cli::try_parse_from(["servoloop", "bridge"]).unwrap();
     assert_eq!(bridge.command, Command::Bridge(BridgeArgs::default()));
 }
+
+#[test]
+fn egm_args_round_trip_through_the_parser() {
+    use servoloop::cli::args::{EgmArgs, IpcArgs};
+    use servoloop::cli::interface::ToolRtArgs;
+    let args = EgmArgs {
+        ipc: IpcArgs {
+            robot: Some("cell1".into()),
+            iceoryx_prefix: Some("p_".into()),
+        },
+        listen: "127.0.0.1:16510".parse().unwrap(),
+        cycle: 0.012,
+        answer_timeout: Some(0.003),
+        duration: Some(1.5),
+        rt: ToolRtArgs {
+            cpu: Some(1),
+            fifo_priority: Some(70),
+        },
+    };
+    assert_eq!(parse_back(None, &args).command, Command::Egm(args));
+}

@@ -144,8 +144,10 @@ pub fn run(opts: &BenchOptions, config: &Config) -> Result<InterfaceBenchReport,
             cycle: CYCLE.as_secs_f64(),
             answer_timeout: None,
             duration: None,
-            cpu: None,
-            fifo_priority: opts.daemon_fifo,
+            rt: crate::cli::interface::ToolRtArgs {
+                cpu: None,
+                fifo_priority: opts.daemon_fifo,
+            },
         };
         let adapter = Child::servoloop("egm", &argv(&source, &egm_args))?;
         std::thread::sleep(Duration::from_millis(300));
