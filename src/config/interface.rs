@@ -6,7 +6,7 @@
 use super::ranges::finite;
 use super::raw::RawEgm;
 use super::validate::Invalid;
-use crate::contract::MAX_JOINTS;
+use crate::kinematics::MAX_DOF;
 
 /// How one EGM axis maps onto a chain joint.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -37,8 +37,8 @@ impl JointMap {
 
     /// Chain positions (rad) from EGM's joints (deg); `None` if an axis is missing or a
     /// value is not finite.
-    pub fn to_chain(&self, egm_deg: &[f64]) -> Option<[f64; MAX_JOINTS]> {
-        let mut q = [0.0; MAX_JOINTS];
+    pub fn to_chain(&self, egm_deg: &[f64]) -> Option<[f64; MAX_DOF]> {
+        let mut q = [0.0; MAX_DOF];
         for (i, m) in self.joints.iter().enumerate() {
             let v = *egm_deg.get(m.axis)?;
             if !v.is_finite() {
@@ -83,7 +83,7 @@ impl JointMap {
 }
 
 /// `[egm]` checked against the robot's joint count: each list one entry per joint, axes
-/// 1..=MAX_JOINTS and each once, signs +1 or -1, offsets finite.
+/// 1..=MAX_DOF and each once, signs +1 or -1, offsets finite.
 pub(super) fn egm_map(raw: Option<&RawEgm>, dof: usize) -> Result<JointMap, Invalid> {
     let mut map = JointMap::identity(dof);
     let Some(raw) = raw else {
@@ -103,8 +103,8 @@ pub(super) fn egm_map(raw: Option<&RawEgm>, dof: usize) -> Result<JointMap, Inva
         length("axes", axes.len())?;
         for (i, &a) in axes.iter().enumerate() {
             let key = format!("egm.axes[{i}]");
-            if !(1..=MAX_JOINTS).contains(&a) {
-                return Err((key, format!("an EGM axis is 1..={MAX_JOINTS}, got {a}")));
+            if !(1..=MAX_DOF).contains(&a) {
+                return Err((key, format!("an EGM axis is 1..={MAX_DOF}, got {a}")));
             }
             if axes[..i].contains(&a) {
                 return Err((key, format!("axis {a} is mapped to two joints")));
