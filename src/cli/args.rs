@@ -17,7 +17,7 @@ use crate::daemon::histlog::DEFAULT_LOG_MAX_BYTES;
 use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
 
-pub use super::interface::{EgmArgs, EmulateArgs, EmulateEgmArgs, EmulateKind};
+pub use super::interface::{EgmArgs, EmulateArgs, EmulateEgmArgs, EmulateKind, Interface, SimLimits};
 pub use super::recording::{PlotArgs, RecordArgs, ReplayArgs};
 pub use super::ros2::{Ros2Args, Ros2MsgArgs};
 
@@ -103,13 +103,6 @@ pub enum Command {
     Egm(EgmArgs),
     /// A robot controller's side of an interface, for tests and demos: `emulate egm`.
     Emulate(EmulateArgs),
-}
-
-/// A robot controller's interface (`bench --interface`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Interface {
-    /// ABB Externally Guided Motion.
-    Egm,
 }
 
 /// `servoloop bridge`'s default `--max-command-rate` (Hz per robot and command kind).
@@ -326,6 +319,10 @@ pub struct SimArgs {
     /// Print the summary as one JSON line on stdout at exit (`tools::sim::SimSummary`).
     #[arg(long)]
     pub summary_json: bool,
+    /// Apply a robot controller's own checks each cycle: `franka`, the Panda's FCI limits
+    /// and its 20-missed-cycles abort (counted in the summary).
+    #[arg(long, value_enum)]
+    pub limits: Option<SimLimits>,
     /// Seed of the position noise.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -354,6 +351,7 @@ impl Default for SimArgs {
             initial: None,
             duration: None,
             summary_json: false,
+            limits: None,
             seed: 1,
             histogram_dir: None,
             cpu: None,

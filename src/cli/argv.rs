@@ -110,6 +110,13 @@ impl ChildArgs for SimArgs {
         opt(argv, "--initial", self.initial.as_deref().map(list));
         opt(argv, "--duration", self.duration);
         flag(argv, "--summary-json", self.summary_json);
+        opt(
+            argv,
+            "--limits",
+            self.limits.map(|l| match l {
+                super::args::SimLimits::Franka => "franka",
+            }),
+        );
         opt(argv, "--seed", Some(self.seed));
         opt(
             argv,

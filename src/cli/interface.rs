@@ -1,10 +1,25 @@
 //! The robot interfaces' arguments: `servoloop egm` (the EGM adapter) and `servoloop
-//! emulate egm` (the robot side, for tests and demos). Both built with the cargo feature
-//! `egm`; the joint map is the configuration's `[egm]` table.
+//! emulate egm` (the robot side, for tests and demos), both built with the cargo feature
+//! `egm` (the joint map is the configuration's `[egm]` table); the interfaces `bench
+//! --interface` measures, and the controllers' checks `sim --limits` applies.
 
 use super::args::IpcArgs;
 use super::parse::{number, positive_seconds, seconds};
 use clap::{Args, Subcommand};
+
+/// A controller's checks the simulator applies (`sim --limits`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum SimLimits {
+    /// Franka Panda (FCI).
+    Franka,
+}
+
+/// A robot controller's interface (`bench --interface`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Interface {
+    /// ABB Externally Guided Motion.
+    Egm,
+}
 
 /// The UDP port EGM's examples use for the sensor (the UdpUc device's remote port).
 pub const DEFAULT_EGM_PORT: u16 = 6510;

@@ -74,6 +74,7 @@ fn every_sim_option() -> SimArgs {
         initial: Some(vec![-0.5, 0.25, 1e-17, -3.0, 0.0, 1.0 / 3.0]),
         duration: Some(2.0),
         summary_json: true,
+        limits: Some(servoloop::cli::args::SimLimits::Franka),
         seed: 42,
         histogram_dir: Some(PathBuf::from("out")),
         cpu: Some(1),

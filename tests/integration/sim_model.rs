@@ -95,3 +95,69 @@ fn violations_are_counted() {
     assert_eq!(m.q[0], l.upper[0]);
     assert_eq!(m.violations.position, 1);
 }
+
+/// `sim --limits franka` with the Panda behind a real daemon: a twist passes FCI's checks
+/// (no limit broken, no abort); killing the daemon mid-motion aborts it once, after 20
+/// missed cycles.
+#[test]
+fn the_panda_passes_fcis_checks_and_a_dead_servo_aborts_the_motion_once() {
+    use crate::common::ipc::{PrefixGuard, unique_prefix};
+    use std::time::Duration;
+    let config = concat!(env!("CARGO_MANIFEST_DIR"), "/config/robots/panda.toml");
+    let prefix = unique_prefix("franka");
+    let _g = PrefixGuard(prefix.clone());
+    fn with<'a>(config: &'a str, args: &[&'a str]) -> Vec<&'a str> {
+        [&["--config", config], args].concat()
+    }
+    let d = crate::common::spawn(
+        "daemon",
+        &with(
+            config,
+            &["run", "--iceoryx-prefix", &prefix, "--summary-interval", "0"],
+        ),
+    );
+    std::thread::sleep(Duration::from_millis(300));
+    let send = crate::common::spawn(
+        "send",
+        &with(
+            config,
+            &[
+                "send",
+                "--iceoryx-prefix",
+                &prefix,
+                "--twist",
+                "0.05,0,0,0,0,0.1",
+                "--duration",
+                "1.5",
+            ],
+        ),
+    );
+    let sim = crate::common::spawn(
+        "sim",
+        &with(
+            config,
+            &[
+                "sim",
+                "--iceoryx-prefix",
+                &prefix,
+                "--limits",
+                "franka",
+                "--duration",
+                "2.5",
+                "--summary-json",
+            ],
+        ),
+    );
+    std::thread::sleep(Duration::from_millis(1800));
+    let _ = d.stop(Duration::from_secs(5));
+    let out = sim.wait(Duration::from_secs(20));
+    let _ = send.stop(Duration::from_secs(5));
+    assert!(out.success(), "{}", out.stderr);
+    let s: serde_json::Value = serde_json::from_str(out.stdout.lines().last().unwrap()).unwrap();
+    let f = &s["franka"];
+    assert_eq!(f["velocity_violations"], 0, "{s}");
+    assert_eq!(f["acceleration_violations"], 0, "{s}");
+    assert_eq!(f["jerk_violations"], 0, "{s}");
+    assert_eq!(f["aborts"], 1, "the dead servo aborts the motion once: {s}");
+    assert!(f["missed_cycles"].as_u64().unwrap() >= 20, "{s}");
+}

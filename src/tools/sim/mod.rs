@@ -9,6 +9,7 @@
 //! [`SimModel`] (`model.rs`) is the pure part, tested without IPC; [`run`] is the loop
 //! around it.
 
+pub mod franka;
 mod model;
 
 use model::{Noise, measured};
@@ -53,6 +54,8 @@ pub struct SimOptions {
     pub seed: u64,
     /// Write the round-trip histogram here at exit (round_trip.hgrm).
     pub histogram_dir: Option<std::path::PathBuf>,
+    /// `--limits franka`: the Franka Control Interface's checks every cycle.
+    pub franka: bool,
 }
 
 impl SimOptions {
@@ -63,6 +66,13 @@ impl SimOptions {
             None => *config.sim_initial(),
         };
         let m = &a.robot_model;
+        let franka = a.limits == Some(crate::cli::args::SimLimits::Franka);
+        if franka && config.robot().dof() != 7 {
+            return Err(UsageError(format!(
+                "--limits franka: the Panda has 7 joints, this robot {}",
+                config.robot().dof()
+            )));
+        }
         Ok(Self {
             prefix: a.ipc.iceoryx_prefix.clone(),
             rate_hz: a.rate,
@@ -79,6 +89,7 @@ impl SimOptions {
             command_timeout: config.servo().state_timeout.max(0.05),
             seed: a.seed,
             histogram_dir: a.histogram_dir.clone(),
+            franka,
         })
     }
 }
@@ -103,6 +114,9 @@ pub struct SimSummary {
     /// answered before the next was published, after it, and never.
     #[serde(default)]
     pub answers: AnswerTally,
+    /// `--limits franka`: what the Franka Control Interface's checks counted.
+    #[serde(default)]
+    pub franka: Option<franka::FrankaCounts>,
 }
 
 /// Each published joint state, from the first one the servo answered to the last one the
@@ -264,6 +278,7 @@ struct SimLoop<'a> {
     /// answer's path; none when the simulator spins for its answers.
     cycle_timer: Option<CycleTimer>,
     last_ns: u64,
+    franka: Option<franka::FrankaChecks>,
 }
 
 impl<'a> SimLoop<'a> {
@@ -329,6 +344,7 @@ impl<'a> SimLoop<'a> {
             guard_ns,
             cycle_timer,
             last_ns: start,
+            franka: opts.franka.then(franka::FrankaChecks::default),
         })
     }
 
@@ -412,10 +428,20 @@ impl<'a> SimLoop<'a> {
     fn cycle(&mut self) {
         let now = monotonic_ns();
         self.summary.ticks += 1;
+        let mut commanded = None;
         if let Some(r) = self.pending.take() {
             self.cmd = self.model.check_command(&r);
             self.last_rates_ns = Some(now);
             self.stopped_for_timeout = false;
+            commanded = Some(std::array::from_fn::<f64, 7, _>(|i| r.velocity[i]));
+        }
+        // FCI checks the command as sent, before any clamp of ours; an aborted motion
+        // stands still until the next command.
+        let period_s = self.period_ns as f64 * 1e-9;
+        if let Some(f) = &mut self.franka
+            && !f.cycle(commanded.as_ref(), period_s)
+        {
+            self.cmd = JointVec::zeros();
         }
         if self
             .last_rates_ns
@@ -456,6 +482,7 @@ impl<'a> SimLoop<'a> {
         summary.max_jerk = self.model.max_jerk.iter().take(n).copied().collect();
         summary.round_trip = crate::daemon::latency::summarize(&self.round_trip);
         summary.answers = self.matcher.tally();
+        summary.franka = self.franka.as_ref().map(|f| f.counts);
         if let Some(dir) = &self.opts.histogram_dir {
             write_round_trip(dir, &self.round_trip).map_err(|e| IpcError {
                 what: format!("writing {}", dir.display()),
