@@ -83,30 +83,43 @@ def start_rig(prefix):
 def test_a_jog_comes_back_as_degrees_per_second_and_a_position_one_cycle_ahead(prefix, egm):
     d, a, client, sock = start_rig(prefix)
     home_deg = [math.degrees(q) for q in HOME]
+    # Replies as they come, late ones included (a reply that misses its 4 ms wait is read
+    # after the next message): each is matched to its message by its header.
     replies, seqno = [], 0
+
+    def receive():
+        try:
+            r = egm.EgmSensor()
+            r.ParseFromString(sock.recv(65536))
+            replies.append(r)
+            return True
+        except socket.timeout:
+            return False
+
     try:
         t0 = time.monotonic()
         while time.monotonic() - t0 < 1.5:  # a controller at 250 Hz
             seqno += 1
             client.send_jog([0.1, 0.0, -0.2, 0.0, 0.0, 0.0])
             sock.send(robot_message(egm, seqno, home_deg))
-            try:
-                r = egm.EgmSensor()
-                r.ParseFromString(sock.recv(65536))
-                replies.append((seqno, r))
-            except socket.timeout:
-                pass
+            receive()
             time.sleep(0.004)
+        sock.settimeout(0.1)
+        while receive():
+            pass
     finally:
         sock.close()
         report = adapter_report(a)
         stop(d)
+    # Every reply answers one message, once: its header echoes that message's sequence
+    # number and time.
+    answered = [r.header.seqno for r in replies]
+    assert len(set(answered)) == len(answered), "a message answered twice"
+    assert all(1 <= r.header.seqno <= seqno and r.header.tm == r.header.seqno * 4 for r in replies)
     assert len(replies) > 0.9 * seqno, (len(replies), seqno)
-    # Every reply answers its own message: the header echoes the sequence number and time.
-    assert all(r.header.seqno == s and r.header.tm == s * 4 for s, r in replies)
-    assert all(r.header.mtype == egm.EgmHeader.MSGTYPE_CORRECTION for _, r in replies)
+    assert all(r.header.mtype == egm.EgmHeader.MSGTYPE_CORRECTION for r in replies)
     # After the jerk-limited ramp: 0.1 rad/s is 5.729578 deg/s, -0.2 rad/s -11.459156.
-    _, last = replies[-1]
+    last = max(replies, key=lambda r: r.header.seqno)
     speed = list(last.speedRef.joints.joints)
     assert len(speed) == 6
     assert abs(speed[0] - math.degrees(0.1)) < 1e-9 and abs(speed[2] - math.degrees(-0.2)) < 1e-9, speed
@@ -170,10 +183,18 @@ def test_killing_the_daemon_gives_zero_speed_at_once_and_a_restart_resumes(prefi
         seqno[0] += 1
         client.send_jog([0.1, 0.0, 0.0, 0.0, 0.0, 0.0])
         sock.send(robot_message(egm, seqno[0], home_deg))
+        # This message's reply, skipping a late one to an earlier message. The wait is
+        # generous (50 ms, not the 4 ms cycle): what is checked here is what the replies
+        # say; their timing is the bench's (`bench --interface egm`) and the emulator's.
+        deadline = time.monotonic() + 0.05
         try:
-            r = egm.EgmSensor()
-            r.ParseFromString(sock.recv(65536))
-            return r
+            while (left := deadline - time.monotonic()) > 0:
+                sock.settimeout(left)
+                r = egm.EgmSensor()
+                r.ParseFromString(sock.recv(65536))
+                if r.header.seqno == seqno[0]:
+                    return r
+            return None
         except socket.timeout:
             return None
         finally:
