@@ -20,8 +20,8 @@ status=0
 
 # The bridge's tests run examples/remote_teleop as a remote sender process: built first, as
 # a plain binary (cargo test builds examples as test harnesses under hashed names).
-cargo build --release --quiet --features zenoh,egm --examples
-cargo test --release --all-targets --features zenoh,egm 2>&1 | tee "$log" || status=$?
+cargo build --release --quiet --features zenoh,egm,rsi --examples
+cargo test --release --all-targets --features zenoh,egm,rsi 2>&1 | tee "$log" || status=$?
 passed=$( (grep -Eo 'test result: [a-zA-Z]+\. [0-9]+ passed' "$log" || true) | grep -Eo '[0-9]+ passed' | awk '{s+=$1} END {print s+0}')
 failed=$( (grep -Eo '[0-9]+ failed;' "$log" || true) | (grep -Eo '[0-9]+' || true) | awk '{s+=$1} END {print s+0}')
 
@@ -32,7 +32,7 @@ fi
 "$venv/bin/pip" install --quiet --disable-pip-version-check "./clients/python[test]"
 # The binary the Python suite runs: with the bridge and EGM (tests/test_bridge.py,
 # tests/test_ros2.py, tests/test_egm.py).
-cargo build --release --quiet --features zenoh,egm
+cargo build --release --quiet --features zenoh,egm,rsi
 pylog=$(mktemp)
 trap 'rm -f "$log" "$pylog"' EXIT
 PYTHONPATH=clients/python SERVOLOOP_BIN="$PWD/target/release/servoloop" \

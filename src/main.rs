@@ -122,8 +122,8 @@ fn bench(a: BenchArgs, config: &ConfigSource) -> anyhow::Result<()> {
     if a.bridge {
         return bridge_bench(&opts, a.json);
     }
-    if a.interface.is_some() {
-        return interface_bench(&opts, &config_checked, a.json);
+    if let Some(iface) = a.interface {
+        return interface_bench(&opts, &config_checked, iface, a.json);
     }
     let report = bench::run(&opts).context("bench")?;
     if a.json {
@@ -231,9 +231,14 @@ fn bridge_bench(opts: &bench::BenchOptions, json: bool) -> anyhow::Result<()> {
     Ok(())
 }
 
-#[cfg(feature = "egm")]
-fn interface_bench(opts: &bench::BenchOptions, config: &Config, json: bool) -> anyhow::Result<()> {
-    let report = servoloop::tools::bench::interface::run(opts, config).context("bench --interface")?;
+#[cfg(any(feature = "egm", feature = "rsi"))]
+fn interface_bench(
+    opts: &bench::BenchOptions,
+    config: &Config,
+    iface: servoloop::cli::args::Interface,
+    json: bool,
+) -> anyhow::Result<()> {
+    let report = servoloop::tools::bench::interface::run(opts, config, iface).context("bench --interface")?;
     if json {
         outln!("{}", serde_json::to_string_pretty(&report)?);
     } else {
@@ -242,13 +247,26 @@ fn interface_bench(opts: &bench::BenchOptions, config: &Config, json: bool) -> a
     Ok(())
 }
 
-#[cfg(not(feature = "egm"))]
-fn interface_bench(_: &bench::BenchOptions, _: &Config, _: bool) -> anyhow::Result<()> {
-    Err(UsageError(
-        "bench --interface: this servoloop was built without EGM: cargo build --release --features egm"
-            .into(),
-    )
-    .into())
+#[cfg(not(any(feature = "egm", feature = "rsi")))]
+fn interface_bench(
+    _: &bench::BenchOptions,
+    _: &Config,
+    iface: servoloop::cli::args::Interface,
+    _: bool,
+) -> anyhow::Result<()> {
+    Err(not_built(
+        &format!("bench --interface {iface}"),
+        &iface.to_string(),
+    ))
+}
+
+/// The error of a command whose cargo feature this build lacks (exit 2).
+#[allow(dead_code)]
+fn not_built(what: &str, feature: &str) -> anyhow::Error {
+    UsageError(format!(
+        "{what}: this servoloop was built without it: cargo build --release --features {feature}"
+    ))
+    .into()
 }
 
 #[cfg(not(feature = "zenoh"))]
@@ -271,67 +289,84 @@ fn bridge(_: BridgeArgs, _: &ConfigSource) -> anyhow::Result<()> {
 /// `egm`: the adapter until a signal; its counts as one JSON line at exit.
 #[cfg(feature = "egm")]
 fn egm(a: servoloop::cli::args::EgmArgs, config: &ConfigSource) -> anyhow::Result<()> {
-    use servoloop::tools::egm::adapter;
     let config = Config::load(config, &Overrides::default())?;
-    let o = adapter::AdapterOptions {
-        robot: a.ipc.robot.clone().unwrap_or_else(|| config.robot().name.clone()),
-        prefix: a.ipc.iceoryx_prefix.clone(),
-        listen: a.listen,
+    let proto = servoloop::tools::egm::Egm {
         map: config.egm().clone(),
         cycle_s: a.cycle,
-        answer_timeout: std::time::Duration::from_secs_f64(a.answer_timeout.unwrap_or(a.cycle / 2.0)),
-        duration: a.duration.map(std::time::Duration::from_secs_f64),
     };
+    let port = servoloop::cli::interface::DEFAULT_EGM_PORT;
+    let o = adapter::AdapterOptions::from_args(&a.adapter, port, a.cycle, &config);
+    run_adapter("egm", &proto, &o, &a.adapter.rt)
+}
+
+/// `rsi`: the adapter until a signal; its counts as one JSON line at exit.
+#[cfg(feature = "rsi")]
+fn rsi(a: servoloop::cli::args::RsiArgs, config: &ConfigSource) -> anyhow::Result<()> {
+    let config = Config::load(config, &Overrides::default())?;
+    let limits: Vec<f64> = (0..config.robot().dof())
+        .map(|i| config.robot().limits.velocity[i])
+        .collect();
+    let settings = servoloop::tools::rsi::settings(&config)?.clone();
+    let proto = servoloop::tools::rsi::Rsi::new(settings, a.cycle, &limits);
+    let port = servoloop::cli::interface::DEFAULT_RSI_PORT;
+    let o = adapter::AdapterOptions::from_args(&a.adapter, port, a.cycle, &config);
+    run_adapter("rsi", &proto, &o, &a.adapter.rt)
+}
+
+#[cfg(any(feature = "egm", feature = "rsi"))]
+use servoloop::tools::interface::adapter;
+
+#[cfg(any(feature = "egm", feature = "rsi"))]
+fn run_adapter(
+    name: &str,
+    proto: &dyn servoloop::tools::interface::Protocol,
+    o: &adapter::AdapterOptions,
+    rt: &servoloop::cli::interface::ToolRtArgs,
+) -> anyhow::Result<()> {
     install_signal_handlers();
-    real_time("egm adapter", a.rt.cpu, a.rt.fifo_priority)?;
-    let report = adapter::run(&o, &SHUTDOWN).context("egm")?;
+    real_time(&format!("{name} adapter"), rt.cpu, rt.fifo_priority)?;
+    let report = adapter::run(&format!("servoloop-{name}"), proto, o, &SHUTDOWN).context(name.to_string())?;
     outln!("{}", report.json());
     Ok(())
 }
 
-/// `emulate egm`: the robot side until a signal or the duration; its counts as JSON.
-#[cfg(feature = "egm")]
+/// `emulate egm|rsi`: the robot side until a signal or the duration; its counts as JSON.
+#[cfg_attr(
+    not(any(feature = "egm", feature = "rsi")),
+    allow(unused_variables, unreachable_code)
+)]
 fn emulate(a: servoloop::cli::args::EmulateArgs, config: &ConfigSource) -> anyhow::Result<()> {
     use servoloop::cli::args::EmulateKind;
-    use servoloop::tools::egm::emulator;
     let config = Config::load(config, &Overrides::default())?;
-    let EmulateKind::Egm(e) = a.kind;
-    let map = config.egm();
-    let dof = config.robot().dof();
-    let q: Vec<f64> = match &e.initial {
-        Some(q) => {
-            servoloop::cli::joint_list("initial", q, dof)?;
-            q.clone()
+    match a.kind {
+        #[cfg(feature = "egm")]
+        EmulateKind::Egm(e) => {
+            use servoloop::tools::egm::emulator;
+            let o = emulator::EmulatorOptions::from_args(&e, &config)?;
+            install_signal_handlers();
+            real_time("egm emulator", e.rt.cpu, e.rt.fifo_priority)?;
+            let report = emulator::run(&o, &SHUTDOWN).context("emulate egm")?;
+            outln!("{}", serde_json::to_string(&report)?);
         }
-        None => config.sim_initial().iter().take(dof).copied().collect(),
-    };
-    let limits: Vec<f64> = (0..dof).map(|i| config.robot().limits.velocity[i]).collect();
-    let o = emulator::EmulatorOptions {
-        target: e.target,
-        cycle: std::time::Duration::from_secs_f64(e.cycle),
-        initial_deg: map.to_egm_positions(&q, map.axes()),
-        lag: emulator::Lag {
-            dead_s: e.dead_time,
-            tau_s: e.time_constant,
-        },
-        comm_timeout: std::time::Duration::from_secs_f64(e.comm_timeout),
-        max_speed_deg_s: map
-            .to_egm_speeds(&limits, map.axes())
-            .iter()
-            .map(|v| v.abs())
-            .collect(),
-        max_position_deviation_deg: e.max_position_deviation,
-        duration: e.duration.map(std::time::Duration::from_secs_f64),
-    };
-    install_signal_handlers();
-    real_time("egm emulator", e.rt.cpu, e.rt.fifo_priority)?;
-    let report = emulator::run(&o, &SHUTDOWN).context("emulate egm")?;
-    outln!("{}", serde_json::to_string(&report)?);
+        #[cfg(feature = "rsi")]
+        EmulateKind::Rsi(e) => {
+            use servoloop::tools::rsi::emulator;
+            let o = emulator::EmulatorOptions::from_args(&e, &config)?;
+            install_signal_handlers();
+            real_time("rsi emulator", e.rt.cpu, e.rt.fifo_priority)?;
+            let report = emulator::run(&o, &SHUTDOWN).context("emulate rsi")?;
+            outln!("{}", serde_json::to_string(&report)?);
+        }
+        #[allow(unreachable_patterns)]
+        EmulateKind::Egm(_) => return Err(not_built("emulate egm", "egm")),
+        #[allow(unreachable_patterns)]
+        EmulateKind::Rsi(_) => return Err(not_built("emulate rsi", "rsi")),
+    }
     Ok(())
 }
 
 /// A tool's CPU and SCHED_FIFO priority, as `sim` takes them; what failed is logged.
-#[cfg(feature = "egm")]
+#[cfg(any(feature = "egm", feature = "rsi"))]
 fn real_time(what: &str, cpu: Option<usize>, fifo: Option<i64>) -> anyhow::Result<()> {
     let rt = servoloop::sys::rt::apply(&servoloop::sys::rt::RtOptions::tool_fifo(cpu, fifo))?;
     tracing::info!("{what} real-time setup: {}", rt.summary());
@@ -343,18 +378,12 @@ fn real_time(what: &str, cpu: Option<usize>, fifo: Option<i64>) -> anyhow::Resul
 
 #[cfg(not(feature = "egm"))]
 fn egm(_: servoloop::cli::args::EgmArgs, _: &ConfigSource) -> anyhow::Result<()> {
-    Err(
-        UsageError("this servoloop was built without EGM: cargo build --release --features egm".into())
-            .into(),
-    )
+    Err(not_built("egm", "egm"))
 }
 
-#[cfg(not(feature = "egm"))]
-fn emulate(_: servoloop::cli::args::EmulateArgs, _: &ConfigSource) -> anyhow::Result<()> {
-    Err(
-        UsageError("this servoloop was built without EGM: cargo build --release --features egm".into())
-            .into(),
-    )
+#[cfg(not(feature = "rsi"))]
+fn rsi(_: servoloop::cli::args::RsiArgs, _: &ConfigSource) -> anyhow::Result<()> {
+    Err(not_built("rsi", "rsi"))
 }
 
 /// `ros2-msg`: type hashes, or stdin's lines converted one by one (exit 1 if any line
@@ -467,6 +496,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Command::Bridge(a) => bridge(a, config),
         Command::Ros2Msg(a) => ros2_msg(a),
         Command::Egm(a) => egm(a, config),
+        Command::Rsi(a) => rsi(a, config),
         Command::Emulate(a) => emulate(a, config),
         Command::Contract(a) => contract(a, config),
         Command::Analyze(a) => analyze(a, config),

@@ -17,7 +17,10 @@ use crate::daemon::histlog::DEFAULT_LOG_MAX_BYTES;
 use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
 
-pub use super::interface::{EgmArgs, EmulateArgs, EmulateEgmArgs, EmulateKind, Interface, SimLimits};
+pub use super::interface::{
+    AdapterArgs, EgmArgs, EmulateArgs, EmulateEgmArgs, EmulateKind, EmulateRsiArgs, Interface, RsiArgs,
+    SimLimits,
+};
 pub use super::recording::{PlotArgs, RecordArgs, ReplayArgs};
 pub use super::ros2::{Ros2Args, Ros2MsgArgs};
 
@@ -101,7 +104,10 @@ pub enum Command {
     /// The sensor side of ABB EGM: the controller's joints in, the daemon's rates back as
     /// EGM's speed and position references (built with the cargo feature `egm`).
     Egm(EgmArgs),
-    /// A robot controller's side of an interface, for tests and demos: `emulate egm`.
+    /// The sensor side of KUKA RSI: the controller's axes in, the daemon's rates back as
+    /// the axis correction per cycle (built with the cargo feature `rsi`).
+    Rsi(RsiArgs),
+    /// A robot controller's side of an interface, for tests and demos: `emulate egm|rsi`.
     Emulate(EmulateArgs),
 }
 

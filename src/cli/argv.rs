@@ -3,7 +3,9 @@
 //! rendering back with `Cli::try_parse_from` and compares, so a renamed flag fails there,
 //! not at run time in a child.
 
-use super::args::{BenchPongArgs, BridgeArgs, EgmArgs, IpcArgs, RunArgs, SimArgs, SimRobotArgs};
+use super::args::{
+    AdapterArgs, BenchPongArgs, BridgeArgs, EgmArgs, IpcArgs, RsiArgs, RunArgs, SimArgs, SimRobotArgs,
+};
 use crate::config::ConfigSource;
 
 /// A subcommand this binary starts as a child of itself.
@@ -190,15 +192,29 @@ impl ChildArgs for BridgeArgs {
     }
 }
 
-impl ChildArgs for EgmArgs {
-    const SUBCOMMAND: &'static str = "egm";
+impl AdapterArgs {
     fn push_options(&self, argv: &mut Vec<String>) {
         self.ipc.push_options(argv);
-        opt(argv, "--listen", Some(self.listen));
-        opt(argv, "--cycle", Some(self.cycle));
+        opt(argv, "--listen", self.listen);
         opt(argv, "--answer-timeout", self.answer_timeout);
         opt(argv, "--duration", self.duration);
         opt(argv, "--cpu", self.rt.cpu);
         opt(argv, "--fifo-priority", self.rt.fifo_priority);
+    }
+}
+
+impl ChildArgs for EgmArgs {
+    const SUBCOMMAND: &'static str = "egm";
+    fn push_options(&self, argv: &mut Vec<String>) {
+        self.adapter.push_options(argv);
+        opt(argv, "--cycle", Some(self.cycle));
+    }
+}
+
+impl ChildArgs for RsiArgs {
+    const SUBCOMMAND: &'static str = "rsi";
+    fn push_options(&self, argv: &mut Vec<String>) {
+        self.adapter.push_options(argv);
+        opt(argv, "--cycle", Some(self.cycle));
     }
 }

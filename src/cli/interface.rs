@@ -1,7 +1,8 @@
-//! The robot interfaces' arguments: `servoloop egm` (the EGM adapter) and `servoloop
-//! emulate egm` (the robot side, for tests and demos), both built with the cargo feature
-//! `egm` (the joint map is the configuration's `[egm]` table); the interfaces `bench
-//! --interface` measures, and the controllers' checks `sim --limits` applies.
+//! The robot interfaces' arguments: `servoloop egm` and `servoloop rsi` (the adapters)
+//! and `servoloop emulate egm|rsi` (the robot side, for tests and demos), built with the
+//! cargo features `egm` and `rsi` (the joint maps are the configuration's `[egm]` and
+//! `[rsi]` tables); the interfaces `bench --interface` measures, and the controllers'
+//! checks `sim --limits` applies.
 
 use super::args::IpcArgs;
 use super::parse::{number, positive_seconds, seconds};
@@ -19,10 +20,25 @@ pub enum SimLimits {
 pub enum Interface {
     /// ABB Externally Guided Motion.
     Egm,
+    /// KUKA RobotSensorInterface.
+    Rsi,
+}
+
+impl std::fmt::Display for Interface {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::Egm => "egm",
+            Self::Rsi => "rsi",
+        })
+    }
 }
 
 /// The UDP port EGM's examples use for the sensor (the UdpUc device's remote port).
 pub const DEFAULT_EGM_PORT: u16 = 6510;
+/// The UDP port of KUKA's RSI examples (the ETHERNET object's configured port).
+pub const DEFAULT_RSI_PORT: u16 = 59152;
+/// RSI's two cycles (s): IPO_FAST and IPO.
+pub const RSI_CYCLES: [f64; 2] = [0.004, 0.012];
 
 /// A tool's CPU and scheduling, as a controller's co-process or the controller itself
 /// would run.
@@ -37,19 +53,16 @@ pub struct ToolRtArgs {
     pub fifo_priority: Option<i64>,
 }
 
-/// `servoloop egm`.
-#[derive(Args, Debug, Clone, PartialEq)]
-pub struct EgmArgs {
+/// What every adapter takes beside its cycle.
+#[derive(Args, Debug, Clone, Default, PartialEq)]
+pub struct AdapterArgs {
     #[command(flatten)]
     pub ipc: IpcArgs,
-    /// Where the controller's messages come (its UdpUc device: this host and port).
-    #[arg(long, value_name = "ADDR:PORT", default_value_t = std::net::SocketAddr::from(([0, 0, 0, 0], DEFAULT_EGM_PORT)))]
-    pub listen: std::net::SocketAddr,
-    /// The EGM cycle (s): 0.004 at EGM's fastest; the position reference is one cycle
-    /// ahead along the speed reference.
-    #[arg(long, value_name = "S", value_parser = positive_seconds, default_value_t = 0.004)]
-    pub cycle: f64,
-    /// The longest wait for the daemon's answer before a zero-speed reply (s); half a
+    /// Where the controller's messages come (this host and port); default 0.0.0.0 and
+    /// the interface's port (EGM 6510, RSI 59152).
+    #[arg(long, value_name = "ADDR:PORT")]
+    pub listen: Option<std::net::SocketAddr>,
+    /// The longest wait for the daemon's answer before a reply without motion (s); half a
     /// cycle by default, which keeps every reply within the cycle.
     #[arg(long, value_name = "S", value_parser = positive_seconds)]
     pub answer_timeout: Option<f64>,
@@ -60,11 +73,46 @@ pub struct EgmArgs {
     pub rt: ToolRtArgs,
 }
 
+/// `servoloop egm`.
+#[derive(Args, Debug, Clone, PartialEq)]
+pub struct EgmArgs {
+    #[command(flatten)]
+    pub adapter: AdapterArgs,
+    /// The EGM cycle (s): 0.004 at EGM's fastest; the position reference is one cycle
+    /// ahead along the speed reference.
+    #[arg(long, value_name = "S", value_parser = positive_seconds, default_value_t = 0.004)]
+    pub cycle: f64,
+}
+
+/// `servoloop rsi`.
+#[derive(Args, Debug, Clone, PartialEq)]
+pub struct RsiArgs {
+    #[command(flatten)]
+    pub adapter: AdapterArgs,
+    /// The RSI cycle (s): 0.004 (IPO_FAST) or 0.012 (IPO); each reply's correction is the
+    /// answered rate times the cycle.
+    #[arg(long, value_name = "S", value_parser = rsi_cycle, default_value_t = 0.004)]
+    pub cycle: f64,
+}
+
+/// An RSI cycle: 0.004 or 0.012.
+fn rsi_cycle(s: &str) -> Result<f64, String> {
+    let v = positive_seconds(s)?;
+    RSI_CYCLES
+        .iter()
+        .any(|c| (c - v).abs() < 1e-12)
+        .then_some(v)
+        .ok_or_else(|| format!("RSI runs at 0.004 (IPO_FAST) or 0.012 (IPO), got {v}"))
+}
+
 /// `servoloop emulate <interface>`.
 #[derive(Subcommand, Debug, Clone, PartialEq)]
 pub enum EmulateKind {
     /// An ABB controller's side of EGM: its messages every cycle, its lag, its stop rules.
     Egm(EmulateEgmArgs),
+    /// A KUKA controller's side of RSI: its messages every cycle, its lag, its late-packet
+    /// stop.
+    Rsi(EmulateRsiArgs),
 }
 
 #[derive(Args, Debug, Clone, PartialEq)]
@@ -96,6 +144,33 @@ pub struct EmulateEgmArgs {
     /// A position reference further than this from the joint stops the motion (deg).
     #[arg(long, value_name = "DEG", value_parser = positive_seconds, default_value_t = 5.0)]
     pub max_position_deviation: f64,
+    /// Stop after this many seconds, print the counts as JSON.
+    #[arg(long, value_name = "S", value_parser = seconds)]
+    pub duration: Option<f64>,
+    #[command(flatten)]
+    pub rt: ToolRtArgs,
+}
+
+#[derive(Args, Debug, Clone, PartialEq)]
+pub struct EmulateRsiArgs {
+    /// The adapter's address.
+    #[arg(long, value_name = "ADDR:PORT", default_value_t = std::net::SocketAddr::from(([127, 0, 0, 1], DEFAULT_RSI_PORT)))]
+    pub target: std::net::SocketAddr,
+    /// The RSI cycle (s): 0.004 or 0.012.
+    #[arg(long, value_name = "S", value_parser = rsi_cycle, default_value_t = 0.004)]
+    pub cycle: f64,
+    /// Start joints q1,...,qn (rad, the model's); default sim.initial_joints.
+    #[arg(long, value_name = "Q1,...,QN", allow_hyphen_values = true, value_delimiter = ',', value_parser = number)]
+    pub initial: Option<Vec<f64>>,
+    /// Command-to-motion dead time (s).
+    #[arg(long, value_name = "S", value_parser = seconds, default_value_t = 0.048)]
+    pub dead_time: f64,
+    /// Command-to-motion first-order time constant (s).
+    #[arg(long, value_name = "S", value_parser = seconds, default_value_t = 0.072)]
+    pub time_constant: f64,
+    /// This many late packets in a row stop the motion (the ETHERNET object's Timeout).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..), default_value_t = 100)]
+    pub timeout: u64,
     /// Stop after this many seconds, print the counts as JSON.
     #[arg(long, value_name = "S", value_parser = seconds)]
     pub duration: Option<f64>,

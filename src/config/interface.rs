@@ -1,17 +1,19 @@
-//! `[egm]`: how the robot controller's axes map onto the model's joints, for the EGM
-//! adapter (`servoloop egm`): `q = sign * rad(egm) + offset`. ABB's joint zero and
-//! direction are usually the model's (the default, identity map), but a URDF from another
-//! source may count a joint the other way or from another zero.
+//! `[egm]` and `[rsi]`: how the robot controller's axes map onto the model's joints, for
+//! the EGM and RSI adapters (`servoloop egm`, `servoloop rsi`): `q = sign * rad(axis) +
+//! offset`. The controller's joint zero and direction are usually the model's (the
+//! default, identity map), but a URDF from another source may count a joint the other
+//! way or from another zero. `[rsi]` also names the XML elements as the robot's RSI
+//! configuration does, and bounds the correction per cycle.
 
-use super::ranges::finite;
-use super::raw::RawEgm;
+use super::ranges::{finite, positive};
+use super::raw::{RawEgm, RawRsi};
 use super::validate::Invalid;
 use crate::kinematics::MAX_DOF;
 
-/// How one EGM axis maps onto a chain joint.
+/// How one controller axis maps onto a chain joint.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct AxisMap {
-    /// The index of the axis in EGM's `joints` (0-based; the TOML counts from 1).
+    /// The index of the axis in EGM's `joints` or RSI's A1..A6 (0-based; the TOML counts from 1).
     pub axis: usize,
     /// +1 or -1.
     pub sign: f64,
@@ -19,7 +21,7 @@ pub struct AxisMap {
     pub offset: f64,
 }
 
-/// The chain's joints, each from an EGM axis, in joint order.
+/// The chain's joints, each from a controller axis, in joint order.
 #[derive(Clone, Debug, PartialEq)]
 pub struct JointMap {
     pub joints: Vec<AxisMap>,
@@ -35,7 +37,7 @@ impl JointMap {
         self.joints.iter().map(|j| j.axis + 1).max().unwrap_or(0)
     }
 
-    /// Chain positions (rad) from EGM's joints (deg); `None` if an axis is missing or a
+    /// Chain positions (rad) from the controller's axes (deg); `None` if an axis is missing or a
     /// value is not finite.
     pub fn to_chain(&self, egm_deg: &[f64]) -> Option<[f64; MAX_DOF]> {
         let mut q = [0.0; MAX_DOF];
@@ -49,9 +51,9 @@ impl JointMap {
         Some(q)
     }
 
-    /// EGM joints (deg) from chain positions (rad), at least `axes` long (axes no joint
+    /// Controller axes (deg) from chain positions (rad), at least `axes` long (axes no joint
     /// maps to: 0).
-    pub fn to_egm_positions(&self, q: &[f64], axes: usize) -> Vec<f64> {
+    pub fn to_axis_degrees(&self, q: &[f64], axes: usize) -> Vec<f64> {
         let mut out = vec![0.0; axes.max(self.axes())];
         for (i, m) in self.joints.iter().enumerate() {
             out[m.axis] = ((q[i] - m.offset) * m.sign).to_degrees();
@@ -59,8 +61,8 @@ impl JointMap {
         out
     }
 
-    /// EGM speeds (deg/s) from chain rates (rad/s).
-    pub fn to_egm_speeds(&self, qdot: &[f64], axes: usize) -> Vec<f64> {
+    /// Controller axis speeds (deg/s) from chain rates (rad/s).
+    pub fn to_axis_speeds(&self, qdot: &[f64], axes: usize) -> Vec<f64> {
         let mut out = vec![0.0; axes.max(self.axes())];
         for (i, m) in self.joints.iter().enumerate() {
             out[m.axis] = (qdot[i] * m.sign).to_degrees();
@@ -82,29 +84,99 @@ impl JointMap {
     }
 }
 
-/// `[egm]` checked against the robot's joint count: each list one entry per joint, axes
-/// 1..=MAX_DOF and each once, signs +1 or -1, offsets finite.
+/// The KUKA axes RSI's `AIPos` and `AK` carry (A1..A6; external axes E1..E6 are not
+/// mapped).
+pub const RSI_AXES: usize = 6;
+
+/// `[rsi]`, checked.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RsiSettings {
+    pub map: JointMap,
+    /// `<Sen Type="...">`: the ETHERNET object's sensor type.
+    pub sensor_type: String,
+    /// The robot message's element with the actual axis positions (its attributes A1..A6).
+    pub position_element: String,
+    /// The reply's element with the axis correction (its attributes A1..A6).
+    pub correction_element: String,
+    /// The largest correction of one axis in one cycle (deg); `None`: the joint's velocity
+    /// limit times the cycle.
+    pub max_correction_deg: Option<f64>,
+}
+
+/// `[egm]` checked against the robot's joint count.
 pub(super) fn egm_map(raw: Option<&RawEgm>, dof: usize) -> Result<JointMap, Invalid> {
-    let mut map = JointMap::identity(dof);
-    let Some(raw) = raw else {
-        return Ok(map);
+    match raw {
+        None => Ok(JointMap::identity(dof)),
+        Some(r) => joint_map("egm", MAX_DOF, (&r.axes, &r.signs, &r.offsets), dof),
+    }
+}
+
+/// `[rsi]` checked against the robot's joint count: the map as `[egm]`'s (axes 1..=6),
+/// the names XML names, the bound positive. `None`: no `[rsi]` table and more joints
+/// than RSI's six axes (no default map; `servoloop rsi` says so).
+pub(super) fn rsi_settings(raw: Option<&RawRsi>, dof: usize) -> Result<Option<RsiSettings>, Invalid> {
+    let default = RawRsi::default();
+    let r = match raw {
+        None if dof > RSI_AXES => return Ok(None),
+        None => &default,
+        Some(r) => r,
     };
+    if dof > RSI_AXES && r.axes.is_none() {
+        return Err((
+            "rsi.axes".into(),
+            format!("the robot has {dof} joints, RSI's AIPos carries {RSI_AXES} axes"),
+        ));
+    }
+    let map = joint_map("rsi", RSI_AXES, (&r.axes, &r.signs, &r.offsets), dof)?;
+    let name = |key: &str, v: &Option<String>, default: &str| {
+        let v = v.clone().unwrap_or_else(|| default.into());
+        let mut chars = v.chars();
+        let ok = chars.next().is_some_and(|c| c.is_ascii_alphabetic() || c == '_')
+            && chars.all(|c| c.is_ascii_alphanumeric() || "_-.".contains(c));
+        if ok {
+            Ok(v)
+        } else {
+            Err((
+                format!("rsi.{key}"),
+                format!("must be an XML name (a letter or _, then letters, digits, _ - .), got {v:?}"),
+            ))
+        }
+    };
+    Ok(Some(RsiSettings {
+        map,
+        sensor_type: name("sensor_type", &r.sensor_type, "ImFree")?,
+        position_element: name("position_element", &r.position_element, "AIPos")?,
+        correction_element: name("correction_element", &r.correction_element, "AK")?,
+        max_correction_deg: r
+            .max_correction
+            .map(|v| positive("rsi.max_correction", v))
+            .transpose()?,
+    }))
+}
+
+/// A joint map from its three lists (`table.axes`, `.signs`, `.offsets`): each list one
+/// entry per joint, axes 1..=`max_axis` and each once, signs +1 or -1, offsets finite.
+type RawMap<'a> = (&'a Option<Vec<usize>>, &'a Option<Vec<f64>>, &'a Option<Vec<f64>>);
+
+fn joint_map(table: &str, max_axis: usize, raw: RawMap, dof: usize) -> Result<JointMap, Invalid> {
+    let (axes, signs, offsets) = raw;
+    let mut map = JointMap::identity(dof);
     let length = |key: &str, n: usize| {
         if n == dof {
             Ok(())
         } else {
             Err((
-                format!("egm.{key}"),
+                format!("{table}.{key}"),
                 format!("needs one value per joint ({dof}), got {n}"),
             ))
         }
     };
-    if let Some(axes) = &raw.axes {
+    if let Some(axes) = axes {
         length("axes", axes.len())?;
         for (i, &a) in axes.iter().enumerate() {
-            let key = format!("egm.axes[{i}]");
-            if !(1..=MAX_DOF).contains(&a) {
-                return Err((key, format!("an EGM axis is 1..={MAX_DOF}, got {a}")));
+            let key = format!("{table}.axes[{i}]");
+            if !(1..=max_axis).contains(&a) {
+                return Err((key, format!("an axis is 1..={max_axis}, got {a}")));
             }
             if axes[..i].contains(&a) {
                 return Err((key, format!("axis {a} is mapped to two joints")));
@@ -112,19 +184,19 @@ pub(super) fn egm_map(raw: Option<&RawEgm>, dof: usize) -> Result<JointMap, Inva
             map.joints[i].axis = a - 1;
         }
     }
-    if let Some(signs) = &raw.signs {
+    if let Some(signs) = signs {
         length("signs", signs.len())?;
         for (i, &s) in signs.iter().enumerate() {
             if s != 1.0 && s != -1.0 {
-                return Err((format!("egm.signs[{i}]"), format!("must be 1 or -1, got {s}")));
+                return Err((format!("{table}.signs[{i}]"), format!("must be 1 or -1, got {s}")));
             }
             map.joints[i].sign = s;
         }
     }
-    if let Some(offsets) = &raw.offsets {
+    if let Some(offsets) = offsets {
         length("offsets", offsets.len())?;
         for (i, &o) in offsets.iter().enumerate() {
-            map.joints[i].offset = finite(&format!("egm.offsets[{i}]"), o)?;
+            map.joints[i].offset = finite(&format!("{table}.offsets[{i}]"), o)?;
         }
     }
     Ok(map)
@@ -152,5 +224,38 @@ mod tests {
         assert_eq!(e(raw(Some(vec![0, 1]), None)).0, "egm.axes[0]");
         assert_eq!(e(raw(None, Some(vec![1.0, 0.5]))).0, "egm.signs[1]");
         assert_eq!(egm_map(None, 3).unwrap(), JointMap::identity(3));
+    }
+
+    #[test]
+    fn rsi_names_and_axes_are_checked_and_name_their_key() {
+        let d = rsi_settings(None, 6).unwrap().unwrap();
+        assert_eq!(rsi_settings(None, 7), Ok(None));
+        assert_eq!(
+            (
+                d.sensor_type.as_str(),
+                d.position_element.as_str(),
+                d.correction_element.as_str()
+            ),
+            ("ImFree", "AIPos", "AK")
+        );
+        let e = |r: RawRsi, dof: usize| rsi_settings(Some(&r), dof).unwrap_err().0;
+        let named = |v: &str| RawRsi {
+            sensor_type: Some(v.into()),
+            ..Default::default()
+        };
+        assert_eq!(e(named("Im Free"), 6), "rsi.sensor_type");
+        assert_eq!(e(named("1x"), 6), "rsi.sensor_type");
+        assert_eq!(e(named("a\"x"), 6), "rsi.sensor_type");
+        let axes = RawRsi {
+            axes: Some(vec![1, 2, 3, 4, 5, 7]),
+            ..Default::default()
+        };
+        assert_eq!(e(axes, 6), "rsi.axes[5]");
+        assert_eq!(e(RawRsi::default(), 7), "rsi.axes");
+        let bound = RawRsi {
+            max_correction: Some(0.0),
+            ..Default::default()
+        };
+        assert_eq!(e(bound, 6), "rsi.max_correction");
     }
 }

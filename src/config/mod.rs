@@ -26,7 +26,7 @@ use crate::solver::Damping;
 use serde::Deserialize;
 use std::path::PathBuf;
 
-pub use interface::{AxisMap, JointMap};
+pub use interface::{AxisMap, JointMap, RSI_AXES, RsiSettings};
 pub use load::{MAX_CONFIG_BYTES, MAX_URDF_BYTES, read_bounded};
 pub use validate::validate_name;
 
@@ -398,6 +398,9 @@ pub struct Config {
     collision: CollisionModel,
     /// The EGM adapter's joint map (`[egm]`, identity by default).
     egm: JointMap,
+    /// The RSI adapter's map, element names and bound (`[rsi]`, KUKA's names by default);
+    /// `None` for a chain of more than six joints without `[rsi]`.
+    rsi: Option<RsiSettings>,
     /// What rebuilds this configuration from a recording (`replay`). Shared: a `Config`
     /// is cloned into every tool and thread, the URDF text need not be.
     recorded: std::sync::Arc<RecordedConfig>,
@@ -507,6 +510,10 @@ impl Config {
     }
     pub fn egm(&self) -> &JointMap {
         &self.egm
+    }
+    /// `[rsi]`, or `None` where it has no default (more than RSI's six axes).
+    pub fn rsi(&self) -> Option<&RsiSettings> {
+        self.rsi.as_ref()
     }
     pub fn realtime(&self) -> &RtOptions {
         &self.realtime

@@ -36,6 +36,10 @@ pub(super) struct RawConfig {
     /// axis i is joint i, same direction, same zero.
     #[serde(default)]
     pub egm: Option<RawEgm>,
+    /// The RSI adapter's joint map, element names and correction bound (`servoloop rsi`,
+    /// docs/interfaces.md). Absent: A1..A6 are joints 1..6, KUKA's example names.
+    #[serde(default)]
+    pub rsi: Option<RawRsi>,
 }
 
 #[derive(Debug, Default, Deserialize, Serialize)]
@@ -183,6 +187,27 @@ pub(super) struct RawEgm {
     pub signs: Option<Vec<f64>>,
     /// The model's position (rad) where the robot's axis reads 0; default 0.
     pub offsets: Option<Vec<f64>>,
+}
+
+#[derive(Debug, Default, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawRsi {
+    /// The RSI axis (1..=6: A1..A6) each joint reads; default 1, 2, 3, ...
+    pub axes: Option<Vec<usize>>,
+    /// +1 or -1 per joint; default +1.
+    pub signs: Option<Vec<f64>>,
+    /// The model's position (rad) where the robot's axis reads 0; default 0.
+    pub offsets: Option<Vec<f64>>,
+    /// The reply's `<Sen Type="...">`: the ETHERNET object's SENTYPE; default "ImFree".
+    pub sensor_type: Option<String>,
+    /// The element of the robot's message with the actual axis positions; default "AIPos".
+    pub position_element: Option<String>,
+    /// The reply's element with the axis correction (the AXISCORR object's input, the
+    /// RECEIVE tag's prefix); default "AK".
+    pub correction_element: Option<String>,
+    /// The largest correction of one axis in one cycle (deg); default the joint's
+    /// velocity limit times the cycle.
+    pub max_correction: Option<f64>,
 }
 
 #[derive(Debug, Deserialize, Serialize)]

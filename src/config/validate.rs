@@ -59,6 +59,7 @@ pub(super) fn validate(raw: RawConfig, urdf: Option<&(String, UrdfChain)>) -> Re
     let sim_initial = sim_initial(raw.sim.as_ref(), &robot.limits)?;
     let realtime = realtime(raw.realtime.as_ref())?;
     let egm = super::interface::egm_map(raw.egm.as_ref(), robot.dof())?;
+    let rsi = super::interface::rsi_settings(raw.rsi.as_ref(), robot.dof())?;
     Ok(Config {
         source: String::new(),
         robot,
@@ -68,6 +69,7 @@ pub(super) fn validate(raw: RawConfig, urdf: Option<&(String, UrdfChain)>) -> Re
         demo_scenario: None,
         collision,
         egm,
+        rsi,
         recorded: Default::default(),
     })
 }

@@ -7,12 +7,15 @@ pub mod collision;
 pub mod demo;
 #[cfg(feature = "egm")]
 pub mod egm;
+pub mod interface;
 pub mod metrics;
 pub mod plot;
 pub mod recording;
 pub mod replay;
 pub mod report;
 pub mod ros2msg;
+#[cfg(feature = "rsi")]
+pub mod rsi;
 pub mod scenario;
 pub mod send;
 pub mod sim;

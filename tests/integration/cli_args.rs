@@ -276,16 +276,15 @@ fn bridge_args_round_trip_through_the_parser() {
 }
 
 #[test]
-fn egm_args_round_trip_through_the_parser() {
-    use servoloop::cli::args::{EgmArgs, IpcArgs};
+fn egm_and_rsi_args_round_trip_through_the_parser() {
+    use servoloop::cli::args::{AdapterArgs, EgmArgs, IpcArgs, RsiArgs};
     use servoloop::cli::interface::ToolRtArgs;
-    let args = EgmArgs {
+    let adapter = AdapterArgs {
         ipc: IpcArgs {
             robot: Some("cell1".into()),
             iceoryx_prefix: Some("p_".into()),
         },
-        listen: "127.0.0.1:16510".parse().unwrap(),
-        cycle: 0.012,
+        listen: Some("127.0.0.1:16510".parse().unwrap()),
         answer_timeout: Some(0.003),
         duration: Some(1.5),
         rt: ToolRtArgs {
@@ -293,5 +292,23 @@ fn egm_args_round_trip_through_the_parser() {
             fifo_priority: Some(70),
         },
     };
-    assert_eq!(parse_back(None, &args).command, Command::Egm(args));
+    let egm = EgmArgs {
+        adapter: adapter.clone(),
+        cycle: 0.012,
+    };
+    assert_eq!(parse_back(None, &egm).command, Command::Egm(egm));
+    let rsi = RsiArgs {
+        adapter,
+        cycle: 0.012,
+    };
+    assert_eq!(parse_back(None, &rsi).command, Command::Rsi(rsi));
+    // The defaults round-trip too (no --listen: the interface's port).
+    let bare = RsiArgs {
+        adapter: AdapterArgs::default(),
+        cycle: 0.004,
+    };
+    assert_eq!(parse_back(None, &bare).command, Command::Rsi(bare));
+    // RSI has two cycles; anything else is refused by the parser.
+    let e = Cli::try_parse_from(["servoloop", "rsi", "--cycle", "0.008"]).unwrap_err();
+    assert!(e.to_string().contains("IPO_FAST"), "{e}");
 }

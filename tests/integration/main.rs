@@ -17,6 +17,9 @@ mod cli;
 // The EGM adapter and the emulated controller, with a real daemon (feature `egm`).
 #[cfg(feature = "egm")]
 mod egm;
+// The RSI adapter and the emulated KUKA controller, with a real daemon (feature `rsi`).
+#[cfg(feature = "rsi")]
+mod rsi;
 // Every argv rendered for a child parses back; bad arguments exit 2 before a child starts.
 mod cli_args;
 // The collision layer through the pure step: obstacles, walls, its own body, the cap.

@@ -1,32 +1,116 @@
-//! `servoloop bench --interface egm` (feature `egm`): the EGM adapter's cost, beside what
-//! its parts cost in the same run (docs/benchmarks.md, "A robot interface"). This process
-//! plays the robot controller at EGM's 4 ms cycle against a real adapter child and a real
-//! daemon (triggered mode, as an EGM setup runs it):
+//! `servoloop bench --interface egm|rsi` (features `egm`, `rsi`): an adapter's cost,
+//! beside what its parts cost in the same run (docs/benchmarks.md, "A robot interface").
+//! This process plays the robot controller at the interface's 4 ms cycle (EGM's fastest,
+//! RSI's IPO_FAST) against a real adapter child and a real daemon (triggered mode, as an
+//! interface setup runs it):
 //!
 //! - `udp`: the bare UDP ping-pong of this machine (the floor of any UDP interface);
 //! - `daemon_triggered`: a joint state published and its rates taken, in this process
-//!   (the daemon's own part of each EGM cycle);
-//! - `egm_round_trip`: an `EgmRobot` sent to the adapter, its `EgmSensor` received (UDP
-//!   both ways, the adapter's decode, publish, wait, encode, and the daemon's answer);
-//! - `egm_in_to_out`: the adapter's own figure, robot message in to reply out.
+//!   (the daemon's own part of each cycle);
+//! - `<if>_round_trip`: the controller's message sent to the adapter, its reply received
+//!   (UDP both ways, the adapter's decode, publish, wait, encode, and the daemon's
+//!   answer);
+//! - `<if>_in_to_out`: the adapter's own figure, robot message in to reply out.
 //!
-//! `round_trip_over_parts` is `egm_round_trip`'s p50 over `udp`'s plus
+//! `round_trip_over_parts` is `<if>_round_trip`'s p50 over `udp`'s plus
 //! `daemon_triggered`'s; `in_to_out_p99_over_cycle` the adapter's p99 over the cycle.
 
 use super::{BenchError, BenchOptions, udp_pingpong};
-use crate::cli::args::{EgmArgs, IpcArgs, RunArgs};
+use crate::cli::args::{AdapterArgs, IpcArgs, RunArgs};
 use crate::cli::argv::argv;
+use crate::cli::interface::Interface;
 use crate::config::{Config, ConfigSource, LoopMode};
 use crate::contract::LatencySummary;
 use crate::daemon::latency::{new_histogram, summarize};
 use crate::ipc::{self, ClientPorts, monotonic_ns};
 use crate::tools::child::Child;
-use crate::tools::egm::wire::{EgmFeedBack, EgmHeader, EgmJoints, EgmRobot, EgmSensor, MessageType};
 use std::collections::BTreeMap;
 use std::time::Duration;
 
-/// EGM's cycle at its fastest.
+/// The cycle measured: EGM's fastest, RSI's IPO_FAST.
 const CYCLE: Duration = Duration::from_millis(4);
+
+/// The controller's side of one interface: its message for count `n`, and whether a
+/// reply answers it.
+struct Wire {
+    iface: Interface,
+    /// The start joints as the controller counts them (deg).
+    deg: Vec<f64>,
+    #[cfg(feature = "rsi")]
+    rsi: Option<crate::config::RsiSettings>,
+}
+
+impl Wire {
+    fn message(&self, n: u32) -> Vec<u8> {
+        match self.iface {
+            #[cfg(feature = "egm")]
+            Interface::Egm => {
+                use crate::tools::egm::wire::{EgmFeedBack, EgmHeader, EgmJoints, EgmRobot, MessageType};
+                let msg = EgmRobot {
+                    header: Some(EgmHeader {
+                        seqno: Some(n),
+                        tm: Some(n * 4),
+                        mtype: Some(MessageType::Data as i32),
+                    }),
+                    feed_back: Some(EgmFeedBack {
+                        joints: Some(EgmJoints {
+                            joints: self.deg.clone(),
+                        }),
+                        ..Default::default()
+                    }),
+                    ..Default::default()
+                };
+                prost::Message::encode_to_vec(&msg)
+            }
+            #[cfg(feature = "rsi")]
+            Interface::Rsi => {
+                let mut q = [0.0; crate::config::RSI_AXES];
+                q.iter_mut().zip(&self.deg).for_each(|(a, b)| *a = *b);
+                let Some(rsi) = &self.rsi else {
+                    return Vec::new();
+                };
+                crate::tools::rsi::emulator::rob(rsi, &q, 0, u64::from(n) * 4).into_bytes()
+            }
+            #[allow(unreachable_patterns)]
+            _ => Vec::new(),
+        }
+    }
+
+    fn answers(&self, bytes: &[u8], n: u32) -> bool {
+        match self.iface {
+            #[cfg(feature = "egm")]
+            Interface::Egm => {
+                let r: Result<crate::tools::egm::wire::EgmSensor, _> = prost::Message::decode(bytes);
+                r.ok().and_then(|r| r.header).and_then(|h| h.seqno) == Some(n)
+            }
+            #[cfg(feature = "rsi")]
+            Interface::Rsi => {
+                self.rsi
+                    .as_ref()
+                    .and_then(|r| crate::tools::rsi::emulator::read_sen(bytes, r))
+                    .map(|(i, _)| i)
+                    == Some(u64::from(n) * 4)
+            }
+            #[allow(unreachable_patterns)]
+            _ => false,
+        }
+    }
+
+    /// The adapter child's argv.
+    fn adapter_argv(&self, source: &ConfigSource, adapter: AdapterArgs) -> Result<Vec<String>, BenchError> {
+        let cycle = CYCLE.as_secs_f64();
+        match self.iface {
+            #[cfg(feature = "egm")]
+            Interface::Egm => Ok(argv(source, &crate::cli::args::EgmArgs { adapter, cycle })),
+            #[cfg(feature = "rsi")]
+            Interface::Rsi => Ok(argv(source, &crate::cli::args::RsiArgs { adapter, cycle })),
+            #[allow(unreachable_patterns)]
+            other => Err(BenchError::Failed(format!(
+                "bench --interface {other}: this servoloop was built without it: cargo build --release --features {other}"
+            ))),
+        }
+    }
+}
 
 #[derive(Clone, Debug, Default, serde::Serialize)]
 pub struct InterfaceBenchReport {
@@ -54,8 +138,10 @@ impl std::fmt::Display for InterfaceBenchReport {
         })?;
         writeln!(
             f,
-            "egm_round_trip p50 / (udp + daemon_triggered) p50: {:.2}; egm_in_to_out p99 / cycle: {:.3}",
-            self.round_trip_over_parts, self.in_to_out_p99_over_cycle
+            "{i}_round_trip p50 / (udp + daemon_triggered) p50: {:.2}; {i}_in_to_out p99 / cycle: {:.3}",
+            self.round_trip_over_parts,
+            self.in_to_out_p99_over_cycle,
+            i = self.interface
         )
     }
 }
@@ -75,9 +161,38 @@ fn pace(next: &mut u64, period: u64) {
     }
 }
 
-pub fn run(opts: &BenchOptions, config: &Config) -> Result<InterfaceBenchReport, BenchError> {
+pub fn run(
+    opts: &BenchOptions,
+    config: &Config,
+    iface: Interface,
+) -> Result<InterfaceBenchReport, BenchError> {
+    let q = *config.sim_initial();
+    // `[rsi]` for RSI only: a 7-joint chain without it has no RSI map, and EGM needs none.
+    #[cfg(feature = "rsi")]
+    let rsi = match iface {
+        Interface::Rsi => Some(
+            crate::tools::rsi::settings(config)
+                .map_err(|e| BenchError::Failed(e.0))?
+                .clone(),
+        ),
+        Interface::Egm => None,
+    };
+    let wire = Wire {
+        iface,
+        deg: match iface {
+            Interface::Egm => config.egm().to_axis_degrees(q.as_slice(), 0),
+            #[cfg(feature = "rsi")]
+            Interface::Rsi => rsi.as_ref().map_or_else(Vec::new, |r| {
+                r.map.to_axis_degrees(q.as_slice(), crate::config::RSI_AXES)
+            }),
+            #[cfg(not(feature = "rsi"))]
+            Interface::Rsi => Vec::new(),
+        },
+        #[cfg(feature = "rsi")]
+        rsi,
+    };
     let mut report = InterfaceBenchReport {
-        interface: "egm".into(),
+        interface: iface.to_string(),
         cycle_ms: CYCLE.as_secs_f64() * 1e3,
         duration_s: opts.duration.as_secs_f64(),
         cpu_dma_latency_us: super::hold_machine_state(opts),
@@ -86,7 +201,7 @@ pub fn run(opts: &BenchOptions, config: &Config) -> Result<InterfaceBenchReport,
     let (udp, _) = udp_pingpong(opts)?;
     report.round_trips.insert("udp".into(), summarize(&udp));
 
-    let prefix = format!("slbenchegm{}_", std::process::id());
+    let prefix = format!("slbench{iface}{}_", std::process::id());
     let source = ConfigSource::default();
     let daemon_args = RunArgs {
         ipc: IpcArgs {
@@ -102,11 +217,10 @@ pub fn run(opts: &BenchOptions, config: &Config) -> Result<InterfaceBenchReport,
         let daemon = Child::servoloop("daemon", &argv(&source, &daemon_args))?;
         std::thread::sleep(Duration::from_millis(300));
         let robot = config.robot().name.clone();
-        let q = *config.sim_initial();
         let period = CYCLE.as_nanos() as u64;
         // The daemon's part: a joint state in, its rates out, paced at the cycle.
         let (h_daemon, lost_daemon) = {
-            let ports = ClientPorts::new("bench-egm-parts", &robot, Some(&prefix))?;
+            let ports = ClientPorts::new("bench-interface-parts", &robot, Some(&prefix))?;
             let js = ports.joint_state_publisher()?;
             let notify = ports.joint_state_notifier()?;
             let mut answers = ports.answer_wait(Duration::ZERO)?;
@@ -135,13 +249,12 @@ pub fn run(opts: &BenchOptions, config: &Config) -> Result<InterfaceBenchReport,
         // The adapter's path, this process as the controller.
         let port = std::net::UdpSocket::bind("127.0.0.1:0")?.local_addr()?.port();
         let listen: std::net::SocketAddr = ([127, 0, 0, 1], port).into();
-        let egm_args = EgmArgs {
+        let adapter_args = AdapterArgs {
             ipc: IpcArgs {
                 robot: None,
                 iceoryx_prefix: Some(prefix.clone()),
             },
-            listen,
-            cycle: CYCLE.as_secs_f64(),
+            listen: Some(listen),
             answer_timeout: None,
             duration: None,
             rt: crate::cli::interface::ToolRtArgs {
@@ -149,41 +262,24 @@ pub fn run(opts: &BenchOptions, config: &Config) -> Result<InterfaceBenchReport,
                 fifo_priority: opts.daemon_fifo,
             },
         };
-        let adapter = Child::servoloop("egm", &argv(&source, &egm_args))?;
+        let adapter = Child::servoloop(&iface.to_string(), &wire.adapter_argv(&source, adapter_args)?)?;
         std::thread::sleep(Duration::from_millis(300));
         let sock = std::net::UdpSocket::bind("127.0.0.1:0")?;
         sock.connect(listen)?;
         sock.set_read_timeout(Some(CYCLE))?;
-        let deg: Vec<f64> = config.egm().to_egm_positions(q.as_slice(), 0);
         let (mut h, mut lost, mut buf) = (new_histogram(), 0u64, vec![0u8; 65536]);
         let (end, mut next) = (monotonic_ns() + opts.duration.as_nanos() as u64, monotonic_ns());
-        let mut seqno = 0u32;
+        let mut n = 0u32;
         while monotonic_ns() < end {
             pace(&mut next, period);
-            seqno += 1;
-            let msg = EgmRobot {
-                header: Some(EgmHeader {
-                    seqno: Some(seqno),
-                    tm: Some(seqno * 4),
-                    mtype: Some(MessageType::Data as i32),
-                }),
-                feed_back: Some(EgmFeedBack {
-                    joints: Some(EgmJoints { joints: deg.clone() }),
-                    ..Default::default()
-                }),
-                ..Default::default()
-            };
-            let bytes = prost::Message::encode_to_vec(&msg);
+            n += 1;
+            let bytes = wire.message(n);
             let t0 = monotonic_ns();
             sock.send(&bytes)?;
             let answered = loop {
                 match sock.recv(&mut buf) {
-                    Ok(n) => {
-                        let r: Result<EgmSensor, _> = prost::Message::decode(&buf[..n]);
-                        if r.ok().and_then(|r| r.header).and_then(|h| h.seqno) == Some(seqno) {
-                            break true;
-                        }
-                    }
+                    Ok(k) if wire.answers(&buf[..k], n) => break true,
+                    Ok(_) => {}
                     Err(_) => break false,
                 }
             };
@@ -209,11 +305,12 @@ pub fn run(opts: &BenchOptions, config: &Config) -> Result<InterfaceBenchReport,
         .round_trips
         .insert("daemon_triggered".into(), summarize(&hd));
     report.lost.insert("daemon_triggered".into(), ld);
-    report.round_trips.insert("egm_round_trip".into(), summarize(&he));
-    report.lost.insert("egm_round_trip".into(), le);
+    let (rt_row, io_row) = (format!("{iface}_round_trip"), format!("{iface}_in_to_out"));
+    report.round_trips.insert(rt_row.clone(), summarize(&he));
+    report.lost.insert(rt_row.clone(), le);
     let ns = |k: &str| a[k].as_u64().unwrap_or(0);
     report.round_trips.insert(
-        "egm_in_to_out".into(),
+        io_row,
         LatencySummary {
             count: ns("messages"),
             p50_ns: ns("in_to_out_p50_ns"),
@@ -223,7 +320,7 @@ pub fn run(opts: &BenchOptions, config: &Config) -> Result<InterfaceBenchReport,
         },
     );
     let parts = report.round_trips["udp"].p50_ns + report.round_trips["daemon_triggered"].p50_ns;
-    report.round_trip_over_parts = report.round_trips["egm_round_trip"].p50_ns as f64 / parts.max(1) as f64;
+    report.round_trip_over_parts = report.round_trips[&rt_row].p50_ns as f64 / parts.max(1) as f64;
     report.in_to_out_p99_over_cycle = ns("in_to_out_p99_ns") as f64 / CYCLE.as_nanos() as f64;
     Ok(report)
 }

@@ -18,7 +18,7 @@ mod baselines;
 pub mod bridge;
 #[cfg(feature = "zenoh")]
 pub mod bridge_ros2;
-#[cfg(feature = "egm")]
+#[cfg(any(feature = "egm", feature = "rsi"))]
 pub mod interface;
 mod load;
 mod modes;

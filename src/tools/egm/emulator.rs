@@ -20,18 +20,11 @@ use super::wire::{
     EgmRobot, EgmSensor, MciStateType, MessageType, MotorStateType, RapidCtrlExecStateType,
 };
 use crate::ipc::monotonic_ns;
-use std::collections::VecDeque;
+pub use crate::tools::interface::motion::Lag;
+use crate::tools::interface::motion::{Motion, recv_until, start_and_limits};
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
-
-/// The controller's command-to-motion lag: `dead_s` of dead time, then a first-order
-/// filter of time constant `tau_s`.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Lag {
-    pub dead_s: f64,
-    pub tau_s: f64,
-}
 
 /// EGM's defaults: ABB's EGM filter on the speed reference and the controller's
 /// pipeline, set so the whole command-to-motion lag is about 48 ms (the middle of the
@@ -56,6 +49,35 @@ pub struct EmulatorOptions {
     pub duration: Option<Duration>,
 }
 
+impl EmulatorOptions {
+    /// From the command line: the start joints as given (rad, one per joint) or
+    /// `sim.initial_joints`, through `[egm]`'s map; the speed limits the model's.
+    pub fn from_args(
+        e: &crate::cli::args::EmulateEgmArgs,
+        config: &crate::config::Config,
+    ) -> Result<Self, crate::cli::UsageError> {
+        let map = config.egm();
+        let (q, limits) = start_and_limits(e.initial.as_deref(), config)?;
+        Ok(Self {
+            target: e.target,
+            cycle: Duration::from_secs_f64(e.cycle),
+            initial_deg: map.to_axis_degrees(&q, map.axes()),
+            lag: Lag {
+                dead_s: e.dead_time,
+                tau_s: e.time_constant,
+            },
+            comm_timeout: Duration::from_secs_f64(e.comm_timeout),
+            max_speed_deg_s: map
+                .to_axis_speeds(&limits, map.axes())
+                .iter()
+                .map(|v| v.abs())
+                .collect(),
+            max_position_deviation_deg: e.max_position_deviation,
+            duration: e.duration.map(Duration::from_secs_f64),
+        })
+    }
+}
+
 /// What the emulated robot saw.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
 pub struct EmulatorReport {
@@ -73,48 +95,6 @@ pub struct EmulatorReport {
     pub stops: u64,
     /// The joints (deg) at the end.
     pub final_deg: Vec<f64>,
-}
-
-/// The robot's motion state: the joints, their speed after the filter, the commands on
-/// their way through the dead time.
-struct Motion {
-    q: Vec<f64>,
-    v: Vec<f64>,
-    pipeline: VecDeque<Vec<f64>>,
-    alpha: f64,
-}
-
-impl Motion {
-    fn new(q: Vec<f64>, lag: Lag, cycle_s: f64) -> Self {
-        let n = q.len();
-        let delay = (lag.dead_s / cycle_s).round() as usize;
-        Self {
-            v: vec![0.0; n],
-            pipeline: std::iter::repeat_n(vec![0.0; n], delay).collect(),
-            alpha: 1.0 - (-cycle_s / lag.tau_s.max(1e-9)).exp(),
-            q,
-        }
-    }
-
-    /// One cycle with commanded speed `cmd` (deg/s).
-    fn step(&mut self, cmd: Vec<f64>, cycle_s: f64) {
-        self.pipeline.push_back(cmd);
-        let applied = self.pipeline.pop_front().unwrap_or_default();
-        for (i, v) in self.v.iter_mut().enumerate() {
-            *v += (applied.get(i).copied().unwrap_or(0.0) - *v) * self.alpha;
-        }
-        for (q, v) in self.q.iter_mut().zip(&self.v) {
-            *q += v * cycle_s;
-        }
-    }
-
-    /// A stop: speed zero at once, nothing left in the pipeline.
-    fn stop(&mut self) {
-        self.v.iter_mut().for_each(|v| *v = 0.0);
-        self.pipeline
-            .iter_mut()
-            .for_each(|c| c.iter_mut().for_each(|x| *x = 0.0));
-    }
 }
 
 fn robot_message(seqno: u32, tm: u32, q: &[f64]) -> EgmRobot {
@@ -153,35 +133,6 @@ fn references(r: &EgmSensor, axes: usize) -> Option<(Vec<f64>, Vec<f64>)> {
     let pos = r.planned.as_ref()?.joints.as_ref()?.joints.clone();
     (speed.len() >= axes && pos.len() >= axes && speed.iter().chain(&pos).all(|x| x.is_finite()))
         .then_some((speed, pos))
-}
-
-/// The next datagram on a non-blocking socket, waiting for it until `deadline_ns`
-/// (CLOCK_MONOTONIC). `ppoll`, not the socket's receive timeout: that one counts in
-/// scheduler ticks (4 ms with CONFIG_HZ=250), as long as a whole EGM cycle.
-fn recv_until(sock: &UdpSocket, buf: &mut [u8], deadline_ns: u64) -> Option<usize> {
-    use std::os::fd::AsRawFd;
-    loop {
-        // Nothing yet, a signal, or the error of an earlier send (no one listens on the
-        // adapter's port: ICMP's port unreachable): wait on until the deadline.
-        if let Ok(n) = sock.recv(buf) {
-            return Some(n);
-        }
-        let left = deadline_ns.saturating_sub(monotonic_ns());
-        if left == 0 {
-            return None;
-        }
-        let mut fd = libc::pollfd {
-            fd: sock.as_raw_fd(),
-            events: libc::POLLIN,
-            revents: 0,
-        };
-        let ts = libc::timespec {
-            tv_sec: (left / 1_000_000_000) as libc::time_t,
-            tv_nsec: (left % 1_000_000_000) as libc::c_long,
-        };
-        // SAFETY: one pollfd and a timespec we own, no signal mask.
-        unsafe { libc::ppoll(&mut fd, 1, &ts, std::ptr::null()) };
-    }
 }
 
 /// Runs the robot side until `shutdown` or the duration.
@@ -263,35 +214,4 @@ pub fn run(o: &EmulatorOptions, shutdown: &AtomicBool) -> std::io::Result<Emulat
     }
     report.final_deg = motion.q.clone();
     Ok(report)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// The lag model's step response: nothing during the dead time, then 63% of the
-    /// command after one time constant.
-    #[test]
-    fn the_lag_is_a_dead_time_then_a_first_order_filter() {
-        let lag = Lag {
-            dead_s: 0.012,
-            tau_s: 0.036,
-        };
-        let mut m = Motion::new(vec![0.0], lag, 0.004);
-        for _ in 0..3 {
-            m.step(vec![10.0], 0.004);
-            assert_eq!(m.v[0], 0.0);
-        }
-        for _ in 0..9 {
-            m.step(vec![10.0], 0.004);
-        }
-        assert!(
-            (m.v[0] - 10.0 * (1.0 - (-1.0f64).exp())).abs() < 0.05,
-            "{}",
-            m.v[0]
-        );
-        m.stop();
-        m.step(vec![0.0], 0.004);
-        assert_eq!(m.v[0], 0.0);
-    }
 }

@@ -6,41 +6,43 @@
 //! position correction and its speed feed-forward agree. No answer in time: zero speed at
 //! the measured position, never a held velocity.
 //!
-//! This module is the part without sockets (the joint map and the translation, both
-//! pure); `adapter.rs` is the UDP loop, `emulator.rs` the robot side for tests and demos.
+//! This module is the wire format without sockets (the translation, pure, as a
+//! [`Protocol`]); the UDP loop is `tools::interface::adapter`, shared with RSI;
+//! `emulator.rs` is the robot side for tests and demos.
 
-pub mod adapter;
 pub mod emulator;
 pub mod wire;
 
 pub use crate::config::{AxisMap, JointMap};
-use crate::contract::{JointRates, JointState, MAX_JOINTS};
+use crate::contract::{JointRates, MAX_JOINTS};
+pub use crate::tools::interface::{Protocol, Reject, Sample};
 use wire::{EgmHeader, EgmJoints, EgmPlanned, EgmRobot, EgmSensor, EgmSpeedRef, MessageType};
 
-/// Why a controller message was not turned into a joint state.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Reject {
-    /// Not protobuf, or not an `EgmRobot`.
-    Decode,
-    /// No header sequence number, or no feedback joints.
-    Missing,
-    /// Fewer feedback axes than the map needs, or a NaN or infinite value.
-    Joints,
+/// EGM in joint mode, as the adapter speaks it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Egm {
+    pub map: JointMap,
+    /// The EGM cycle (s): how far ahead the position reference is put.
+    pub cycle_s: f64,
 }
 
-/// What the adapter takes from one `EgmRobot`.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Sample {
-    pub seqno: u32,
-    /// The controller's clock (ms), echoed in the reply's header.
-    pub tm: u32,
-    /// Feedback positions in chain order (rad).
-    pub q: [f64; MAX_JOINTS],
-    /// The number of EGM axes the robot sent (the reply sends as many).
-    pub axes: usize,
+impl Protocol for Egm {
+    fn read(&self, bytes: &[u8]) -> Result<Sample, Reject> {
+        read_robot(bytes, &self.map)
+    }
+    fn follows(&self, prev: u64, next: u64) -> bool {
+        next == (prev + 1) & u64::from(u32::MAX)
+    }
+    fn reply(&self, s: &Sample, answer: Option<&JointRates>, out: &mut Vec<u8>) {
+        out.clear();
+        prost::Message::encode(&reply(s, answer, &self.map, self.cycle_s), out).expect("a Vec grows");
+    }
+    fn dof(&self) -> usize {
+        self.map.dof()
+    }
 }
 
-/// Reads one datagram.
+/// Reads one datagram: `EgmRobot` with a header seqno and feedback joints.
 pub fn read_robot(bytes: &[u8], map: &JointMap) -> Result<Sample, Reject> {
     let m: EgmRobot = prost::Message::decode(bytes).map_err(|_| Reject::Decode)?;
     let header = m.header.as_ref().ok_or(Reject::Missing)?;
@@ -52,22 +54,11 @@ pub fn read_robot(bytes: &[u8], map: &JointMap) -> Result<Sample, Reject> {
         .ok_or(Reject::Missing)?;
     let q = map.to_chain(&joints.joints).ok_or(Reject::Joints)?;
     Ok(Sample {
-        seqno,
-        tm: header.tm.unwrap_or(0),
+        id: u64::from(seqno),
+        tm: u64::from(header.tm.unwrap_or(0)),
         q,
         axes: joints.joints.len(),
     })
-}
-
-/// The joint state published for a sample (stamped by the caller).
-pub fn joint_state(s: &Sample, map: &JointMap, seq: u64, stamp_ns: u64) -> JointState {
-    JointState {
-        seq,
-        stamp_ns,
-        dof: map.dof() as u32,
-        position: s.q,
-        ..Default::default()
-    }
 }
 
 /// The reply to sample `s`: with the daemon's answer, its rates (deg/s) and the position
@@ -81,19 +72,19 @@ pub fn reply(s: &Sample, answer: Option<&JointRates>, map: &JointMap, cycle_s: f
     }
     EgmSensor {
         header: Some(EgmHeader {
-            seqno: Some(s.seqno),
-            tm: Some(s.tm),
+            seqno: Some(s.id as u32),
+            tm: Some(s.tm as u32),
             mtype: Some(MessageType::Correction as i32),
         }),
         planned: Some(EgmPlanned {
             joints: Some(EgmJoints {
-                joints: map.to_egm_positions(&target[..dof], s.axes),
+                joints: map.to_axis_degrees(&target[..dof], s.axes),
             }),
             ..Default::default()
         }),
         speed_ref: Some(EgmSpeedRef {
             joints: Some(EgmJoints {
-                joints: map.to_egm_speeds(&qdot[..dof], s.axes),
+                joints: map.to_axis_speeds(&qdot[..dof], s.axes),
             }),
             ..Default::default()
         }),
@@ -168,12 +159,12 @@ mod tests {
         let q = map.to_chain(&[90.0, 45.0]).unwrap();
         assert!((q[0] - (-45f64.to_radians() + 0.5)).abs() < 1e-15);
         assert!((q[1] - 90f64.to_radians()).abs() < 1e-15);
-        let back = map.to_egm_positions(&q[..2], 2);
+        let back = map.to_axis_degrees(&q[..2], 2);
         assert!(
             (back[0] - 90.0).abs() < 1e-12 && (back[1] - 45.0).abs() < 1e-12,
             "{back:?}"
         );
-        assert_eq!(map.to_egm_speeds(&[1.0, 0.0], 2)[1], -57.29577951308232);
+        assert_eq!(map.to_axis_speeds(&[1.0, 0.0], 2)[1], -57.29577951308232);
     }
 
     #[test]

@@ -1,12 +1,12 @@
-//! The EGM adapter's loop: one UDP socket, the robot's messages in, the replies back to
-//! the address each came from. Each message is published as a joint state and answered
+//! The adapters' loop: one UDP socket, the robot's messages in, the replies back to the
+//! address each came from. Each message is published as a joint state and answered
 //! with the daemon's rates for it, or with zero speed when they do not come within
 //! `answer_timeout` (the robot's cycle must be kept: a late answer is worth less than a
 //! safe one on time). A message that does not read is dropped, counted and not answered:
 //! the robot's own communication timeout then stops it, as it should when its sensor
 //! talks nonsense.
 
-use super::{JointMap, Reject, joint_state, read_robot, reply};
+use super::{Protocol, Reject, joint_state};
 use crate::ipc::{self, ClientPorts, IpcError, monotonic_ns};
 use hdrhistogram::Histogram;
 use std::net::{SocketAddr, UdpSocket};
@@ -18,14 +18,30 @@ use std::time::Duration;
 pub struct AdapterOptions {
     pub robot: String,
     pub prefix: Option<String>,
-    /// Where the robot's messages come (the UdpUc device's remote port on the controller).
+    /// Where the robot's messages come (EGM's UdpUc device, RSI's ETHERNET object).
     pub listen: SocketAddr,
-    pub map: JointMap,
-    /// The EGM cycle (s): how far ahead the position reference is put.
-    pub cycle_s: f64,
     /// The longest wait for the daemon's answer before a zero-speed reply.
     pub answer_timeout: Duration,
     pub duration: Option<Duration>,
+}
+
+impl AdapterOptions {
+    /// From the command line: the robot and prefix as given or the configuration's, the
+    /// interface's port unless `--listen` says otherwise, half a cycle for the answer.
+    pub fn from_args(
+        a: &crate::cli::args::AdapterArgs,
+        port: u16,
+        cycle_s: f64,
+        config: &crate::config::Config,
+    ) -> Self {
+        Self {
+            robot: a.ipc.robot.clone().unwrap_or_else(|| config.robot().name.clone()),
+            prefix: a.ipc.iceoryx_prefix.clone(),
+            listen: a.listen.unwrap_or_else(|| SocketAddr::from(([0, 0, 0, 0], port))),
+            answer_timeout: Duration::from_secs_f64(a.answer_timeout.unwrap_or(cycle_s / 2.0)),
+            duration: a.duration.map(Duration::from_secs_f64),
+        }
+    }
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -46,17 +62,19 @@ pub struct AdapterReport {
     pub malformed: u64,
     pub missing_fields: u64,
     pub bad_joints: u64,
-    /// Header sequence numbers that went backwards or skipped (lost or reordered).
+    /// Message ids that went backwards or skipped (lost or reordered).
     pub sequence_gaps: u64,
     pub send_failures: u64,
     /// Robot message in -> reply out (ns).
     pub in_to_out: Histogram<u64>,
+    /// The interface's own counts ([`Protocol::counts`]).
+    pub protocol: Vec<(&'static str, u64)>,
 }
 
 impl AdapterReport {
     pub fn json(&self) -> serde_json::Value {
         let h = &self.in_to_out;
-        serde_json::json!({
+        let mut v = serde_json::json!({
             "messages": self.messages,
             "answered": self.answered,
             "unanswered": self.unanswered,
@@ -69,12 +87,21 @@ impl AdapterReport {
             "in_to_out_p99_ns": h.value_at_quantile(0.99),
             "in_to_out_p999_ns": h.value_at_quantile(0.999),
             "in_to_out_max_ns": h.max(),
-        })
+        });
+        for (k, n) in &self.protocol {
+            v[*k] = (*n).into();
+        }
+        v
     }
 }
 
-/// Runs until `shutdown` or the duration.
-pub fn run(o: &AdapterOptions, shutdown: &AtomicBool) -> Result<AdapterReport, AdapterError> {
+/// Runs until `shutdown` or the duration; `name` is the node's (`servoloop-egm`).
+pub fn run(
+    name: &str,
+    proto: &dyn Protocol,
+    o: &AdapterOptions,
+    shutdown: &AtomicBool,
+) -> Result<AdapterReport, AdapterError> {
     let udp = |what: &str| {
         let what = what.to_string();
         move |source| AdapterError::Udp { what, source }
@@ -83,7 +110,7 @@ pub fn run(o: &AdapterOptions, shutdown: &AtomicBool) -> Result<AdapterReport, A
     // Wakes to look at the shutdown flag when the robot is silent.
     sock.set_read_timeout(Some(Duration::from_millis(50)))
         .map_err(udp("setting the read timeout"))?;
-    let ports = ClientPorts::new("servoloop-egm", &o.robot, o.prefix.as_deref())?;
+    let ports = ClientPorts::new(name, &o.robot, o.prefix.as_deref())?;
     let js = ports.joint_state_publisher()?;
     let notify = ports.joint_state_notifier()?;
     let mut answers = ports.answer_wait(Duration::ZERO)?;
@@ -97,11 +124,12 @@ pub fn run(o: &AdapterOptions, shutdown: &AtomicBool) -> Result<AdapterReport, A
         sequence_gaps: 0,
         send_failures: 0,
         in_to_out: crate::daemon::latency::new_histogram(),
+        protocol: Vec::new(),
     };
     let end = o.duration.map(|d| monotonic_ns() + d.as_nanos() as u64);
     let mut buf = vec![0u8; 65536];
     let mut out = Vec::with_capacity(512);
-    let (mut seq, mut last_seqno) = (0u64, None::<u32>);
+    let (mut seq, mut last_id) = (0u64, None::<u64>);
     while !shutdown.load(Ordering::Relaxed) && end.is_none_or(|e| monotonic_ns() < e) {
         let (n, from) = match sock.recv_from(&mut buf) {
             Ok(x) => x,
@@ -119,7 +147,7 @@ pub fn run(o: &AdapterOptions, shutdown: &AtomicBool) -> Result<AdapterReport, A
         };
         let t_in = monotonic_ns();
         report.messages += 1;
-        let sample = match read_robot(&buf[..n], &o.map) {
+        let sample = match proto.read(&buf[..n]) {
             Ok(s) => s,
             Err(r) => {
                 *match r {
@@ -130,12 +158,12 @@ pub fn run(o: &AdapterOptions, shutdown: &AtomicBool) -> Result<AdapterReport, A
                 continue;
             }
         };
-        if last_seqno.is_some_and(|l| sample.seqno != l.wrapping_add(1)) {
+        if last_id.is_some_and(|l| !proto.follows(l, sample.id)) {
             report.sequence_gaps += 1;
         }
-        last_seqno = Some(sample.seqno);
+        last_id = Some(sample.id);
         seq += 1;
-        let answer = match ipc::send(&js, joint_state(&sample, &o.map, seq, t_in)) {
+        let answer = match ipc::send(&js, joint_state(&sample, proto.dof(), seq, t_in)) {
             Ok(()) => {
                 let _ = notify.notify();
                 answers.wait_for(seq, o.answer_timeout)
@@ -146,9 +174,7 @@ pub fn run(o: &AdapterOptions, shutdown: &AtomicBool) -> Result<AdapterReport, A
             Some(_) => report.answered += 1,
             None => report.unanswered += 1,
         }
-        let r = reply(&sample, answer.as_ref(), &o.map, o.cycle_s);
-        out.clear();
-        prost::Message::encode(&r, &mut out).expect("a Vec grows");
+        proto.reply(&sample, answer.as_ref(), &mut out);
         if sock.send_to(&out, from).is_err() {
             report.send_failures += 1;
         }
@@ -156,5 +182,6 @@ pub fn run(o: &AdapterOptions, shutdown: &AtomicBool) -> Result<AdapterReport, A
             .in_to_out
             .saturating_record(monotonic_ns().saturating_sub(t_in).max(1));
     }
+    report.protocol = proto.counts();
     Ok(report)
 }

@@ -1,0 +1,205 @@
+//! `servoloop rsi` and `servoloop emulate rsi` through the real binaries and a real
+//! daemon (feature `rsi`): the emulated KUKA controller at RSI's 4 ms and 12 ms cycles,
+//! the adapter, the daemon at 1 kHz, a twist from `send`. The XML is checked
+//! independently in the Python suite (clients/python/tests/test_rsi.py, Python's own
+//! XML parser).
+
+use crate::common::ipc::{Daemon, PrefixGuard, unique_prefix};
+use crate::common::spawn;
+use std::time::Duration;
+
+fn free_udp_port() -> u16 {
+    std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+fn json(out: &servoloop::tools::child::Output) -> serde_json::Value {
+    assert!(out.success(), "{}", out.stderr);
+    let line = out.stdout.lines().last().unwrap_or_default();
+    serde_json::from_str(line).unwrap_or_else(|e| panic!("{e}: {:?}", out.stdout))
+}
+
+/// The adapter at SCHED_FIFO 70, as a controller's co-process runs.
+fn adapter(prefix: &str, listen: &str, cycle: &str) -> servoloop::tools::child::Child {
+    spawn(
+        "rsi",
+        &[
+            "rsi",
+            "--iceoryx-prefix",
+            prefix,
+            "--listen",
+            listen,
+            "--cycle",
+            cycle,
+            "--fifo-priority",
+            "70",
+        ],
+    )
+}
+
+/// The whole path, emulator -> adapter -> daemon and back, at both of RSI's cycles while
+/// a twist moves the arm: no stop, every packet on time but for the start and 1% on a
+/// loaded VM, no correction beyond the joints' speed limits, the axes moved.
+#[test]
+fn the_emulated_kuka_follows_a_twist_through_the_adapter_at_both_cycles() {
+    for (cycle, expected) in [("0.004", 750u64), ("0.012", 250)] {
+        let prefix = unique_prefix("rsi");
+        let _g = PrefixGuard(prefix.clone());
+        let daemon = Daemon::spawn(&prefix, &["--mode", "triggered"]);
+        let listen = format!("127.0.0.1:{}", free_udp_port());
+        let a = adapter(&prefix, &listen, cycle);
+        let send = spawn(
+            "send",
+            &[
+                "send",
+                "--iceoryx-prefix",
+                &prefix,
+                "--twist",
+                "0.03,0,0.02,0,0,0.05",
+                "--duration",
+                "2.5",
+            ],
+        );
+        let emu = spawn(
+            "emulate",
+            &[
+                "emulate",
+                "rsi",
+                "--target",
+                &listen,
+                "--cycle",
+                cycle,
+                "--duration",
+                "3",
+                "--fifo-priority",
+                "60",
+            ],
+        );
+        let e = json(&emu.wait(Duration::from_secs(20)));
+        let _ = send.stop(Duration::from_secs(5));
+        let a = json(&a.stop(Duration::from_secs(5)));
+        drop(daemon);
+        // 3 s of cycles (a few fewer if the VM stalls the emulator's sleeps).
+        let cycles = e["cycles"].as_u64().unwrap();
+        assert!(
+            (expected * 93 / 100..=expected + 1).contains(&cycles),
+            "{cycle}: {e}"
+        );
+        assert_eq!(e["stops"], 0, "{e}");
+        assert_eq!(e["malformed_replies"], 0, "{e}");
+        assert_eq!(e["speed_limit_violations"], 0, "{e}");
+        // At most 1% late, and 3 more at the start: the daemon connects to the adapter's
+        // new publisher when it next wakes, so a session's first messages can go
+        // unanswered (one, on an idle machine, at either cycle).
+        let on_time = e["replies_on_time"].as_u64().unwrap();
+        assert!(cycles - on_time <= cycles / 100 + 3, "{cycle}: {e}");
+        let start = *servoloop::config::Config::default_irb1400().sim_initial();
+        let moved = (0..6)
+            .map(|i| (e["final_deg"][i].as_f64().unwrap() - start[i].to_degrees()).abs())
+            .fold(0.0, f64::max);
+        assert!(moved > 2.0, "{cycle}: {e}");
+        assert_eq!(a["malformed"], 0, "{a}");
+        assert_eq!(a["clamped_corrections"], 0, "{a}");
+        assert_eq!(a["sequence_gaps"], 0, "IPOC moves by the cycle: {a}");
+        let (answered, messages) = (a["answered"].as_u64().unwrap(), a["messages"].as_u64().unwrap());
+        assert!(messages - answered <= messages / 100 + 3, "{a}");
+    }
+}
+
+/// RSI's late-packet rule: with the adapter killed during motion the controller counts
+/// `--timeout` late packets in a row, then stops with KUKA's message and ends the
+/// session; with the daemon killed instead, the adapter goes on answering (a zero
+/// correction, no late packet) and a restarted daemon moves the arm again.
+#[test]
+fn a_dead_adapter_stops_the_kuka_after_its_timeout_and_a_dead_daemon_does_not() {
+    let prefix = unique_prefix("rsito");
+    let _g = PrefixGuard(prefix.clone());
+    let daemon = Daemon::spawn(&prefix, &["--mode", "triggered"]);
+    let listen = format!("127.0.0.1:{}", free_udp_port());
+    let a = adapter(&prefix, &listen, "0.004");
+    let emu = spawn(
+        "emulate",
+        &[
+            "emulate",
+            "rsi",
+            "--target",
+            &listen,
+            "--duration",
+            "5",
+            "--timeout",
+            "50",
+        ],
+    );
+    std::thread::sleep(Duration::from_millis(600));
+    drop(daemon);
+    std::thread::sleep(Duration::from_millis(400));
+    let daemon = Daemon::spawn(&prefix, &["--mode", "triggered"]);
+    std::thread::sleep(Duration::from_millis(600));
+    let _ = a.stop(Duration::from_secs(5));
+    let e = json(&emu.wait(Duration::from_secs(20)));
+    drop(daemon);
+    assert_eq!(e["stops"], 1, "{e}");
+    assert_eq!(
+        e["stop_message"].as_str(),
+        Some(servoloop::tools::rsi::emulator::TIMEOUT_MESSAGE),
+        "{e}"
+    );
+    // The stop came after exactly 50 late packets in a row, and before the 5 s were up:
+    // the session ended at the stop.
+    assert_eq!(e["late_in_a_row_max"], 50, "{e}");
+    let cycles = e["cycles"].as_u64().unwrap();
+    assert!(cycles < 1000, "{e}");
+    // Through the daemon's death and restart (1 s) the adapter answered nearly every
+    // packet: the late ones are the adapter's death, and at most a few besides.
+    let late = e["late_packets"].as_u64().unwrap();
+    assert!((50..=60).contains(&late), "{e}");
+}
+
+/// `bench --interface rsi` measures the adapter beside its parts in one run.
+#[test]
+fn bench_interface_rsi_measures_the_adapter_beside_its_parts() {
+    let out = crate::common::servoloop()
+        .args(["bench", "--interface", "rsi", "--duration", "0.5", "--json"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["interface"], "rsi");
+    for k in ["udp", "daemon_triggered", "rsi_round_trip", "rsi_in_to_out"] {
+        let row = &v["round_trips"][k];
+        let count = row["count"].as_u64().unwrap();
+        assert!(count >= 50, "{k}: {row}");
+        assert!(v["lost"][k].as_u64().unwrap_or(0) * 20 <= count, "{k}: {v}");
+    }
+    let p50 = |k: &str| v["round_trips"][k]["p50_ns"].as_u64().unwrap();
+    let want = p50("rsi_round_trip") as f64 / (p50("udp") + p50("daemon_triggered")) as f64;
+    let ratio = v["round_trip_over_parts"].as_f64().unwrap();
+    assert!((ratio - want).abs() <= 1e-9 * want, "{ratio} {want}");
+}
+
+/// A bad `[rsi]` table exits 2 naming the file, the key and the reason.
+#[test]
+fn a_bad_rsi_table_names_its_key() {
+    let dir = std::env::temp_dir().join(format!("slrsicfg{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("robot.toml");
+    let toml = format!(
+        "{}\n[rsi]\nsensor_type = \"Im Free\"\n",
+        servoloop::config::DEFAULT_CONFIG_TOML
+    );
+    std::fs::write(&file, toml).unwrap();
+    let out = crate::common::servoloop()
+        .args(["--config", file.to_str().unwrap(), "check"])
+        .output()
+        .unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("robot.toml") && stderr.contains("rsi.sensor_type") && stderr.contains("XML name"),
+        "{stderr}"
+    );
+}
