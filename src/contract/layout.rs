@@ -195,6 +195,10 @@ pub fn layouts() -> Vec<TypeLayout> {
                 field!(ServoStatus, record_write_failures, "u64", 1),
                 field!(ServoStatus, recorder, "u32", 1),
                 field!(ServoStatus, reserved6, "u32", 1),
+                field!(ServoStatus, lag, "f64", 1),
+                field!(ServoStatus, lag_dead_time, "f64", 1),
+                field!(ServoStatus, lag_time_constant, "f64", 1),
+                field!(ServoStatus, lag_confidence, "f64", 1),
             ],
         ),
         type_layout::<ObstacleEntry>(

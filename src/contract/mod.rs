@@ -23,7 +23,7 @@ pub use obstacles::{
 };
 
 /// Version of this contract; carried in [`ServoStatus::contract_version`].
-pub const CONTRACT_VERSION: u32 = 9;
+pub const CONTRACT_VERSION: u32 = 10;
 /// Joint arrays are this long on the wire, whatever the robot's `dof`.
 pub const MAX_JOINTS: usize = 8;
 // The servo writes a chain's joints straight into the wire arrays: they must be as long
@@ -420,6 +420,20 @@ pub struct ServoStatus {
     /// [`RECORDER_FILES`].
     pub recorder: u32,
     pub reserved6: u32,
+    // Contract version 10 (appended).
+    /// The command-to-motion lag (s) estimated from the rates the daemon published and
+    /// the joint states that followed: the mean delay of a first-order-plus-dead-time fit,
+    /// `lag_dead_time + lag_time_constant`, refitted once a second over the last 2048
+    /// joint states off the loop thread (docs/interfaces.md, "The lag, measured"). -1 (all
+    /// three) until the first fit, while the motion carries no information (standing
+    /// still, a constant rate), and with the flight recorder off.
+    pub lag: f64,
+    pub lag_dead_time: f64,
+    pub lag_time_constant: f64,
+    /// The fit's R² against the joints' mean velocities, 0..=1 (0 with no estimate):
+    /// above 0.9 the lag is the robot's; lower, the arm did something the commands did
+    /// not say (a limit, a stop, an external motion).
+    pub lag_confidence: f64,
 }
 
 /// `ServoStatus.recorder`: no flight recorder (`--black-box-seconds 0`, no `--record`).

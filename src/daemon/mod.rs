@@ -20,6 +20,7 @@
 pub mod answers;
 pub mod handover;
 pub mod histlog;
+pub mod lag;
 pub mod latency;
 mod lock;
 pub mod predict;

@@ -144,6 +144,11 @@ impl LoopState {
             .unwrap_or((0, 0));
         let (min_distance, kind, body, other) = servo.collision_fields();
         let (obstacle_table_seq, dynamic_obstacles) = servo.obstacle_table();
+        // Four relaxed atomic loads: the recorder thread's newest fit.
+        let (lag, lag_dead_time, lag_time_constant, lag_confidence) = self
+            .record_failures
+            .as_ref()
+            .map_or((-1.0, -1.0, -1.0, 0.0), |r| r.lag());
         ServoStatus {
             seq: self.status_seq,
             stamp_ns: now,
@@ -222,6 +227,10 @@ impl LoopState {
                 .map_or(0, |f| f.write_failures.load(std::sync::atomic::Ordering::Relaxed)),
             recorder: self.recorder_state,
             reserved6: 0,
+            lag,
+            lag_dead_time,
+            lag_time_constant,
+            lag_confidence,
         }
     }
 }

@@ -182,6 +182,30 @@ fn counters(r: &mut Registry, s: &ServoStatus) {
         "The flight recorder: 0 off, 1 black box in memory, 2 every tick to files (contract v9)",
         f64::from(s.recorder),
     );
+    gauge(
+        r,
+        "lag_seconds",
+        "Command-to-motion lag estimated from the rates and the joint states that followed: dead time plus time constant; -1 none (contract v10)",
+        s.lag,
+    );
+    gauge(
+        r,
+        "lag_dead_time_seconds",
+        "The lag estimate's dead time; -1 none (contract v10)",
+        s.lag_dead_time,
+    );
+    gauge(
+        r,
+        "lag_time_constant_seconds",
+        "The lag estimate's first-order time constant; -1 none (contract v10)",
+        s.lag_time_constant,
+    );
+    gauge(
+        r,
+        "lag_confidence",
+        "The lag fit's R2, 0 to 1 (contract v10)",
+        s.lag_confidence,
+    );
     counter(
         r,
         "rejected_foreign_source",

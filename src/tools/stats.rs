@@ -103,6 +103,7 @@ pub fn render(s: &ServoStatus) -> String {
         s.records_dropped,
         s.record_write_failures
     );
+    let _ = writeln!(out, "{}", lag_line(s));
     if s.joint_state_period > 0.0 || s.phase_lock != 0 {
         let _ = writeln!(
             out,
@@ -231,7 +232,35 @@ pub fn status_json(s: &ServoStatus) -> serde_json::Value {
     ] {
         v[k] = x.into();
     }
+    // Contract version 10.
+    for (k, x) in [
+        ("lag", s.lag),
+        ("lag_dead_time", s.lag_dead_time),
+        ("lag_time_constant", s.lag_time_constant),
+        ("lag_confidence", s.lag_confidence),
+    ] {
+        v[k] = x.into();
+    }
     v
+}
+
+/// The lag line of the live view: the estimate and its parts, or why there is none.
+fn lag_line(s: &ServoStatus) -> String {
+    if s.lag < 0.0 {
+        let why = if s.recorder == crate::contract::RECORDER_OFF {
+            "needs the flight recorder"
+        } else {
+            "none yet: needs commanded motion that changes"
+        };
+        return format!("command-to-motion lag: {why}");
+    }
+    format!(
+        "command-to-motion lag {:.1} ms (dead time {:.1} + time constant {:.1})  confidence {:.3}",
+        s.lag * 1e3,
+        s.lag_dead_time * 1e3,
+        s.lag_time_constant * 1e3,
+        s.lag_confidence
+    )
 }
 
 /// The collision line of the live view: the nearest pair and the counters.

@@ -50,7 +50,7 @@ fn pose_command_has_its_documented_size_and_offsets() {
     assert_eq!(offset_of!(PoseCommand, position), 24);
     assert_eq!(offset_of!(PoseCommand, orientation), 48);
     assert_eq!(POSE_FRAME_BASE, 0);
-    assert_eq!(CONTRACT_VERSION, 9);
+    assert_eq!(CONTRACT_VERSION, 10);
 }
 
 #[test]
@@ -97,7 +97,7 @@ fn servo_status_has_its_documented_size_and_offsets() {
         (size_of::<LatencySummary>(), align_of::<LatencySummary>()),
         (40, 8)
     );
-    assert_eq!((size_of::<ServoStatus>(), align_of::<ServoStatus>()), (672, 8));
+    assert_eq!((size_of::<ServoStatus>(), align_of::<ServoStatus>()), (704, 8));
     let offsets = [
         offset_of!(ServoStatus, seq),
         offset_of!(ServoStatus, stamp_ns),
@@ -164,6 +164,10 @@ fn servo_status_has_its_documented_size_and_offsets() {
         offset_of!(ServoStatus, record_write_failures),
         offset_of!(ServoStatus, recorder),
         offset_of!(ServoStatus, reserved6),
+        offset_of!(ServoStatus, lag),
+        offset_of!(ServoStatus, lag_dead_time),
+        offset_of!(ServoStatus, lag_time_constant),
+        offset_of!(ServoStatus, lag_confidence),
     ];
     assert_eq!(
         offsets,
@@ -171,7 +175,7 @@ fn servo_status_has_its_documented_size_and_offsets() {
             0, 8, 16, 20, 24, 28, 32, 36, 40, 44, 48, 56, 64, 72, 80, 88, 96, 104, 112, 120, 128, 136, 144,
             152, 392, 400, 408, 416, 424, 432, 440, 448, 456, 464, 472, 476, 480, 488, 496, 504, 512, 520,
             528, 536, 544, 548, 552, 556, 560, 568, 576, 584, 592, 600, 604, 608, 616, 624, 632, 640, 644,
-            648, 656, 664, 668
+            648, 656, 664, 668, 672, 680, 688, 696
         ]
     );
 }

@@ -417,3 +417,42 @@ fn the_table_scenario_stops_at_the_table_and_the_box_and_slides_along_the_table(
         );
     }
 }
+
+/// The daemon's lag estimate (contract v10) against the simulator's known lag: a
+/// first-order actuator of 0, 10, 40 and 120 ms, and 20 ms of transport delay before a
+/// 20 ms one. The estimate is the fit's dead time plus time constant; it must be within
+/// one cycle (1 ms at the default 1 kHz) of the truth, with the fit's R² above 0.9. The
+/// scenario is a circle (every joint's rate changes all the time) long enough to fill
+/// the estimator's 2048-sample window.
+#[test]
+fn the_lag_estimate_is_within_one_cycle_of_the_simulators_lag() {
+    let dir = std::env::temp_dir().join(format!("sllag{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("circle_fast.toml");
+    std::fs::write(
+        &file,
+        "name = \"circle_fast\"\ncommand_rate_hz = 100.0\n\n[[segments]]\nname = \"circle\"\n\
+         kind = \"circle\"\nduration = 3.5\nradius = 0.04\nperiod = 1.5\nplane = \"xy\"\n",
+    )
+    .unwrap();
+    let scenario = file.to_str().unwrap();
+    for (lag, delay, truth) in [
+        ("0", "0", 0.0),
+        ("0.01", "0", 0.01),
+        ("0.04", "0", 0.04),
+        ("0.12", "0", 0.12),
+        ("0.02", "0.02", 0.04),
+    ] {
+        let (code, r) = demo_with(scenario, &["--lag", lag, "--delay", delay]);
+        assert_eq!(code, Some(0), "{lag} {delay}: {}", r["failures"]);
+        let l = &r["lag"];
+        let est = f(&l["lag_s"]);
+        assert!((est - truth).abs() <= 1e-3, "lag {lag} delay {delay}: {l}");
+        assert!(f(&l["confidence"]) > 0.9, "{l}");
+        assert!(
+            (f(&l["dead_time_s"]) + f(&l["time_constant_s"]) - est).abs() < 1e-12,
+            "{l}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

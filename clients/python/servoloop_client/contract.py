@@ -11,7 +11,7 @@ from typing import Dict, List, Tuple, Type
 
 # The contract's names and codes, mirrored from the Rust side's one table
 # (`servoloop contract --json`); tests/test_client.py compares every entry against it.
-CONTRACT_VERSION = 9
+CONTRACT_VERSION = 10
 MAX_JOINTS = 8
 FRAME_BASE = 0
 FRAME_TOOL = 1
@@ -215,7 +215,10 @@ class ServoStatus(ctypes.Structure):
                 ("wake_state", _u32), ("reserved5", _u32),
                 # contract version 9
                 ("records_dropped", _u64), ("record_write_failures", _u64),
-                ("recorder", _u32), ("reserved6", _u32)]
+                ("recorder", _u32), ("reserved6", _u32),
+                # contract version 10: the command-to-motion lag estimate (s; -1: none)
+                ("lag", _f64), ("lag_dead_time", _f64), ("lag_time_constant", _f64),
+                ("lag_confidence", _f64)]
 
     @staticmethod
     def type_name() -> str:

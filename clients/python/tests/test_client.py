@@ -199,7 +199,7 @@ def test_an_obstacle_table_from_python_is_taken_rejected_and_cleared(daemon, pre
     _, status = pump(client, lambda r, s: r.flags & limited and vz(r) > -0.02 and s is not None
                      and s.dynamic_obstacles == 1 and s.min_pair_kind == sc.PairKind.DYNAMIC_OBSTACLE
                      and s.min_pair_other == 0, each=with_slab)
-    assert status.obstacle_tables >= 1 and status.contract_version == sc.CONTRACT_VERSION == 9
+    assert status.obstacle_tables >= 1 and status.contract_version == sc.CONTRACT_VERSION == 10
     bad = sc.sphere([x, y, z], float("nan"))
     client.send_obstacles([slab, bad])
     _, status = pump(client, lambda r, s: s is not None and s.rejected_obstacles == 1, each=down)

@@ -97,6 +97,12 @@ def test_metrics_page_parses_and_matches_the_status(daemon, prefix):
     assert value("servoloop_recorder") == status.recorder == sc.RECORDER_BLACK_BOX
     assert value("servoloop_records_dropped") == status.records_dropped == 0
     assert value("servoloop_record_write_failures") == status.record_write_failures == 0
+    # Contract v10: HOME held still says nothing about the lag: no estimate (-1), no
+    # confidence.
+    assert value("servoloop_lag_seconds") == status.lag == -1.0
+    assert value("servoloop_lag_dead_time_seconds") == status.lag_dead_time == -1.0
+    assert value("servoloop_lag_time_constant_seconds") == status.lag_time_constant == -1.0
+    assert value("servoloop_lag_confidence") == status.lag_confidence == 0.0
     for name in ["servoloop_rejected_foreign_source", "servoloop_send_failures",
                  "servoloop_notify_failures", "servoloop_receive_failures", "servoloop_missed_periods",
                  "servoloop_joint_state_arrivals", "servoloop_hard_stops",
@@ -108,7 +114,9 @@ def test_metrics_page_parses_and_matches_the_status(daemon, prefix):
                  "servoloop_joint_state_period_seconds", "servoloop_clock_drift_ppm",
                  "servoloop_pose_error_meters", "servoloop_pose_error_radians",
                  "servoloop_min_distance_meters", "servoloop_min_pair_kind", "servoloop_dynamic_obstacles",
-                 "servoloop_wake_state", "servoloop_recorder"]:
+                 "servoloop_wake_state", "servoloop_recorder", "servoloop_lag_seconds",
+                 "servoloop_lag_dead_time_seconds", "servoloop_lag_time_constant_seconds",
+                 "servoloop_lag_confidence"]:
         assert families[name].type == "gauge", name
     # The shipped default, the phase lock, learns the joint-state period (contract v3):
     # this client's, about 1 ms (its sleeps of 1 ms plus the work around them); the fit

@@ -3,7 +3,9 @@
 //! rotated MCAP files; without, it keeps the black box. SIGUSR1 (blocked on every thread
 //! of the daemon, taken here with `sigtimedwait`, so no wait of the loop is interrupted)
 //! writes the black box at once. A failed write is logged at most once per 10 s,
-//! counted, and retried with a new file a second later; it never reaches the loop.
+//! counted, and retried with a new file a second later; it never reaches the loop. The
+//! thread also feeds every record to the lag estimator (`daemon::lag`) and fits it once
+//! a second; the loop reads the result from [`RecorderShared`] into the status.
 
 use super::blackbox::{Reason, Trigger, Window};
 use super::file::{McapFile, RecordError, Rotation};
@@ -30,11 +32,45 @@ pub enum RecorderMode {
     BlackBox { seconds: f64, dir: PathBuf },
 }
 
-/// Shared with the loop: what the status reports of the recorder.
-#[derive(Debug, Default)]
+/// How often the lag is fitted.
+const LAG_PERIOD: Duration = Duration::from_secs(1);
+
+/// Shared with the loop: what the status reports of the recorder, and the lag estimate
+/// (f64 bits; -1 until there is one).
+#[derive(Debug)]
 pub struct RecorderShared {
     pub write_failures: AtomicU64,
     stop: AtomicBool,
+    lag: [AtomicU64; 4],
+}
+
+impl Default for RecorderShared {
+    fn default() -> Self {
+        let none = || AtomicU64::new((-1.0f64).to_bits());
+        Self {
+            write_failures: AtomicU64::new(0),
+            stop: AtomicBool::new(false),
+            lag: [none(), none(), none(), AtomicU64::new(0f64.to_bits())],
+        }
+    }
+}
+
+impl RecorderShared {
+    /// The newest lag estimate: (lag, dead time, time constant, confidence); -1 for the
+    /// three times and 0 confidence until the first, or while the motion says nothing.
+    pub fn lag(&self) -> (f64, f64, f64, f64) {
+        let g = |i: usize| f64::from_bits(self.lag[i].load(Ordering::Relaxed));
+        (g(0), g(1), g(2), g(3))
+    }
+
+    fn set_lag(&self, e: Option<crate::daemon::lag::LagEstimate>) {
+        let v = e.map_or([-1.0, -1.0, -1.0, 0.0], |e| {
+            [e.lag_s, e.dead_time_s, e.time_constant_s, e.confidence]
+        });
+        for (a, x) in self.lag.iter().zip(v) {
+            a.store(x.to_bits(), Ordering::Relaxed);
+        }
+    }
 }
 
 /// What the recorder did, at exit.
@@ -171,6 +207,10 @@ struct Worker {
     /// The newest tick's wake-up, for the tables that go with it.
     last_wake_ns: u64,
     dropped: u64,
+    lag: crate::daemon::lag::LagEstimator,
+    lag_at: Instant,
+    /// The robot's joint count.
+    dof: usize,
 }
 
 impl Worker {
@@ -205,6 +245,9 @@ impl Worker {
             out: RecorderFinal::default(),
             last_wake_ns: 0,
             dropped: 0,
+            lag: crate::daemon::lag::LagEstimator::new(),
+            lag_at: Instant::now(),
+            dof: joint_names.len().min(crate::contract::MAX_JOINTS),
         }
     }
 
@@ -221,6 +264,10 @@ impl Worker {
             }
             if dump_requested() {
                 self.write_black_box(Reason::Signal);
+            }
+            if self.lag_at.elapsed() >= LAG_PERIOD {
+                self.lag_at = Instant::now();
+                self.shared.set_lag(self.lag.estimate());
             }
             // A daemon dropped without `finish` drops the loop's end of the ring: what was
             // pushed is drained above, and the file is closed as at a normal stop.
@@ -241,6 +288,11 @@ impl Worker {
     fn record(&mut self, r: &TickRecord, table: Option<&TableRecord>) {
         self.last_wake_ns = r.wake_ns;
         self.dropped = r.dropped_before;
+        let js = &r.joint_state;
+        let dof = self.dof;
+        let state =
+            (r.present & super::HAS_JOINT_STATE != 0).then(|| (js.seq, js.stamp_ns, &js.position[..dof]));
+        self.lag.push(state, &r.rates.velocity[..dof]);
         match &self.mode {
             RecorderMode::Files(rot) => {
                 let max = rot.file_max_bytes;

@@ -307,7 +307,7 @@ fn run_on_prefix(config: &Config, opts: &DemoOptions, prefix: &str) -> Result<De
     // Stop both: the daemon publishes its final zero, the simulator reports.
     let dout = daemon.stop(Duration::from_secs(5));
     if let (Some(s), _) = receive_newest(&ports.status) {
-        rec.status = Some(s);
+        rec.take_status(s);
     }
     let sout = sim.stop(Duration::from_secs(5));
     if !dout.success() {
@@ -409,7 +409,7 @@ fn play(config: &Config, opts: &DemoOptions, ports: &DemoPorts, rec: &mut Record
             rec.rates(t0, &r);
         }
         if let (Some(s), _) = receive_newest(&ports.status) {
-            rec.status = Some(s);
+            rec.take_status(s);
         }
         let segment = sc.segment_at(t).map(|(_, s)| s.name.as_str()).unwrap_or("");
         progress.show(t, segment, rec.last_status);

@@ -25,6 +25,9 @@ pub(super) struct Recorder<'a> {
     last_rates_stamp_ns: u64,
     last_rates_seq: u64,
     pub(super) status: Option<ServoStatus>,
+    /// The daemon's newest lag estimate of the run (the motion may end standing still,
+    /// which has none).
+    lag: Option<super::report::LagReport>,
     /// Per segment: the tool pose (base frame) at a pose segment's first joint state, the
     /// anchor its targets are relative to.
     anchors: Vec<Option<(nalgebra::Vector3<f64>, nalgebra::Matrix3<f64>)>>,
@@ -76,6 +79,7 @@ impl<'a> Recorder<'a> {
             last_rates_stamp_ns: 0,
             last_rates_seq: 0,
             status: None,
+            lag: None,
             anchors: vec![None; scenario.segments.len()],
             pose_acc: vec![PoseAcc::default(); scenario.segments.len()],
             cell: None,
@@ -225,6 +229,19 @@ impl<'a> Recorder<'a> {
         self.last_js = Some((t, q));
     }
 
+    /// A status from the daemon: the newest kept, and its lag estimate if it has one.
+    pub(super) fn take_status(&mut self, s: ServoStatus) {
+        if s.lag >= 0.0 {
+            self.lag = Some(super::report::LagReport {
+                lag_s: s.lag,
+                dead_time_s: s.lag_dead_time,
+                time_constant_s: s.lag_time_constant,
+                confidence: s.lag_confidence,
+            });
+        }
+        self.status = Some(s);
+    }
+
     pub(super) fn rates(&mut self, t0: u64, r: &JointRates) {
         if r.seq == self.last_rates_seq {
             return;
@@ -290,6 +307,7 @@ impl<'a> Recorder<'a> {
             }
         }
         if let Some(s) = &self.status {
+            self.report.lag = self.lag;
             self.report.rejected_joint_state = s.rejected_joint_state;
             self.report.rejected_twist = s.rejected_twist;
             self.report.rejected_jog = s.rejected_jog;

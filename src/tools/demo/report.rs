@@ -78,6 +78,8 @@ pub struct DemoReport {
     pub rejected_pose: u64,
     pub missed_periods: u64,
     pub ticks: u64,
+    /// The daemon's last command-to-motion lag estimate of the run (contract v10).
+    pub lag: Option<LagReport>,
     /// name -> count and p50, p99, p99.9, max in ns, from the daemon's status.
     pub latency_ns: Vec<(String, LatencySummary)>,
     pub sim: Option<SimSummary>,
@@ -101,6 +103,15 @@ pub struct DemoReport {
 }
 
 /// `demo --record DIR`: what the daemon recorded and what `replay` made of it.
+/// The daemon's command-to-motion lag estimate (docs/interfaces.md, "The lag, measured").
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct LagReport {
+    pub lag_s: f64,
+    pub dead_time_s: f64,
+    pub time_constant_s: f64,
+    pub confidence: f64,
+}
+
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct RecordingReport {
     pub dir: String,
@@ -194,6 +205,20 @@ impl std::fmt::Display for DemoReport {
             r.missed_periods,
             r.ticks
         )?;
+        match &r.lag {
+            Some(l) => writeln!(
+                f,
+                "command-to-motion lag {:.1} ms (dead time {:.1} + time constant {:.1}), confidence {:.3}",
+                l.lag_s * 1e3,
+                l.dead_time_s * 1e3,
+                l.time_constant_s * 1e3,
+                l.confidence
+            )?,
+            None => writeln!(
+                f,
+                "command-to-motion lag: no estimate (the motion said nothing about it)"
+            )?,
+        }
         for (name, l) in &r.latency_ns {
             writeln!(f, "latency {name:<9} {l}")?;
         }

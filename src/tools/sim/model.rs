@@ -142,8 +142,10 @@ impl SimModel {
             self.delay_pos = (self.delay_pos + 1) % self.delay_line.len();
             out
         };
+        // The first-order lag discretized exactly (the step response of `1 / (1 + s lag)`
+        // sampled every `dt`), so its time constant is `lag` whatever the cycle.
         let alpha = if self.lag > 0.0 {
-            (dt / self.lag).min(1.0)
+            1.0 - (-dt / self.lag).exp()
         } else {
             1.0
         };
