@@ -4,7 +4,8 @@
 //! not at run time in a child.
 
 use super::args::{
-    AdapterArgs, BenchPongArgs, BridgeArgs, EgmArgs, IpcArgs, RsiArgs, RunArgs, SimArgs, SimRobotArgs,
+    AdapterArgs, BenchPongArgs, BridgeArgs, EgmArgs, EmulateEgmArgs, EmulateRsiArgs, IpcArgs, RsiArgs,
+    RunArgs, SimArgs, SimRobotArgs,
 };
 use crate::config::ConfigSource;
 
@@ -208,6 +209,44 @@ impl ChildArgs for EgmArgs {
     fn push_options(&self, argv: &mut Vec<String>) {
         self.adapter.push_options(argv);
         opt(argv, "--cycle", Some(self.cycle));
+    }
+}
+
+/// `emulate egm ...`: the subcommand is `emulate`, its own subcommand the first option.
+impl ChildArgs for EmulateEgmArgs {
+    const SUBCOMMAND: &'static str = "emulate";
+    fn push_options(&self, argv: &mut Vec<String>) {
+        argv.push("egm".into());
+        opt(argv, "--target", Some(self.target));
+        opt(argv, "--cycle", Some(self.cycle));
+        opt(argv, "--initial", self.initial.as_deref().map(list));
+        opt(argv, "--dead-time", Some(self.dead_time));
+        opt(argv, "--time-constant", Some(self.time_constant));
+        opt(argv, "--comm-timeout", Some(self.comm_timeout));
+        opt(
+            argv,
+            "--max-position-deviation",
+            Some(self.max_position_deviation),
+        );
+        opt(argv, "--duration", self.duration);
+        opt(argv, "--cpu", self.rt.cpu);
+        opt(argv, "--fifo-priority", self.rt.fifo_priority);
+    }
+}
+
+impl ChildArgs for EmulateRsiArgs {
+    const SUBCOMMAND: &'static str = "emulate";
+    fn push_options(&self, argv: &mut Vec<String>) {
+        argv.push("rsi".into());
+        opt(argv, "--target", Some(self.target));
+        opt(argv, "--cycle", Some(self.cycle));
+        opt(argv, "--initial", self.initial.as_deref().map(list));
+        opt(argv, "--dead-time", Some(self.dead_time));
+        opt(argv, "--time-constant", Some(self.time_constant));
+        opt(argv, "--timeout", Some(self.timeout));
+        opt(argv, "--duration", self.duration);
+        opt(argv, "--cpu", self.rt.cpu);
+        opt(argv, "--fifo-priority", self.rt.fifo_priority);
     }
 }
 

@@ -177,3 +177,36 @@ pub struct EmulateRsiArgs {
     #[command(flatten)]
     pub rt: ToolRtArgs,
 }
+
+impl EmulateEgmArgs {
+    /// The command line's defaults, aimed at `target`.
+    pub fn defaults(target: std::net::SocketAddr) -> Self {
+        Self {
+            target,
+            cycle: 0.004,
+            initial: None,
+            dead_time: 0.012,
+            time_constant: 0.036,
+            comm_timeout: 1.0,
+            max_position_deviation: 5.0,
+            duration: None,
+            rt: ToolRtArgs::default(),
+        }
+    }
+}
+
+impl EmulateRsiArgs {
+    /// The command line's defaults, aimed at `target`.
+    pub fn defaults(target: std::net::SocketAddr) -> Self {
+        Self {
+            target,
+            cycle: 0.004,
+            initial: None,
+            dead_time: 0.048,
+            time_constant: 0.072,
+            timeout: 100,
+            duration: None,
+            rt: ToolRtArgs::default(),
+        }
+    }
+}

@@ -11,6 +11,7 @@
 
 pub mod args;
 pub mod argv;
+pub mod demo;
 pub mod interface;
 mod parse;
 pub mod recording;

@@ -311,7 +311,11 @@ mod tests {
     }
 
     fn command(t: f64) -> [f64; 2] {
-        let step = if ((t * 1.7) as u64).is_multiple_of(2) { 0.3 } else { -0.2 };
+        let step = if ((t * 1.7) as u64).is_multiple_of(2) {
+            0.3
+        } else {
+            -0.2
+        };
         [step, 0.25 * (t * 5.0).sin()]
     }
 

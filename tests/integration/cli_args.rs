@@ -308,6 +308,42 @@ fn egm_and_rsi_args_round_trip_through_the_parser() {
         cycle: 0.004,
     };
     assert_eq!(parse_back(None, &bare).command, Command::Rsi(bare));
+    // The emulators' defaults in code are the command line's.
+    use servoloop::cli::args::{EmulateArgs, EmulateEgmArgs, EmulateKind, EmulateRsiArgs};
+    let target: std::net::SocketAddr = "127.0.0.1:7000".parse().unwrap();
+    for (kind, want) in [
+        ("egm", EmulateKind::Egm(EmulateEgmArgs::defaults(target))),
+        ("rsi", EmulateKind::Rsi(EmulateRsiArgs::defaults(target))),
+    ] {
+        let cli = Cli::try_parse_from(["servoloop", "emulate", kind, "--target", "127.0.0.1:7000"]).unwrap();
+        assert_eq!(cli.command, Command::Emulate(EmulateArgs { kind: want.clone() }));
+        // And each renders back to itself, its start joints too.
+        let full = match want {
+            EmulateKind::Egm(a) => argv(
+                &ConfigSource::default(),
+                &EmulateEgmArgs {
+                    initial: Some(vec![0.1, -0.2]),
+                    ..a
+                },
+            ),
+            EmulateKind::Rsi(a) => argv(
+                &ConfigSource::default(),
+                &EmulateRsiArgs {
+                    initial: Some(vec![0.1, -0.2]),
+                    ..a
+                },
+            ),
+        };
+        let back = Cli::try_parse_from(std::iter::once("servoloop".to_string()).chain(full)).unwrap();
+        let Command::Emulate(EmulateArgs { kind: k }) = back.command else {
+            panic!("{kind}: not emulate");
+        };
+        let initial = match k {
+            EmulateKind::Egm(a) => a.initial,
+            EmulateKind::Rsi(a) => a.initial,
+        };
+        assert_eq!(initial, Some(vec![0.1, -0.2]), "{kind}");
+    }
     // RSI has two cycles; anything else is refused by the parser.
     let e = Cli::try_parse_from(["servoloop", "rsi", "--cycle", "0.008"]).unwrap_err();
     assert!(e.to_string().contains("IPO_FAST"), "{e}");

@@ -456,3 +456,28 @@ fn the_lag_estimate_is_within_one_cycle_of_the_simulators_lag() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `demo --interface egm` and `--interface rsi`: the default scenario through the
+/// adapter and the emulated controller instead of the simulator. Both pass: no stop, no
+/// limit the controller refuses, every cycle answered (but for the start and 1%), and
+/// the daemon's lag estimate is the emulator's lag (EGM 12 + 36 ms, RSI 48 + 72 ms)
+/// within one interface cycle (4 ms).
+#[cfg(all(feature = "egm", feature = "rsi"))]
+#[test]
+fn demo_through_each_interface_passes_and_measures_the_emulators_lag() {
+    for (iface, truth) in [("egm", 0.048), ("rsi", 0.120)] {
+        let (code, r) = demo_with("tour", &["--interface", iface]);
+        assert_eq!(code, Some(0), "{iface}: {}", r["failures"]);
+        let i = &r["interface"];
+        assert_eq!(i["interface"], iface);
+        let cycles = i["emulator"]["cycles"].as_u64().unwrap();
+        // The tour runs about 10 s: 2500 cycles of 4 ms.
+        assert!(cycles > 2000, "{i}");
+        assert_eq!(i["emulator"]["stops"], 0, "{i}");
+        assert_eq!(i["adapter"]["malformed"], 0, "{i}");
+        assert!(r["sim"].is_null());
+        let l = &r["lag"];
+        assert!((f(&l["lag_s"]) - truth).abs() <= 0.004, "{iface}: {l}");
+        assert!(f(&l["confidence"]) > 0.9, "{l}");
+    }
+}

@@ -8,10 +8,12 @@
 //! (`tools::sim::SimSummary`, documented in docs/benchmarks.md).
 
 mod cell;
+mod interface;
 mod recorder;
 mod report;
 
 pub use cell::{ObstacleReport, VIOLATION_TOL_M};
+pub use interface::InterfaceReport;
 pub use report::{DemoReport, SegmentReport};
 
 use crate::cli::args::{DemoArgs, IpcArgs, RunArgs, SimArgs, SimRobotArgs};
@@ -47,6 +49,8 @@ pub struct DemoOptions {
     pub progress: bool,
     /// The daemon records here; the demo replays and plots the recording.
     pub record: Option<std::path::PathBuf>,
+    /// Through a robot interface's adapter and emulator instead of the simulator.
+    pub interface: Option<crate::cli::interface::Interface>,
 }
 
 impl DemoOptions {
@@ -59,6 +63,7 @@ impl DemoOptions {
             sim_robot: a.robot_model.clone(),
             progress: !a.quiet,
             record: a.record.clone(),
+            interface: a.interface,
         }
     }
 }
@@ -177,7 +182,8 @@ fn children_args(config: &Config, opts: &DemoOptions, prefix: &str) -> (RunArgs,
     let daemon = RunArgs {
         ipc: ipc.clone(),
         rate: opts.rate_hz,
-        mode: opts.mode,
+        // Behind an interface each controller message is answered as it comes.
+        mode: opts.mode.or(opts.interface.map(|_| LoopMode::Triggered)),
         summary_interval: 0.0,
         recording: crate::cli::args::RecordArgs {
             record: opts.record.clone(),
@@ -260,7 +266,7 @@ fn failed(what: &str, out: Output) -> DemoError {
 }
 
 /// Waits until the daemon answers a joint state (both children are up).
-fn wait_ready(ports: &DemoPorts, children: &mut [Option<Child>; 2]) -> Result<(), DemoError> {
+fn wait_ready(ports: &DemoPorts, children: &mut [Option<Child>]) -> Result<(), DemoError> {
     let ready_by = Instant::now() + Duration::from_secs(10);
     loop {
         if let (Some(r), _) = receive_newest(&ports.rates)
@@ -288,10 +294,16 @@ fn run_on_prefix(config: &Config, opts: &DemoOptions, prefix: &str) -> Result<De
     let (dargs, sargs) = children_args(config, opts, prefix);
     let cfg_path = &opts.source;
     let ports = DemoPorts::new(&config.robot().name, prefix)?;
-    let mut children = [
-        Some(spawn("the daemon", argv(cfg_path, &dargs))?),
-        Some(spawn("the simulator", argv(cfg_path, &sargs))?),
-    ];
+    let mut children = vec![Some(spawn("the daemon", argv(cfg_path, &dargs))?)];
+    match opts.interface {
+        None => children.push(Some(spawn("the simulator", argv(cfg_path, &sargs))?)),
+        Some(iface) => {
+            let (adapter, emulator) =
+                interface::spawn_children(config, opts, iface, prefix, initial_joints(config, opts))?;
+            children.push(Some(adapter));
+            children.push(Some(emulator));
+        }
+    }
     wait_ready(&ports, &mut children)?;
     let mut rec = Recorder::new(config, &opts.scenario);
     if !opts.scenario.obstacles.is_empty() || !config.collision().obstacles.is_empty() {
@@ -303,7 +315,12 @@ fn run_on_prefix(config: &Config, opts: &DemoOptions, prefix: &str) -> Result<De
         rec.cell = Some(cell::CellWatch::new(config, published));
     }
     play(config, opts, &ports, &mut rec);
-    let [daemon, sim] = children.map(|c| c.expect("both alive after wait_ready"));
+    let mut children = children.into_iter().map(|c| c.expect("alive after wait_ready"));
+    let daemon = children.next().expect("the daemon");
+    if let Some(iface) = opts.interface {
+        return finish_interface(config, prefix, &ports, rec, daemon, children.collect(), iface);
+    }
+    let sim = children.next().expect("the simulator");
     // Stop both: the daemon publishes its final zero, the simulator reports.
     let dout = daemon.stop(Duration::from_secs(5));
     if let (Some(s), _) = receive_newest(&ports.status) {
@@ -322,6 +339,52 @@ fn run_on_prefix(config: &Config, opts: &DemoOptions, prefix: &str) -> Result<De
         .rev()
         .find_map(|l| serde_json::from_str(l).ok());
     let mut report = rec.finish(sim);
+    finish_report(config, prefix, &mut report);
+    Ok(report)
+}
+
+/// The interface's run ended: the emulated controller stops first (its counts), then
+/// the adapter, then the daemon.
+fn finish_interface(
+    config: &Config,
+    prefix: &str,
+    ports: &DemoPorts,
+    mut rec: Recorder,
+    daemon: Child,
+    rest: Vec<Child>,
+    iface: crate::cli::interface::Interface,
+) -> Result<DemoReport, DemoError> {
+    let mut rest = rest.into_iter();
+    let (adapter, emulator) = (
+        rest.next().expect("the adapter"),
+        rest.next().expect("the emulator"),
+    );
+    let eout = emulator.stop(Duration::from_secs(5));
+    let aout = adapter.stop(Duration::from_secs(5));
+    let dout = daemon.stop(Duration::from_secs(5));
+    if let (Some(s), _) = receive_newest(&ports.status) {
+        rec.take_status(s);
+    }
+    for (what, out) in [
+        ("the emulated controller", &eout),
+        ("the adapter", &aout),
+        ("the daemon", &dout),
+    ] {
+        if !out.success() {
+            return Err(failed(what, out.clone()));
+        }
+    }
+    rec.sim_expected = false;
+    let mut report = rec.finish(None);
+    let (r, failures) = interface::report(iface, &aout.stdout, &eout.stdout);
+    report.failures.extend(failures);
+    report.interface = Some(r);
+    finish_report(config, prefix, &mut report);
+    Ok(report)
+}
+
+/// The mode as run and the machine's floor, for either kind of run.
+fn finish_report(config: &Config, prefix: &str, report: &mut DemoReport) {
     let s = config.servo();
     report.mode = format!("{}{}", s.mode, if s.phase_lock { ", phase-locked" } else { "" });
     // The round trip's floor on this machine, now: one second of the event ping-pong at
@@ -333,7 +396,6 @@ fn run_on_prefix(config: &Config, opts: &DemoOptions, prefix: &str) -> Result<De
         config.realtime().fifo_priority.map(i64::from),
     );
     report.floor = crate::tools::bench::pingpong_floor(&floor, prefix, false).ok();
-    Ok(report)
 }
 
 /// Plays the scenario: its commands at its rate, recording what comes back.

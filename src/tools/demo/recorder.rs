@@ -28,6 +28,8 @@ pub(super) struct Recorder<'a> {
     /// The daemon's newest lag estimate of the run (the motion may end standing still,
     /// which has none).
     lag: Option<super::report::LagReport>,
+    /// The simulator's summary is expected (not behind an interface).
+    pub(super) sim_expected: bool,
     /// Per segment: the tool pose (base frame) at a pose segment's first joint state, the
     /// anchor its targets are relative to.
     anchors: Vec<Option<(nalgebra::Vector3<f64>, nalgebra::Matrix3<f64>)>>,
@@ -80,6 +82,7 @@ impl<'a> Recorder<'a> {
             last_rates_seq: 0,
             status: None,
             lag: None,
+            sim_expected: true,
             anchors: vec![None; scenario.segments.len()],
             pose_acc: vec![PoseAcc::default(); scenario.segments.len()],
             cell: None,
@@ -393,7 +396,7 @@ impl<'a> Recorder<'a> {
                 "the simulator counted limit violations: {:?}",
                 s.violations
             )),
-            None => r.failures.push("no summary from the simulator".into()),
+            None if self.sim_expected => r.failures.push("no summary from the simulator".into()),
             _ => {}
         }
         r.sim = sim;

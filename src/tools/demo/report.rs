@@ -96,6 +96,8 @@ pub struct DemoReport {
     /// The iceoryx2 event ping-pong measured right after the run on the same machine: the
     /// floor of the simulator's round trip (it waits for its answers on the event).
     pub floor: Option<crate::contract::LatencySummary>,
+    /// `demo --interface`: the adapter's and the emulated controller's counts.
+    pub interface: Option<super::InterfaceReport>,
     /// `demo --record`: the recording, its replay and its plot.
     pub recording: Option<RecordingReport>,
     /// What made the run fail (empty: passed).
@@ -218,6 +220,31 @@ impl std::fmt::Display for DemoReport {
                 f,
                 "command-to-motion lag: no estimate (the motion said nothing about it)"
             )?,
+        }
+        if let Some(i) = &r.interface {
+            let (e, a) = (&i.emulator, &i.adapter);
+            let n = |v: &serde_json::Value, k: &str| v[k].as_u64().unwrap_or(0);
+            writeln!(
+                f,
+                "interface {}: the emulated controller {} cycles, {} replies on time, {} late, {} missing, {} malformed, {} stops",
+                i.interface,
+                n(e, "cycles"),
+                n(e, "replies_on_time"),
+                n(e, "late_replies"),
+                n(e, "missing_replies") + n(e, "late_packets"),
+                n(e, "malformed_replies"),
+                n(e, "stops")
+            )?;
+            writeln!(
+                f,
+                "interface {}: the adapter {} messages, {} answered, {} with no answer in time; in to out p50 {:.1} us, p99 {:.1} us",
+                i.interface,
+                n(a, "messages"),
+                n(a, "answered"),
+                n(a, "unanswered"),
+                n(a, "in_to_out_p50_ns") as f64 * 1e-3,
+                n(a, "in_to_out_p99_ns") as f64 * 1e-3
+            )?;
         }
         for (name, l) in &r.latency_ns {
             writeln!(f, "latency {name:<9} {l}")?;
