@@ -12,8 +12,10 @@
 //!   answer);
 //! - `<if>_in_to_out`: the adapter's own figure, robot message in to reply out.
 //!
-//! `round_trip_over_parts` is `<if>_round_trip`'s p50 over `udp`'s plus
-//! `daemon_triggered`'s; `in_to_out_p99_over_cycle` the adapter's p99 over the cycle.
+//! The first three take turns, ten times each, so each is measured in the same state of
+//! the machine as the others. `round_trip_over_parts` is `<if>_round_trip`'s p50 over
+//! `udp`'s plus `daemon_triggered`'s; `in_to_out_p99_over_cycle` the adapter's p99 over
+//! the cycle.
 
 use super::{BenchError, BenchOptions, udp_pingpong};
 use crate::cli::args::{AdapterArgs, IpcArgs, RunArgs};
@@ -29,6 +31,8 @@ use std::time::Duration;
 
 /// The cycle measured: EGM's fastest, RSI's IPO_FAST.
 const CYCLE: Duration = Duration::from_millis(4);
+/// The turns the measurements take (each gets the duration in all).
+const BLOCKS: u32 = 10;
 
 /// The controller's side of one interface: its message for count `n`, and whether a
 /// reply answers it.
@@ -198,8 +202,6 @@ pub fn run(
         cpu_dma_latency_us: super::hold_machine_state(opts),
         ..Default::default()
     };
-    let (udp, _) = udp_pingpong(opts)?;
-    report.round_trips.insert("udp".into(), summarize(&udp));
 
     let prefix = format!("slbench{iface}{}_", std::process::id());
     let source = ConfigSource::default();
@@ -218,34 +220,11 @@ pub fn run(
         std::thread::sleep(Duration::from_millis(300));
         let robot = config.robot().name.clone();
         let period = CYCLE.as_nanos() as u64;
-        // The daemon's part: a joint state in, its rates out, paced at the cycle.
-        let (h_daemon, lost_daemon) = {
-            let ports = ClientPorts::new("bench-interface-parts", &robot, Some(&prefix))?;
-            let js = ports.joint_state_publisher()?;
-            let notify = ports.joint_state_notifier()?;
-            let mut answers = ports.answer_wait(Duration::ZERO)?;
-            let (mut h, mut lost, mut seq) = (new_histogram(), 0u64, 1_000_000u64);
-            let (end, mut next) = (monotonic_ns() + opts.duration.as_nanos() as u64, monotonic_ns());
-            while monotonic_ns() < end {
-                pace(&mut next, period);
-                seq += 1;
-                let t0 = monotonic_ns();
-                let mut state = crate::contract::JointState {
-                    seq,
-                    stamp_ns: t0,
-                    dof: config.robot().dof() as u32,
-                    ..Default::default()
-                };
-                state.position[..q.len().min(8)].copy_from_slice(&q.as_slice()[..q.len().min(8)]);
-                ipc::send(&js, state)?;
-                let _ = notify.notify();
-                match answers.wait_for(seq, CYCLE) {
-                    Some(_) => h.saturating_record(monotonic_ns().saturating_sub(t0).max(1)),
-                    None => lost += 1,
-                }
-            }
-            (h, lost)
-        };
+        // The daemon's part: this process publishes a joint state and takes its rates.
+        let ports = ClientPorts::new("bench-interface-parts", &robot, Some(&prefix))?;
+        let js = ports.joint_state_publisher()?;
+        let notify = ports.joint_state_notifier()?;
+        let mut answers = ports.answer_wait(Duration::ZERO)?;
         // The adapter's path, this process as the controller.
         let port = std::net::UdpSocket::bind("127.0.0.1:0")?.local_addr()?.port();
         let listen: std::net::SocketAddr = ([127, 0, 0, 1], port).into();
@@ -267,26 +246,61 @@ pub fn run(
         let sock = std::net::UdpSocket::bind("127.0.0.1:0")?;
         sock.connect(listen)?;
         sock.set_read_timeout(Some(CYCLE))?;
-        let (mut h, mut lost, mut buf) = (new_histogram(), 0u64, vec![0u8; 65536]);
-        let (end, mut next) = (monotonic_ns() + opts.duration.as_nanos() as u64, monotonic_ns());
-        let mut n = 0u32;
-        while monotonic_ns() < end {
-            pace(&mut next, period);
-            n += 1;
-            let bytes = wire.message(n);
-            let t0 = monotonic_ns();
-            sock.send(&bytes)?;
-            let answered = loop {
-                match sock.recv(&mut buf) {
-                    Ok(k) if wire.answers(&buf[..k], n) => break true,
-                    Ok(_) => {}
-                    Err(_) => break false,
+        let mut buf = vec![0u8; 65536];
+        let (mut hu, mut hd, mut he) = (new_histogram(), new_histogram(), new_histogram());
+        let (mut ld, mut le, mut seq, mut n) = (0u64, 0u64, 1_000_000u64, 0u32);
+        // The three measured in turns, BLOCKS times each, so that the machine's state
+        // (its wake-up latency moves from one second to the next on a VM) is the same
+        // for the parts as for the whole they are compared with.
+        let block = opts.duration / BLOCKS;
+        // The UDP floor at the interface's cycle, as the other two run: a ping-pong paced
+        // at the daemon's 1 kHz finds the CPUs warmer than one every 4 ms.
+        let block_opts = BenchOptions {
+            duration: block,
+            rate_hz: 1.0 / CYCLE.as_secs_f64(),
+            ..opts.clone()
+        };
+        for _ in 0..BLOCKS {
+            let (u, _) = udp_pingpong(&block_opts)?;
+            hu.add(&u).map_err(|e| failed("the UDP histogram", e))?;
+            let (end, mut next) = (monotonic_ns() + block.as_nanos() as u64, monotonic_ns());
+            while monotonic_ns() < end {
+                pace(&mut next, period);
+                seq += 1;
+                let t0 = monotonic_ns();
+                let mut state = crate::contract::JointState {
+                    seq,
+                    stamp_ns: t0,
+                    dof: config.robot().dof() as u32,
+                    ..Default::default()
+                };
+                state.position[..q.len().min(8)].copy_from_slice(&q.as_slice()[..q.len().min(8)]);
+                ipc::send(&js, state)?;
+                let _ = notify.notify();
+                match answers.wait_for(seq, CYCLE) {
+                    Some(_) => hd.saturating_record(monotonic_ns().saturating_sub(t0).max(1)),
+                    None => ld += 1,
                 }
-            };
-            if answered {
-                h.saturating_record(monotonic_ns().saturating_sub(t0).max(1));
-            } else {
-                lost += 1;
+            }
+            let (end, mut next) = (monotonic_ns() + block.as_nanos() as u64, monotonic_ns());
+            while monotonic_ns() < end {
+                pace(&mut next, period);
+                n += 1;
+                let bytes = wire.message(n);
+                let t0 = monotonic_ns();
+                sock.send(&bytes)?;
+                let answered = loop {
+                    match sock.recv(&mut buf) {
+                        Ok(k) if wire.answers(&buf[..k], n) => break true,
+                        Ok(_) => {}
+                        Err(_) => break false,
+                    }
+                };
+                if answered {
+                    he.saturating_record(monotonic_ns().saturating_sub(t0).max(1));
+                } else {
+                    le += 1;
+                }
             }
         }
         let out = adapter.stop(Duration::from_secs(5));
@@ -297,10 +311,11 @@ pub fn run(
             .last()
             .and_then(|l| serde_json::from_str(l).ok())
             .ok_or_else(|| failed("the adapter's report", &out.stderr))?;
-        Ok::<_, BenchError>(((h_daemon, lost_daemon), (h, lost), adapter_json))
+        Ok::<_, BenchError>((hu, (hd, ld), (he, le), adapter_json))
     })();
     ipc::remove_prefix_files(&prefix);
-    let ((hd, ld), (he, le), a) = result?;
+    let (hu, (hd, ld), (he, le), a) = result?;
+    report.round_trips.insert("udp".into(), summarize(&hu));
     report
         .round_trips
         .insert("daemon_triggered".into(), summarize(&hd));
