@@ -4,22 +4,8 @@
 //! Python suite (clients/python/tests/test_egm.py, Google's protobuf).
 
 use crate::common::ipc::{Daemon, PrefixGuard, unique_prefix};
-use crate::common::spawn;
+use crate::common::{free_udp_port, json_line as json, spawn};
 use std::time::Duration;
-
-fn free_udp_port() -> u16 {
-    std::net::UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
-fn json(out: &servoloop::tools::child::Output) -> serde_json::Value {
-    assert!(out.success(), "{}", out.stderr);
-    let line = out.stdout.lines().last().unwrap_or_default();
-    serde_json::from_str(line).unwrap_or_else(|e| panic!("{e}: {:?}", out.stdout))
-}
 
 /// The whole path, emulator -> adapter -> daemon and back, while a twist moves the arm:
 /// no stop, every reply (but for at most 1% on a loaded VM) on time, the joints moved.
@@ -168,21 +154,9 @@ fn bench_interface_egm_measures_the_adapter_beside_its_parts() {
 /// A bad `[egm]` table exits 2 naming the file, the key and the reason.
 #[test]
 fn a_bad_egm_joint_map_names_its_key() {
-    let dir = std::env::temp_dir().join(format!("slegmcfg{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let file = dir.join("robot.toml");
-    let toml = format!(
-        "{}\n[egm]\naxes = [1, 2, 3, 4, 6, 5]\nsigns = [1, 1, -1, 1, 1, 0.5]\n",
-        servoloop::config::DEFAULT_CONFIG_TOML
-    );
-    std::fs::write(&file, toml).unwrap();
-    let out = crate::common::servoloop()
-        .args(["--config", file.to_str().unwrap(), "check"])
-        .output()
-        .unwrap();
-    let _ = std::fs::remove_dir_all(&dir);
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    let (code, stderr) =
+        crate::common::check_with("[egm]\naxes = [1, 2, 3, 4, 6, 5]\nsigns = [1, 1, -1, 1, 1, 0.5]\n");
+    assert_eq!(code, Some(2), "{stderr}");
     assert!(
         stderr.contains("robot.toml") && stderr.contains("egm.signs[5]") && stderr.contains("1 or -1"),
         "{stderr}"

@@ -143,9 +143,12 @@ def test_malformed_truncated_oversized_and_out_of_order_packets_are_counted_and_
     five = robot_message(egm, 102, [0.0] * 5)
     bad = [b"\xff\xff\xff\xff", good[:7], good[:-3], b"\x00" * 65000, nan, five]
     try:
+        # Paced at 1 ms: ten 65 kB datagrams at once overflow a socket's receive buffer
+        # on a loaded machine, and a packet the kernel drops is not one the adapter saw.
         for _ in range(10):
             for p in bad:
                 sock.send(p)
+                time.sleep(0.001)
         time.sleep(0.2)
         answered = 0
         try:

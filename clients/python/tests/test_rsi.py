@@ -147,10 +147,13 @@ def test_malformed_truncated_oversized_and_out_of_order_packets_are_counted_and_
         "bad_joints": [nan, five],
     }
     try:
+        # Paced at 1 ms: ten 60 kB datagrams at once overflow a socket's receive buffer
+        # on a loaded machine, and a packet the kernel drops is not one the adapter saw.
         for _ in range(10):
             for packets in bad.values():
                 for p in packets:
                     sock.send(p)
+                    time.sleep(0.001)
         time.sleep(0.2)
         assert exchange(sock, b"", timeout=0.05) == [], "a bad packet was answered"
         # Alive, and good packets, in order or not, come back with a zero correction (no

@@ -22,6 +22,11 @@ pub struct FrankaCounts {
     pub velocity_violations: u64,
     pub acceleration_violations: u64,
     pub jerk_violations: u64,
+    /// Of the acceleration and jerk violations, those in the first two commands after a
+    /// missed cycle: the robot held the last command through the miss, so the next one
+    /// brings two cycles of change at once. The reflex is as real (FCI stops the motion);
+    /// the cause is the missed cycle (the machine, the network), not the servo's output.
+    pub violations_after_missed: u64,
     /// Cycles without a new command.
     pub missed_cycles: u64,
     /// Motions aborted: `MAX_MISSED_IN_A_ROW` missed cycles in a row.
@@ -35,6 +40,8 @@ pub struct FrankaChecks {
     prev: Option<[f64; 7]>,
     prev_acc: Option<[f64; 7]>,
     missed_in_a_row: u32,
+    /// Commands since the last missed cycle (the first two see the miss's jump).
+    since_missed: u32,
     /// The first command came: a control loop runs (cycles before it are not missed).
     started: bool,
 }
@@ -50,6 +57,7 @@ impl FrankaChecks {
             }
             self.counts.missed_cycles += 1;
             self.missed_in_a_row += 1;
+            self.since_missed = 0;
             if self.missed_in_a_row == MAX_MISSED_IN_A_ROW {
                 self.counts.aborts += 1;
                 // The aborted motion restarts from rest.
@@ -59,7 +67,13 @@ impl FrankaChecks {
             return self.missed_in_a_row < MAX_MISSED_IN_A_ROW;
         };
         self.missed_in_a_row = 0;
+        if !self.started {
+            self.since_missed = 2;
+        }
         self.started = true;
+        let after_miss = self.since_missed < 2;
+        self.since_missed = self.since_missed.saturating_add(1);
+        let before = self.counts.acceleration_violations + self.counts.jerk_violations;
         let over = |x: f64, max: f64| x.abs() > max * (1.0 + 1e-9);
         if (0..7).any(|i| over(v[i], DQ_MAX[i])) {
             self.counts.velocity_violations += 1;
@@ -74,6 +88,9 @@ impl FrankaChecks {
             {
                 self.counts.jerk_violations += 1;
             }
+        }
+        if after_miss && self.counts.acceleration_violations + self.counts.jerk_violations > before {
+            self.counts.violations_after_missed += 1;
         }
         self.prev = Some(*v);
         self.prev_acc = acc;
@@ -115,6 +132,31 @@ mod tests {
         );
         c.cycle(Some(&[0.1, 0.0, 0.0, 0.0, 0.0, 2.7, 0.0]), DT);
         assert_eq!(c.counts.velocity_violations, 1);
+    }
+
+    /// A ramp at the jerk limit is fine cycle by cycle; a missed cycle in it makes the
+    /// next command carry two cycles of change: a violation, counted as after a miss.
+    #[test]
+    fn a_missed_cycle_in_a_ramp_breaks_the_limits_and_is_counted_as_after_a_miss() {
+        let mut c = FrankaChecks::default();
+        // Joint 1 ramps its acceleration at 7500 rad/s^3 (its jerk limit) up to 15 rad/s^2.
+        let mut v = [0.0; 7];
+        let mut a = 0.0f64;
+        let step = |c: &mut FrankaChecks, v: &mut [f64; 7], a: &mut f64, send: bool| {
+            *a = (*a + 7500.0 * DT).min(15.0);
+            v[0] += *a * DT;
+            c.cycle(send.then_some(&*v), DT);
+        };
+        for _ in 0..4 {
+            step(&mut c, &mut v, &mut a, true);
+        }
+        assert_eq!(c.counts.acceleration_violations + c.counts.jerk_violations, 0);
+        step(&mut c, &mut v, &mut a, false);
+        step(&mut c, &mut v, &mut a, true);
+        step(&mut c, &mut v, &mut a, true);
+        let broke = c.counts.acceleration_violations + c.counts.jerk_violations;
+        assert!(broke > 0, "{:?}", c.counts);
+        assert!(c.counts.violations_after_missed > 0 && c.counts.violations_after_missed <= broke);
     }
 
     #[test]

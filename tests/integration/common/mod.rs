@@ -176,3 +176,44 @@ impl Drop for TempDir {
         let _ = std::fs::remove_dir_all(&self.0);
     }
 }
+
+/// A UDP port free on loopback now (bound, read, released).
+#[cfg(any(feature = "egm", feature = "rsi"))]
+pub fn free_udp_port() -> u16 {
+    std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// A child that succeeded: its last stdout line as JSON (the tools' counts at exit).
+#[cfg(any(feature = "egm", feature = "rsi"))]
+pub fn json_line(out: &servoloop::tools::child::Output) -> serde_json::Value {
+    assert!(out.success(), "{}", out.stderr);
+    let line = out.stdout.lines().last().unwrap_or_default();
+    serde_json::from_str(line).unwrap_or_else(|e| panic!("{e}: {:?}", out.stdout))
+}
+
+/// `servoloop check` on the default configuration with `extra` TOML appended: its exit
+/// code and stderr (a bad table exits 2 naming the file and the key).
+#[cfg(any(feature = "egm", feature = "rsi"))]
+pub fn check_with(extra: &str) -> (Option<i32>, String) {
+    let dir = std::env::temp_dir().join(format!("slcfg{}_{}", std::process::id(), ipc::unique_prefix("c")));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("robot.toml");
+    std::fs::write(
+        &file,
+        format!("{}\n{extra}", servoloop::config::DEFAULT_CONFIG_TOML),
+    )
+    .unwrap();
+    let out = servoloop()
+        .args(["--config", file.to_str().unwrap(), "check"])
+        .output()
+        .unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
