@@ -465,6 +465,7 @@ fn the_lag_estimate_is_within_one_cycle_of_the_simulators_lag() {
 #[cfg(all(feature = "egm", feature = "rsi"))]
 #[test]
 fn demo_through_each_interface_passes_and_measures_the_emulators_lag() {
+    let _serial = crate::common::interface_timing();
     for (iface, truth) in [("egm", 0.048), ("rsi", 0.120)] {
         let (code, r) = demo_with("tour", &["--interface", iface]);
         assert_eq!(code, Some(0), "{iface}: {}", r["failures"]);

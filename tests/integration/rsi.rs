@@ -31,6 +31,7 @@ fn adapter(prefix: &str, listen: &str, cycle: &str) -> servoloop::tools::child::
 /// loaded VM, no correction beyond the joints' speed limits, the axes moved.
 #[test]
 fn the_emulated_kuka_follows_a_twist_through_the_adapter_at_both_cycles() {
+    let _serial = crate::common::interface_timing();
     for (cycle, expected) in [("0.004", 750u64), ("0.012", 250)] {
         let prefix = unique_prefix("rsi");
         let _g = PrefixGuard(prefix.clone());
@@ -103,6 +104,7 @@ fn the_emulated_kuka_follows_a_twist_through_the_adapter_at_both_cycles() {
 /// correction, no late packet) and a restarted daemon moves the arm again.
 #[test]
 fn a_dead_adapter_stops_the_kuka_after_its_timeout_and_a_dead_daemon_does_not() {
+    let _serial = crate::common::interface_timing();
     let prefix = unique_prefix("rsito");
     let _g = PrefixGuard(prefix.clone());
     let daemon = Daemon::spawn(&prefix, &["--mode", "triggered"]);
@@ -149,6 +151,7 @@ fn a_dead_adapter_stops_the_kuka_after_its_timeout_and_a_dead_daemon_does_not() 
 /// `bench --interface rsi` measures the adapter beside its parts in one run.
 #[test]
 fn bench_interface_rsi_measures_the_adapter_beside_its_parts() {
+    let _serial = crate::common::interface_timing();
     let out = crate::common::servoloop()
         .args(["bench", "--interface", "rsi", "--duration", "0.5", "--json"])
         .output()

@@ -217,3 +217,12 @@ pub fn check_with(extra: &str) -> (Option<i32>, String) {
         String::from_utf8_lossy(&out.stderr).into_owned(),
     )
 }
+
+/// Held by every test that runs a robot interface at SCHED_FIFO (adapter, emulator,
+/// `bench --interface`): two of them at once on two CPUs would preempt each other's
+/// real-time children and count the other's load as late replies.
+#[cfg(any(feature = "egm", feature = "rsi"))]
+pub fn interface_timing() -> std::sync::MutexGuard<'static, ()> {
+    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    LOCK.lock().unwrap_or_else(|e| e.into_inner())
+}
