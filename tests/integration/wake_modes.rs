@@ -102,9 +102,9 @@ fn go_silent(c: &mut Client, pid: u32, quiet: Duration) -> (Duration, f64, u64) 
 }
 
 /// Predictive mode: a 1 kHz controller (with the client side's fast wait) gets an answer
-/// naming each of its 600 samples; the daemon learned the period (the fit over its
-/// history averages the test's own OS-timer jitter to well under 1%; 5% would still catch
-/// a period off by a missed or doubled sample); after the controller stops, STALE comes
+/// naming each of its 600 samples; the daemon learned the period the controller kept (the
+/// fit over its history averages the test's own OS-timer jitter to well under 1%; 5%
+/// would still catch a period off by a missed or doubled sample); after the controller stops, STALE comes
 /// after `state_timeout` (0.05 s) and within its watchdog (the same 0.05 s) plus the
 /// status period and the client's polling (0.15 s in all); and the silent daemon uses
 /// loop thread uses under 1% of a core over 2 s (it blocks on the event: one that spun its 0.1 ms
@@ -115,6 +115,7 @@ fn predictive_mode_answers_each_sample_and_rests_when_the_controller_stops() {
     // The counts from here: the start-up pump's first sample may come before the first tick.
     let s0 = newest_status(&c, T);
     // A regular controller, what predictive mode is for (docs/commands.md).
+    let started_at = Instant::now();
     let named = control(
         &mut c,
         1_000_000,
@@ -122,14 +123,20 @@ fn predictive_mode_answers_each_sample_and_rests_when_the_controller_stops() {
         Duration::from_micros(300),
         Duration::from_micros(200),
     );
+    // The period this controller kept: 1 ms, unless the machine stalled it (CI, beside the
+    // rest of the suite on two CPUs, once stretched 600 samples to 725 ms).
+    let kept = started_at.elapsed().as_secs_f64() / 600.0;
     let (stale_after, cpu, ticks) = go_silent(&mut c, daemon.child.id(), Duration::from_secs(2));
     assert_eq!(named, 600, "every joint state answered by name");
     let s = newest_status(&c, T);
     assert_eq!(s.contract_version, servoloop::contract::CONTRACT_VERSION);
     assert_eq!(s.mode, 3, "predictive");
+    // The nominal 1 ms, or what the controller kept when the machine stretched it all
+    // along (a stall in the middle leaves the fit at 1 ms and the mean above it).
+    let near = |want: f64| (s.joint_state_period - want).abs() < 0.05 * want;
     assert!(
-        (s.joint_state_period - 1e-3).abs() < 5e-5,
-        "learned period {} s",
+        near(1e-3) || near(kept),
+        "learned period {} s, the controller kept {kept} s",
         s.joint_state_period
     );
     // Each sample after the first few (learned from before predictions begin) is counted
