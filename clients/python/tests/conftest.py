@@ -1,7 +1,9 @@
 import gc
 import itertools
+import json
 import os
 import pathlib
+import socket
 import subprocess
 import time
 
@@ -51,9 +53,11 @@ def prefix():
     remove_prefix_files(p)
 
 
-def start(prefix: str, command: str, *extra: str) -> subprocess.Popen:
-    """`servoloop COMMAND --iceoryx-prefix PREFIX ...` as a child, checked to be up."""
-    args = [servoloop_bin(), command, "--iceoryx-prefix", prefix, *extra]
+def start(prefix: str, command: str, *extra: str, config=None) -> subprocess.Popen:
+    """`servoloop [--config FILE] COMMAND --iceoryx-prefix PREFIX ...` as a child, checked
+    to be up."""
+    pre = ["--config", str(config)] if config else []
+    args = [servoloop_bin(), *pre, command, "--iceoryx-prefix", prefix, *extra]
     if command == "run":
         args += ["--summary-interval", "0"]
     proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
@@ -74,3 +78,30 @@ def daemon(prefix):
     proc = start(prefix, "run")
     yield proc
     stop(proc)
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def start_adapter(kind: str, prefix: str, port: int, *extra: str, config=None) -> subprocess.Popen:
+    """`servoloop egm|rsi` listening on loopback `port` at SCHED_FIFO 70 (a controller's
+    co-process), its counts read by `adapter_report`."""
+    pre = ["--config", str(config)] if config else []
+    proc = subprocess.Popen([servoloop_bin(), *pre, kind, "--iceoryx-prefix", prefix, "--listen",
+                             f"127.0.0.1:{port}", "--fifo-priority", "70", *extra],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "RUST_LOG": "warn"})
+    time.sleep(0.3)
+    assert proc.poll() is None, proc.stderr.read()
+    return proc
+
+
+def adapter_report(proc: subprocess.Popen) -> dict:
+    """Stops an adapter; its JSON line of counts."""
+    proc.terminate()
+    out, err = proc.communicate(timeout=10)
+    assert proc.returncode == 0, err
+    return json.loads(out.strip().splitlines()[-1])

@@ -4,18 +4,15 @@ runtime. This file plays the robot controller: it sends what a controller sends 
 decodes every reply; a real daemon answers through the adapter."""
 
 import importlib
-import json
 import math
-import os
 import socket
-import subprocess
 import sys
 import time
 
 import pytest
 
 import servoloop_client as sc
-from conftest import ROOT, servoloop_bin, start, stop
+from conftest import ROOT, adapter_report, free_udp_port, start, start_adapter, stop
 from test_client import HOME
 
 
@@ -32,12 +29,6 @@ def egm(tmp_path_factory):
         sys.path.remove(str(out))
 
 
-def free_udp_port():
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def robot_message(egm, seqno, joints_deg):
     m = egm.EgmRobot()
     m.header.seqno = seqno
@@ -51,29 +42,12 @@ def robot_message(egm, seqno, joints_deg):
     return m.SerializeToString()
 
 
-def start_adapter(prefix, port):
-    proc = subprocess.Popen([servoloop_bin(), "egm", "--iceoryx-prefix", prefix, "--listen", f"127.0.0.1:{port}",
-                             "--fifo-priority", "70"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env={**os.environ, "RUST_LOG": "warn"})
-    time.sleep(0.3)
-    assert proc.poll() is None, proc.stderr.read()
-    return proc
-
-
-def adapter_report(proc):
-    proc.terminate()
-    out, err = proc.communicate(timeout=10)
-    assert proc.returncode == 0, err
-    return json.loads(out.strip().splitlines()[-1])
-
-
 def start_rig(prefix):
     """A daemon in triggered mode, the adapter, a command client, and this test's socket
     as the controller's (a 4 ms receive timeout: one cycle)."""
     port = free_udp_port()
     d = start(prefix, "run", "--mode", "triggered")
-    a = start_adapter(prefix, port)
+    a = start_adapter("egm", prefix, port)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.connect(("127.0.0.1", port))
     sock.settimeout(0.004)
@@ -134,7 +108,7 @@ def test_a_jog_comes_back_as_degrees_per_second_and_a_position_one_cycle_ahead(p
 def test_malformed_truncated_oversized_and_out_of_order_packets_are_counted_and_never_move(prefix, egm):
     port = free_udp_port()
     d = start(prefix, "run")
-    a = start_adapter(prefix, port)
+    a = start_adapter("egm", prefix, port)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.connect(("127.0.0.1", port))
     sock.settimeout(0.05)

@@ -5,23 +5,15 @@ KUKA controller: it sends what a controller sends and parses every reply; a real
 answers through the adapter."""
 
 import math
-import os
 import socket
-import subprocess
 import time
 import xml.etree.ElementTree as ET
 
 import servoloop_client as sc
-from conftest import ROOT, servoloop_bin, start, stop
+from conftest import ROOT, adapter_report, free_udp_port, start, start_adapter, stop
 from test_client import HOME
 
 AXES = ["A1", "A2", "A3", "A4", "A5", "A6"]
-
-
-def free_udp_port():
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def rob(ipoc, axes_deg, position="AIPos"):
@@ -35,25 +27,6 @@ def rob(ipoc, axes_deg, position="AIPos"):
     ET.SubElement(r, "Delay", D="0")
     ET.SubElement(r, "IPOC").text = str(ipoc)
     return ET.tostring(r)
-
-
-def start_adapter(prefix, port, *extra, config=None):
-    pre = ["--config", str(config)] if config else []
-    proc = subprocess.Popen([servoloop_bin(), *pre, "rsi", "--iceoryx-prefix", prefix, "--listen",
-                             f"127.0.0.1:{port}", "--fifo-priority", "70", *extra],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env={**os.environ, "RUST_LOG": "warn"})
-    time.sleep(0.3)
-    assert proc.poll() is None, proc.stderr.read()
-    return proc
-
-
-def adapter_report(proc):
-    import json
-    proc.terminate()
-    out, err = proc.communicate(timeout=10)
-    assert proc.returncode == 0, err
-    return json.loads(out.strip().splitlines()[-1])
 
 
 def exchange(sock, payload, timeout=0.05):
@@ -72,13 +45,8 @@ def jog_session(prefix, cycle, ipoc_step, seconds=1.5, config=None, position="AI
     """A daemon, the adapter at `cycle`, a jog, and this test as the controller: returns
     the replies by IPOC and the adapter's report."""
     port = free_udp_port()
-    pre = ["--config", str(config)] if config else []
-    d = start(prefix, "run", "--mode", "triggered") if not config else subprocess.Popen(
-        [servoloop_bin(), *pre, "run", "--iceoryx-prefix", prefix, "--mode", "triggered",
-         "--summary-interval", "0"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-        env={**os.environ, "RUST_LOG": "warn"})
-    time.sleep(0.2)
-    a = start_adapter(prefix, port, "--cycle", str(cycle), config=config)
+    d = start(prefix, "run", "--mode", "triggered", config=config)
+    a = start_adapter("rsi", prefix, port, "--cycle", str(cycle), config=config)
     client = sc.Client(iceoryx_prefix=prefix)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.connect(("127.0.0.1", port))
@@ -132,7 +100,7 @@ def test_the_element_names_and_sensor_type_follow_the_configuration(prefix, tmp_
 def test_malformed_truncated_oversized_and_out_of_order_packets_are_counted_and_never_move(prefix):
     port = free_udp_port()
     d = start(prefix, "run")
-    a = start_adapter(prefix, port)
+    a = start_adapter("rsi", prefix, port)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.connect(("127.0.0.1", port))
     home = [math.degrees(q) for q in HOME]
