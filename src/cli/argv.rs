@@ -198,6 +198,7 @@ impl AdapterArgs {
         self.ipc.push_options(argv);
         opt(argv, "--listen", self.listen);
         opt(argv, "--answer-timeout", self.answer_timeout);
+        opt(argv, "--answer-spin", self.answer_spin);
         opt(argv, "--duration", self.duration);
         opt(argv, "--cpu", self.rt.cpu);
         opt(argv, "--fifo-priority", self.rt.fifo_priority);

@@ -5,7 +5,7 @@
 //! checks `sim --limits` applies.
 
 use super::args::IpcArgs;
-use super::parse::{number, positive_seconds, seconds};
+use super::parse::{non_negative, number, positive_seconds, seconds};
 use clap::{Args, Subcommand};
 
 /// A controller's checks the simulator applies (`sim --limits`).
@@ -66,6 +66,12 @@ pub struct AdapterArgs {
     /// cycle by default, which keeps every reply within the cycle.
     #[arg(long, value_name = "S", value_parser = positive_seconds)]
     pub answer_timeout: Option<f64>,
+    /// How long to busy-poll for the daemon's answer before blocking on its event (s):
+    /// the answer usually comes within it, and then the event wake-up (tens of
+    /// microseconds on a VM) is skipped. At most this much of one core per cycle, and
+    /// only until the answer; 0 blocks at once. Default 0.0005, capped at the timeout.
+    #[arg(long, value_name = "S", value_parser = non_negative)]
+    pub answer_spin: Option<f64>,
     /// Stop after this many seconds (as on SIGTERM).
     #[arg(long, value_name = "S", value_parser = seconds)]
     pub duration: Option<f64>,

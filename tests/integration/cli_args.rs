@@ -286,6 +286,7 @@ fn egm_and_rsi_args_round_trip_through_the_parser() {
         },
         listen: Some("127.0.0.1:16510".parse().unwrap()),
         answer_timeout: Some(0.003),
+        answer_spin: Some(0.0002),
         duration: Some(1.5),
         rt: ToolRtArgs {
             cpu: Some(1),

@@ -235,6 +235,7 @@ pub fn run(
             },
             listen: Some(listen),
             answer_timeout: None,
+            answer_spin: None,
             duration: None,
             rt: crate::cli::interface::ToolRtArgs {
                 cpu: None,

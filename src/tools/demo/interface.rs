@@ -52,6 +52,7 @@ pub(super) fn spawn_children(
         },
         listen: Some(listen),
         answer_timeout: None,
+        answer_spin: None,
         duration: None,
         rt: ToolRtArgs {
             cpu: None,

@@ -13,6 +13,12 @@ use std::net::{SocketAddr, UdpSocket};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
+/// The default busy-poll for the daemon's answer (s): above its usual triggered answer
+/// (100-300 us on the machines measured), an eighth of the fastest cycle. Measured with
+/// `bench --interface egm`, side by side, it took the adapter's path from 1.20-1.32x its
+/// parts to 0.98-1.09x at p50.
+pub const DEFAULT_ANSWER_SPIN_S: f64 = 0.0005;
+
 /// The adapter's settings.
 #[derive(Clone, Debug, PartialEq)]
 pub struct AdapterOptions {
@@ -22,23 +28,30 @@ pub struct AdapterOptions {
     pub listen: SocketAddr,
     /// The longest wait for the daemon's answer before a zero-speed reply.
     pub answer_timeout: Duration,
+    /// The busy-poll for the answer before the blocking wait, at most `answer_timeout`.
+    pub answer_spin: Duration,
     pub duration: Option<Duration>,
 }
 
 impl AdapterOptions {
     /// From the command line: the robot and prefix as given or the configuration's, the
-    /// interface's port unless `--listen` says otherwise, half a cycle for the answer.
+    /// interface's port unless `--listen` says otherwise, half a cycle for the answer,
+    /// [`DEFAULT_ANSWER_SPIN_S`] of it spent polling.
     pub fn from_args(
         a: &crate::cli::args::AdapterArgs,
         port: u16,
         cycle_s: f64,
         config: &crate::config::Config,
     ) -> Self {
+        let answer_timeout = a.answer_timeout.unwrap_or(cycle_s / 2.0);
         Self {
             robot: a.ipc.robot.clone().unwrap_or_else(|| config.robot().name.clone()),
             prefix: a.ipc.iceoryx_prefix.clone(),
             listen: a.listen.unwrap_or_else(|| SocketAddr::from(([0, 0, 0, 0], port))),
-            answer_timeout: Duration::from_secs_f64(a.answer_timeout.unwrap_or(cycle_s / 2.0)),
+            answer_timeout: Duration::from_secs_f64(answer_timeout),
+            answer_spin: Duration::from_secs_f64(
+                a.answer_spin.unwrap_or(DEFAULT_ANSWER_SPIN_S).min(answer_timeout),
+            ),
             duration: a.duration.map(Duration::from_secs_f64),
         }
     }
@@ -113,7 +126,7 @@ pub fn run(
     let ports = ClientPorts::new(name, &o.robot, o.prefix.as_deref())?;
     let js = ports.joint_state_publisher()?;
     let notify = ports.joint_state_notifier()?;
-    let mut answers = ports.answer_wait(Duration::ZERO)?;
+    let mut answers = ports.answer_wait(o.answer_spin)?;
     let mut report = AdapterReport {
         messages: 0,
         answered: 0,
@@ -184,4 +197,38 @@ pub fn run(
     }
     report.protocol = proto.counts();
     Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cli::args::AdapterArgs;
+    use crate::config::{Config, ConfigSource, Overrides};
+
+    fn options(a: &AdapterArgs) -> AdapterOptions {
+        let config = Config::load(&ConfigSource::default(), &Overrides::default()).unwrap();
+        AdapterOptions::from_args(a, 6510, 0.004, &config)
+    }
+
+    #[test]
+    fn by_default_the_adapter_polls_half_a_millisecond_within_half_a_cycle() {
+        let o = options(&AdapterArgs::default());
+        assert_eq!(o.answer_timeout, Duration::from_millis(2));
+        assert_eq!(o.answer_spin, Duration::from_micros(500));
+        assert_eq!(o.listen, SocketAddr::from(([0, 0, 0, 0], 6510)));
+    }
+
+    #[test]
+    fn the_poll_never_outlasts_the_answer_timeout_and_zero_turns_it_off() {
+        let short = options(&AdapterArgs {
+            answer_timeout: Some(0.0002),
+            ..AdapterArgs::default()
+        });
+        assert_eq!(short.answer_spin, Duration::from_micros(200));
+        let off = options(&AdapterArgs {
+            answer_spin: Some(0.0),
+            ..AdapterArgs::default()
+        });
+        assert_eq!(off.answer_spin, Duration::ZERO);
+    }
 }
