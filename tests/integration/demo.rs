@@ -453,6 +453,15 @@ fn the_lag_estimate_is_within_one_cycle_of_the_simulators_lag() {
             (f(&l["dead_time_s"]) + f(&l["time_constant_s"]) - est).abs() < 1e-12,
             "{l}"
         );
+        let c = segment(&r, "circle");
+        assert_tracking_is_the_lag_models(&format!("lag {lag} delay {delay}"), c);
+        let (dead, tau) = (delay.parse::<f64>().unwrap(), lag.parse::<f64>().unwrap());
+        let lag_alone = circle_error_of_lag(0.04, 1.5, dead, tau);
+        assert!(
+            f(&c["linear_velocity_error_lag_model_median"]) >= 0.9 * lag_alone,
+            "lag {lag} delay {delay}: {:.2} mm/s alone: {c}",
+            lag_alone * 1e3
+        );
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -480,5 +489,55 @@ fn demo_through_each_interface_passes_and_measures_the_emulators_lag() {
         let l = &r["lag"];
         assert!((f(&l["lag_s"]) - truth).abs() <= 0.004, "{iface}: {l}");
         assert!(f(&l["confidence"]) > 0.9, "{l}");
+        // The tour's circle: 4 cm, 3 s a turn.
+        let c = segment(&r, "circle");
+        assert_tracking_is_the_lag_models(iface, c);
+        let (dead, tau) = if iface == "egm" {
+            (0.012, 0.036)
+        } else {
+            (0.048, 0.072)
+        };
+        let lag_alone = circle_error_of_lag(0.04, 3.0, dead, tau);
+        assert!(
+            f(&c["linear_velocity_error_lag_model_median"]) >= 0.9 * lag_alone,
+            "{iface}: the prediction leaves out the emulator's lag ({:.2} mm/s alone): {c}",
+            lag_alone * 1e3
+        );
     }
+}
+
+/// The tracking error the lag estimate predicts is the one measured: the medians of
+/// |achieved - commanded| and |model - commanded| over the same samples agree within 10%
+/// of the prediction plus 0.5 mm/s, and the model explains the motion (the residual,
+/// |achieved - model|, is under a fifth of the error). Measured here: within 0.1-0.4 mm/s
+/// of each other at 2-24 mm/s, residuals 0.06-0.44 mm/s. The margin is for the joints'
+/// stamps (an adapter stamps a message when it reads it; a late read on a busy host puts
+/// a few percent of noise on one 10 ms velocity sample).
+fn assert_tracking_is_the_lag_models(what: &str, seg: &Value) {
+    let measured = f(&seg["linear_velocity_error_median"]);
+    let predicted = f(&seg["linear_velocity_error_lag_model_median"]);
+    let residual = f(&seg["linear_velocity_lag_model_residual_median"]);
+    assert!(
+        (measured - predicted).abs() <= 0.1 * predicted + 0.0005,
+        "{what}: measured {:.2} mm/s, the lag model predicts {:.2}: {seg}",
+        measured * 1e3,
+        predicted * 1e3
+    );
+    assert!(
+        residual < 0.2 * measured.max(0.0025),
+        "{what}: residual {:.2} mm/s: {seg}",
+        residual * 1e3
+    );
+}
+
+/// The linear velocity error a lag alone causes on a circle of radius `r` (m) and period
+/// `period` (s) in steady state: the command `r w e^(jwt)` against itself through the
+/// dead time and the first-order lag, `r w |1 - e^(-jw dead) / (1 + jw tau)|`.
+fn circle_error_of_lag(r: f64, period: f64, dead: f64, tau: f64) -> f64 {
+    let w = 2.0 * std::f64::consts::PI / period;
+    let (gain, phase) = (
+        1.0 / (1.0 + (w * tau).powi(2)).sqrt(),
+        w * dead + (w * tau).atan(),
+    );
+    r * w * ((1.0 - gain * phase.cos()).powi(2) + (gain * phase.sin()).powi(2)).sqrt()
 }

@@ -9,6 +9,7 @@
 
 mod cell;
 mod interface;
+mod lag_model;
 mod recorder;
 mod report;
 
@@ -153,6 +154,9 @@ struct DemoPorts {
     obstacles: Pub<ObstacleTable>,
     joint_state: Sub<crate::contract::JointState>,
     rates: Sub<JointRates>,
+    /// Wakes the demo for each rates sample between its ticks: the lag model needs the
+    /// rates as the daemon published them, not one in ten.
+    rates_event: iceoryx2::port::listener::Listener<crate::ipc::Ipc>,
     status: Sub<crate::contract::ServoStatus>,
     _ports: ClientPorts,
 }
@@ -167,6 +171,7 @@ impl DemoPorts {
             obstacles: ports.obstacles_publisher()?,
             joint_state: ports.joint_state_subscriber()?,
             rates: ports.rates_subscriber()?,
+            rates_event: ports.rates_listener()?,
             status: ports.status_subscriber()?,
             _ports: ports,
         })
@@ -409,8 +414,26 @@ fn play(config: &Config, opts: &DemoOptions, ports: &DemoPorts, rec: &mut Record
     let mut last_pose: Option<(usize, u64)> = None;
     let total = sc.duration();
     let mut progress = Progress::new(opts.progress, total);
+    // The newest rates taken between the ticks, judged at the next tick before its command.
+    let mut newest: Option<JointRates> = None;
     loop {
+        // Until the tick, every rates sample as it comes (the buffer keeps only the newest).
+        loop {
+            let left = ticker.next_deadline_ns().saturating_sub(monotonic_ns());
+            if left == 0 {
+                break;
+            }
+            if crate::ipc::wait_event(&ports.rates_event, left)
+                && let (Some(r), _) = receive_newest(&ports.rates)
+            {
+                rec.rate_sample(t0, &r);
+                newest = Some(r);
+            }
+        }
         let tick = ticker.wait();
+        if let Some(r) = newest.take() {
+            rec.rates(t0, &r);
+        }
         let t = (tick.wake_ns - t0) as f64 * 1e-9;
         if t >= total {
             break;

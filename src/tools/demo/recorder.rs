@@ -21,6 +21,11 @@ pub(super) struct Recorder<'a> {
     vel_err: Vec<(f64, f64, u64)>,
     /// Per segment, every (linear, angular) velocity error sample, for the medians.
     vel_samples: Vec<Vec<(f64, f64)>>,
+    /// Per segment, the same samples' intervals and velocities, for the lag model.
+    tracked: Vec<Vec<Tracked>>,
+    /// Every distinct rates sample seen (s since the start, rad/s, its seq): the lag
+    /// model's input.
+    rate_log: Vec<(f64, JointVec, u64)>,
     pub(super) last_status: Option<StatusCode>,
     last_rates_stamp_ns: u64,
     last_rates_seq: u64,
@@ -36,6 +41,17 @@ pub(super) struct Recorder<'a> {
     pose_acc: Vec<PoseAcc>,
     /// The obstacles' distances, when the run has a cell to watch.
     pub(super) cell: Option<super::cell::CellWatch>,
+}
+
+/// One velocity sample of a twist-like segment: the arm's mean velocity over
+/// `[from, to]` (s) as the joints moved, ending at `q`.
+#[derive(Clone, Copy, Debug)]
+struct Tracked {
+    from: f64,
+    to: f64,
+    q: JointVec,
+    commanded: nalgebra::Vector3<f64>,
+    achieved: nalgebra::Vector3<f64>,
 }
 
 /// Pose tracking in one segment, accumulated.
@@ -77,6 +93,8 @@ impl<'a> Recorder<'a> {
             path_ref: None,
             vel_err: vec![(0.0, 0.0, 0); scenario.segments.len()],
             vel_samples: vec![Vec::new(); scenario.segments.len()],
+            tracked: vec![Vec::new(); scenario.segments.len()],
+            rate_log: Vec::new(),
             last_status: None,
             last_rates_stamp_ns: 0,
             last_rates_seq: 0,
@@ -226,6 +244,13 @@ impl<'a> Recorder<'a> {
                     acc.1 += ang * ang;
                     acc.2 += 1;
                     self.vel_samples[idx].push((lin, ang));
+                    self.tracked[idx].push(Tracked {
+                        from: tp,
+                        to: t,
+                        q,
+                        commanded: v_lin,
+                        achieved: achieved.fixed_rows::<3>(0).into_owned(),
+                    });
                 }
             }
         }
@@ -245,7 +270,22 @@ impl<'a> Recorder<'a> {
         self.status = Some(s);
     }
 
+    /// A rates sample for the lag model's input only: the demo takes every one it sees
+    /// between its ticks here, and judges them (statuses, limits) once a tick.
+    pub(super) fn rate_sample(&mut self, t0: u64, r: &JointRates) {
+        let n = self.config.robot().dof();
+        if self.rate_log.last().is_some_and(|l| l.2 == r.seq)
+            || !r.velocity[..n].iter().all(|v| v.is_finite())
+        {
+            return;
+        }
+        let t = r.stamp_ns.saturating_sub(t0) as f64 * 1e-9;
+        self.rate_log
+            .push((t, crate::kinematics::joint_vec(&r.velocity[..n]), r.seq));
+    }
+
     pub(super) fn rates(&mut self, t0: u64, r: &JointRates) {
+        self.rate_sample(t0, r);
         if r.seq == self.last_rates_seq {
             return;
         }
@@ -290,11 +330,37 @@ impl<'a> Recorder<'a> {
         }
     }
 
+    /// Each twist-like segment's velocity error as the lag estimate predicts it, and what
+    /// it leaves unexplained (medians; `lag_model.rs`).
+    fn predict_tracking(&mut self, lag: &super::report::LagReport) {
+        let chain = &self.config.robot().chain;
+        for (sr, samples) in self.report.segments.iter_mut().zip(&self.tracked) {
+            if samples.is_empty() {
+                continue;
+            }
+            let intervals: Vec<(f64, f64)> = samples.iter().map(|s| (s.from, s.to)).collect();
+            let rates: Vec<(f64, JointVec)> = self.rate_log.iter().map(|r| (r.0, r.1)).collect();
+            let qdot = super::lag_model::predicted_mean_velocity(
+                &rates,
+                lag.dead_time_s,
+                lag.time_constant_s,
+                &intervals,
+            );
+            let (mut errors, mut residuals): (Vec<f64>, Vec<f64>) = samples
+                .iter()
+                .zip(&qdot)
+                .map(|(s, qd)| {
+                    let v = chain.jacobian_from_frames(&chain.frames(&s.q)) * qd;
+                    let v = v.fixed_rows::<3>(0).into_owned();
+                    ((v - s.commanded).norm(), (s.achieved - v).norm())
+                })
+                .unzip();
+            sr.linear_velocity_error_lag_model_median = Some(median(&mut errors));
+            sr.linear_velocity_lag_model_residual_median = Some(median(&mut residuals));
+        }
+    }
+
     pub(super) fn finish(mut self, sim: Option<SimSummary>) -> DemoReport {
-        let median = |mut v: Vec<f64>| {
-            v.sort_by(f64::total_cmp);
-            v[v.len() / 2]
-        };
         for ((sr, (lin, ang, count)), samples) in self
             .report
             .segments
@@ -305,9 +371,14 @@ impl<'a> Recorder<'a> {
             if *count > 0 {
                 sr.linear_velocity_error_rms = Some((lin / *count as f64).sqrt());
                 sr.angular_velocity_error_rms = Some((ang / *count as f64).sqrt());
-                sr.linear_velocity_error_median = Some(median(samples.iter().map(|s| s.0).collect()));
-                sr.angular_velocity_error_median = Some(median(samples.iter().map(|s| s.1).collect()));
+                sr.linear_velocity_error_median =
+                    Some(median(&mut samples.iter().map(|s| s.0).collect::<Vec<_>>()));
+                sr.angular_velocity_error_median =
+                    Some(median(&mut samples.iter().map(|s| s.1).collect::<Vec<_>>()));
             }
+        }
+        if let Some(lag) = self.lag {
+            self.predict_tracking(&lag);
         }
         if let Some(s) = &self.status {
             self.report.lag = self.lag;
@@ -402,4 +473,10 @@ impl<'a> Recorder<'a> {
         r.sim = sim;
         self.report
     }
+}
+
+/// The median of a non-empty sample (the upper one of an even count).
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
 }

@@ -23,6 +23,14 @@ pub struct SegmentReport {
     /// Medians of the same errors: what tracking looks like without the host's hiccups.
     pub linear_velocity_error_median: Option<f64>,
     pub angular_velocity_error_median: Option<f64>,
+    /// The linear velocity error the daemon's lag estimate predicts (median, m/s): its
+    /// model's motion from the rates the daemon published (`lag_model.rs`) against the
+    /// command, on the same samples. Beside the measured median it says whether the lag
+    /// explains the tracking error; absent without an estimate.
+    pub linear_velocity_error_lag_model_median: Option<f64>,
+    /// The achieved tool velocity against the model's (median, m/s): what the lag does
+    /// not explain (the joints' and their stamps' noise, missed cycles).
+    pub linear_velocity_lag_model_residual_median: Option<f64>,
     /// Samples left out of the tracking figures because the servo was not serving a fresh
     /// command on fresh data at that moment (COMMAND_TIMEOUT, STALE_JOINT_STATE, INVALID_INPUT,
     /// or no rates for 20 ms: a stalled process on a busy host). The path reference restarts
@@ -139,7 +147,6 @@ impl Default for RecordingReport {
     }
 }
 
-/// How long into a segment before velocity errors count (s): the acceleration ramp.
 /// The report as text.
 impl std::fmt::Display for DemoReport {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -161,6 +168,17 @@ impl std::fmt::Display for DemoReport {
             }
             if let Some(e) = g.angular_velocity_error_rms {
                 write!(f, " {:.3} rad/s", e)?;
+            }
+            if let (Some(m), Some(p)) = (
+                g.linear_velocity_error_median,
+                g.linear_velocity_error_lag_model_median,
+            ) {
+                write!(
+                    f,
+                    ", median {:.2} mm/s (the lag predicts {:.2})",
+                    m * 1e3,
+                    p * 1e3
+                )?;
             }
             if g.untracked_samples > 0 {
                 write!(f, " ({} samples untracked)", g.untracked_samples)?;
