@@ -23,9 +23,10 @@ pub(super) struct Recorder<'a> {
     vel_samples: Vec<Vec<(f64, f64)>>,
     /// Per segment, the same samples' intervals and velocities, for the lag model.
     tracked: Vec<Vec<Tracked>>,
-    /// Every distinct rates sample seen (s since the start, rad/s, its seq): the lag
-    /// model's input.
-    rate_log: Vec<(f64, JointVec, u64)>,
+    /// Every distinct rates sample seen (s since the start, rad/s): the lag model's input.
+    rate_log: Vec<(f64, JointVec)>,
+    /// The seq of the newest sample in `rate_log`.
+    rate_log_seq: Option<u64>,
     pub(super) last_status: Option<StatusCode>,
     last_rates_stamp_ns: u64,
     last_rates_seq: u64,
@@ -95,6 +96,7 @@ impl<'a> Recorder<'a> {
             vel_samples: vec![Vec::new(); scenario.segments.len()],
             tracked: vec![Vec::new(); scenario.segments.len()],
             rate_log: Vec::new(),
+            rate_log_seq: None,
             last_status: None,
             last_rates_stamp_ns: 0,
             last_rates_seq: 0,
@@ -274,14 +276,13 @@ impl<'a> Recorder<'a> {
     /// between its ticks here, and judges them (statuses, limits) once a tick.
     pub(super) fn rate_sample(&mut self, t0: u64, r: &JointRates) {
         let n = self.config.robot().dof();
-        if self.rate_log.last().is_some_and(|l| l.2 == r.seq)
-            || !r.velocity[..n].iter().all(|v| v.is_finite())
-        {
+        if self.rate_log_seq == Some(r.seq) || !r.velocity[..n].iter().all(|v| v.is_finite()) {
             return;
         }
+        self.rate_log_seq = Some(r.seq);
         let t = r.stamp_ns.saturating_sub(t0) as f64 * 1e-9;
         self.rate_log
-            .push((t, crate::kinematics::joint_vec(&r.velocity[..n]), r.seq));
+            .push((t, crate::kinematics::joint_vec(&r.velocity[..n])));
     }
 
     pub(super) fn rates(&mut self, t0: u64, r: &JointRates) {
@@ -339,9 +340,8 @@ impl<'a> Recorder<'a> {
                 continue;
             }
             let intervals: Vec<(f64, f64)> = samples.iter().map(|s| (s.from, s.to)).collect();
-            let rates: Vec<(f64, JointVec)> = self.rate_log.iter().map(|r| (r.0, r.1)).collect();
             let qdot = super::lag_model::predicted_mean_velocity(
-                &rates,
+                &self.rate_log,
                 lag.dead_time_s,
                 lag.time_constant_s,
                 &intervals,
