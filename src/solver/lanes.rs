@@ -2,15 +2,16 @@
 //! (and their two triangular solves) visit the same indices in the same order, so each
 //! step is one two-wide operation: SSE2 (part of every x86-64) does both for the price of
 //! one. LLVM does not find this pairing by itself, hence the explicit type. Elsewhere the
-//! same type is two scalars; `RUSTFLAGS="--cfg servoloop_portable_lanes"` selects that
-//! version on x86-64 too, so CI tests it.
+//! same type is two scalars; the cargo feature `portable-lanes` selects that version on
+//! x86-64 too, so CI tests it (a feature, not a `--cfg`: it shares every dependency's
+//! build with the other test runs).
 //!
 //! Every `unsafe` block of the solver is in this file.
 
 #[cfg(all(
     target_arch = "x86_64",
     target_feature = "sse2",
-    not(servoloop_portable_lanes)
+    not(feature = "portable-lanes")
 ))]
 mod imp {
     use std::arch::x86_64::*;
@@ -82,7 +83,7 @@ mod imp {
 #[cfg(not(all(
     target_arch = "x86_64",
     target_feature = "sse2",
-    not(servoloop_portable_lanes)
+    not(feature = "portable-lanes")
 )))]
 mod imp {
     #[derive(Clone, Copy, Debug)]
