@@ -61,14 +61,14 @@ fn benches(c: &mut Criterion) {
 /// thread computes four at most once per 20 ms status period, off the loop (before issue
 /// 17, the loop itself did one per status message).
 fn latency_summary(c: &mut Criterion) {
-    let mut h = servoloop::daemon::latency::new_histogram();
+    let mut h = servoloop::histograms::latency::new_histogram();
     // Mostly 1-50 us with a tail to 10 ms, a million samples.
     for i in 0..1_000_000u64 {
         let tail = if i % 1000 == 0 { (i * 31) % 10_000_000 } else { 0 };
         h.saturating_record(1_000 + (i * 7919) % 50_000 + tail);
     }
     c.bench_function("latency/summary", |b| {
-        b.iter(|| servoloop::daemon::latency::summarize(black_box(&h)))
+        b.iter(|| servoloop::histograms::latency::summarize(black_box(&h)))
     });
 }
 

@@ -11,8 +11,8 @@
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use servoloop::contract::{JointJogCommand, JointRates, JointState, PoseCommand, TwistCommand};
-use servoloop::daemon::record::messages::Encoder;
 use servoloop::daemon::record::{self, TickRecord};
+use servoloop::recording::messages::Encoder;
 use servoloop::servo::step::Inputs;
 use std::hint::black_box;
 use std::time::{Duration, Instant};

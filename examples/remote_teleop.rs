@@ -18,8 +18,8 @@
 //! N commands). Above 100 per second the commands go in bursts every 10 ms (how the bridge
 //! test floods it).
 
+use servoloop::bridge::{key, native::encoding_of};
 use servoloop::contract::{CONTRACT_VERSION, TwistCommand, TwistFrame, payload_bytes};
-use servoloop::tools::bridge::{key, session::encoding_of};
 use std::time::{Duration, Instant};
 use zenoh::Wait;
 

@@ -7,7 +7,7 @@
 use servoloop::contract::{
     FRAME_BASE, FRAME_TOOL, JointJogCommand, JointRates, JointState, PoseCommand, StatusCode, TwistCommand,
 };
-use servoloop::daemon::latency::LatencySet;
+use servoloop::histograms::latency::LatencySet;
 use servoloop::kinematics::MAX_DOF;
 use servoloop::servo::step::{Inputs, Servo};
 use std::alloc::{GlobalAlloc, Layout, System};
@@ -333,7 +333,7 @@ fn the_real_loop_with_default_options_allocates_only_iceoryx2_loans() {
     assert!(summary.counters.ticks > 5_000);
     // The default summary interval wrote interval-log entries meanwhile (off the loop).
     let log = std::fs::read(dir.join("servoloop.hlog")).unwrap();
-    let entries = servoloop::daemon::histlog::read_interval_log(&log).unwrap();
+    let entries = servoloop::histograms::log::read_interval_log(&log).unwrap();
     assert!(entries.len() >= 8, "{} entries", entries.len());
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -360,9 +360,9 @@ fn the_real_loop_recording_every_tick_allocates_only_iceoryx2_loans() {
     );
     daemon.finish().unwrap();
     // The recorder did write them (off the loop).
-    let files = servoloop::daemon::record::file::recordings(&dir, "servoloop-").unwrap();
+    let files = servoloop::recording::file::recordings(&dir, "servoloop-").unwrap();
     assert_eq!(files.len(), 1, "{files:?}");
-    let rec = servoloop::tools::recording::read(std::slice::from_ref(&dir)).unwrap();
+    let rec = servoloop::recording::read(std::slice::from_ref(&dir)).unwrap();
     assert!(
         rec.ticks.len() as u64 > ticks,
         "{} ticks recorded",

@@ -12,8 +12,8 @@ mod common;
 use bridge_remote::{Remote, bridge, counter, eventually, example, free_port};
 use common::ipc::{PrefixGuard, unique_prefix};
 use common::spawn;
+use servoloop::bridge::key;
 use servoloop::contract::ServoStatus;
-use servoloop::tools::bridge::key;
 use servoloop::tools::child::Child;
 use std::time::{Duration, Instant};
 

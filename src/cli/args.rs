@@ -13,15 +13,15 @@ use super::parse::{
 };
 use crate::config::LoopMode;
 use crate::contract::TwistFrame;
-use crate::daemon::histlog::DEFAULT_LOG_MAX_BYTES;
+use crate::histograms::log::DEFAULT_LOG_MAX_BYTES;
 use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
 
-pub use super::demo::DemoArgs;
-pub use super::interface::{
+pub use super::adapters::{
     AdapterArgs, EgmArgs, EmulateArgs, EmulateEgmArgs, EmulateKind, EmulateRsiArgs, Interface, RsiArgs,
     SimLimits,
 };
+pub use super::demo::DemoArgs;
 pub use super::recording::{PlotArgs, RecordArgs, ReplayArgs};
 pub use super::ros2::{Ros2Args, Ros2MsgArgs};
 

@@ -197,6 +197,8 @@ impl AdapterArgs {
     fn push_options(&self, argv: &mut Vec<String>) {
         self.ipc.push_options(argv);
         opt(argv, "--listen", self.listen);
+        opt(argv, "--controller", self.controller);
+        opt(argv, "--session-timeout", self.session_timeout);
         opt(argv, "--answer-timeout", self.answer_timeout);
         opt(argv, "--answer-spin", self.answer_spin);
         opt(argv, "--duration", self.duration);

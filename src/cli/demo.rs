@@ -1,7 +1,7 @@
 //! `servoloop demo`'s arguments.
 
+use super::adapters::Interface;
 use super::args::SimRobotArgs;
-use super::interface::Interface;
 use crate::config::LoopMode;
 use clap::Args;
 use std::path::PathBuf;

@@ -9,19 +9,19 @@
 //! argument error is found before any child process starts: clap checks values at parse
 //! time, and overrides go through `config`'s validation before `demo` or `bench` spawn.
 
+pub mod adapters;
 pub mod args;
 pub mod argv;
 pub mod demo;
-pub mod interface;
 mod parse;
 pub mod recording;
 pub mod ros2;
 
 use crate::config::{Config, ConfigError, ConfigSource, Overrides};
 use crate::daemon::DaemonOptions;
-use crate::daemon::record::file::Rotation;
 use crate::daemon::record::thread::RecorderMode;
 use crate::kinematics::{JointVec, joint_vec};
+use crate::recording::file::Rotation;
 use args::{IpcArgs, RunArgs};
 
 use std::time::Duration;
@@ -32,6 +32,45 @@ use std::time::Duration;
 #[error("{0}")]
 pub struct UsageError(pub String);
 
+impl UsageError {
+    /// A command or option whose cargo feature this build lacks.
+    pub fn not_built(what: &str, feature: &str) -> Self {
+        Self(format!(
+            "{what}: this servoloop was built without it: cargo build --release --features {feature}"
+        ))
+    }
+}
+
+/// Why a subcommand's library entry point failed. Usage and configuration errors keep
+/// their kind, because `main` maps them to exit code 2; every other failure exits 1.
+#[derive(Debug, thiserror::Error)]
+pub enum ToolError {
+    #[error(transparent)]
+    Usage(#[from] UsageError),
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    #[error(transparent)]
+    RealTime(#[from] crate::sys::rt::RtError),
+    #[error(transparent)]
+    Io(#[from] std::io::Error),
+    /// A runtime failure of the step the entry point names.
+    #[error("{what}: {source}")]
+    Failed {
+        what: String,
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
+}
+
+impl ToolError {
+    /// `source` as the runtime failure of `what`.
+    pub fn failed<E: std::error::Error + Send + Sync + 'static>(what: &str) -> impl FnOnce(E) -> Self + '_ {
+        move |e| Self::Failed {
+            what: what.to_string(),
+            source: Box::new(e),
+        }
+    }
+}
+
 /// A joint list of the robot's length (`--initial`, `--jog`, `--joints`).
 pub fn joint_list(flag: &str, values: &[f64], dof: usize) -> Result<JointVec, UsageError> {
     if values.len() != dof {
@@ -41,6 +80,69 @@ pub fn joint_list(flag: &str, values: &[f64], dof: usize) -> Result<JointVec, Us
         )));
     }
     Ok(joint_vec(values))
+}
+
+/// `analyze`'s inputs, checked by the daemon's own rules before anything is computed: a
+/// tool never computes rates for an input the daemon would reject.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AnalyzeInputs {
+    pub q: JointVec,
+    pub twist: Option<crate::kinematics::Twist>,
+    pub wrench: Option<crate::kinematics::Wrench>,
+}
+
+impl args::AnalyzeArgs {
+    /// The joints, twist and wrench, or the flag at fault and the rule it breaks.
+    pub fn inputs(&self, config: &Config) -> Result<AnalyzeInputs, UsageError> {
+        use crate::kinematics::{Twist, Wrench};
+        let q = joint_list("joints", &self.joints, config.robot().dof())?;
+        let twist = self.twist.map(|v| Twist::from_column_slice(&v));
+        let wrench = self.wrench.map(|v| Wrench::from_column_slice(&v));
+        if let Err((channel, reason)) =
+            crate::servo::step::Servo::new(config).check_user_input(&q, twist.as_ref())
+        {
+            let (flag, limits) = match channel {
+                crate::contract::Channel::Twist => {
+                    ("--twist", "servo.input.max_linear_speed and max_angular_speed")
+                }
+                _ => ("--joints", "the joints' position limits"),
+            };
+            return Err(UsageError(format!(
+                "{flag}: the daemon would reject this input: {} ({reason}; see {limits})",
+                reason.name()
+            )));
+        }
+        if wrench.is_some_and(|w| !w.iter().all(|x| x.is_finite())) {
+            return Err(UsageError("--wrench: every value must be finite".into()));
+        }
+        Ok(AnalyzeInputs { q, twist, wrench })
+    }
+}
+
+impl args::BenchArgs {
+    /// The daemon's configuration as the bench runs it: its rate, mode, phase lock and
+    /// priority.
+    pub fn overrides(&self) -> Overrides {
+        Overrides {
+            rate_hz: Some(self.rate),
+            mode: Some(self.mode),
+            phase_lock: self.phase_lock,
+            no_phase_lock: self.no_phase_lock,
+            fifo_priority: self.fifo_priority,
+            ..Overrides::default()
+        }
+    }
+}
+
+impl args::DemoArgs {
+    /// The daemon's configuration as the demo runs it: its rate and mode when given.
+    pub fn overrides(&self) -> Overrides {
+        Overrides {
+            rate_hz: self.rate,
+            mode: self.mode,
+            ..Overrides::default()
+        }
+    }
 }
 
 fn seconds(s: f64) -> Duration {
@@ -125,7 +227,7 @@ impl RunArgs {
                 "--black-box-seconds {} at {rate_hz} Hz keeps {records} ticks in memory ({:.0} MB): \
                  at most {MAX_BLACK_BOX_RECORDS}; use --record DIR for longer",
                 r.black_box_seconds,
-                records * std::mem::size_of::<crate::daemon::record::TickRecord>() as f64 / 1e6
+                records * std::mem::size_of::<crate::recording::TickRecord>() as f64 / 1e6
             )));
         }
         Ok(())

@@ -1,6 +1,6 @@
 //! The ROS 2 flags of `bridge` (`--ros2`, flattened into `BridgeArgs`) and the
 //! `ros2-msg` subcommand's arguments. Names are checked against ROS 2's rules when the
-//! bridge's options are built (`tools::bridge::ros2::Ros2Options`), with the robot's
+//! bridge's options are built (`bridge::ros2::Ros2Options`), with the robot's
 //! configuration at hand.
 
 use clap::Args;
@@ -78,18 +78,20 @@ impl Default for Ros2Args {
     }
 }
 
-/// `servoloop ros2-msg`: the bridge's ROS 2 messages, converted line by line.
+/// `servoloop ros2-msg`: the bridge's ROS 2 messages, converted line by line. Exactly one
+/// of `--types`, `--decode` and `--encode`.
 #[derive(Args, Debug, Clone, PartialEq)]
+#[command(group(clap::ArgGroup::new("mode").args(["types", "decode", "encode"]).required(true)))]
 pub struct Ros2MsgArgs {
     /// Print each message type with its DDS name and RIHS01 type hash (JSON).
-    #[arg(long, conflicts_with_all = ["decode", "encode"])]
+    #[arg(long)]
     pub types: bool,
     /// The message type (geometry_msgs/msg/TwistStamped, ...).
     #[arg(long = "type", value_name = "TYPE", required_unless_present = "types")]
     pub msg_type: Option<String>,
     /// Read hex CDR lines on stdin, write JSON lines (an undecodable line: an error line
     /// `{"error": ...}`).
-    #[arg(long, conflicts_with = "encode")]
+    #[arg(long)]
     pub decode: bool,
     /// Read JSON lines on stdin, write hex CDR lines.
     #[arg(long)]

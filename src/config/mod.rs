@@ -9,8 +9,8 @@
 //!
 //! Units are SI throughout: m, rad, s, rad/s, rad/s^2.
 
+mod adapters;
 mod collision;
-mod interface;
 mod load;
 pub mod ranges;
 mod raw;
@@ -26,7 +26,7 @@ use crate::solver::Damping;
 use serde::Deserialize;
 use std::path::PathBuf;
 
-pub use interface::{AxisMap, JointMap, RSI_AXES, RsiSettings};
+pub use adapters::{AxisMap, JointMap, RSI_AXES, RsiSettings};
 pub use load::{MAX_CONFIG_BYTES, MAX_URDF_BYTES, read_bounded};
 pub use validate::validate_name;
 

@@ -58,8 +58,8 @@ pub(super) fn validate(raw: RawConfig, urdf: Option<&(String, UrdfChain)>) -> Re
     let collision = super::collision::collision(raw.collision.as_ref(), &robot.chain, urdf.map(|(_, c)| c))?;
     let sim_initial = sim_initial(raw.sim.as_ref(), &robot.limits)?;
     let realtime = realtime(raw.realtime.as_ref())?;
-    let egm = super::interface::egm_map(raw.egm.as_ref(), robot.dof())?;
-    let rsi = super::interface::rsi_settings(raw.rsi.as_ref(), robot.dof())?;
+    let egm = super::adapters::egm_map(raw.egm.as_ref(), robot.dof())?;
+    let rsi = super::adapters::rsi_settings(raw.rsi.as_ref(), robot.dof())?;
     Ok(Config {
         source: String::new(),
         robot,

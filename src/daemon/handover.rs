@@ -13,8 +13,8 @@
 //! them under a sequence counter, the loop reads them when it publishes a status, retrying
 //! once at most if a write was under way (then it keeps the previous values).
 
-use super::latency::LatencySet;
 use crate::contract::{Channel, LATENCY_COUNT, LatencySummary, RejectReason};
+use crate::histograms::latency::LatencySet;
 use crate::servo::step::StepCounters;
 use crate::solver::fast::FastStats;
 use std::cell::UnsafeCell;

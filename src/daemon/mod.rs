@@ -19,9 +19,7 @@
 
 pub mod answers;
 pub mod handover;
-pub mod histlog;
 pub mod lag;
-pub mod latency;
 mod lock;
 pub mod predict;
 pub mod record;
@@ -90,7 +88,7 @@ impl Default for DaemonOptions {
             duration: None,
             summary_interval: None,
             histogram_dir: None,
-            histogram_log_max_bytes: histlog::DEFAULT_LOG_MAX_BYTES,
+            histogram_log_max_bytes: crate::histograms::log::DEFAULT_LOG_MAX_BYTES,
             recorder: Some(RecorderMode::BlackBox {
                 seconds: record::DEFAULT_BLACK_BOX_SECONDS,
                 dir: record::default_black_box_dir(),
@@ -217,7 +215,7 @@ impl Daemon {
                 let r = Recorder::spawn(
                     rx,
                     mode.clone(),
-                    record::run_metadata(config, &prefix),
+                    crate::recording::run_metadata(config, &prefix),
                     config.robot().joint_names.clone(),
                     config.servo().rate_hz,
                 )

@@ -9,9 +9,9 @@
 
 use super::RunSummary;
 use super::handover::{Snapshot, Summaries, TelemetrySide};
-use super::histlog::HistogramFiles;
-use super::latency::{LATENCY_NAMES, LatencySet};
 use crate::contract::{Channel, LATENCY_COUNT, LatencySummary, STATUS_PERIOD_NS};
+use crate::histograms::latency::{LATENCY_NAMES, LatencySet};
+use crate::histograms::log::HistogramFiles;
 use crate::servo::step::StepCounters;
 use std::path::PathBuf;
 use std::sync::Arc;

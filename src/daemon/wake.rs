@@ -34,7 +34,7 @@ use super::tick::Ports;
 use super::verdict::Verdict;
 use crate::config::LoopMode;
 use crate::contract::{COALESCE_PERIOD_FRACTION, LATENCY_PREDICTION_ERROR, LATENCY_SPIN, LATENCY_WAKE};
-use crate::daemon::latency::LatencySet;
+use crate::histograms::latency::LatencySet;
 use crate::ipc::Ipc;
 use crate::sys::clock::{CycleTimer, Ticker, monotonic_ns};
 use iceoryx2::port::listener::Listener;

@@ -2,7 +2,7 @@
 //! as its design document and sources define it: the names, keys, tokens and
 //! attachments a participant must use for `ros2 topic list`, `ros2 node list` and every
 //! ROS 2 subscriber and publisher to see it. Pure strings and bytes; the session is the
-//! bridge's (`tools::bridge::ros2`).
+//! bridge's (`bridge::ros2`).
 //!
 //! - Data: a topic `/a/b` of type `pkg/msg/T` in domain `d` is the key
 //!   `d/a/b/pkg::msg::dds_::T_/RIHS01_<hash>`; the payload is the CDR message with its

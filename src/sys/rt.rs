@@ -76,6 +76,18 @@ fn prefault_stack(kib: usize) {
     }
 }
 
+/// A tool's CPU and SCHED_FIFO priority ([`RtOptions::tool_fifo`]) applied to the
+/// calling thread: what was applied is logged, each failure a warning (the tool runs on
+/// without it).
+pub fn apply_tool(what: &str, cpu: Option<usize>, fifo_priority: Option<i64>) -> Result<(), RtError> {
+    let rt = apply(&RtOptions::tool_fifo(cpu, fifo_priority))?;
+    tracing::info!("{what} real-time setup: {}", rt.summary());
+    for e in &rt.failed {
+        tracing::warn!("{what} real-time setup: {e}");
+    }
+    Ok(())
+}
+
 /// Applies `opts` to the calling thread (memory locking: to the whole process).
 /// In strict mode, returns the first failure.
 pub fn apply(opts: &RtOptions) -> Result<RtReport, RtError> {

@@ -36,6 +36,30 @@ pub fn pair_names(config: &Config, pair: PairRef) -> (String, String) {
     }
 }
 
+/// `servoloop collision` without `--query`: a sweep's replay, a sweep, the suggested
+/// pairs, or the summary; what it prints (a sweep's replay traces to `trace`).
+pub fn command(
+    a: &crate::cli::args::CollisionArgs,
+    config: &Config,
+    trace: &mut dyn std::io::Write,
+) -> String {
+    use crate::tools::sweep;
+    if let (Some(state), Some(run)) = (a.replay, a.run) {
+        let worst = sweep::replay(config, state, run as usize, a.ticks as usize, trace);
+        format!("{{\"worst_margin\": {worst}}}\n")
+    } else if let Some(runs) = a.sweep {
+        let report = sweep::sweep(config, runs as usize, a.ticks as usize, a.seed);
+        format!(
+            "{}\n",
+            serde_json::to_value(&report).map_or_else(|e| e.to_string(), |v| v.to_string())
+        )
+    } else if a.suggest {
+        suggest(config, a.samples as usize, a.seed)
+    } else {
+        summary(config)
+    }
+}
+
 /// `check`'s collision section: the damper's parameters, the bodies per link with their
 /// source, the self pairs, the obstacles and the workspace.
 pub fn summary(config: &Config) -> String {
@@ -309,6 +333,13 @@ fn parse_shape(v: &Value) -> Result<Shape, String> {
 
 fn contact_json(c: &Contact) -> Value {
     json!({ "distance": c.distance, "normal": v3(&c.normal), "point_body": v3(&c.on_body), "point_other": v3(&c.on_other) })
+}
+
+/// `servoloop collision --query`: [`query`] on standard input's pairs.
+pub fn query_stdin() -> Result<Value, crate::cli::ToolError> {
+    let mut input = String::new();
+    std::io::Read::read_to_string(&mut std::io::stdin(), &mut input)?;
+    query(&input).map_err(|e| crate::cli::UsageError(format!("--query: {e}")).into())
 }
 
 /// `servoloop collision --query`: a JSON array of `[body, other]` pairs (the body a sphere

@@ -9,7 +9,7 @@
 
 use crate::config::LoopMode;
 use crate::contract::{LATENCY_COUNT, SEVERITY_ORDER, ServoStatus, StatusCode};
-use crate::daemon::latency::LATENCY_NAMES;
+use crate::histograms::latency::LATENCY_NAMES;
 use crate::ipc::{ClientPorts, IpcError, receive_newest};
 use prometheus_client::encoding::text::encode;
 use prometheus_client::metrics::counter::Counter;

@@ -1,21 +1,15 @@
 //! The tools around the daemon: clients of the same contract as any user's program.
 
 pub mod bench;
-pub mod bridge;
 pub mod child;
 pub mod collision;
 pub mod demo;
-#[cfg(feature = "egm")]
-pub mod egm;
-pub mod interface;
+pub mod emulate;
 pub mod metrics;
 pub mod plot;
-pub mod recording;
 pub mod replay;
 pub mod report;
 pub mod ros2msg;
-#[cfg(feature = "rsi")]
-pub mod rsi;
 pub mod scenario;
 pub mod send;
 pub mod sim;
@@ -30,4 +24,14 @@ pub fn write_stdout(args: std::fmt::Arguments) -> std::io::Result<()> {
     let mut out = std::io::stdout().lock();
     out.write_fmt(args)?;
     out.flush()
+}
+
+/// A command's report on standard output: pretty JSON with `--json`, else its text.
+pub fn write_report<T: serde::Serialize + std::fmt::Display>(report: &T, json: bool) -> std::io::Result<()> {
+    if json {
+        let text = serde_json::to_string_pretty(report).map_err(std::io::Error::other)?;
+        write_stdout(format_args!("{text}\n"))
+    } else {
+        write_stdout(format_args!("{report}"))
+    }
 }

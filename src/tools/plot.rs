@@ -3,9 +3,9 @@
 //! PlotJuggler. Each series is reduced to at most [`COLUMNS`] columns of (min, max), so
 //! a one-tick spike stays visible however long the span.
 
-use super::recording::Recording;
 use crate::contract::{MAX_JOINTS, StatusCode};
-use crate::daemon::record::TickRecord;
+use crate::recording::Recording;
+use crate::recording::TickRecord;
 use std::fmt::Write as _;
 
 /// Horizontal resolution: one (min, max) pair per column.
@@ -16,6 +16,34 @@ const LEFT: f64 = 70.0;
 const COLORS: [&str; MAX_JOINTS] = [
     "#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f",
 ];
+
+/// `servoloop plot`: the recording in `a.files` drawn; the SVG's path and its tick count.
+pub fn command(a: &crate::cli::args::PlotArgs) -> Result<(std::path::PathBuf, usize), crate::cli::ToolError> {
+    let rec = crate::recording::read(&a.files).map_err(|e| crate::cli::UsageError(e.to_string()))?;
+    Ok(write(&rec, a.from, a.to, a.output.clone())?)
+}
+
+/// The SVG of `rec` between `from` and `to` (s) written to `output` (default: the first
+/// file's name with `.svg`); the path written and the ticks drawn.
+pub fn write(
+    rec: &Recording,
+    from: Option<f64>,
+    to: Option<f64>,
+    output: Option<std::path::PathBuf>,
+) -> Result<(std::path::PathBuf, usize), std::io::Error> {
+    let ticks = span(rec, from, to);
+    let first = rec.files.first().cloned().unwrap_or_default();
+    let title = format!(
+        "{}: {}",
+        rec.meta.get("robot").map_or("?", String::as_str),
+        first.display()
+    );
+    let svg = svg(&ticks, &rec.joint_names(), &title);
+    let out = output.unwrap_or_else(|| first.with_extension("svg"));
+    std::fs::write(&out, svg)
+        .map_err(|e| std::io::Error::new(e.kind(), format!("writing {}: {e}", out.display())))?;
+    Ok((out, ticks.len()))
+}
 
 /// The ticks between `from` and `to` seconds after the recording's first tick.
 pub fn span(rec: &Recording, from: Option<f64>, to: Option<f64>) -> Vec<TickRecord> {

@@ -9,10 +9,10 @@
 //! or a rotated run whose first file was removed) or has a gap (records the recorder
 //! dropped) cannot be replayed bit for bit, and `replay` says so instead of comparing.
 
-use super::recording::Recording;
 use crate::config::Config;
 use crate::contract::JointRates;
-use crate::daemon::record::{HAS_JOG, HAS_JOINT_STATE, HAS_POSE, HAS_TWIST, TickRecord};
+use crate::recording::Recording;
+use crate::recording::{HAS_JOG, HAS_JOINT_STATE, HAS_POSE, HAS_TWIST, TickRecord};
 use crate::servo::step::{Inputs, Servo};
 
 /// Why a recording cannot be replayed.
@@ -92,6 +92,43 @@ pub fn check_complete(rec: &Recording) -> Result<(), ReplayError> {
     Ok(())
 }
 
+/// The configuration `rec` was recorded with (its metadata), validated as any file is.
+pub fn recorded_config(rec: &Recording) -> Result<Config, crate::config::ConfigError> {
+    let recorded = crate::config::RecordedConfig {
+        raw_json: rec.meta.get("config_json").cloned().unwrap_or_default(),
+        urdf: rec.meta.get("urdf").cloned(),
+    };
+    let file = rec
+        .files
+        .first()
+        .map_or_else(String::new, |f| f.display().to_string());
+    Config::from_recorded(&recorded, &format!("{file} (recorded configuration)"))
+}
+
+/// `servoloop replay`: the recording in `a.files` replayed with the `given` configuration,
+/// else the recorded one; a file that ends early is said on `warn` and replayed as far as
+/// it goes. An unreadable recording is a usage error, like an unreadable configuration.
+pub fn command(
+    a: &crate::cli::args::ReplayArgs,
+    given: Option<&crate::config::ConfigSource>,
+    warn: &mut impl std::io::Write,
+) -> Result<ReplayReport, crate::cli::ToolError> {
+    use crate::cli::UsageError;
+    let rec = crate::recording::read(&a.files).map_err(|e| UsageError(e.to_string()))?;
+    for (file, why) in &rec.cut_short {
+        writeln!(
+            warn,
+            "servoloop: {} ends early ({why}): replaying what it holds",
+            file.display()
+        )?;
+    }
+    let config = match given {
+        Some(source) => Config::load(source, &crate::config::Overrides::default())?,
+        None => recorded_config(&rec)?,
+    };
+    Ok(replay(&rec, &config).map_err(|e| UsageError(e.to_string()))?)
+}
+
 /// Runs the step over `rec` with `config` and compares every output.
 pub fn replay(rec: &Recording, config: &Config) -> Result<ReplayReport, ReplayError> {
     check_complete(rec)?;
@@ -106,7 +143,7 @@ pub fn replay(rec: &Recording, config: &Config) -> Result<ReplayReport, ReplayEr
         // The loop's order within a tick: the foreign samples and the table at the
         // wake-up, then the step at its own clock reading.
         servo.reject_foreign(r.foreign, r.wake_ns);
-        if r.present & crate::daemon::record::HAS_OBSTACLES != 0 {
+        if r.present & crate::recording::HAS_OBSTACLES != 0 {
             let t = rec.tables.get(&r.tick).ok_or(ReplayError::MissingTable(r.tick))?;
             let _ = servo.offer_obstacles(&t.table, r.wake_ns);
         }

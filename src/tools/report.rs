@@ -12,6 +12,36 @@ fn joints(v: &JointVec, n: usize) -> Vec<f64> {
     v.iter().take(n).copied().collect()
 }
 
+/// `servoloop contract`: the contract's layout table as text, or as JSON with the
+/// service names of `config`'s robot.
+pub fn contract(a: &crate::cli::args::ContractArgs, config: &Config) -> String {
+    if a.json {
+        format!(
+            "{}\n",
+            crate::contract::table::contract_json(&config.robot().name)
+        )
+    } else {
+        contract_text(&crate::contract::layouts())
+    }
+}
+
+/// `servoloop analyze`: the Jacobian, its singular values and the solve at `--joints`
+/// (with `--twist` or `--wrench`), and the collision distances there; JSON or text.
+pub fn analyze(a: &crate::cli::args::AnalyzeArgs, config: &Config) -> Result<String, crate::cli::ToolError> {
+    let i = a.inputs(config)?;
+    let analysis = crate::servo::analysis::analyze(config, &i.q, i.twist.as_ref(), i.wrench.as_ref())
+        .map_err(crate::cli::ToolError::failed(
+            "solving the damped least-squares problem",
+        ))?;
+    Ok(if a.json {
+        let mut json = analysis_json(config, &i.q, &analysis);
+        json["collision"] = super::collision::analysis_json(config, &i.q);
+        format!("{json}\n")
+    } else {
+        analysis_text(config, &i.q, &analysis)
+    })
+}
+
 /// `servoloop analyze --json`: one object, SI units, radians.
 pub fn analysis_json(config: &Config, q: &JointVec, a: &Analysis) -> Value {
     let n = config.robot().dof();

@@ -249,9 +249,101 @@ pub fn unhex(s: &str) -> Option<Vec<u8>> {
         .collect()
 }
 
+/// Which way `ros2-msg` converts its lines.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Direction {
+    /// Hex CDR in, JSON out.
+    Decode,
+    /// JSON in, hex CDR out.
+    Encode,
+}
+
+/// One line converted: its output line, or why it could not be.
+pub fn convert_line(ty: &str, dir: Direction, line: &str, buf: &mut Vec<u8>) -> Result<String, String> {
+    match dir {
+        Direction::Decode => unhex(line)
+            .ok_or_else(|| "not hex".to_string())
+            .and_then(|b| decode(ty, &b).map_err(|e| e.to_string()))
+            .map(|v| v.to_string()),
+        Direction::Encode => serde_json::from_str(line)
+            .map_err(|e| e.to_string())
+            .and_then(|v| encode(ty, &v, buf).map_err(|e| e.to_string()))
+            .map(|()| hex(buf)),
+    }
+}
+
+/// Every line of `input` converted into one line of `out` (a line that does not convert
+/// becomes `{"error": ...}`, and the rest go on); how many failed.
+pub fn convert_lines(
+    ty: &str,
+    dir: Direction,
+    input: impl std::io::BufRead,
+    out: &mut impl std::io::Write,
+) -> std::io::Result<usize> {
+    let (mut failed, mut buf) = (0, Vec::new());
+    for line in input.lines() {
+        match convert_line(ty, dir, &line?, &mut buf) {
+            Ok(converted) => writeln!(out, "{converted}")?,
+            Err(e) => {
+                failed += 1;
+                writeln!(out, "{}", json!({ "error": e }))?;
+            }
+        }
+    }
+    Ok(failed)
+}
+
+/// `servoloop ros2-msg`: the type hashes as JSON with `--types`, else every line of
+/// `input` converted as `--decode` or `--encode` says; how many lines failed.
+pub fn command(
+    a: &crate::cli::args::Ros2MsgArgs,
+    input: impl std::io::BufRead,
+    out: &mut impl std::io::Write,
+) -> Result<usize, crate::cli::ToolError> {
+    if a.types {
+        writeln!(out, "{}", types_json())?;
+        return Ok(0);
+    }
+    let ty = a.msg_type.clone().unwrap_or_default();
+    if !TYPES.contains(&ty.as_str()) {
+        return Err(crate::cli::UsageError(format!("--type: {}", MsgError::Type(ty))).into());
+    }
+    let dir = if a.decode {
+        Direction::Decode
+    } else {
+        Direction::Encode
+    };
+    Ok(convert_lines(&ty, dir, input, out)?)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_line_that_does_not_convert_becomes_an_error_line_and_the_rest_go_on() {
+        let ty = Int8::TYPE;
+        let input = "{\"data\": 5}\nnot json\n{\"data\": -1}\n";
+        let mut out = Vec::new();
+        let failed = convert_lines(ty, Direction::Encode, input.as_bytes(), &mut out).unwrap();
+        assert_eq!(failed, 1);
+        let lines: Vec<String> = String::from_utf8(out)
+            .unwrap()
+            .lines()
+            .map(String::from)
+            .collect();
+        assert_eq!(lines.len(), 3);
+        assert!(lines[1].starts_with("{\"error\":"), "{}", lines[1]);
+        let mut back = Vec::new();
+        let hexes = format!("{}\nzz\n{}\n", lines[0], lines[2]);
+        let failed = convert_lines(ty, Direction::Decode, hexes.as_bytes(), &mut back).unwrap();
+        assert_eq!(failed, 1);
+        let back = String::from_utf8(back).unwrap();
+        let back: Vec<&str> = back.lines().collect();
+        assert_eq!(back[0], "{\"data\":5}");
+        assert_eq!(back[1], "{\"error\":\"not hex\"}");
+        assert_eq!(back[2], "{\"data\":-1}");
+    }
 
     #[test]
     fn json_survives_cdr_for_every_type() {

@@ -54,6 +54,19 @@ impl SendCommand {
     }
 }
 
+/// `servoloop send`: `cmd` at `--rate` to the robot `config` names for `--duration`
+/// (default: until `shutdown`); how many commands went out.
+pub fn command(
+    a: &crate::cli::args::SendArgs,
+    config: &crate::config::Config,
+    cmd: &SendCommand,
+    shutdown: &AtomicBool,
+) -> Result<u64, IpcError> {
+    let duration = a.duration.map(Duration::from_secs_f64);
+    let prefix = a.ipc.iceoryx_prefix.as_deref();
+    run(&config.robot().name, prefix, cmd, a.rate, duration, shutdown)
+}
+
 /// Publishes `cmd` at `rate_hz` until `shutdown` or `duration`. Returns messages sent.
 pub fn run(
     robot: &str,

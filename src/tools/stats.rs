@@ -3,7 +3,7 @@
 
 use crate::config::LoopMode;
 use crate::contract::{SEVERITY_ORDER, ServoStatus, StatusCode, WAKE_STATE_AS_TRIGGERED};
-use crate::daemon::latency::LATENCY_NAMES;
+use crate::histograms::latency::LATENCY_NAMES;
 use crate::ipc::{ClientPorts, IpcError, receive_newest};
 use crate::tools::report::{latency_header, latency_row};
 use std::fmt::Write as _;
@@ -130,6 +130,30 @@ pub enum StatsError {
     Ipc(#[from] IpcError),
     #[error("writing to standard output: {0}")]
     Output(#[from] std::io::Error),
+}
+
+/// `servoloop stats`: the status line (or `/metrics` with `--prometheus`) of the robot
+/// `config` names until `shutdown`.
+pub fn command(
+    a: &crate::cli::args::StatsArgs,
+    config: &crate::config::Config,
+    shutdown: &AtomicBool,
+) -> Result<(), crate::cli::ToolError> {
+    use crate::cli::ToolError;
+    let (robot, prefix) = (&config.robot().name, a.ipc.iceoryx_prefix.as_deref());
+    match a.prometheus {
+        Some(addr) => super::metrics::serve(robot, prefix, &addr.to_string(), shutdown)
+            .map_err(ToolError::failed("stats --prometheus")),
+        None => run(
+            robot,
+            prefix,
+            a.once,
+            a.json,
+            Duration::from_secs_f64(a.interval),
+            shutdown,
+        )
+        .map_err(ToolError::failed("stats")),
+    }
 }
 
 pub fn run(

@@ -6,7 +6,7 @@
 
 use crate::common::ipc::{PrefixGuard, unique_prefix};
 use crate::common::spawn;
-use servoloop::daemon::histlog::{hgrm_counts, read_interval_log};
+use servoloop::histograms::log::{hgrm_counts, read_interval_log};
 use servoloop::ipc::{ClientPorts, receive_newest};
 use std::time::{Duration, Instant};
 

@@ -7,12 +7,12 @@
 use crate::bridge_remote::{Remote, bridge, counter, eventually, example, free_port};
 use crate::common::ipc::{PrefixGuard, unique_prefix};
 use crate::common::spawn;
+use servoloop::bridge::key;
 use servoloop::contract::{
     CONTRACT_VERSION, JointJogCommand, JointRates, JointState, ObstacleEntry, ObstacleTable, ServoStatus,
     StatusCode, TwistCommand, TwistFrame,
 };
 use servoloop::ipc::{ClientPorts, receive_each};
-use servoloop::tools::bridge::key;
 use servoloop::tools::child::Child;
 use std::collections::BTreeMap;
 use std::sync::Arc;

@@ -5,8 +5,8 @@
 #![allow(dead_code)] // each binary uses its own part
 
 use crate::common::spawn;
+use servoloop::bridge::{key, native::encoding_of, stats_key};
 use servoloop::contract::{CONTRACT_VERSION, WirePayload, payload_bytes, payload_from_bytes};
-use servoloop::tools::bridge::{key, session::encoding_of, stats_key};
 use servoloop::tools::child::Child;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};

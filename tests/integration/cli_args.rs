@@ -277,14 +277,16 @@ fn bridge_args_round_trip_through_the_parser() {
 
 #[test]
 fn egm_and_rsi_args_round_trip_through_the_parser() {
+    use servoloop::cli::adapters::ToolRtArgs;
     use servoloop::cli::args::{AdapterArgs, EgmArgs, IpcArgs, RsiArgs};
-    use servoloop::cli::interface::ToolRtArgs;
     let adapter = AdapterArgs {
         ipc: IpcArgs {
             robot: Some("cell1".into()),
             iceoryx_prefix: Some("p_".into()),
         },
         listen: Some("127.0.0.1:16510".parse().unwrap()),
+        controller: Some(servoloop::cli::adapters::controller_addr("192.168.125.1:6511").unwrap()),
+        session_timeout: Some(0.5),
         answer_timeout: Some(0.003),
         answer_spin: Some(0.0002),
         duration: Some(1.5),
@@ -298,8 +300,12 @@ fn egm_and_rsi_args_round_trip_through_the_parser() {
         cycle: 0.012,
     };
     assert_eq!(parse_back(None, &egm).command, Command::Egm(egm));
+    // A controller named by its address alone (any source port), IPv6 too.
     let rsi = RsiArgs {
-        adapter,
+        adapter: AdapterArgs {
+            controller: Some(servoloop::cli::adapters::controller_addr("fe80::1").unwrap()),
+            ..adapter
+        },
         cycle: 0.012,
     };
     assert_eq!(parse_back(None, &rsi).command, Command::Rsi(rsi));

@@ -424,7 +424,7 @@ fn the_loop_thread_does_no_io_with_the_default_options() {
 fn the_loop_thread_does_no_io_while_every_tick_is_recorded() {
     let dir = std::env::temp_dir().join(format!("servoloop-loopio-rec-{}", std::process::id()));
     loop_thread_io_check("loopiorec", &["--record".into(), dir.display().to_string()]);
-    let rec = servoloop::tools::recording::read(std::slice::from_ref(&dir)).unwrap();
+    let rec = servoloop::recording::read(std::slice::from_ref(&dir)).unwrap();
     assert!(rec.ticks.len() > 10_000, "{} ticks recorded", rec.ticks.len());
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -469,7 +469,7 @@ fn loop_thread_io_check(tag: &str, extra: &[String]) {
         out.stderr
     );
     let log =
-        servoloop::daemon::histlog::read_interval_log(&std::fs::read(dir.join("servoloop.hlog")).unwrap())
+        servoloop::histograms::log::read_interval_log(&std::fs::read(dir.join("servoloop.hlog")).unwrap())
             .unwrap();
     assert!(log.len() >= 4, "interval log entries: {}", log.len());
     assert_eq!(after, before, "loop thread (syscr, syscw) before and after 12 s");

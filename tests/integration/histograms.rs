@@ -3,11 +3,11 @@
 //! `joint_state_seq` when samples are dropped, `servoloop stats` and `servoloop bench`.
 
 use crate::common::ipc::{Client, Daemon, PrefixGuard, unique_prefix};
-use servoloop::daemon::histlog::{
+use servoloop::histograms::latency::{LATENCY_NAMES, LatencySet, new_histogram};
+use servoloop::histograms::log::{
     DEFAULT_LOG_MAX_BYTES, HistogramFiles, INTERVAL_LOG, INTERVAL_LOG_ROTATED, hgrm_counts,
     read_interval_log, write_hgrm,
 };
-use servoloop::daemon::latency::{LATENCY_NAMES, LatencySet, new_histogram};
 use servoloop::tools::sim::RoundTrip;
 use std::time::Duration;
 
@@ -138,7 +138,7 @@ fn daemon_histogram_files_agree_with_its_status() {
     c.poll();
     let status = c.last_status.expect("final status");
     let log = read_interval_log(&std::fs::read(dir.0.join("servoloop.hlog")).unwrap()).unwrap();
-    for (i, name) in servoloop::daemon::latency::LATENCY_NAMES.iter().enumerate() {
+    for (i, name) in servoloop::histograms::latency::LATENCY_NAMES.iter().enumerate() {
         let text = std::fs::read_to_string(dir.0.join(format!("{name}.hgrm"))).unwrap();
         let (total, last_row) = hgrm_counts(&text).unwrap();
         assert_eq!(total, last_row, "{name}");

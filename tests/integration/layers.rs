@@ -7,7 +7,7 @@ use std::path::Path;
 /// The library's top-level modules, lowest layer first: each may import only modules
 /// before it. Mirrors ARCHITECTURE.md's picture (`sys` and `ipc` share a row there; `sys`
 /// comes first because `ipc` uses its clock).
-const LAYERS: &[&str] = &[
+pub(crate) const LAYERS: &[&str] = &[
     "kinematics",
     "solver",
     "collision",
@@ -17,12 +17,16 @@ const LAYERS: &[&str] = &[
     "servo",
     "sys",
     "ipc",
+    "histograms",
+    "recording",
     "daemon",
     "cli",
+    "adapters",
+    "bridge",
     "tools",
 ];
 
-fn sources(dir: &Path, out: &mut Vec<std::path::PathBuf>) {
+pub(crate) fn sources(dir: &Path, out: &mut Vec<std::path::PathBuf>) {
     for e in std::fs::read_dir(dir).unwrap().flatten() {
         let p = e.path();
         if p.is_dir() {

@@ -211,7 +211,7 @@ fn the_black_box_is_written_when_the_joint_state_goes_stale_and_on_sigusr1() {
         "{}",
         out.stderr
     );
-    let rec = servoloop::tools::recording::read(&files[..1]).unwrap();
+    let rec = servoloop::recording::read(&files[..1]).unwrap();
     assert!(rec.cut_short.is_empty(), "{:?}", rec.cut_short);
     assert_eq!(rec.meta["kind"], "black_box");
     // The last 2 s at 1 kHz: the window full (the run was longer than it).
@@ -263,7 +263,7 @@ fn a_rotated_recording_keeps_its_directory_within_the_bound() {
         if rss_early.is_none() && start.elapsed() > Duration::from_secs(4) {
             rss_early = Some(rss_kib(daemon.id()));
         }
-        let listed = servoloop::daemon::record::file::recordings(&rec, "servoloop-").unwrap_or_default();
+        let listed = servoloop::recording::file::recordings(&rec, "servoloop-").unwrap_or_default();
         most = most.max(listed.iter().map(|(_, n)| n).sum());
         names.extend(listed.into_iter().map(|(p, _)| p));
     }
@@ -286,7 +286,7 @@ fn a_rotated_recording_keeps_its_directory_within_the_bound() {
         rss_late < early + 4096,
         "RSS {early} KiB at 4 s, {rss_late} KiB at 12 s"
     );
-    let left = servoloop::daemon::record::file::recordings(&rec, "servoloop-").unwrap();
+    let left = servoloop::recording::file::recordings(&rec, "servoloop-").unwrap();
     assert!(
         names.len() >= 5,
         "only {} files in 12 s: no rotation to test",
@@ -302,7 +302,7 @@ fn a_rotated_recording_keeps_its_directory_within_the_bound() {
     );
     // Every file left is complete and readable.
     for (p, _) in &left {
-        let r = servoloop::tools::recording::read(std::slice::from_ref(p)).unwrap();
+        let r = servoloop::recording::read(std::slice::from_ref(p)).unwrap();
         assert!(r.cut_short.is_empty() && !r.ticks.is_empty(), "{}", p.display());
     }
     // The oldest were removed, so the run's first tick is gone: replay says so.
@@ -455,7 +455,7 @@ fn a_daemon_dropped_without_finish_still_closes_its_recording() {
     // with its summary, as at a normal stop.
     let start = Instant::now();
     loop {
-        let rec = servoloop::tools::recording::read(std::slice::from_ref(&dir.0));
+        let rec = servoloop::recording::read(std::slice::from_ref(&dir.0));
         if let Ok(rec) = &rec
             && rec.cut_short.is_empty()
             && rec.ticks.len() == 200

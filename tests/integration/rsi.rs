@@ -134,7 +134,7 @@ fn a_dead_adapter_stops_the_kuka_after_its_timeout_and_a_dead_daemon_does_not() 
     assert_eq!(e["stops"], 1, "{e}");
     assert_eq!(
         e["stop_message"].as_str(),
-        Some(servoloop::tools::rsi::emulator::TIMEOUT_MESSAGE),
+        Some(servoloop::tools::emulate::rsi::TIMEOUT_MESSAGE),
         "{e}"
     );
     // The stop came after exactly 50 late packets in a row, and before the 5 s were up:

@@ -8,9 +8,9 @@
 //! a second; the loop reads the result from [`RecorderShared`] into the status.
 
 use super::blackbox::{Reason, Trigger, Window};
-use super::file::{McapFile, RecordError, Rotation};
-use super::messages::Encoder;
 use super::{RecordRx, TableRecord, TickRecord};
+use crate::recording::file::{McapFile, RecordError, Rotation};
+use crate::recording::messages::Encoder;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -255,7 +255,7 @@ impl Worker {
         loop {
             let stopping = self.shared.stop.load(Ordering::Acquire);
             while let Ok(r) = rx.ticks.pop() {
-                let table = if r.present & super::HAS_OBSTACLES != 0 {
+                let table = if r.present & crate::recording::HAS_OBSTACLES != 0 {
                     take_table(&mut rx, r.tick)
                 } else {
                     None
@@ -290,8 +290,8 @@ impl Worker {
         self.dropped = r.dropped_before;
         let js = &r.joint_state;
         let dof = self.dof;
-        let state =
-            (r.present & super::HAS_JOINT_STATE != 0).then(|| (js.seq, js.stamp_ns, &js.position[..dof]));
+        let state = (r.present & crate::recording::HAS_JOINT_STATE != 0)
+            .then(|| (js.seq, js.stamp_ns, &js.position[..dof]));
         self.lag.push(state, &r.rates.velocity[..dof]);
         match &self.mode {
             RecorderMode::Files(rot) => {
@@ -428,7 +428,7 @@ impl Worker {
                 total_max_bytes: 0,
                 prefix: format!("{}blackbox-", self.meta.get("robot").map_or("", |s| s.as_str())),
             };
-            let existing = super::file::recordings(&dir, &rot.prefix).map_err(io)?;
+            let existing = crate::recording::file::recordings(&dir, &rot.prefix).map_err(io)?;
             for (p, _) in existing
                 .iter()
                 .take((existing.len() + 1).saturating_sub(BLACK_BOX_FILES))

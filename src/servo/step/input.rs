@@ -56,7 +56,10 @@ impl Servo {
         }
     }
 
-    pub(super) fn check_joint_state(&self, js: &JointState, now_ns: u64) -> Result<(), RejectReason> {
+    /// The step's check of a joint state received at `now_ns`: what a robot adapter
+    /// applies before it publishes one, so a state the daemon would reject is refused at
+    /// once instead of waiting for an answer that will not come.
+    pub fn check_joint_state(&self, js: &JointState, now_ns: u64) -> Result<(), RejectReason> {
         if !js
             .position
             .iter()

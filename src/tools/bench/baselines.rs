@@ -6,7 +6,7 @@ use super::{BenchError, BenchOptions};
 use crate::cli::args::BenchPongArgs;
 use crate::cli::argv::argv;
 use crate::contract::JointState;
-use crate::daemon::latency::new_histogram;
+use crate::histograms::latency::new_histogram;
 use crate::ipc::{self, receive_newest};
 use crate::sys::clock::{Ticker, monotonic_ns};
 use crate::tools::child::Child;

@@ -22,6 +22,7 @@
 
 use super::pacing::{answered_round_trips, paced_round_trips, warm_up};
 use super::{BenchError, BenchOptions, udp_pingpong};
+use crate::bridge::native::encoding_of;
 use crate::cli::args::{BenchPongArgs, BridgeArgs, IpcArgs, RunArgs, SimArgs};
 use crate::cli::argv::argv;
 use crate::config::ConfigSource;
@@ -29,9 +30,8 @@ use crate::contract::{
     CONTRACT_VERSION, JointRates, LatencySummary, TOPIC_JOINT_RATES, TOPIC_TWIST_COMMAND, TwistCommand,
     TwistFrame, payload_bytes, payload_from_bytes,
 };
-use crate::daemon::latency::summarize;
+use crate::histograms::latency::summarize;
 use crate::ipc::{self, ClientPorts, monotonic_ns};
-use crate::tools::bridge::session::encoding_of;
 use crate::tools::child::Child;
 use hdrhistogram::Histogram;
 use std::collections::BTreeMap;
@@ -221,7 +221,7 @@ impl Remote {
         let (session, endpoint) = loopback_session()?;
         let (tx, answers) = channel();
         let sub = session
-            .declare_subscriber(crate::tools::bridge::key(robot, TOPIC_JOINT_RATES))
+            .declare_subscriber(crate::bridge::key(robot, TOPIC_JOINT_RATES))
             .callback(move |s| {
                 let now = monotonic_ns();
                 if let Some(r) = payload_from_bytes::<JointRates>(&s.payload().to_bytes()) {
@@ -243,7 +243,7 @@ impl Remote {
         let cmd = still_twist(seq);
         self.session
             .put(
-                crate::tools::bridge::key(&self.robot, TOPIC_TWIST_COMMAND),
+                crate::bridge::key(&self.robot, TOPIC_TWIST_COMMAND),
                 payload_bytes(&cmd).to_vec(),
             )
             .encoding(encoding_of::<TwistCommand>())
@@ -350,14 +350,14 @@ pub fn pong_zenoh(endpoint: &str, shutdown: &AtomicBool) -> Result<(), BenchErro
     }
     let session = zenoh::open(c).wait().map_err(|e| failed("zenoh session", e))?;
     let rates = session
-        .declare_publisher(crate::tools::bridge::key(PONG_ROBOT, TOPIC_JOINT_RATES))
+        .declare_publisher(crate::bridge::key(PONG_ROBOT, TOPIC_JOINT_RATES))
         .encoding(encoding_of::<JointRates>())
         .express(true)
         .wait()
         .map_err(|e| failed("zenoh publisher", e))?;
     let answering = session.clone();
     let _sub = session
-        .declare_subscriber(crate::tools::bridge::key(PONG_ROBOT, TOPIC_TWIST_COMMAND))
+        .declare_subscriber(crate::bridge::key(PONG_ROBOT, TOPIC_TWIST_COMMAND))
         .callback(move |s| {
             if let Some(t) = payload_from_bytes::<TwistCommand>(&s.payload().to_bytes()) {
                 let r = JointRates {
@@ -369,7 +369,7 @@ pub fn pong_zenoh(endpoint: &str, shutdown: &AtomicBool) -> Result<(), BenchErro
                 };
                 let _ = rates
                     .put(payload_bytes(&r).to_vec())
-                    .attachment(crate::tools::bridge::version_attachment().to_vec())
+                    .attachment(crate::bridge::version_attachment().to_vec())
                     .timestamp(answering.new_timestamp())
                     .wait();
             }

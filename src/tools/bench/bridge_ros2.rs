@@ -70,7 +70,7 @@ impl RosRemote {
         encode_into(
             &TwistStamped {
                 header: Header {
-                    frame_id: crate::tools::bridge::ros2::DH_BASE_FRAME,
+                    frame_id: crate::bridge::ros2::DH_BASE_FRAME,
                     ..Default::default()
                 },
                 linear: [seq as f64, 0.0, 0.0],

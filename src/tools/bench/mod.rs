@@ -12,14 +12,14 @@
 //! 3. One table (text or JSON), `.hgrm` files, and an SVG plot ([`plot`]) of the
 //!    percentile distributions on log scales.
 
+#[cfg(any(feature = "egm", feature = "rsi"))]
+pub mod adapters;
 mod arms;
 mod baselines;
 #[cfg(feature = "zenoh")]
 pub mod bridge;
 #[cfg(feature = "zenoh")]
 pub mod bridge_ros2;
-#[cfg(any(feature = "egm", feature = "rsi"))]
-pub mod interface;
 mod load;
 mod modes;
 #[cfg(feature = "zenoh")]
@@ -34,8 +34,8 @@ pub use baselines::{pong_iceoryx, pong_udp, relay_udp, timer_floor, udp_pingpong
 use crate::cli::args::BenchArgs;
 use crate::config::{Config, ConfigSource, LoopMode};
 use crate::contract::{LatencySummary, ServoStatus};
-use crate::daemon::histlog::{NS_PER_US, read_interval_log, write_hgrm};
-use crate::daemon::latency::{LATENCY_NAMES, new_histogram, summarize};
+use crate::histograms::latency::{LATENCY_NAMES, new_histogram, summarize};
+use crate::histograms::log::{NS_PER_US, read_interval_log, write_hgrm};
 use crate::ipc::IpcError;
 use crate::tools::sim::{AnswerTally, SimSummary};
 use hdrhistogram::Histogram;
@@ -153,6 +153,29 @@ pub fn pingpong_floor(
 /// The simulator's SCHED_FIFO priority under `--load` unless given: below the daemon's
 /// shipped 80, above every normal task.
 pub const SIM_FIFO_UNDER_LOAD: i64 = 70;
+
+/// `servoloop bench-pong`: the far end of one baseline (Zenoh, a UDP relay into the
+/// robot's services, UDP, or iceoryx2) until `shutdown`.
+pub fn pong(
+    a: &crate::cli::args::BenchPongArgs,
+    shutdown: &std::sync::atomic::AtomicBool,
+) -> Result<(), BenchError> {
+    let _ = crate::sys::rt::apply(&crate::sys::rt::RtOptions::tool_fifo(a.cpu, a.fifo_priority));
+    if let Some(endpoint) = &a.zenoh {
+        #[cfg(feature = "zenoh")]
+        return bridge::pong_zenoh(endpoint, shutdown);
+        #[cfg(not(feature = "zenoh"))]
+        return Err(BenchError::Failed(format!(
+            "bench-pong --zenoh {endpoint}: this build has no Zenoh (build with --features zenoh)"
+        )));
+    }
+    let prefix = a.iceoryx_prefix.as_deref();
+    match (a.udp, &a.relay) {
+        (Some(port), Some(robot)) => relay_udp(port, prefix, robot, shutdown),
+        (Some(port), None) => pong_udp(port, shutdown),
+        (None, _) => pong_iceoryx(prefix.unwrap_or("slbenchpong_"), a.polling, shutdown),
+    }
+}
 
 #[derive(Debug, thiserror::Error)]
 pub enum BenchError {

@@ -2,7 +2,7 @@
 //! command a period, each timed from its send to its answer, given up after 100 ms.
 
 use super::BenchError;
-use crate::daemon::latency::new_histogram;
+use crate::histograms::latency::new_histogram;
 use crate::ipc::monotonic_ns;
 use hdrhistogram::Histogram;
 use std::sync::mpsc::Receiver;

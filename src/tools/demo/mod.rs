@@ -7,14 +7,14 @@
 //! Beside the contract it reads one thing: the simulator's `--summary-json` line
 //! (`tools::sim::SimSummary`, documented in docs/benchmarks.md).
 
+mod adapters;
 mod cell;
-mod interface;
 mod lag_model;
 mod recorder;
 mod report;
 
+pub use adapters::InterfaceReport;
 pub use cell::{ObstacleReport, VIOLATION_TOL_M};
-pub use interface::InterfaceReport;
 pub use report::{DemoReport, SegmentReport};
 
 use crate::cli::args::{DemoArgs, IpcArgs, RunArgs, SimArgs, SimRobotArgs};
@@ -51,7 +51,7 @@ pub struct DemoOptions {
     /// The daemon records here; the demo replays and plots the recording.
     pub record: Option<std::path::PathBuf>,
     /// Through a robot interface's adapter and emulator instead of the simulator.
-    pub interface: Option<crate::cli::interface::Interface>,
+    pub interface: Option<crate::cli::adapters::Interface>,
 }
 
 impl DemoOptions {
@@ -109,7 +109,8 @@ pub fn run(config: &Config, opts: &DemoOptions) -> Result<DemoReport, DemoError>
 
 /// The demo's recording replayed through this binary's step and drawn.
 fn recorded(dir: &std::path::Path) -> report::RecordingReport {
-    use crate::tools::{plot, recording, replay};
+    use crate::recording;
+    use crate::tools::{plot, replay};
     let mut out = report::RecordingReport {
         dir: dir.display().to_string(),
         ..report::RecordingReport::default()
@@ -304,7 +305,7 @@ fn run_on_prefix(config: &Config, opts: &DemoOptions, prefix: &str) -> Result<De
         None => children.push(Some(spawn("the simulator", argv(cfg_path, &sargs))?)),
         Some(iface) => {
             let (adapter, emulator) =
-                interface::spawn_children(config, opts, iface, prefix, initial_joints(config, opts))?;
+                adapters::spawn_children(config, opts, iface, prefix, initial_joints(config, opts))?;
             children.push(Some(adapter));
             children.push(Some(emulator));
         }
@@ -357,7 +358,7 @@ fn finish_interface(
     mut rec: Recorder,
     daemon: Child,
     rest: Vec<Child>,
-    iface: crate::cli::interface::Interface,
+    iface: crate::cli::adapters::Interface,
 ) -> Result<DemoReport, DemoError> {
     let mut rest = rest.into_iter();
     let (adapter, emulator) = (
@@ -381,7 +382,7 @@ fn finish_interface(
     }
     rec.sim_expected = false;
     let mut report = rec.finish(None);
-    let (r, failures) = interface::report(iface, &aout.stdout, &eout.stdout);
+    let (r, failures) = adapters::report(iface, &aout.stdout, &eout.stdout);
     report.failures.extend(failures);
     report.interface = Some(r);
     finish_report(config, prefix, &mut report);

@@ -4,7 +4,7 @@ use super::SETTLE_S;
 use super::report::{DemoReport, PoseReport, SegmentReport};
 use crate::config::Config;
 use crate::contract::{JointRates, JointState, ServoStatus, StatusCode, TwistFrame};
-use crate::daemon::latency::LATENCY_NAMES;
+use crate::histograms::latency::LATENCY_NAMES;
 use crate::kinematics::{JointVec, Twist, tool_twist_to_base};
 use crate::tools::scenario::{Command, Scenario, SegmentKind};
 use crate::tools::sim::SimSummary;

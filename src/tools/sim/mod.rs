@@ -212,7 +212,7 @@ impl RoundTrip {
 
 /// `DIR/round_trip.hgrm`, read back by `bench`.
 fn write_round_trip(dir: &std::path::Path, h: &hdrhistogram::Histogram<u64>) -> std::io::Result<()> {
-    use crate::daemon::histlog::{NS_PER_US, write_hgrm};
+    use crate::histograms::log::{NS_PER_US, write_hgrm};
     std::fs::create_dir_all(dir)?;
     let mut f = std::fs::File::create(dir.join("round_trip.hgrm"))?;
     write_hgrm(&mut f, h, NS_PER_US)
@@ -326,7 +326,7 @@ impl<'a> SimLoop<'a> {
             ports,
             model: SimModel::new(config, opts.initial, opts.lag, delay_ticks),
             noise: Noise(opts.seed),
-            round_trip: crate::daemon::latency::new_histogram(),
+            round_trip: crate::histograms::latency::new_histogram(),
             summary: SimSummary::default(),
             n: config.robot().dof(),
             period_ns,
@@ -480,7 +480,7 @@ impl<'a> SimLoop<'a> {
         summary.violations = self.model.violations.clone();
         summary.final_joints = self.model.q.iter().take(n).copied().collect();
         summary.max_jerk = self.model.max_jerk.iter().take(n).copied().collect();
-        summary.round_trip = crate::daemon::latency::summarize(&self.round_trip);
+        summary.round_trip = crate::histograms::latency::summarize(&self.round_trip);
         summary.answers = self.matcher.tally();
         summary.franka = self.franka.as_ref().map(|f| f.counts);
         if let Some(dir) = &self.opts.histogram_dir {

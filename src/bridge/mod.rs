@@ -14,14 +14,12 @@
 //!   and ignored.
 //!
 //! This module is the part without Zenoh (options, the inbound gate, the counters), so it
-//! is built and tested in the default build too; the sessions are in `session.rs`, behind
-//! the `zenoh` feature.
+//! is built and tested in the default build too; the sessions are in [`native`] and
+//! `ros2/session.rs`, behind the `zenoh` feature.
 
+#[cfg(feature = "zenoh")]
+pub mod native;
 pub mod ros2;
-#[cfg(feature = "zenoh")]
-pub mod ros2_session;
-#[cfg(feature = "zenoh")]
-pub mod session;
 
 use crate::contract::{CONTRACT_VERSION, Channel};
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -352,6 +350,29 @@ impl StreamState {
         self.seen += 1;
         ((self.seen - 1).is_multiple_of(decimate.max(1)), missed)
     }
+}
+
+/// `servoloop bridge`: the robots on Zenoh (`--ros2`: one robot as a ROS 2 node, with
+/// the configuration `source` names) until `shutdown`; each robot's counters as one JSON
+/// line. The caller installs the signal handlers. A Zenoh configuration or exposure error is a usage error, like any bad argument.
+#[cfg(feature = "zenoh")]
+pub fn command(
+    a: &crate::cli::args::BridgeArgs,
+    source: &crate::config::ConfigSource,
+    shutdown: &std::sync::atomic::AtomicBool,
+) -> Result<Vec<String>, crate::cli::ToolError> {
+    use crate::cli::{ToolError, UsageError};
+    let kind = |e: native::BridgeError| match e {
+        native::BridgeError::Config { .. } => ToolError::Usage(UsageError(e.to_string())),
+        e => ToolError::failed("bridge")(e),
+    };
+    if a.ros2.ros2 {
+        let config = crate::config::Config::load(source, &crate::config::Overrides::default())?;
+        let o = ros2::Ros2Options::new(a, &config).map_err(UsageError)?;
+        return Ok(vec![ros2::session::run(&o, shutdown).map_err(kind)?.to_string()]);
+    }
+    let served = native::run(&BridgeOptions::new(a), shutdown).map_err(kind)?;
+    Ok(served.iter().map(|(_, counters)| counters.to_string()).collect())
 }
 
 #[cfg(test)]

@@ -53,15 +53,61 @@ pub struct ToolRtArgs {
     pub fifo_priority: Option<i64>,
 }
 
+/// The controller an adapter answers (`--controller`): its IP address, and its port when
+/// given (any port otherwise: a controller may send from an ephemeral one).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ControllerAddr {
+    pub ip: std::net::IpAddr,
+    pub port: Option<u16>,
+}
+
+impl ControllerAddr {
+    /// Whether a datagram from `from` may be the controller's.
+    pub fn admits(&self, from: std::net::SocketAddr) -> bool {
+        from.ip() == self.ip && self.port.is_none_or(|p| p == from.port())
+    }
+}
+
+impl std::fmt::Display for ControllerAddr {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.port {
+            Some(p) => std::net::SocketAddr::new(self.ip, p).fmt(f),
+            None => self.ip.fmt(f),
+        }
+    }
+}
+
+/// `--controller`: an IP address or a socket address (`[v6]:port` for IPv6).
+pub fn controller_addr(s: &str) -> Result<ControllerAddr, String> {
+    if let Ok(a) = s.parse::<std::net::SocketAddr>() {
+        return Ok(ControllerAddr {
+            ip: a.ip(),
+            port: Some(a.port()),
+        });
+    }
+    s.parse::<std::net::IpAddr>()
+        .map(|ip| ControllerAddr { ip, port: None })
+        .map_err(|_| format!("expected an IP address or IP:PORT, got {s:?}"))
+}
+
 /// What every adapter takes beside its cycle.
 #[derive(Args, Debug, Clone, Default, PartialEq)]
 pub struct AdapterArgs {
     #[command(flatten)]
     pub ipc: IpcArgs,
-    /// Where the controller's messages come (this host and port); default 0.0.0.0 and
-    /// the interface's port (EGM 6510, RSI 59152).
+    /// Where the controller's messages come (this host's address and port); default
+    /// 127.0.0.1 and the interface's port (EGM 6510, RSI 59152). On the controller's
+    /// network, name this host's address on it (not 0.0.0.0) and `--controller`.
     #[arg(long, value_name = "ADDR:PORT")]
     pub listen: Option<std::net::SocketAddr>,
+    /// The robot controller's address (IP, or IP:PORT): datagrams from anywhere else are
+    /// dropped unread and counted (`strangers`). Required unless `--listen` is loopback.
+    #[arg(long, value_name = "IP[:PORT]", value_parser = controller_addr)]
+    pub controller: Option<ControllerAddr>,
+    /// How long the session's controller may be silent before another sender (one that
+    /// `--controller` admits) may open a new session (s); default 1.
+    #[arg(long, value_name = "S", value_parser = positive_seconds)]
+    pub session_timeout: Option<f64>,
     /// The longest wait for the daemon's answer before a reply without motion (s); half a
     /// cycle by default, which keeps every reply within the cycle.
     #[arg(long, value_name = "S", value_parser = positive_seconds)]

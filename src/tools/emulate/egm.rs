@@ -15,13 +15,13 @@
 //! EGMRunJoint). Late replies (for an older message), missing ones, violations and stops
 //! are counted and printed as JSON at exit.
 
-use super::wire::{
+use crate::adapters::egm::wire::{
     EgmFeedBack, EgmHeader, EgmJoints, EgmMciState, EgmMotorState, EgmPlanned, EgmRapidCtrlExecState,
     EgmRobot, EgmSensor, MciStateType, MessageType, MotorStateType, RapidCtrlExecStateType,
 };
 use crate::ipc::monotonic_ns;
-pub use crate::tools::interface::motion::Lag;
-use crate::tools::interface::motion::{Motion, recv_until, start_and_limits};
+pub use crate::tools::emulate::motion::Lag;
+use crate::tools::emulate::motion::{Motion, recv_until, start_and_limits};
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
@@ -97,7 +97,9 @@ pub struct EmulatorReport {
     pub final_deg: Vec<f64>,
 }
 
-fn robot_message(seqno: u32, tm: u32, q: &[f64]) -> EgmRobot {
+/// A controller's message: header, feedback and planned joints `q` (deg), motors on, EGM
+/// running.
+pub fn robot_message(seqno: u32, tm: u32, q: &[f64]) -> EgmRobot {
     let joints = || EgmJoints { joints: q.to_vec() };
     EgmRobot {
         header: Some(EgmHeader {

@@ -5,9 +5,9 @@
 //! published into the robot's local services from Zenoh's callback threads; the
 //! outbound loop runs on the calling thread, woken by the rates event.
 
-use super::ros2::{self as map, Reject, Ros2Options};
-use super::session::{self, BridgeError, CommandPorts, SharedNode, zenoh_err};
-use super::{Arrival, Counters, InboundGate, StreamState, Verdict};
+use super::{self as map, Reject, Ros2Options};
+use crate::bridge::native::{self as session, BridgeError, CommandPorts, SharedNode, zenoh_err};
+use crate::bridge::{Arrival, Counters, InboundGate, StreamState, Verdict};
 use crate::contract::{
     Channel, JointRates, JointState, ServoStatus, TOPIC_JOINT_RATES, TOPIC_JOINT_STATE, TOPIC_STATUS,
 };
@@ -281,7 +281,7 @@ pub fn run(o: &Ros2Options, shutdown: &AtomicBool) -> Result<serde_json::Value, 
         counters: counters.clone(),
     };
     let z_stats = z
-        .declare_publisher(super::stats_key(&o.robot))
+        .declare_publisher(crate::bridge::stats_key(&o.robot))
         .encoding(Encoding::APPLICATION_JSON)
         .wait()
         .map_err(|e| zenoh_err("declaring the stats key", e))?;

@@ -15,13 +15,11 @@
 //! ```
 //!
 //! This module is the wire format without sockets (pure, as a [`Protocol`]); the UDP
-//! loop is `tools::interface::adapter`, shared with EGM; `emulator.rs` is the robot side.
+//! loop is `adapters::udp`, shared with EGM; `tools::emulate::rsi` is the robot side.
 
-pub mod emulator;
-
+pub use crate::adapters::{Protocol, Reject, Sample};
 use crate::config::{JointMap, RSI_AXES, RsiSettings};
 use crate::contract::{JointRates, MAX_JOINTS};
-pub use crate::tools::interface::{Protocol, Reject, Sample};
 use quick_xml::events::Event;
 use std::cell::Cell;
 use std::fmt::Write as _;
@@ -91,6 +89,17 @@ impl Protocol for Rsi {
     }
     fn counts(&self) -> Vec<(&'static str, u64)> {
         vec![("clamped_corrections", self.clamped.get())]
+    }
+}
+
+impl Rsi {
+    /// The configuration's `[rsi]` at `cycle_s`, corrections bounded by the joints'
+    /// velocity limits.
+    pub fn from_config(config: &crate::config::Config, cycle_s: f64) -> Result<Self, crate::cli::UsageError> {
+        let limits: Vec<f64> = (0..config.robot().dof())
+            .map(|i| config.robot().limits.velocity[i])
+            .collect();
+        Ok(Self::new(settings(config)?.clone(), cycle_s, &limits))
     }
 }
 

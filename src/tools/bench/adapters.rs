@@ -18,12 +18,12 @@
 //! the cycle.
 
 use super::{BenchError, BenchOptions, udp_pingpong};
+use crate::cli::adapters::Interface;
 use crate::cli::args::{AdapterArgs, IpcArgs, RunArgs};
 use crate::cli::argv::argv;
-use crate::cli::interface::Interface;
 use crate::config::{Config, ConfigSource, LoopMode};
 use crate::contract::LatencySummary;
-use crate::daemon::latency::{new_histogram, summarize};
+use crate::histograms::latency::{new_histogram, summarize};
 use crate::ipc::{self, ClientPorts, monotonic_ns};
 use crate::tools::child::Child;
 use std::collections::BTreeMap;
@@ -49,7 +49,7 @@ impl Wire {
         match self.iface {
             #[cfg(feature = "egm")]
             Interface::Egm => {
-                use crate::tools::egm::wire::{EgmFeedBack, EgmHeader, EgmJoints, EgmRobot, MessageType};
+                use crate::adapters::egm::wire::{EgmFeedBack, EgmHeader, EgmJoints, EgmRobot, MessageType};
                 let msg = EgmRobot {
                     header: Some(EgmHeader {
                         seqno: Some(n),
@@ -73,7 +73,7 @@ impl Wire {
                 let Some(rsi) = &self.rsi else {
                     return Vec::new();
                 };
-                crate::tools::rsi::emulator::rob(rsi, &q, 0, u64::from(n) * 4).into_bytes()
+                crate::tools::emulate::rsi::rob(rsi, &q, 0, u64::from(n) * 4).into_bytes()
             }
             #[allow(unreachable_patterns)]
             _ => Vec::new(),
@@ -84,14 +84,14 @@ impl Wire {
         match self.iface {
             #[cfg(feature = "egm")]
             Interface::Egm => {
-                let r: Result<crate::tools::egm::wire::EgmSensor, _> = prost::Message::decode(bytes);
+                let r: Result<crate::adapters::egm::wire::EgmSensor, _> = prost::Message::decode(bytes);
                 r.ok().and_then(|r| r.header).and_then(|h| h.seqno) == Some(n)
             }
             #[cfg(feature = "rsi")]
             Interface::Rsi => {
                 self.rsi
                     .as_ref()
-                    .and_then(|r| crate::tools::rsi::emulator::read_sen(bytes, r))
+                    .and_then(|r| crate::tools::emulate::rsi::read_sen(bytes, r))
                     .map(|(i, _)| i)
                     == Some(u64::from(n) * 4)
             }
@@ -175,7 +175,7 @@ pub fn run(
     #[cfg(feature = "rsi")]
     let rsi = match iface {
         Interface::Rsi => Some(
-            crate::tools::rsi::settings(config)
+            crate::adapters::rsi::settings(config)
                 .map_err(|e| BenchError::Failed(e.0))?
                 .clone(),
         ),
@@ -234,10 +234,12 @@ pub fn run(
                 iceoryx_prefix: Some(prefix.clone()),
             },
             listen: Some(listen),
+            controller: None,
+            session_timeout: None,
             answer_timeout: None,
             answer_spin: None,
             duration: None,
-            rt: crate::cli::interface::ToolRtArgs {
+            rt: crate::cli::adapters::ToolRtArgs {
                 cpu: None,
                 fifo_priority: opts.daemon_fifo,
             },

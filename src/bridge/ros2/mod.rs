@@ -1,7 +1,7 @@
 //! `servoloop bridge --ros2`: one robot as a ROS 2 node on rmw_zenoh, with MoveIt Servo's
 //! topics (docs/ros2.md). This module is the part without Zenoh: the options, and the
 //! translation between ROS 2 messages and the contract, both pure; the session is
-//! `ros2_session.rs`.
+//! `session.rs`.
 //!
 //! In: `~/delta_twist_cmds` (TwistStamped; `header.frame_id` the base or the tool link),
 //! `~/delta_joint_cmds` (JointJog, joints by name, velocities), `~/pose_target_cmds`
@@ -10,6 +10,9 @@
 //! feed it), `~/status` (Int8, the status code) and the rates (Float64MultiArray in the
 //! controller's joint order). A message that decodes but names an unknown frame or
 //! joint, or holds a non-finite number, is rejected and counted, never forwarded.
+
+#[cfg(feature = "zenoh")]
+pub mod session;
 
 use super::BridgeOptions;
 use crate::config::{Config, ModelSource};

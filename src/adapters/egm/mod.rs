@@ -7,15 +7,14 @@
 //! the measured position, never a held velocity.
 //!
 //! This module is the wire format without sockets (the translation, pure, as a
-//! [`Protocol`]); the UDP loop is `tools::interface::adapter`, shared with RSI;
-//! `emulator.rs` is the robot side for tests and demos.
+//! [`Protocol`]); the UDP loop is `adapters::udp`, shared with RSI;
+//! `tools::emulate::egm` is the robot side for tests and demos.
 
-pub mod emulator;
 pub mod wire;
 
+pub use crate::adapters::{Protocol, Reject, Sample};
 pub use crate::config::{AxisMap, JointMap};
 use crate::contract::{JointRates, MAX_JOINTS};
-pub use crate::tools::interface::{Protocol, Reject, Sample};
 use wire::{EgmHeader, EgmJoints, EgmPlanned, EgmRobot, EgmSensor, EgmSpeedRef, MessageType};
 
 /// EGM in joint mode, as the adapter speaks it.
@@ -24,6 +23,16 @@ pub struct Egm {
     pub map: JointMap,
     /// The EGM cycle (s): how far ahead the position reference is put.
     pub cycle_s: f64,
+}
+
+impl Egm {
+    /// The configuration's `[egm]` map at `cycle_s`.
+    pub fn new(config: &crate::config::Config, cycle_s: f64) -> Self {
+        Self {
+            map: config.egm().clone(),
+            cycle_s,
+        }
+    }
 }
 
 impl Protocol for Egm {

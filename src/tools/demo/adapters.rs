@@ -7,9 +7,9 @@
 //! refuse, an unreadable message, or more than 1% of cycles without their reply.
 
 use super::{DemoError, DemoOptions, spawn};
+use crate::cli::adapters::{Interface, ToolRtArgs};
 use crate::cli::args::{AdapterArgs, EgmArgs, EmulateEgmArgs, EmulateRsiArgs, IpcArgs, RsiArgs};
 use crate::cli::argv::argv;
-use crate::cli::interface::{Interface, ToolRtArgs};
 use crate::config::Config;
 use crate::tools::child::Child;
 
@@ -51,6 +51,8 @@ pub(super) fn spawn_children(
             iceoryx_prefix: Some(prefix.to_string()),
         },
         listen: Some(listen),
+        controller: None,
+        session_timeout: None,
         answer_timeout: None,
         answer_spin: None,
         duration: None,

@@ -9,11 +9,11 @@
 //! stops; a new session is a new run). Late, missing and malformed replies, corrections
 //! beyond the joints' speed limits and the stop are counted and printed as JSON at exit.
 
-use super::{AXIS_NAMES, read_axes_attr};
+use crate::adapters::rsi::{AXIS_NAMES, read_axes_attr};
 use crate::config::{RSI_AXES, RsiSettings};
 use crate::ipc::monotonic_ns;
-pub use crate::tools::interface::motion::Lag;
-use crate::tools::interface::motion::{Motion, recv_until, start_and_limits};
+pub use crate::tools::emulate::motion::Lag;
+use crate::tools::emulate::motion::{Motion, recv_until, start_and_limits};
 use quick_xml::events::Event;
 use std::fmt::Write as _;
 use std::net::{SocketAddr, UdpSocket};
@@ -55,7 +55,7 @@ impl EmulatorOptions {
         e: &crate::cli::args::EmulateRsiArgs,
         config: &crate::config::Config,
     ) -> Result<Self, crate::cli::UsageError> {
-        let names = super::settings(config)?.clone();
+        let names = crate::adapters::rsi::settings(config)?.clone();
         let (q, limits) = start_and_limits(e.initial.as_deref(), config)?;
         let mut initial_deg = [0.0; RSI_AXES];
         let mut max_speed_deg_s = [f64::INFINITY; RSI_AXES];
@@ -227,10 +227,10 @@ mod tests {
             max_correction_deg: None,
         };
         let q = [1.0, -2.0, 3.5, 0.0, 90.0, -180.0];
-        let r = super::super::read_rob(rob(&names, &q, 3, 77).as_bytes(), "AIPos").unwrap();
+        let r = crate::adapters::rsi::read_rob(rob(&names, &q, 3, 77).as_bytes(), "AIPos").unwrap();
         assert_eq!((r.ipoc, r.axes), (77, q));
         let ak = [0.001, 0.0, -0.002, 0.0, 0.0, 0.25];
-        let sen = super::super::write_sen(&names, &ak, 77);
+        let sen = crate::adapters::rsi::write_sen(&names, &ak, 77);
         assert_eq!(read_sen(sen.as_bytes(), &names), Some((77, ak)));
         assert_eq!(read_sen(b"<Rob/>", &names), None);
     }

@@ -2,9 +2,9 @@
 //! rotated run; the run's metadata, its tick records and obstacle tables in tick order.
 //! A file cut short (a crash, kill -9) is read up to its last complete chunk and says so.
 
-use crate::daemon::record::file::{META_END, META_RUN};
-use crate::daemon::record::messages::{CHANNELS, OBSTACLES, TICK, decode_table, decode_tick};
-use crate::daemon::record::{TableRecord, TickRecord};
+use super::{TableRecord, TickRecord};
+use crate::recording::file::{META_END, META_RUN};
+use crate::recording::messages::{CHANNELS, OBSTACLES, TICK, decode_table, decode_tick};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -46,11 +46,10 @@ pub fn files(paths: &[PathBuf]) -> Result<Vec<PathBuf>, RecordingError> {
     let mut out = Vec::new();
     for p in paths {
         if p.is_dir() {
-            let listed =
-                crate::daemon::record::file::recordings(p, "").map_err(|e| RecordingError::File {
-                    path: p.display().to_string(),
-                    reason: e.to_string(),
-                })?;
+            let listed = crate::recording::file::recordings(p, "").map_err(|e| RecordingError::File {
+                path: p.display().to_string(),
+                reason: e.to_string(),
+            })?;
             let before = out.len();
             out.extend(listed.into_iter().map(|(f, _)| f));
             if out.len() == before {
