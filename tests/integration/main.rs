@@ -6,6 +6,8 @@
 
 // Memory and files stay flat over a long run; the interval log rotates.
 mod aging;
+// ARCHITECTURE.md names every file of src/ and quotes the contract's version.
+mod architecture;
 // `servoloop bridge` with real processes on 127.0.0.1 (feature `zenoh`).
 #[cfg(feature = "zenoh")]
 mod bridge;
