@@ -86,6 +86,150 @@ fn the_emulated_controller_follows_a_twist_through_the_adapter_without_a_stop() 
     assert!(messages - answered <= messages / 20 + 3, "{a}");
 }
 
+/// A second sender on the adapter's port, spoofing EgmRobot messages with joint 1 at 90°
+/// at 1 kHz during a robot session (issue 43's probe: it turned axis 1 by -20.7° in 4 s):
+/// every spoofed datagram dropped unread and counted, none answered, and the robot's own
+/// session as without it: no stop, replies on time, axis 1 where the twist leaves it.
+#[test]
+fn a_stranger_spoofing_joints_neither_moves_the_arm_nor_is_answered() {
+    use prost::Message as _;
+    let _serial = crate::common::interface_timing();
+    let prefix = unique_prefix("egmspoof");
+    let _g = PrefixGuard(prefix.clone());
+    let daemon = Daemon::spawn(&prefix, &["--mode", "triggered"]);
+    let listen = format!("127.0.0.1:{}", free_udp_port());
+    let adapter = spawn(
+        "egm",
+        &[
+            "egm",
+            "--iceoryx-prefix",
+            &prefix,
+            "--listen",
+            &listen,
+            "--fifo-priority",
+            "70",
+        ],
+    );
+    let send = spawn(
+        "send",
+        &[
+            "send",
+            "--iceoryx-prefix",
+            &prefix,
+            "--twist",
+            "0.03,0,0,0,0,0",
+            "--duration",
+            "2.5",
+        ],
+    );
+    let emu = spawn(
+        "emulate",
+        &[
+            "emulate",
+            "egm",
+            "--target",
+            &listen,
+            "--duration",
+            "3",
+            "--fifo-priority",
+            "60",
+        ],
+    );
+    // The robot's session is open before the stranger starts (its first message reads).
+    std::thread::sleep(Duration::from_millis(300));
+    let start = *servoloop::config::Config::default_irb1400().sim_initial();
+    let mut spoofed: Vec<f64> = (0..6).map(|i| start[i].to_degrees()).collect();
+    spoofed[0] = 90.0;
+    let sock = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    sock.set_nonblocking(true).unwrap();
+    let (mut sent, mut replies, mut buf) = (0u64, 0u64, [0u8; 2048]);
+    let t0 = std::time::Instant::now();
+    while t0.elapsed() < Duration::from_secs(2) {
+        let m = servoloop::tools::emulate::egm::robot_message(sent as u32 + 1, 0, &spoofed);
+        if sock.send_to(&m.encode_to_vec(), &listen).is_ok() {
+            sent += 1;
+        }
+        while sock.recv_from(&mut buf).is_ok() {
+            replies += 1;
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let e = json(&emu.wait(Duration::from_secs(20)));
+    while sock.recv_from(&mut buf).is_ok() {
+        replies += 1;
+    }
+    let _ = send.stop(Duration::from_secs(5));
+    let a = json(&adapter.stop(Duration::from_secs(5)));
+    drop(daemon);
+    assert!(sent > 500, "the stranger sent {sent}");
+    assert_eq!(replies, 0, "the stranger was answered: {a}");
+    // Loopback UDP loses nothing unless the adapter's receive buffer overflows (212 kB,
+    // about 1,300 of these): every spoofed datagram is counted.
+    assert_eq!(a["strangers"].as_u64().unwrap(), sent, "{a}");
+    assert_eq!(a["sessions"], 1, "{a}");
+    assert_eq!(e["stops"], 0, "{e}");
+    let (cycles, on_time) = (
+        e["cycles"].as_u64().unwrap(),
+        e["replies_on_time"].as_u64().unwrap(),
+    );
+    // The same bound as without a stranger (the test above).
+    assert!(cycles - on_time <= cycles / 20 + 3, "{e}");
+    // Only the robot's messages were read: at most one per cycle.
+    assert!(a["messages"].as_u64().unwrap() <= cycles, "{a} {e}");
+    // A +x twist of 0.03 m/s leaves axis 1 within a few degrees (the spoofed joints
+    // turned it by 20.7° in 4 s); 3° is that margin, the arm itself moved by the twist.
+    let d1 = (e["final_deg"][0].as_f64().unwrap() - start[0].to_degrees()).abs();
+    assert!(d1 < 3.0, "axis 1 turned {d1}°: {e}");
+}
+
+/// A joint state the daemon would refuse (axis 1 at 200°, beyond the IRB 1400's ±170°),
+/// 500 a second: each answered at once without motion, none waiting for the daemon's
+/// answer (issue 43's probe: each cost the full answer timeout, and the robot stopped).
+#[test]
+fn a_joint_state_the_daemon_would_refuse_is_answered_at_once_without_motion() {
+    use prost::Message as _;
+    let _serial = crate::common::interface_timing();
+    let prefix = unique_prefix("egmrefuse");
+    let _g = PrefixGuard(prefix.clone());
+    let daemon = Daemon::spawn(&prefix, &["--mode", "triggered"]);
+    let listen = format!("127.0.0.1:{}", free_udp_port());
+    let adapter = spawn("egm", &["egm", "--iceoryx-prefix", &prefix, "--listen", &listen]);
+    let sock = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    sock.set_read_timeout(Some(Duration::from_secs(1))).unwrap();
+    let q = [200.0, 0.0, 0.0, 0.0, 30.0, 0.0];
+    let mut buf = [0u8; 2048];
+    let mut zero_speed = 0;
+    // The adapter binds after it starts: the first messages may find no one.
+    let mut seqno = 0u32;
+    while zero_speed == 0 && seqno < 100 {
+        seqno += 1;
+        let m = servoloop::tools::emulate::egm::robot_message(seqno, 0, &q);
+        sock.send_to(&m.encode_to_vec(), &listen).unwrap();
+        sock.set_read_timeout(Some(Duration::from_millis(50))).unwrap();
+        if sock.recv_from(&mut buf).is_ok() {
+            zero_speed += 1;
+        }
+    }
+    sock.set_read_timeout(Some(Duration::from_secs(1))).unwrap();
+    for _ in 0..500 {
+        seqno += 1;
+        let m = servoloop::tools::emulate::egm::robot_message(seqno, 0, &q);
+        sock.send_to(&m.encode_to_vec(), &listen).unwrap();
+        let (n, _) = sock.recv_from(&mut buf).expect("a reply to every message");
+        let r = servoloop::adapters::egm::wire::EgmSensor::decode(&buf[..n]).unwrap();
+        let speed = r.speed_ref.unwrap().joints.unwrap().joints;
+        assert!(speed.iter().all(|v| *v == 0.0), "{speed:?}");
+        zero_speed += 1;
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let a = json(&adapter.stop(Duration::from_secs(5)));
+    drop(daemon);
+    assert_eq!(a["refused"].as_u64().unwrap(), zero_speed, "{a}");
+    // Not one waited for the daemon: neither answered nor timed out.
+    assert_eq!(a["answered"], 0, "{a}");
+    assert_eq!(a["unanswered"], 0, "{a}");
+}
+
 /// EGM's communication timeout: with the adapter gone the emulated controller stops once,
 /// after `--comm-timeout`, and resumes when an adapter answers again.
 #[test]
