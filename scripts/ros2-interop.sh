@@ -25,10 +25,13 @@ cleanup() { for p in "${pids[@]}"; do kill "$p" 2>/dev/null || true; done; wait 
 trap cleanup EXIT
 fail() { echo "FAIL: $*"; exit 1; }
 
-ros2 run rmw_zenoh_cpp rmw_zenohd >/dev/null 2>&1 & pids+=($!)
+# The router on loopback only, as docs/ros2.md asks; the bridge cannot see that, so it
+# takes commands through it with --insecure.
+ZENOH_CONFIG_OVERRIDE='listen/endpoints=["tcp/127.0.0.1:7447"]' \
+    ros2 run rmw_zenoh_cpp rmw_zenohd >/dev/null 2>&1 & pids+=($!)
 "$bin" run --iceoryx-prefix "$prefix" --summary-interval 0 >/dev/null 2>&1 & pids+=($!)
 "$bin" sim --iceoryx-prefix "$prefix" >/dev/null 2>&1 & pids+=($!)
-"$bin" bridge --ros2 --iceoryx-prefix "$prefix" --connect tcp/127.0.0.1:7447 --accept-commands \
+"$bin" bridge --ros2 --iceoryx-prefix "$prefix" --connect tcp/127.0.0.1:7447 --accept-commands --insecure \
     >/dev/null 2>&1 & pids+=($!)
 sleep 3
 

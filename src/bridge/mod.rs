@@ -185,25 +185,53 @@ pub fn endpoint_is_tls(endpoint: &str) -> bool {
     endpoint.starts_with("tls/") || endpoint.starts_with("quic/")
 }
 
-/// The rule for taking commands from the network: with `--accept-commands`, every
-/// listener that another host can reach must be TLS, or Zenoh authentication must be
-/// configured (`auth`), or `--insecure` must say that an open listener is meant. The
-/// error names the endpoint.
-pub fn check_exposure(listen: &[String], accept: bool, auth: bool, insecure: bool) -> Result<(), String> {
-    if !accept || auth || insecure {
+/// How the bridge's Zenoh session can be reached: what the exposure rule looks at.
+#[derive(Clone, Debug, Default)]
+pub struct Exposure {
+    /// The endpoints the session listens on.
+    pub listen: Vec<String>,
+    /// The endpoints it connects to: a router or peer there forwards whatever reaches
+    /// it, from hosts the bridge cannot see.
+    pub connect: Vec<String>,
+    /// Multicast scouting is on: peers found on the network connect to the session.
+    pub scouting: bool,
+    /// Zenoh authentication is configured (user-password or public keys).
+    pub auth: bool,
+}
+
+/// The rule for taking commands from the network: with `--accept-commands`, every path a
+/// command can arrive by must be vouched for. A listener another host can reach must be
+/// TLS; a `--connect` endpoint must be TLS (a router or peer there may take samples from
+/// any host, and the bridge cannot know its exposure, loopback included); multicast
+/// scouting must be off. Otherwise Zenoh authentication must be configured, or
+/// `--insecure` must say that an open path is meant. The error names the path.
+pub fn check_exposure(e: &Exposure, accept: bool, insecure: bool) -> Result<(), String> {
+    if !accept || e.auth || insecure {
         return Ok(());
     }
-    match listen
+    let ways_out = "any host that reaches it could move the robot. Use tls/... with a \
+                    certificate, configure Zenoh authentication in --zenoh-config, or say \
+                    --insecure (docs/realtime.md, \"Securing the bridge\")";
+    if let Some(l) = e
+        .listen
         .iter()
-        .find(|e| !endpoint_is_local(e) && !endpoint_is_tls(e))
+        .find(|l| !endpoint_is_local(l) && !endpoint_is_tls(l))
     {
-        None => Ok(()),
-        Some(e) => Err(format!(
-            "--accept-commands on {e}: any host that reaches it could move the robot. Listen \
-             on tls/... with a certificate, configure Zenoh authentication in --zenoh-config, \
-             or say --insecure (docs/realtime.md, \"Securing the bridge\")"
-        )),
+        return Err(format!("--accept-commands on {l}: {ways_out}"));
     }
+    if let Some(c) = e.connect.iter().find(|c| !endpoint_is_tls(c)) {
+        return Err(format!(
+            "--accept-commands with --connect {c}: the router or peer there forwards commands \
+             from wherever it is reached, which the bridge cannot know; {ways_out}"
+        ));
+    }
+    if e.scouting {
+        return Err(format!(
+            "--accept-commands with multicast scouting on: peers found on the network \
+             connect to the bridge; turn scouting/multicast off, or {ways_out}"
+        ));
+    }
+    Ok(())
 }
 
 /// What the gate needs to know of one inbound sample.
@@ -428,19 +456,52 @@ mod tests {
 
     #[test]
     fn commands_on_an_open_listener_need_tls_authentication_or_insecure() {
-        let open = ["tcp/0.0.0.0:7447".to_string()];
-        let tls = ["tls/0.0.0.0:7447".to_string()];
-        let local = ["tcp/127.0.0.1:7447".to_string()];
-        let e = check_exposure(&open, true, false, false).unwrap_err();
+        let listen = |l: &str| Exposure {
+            listen: vec![l.to_string()],
+            ..Exposure::default()
+        };
+        let open = listen("tcp/0.0.0.0:7447");
+        let e = check_exposure(&open, true, false).unwrap_err();
         assert!(e.contains("tcp/0.0.0.0:7447") && e.contains("--insecure"), "{e}");
-        assert!(
-            check_exposure(&open, false, false, false).is_ok(),
-            "telemetry only"
-        );
-        assert!(check_exposure(&open, true, true, false).is_ok(), "authentication");
-        assert!(check_exposure(&open, true, false, true).is_ok(), "--insecure");
-        assert!(check_exposure(&tls, true, false, false).is_ok());
-        assert!(check_exposure(&local, true, false, false).is_ok());
+        assert!(check_exposure(&open, false, false).is_ok(), "telemetry only");
+        let auth = Exposure {
+            auth: true,
+            ..open.clone()
+        };
+        assert!(check_exposure(&auth, true, false).is_ok(), "authentication");
+        assert!(check_exposure(&open, true, true).is_ok(), "--insecure");
+        assert!(check_exposure(&listen("tls/0.0.0.0:7447"), true, false).is_ok());
+        assert!(check_exposure(&listen("tcp/127.0.0.1:7447"), true, false).is_ok());
+    }
+
+    /// A connected router's exposure is unknown, on loopback too (a router there may
+    /// listen on every interface), and scouting lets any peer on the network in.
+    #[test]
+    fn commands_through_a_connected_router_or_scouting_need_tls_authentication_or_insecure() {
+        for endpoint in ["tcp/127.0.0.1:7447", "tcp/10.0.0.2:7447", "udp/[::1]:7447"] {
+            let via = Exposure {
+                connect: vec![endpoint.to_string()],
+                ..Exposure::default()
+            };
+            let e = check_exposure(&via, true, false).unwrap_err();
+            assert!(e.contains(endpoint) && e.contains("--insecure"), "{e}");
+            assert!(check_exposure(&via, true, true).is_ok(), "--insecure");
+            assert!(check_exposure(&via, false, false).is_ok(), "telemetry only");
+            let auth = Exposure { auth: true, ..via };
+            assert!(check_exposure(&auth, true, false).is_ok(), "authentication");
+        }
+        let tls = Exposure {
+            connect: vec!["tls/10.0.0.2:7447".to_string()],
+            ..Exposure::default()
+        };
+        assert!(check_exposure(&tls, true, false).is_ok());
+        let scouting = Exposure {
+            scouting: true,
+            ..Exposure::default()
+        };
+        let e = check_exposure(&scouting, true, false).unwrap_err();
+        assert!(e.contains("scouting"), "{e}");
+        assert!(check_exposure(&Exposure::default(), true, false).is_ok());
     }
 
     /// The gate's order: refused before anything else, then malformed, stale, and the rate.

@@ -71,17 +71,28 @@ pub fn zenoh_config(o: &BridgeOptions) -> Result<zenoh::Config, BridgeError> {
         set(&mut c, "--listen", "listen/endpoints", &v)?;
     }
     set(&mut c, &what, "timestamping/enabled", "true")?;
-    let listen = listen_endpoints(&c);
-    let auth = auth_configured(&c);
-    super::check_exposure(&listen, o.accept_commands, auth, o.insecure)
+    let exposure = super::Exposure {
+        listen: endpoints(&c, "listen/endpoints"),
+        connect: endpoints(&c, "connect/endpoints"),
+        scouting: multicast_scouting(&c),
+        auth: auth_configured(&c),
+    };
+    super::check_exposure(&exposure, o.accept_commands, o.insecure)
         .map_err(|reason| BridgeError::Config { what, reason })?;
     Ok(c)
 }
 
-/// The endpoints the session will listen on, as the configuration says (a file's
-/// per-mode form `{ peer: [...] }` included).
-fn listen_endpoints(c: &zenoh::Config) -> Vec<String> {
-    let Ok(v) = c.get_json("listen/endpoints") else {
+/// Whether the session scouts by multicast (Zenoh's default is on: only an explicit
+/// `false` turns it off).
+fn multicast_scouting(c: &zenoh::Config) -> bool {
+    c.get_json("scouting/multicast/enabled")
+        .map_or(true, |v| v.trim() != "false")
+}
+
+/// The endpoints the session will listen on or connect to (`key`), as the configuration
+/// says (a file's per-mode form `{ peer: [...] }` included).
+fn endpoints(c: &zenoh::Config, key: &str) -> Vec<String> {
+    let Ok(v) = c.get_json(key) else {
         return Vec::new();
     };
     let v: serde_json::Value = serde_json::from_str(&v).unwrap_or_default();

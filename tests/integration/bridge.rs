@@ -617,6 +617,42 @@ fn commands_from_an_open_listener_need_tls_authentication_or_insecure() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
 }
 
+/// --accept-commands through a --connect endpoint is refused without TLS, authentication
+/// or --insecure, on loopback too (the router there may listen on every interface), and
+/// so is a configuration file that leaves multicast scouting on (Zenoh's default).
+#[test]
+fn commands_through_a_connected_router_or_scouting_need_tls_authentication_or_insecure() {
+    let refused = |args: &[&str], expect: &str| {
+        let out = crate::common::servoloop()
+            .args(["bridge", "--accept-commands", "--duration", "0.5"])
+            .args(args)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(
+            stderr.contains(expect) && stderr.contains("--insecure"),
+            "{args:?}: {stderr}"
+        );
+    };
+    refused(
+        &["--connect", "tcp/127.0.0.1:7447"],
+        "--connect tcp/127.0.0.1:7447",
+    );
+    refused(
+        &["--connect", "tcp/192.0.2.1:7447"],
+        "--connect tcp/192.0.2.1:7447",
+    );
+    refused(
+        &["--ros2", "--connect", "tcp/127.0.0.1:7447"],
+        "--connect tcp/127.0.0.1:7447",
+    );
+    let tmp = crate::common::TempDir::new("brscout");
+    let file = tmp.0.join("zenoh.json5");
+    std::fs::write(&file, "{ mode: \"peer\", listen: { endpoints: [] } }\n").unwrap();
+    refused(&["--zenoh-config", file.to_str().unwrap()], "multicast scouting");
+}
+
 /// docs/realtime.md's worked example, as written there: a CA of the cell's own
 /// (scripts/bridge-tls-certs.sh), the bridge listening on TLS with mutual authentication
 /// and taking commands; a client with a certificate of that CA receives the status and

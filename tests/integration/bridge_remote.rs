@@ -127,6 +127,11 @@ pub fn bridge(prefix: &str, remote: &Remote, extra: &[&str]) -> Child {
         "0.2",
     ];
     args.extend_from_slice(extra);
+    // The remote is this test's own Zenoh session on 127.0.0.1: a connected peer whose
+    // exposure the bridge cannot know, so taking commands through it must say so.
+    if extra.contains(&"--accept-commands") {
+        args.push("--insecure");
+    }
     spawn("bridge", &args)
 }
 

@@ -287,6 +287,9 @@ pub(super) fn bridge_child(
         iceoryx_prefix: Some(prefix.into()),
         connect: vec![endpoint.into()],
         accept_commands: true,
+        // The endpoint is the bench's own session on 127.0.0.1, which listens nowhere
+        // else: an open path the bridge cannot see, and one the bench vouches for.
+        insecure: true,
         // Every command of the ping-pong is forwarded: the bench measures the path, not
         // the rate limit.
         max_command_rate: 1_000_000.0,
