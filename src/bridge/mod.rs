@@ -234,6 +234,15 @@ pub fn check_exposure(e: &Exposure, accept: bool, insecure: bool) -> Result<(), 
     Ok(())
 }
 
+/// Whether a sample's Zenoh timestamp, made by the clock `stamp`, is its sender's own:
+/// not one this session's clock `own` added on arrival (with timestamping on, Zenoh stamps
+/// a sample that comes without one), nor one a router of `routers` (those the session is
+/// connected to) added on its way. Only a sender's stamp says how old a command is; a
+/// stamp added by a router further away cannot be told from the sender's.
+pub fn stamped_by_sender<Id: PartialEq>(stamp: &Id, own: &Id, routers: &[Id]) -> bool {
+    stamp != own && !routers.contains(stamp)
+}
+
 /// What the gate needs to know of one inbound sample.
 #[derive(Clone, Copy, Debug)]
 pub struct Arrival {
@@ -502,6 +511,18 @@ mod tests {
         let e = check_exposure(&scouting, true, false).unwrap_err();
         assert!(e.contains("scouting"), "{e}");
         assert!(check_exposure(&Exposure::default(), true, false).is_ok());
+    }
+
+    #[test]
+    fn a_stamp_made_on_arrival_or_by_a_connected_router_is_not_the_senders() {
+        let (own, router, sender) = (1u8, 2u8, 3u8);
+        assert!(stamped_by_sender(&sender, &own, &[router]));
+        assert!(!stamped_by_sender(&own, &own, &[router]), "stamped on arrival");
+        assert!(
+            !stamped_by_sender(&router, &own, &[router]),
+            "stamped by the router"
+        );
+        assert!(stamped_by_sender(&sender, &own, &[]));
     }
 
     /// The gate's order: refused before anything else, then malformed, stale, and the rate.

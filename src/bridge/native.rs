@@ -214,6 +214,15 @@ struct InboundSide {
 }
 
 impl InboundSide {
+    /// Whether `ts` is the sender's own stamp ([`super::stamped_by_sender`]); the routers
+    /// are asked per sample, since the session may reconnect to another.
+    fn stamped_by_sender(&self, ts: &zenoh::time::Timestamp) -> bool {
+        use zenoh::time::TimestampId;
+        let own: TimestampId = self.session.zid().into();
+        let routers: Vec<TimestampId> = self.session.info().routers_zid().wait().map(Into::into).collect();
+        super::stamped_by_sender(ts.get_id(), &own, &routers)
+    }
+
     /// One sample on `servoloop/<robot>/<kind>`: checked, gated, re-stamped, published.
     fn arrive<T: Command>(&self, channel: Channel, sample: &Sample) {
         let now_ns = monotonic_ns();
@@ -224,13 +233,16 @@ impl InboundSide {
         let version_ok = sample
             .attachment()
             .is_some_and(|a| a.to_bytes().as_ref() == super::version_attachment());
-        let age_ns = sample.timestamp().map(|ts| {
-            let now = self.session.new_timestamp();
-            now.get_time()
-                .to_duration()
-                .saturating_sub(ts.get_time().to_duration())
-                .as_nanos() as u64
-        });
+        let age_ns = sample
+            .timestamp()
+            .filter(|ts| self.stamped_by_sender(ts))
+            .map(|ts| {
+                let now = self.session.new_timestamp();
+                now.get_time()
+                    .to_duration()
+                    .saturating_sub(ts.get_time().to_duration())
+                    .as_nanos() as u64
+            });
         let arrival = Arrival {
             well_formed: value.is_some() && schema_ok && version_ok,
             age_ns,

@@ -215,6 +215,34 @@ fn remote_commands_are_refused_unless_accepted_and_stale_ones_are_dropped() {
     assert_eq!(counter(&stats, "commands_forwarded"), 0);
 }
 
+/// A sender whose session does not stamp its puts: Zenoh's receiving session stamps the
+/// sample on arrival, and that stamp must not pass for the sender's. The commands are
+/// dropped as stale (they cannot be aged), and the arm does not move.
+#[test]
+fn a_command_its_sender_did_not_stamp_is_dropped_as_stale() {
+    let prefix = unique_prefix("brunst");
+    let _g = PrefixGuard(prefix.clone());
+    let remote = Remote::unstamped();
+    let _d = daemon(&prefix, "arm");
+    let (_st, stats) = remote.stats("arm");
+    let _b = bridge(&prefix, &remote, &["--robot", "arm", "--accept-commands"]);
+    eventually(Duration::from_secs(15), "the bridge's counters", || {
+        stats.lock().unwrap().is_some()
+    });
+    for seq in 1..=20 {
+        remote.send_as_configured(
+            "arm",
+            "twist_command",
+            &twist(seq, [0.05, 0.0, 0.0, 0.0, 0.0, 0.0]),
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    eventually(Duration::from_secs(5), "20 stale", || {
+        counter(&stats, "commands_stale") == 20
+    });
+    assert_eq!(counter(&stats, "commands_forwarded"), 0);
+}
+
 /// The path to an example binary of this build, `target/<profile>/examples/NAME`: what
 /// `cargo build --examples` makes (scripts/test.sh does, before the tests; `cargo test
 /// --all-targets` builds examples as test harnesses under hashed names instead).

@@ -41,6 +41,21 @@ impl Remote {
         Self { session, endpoint }
     }
 
+    /// A remote host whose session does not stamp its puts (timestamping off, as a
+    /// sender may be configured): its samples reach the bridge without a timestamp.
+    pub fn unstamped() -> Self {
+        let port = free_port();
+        let endpoint = format!("tcp/127.0.0.1:{port}");
+        let mut c = zenoh::Config::default();
+        c.insert_json5("mode", "\"peer\"").unwrap();
+        c.insert_json5("scouting/multicast/enabled", "false").unwrap();
+        c.insert_json5("listen/endpoints", &format!("[\"{endpoint}\"]"))
+            .unwrap();
+        c.insert_json5("timestamping/enabled", "false").unwrap();
+        let session = zenoh::open(c).wait().unwrap();
+        Self { session, endpoint }
+    }
+
     /// A remote host from a Zenoh configuration of the test's own (a TLS client, say),
     /// timestamps on.
     pub fn with_config(mut c: zenoh::Config, endpoint: String) -> Self {
@@ -110,6 +125,19 @@ impl Remote {
             .encoding(encoding_of::<T>())
             .attachment(CONTRACT_VERSION.to_le_bytes().to_vec())
             .timestamp(ts)
+            .wait()
+            .unwrap();
+    }
+}
+
+impl Remote {
+    /// Sends one command with the contract's bytes, encoding and version and whatever
+    /// timestamp the session gives its puts (none, for [`Remote::unstamped`]).
+    pub fn send_as_configured<T: WirePayload>(&self, robot: &str, topic: &str, value: &T) {
+        self.session
+            .put(key(robot, topic), payload_bytes(value).to_vec())
+            .encoding(encoding_of::<T>())
+            .attachment(CONTRACT_VERSION.to_le_bytes().to_vec())
             .wait()
             .unwrap();
     }
