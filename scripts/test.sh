@@ -1,13 +1,14 @@
 #!/usr/bin/env bash
 # The README's test command: everything CI tests, runnable on a fresh machine.
-# 1. cargo test over every target, with the `zenoh` and `egm` features (unit, property,
+# 1. cargo test over every target, with the `zenoh`, `egm` and `rsi` features (unit, property,
 #    integration tests with real daemon processes on isolated iceoryx2 prefixes, the Zenoh
 #    bridge's and the EGM adapter's on 127.0.0.1; benches and examples are built and
 #    smoke-run). .ci/run checks the default build (without them) apart: clippy, and the
-#    portable-lanes run.
+#    run with the `portable-lanes` feature.
 # 2. The Python client's suite (pytest) against the real daemon, in a virtual environment
 #    this script creates and fills from PyPI: the client itself with its `test` extra
-#    (clients/python/pyproject.toml, the one list of its dependencies).
+#    (clients/python/pyproject.toml, the one list of its dependencies); then mypy --strict
+#    on the client.
 # 3. scripts/ros2-interop.sh: `bridge --ros2` against a real ROS 2 with rmw_zenoh where one
 #    is installed; elsewhere it says it was skipped (not counted as a pass).
 # The last line is the total over all suites, "N passed, M failed".
@@ -42,6 +43,13 @@ py_failed=$( (grep -Eo '[0-9]+ (failed|error)' "$pylog" || true) | (grep -Eo '[0
 if [ "${py_passed:-0}" -eq 0 ]; then
   echo "python suite ran no test" >&2
   status=1
+fi
+
+# The client's type hints (it ships py.typed), checked strictly ([tool.mypy] in its
+# pyproject.toml): a hint that lies fails here.
+if ! "$venv/bin/python" -m mypy --config-file clients/python/pyproject.toml clients/python/servoloop_client; then
+  status=1
+  failed=$((failed + 1))
 fi
 
 SERVOLOOP_BIN="$PWD/target/release/servoloop" scripts/ros2-interop.sh || { status=1; failed=$((failed + 1)); }

@@ -1,6 +1,7 @@
 """Python client for servoloop, on the official iceoryx2 binding (iceoryx2==0.10.0).
 
-`contract`: the IPC contract's names, codes (`Status`, `RejectReason`) and payload types;
+`contract`: the IPC contract's names, codes (`Status`, `RejectReason`, `Frame`,
+`ObstacleKind`, `PairKind`) and payload types;
 `wire`: their bytes over the Zenoh bridge; `client`: `Client`, one robot's services.
 Everything is re-exported here: `import servoloop_client as sc`.
 """
@@ -11,7 +12,7 @@ from .contract import (
     LATENCY_NAMES, MAX_JOINTS, MIN_DISTANCE_NONE, MODES, POSE_FRAME_BASE, REJECT_REASONS, SERVICES, STATUS_NAMES,
     TOPIC_JOG_COMMAND, TOPIC_JOINT_RATES, TOPIC_JOINT_STATE, TOPIC_POSE_COMMAND, TOPIC_STATUS,
     TOPIC_TWIST_COMMAND, JointJogCommand, JointRates, JointState, LatencySummary, PoseCommand,
-    PairKind, RejectReason, ServoStatus, Status, TwistCommand, service_name,
+    Frame, ObstacleKind, PairKind, RejectReason, ServoStatus, Status, TwistCommand, service_name,
     MAX_OBSTACLE_ENTRIES, OBSTACLE_BOX, OBSTACLE_CAPSULE, OBSTACLE_HALFSPACE, OBSTACLE_KINDS,
     OBSTACLE_NONE, OBSTACLE_SPHERE, TOPIC_OBSTACLES, ObstacleEntry, ObstacleTable,
     WAKE_STATE_AS_CONFIGURED, WAKE_STATE_AS_TRIGGERED, WAKE_STATES,
@@ -26,7 +27,7 @@ __all__ = [
     "JointState", "TwistCommand", "JointJogCommand", "PoseCommand", "JointRates", "LatencySummary",
     "ServoStatus", "Client", "service_name", "LATENCY_NAMES", "WIRE_ENCODING", "wire_encoding",
     "to_wire", "from_wire", "version_attachment", "PAYLOAD_TYPES", "EVENT_ID_MAX_VALUE", "Status",
-    "RejectReason", "PairKind", "MIN_DISTANCE_NONE", "WAKE_STATE_AS_CONFIGURED",
+    "RejectReason", "PairKind", "Frame", "ObstacleKind", "MIN_DISTANCE_NONE", "WAKE_STATE_AS_CONFIGURED",
     "WAKE_STATE_AS_TRIGGERED", "WAKE_STATES", "MAX_OBSTACLE_ENTRIES", "OBSTACLE_NONE",
     "OBSTACLE_SPHERE", "OBSTACLE_CAPSULE", "OBSTACLE_BOX", "OBSTACLE_HALFSPACE", "OBSTACLE_KINDS",
     "TOPIC_OBSTACLES", "ObstacleEntry", "ObstacleTable", "sphere", "capsule", "box", "halfspace",

@@ -6,17 +6,17 @@ from __future__ import annotations
 import time
 from typing import Any, Callable, Dict, Optional, Sequence, Type, TypeVar
 
-import iceoryx2 as iox2
+import iceoryx2 as iox2  # type: ignore[import-untyped]  # the binding ships no type hints
 
 from .contract import (
     EVENT_ID_MAX_VALUE, FRAME_BASE, MAX_OBSTACLE_ENTRIES, OBSTACLE_BOX, OBSTACLE_CAPSULE,
     OBSTACLE_HALFSPACE, OBSTACLE_SPHERE, POSE_FRAME_BASE, TOPIC_JOG_COMMAND, TOPIC_JOINT_RATES,
     TOPIC_JOINT_STATE, TOPIC_OBSTACLES, TOPIC_POSE_COMMAND, TOPIC_STATUS, TOPIC_TWIST_COMMAND,
-    JointJogCommand, JointRates, JointState, ObstacleEntry, ObstacleTable, PoseCommand, ServoStatus,
-    TwistCommand, service_name,
+    JointJogCommand, JointRates, JointState, ObstacleEntry, ObstacleTable, Payload, PoseCommand,
+    ServoStatus, TwistCommand, service_name,
 )
 
-T = TypeVar("T")
+T = TypeVar("T", bound=Payload)
 
 def _copy(sample: Any, cls: Type[T]) -> T:
     """Copies a received payload out of shared memory (the sample is released after)."""
@@ -80,7 +80,7 @@ class Client:
         msg.linear[:] = [float(v) for v in linear]
         msg.angular[:] = [float(v) for v in angular]
         self._publish(TOPIC_TWIST_COMMAND, TwistCommand, msg)
-        return msg.seq
+        return int(msg.seq)
 
     def send_jog(self, velocity: Sequence[float]) -> int:
         """Publishes joint rates (rad/s), one per joint; returns its seq."""
@@ -88,7 +88,7 @@ class Client:
         msg = JointJogCommand(seq=self._seq["jog"], stamp_ns=time.monotonic_ns(), dof=len(velocity))
         msg.velocity[: len(velocity)] = [float(v) for v in velocity]
         self._publish(TOPIC_JOG_COMMAND, JointJogCommand, msg)
-        return msg.seq
+        return int(msg.seq)
 
     def send_pose(self, position: Sequence[float], orientation: Sequence[float]) -> int:
         """Publishes a target tool pose: position (m) and a unit quaternion (x, y, z, w), base
@@ -99,7 +99,7 @@ class Client:
         msg.position[:] = [float(v) for v in position]
         msg.orientation[:] = [float(v) for v in orientation]
         self._publish(TOPIC_POSE_COMMAND, PoseCommand, msg)
-        return msg.seq
+        return int(msg.seq)
 
     def send_obstacles(self, entries: Sequence[ObstacleEntry]) -> int:
         """Publishes the cell's dynamic obstacles (at most MAX_OBSTACLE_ENTRIES, base frame,
@@ -112,7 +112,7 @@ class Client:
         for i, e in enumerate(entries):
             msg.entries[i] = e
         self._publish(TOPIC_OBSTACLES, ObstacleTable, msg)
-        return msg.seq
+        return int(msg.seq)
 
     # -- controller stand-in ----------------------------------------------------------
     def publish_joint_state(self, position: Sequence[float], velocity: Optional[Sequence[float]] = None,
@@ -126,7 +126,7 @@ class Client:
         self._publish(TOPIC_JOINT_STATE, JointState, msg)
         if notify:
             self._port(("notifier", TOPIC_JOINT_STATE), lambda: self._event(TOPIC_JOINT_STATE).notifier_builder().create()).notify()
-        return msg.seq
+        return int(msg.seq)
 
     # -- monitor ----------------------------------------------------------------------
     def _newest(self, topic: str, cls: Type[T]) -> Optional[T]:

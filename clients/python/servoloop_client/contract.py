@@ -13,8 +13,17 @@ from typing import Dict, List, Tuple, Type
 # (`servoloop contract --json`); tests/test_client.py compares every entry against it.
 CONTRACT_VERSION = 10
 MAX_JOINTS = 8
-FRAME_BASE = 0
-FRAME_TOOL = 1
+
+
+class Frame(IntEnum):
+    """`TwistCommand.frame`: the axes a twist is expressed in."""
+
+    BASE = 0
+    TOOL = 1
+
+
+FRAME_BASE = Frame.BASE
+FRAME_TOOL = Frame.TOOL
 FLAG_FINAL = 1 << 31
 # The event services carry only the default event id 0: whoever creates one gives it one
 # counter, so each wait drains one instead of iceoryx2's default 256.
@@ -25,13 +34,24 @@ POSE_FRAME_BASE = 0
 MIN_DISTANCE_NONE = 1.0e9
 # The obstacles service (version 7): entries per table, and ObstacleEntry.kind.
 MAX_OBSTACLE_ENTRIES = 16
-OBSTACLE_NONE = 0
-OBSTACLE_SPHERE = 1     # params: cx, cy, cz, radius
-OBSTACLE_CAPSULE = 2    # params: ax, ay, az, bx, by, bz, radius
-OBSTACLE_BOX = 3        # params: cx, cy, cz, sx, sy, sz (full extents), qx, qy, qz, qw
-OBSTACLE_HALFSPACE = 4  # params: px, py, pz, nx, ny, nz (normal into the free side)
-OBSTACLE_KINDS = {OBSTACLE_NONE: "none", OBSTACLE_SPHERE: "sphere", OBSTACLE_CAPSULE: "capsule",
-                  OBSTACLE_BOX: "box", OBSTACLE_HALFSPACE: "halfspace"}
+
+
+class ObstacleKind(IntEnum):
+    """`ObstacleEntry.kind` (version 7), and what its `params` hold."""
+
+    NONE = 0
+    SPHERE = 1     # params: cx, cy, cz, radius
+    CAPSULE = 2    # params: ax, ay, az, bx, by, bz, radius
+    BOX = 3        # params: cx, cy, cz, sx, sy, sz (full extents), qx, qy, qz, qw
+    HALFSPACE = 4  # params: px, py, pz, nx, ny, nz (normal into the free side)
+
+
+OBSTACLE_NONE = ObstacleKind.NONE
+OBSTACLE_SPHERE = ObstacleKind.SPHERE
+OBSTACLE_CAPSULE = ObstacleKind.CAPSULE
+OBSTACLE_BOX = ObstacleKind.BOX
+OBSTACLE_HALFSPACE = ObstacleKind.HALFSPACE
+OBSTACLE_KINDS: Dict[int, str] = {k.value: k.name.lower() for k in ObstacleKind}
 
 
 class PairKind(IntEnum):
@@ -108,10 +128,18 @@ RECORDER_STATES = {RECORDER_OFF: "off", RECORDER_BLACK_BOX: "black_box", RECORDE
 LATENCY_NAMES: List[str] = ["wake", "compute", "tick", "input_age", "prediction_error", "spin"]
 
 _u32, _u64, _f64 = ctypes.c_uint32, ctypes.c_uint64, ctypes.c_double
+
+
+class Payload(ctypes.Structure):
+    """A contract type: a `#[repr(C)]` struct of the Rust side, named by `type_name`."""
+
+    @staticmethod
+    def type_name() -> str:
+        raise NotImplementedError("each payload type names itself")
 _joints = _f64 * MAX_JOINTS
 
 
-class JointState(ctypes.Structure):
+class JointState(Payload):
     """Measured joint positions (rad) and velocities (rad/s), from the controller."""
 
     _fields_ = [("seq", _u64), ("stamp_ns", _u64), ("dof", _u32), ("reserved", _u32),
@@ -122,7 +150,7 @@ class JointState(ctypes.Structure):
         return "servoloop::JointState"
 
 
-class TwistCommand(ctypes.Structure):
+class TwistCommand(Payload):
     """Tool-point twist: linear (m/s) and angular (rad/s), axes of `frame` (0 base, 1 tool)."""
 
     _fields_ = [("seq", _u64), ("stamp_ns", _u64), ("frame", _u32), ("reserved", _u32),
@@ -133,7 +161,7 @@ class TwistCommand(ctypes.Structure):
         return "servoloop::TwistCommand"
 
 
-class JointJogCommand(ctypes.Structure):
+class JointJogCommand(Payload):
     """Joint rates (rad/s)."""
 
     _fields_ = [("seq", _u64), ("stamp_ns", _u64), ("dof", _u32), ("reserved", _u32),
@@ -144,7 +172,7 @@ class JointJogCommand(ctypes.Structure):
         return "servoloop::JointJogCommand"
 
 
-class PoseCommand(ctypes.Structure):
+class PoseCommand(Payload):
     """Target tool pose (version 4): position (m) and orientation, a unit quaternion x, y, z, w,
     both in the base frame (`frame` 0). Keep publishing it: it times out like a twist."""
 
@@ -156,7 +184,7 @@ class PoseCommand(ctypes.Structure):
         return "servoloop::PoseCommand"
 
 
-class JointRates(ctypes.Structure):
+class JointRates(Payload):
     """The daemon's joint-rate commands (rad/s) and what it knows about them."""
 
     _fields_ = [("seq", _u64), ("stamp_ns", _u64), ("joint_state_seq", _u64),
@@ -169,7 +197,7 @@ class JointRates(ctypes.Structure):
         return "servoloop::JointRates"
 
 
-class LatencySummary(ctypes.Structure):
+class LatencySummary(Payload):
     _fields_ = [("count", _u64), ("p50_ns", _u64), ("p99_ns", _u64), ("p999_ns", _u64),
                 ("max_ns", _u64)]
 
@@ -178,7 +206,7 @@ class LatencySummary(ctypes.Structure):
         return "servoloop::LatencySummary"
 
 
-class ServoStatus(ctypes.Structure):
+class ServoStatus(Payload):
     """Telemetry, every 20 ms: counters and latency percentiles."""
 
     _fields_ = [("seq", _u64), ("stamp_ns", _u64), ("contract_version", _u32), ("status", _u32),
@@ -225,7 +253,7 @@ class ServoStatus(ctypes.Structure):
         return "servoloop::ServoStatus"
 
 
-class ObstacleEntry(ctypes.Structure):
+class ObstacleEntry(Payload):
     """One obstacle of a table (version 7), base frame, m: `kind` an OBSTACLE_* code, `params`
     as its comment says, `enabled` 1 (0: kept but not checked), `id` the publisher's own
     code; `influence_distance` and `security_distance` both 0 for the configured ones."""
@@ -238,7 +266,7 @@ class ObstacleEntry(ctypes.Structure):
         return "servoloop::ObstacleEntry"
 
 
-class ObstacleTable(ctypes.Structure):
+class ObstacleTable(Payload):
     """The cell's dynamic obstacles (version 7): `count` entries; the newest table replaces
     the previous one. A table does not time out; an empty one clears the obstacles."""
 
@@ -251,7 +279,7 @@ class ObstacleTable(ctypes.Structure):
 
 
 # topic -> (payload type, has an event service of the same name).
-SERVICES: Dict[str, Tuple[Type[ctypes.Structure], bool]] = {
+SERVICES: Dict[str, Tuple[Type[Payload], bool]] = {
     TOPIC_JOINT_STATE: (JointState, True),
     TOPIC_TWIST_COMMAND: (TwistCommand, False),
     TOPIC_JOG_COMMAND: (JointJogCommand, False),

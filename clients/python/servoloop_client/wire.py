@@ -6,18 +6,18 @@ from __future__ import annotations
 import ctypes
 from typing import Dict, Optional, Type, TypeVar
 
-from .contract import CONTRACT_VERSION, SERVICES
+from .contract import CONTRACT_VERSION, SERVICES, Payload
 
-T = TypeVar("T", bound=ctypes.Structure)
+T = TypeVar("T", bound=Payload)
 
 # Off the host (the Zenoh bridge, docs/ipc-contract.md): a payload is its shared-memory
 # bytes, encoded "application/octet-stream;<type name>", with the contract version as the
 # attachment (4 bytes, u32 little-endian). No Zenoh import here: these are plain bytes.
 WIRE_ENCODING = "application/octet-stream"
-PAYLOAD_TYPES: Dict[str, Type[ctypes.Structure]] = {cls.type_name(): cls for cls, _ in SERVICES.values()}
+PAYLOAD_TYPES: Dict[str, Type[Payload]] = {cls.type_name(): cls for cls, _ in SERVICES.values()}
 
 
-def wire_encoding(cls: Type[ctypes.Structure]) -> str:
+def wire_encoding(cls: Type[Payload]) -> str:
     """The Zenoh encoding of payload type `cls`."""
     return f"{WIRE_ENCODING};{cls.type_name()}"
 

@@ -80,6 +80,7 @@ def test_names_and_codes_match_the_rust_table():
     assert dump["flag_final"] == sc.FLAG_FINAL
     assert dump["event_id_max_value"] == sc.EVENT_ID_MAX_VALUE
     assert {f["name"]: f["code"] for f in dump["frames"]} == {"base": sc.FRAME_BASE, "tool": sc.FRAME_TOOL}
+    assert {f["code"]: f["name"] for f in dump["frames"]} == {k.value: k.name.lower() for k in sc.Frame}
     assert {f["name"]: f["code"] for f in dump["pose_frames"]} == {"base": sc.POSE_FRAME_BASE}
     assert {s["code"]: s["name"] for s in dump["statuses"]} == sc.STATUS_NAMES
     for s in dump["statuses"]:
@@ -95,6 +96,7 @@ def test_names_and_codes_match_the_rust_table():
     assert dump["min_distance_none"] == sc.MIN_DISTANCE_NONE
     assert dump["max_obstacle_entries"] == sc.MAX_OBSTACLE_ENTRIES
     assert {k["code"]: k["name"] for k in dump["obstacle_kinds"]} == sc.OBSTACLE_KINDS
+    assert {k["code"]: sc.ObstacleKind(k["code"]).name.lower() for k in dump["obstacle_kinds"]} == sc.OBSTACLE_KINDS
     assert {k["code"]: k["name"] for k in dump["wake_states"]} == sc.WAKE_STATES
     assert {k["code"]: k["name"] for k in dump["recorder_states"]} == sc.RECORDER_STATES
     services = {s["topic"]: (s["type_name"], s["has_event"]) for s in dump["services"]}
