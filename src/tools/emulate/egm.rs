@@ -20,10 +20,12 @@ use crate::adapters::egm::wire::{
     EgmRobot, EgmSensor, MciStateType, MessageType, MotorStateType, RapidCtrlExecStateType,
 };
 use crate::ipc::monotonic_ns;
+use crate::tools::emulate::cycle::{self, Controller, CycleCounts, Reply};
 pub use crate::tools::emulate::motion::Lag;
-use crate::tools::emulate::motion::{Motion, recv_until, start_and_limits};
-use std::net::{SocketAddr, UdpSocket};
-use std::sync::atomic::{AtomicBool, Ordering};
+use crate::tools::emulate::motion::{ArmMotion, start_and_limits};
+use std::net::SocketAddr;
+use std::ops::ControlFlow;
+use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
 /// EGM's defaults: ABB's EGM filter on the speed reference and the controller's
@@ -81,13 +83,10 @@ impl EmulatorOptions {
 /// What the emulated robot saw.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
 pub struct EmulatorReport {
-    pub cycles: u64,
-    pub replies_on_time: u64,
-    /// Replies for an older message than the last one sent.
-    pub late_replies: u64,
+    #[serde(flatten)]
+    pub counts: CycleCounts,
     /// Cycles that ended without the reply to their message.
     pub missing_replies: u64,
-    pub malformed_replies: u64,
     pub speed_limit_violations: u64,
     pub position_deviation_violations: u64,
     pub comm_timeouts: u64,
@@ -139,81 +138,98 @@ fn references(r: &EgmSensor, axes: usize) -> Option<(Vec<f64>, Vec<f64>)> {
 
 /// Runs the robot side until `shutdown` or the duration.
 pub fn run(o: &EmulatorOptions, shutdown: &AtomicBool) -> std::io::Result<EmulatorReport> {
-    let sock = UdpSocket::bind(("127.0.0.1", 0))?;
-    sock.connect(o.target)?;
-    sock.set_nonblocking(true)?;
     let cycle_s = o.cycle.as_secs_f64();
-    let axes = o.initial_deg.len();
-    let mut motion = Motion::new(o.initial_deg.clone(), o.lag, cycle_s);
-    let mut report = EmulatorReport::default();
-    let start = monotonic_ns();
-    let end = o.duration.map(|d| start + d.as_nanos() as u64);
+    let mut motion = ArmMotion::new(o.initial_deg.clone(), o.lag, cycle_s);
     let period = o.cycle.as_nanos() as u64;
-    let timeout_cycles = (o.comm_timeout.as_nanos() as u64 / period.max(1)).max(1);
-    let (mut seqno, mut since_reply, mut stopped) = (0u32, 0u64, false);
-    let mut buf = vec![0u8; 65536];
-    let mut next = start;
-    while !shutdown.load(Ordering::Relaxed) && end.is_none_or(|e| monotonic_ns() < e) {
-        // A controller's cycle is a hardware clock's: after a stall, the next message goes
-        // at the next slot, not in a burst that catches up.
-        let now = monotonic_ns();
-        if now > next + period {
-            next = now;
-        }
-        seqno = seqno.wrapping_add(1);
-        let tm = ((monotonic_ns() - start) / 1_000_000) as u32;
-        let msg = prost::Message::encode_to_vec(&robot_message(seqno, tm, &motion.q));
-        let _ = sock.send(&msg);
-        report.cycles += 1;
-        next += period;
-        // Replies until the next cycle: the one for this message is the command.
-        let mut command = None;
-        while let Some(n) = recv_until(&sock, &mut buf, next) {
-            let Ok(r) = <EgmSensor as prost::Message>::decode(&buf[..n]) else {
-                report.malformed_replies += 1;
-                continue;
-            };
-            match r.header.as_ref().and_then(|h| h.seqno) {
-                Some(s) if s == seqno => match references(&r, axes) {
-                    Some(refs) => command = Some(refs),
-                    None => report.malformed_replies += 1,
-                },
-                _ => report.late_replies += 1,
-            }
-        }
-        let Some((speed, pos)) = command else {
-            report.missing_replies += 1;
-            since_reply += 1;
-            if since_reply == timeout_cycles && !stopped {
-                report.comm_timeouts += 1;
-                report.stops += 1;
-                stopped = true;
-                motion.stop();
-            }
-            motion.step(vec![0.0; axes], cycle_s);
-            continue;
+    let mut c = Egm {
+        o,
+        report: EmulatorReport::default(),
+        start: monotonic_ns(),
+        seqno: 0,
+        since_reply: 0,
+        stopped: false,
+        timeout_cycles: (o.comm_timeout.as_nanos() as u64 / period.max(1)).max(1),
+    };
+    cycle::run(&mut c, &mut motion, (o.target, o.cycle, o.duration), shutdown)?;
+    c.report.final_deg = motion.q.clone();
+    Ok(c.report)
+}
+
+/// EGM's side of the cycle loop: the header's sequence number matches a reply to its
+/// message, and the stop rules of the module's header.
+struct Egm<'a> {
+    o: &'a EmulatorOptions,
+    report: EmulatorReport,
+    /// The controller's clock's origin: the header's `tm` is ms since.
+    start: u64,
+    seqno: u32,
+    /// Cycles since the last answer, against the communication timeout in cycles.
+    since_reply: u64,
+    stopped: bool,
+    timeout_cycles: u64,
+}
+
+impl Controller for Egm<'_> {
+    /// The speed and position references (deg/s, deg).
+    type Command = (Vec<f64>, Vec<f64>);
+
+    fn message(&mut self, q: &[f64]) -> Vec<u8> {
+        self.seqno = self.seqno.wrapping_add(1);
+        let tm = ((monotonic_ns() - self.start) / 1_000_000) as u32;
+        prost::Message::encode_to_vec(&robot_message(self.seqno, tm, q))
+    }
+
+    fn read(&self, bytes: &[u8]) -> Reply<Self::Command> {
+        let Ok(r) = <EgmSensor as prost::Message>::decode(bytes) else {
+            return Reply::Malformed;
         };
-        report.replies_on_time += 1;
-        since_reply = 0;
+        match r.header.as_ref().and_then(|h| h.seqno) {
+            Some(s) if s == self.seqno => match references(&r, self.o.initial_deg.len()) {
+                Some(refs) => Reply::Answer(refs),
+                None => Reply::Malformed,
+            },
+            _ => Reply::Late,
+        }
+    }
+
+    fn counts(&mut self) -> &mut CycleCounts {
+        &mut self.report.counts
+    }
+
+    fn unanswered(&mut self, motion: &mut ArmMotion, cycle_s: f64) -> ControlFlow<()> {
+        self.report.missing_replies += 1;
+        self.since_reply += 1;
+        if self.since_reply == self.timeout_cycles && !self.stopped {
+            self.report.comm_timeouts += 1;
+            self.report.stops += 1;
+            self.stopped = true;
+            motion.stop();
+        }
+        motion.step(vec![0.0; motion.q.len()], cycle_s);
+        ControlFlow::Continue(())
+    }
+
+    fn answered(&mut self, (speed, pos): Self::Command, motion: &mut ArmMotion, cycle_s: f64) {
+        self.since_reply = 0;
+        let o = self.o;
         let over_speed = speed.iter().zip(&o.max_speed_deg_s).any(|(v, m)| v.abs() > *m);
         let deviation = pos
             .iter()
             .zip(&motion.q)
             .any(|(p, q)| (p - q).abs() > o.max_position_deviation_deg);
-        report.speed_limit_violations += u64::from(over_speed);
-        report.position_deviation_violations += u64::from(deviation);
+        self.report.speed_limit_violations += u64::from(over_speed);
+        self.report.position_deviation_violations += u64::from(deviation);
+        let axes = motion.q.len();
         if over_speed || deviation {
-            if !stopped {
-                report.stops += 1;
-                stopped = true;
+            if !self.stopped {
+                self.report.stops += 1;
+                self.stopped = true;
             }
             motion.stop();
             motion.step(vec![0.0; axes], cycle_s);
-            continue;
+            return;
         }
-        stopped = false;
+        self.stopped = false;
         motion.step(speed[..axes].to_vec(), cycle_s);
     }
-    report.final_deg = motion.q.clone();
-    Ok(report)
 }

@@ -3,6 +3,7 @@
 //! cycle, moves its arm by the replies through a command-to-motion lag ([`motion`]), and
 //! applies the stop rules of the real controller.
 
+pub mod cycle;
 #[cfg(feature = "egm")]
 pub mod egm;
 pub mod motion;
@@ -18,24 +19,23 @@ pub fn run(
     shutdown: &std::sync::atomic::AtomicBool,
 ) -> Result<String, crate::cli::ToolError> {
     use crate::cli::args::EmulateKind;
-    use crate::sys::rt::apply_tool;
     let not_built = |what: &str| crate::cli::UsageError::not_built(&format!("emulate {what}"), what);
-    Ok(match kind {
+    match kind {
         #[cfg(feature = "egm")]
         EmulateKind::Egm(e) => {
             let o = egm::EmulatorOptions::from_args(e, config)?;
-            apply_tool("egm emulator", e.rt.cpu, e.rt.fifo_priority)?;
-            serde_json::to_string(&egm::run(&o, shutdown)?).unwrap_or_default()
+            crate::sys::rt::apply_tool("egm emulator", e.rt.cpu, e.rt.fifo_priority)?;
+            Ok(serde_json::to_string(&egm::run(&o, shutdown)?).unwrap_or_default())
         }
         #[cfg(feature = "rsi")]
         EmulateKind::Rsi(e) => {
             let o = rsi::EmulatorOptions::from_args(e, config)?;
-            apply_tool("rsi emulator", e.rt.cpu, e.rt.fifo_priority)?;
-            serde_json::to_string(&rsi::run(&o, shutdown)?).unwrap_or_default()
+            crate::sys::rt::apply_tool("rsi emulator", e.rt.cpu, e.rt.fifo_priority)?;
+            Ok(serde_json::to_string(&rsi::run(&o, shutdown)?).unwrap_or_default())
         }
         #[allow(unreachable_patterns)]
-        EmulateKind::Egm(_) => return Err(not_built("egm").into()),
+        EmulateKind::Egm(_) => Err(not_built("egm").into()),
         #[allow(unreachable_patterns)]
-        EmulateKind::Rsi(_) => return Err(not_built("rsi").into()),
-    })
+        EmulateKind::Rsi(_) => Err(not_built("rsi").into()),
+    }
 }

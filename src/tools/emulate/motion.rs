@@ -17,14 +17,14 @@ pub struct Lag {
 
 /// The robot's motion state: the joints, their speed after the filter, the commands on
 /// their way through the dead time.
-pub struct Motion {
+pub struct ArmMotion {
     pub q: Vec<f64>,
     pub v: Vec<f64>,
     pipeline: VecDeque<Vec<f64>>,
     alpha: f64,
 }
 
-impl Motion {
+impl ArmMotion {
     pub fn new(q: Vec<f64>, lag: Lag, cycle_s: f64) -> Self {
         let n = q.len();
         let delay = (lag.dead_s / cycle_s).round() as usize;
@@ -115,7 +115,7 @@ mod tests {
             dead_s: 0.012,
             tau_s: 0.036,
         };
-        let mut m = Motion::new(vec![0.0], lag, 0.004);
+        let mut m = ArmMotion::new(vec![0.0], lag, 0.004);
         for _ in 0..3 {
             m.step(vec![10.0], 0.004);
             assert_eq!(m.v[0], 0.0);

@@ -11,13 +11,14 @@
 
 use crate::adapters::rsi::{AXIS_NAMES, read_axes_attr};
 use crate::config::{RSI_AXES, RsiSettings};
-use crate::ipc::monotonic_ns;
+use crate::tools::emulate::cycle::{self, Controller, CycleCounts, Reply};
 pub use crate::tools::emulate::motion::Lag;
-use crate::tools::emulate::motion::{Motion, recv_until, start_and_limits};
+use crate::tools::emulate::motion::{ArmMotion, start_and_limits};
 use quick_xml::events::Event;
 use std::fmt::Write as _;
-use std::net::{SocketAddr, UdpSocket};
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::net::SocketAddr;
+use std::ops::ControlFlow;
+use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
 /// RSI's defaults, set so the whole command-to-motion lag is about 120 ms (what users
@@ -91,15 +92,12 @@ impl EmulatorOptions {
 /// What the emulated controller saw.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
 pub struct EmulatorReport {
-    pub cycles: u64,
-    pub replies_on_time: u64,
-    /// Replies with an older IPOC than the last one sent.
-    pub late_replies: u64,
+    #[serde(flatten)]
+    pub counts: CycleCounts,
     /// Cycles that ended without their reply: RSI's late packets.
     pub late_packets: u64,
     /// The longest run of late packets in a row.
     pub late_in_a_row_max: u64,
-    pub malformed_replies: u64,
     pub speed_limit_violations: u64,
     /// 0 or 1: the late-packet stop ends the session.
     pub stops: u64,
@@ -156,59 +154,78 @@ pub(crate) fn read_sen(bytes: &[u8], names: &RsiSettings) -> Option<(u64, [f64; 
 
 /// Runs the controller's side until `shutdown`, the duration, or the late-packet stop.
 pub fn run(o: &EmulatorOptions, shutdown: &AtomicBool) -> std::io::Result<EmulatorReport> {
-    let sock = UdpSocket::bind(("127.0.0.1", 0))?;
-    sock.connect(o.target)?;
-    sock.set_nonblocking(true)?;
     let cycle_s = o.cycle.as_secs_f64();
-    let mut motion = Motion::new(o.initial_deg.to_vec(), o.lag, cycle_s);
-    let mut report = EmulatorReport::default();
-    let start = monotonic_ns();
-    let end = o.duration.map(|d| start + d.as_nanos() as u64);
-    let period = o.cycle.as_nanos() as u64;
-    let cycle_ms = (cycle_s * 1e3).round() as u64;
-    // IPOC is the controller's clock in ms; any start will do.
-    let (mut ipoc, mut in_a_row) = (1_000_000u64, 0u64);
-    let mut buf = vec![0u8; 65536];
-    let mut next = start;
-    while !shutdown.load(Ordering::Relaxed) && end.is_none_or(|e| monotonic_ns() < e) {
-        let now = monotonic_ns();
-        if now > next + period {
-            next = now;
+    let mut motion = ArmMotion::new(o.initial_deg.to_vec(), o.lag, cycle_s);
+    let mut c = Rsi {
+        o,
+        report: EmulatorReport::default(),
+        cycle_ms: (cycle_s * 1e3).round() as u64,
+        // IPOC is the controller's clock in ms; any start will do.
+        ipoc: 1_000_000,
+        in_a_row: 0,
+    };
+    cycle::run(&mut c, &mut motion, (o.target, o.cycle, o.duration), shutdown)?;
+    c.report.final_deg = motion.q.clone();
+    Ok(c.report)
+}
+
+/// RSI's side of the cycle loop: the IPOC matches a reply to its message, and the
+/// late-packet stop of the module's header.
+struct Rsi<'a> {
+    o: &'a EmulatorOptions,
+    report: EmulatorReport,
+    cycle_ms: u64,
+    ipoc: u64,
+    /// Late packets in a row, against `Timeout`.
+    in_a_row: u64,
+}
+
+impl Controller for Rsi<'_> {
+    /// The axis correction of this cycle (deg).
+    type Command = [f64; RSI_AXES];
+
+    fn message(&mut self, q: &[f64]) -> Vec<u8> {
+        self.ipoc += self.cycle_ms;
+        rob(&self.o.names, q, self.report.late_packets, self.ipoc).into_bytes()
+    }
+
+    fn read(&self, bytes: &[u8]) -> Reply<Self::Command> {
+        match read_sen(bytes, &self.o.names) {
+            Some((i, ak)) if i == self.ipoc => Reply::Answer(ak),
+            Some(_) => Reply::Late,
+            None => Reply::Malformed,
         }
-        ipoc += cycle_ms;
-        let _ = sock.send(rob(&o.names, &motion.q, report.late_packets, ipoc).as_bytes());
-        report.cycles += 1;
-        next += period;
-        let mut command = None;
-        while let Some(n) = recv_until(&sock, &mut buf, next) {
-            match read_sen(&buf[..n], &o.names) {
-                Some((i, ak)) if i == ipoc => command = Some(ak),
-                Some(_) => report.late_replies += 1,
-                None => report.malformed_replies += 1,
-            }
+    }
+
+    fn counts(&mut self) -> &mut CycleCounts {
+        &mut self.report.counts
+    }
+
+    fn unanswered(&mut self, motion: &mut ArmMotion, cycle_s: f64) -> ControlFlow<()> {
+        let r = &mut self.report;
+        r.late_packets += 1;
+        self.in_a_row += 1;
+        r.late_in_a_row_max = r.late_in_a_row_max.max(self.in_a_row);
+        if self.in_a_row >= self.o.timeout {
+            r.stops = 1;
+            r.stop_message = Some(TIMEOUT_MESSAGE.into());
+            motion.stop();
+            return ControlFlow::Break(());
         }
-        let Some(ak) = command else {
-            report.late_packets += 1;
-            in_a_row += 1;
-            report.late_in_a_row_max = report.late_in_a_row_max.max(in_a_row);
-            if in_a_row >= o.timeout {
-                report.stops = 1;
-                report.stop_message = Some(TIMEOUT_MESSAGE.into());
-                motion.stop();
-                break;
-            }
-            motion.step(vec![0.0; RSI_AXES], cycle_s);
-            continue;
-        };
-        report.replies_on_time += 1;
-        in_a_row = 0;
+        motion.step(vec![0.0; RSI_AXES], cycle_s);
+        ControlFlow::Continue(())
+    }
+
+    fn answered(&mut self, ak: Self::Command, motion: &mut ArmMotion, cycle_s: f64) {
+        self.in_a_row = 0;
         let speed: Vec<f64> = ak.iter().map(|c| c / cycle_s).collect();
-        let over = speed.iter().zip(&o.max_speed_deg_s).any(|(v, m)| v.abs() > *m);
-        report.speed_limit_violations += u64::from(over);
+        let over = speed
+            .iter()
+            .zip(&self.o.max_speed_deg_s)
+            .any(|(v, m)| v.abs() > *m);
+        self.report.speed_limit_violations += u64::from(over);
         motion.step(speed, cycle_s);
     }
-    report.final_deg = motion.q.clone();
-    Ok(report)
 }
 
 #[cfg(test)]
