@@ -21,7 +21,7 @@ pub mod world;
 pub use damper::{DamperOutcome, project};
 pub use distance::{Contact, OrientedBox, SweptSphere};
 pub use model::{Body, BodyModel, CollisionModel, DamperParams, Obstacle, ObstacleShape, Workspace};
-pub use world::{Evaluation, Motion, PairRef, Row, evaluate, evaluate_at};
+pub use world::{Evaluation, OutputMotion, PairRef, Row, evaluate, evaluate_at};
 
 /// The most damper rows one tick solves: the most urgent contacts within reach (the least
 /// slack between the closing speed the previous rates give and the speed allowed), so a

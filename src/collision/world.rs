@@ -14,7 +14,7 @@
 
 use super::MAX_ROWS;
 use super::distance::{Contact, SweptSphere, swept_box, swept_halfspace, swept_swept};
-use super::model::{CollisionModel, DamperParams, MAX_BODIES, ObstacleShape};
+use super::model::{Body, CollisionModel, DamperParams, MAX_BODIES, ObstacleShape, Workspace};
 use crate::kinematics::{Chain, JointKind, JointVec, MovingFrames};
 use nalgebra::Vector3;
 
@@ -170,7 +170,7 @@ fn ends(s: &SweptSphere, closest: &Vector3<f64>) -> impl Iterator<Item = SweptSp
 pub fn evaluate(model: &CollisionModel, chain: &Chain, q: &JointVec, out: &mut Evaluation) {
     let frames = chain.moving_frames(q);
     let rest = JointVec::zeros();
-    let motion = Motion {
+    let motion = OutputMotion {
         prev: &rest,
         lag: 0.0,
         acceleration: &JointVec::repeat(f64::INFINITY),
@@ -206,7 +206,7 @@ fn point_speed(
 /// What the damper needs of the output stage: the rates it published last (the pairs'
 /// closing speeds), how far it lags its target (s), and the joints' acceleration limits.
 #[derive(Clone, Copy, Debug)]
-pub struct Motion<'a> {
+pub struct OutputMotion<'a> {
     pub prev: &'a JointVec,
     pub lag: f64,
     pub acceleration: &'a JointVec,
@@ -272,10 +272,9 @@ pub fn evaluate_at(
     model: &CollisionModel,
     chain: &Chain,
     f: &MovingFrames,
-    motion: &Motion,
+    motion: &OutputMotion,
     out: &mut Evaluation,
 ) {
-    let (prev, lag) = (motion.prev, motion.lag);
     // Only the scalars: the rows past `n_rows` are never read, and clearing them would
     // cost a 2 KiB memset a tick.
     out.n_rows = 0;
@@ -283,185 +282,18 @@ pub fn evaluate_at(
     out.min_pair = None;
     out.pairs_checked = 0;
     out.pairs_listed = 0;
-    let bodies = &model.body.bodies;
-    let nb = bodies.len().min(MAX_BODIES);
-    // Place every body; its bounding sphere is the segment's midpoint and half-length
-    // plus the radius.
-    let mut placed = [SweptSphere {
-        a: Vector3::zeros(),
-        b: Vector3::zeros(),
-        radius: 0.0,
-    }; MAX_BODIES];
-    let mut bound = [(Vector3::zeros(), 0.0f64); MAX_BODIES];
-    // An upper bound on the speed of any point of each body under `prev` (m/s).
-    let mut speed = [0.0f64; MAX_BODIES];
-    let moving = prev.iter().any(|v| *v != 0.0);
-    let sweep = if moving {
-        Sweep::of(f, chain, prev)
-    } else {
-        Sweep::default()
+    let mut placed = Placed::zeros();
+    placed.place(model, chain, f, motion.prev);
+    let rows = RowMaker {
+        f,
+        chain,
+        bodies: &model.body.bodies,
+        motion,
     };
-    for (i, b) in bodies.iter().take(nb).enumerate() {
-        let s = &b.shape;
-        placed[i] = match b.carrier {
-            Some(c) => SweptSphere {
-                a: f.rot[c] * s.a + f.pos[c],
-                b: f.rot[c] * s.b + f.pos[c],
-                radius: s.radius,
-            },
-            None => *s,
-        };
-        let p = &placed[i];
-        bound[i] = ((p.a + p.b) * 0.5, 0.5 * (p.b - p.a).norm() + p.radius);
-        if let (true, Some(c)) = (moving, b.carrier) {
-            // v(m) = w_c x m - S_c + P_c (see `Sweep`), and any point within r of m moves
-            // at most |w_c| r faster.
-            let m = &bound[i].0;
-            let v = sweep.w[c].cross(m) - sweep.s[c] + sweep.p[c];
-            speed[i] = v.norm() + sweep.w[c].norm() * bound[i].1;
-        }
-    }
-    let row_of = |out: &mut Evaluation,
-                  c: Contact,
-                  pair: PairRef,
-                  body: usize,
-                  other: Option<usize>,
-                  params: &DamperParams,
-                  reach: f64| {
-        out.pairs_checked += 1;
-        out.note(c.distance, pair);
-        if c.distance >= reach {
-            return;
-        }
-        let mut a = JointVec::zeros();
-        point_row(f, chain, bodies[body].carrier, &c.on_body, &c.normal, &mut a);
-        if let Some(o) = other {
-            point_row(f, chain, bodies[o].carrier, &c.on_other, &(-c.normal), &mut a);
-        }
-        let plain = -params.allowed(c.distance, motion.lag, braking(&a, motion.acceleration));
-        out.offer(Row {
-            a,
-            b: lag_compensated(&a, plain, prev),
-            slack: a.dot(prev) - plain,
-            distance: c.distance,
-            pair,
-            contact: c,
-        });
-    };
-    let params = &model.params;
-    for &(i, j) in &model.body.self_pairs {
-        let (i, j) = (i as usize, j as usize);
-        if i >= nb || j >= nb {
-            continue;
-        }
-        out.pairs_listed += 1;
-        let ((ci, ri), (cj, rj)) = (bound[i], bound[j]);
-        let reach = params.reach(speed[i] + speed[j], lag);
-        if (ci - cj).norm() - ri - rj >= reach {
-            continue;
-        }
-        let pair = PairRef::Bodies(i as u16, j as u16);
-        let c = swept_swept(&placed[i], &placed[j]);
-        let near = c.distance < reach;
-        row_of(out, c, pair, i, Some(j), params, reach);
-        // Two capsules near parallel: the ends of each against the other too (see
-        // `ends`), each contact oriented from the other body toward the one whose end it is.
-        if near {
-            for e in ends(&placed[i], &c.on_body) {
-                row_of(out, swept_swept(&e, &placed[j]), pair, i, Some(j), params, reach);
-            }
-            for e in ends(&placed[j], &c.on_other) {
-                row_of(out, swept_swept(&e, &placed[i]), pair, j, Some(i), params, reach);
-            }
-        }
-    }
-    for (k, o) in model.obstacles.iter().enumerate() {
-        let p = &o.params;
-        for i in 0..nb {
-            // A body on the base cannot move away from anything: the cell is placed
-            // around it, and it meets the moving bodies as a self pair.
-            if bodies[i].carrier.is_none() {
-                continue;
-            }
-            out.pairs_listed += 1;
-            let (ci, ri) = bound[i];
-            let reach = p.reach(speed[i], lag);
-            let far = match &o.shape {
-                ObstacleShape::Swept(s) => {
-                    (ci - (s.a + s.b) * 0.5).norm() - ri - 0.5 * (s.b - s.a).norm() - s.radius >= reach
-                }
-                ObstacleShape::HalfSpace { point, normal } => normal.dot(&(ci - point)) - ri >= reach,
-                ObstacleShape::Box(b) => {
-                    // The bounding sphere's centre to the box, exactly: clamp in the box frame.
-                    let x = b.rotation.transpose() * (ci - b.center);
-                    let out_of = Vector3::from_fn(|k, _| (x[k].abs() - b.half[k]).max(0.0));
-                    out_of.norm() - ri >= reach
-                }
-            };
-            if far {
-                continue;
-            }
-            let query = |body: &SweptSphere| match &o.shape {
-                ObstacleShape::Swept(s) => swept_swept(body, s),
-                ObstacleShape::HalfSpace { point, normal } => swept_halfspace(body, point, normal),
-                ObstacleShape::Box(b) => swept_box(body, b),
-            };
-            let pair = PairRef::Obstacle(i as u16, k as u16);
-            let c = query(&placed[i]);
-            let near = c.distance < reach;
-            row_of(out, c, pair, i, None, p, reach);
-            if near {
-                for e in ends(&placed[i], &c.on_body) {
-                    row_of(out, query(&e), pair, i, None, p, reach);
-                }
-                // A capsule obstacle's own ends, against the body: where the two lie
-                // parallel, the stretch that binds may end at the obstacle's ends.
-                if let ObstacleShape::Swept(s) = &o.shape {
-                    for e in ends(s, &c.on_other) {
-                        row_of(out, swept_swept(&placed[i], &e), pair, i, None, p, reach);
-                    }
-                }
-            }
-        }
-    }
+    self_pairs(model, &placed, &rows, out);
+    obstacle_pairs(model, &placed, &rows, out);
     if let Some(w) = &model.workspace {
-        let tp = f.tool_point;
-        let last = chain.dof().checked_sub(1);
-        let tool_speed = if moving {
-            point_speed(f, chain, last, &tp, prev).0
-        } else {
-            0.0
-        };
-        let reach = params.reach(tool_speed, lag);
-        for axis in 0..3 {
-            for (upper, d) in [(false, tp[axis] - w.min[axis]), (true, w.max[axis] - tp[axis])] {
-                out.pairs_listed += 1;
-                out.pairs_checked += 1;
-                let pair = PairRef::Workspace(axis as u8, upper);
-                out.note(d, pair);
-                if d >= reach {
-                    continue;
-                }
-                let mut n = Vector3::zeros();
-                n[axis] = if upper { -1.0 } else { 1.0 };
-                let mut a = JointVec::zeros();
-                point_row(f, chain, last, &tp, &n, &mut a);
-                let plain = -params.allowed(d, motion.lag, braking(&a, motion.acceleration));
-                out.offer(Row {
-                    a,
-                    b: lag_compensated(&a, plain, prev),
-                    slack: a.dot(prev) - plain,
-                    distance: d,
-                    pair,
-                    contact: Contact {
-                        distance: d,
-                        normal: n,
-                        on_body: tp,
-                        on_other: tp - n * d,
-                    },
-                });
-            }
-        }
+        workspace_rows(w, &model.params, placed.moving, &rows, out);
     }
     // Kept by urgency; solved nearest first, the order the ascent converges fastest in
     // (the nearest rows are the ones the others must make room for).
@@ -471,6 +303,268 @@ pub fn evaluate_at(
         while j > 0 && rows[j - 1].distance > rows[j].distance {
             rows.swap(j - 1, j);
             j -= 1;
+        }
+    }
+}
+
+/// Every body placed in the world at this tick, with the broad phase's bounding sphere
+/// (the segment's midpoint, half its length plus the radius) and an upper bound on the
+/// speed of any of its points under the previous rates (m/s).
+struct Placed {
+    n: usize,
+    moving: bool,
+    body: [SweptSphere; MAX_BODIES],
+    bound: [(Vector3<f64>, f64); MAX_BODIES],
+    speed: [f64; MAX_BODIES],
+}
+
+impl Placed {
+    #[inline(always)]
+    fn zeros() -> Self {
+        let zero = SweptSphere {
+            a: Vector3::zeros(),
+            b: Vector3::zeros(),
+            radius: 0.0,
+        };
+        Self {
+            n: 0,
+            moving: false,
+            body: [zero; MAX_BODIES],
+            bound: [(Vector3::zeros(), 0.0f64); MAX_BODIES],
+            speed: [0.0f64; MAX_BODIES],
+        }
+    }
+
+    #[inline(always)]
+    fn place(&mut self, model: &CollisionModel, chain: &Chain, f: &MovingFrames, prev: &JointVec) {
+        let bodies = &model.body.bodies;
+        let moving = prev.iter().any(|v| *v != 0.0);
+        let p = self;
+        p.n = bodies.len().min(MAX_BODIES);
+        p.moving = moving;
+        let sweep = if moving {
+            Sweep::of(f, chain, prev)
+        } else {
+            Sweep::default()
+        };
+        for (i, b) in bodies.iter().take(p.n).enumerate() {
+            let s = &b.shape;
+            p.body[i] = match b.carrier {
+                Some(c) => SweptSphere {
+                    a: f.rot[c] * s.a + f.pos[c],
+                    b: f.rot[c] * s.b + f.pos[c],
+                    radius: s.radius,
+                },
+                None => *s,
+            };
+            let q = &p.body[i];
+            p.bound[i] = ((q.a + q.b) * 0.5, 0.5 * (q.b - q.a).norm() + q.radius);
+            if let (true, Some(c)) = (moving, b.carrier) {
+                // v(m) = w_c x m - S_c + P_c (see `Sweep`), and any point within r of m
+                // moves at most |w_c| r faster.
+                let m = &p.bound[i].0;
+                let v = sweep.w[c].cross(m) - sweep.s[c] + sweep.p[c];
+                p.speed[i] = v.norm() + sweep.w[c].norm() * p.bound[i].1;
+            }
+        }
+    }
+}
+
+/// What turns a contact into a row of the damper: the frames and the chain (the row is
+/// the contact points' velocity along the normal), and the output stage's motion.
+struct RowMaker<'a> {
+    f: &'a MovingFrames,
+    chain: &'a Chain,
+    bodies: &'a [Body],
+    motion: &'a OutputMotion<'a>,
+}
+
+impl RowMaker<'_> {
+    /// Counts the exact query `c` of `pair` (body `body`, and `other` when it is a body
+    /// too) and, within `reach`, offers its row.
+    #[inline(always)]
+    fn offer(
+        &self,
+        out: &mut Evaluation,
+        (c, pair): (Contact, PairRef),
+        (body, other): (usize, Option<usize>),
+        params: &DamperParams,
+        reach: f64,
+    ) {
+        out.pairs_checked += 1;
+        out.note(c.distance, pair);
+        if c.distance >= reach {
+            return;
+        }
+        let mut a = JointVec::zeros();
+        let (f, chain) = (self.f, self.chain);
+        point_row(f, chain, self.bodies[body].carrier, &c.on_body, &c.normal, &mut a);
+        if let Some(o) = other {
+            point_row(
+                f,
+                chain,
+                self.bodies[o].carrier,
+                &c.on_other,
+                &(-c.normal),
+                &mut a,
+            );
+        }
+        self.offer_row(out, a, c, pair, params);
+    }
+
+    /// The row `a` of a contact `c` at its distance, with the bound the damper allows.
+    #[inline(always)]
+    fn offer_row(&self, out: &mut Evaluation, a: JointVec, c: Contact, pair: PairRef, params: &DamperParams) {
+        let m = self.motion;
+        let plain = -params.allowed(c.distance, m.lag, braking(&a, m.acceleration));
+        out.offer(Row {
+            a,
+            b: lag_compensated(&a, plain, m.prev),
+            slack: a.dot(m.prev) - plain,
+            distance: c.distance,
+            pair,
+            contact: c,
+        });
+    }
+}
+
+/// The self pairs: the broad phase on the bounding spheres, then the exact query, and
+/// for two capsules near parallel the ends of each against the other too (see `ends`),
+/// each contact oriented from the other body toward the one whose end it is.
+#[inline(always)]
+fn self_pairs(model: &CollisionModel, p: &Placed, rows: &RowMaker, out: &mut Evaluation) {
+    let params = &model.params;
+    for &(i, j) in &model.body.self_pairs {
+        let (i, j) = (i as usize, j as usize);
+        if i >= p.n || j >= p.n {
+            continue;
+        }
+        out.pairs_listed += 1;
+        let ((ci, ri), (cj, rj)) = (p.bound[i], p.bound[j]);
+        let reach = params.reach(p.speed[i] + p.speed[j], rows.motion.lag);
+        if (ci - cj).norm() - ri - rj >= reach {
+            continue;
+        }
+        let pair = PairRef::Bodies(i as u16, j as u16);
+        let c = swept_swept(&p.body[i], &p.body[j]);
+        let near = c.distance < reach;
+        rows.offer(out, (c, pair), (i, Some(j)), params, reach);
+        if near {
+            for e in ends(&p.body[i], &c.on_body) {
+                rows.offer(
+                    out,
+                    (swept_swept(&e, &p.body[j]), pair),
+                    (i, Some(j)),
+                    params,
+                    reach,
+                );
+            }
+            for e in ends(&p.body[j], &c.on_other) {
+                rows.offer(
+                    out,
+                    (swept_swept(&e, &p.body[i]), pair),
+                    (j, Some(i)),
+                    params,
+                    reach,
+                );
+            }
+        }
+    }
+}
+
+/// Whether obstacle `o` lies beyond `reach` of the bounding sphere (`ci`, `ri`): the
+/// broad phase.
+#[inline(always)]
+fn beyond(o: &ObstacleShape, ci: &Vector3<f64>, ri: f64, reach: f64) -> bool {
+    match o {
+        ObstacleShape::Swept(s) => {
+            (ci - (s.a + s.b) * 0.5).norm() - ri - 0.5 * (s.b - s.a).norm() - s.radius >= reach
+        }
+        ObstacleShape::HalfSpace { point, normal } => normal.dot(&(ci - point)) - ri >= reach,
+        ObstacleShape::Box(b) => {
+            // The bounding sphere's centre to the box, exactly: clamp in the box frame.
+            let x = b.rotation.transpose() * (ci - b.center);
+            let out_of = Vector3::from_fn(|k, _| (x[k].abs() - b.half[k]).max(0.0));
+            out_of.norm() - ri >= reach
+        }
+    }
+}
+
+/// Every moving body against every obstacle: the broad phase, the exact query, and near
+/// one the body's ends and a capsule obstacle's own ends (where the two lie parallel, the
+/// stretch that binds may end at either's ends).
+#[inline(always)]
+fn obstacle_pairs(model: &CollisionModel, p: &Placed, rows: &RowMaker, out: &mut Evaluation) {
+    let bodies = rows.bodies;
+    for (k, o) in model.obstacles.iter().enumerate() {
+        let params = &o.params;
+        let query = |body: &SweptSphere| match &o.shape {
+            ObstacleShape::Swept(s) => swept_swept(body, s),
+            ObstacleShape::HalfSpace { point, normal } => swept_halfspace(body, point, normal),
+            ObstacleShape::Box(b) => swept_box(body, b),
+        };
+        for i in 0..p.n {
+            // A body on the base cannot move away from anything: the cell is placed
+            // around it, and it meets the moving bodies as a self pair.
+            if bodies[i].carrier.is_none() {
+                continue;
+            }
+            out.pairs_listed += 1;
+            let (ci, ri) = p.bound[i];
+            let reach = params.reach(p.speed[i], rows.motion.lag);
+            if beyond(&o.shape, &ci, ri, reach) {
+                continue;
+            }
+            let pair = PairRef::Obstacle(i as u16, k as u16);
+            let c = query(&p.body[i]);
+            let near = c.distance < reach;
+            rows.offer(out, (c, pair), (i, None), params, reach);
+            if near {
+                for e in ends(&p.body[i], &c.on_body) {
+                    rows.offer(out, (query(&e), pair), (i, None), params, reach);
+                }
+                if let ObstacleShape::Swept(s) = &o.shape {
+                    for e in ends(s, &c.on_other) {
+                        rows.offer(out, (swept_swept(&p.body[i], &e), pair), (i, None), params, reach);
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// The tool point against each face of the keep-in box `w`.
+#[inline(always)]
+fn workspace_rows(w: &Workspace, params: &DamperParams, moving: bool, rows: &RowMaker, out: &mut Evaluation) {
+    let (f, chain, prev) = (rows.f, rows.chain, rows.motion.prev);
+    let tp = f.tool_point;
+    let last = chain.dof().checked_sub(1);
+    let tool_speed = if moving {
+        point_speed(f, chain, last, &tp, prev).0
+    } else {
+        0.0
+    };
+    let reach = params.reach(tool_speed, rows.motion.lag);
+    for axis in 0..3 {
+        for (upper, d) in [(false, tp[axis] - w.min[axis]), (true, w.max[axis] - tp[axis])] {
+            out.pairs_listed += 1;
+            out.pairs_checked += 1;
+            let pair = PairRef::Workspace(axis as u8, upper);
+            out.note(d, pair);
+            if d >= reach {
+                continue;
+            }
+            let mut n = Vector3::zeros();
+            n[axis] = if upper { -1.0 } else { 1.0 };
+            let mut a = JointVec::zeros();
+            point_row(f, chain, last, &tp, &n, &mut a);
+            let contact = Contact {
+                distance: d,
+                normal: n,
+                on_body: tp,
+                on_other: tp - n * d,
+            };
+            rows.offer_row(out, a, contact, pair, params);
         }
     }
 }

@@ -17,7 +17,7 @@
 
 use super::Servo;
 use crate::collision::damper::{JointBox, MetricInverse, project_in};
-use crate::collision::{Motion, PairRef, evaluate_at};
+use crate::collision::{OutputMotion, PairRef, evaluate_at};
 use crate::contract::StatusCode;
 use crate::kinematics::{JointKind, JointVec, MovingFrames};
 use nalgebra::Vector3;
@@ -55,7 +55,7 @@ impl Servo {
         let twist = self.tracks_twist();
         if let Some(model) = self.collision.as_ref().filter(|m| m.is_on()) {
             let eval = &mut self.collision_eval;
-            let motion = Motion {
+            let motion = OutputMotion {
                 prev: &self.prev_qdot,
                 lag: self.output_lag,
                 acceleration: &self.robot.limits.acceleration,
