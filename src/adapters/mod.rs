@@ -60,7 +60,7 @@ pub fn serve_rsi(
 
 /// Why a controller message was not turned into a joint state.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Reject {
+pub enum MessageReject {
     /// Not the interface's format (not protobuf, not XML, not the robot's message).
     Decode,
     /// A field the adapter needs is absent (a sequence number, the positions).
@@ -86,7 +86,7 @@ pub struct Sample {
 /// other, and how the reply is written.
 pub trait Protocol {
     /// Reads one datagram.
-    fn read(&self, bytes: &[u8]) -> Result<Sample, Reject>;
+    fn read(&self, bytes: &[u8]) -> Result<Sample, MessageReject>;
     /// Whether `next` is the id that follows `prev` (anything else is a gap or a
     /// reorder, counted).
     fn follows(&self, prev: u64, next: u64) -> bool;

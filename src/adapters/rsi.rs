@@ -17,7 +17,7 @@
 //! This module is the wire format without sockets (pure, as a [`Protocol`]); the UDP
 //! loop is `adapters::udp`, shared with EGM; `tools::emulate::rsi` is the robot side.
 
-pub use crate::adapters::{Protocol, Reject, Sample};
+pub use crate::adapters::{MessageReject, Protocol, Sample};
 use crate::config::{JointMap, RSI_AXES, RsiSettings};
 use crate::contract::{JointRates, MAX_JOINTS};
 use quick_xml::events::Event;
@@ -59,9 +59,9 @@ impl Rsi {
 }
 
 impl Protocol for Rsi {
-    fn read(&self, bytes: &[u8]) -> Result<Sample, Reject> {
+    fn read(&self, bytes: &[u8]) -> Result<Sample, MessageReject> {
         let r = read_rob(bytes, &self.settings.position_element)?;
-        let q = self.settings.map.to_chain(&r.axes).ok_or(Reject::Joints)?;
+        let q = self.settings.map.to_chain(&r.axes).ok_or(MessageReject::Joints)?;
         Ok(Sample {
             id: r.ipoc,
             tm: r.ipoc,
@@ -126,14 +126,14 @@ pub struct Rob {
 /// Reads `<Rob>`: the position element's A1..A6 and the IPOC. The whole document must
 /// read: one root `<Rob>`, closed, nothing after it; the position element and `<IPOC>`
 /// its children; a truncated message is never read as a whole one.
-pub fn read_rob(bytes: &[u8], position: &str) -> Result<Rob, Reject> {
+pub fn read_rob(bytes: &[u8], position: &str) -> Result<Rob, MessageReject> {
     let mut reader = quick_xml::Reader::from_reader(bytes);
     let (mut depth, mut root_closed, mut in_ipoc) = (0usize, false, false);
     let (mut axes, mut ipoc) = (None, None);
     loop {
-        let event = reader.read_event().map_err(|_| Reject::Decode)?;
+        let event = reader.read_event().map_err(|_| MessageReject::Decode)?;
         match event {
-            Event::Start(_) | Event::Empty(_) if root_closed => return Err(Reject::Decode),
+            Event::Start(_) | Event::Empty(_) if root_closed => return Err(MessageReject::Decode),
             Event::Start(e) => {
                 check_element(&e, depth)?;
                 in_ipoc = depth == 1 && e.name().as_ref() == b"IPOC";
@@ -145,62 +145,62 @@ pub fn read_rob(bytes: &[u8], position: &str) -> Result<Rob, Reject> {
             Event::Empty(e) => {
                 check_element(&e, depth)?;
                 if depth == 0 {
-                    return Err(Reject::Missing);
+                    return Err(MessageReject::Missing);
                 }
                 if depth == 1 && e.name().as_ref() == position.as_bytes() {
                     axes = Some(read_axes_attr(&e)?);
                 }
             }
             Event::Text(t) if in_ipoc => {
-                let text = t.decode().map_err(|_| Reject::Decode)?;
-                ipoc = Some(text.trim().parse::<u64>().map_err(|_| Reject::Missing)?);
+                let text = t.decode().map_err(|_| MessageReject::Decode)?;
+                ipoc = Some(text.trim().parse::<u64>().map_err(|_| MessageReject::Missing)?);
             }
             Event::End(_) => {
-                depth = depth.checked_sub(1).ok_or(Reject::Decode)?;
+                depth = depth.checked_sub(1).ok_or(MessageReject::Decode)?;
                 in_ipoc = false;
                 root_closed |= depth == 0;
             }
             Event::Text(t) if t.iter().all(u8::is_ascii_whitespace) => {}
             Event::Text(_) | Event::CData(_) | Event::GeneralRef(_) if depth >= 2 => {}
-            Event::Text(_) | Event::CData(_) | Event::GeneralRef(_) => return Err(Reject::Decode),
+            Event::Text(_) | Event::CData(_) | Event::GeneralRef(_) => return Err(MessageReject::Decode),
             Event::Eof => break,
             _ => {}
         }
     }
     if !root_closed {
-        return Err(Reject::Decode);
+        return Err(MessageReject::Decode);
     }
     Ok(Rob {
-        axes: axes.ok_or(Reject::Missing)?,
-        ipoc: ipoc.ok_or(Reject::Missing)?,
+        axes: axes.ok_or(MessageReject::Missing)?,
+        ipoc: ipoc.ok_or(MessageReject::Missing)?,
     })
 }
 
 /// The root is `<Rob>`; deeper elements are anything.
-fn check_element(e: &quick_xml::events::BytesStart, depth: usize) -> Result<(), Reject> {
+fn check_element(e: &quick_xml::events::BytesStart, depth: usize) -> Result<(), MessageReject> {
     if depth == 0 && e.name().as_ref() != b"Rob" {
-        return Err(Reject::Decode);
+        return Err(MessageReject::Decode);
     }
     Ok(())
 }
 
 /// A1..A6 of an axis element (deg), each there once and finite.
-pub(crate) fn read_axes_attr(e: &quick_xml::events::BytesStart) -> Result<[f64; RSI_AXES], Reject> {
+pub(crate) fn read_axes_attr(e: &quick_xml::events::BytesStart) -> Result<[f64; RSI_AXES], MessageReject> {
     let mut axes = [f64::NAN; RSI_AXES];
     for a in e.attributes() {
-        let a = a.map_err(|_| Reject::Decode)?;
+        let a = a.map_err(|_| MessageReject::Decode)?;
         let Some(i) = AXIS_NAMES.iter().position(|n| n.as_bytes() == a.key.as_ref()) else {
             continue;
         };
-        let v = a.unescape_value().map_err(|_| Reject::Joints)?;
-        let v: f64 = v.trim().parse().map_err(|_| Reject::Joints)?;
+        let v = a.unescape_value().map_err(|_| MessageReject::Joints)?;
+        let v: f64 = v.trim().parse().map_err(|_| MessageReject::Joints)?;
         if !axes[i].is_nan() || !v.is_finite() {
-            return Err(Reject::Joints);
+            return Err(MessageReject::Joints);
         }
         axes[i] = v;
     }
     if axes.iter().any(|v| v.is_nan()) {
-        return Err(Reject::Joints);
+        return Err(MessageReject::Joints);
     }
     Ok(axes)
 }
@@ -271,7 +271,7 @@ mod tests {
         // Another element name, as a renamed RSI configuration sends it.
         let renamed = rob(SIX, "7").replace("AIPos", "AxisAct");
         assert_eq!(read_rob(renamed.as_bytes(), "AxisAct").unwrap().ipoc, 7);
-        assert_eq!(read_rob(renamed.as_bytes(), "AIPos"), Err(Reject::Missing));
+        assert_eq!(read_rob(renamed.as_bytes(), "AIPos"), Err(MessageReject::Missing));
     }
 
     /// The unit check: the correction per cycle is rate x cycle in degrees (to
@@ -309,16 +309,16 @@ mod tests {
             }
         }
         let e = |m: &str| read_rob(m.as_bytes(), "AIPos").unwrap_err();
-        assert_eq!(e("\u{0}\u{1}garbage"), Reject::Decode);
-        assert_eq!(e("<Sen><IPOC>1</IPOC></Sen>"), Reject::Decode);
-        assert_eq!(e(&format!("{full}<Rob/>")), Reject::Decode);
-        assert_eq!(e(&rob(SIX, "-1")), Reject::Missing);
-        assert_eq!(e(&rob(SIX, "x")), Reject::Missing);
-        assert_eq!(e(&rob("A1=\"1\" A2=\"2\"", "1")), Reject::Joints);
-        assert_eq!(e(&rob(&SIX.replace("45.5", "NaN"), "1")), Reject::Joints);
-        assert_eq!(e(&rob(&SIX.replace("45.5", "inf"), "1")), Reject::Joints);
-        assert_eq!(e(&rob(&format!("{SIX} A1=\"3\""), "1")), Reject::Decode);
-        assert_eq!(e(&full.replace("<IPOC>100</IPOC>", "")), Reject::Missing);
+        assert_eq!(e("\u{0}\u{1}garbage"), MessageReject::Decode);
+        assert_eq!(e("<Sen><IPOC>1</IPOC></Sen>"), MessageReject::Decode);
+        assert_eq!(e(&format!("{full}<Rob/>")), MessageReject::Decode);
+        assert_eq!(e(&rob(SIX, "-1")), MessageReject::Missing);
+        assert_eq!(e(&rob(SIX, "x")), MessageReject::Missing);
+        assert_eq!(e(&rob("A1=\"1\" A2=\"2\"", "1")), MessageReject::Joints);
+        assert_eq!(e(&rob(&SIX.replace("45.5", "NaN"), "1")), MessageReject::Joints);
+        assert_eq!(e(&rob(&SIX.replace("45.5", "inf"), "1")), MessageReject::Joints);
+        assert_eq!(e(&rob(&format!("{SIX} A1=\"3\""), "1")), MessageReject::Decode);
+        assert_eq!(e(&full.replace("<IPOC>100</IPOC>", "")), MessageReject::Missing);
     }
 
     #[test]

@@ -10,7 +10,7 @@
 //! refuse (out of range, wrong length) is answered at once without motion and counted
 //! (`refused`), never left to cost the answer timeout.
 
-use super::{Protocol, Reject, joint_state};
+use super::{MessageReject, Protocol, joint_state};
 use crate::cli::UsageError;
 use crate::cli::adapters::ControllerAddr;
 use crate::contract::JointState;
@@ -274,9 +274,9 @@ impl Answering<'_> {
             Ok(s) => s,
             Err(r) => {
                 *match r {
-                    Reject::Decode => &mut self.report.malformed,
-                    Reject::Missing => &mut self.report.missing_fields,
-                    Reject::Joints => &mut self.report.bad_joints,
+                    MessageReject::Decode => &mut self.report.malformed,
+                    MessageReject::Missing => &mut self.report.missing_fields,
+                    MessageReject::Joints => &mut self.report.bad_joints,
                 } += 1;
                 return None;
             }

@@ -100,7 +100,7 @@ impl BridgeOptions {
 
 /// Why an inbound command was not forwarded (or that it was).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Verdict {
+pub enum GateVerdict {
     Forward,
     /// `accept_commands` is off.
     Ignored,
@@ -271,18 +271,18 @@ impl InboundGate {
     /// The verdict on one command of kind `channel` (twist, jog or pose), one obstacle
     /// table or one joint state (`--ros2 --ros-joint-states`), each kind with its own rate
     /// budget.
-    pub fn judge(&mut self, channel: Channel, a: Arrival, now_ns: u64) -> Verdict {
+    pub fn judge(&mut self, channel: Channel, a: Arrival, now_ns: u64) -> GateVerdict {
         if !self.accept {
-            return Verdict::Ignored;
+            return GateVerdict::Ignored;
         }
         if !a.well_formed {
-            return Verdict::Malformed;
+            return GateVerdict::Malformed;
         }
         // No timestamp, no age: a command the bridge cannot vouch for is stale (the
         // bridge's own session stamps every sample it sends, and so does any Zenoh
         // session with timestamping on, as servoloop's remote examples and client have).
         if a.age_ns.is_none_or(|age| age > self.max_age_ns) {
-            return Verdict::Stale;
+            return GateVerdict::Stale;
         }
         let i = match channel {
             Channel::Twist => 0,
@@ -292,9 +292,9 @@ impl InboundGate {
             Channel::Pose => 2,
         };
         if self.buckets[i].take(now_ns) {
-            Verdict::Forward
+            GateVerdict::Forward
         } else {
-            Verdict::RateLimited
+            GateVerdict::RateLimited
         }
     }
 }
@@ -331,14 +331,14 @@ impl Counters {
     /// One inbound command and its outcome: the outcome first, then `commands_in` with
     /// Release, so a reader that loads `commands_in` first (Acquire, as [`Self::json`]
     /// does) never sees a command in and in no outcome, whatever threads count at once.
-    pub fn count_verdict(&self, v: Verdict) {
+    pub fn count_verdict(&self, v: GateVerdict) {
         Self::add(match v {
-            Verdict::Forward => &self.commands_forwarded,
-            Verdict::Ignored => &self.commands_ignored,
-            Verdict::Malformed => &self.commands_malformed,
-            Verdict::Stale => &self.commands_stale,
-            Verdict::RateLimited => &self.commands_rate_limited,
-            Verdict::Rejected => &self.commands_rejected,
+            GateVerdict::Forward => &self.commands_forwarded,
+            GateVerdict::Ignored => &self.commands_ignored,
+            GateVerdict::Malformed => &self.commands_malformed,
+            GateVerdict::Stale => &self.commands_stale,
+            GateVerdict::RateLimited => &self.commands_rate_limited,
+            GateVerdict::Rejected => &self.commands_rejected,
         });
         self.commands_in.fetch_add(1, Ordering::Release);
     }
@@ -533,20 +533,20 @@ mod tests {
             well_formed: false,
             age_ns: Some(u64::MAX),
         };
-        assert_eq!(off.judge(Channel::Twist, bad, 0), Verdict::Ignored);
+        assert_eq!(off.judge(Channel::Twist, bad, 0), GateVerdict::Ignored);
         let mut on = InboundGate::new(&options(true), 0);
-        assert_eq!(on.judge(Channel::Twist, bad, 0), Verdict::Malformed);
+        assert_eq!(on.judge(Channel::Twist, bad, 0), GateVerdict::Malformed);
         let old = Arrival {
             well_formed: true,
             age_ns: Some(100_000_001),
         };
-        assert_eq!(on.judge(Channel::Twist, old, 0), Verdict::Stale);
+        assert_eq!(on.judge(Channel::Twist, old, 0), GateVerdict::Stale);
         let no_stamp = Arrival {
             well_formed: true,
             age_ns: None,
         };
-        assert_eq!(on.judge(Channel::Twist, no_stamp, 0), Verdict::Stale);
-        assert_eq!(on.judge(Channel::Twist, GOOD, 0), Verdict::Forward);
+        assert_eq!(on.judge(Channel::Twist, no_stamp, 0), GateVerdict::Stale);
+        assert_eq!(on.judge(Channel::Twist, GOOD, 0), GateVerdict::Forward);
     }
 
     /// 1000 per second with a burst of 100: of 10,000 commands in one instant, 100 pass;
@@ -555,16 +555,16 @@ mod tests {
     fn the_rate_limit_is_a_token_bucket_per_kind() {
         let mut g = InboundGate::new(&options(true), 0);
         let passed = (0..10_000)
-            .filter(|_| g.judge(Channel::Twist, GOOD, 0) == Verdict::Forward)
+            .filter(|_| g.judge(Channel::Twist, GOOD, 0) == GateVerdict::Forward)
             .count();
         assert_eq!(passed, 100);
-        assert_eq!(g.judge(Channel::Jog, GOOD, 0), Verdict::Forward);
-        assert_eq!(g.judge(Channel::Twist, GOOD, 500_000), Verdict::RateLimited);
-        assert_eq!(g.judge(Channel::Twist, GOOD, 1_000_000), Verdict::Forward);
-        assert_eq!(g.judge(Channel::Twist, GOOD, 1_000_000), Verdict::RateLimited);
+        assert_eq!(g.judge(Channel::Jog, GOOD, 0), GateVerdict::Forward);
+        assert_eq!(g.judge(Channel::Twist, GOOD, 500_000), GateVerdict::RateLimited);
+        assert_eq!(g.judge(Channel::Twist, GOOD, 1_000_000), GateVerdict::Forward);
+        assert_eq!(g.judge(Channel::Twist, GOOD, 1_000_000), GateVerdict::RateLimited);
         // Over 10 s, at most 1000 per second plus the burst, however many are offered.
         let passed = (0..1_000_000u64)
-            .filter(|k| g.judge(Channel::Twist, GOOD, 1_000_000 + k * 10_000) == Verdict::Forward)
+            .filter(|k| g.judge(Channel::Twist, GOOD, 1_000_000 + k * 10_000) == GateVerdict::Forward)
             .count();
         assert!((9_999..=10_100).contains(&passed), "{passed}");
     }

@@ -8,7 +8,7 @@
 #[cfg(target_endian = "big")]
 compile_error!("the bridge carries the contract's little-endian bytes: little-endian hosts only");
 
-use super::{Arrival, BridgeOptions, Counters, InboundGate, StreamState, Verdict};
+use super::{Arrival, BridgeOptions, Counters, GateVerdict, InboundGate, StreamState};
 use crate::contract::{
     Channel, JointJogCommand, JointRates, JointState, ObstacleTable, PoseCommand, ServoStatus,
     TOPIC_JOG_COMMAND, TOPIC_JOINT_RATES, TOPIC_JOINT_STATE, TOPIC_OBSTACLES, TOPIC_POSE_COMMAND,
@@ -253,7 +253,7 @@ impl InboundSide {
         };
         let verdict = inner.gate.judge(channel, arrival, now_ns);
         self.counters.count_verdict(verdict);
-        if let (Verdict::Forward, Some(mut v)) = (verdict, value) {
+        if let (GateVerdict::Forward, Some(mut v)) = (verdict, value) {
             v.restamp(now_ns);
             if let Err(e) = publish(T::slot(&mut inner.ports), &self.node, &self.robot, v) {
                 Counters::add(&self.counters.commands_lost);

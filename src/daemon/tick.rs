@@ -13,7 +13,7 @@ use crate::contract::{
     ServoStatus, TwistCommand, WAKE_STATE_AS_CONFIGURED, WAKE_STATE_AS_TRIGGERED,
 };
 use crate::ipc::{self, Ipc, Pub, PubSubService, Sub};
-use crate::servo::arbiter::{SourceArbiter, Verdict};
+use crate::servo::arbiter::{SourceArbiter, SourceVerdict};
 use crate::servo::step::{Inputs, Servo};
 use crate::sys::clock::monotonic_ns;
 use iceoryx2::port::notifier::Notifier;
@@ -144,11 +144,13 @@ impl LoopState {
             .unwrap_or((0, 0));
         let (min_distance, kind, body, other) = servo.collision_fields();
         let (obstacle_table_seq, dynamic_obstacles) = servo.obstacle_table();
-        // Four relaxed atomic loads: the recorder thread's newest fit.
-        let (lag, lag_dead_time, lag_time_constant, lag_confidence) = self
-            .record_failures
-            .as_ref()
-            .map_or((-1.0, -1.0, -1.0, 0.0), |r| r.lag());
+        // Four relaxed atomic loads: the recorder thread's newest fit; the contract's -1
+        // (and confidence 0) until there is one.
+        let fit = self.record_failures.as_ref().and_then(|r| r.lag());
+        let (lag, lag_dead_time, lag_time_constant, lag_confidence) = fit
+            .map_or((-1.0, -1.0, -1.0, 0.0), |e| {
+                (e.lag_s, e.dead_time_s, e.time_constant_s, e.confidence)
+            });
         ServoStatus {
             seq: self.status_seq,
             stamp_ns: now,
@@ -250,7 +252,7 @@ fn receive_command<T: Copy + std::fmt::Debug + iceoryx2::prelude::ZeroCopySend +
     let mut newest = None;
     let received = ipc::receive_each(sub, |source, msg| {
         let mut verdict = arbiter.offer(source, stamp(msg), now);
-        if verdict == Verdict::Foreign
+        if verdict == SourceVerdict::Foreign
             && let Some(owner) = arbiter.owner()
             && !ipc::publisher_connected(service, owner)
         {
@@ -258,12 +260,12 @@ fn receive_command<T: Copy + std::fmt::Debug + iceoryx2::prelude::ZeroCopySend +
             verdict = arbiter.offer(source, stamp(msg), now);
         }
         match verdict {
-            Verdict::Accept => newest = Some(*msg),
-            Verdict::TookOver => {
+            SourceVerdict::Accept => newest = Some(*msg),
+            SourceVerdict::TookOver => {
                 io.source_takeovers += 1;
                 newest = Some(*msg);
             }
-            Verdict::Foreign => *foreign += 1,
+            SourceVerdict::Foreign => *foreign += 1,
         }
     });
     if received.is_err() {

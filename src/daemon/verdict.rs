@@ -21,7 +21,7 @@ pub const RETRY_AFTER: u32 = 1024;
 
 /// The running verdict on whether predicting pays (see the module's text).
 #[derive(Clone, Copy, Debug, Default)]
-pub struct Verdict {
+pub struct PredictionVerdict {
     /// Of the predicted samples since the last verdict: caught by the spin, and all.
     caught: u32,
     predicted: u32,
@@ -31,7 +31,7 @@ pub struct Verdict {
     pub fallbacks: u64,
 }
 
-impl Verdict {
+impl PredictionVerdict {
     /// One predicted (or, after a fallback, event-answered) sample, as it was seen.
     pub fn seen(&mut self, seen: Seen) {
         if self.as_triggered {
@@ -64,10 +64,10 @@ impl Verdict {
 
 #[cfg(test)]
 mod tests {
-    use super::{MIN_CAUGHT, RETRY_AFTER, Seen, VERDICT_SAMPLES, Verdict};
+    use super::{MIN_CAUGHT, PredictionVerdict, RETRY_AFTER, Seen, VERDICT_SAMPLES};
 
     /// `VERDICT_SAMPLES` predicted samples, `caught` of them caught by the spin.
-    fn verdict_after(v: &mut Verdict, caught: u32) {
+    fn verdict_after(v: &mut PredictionVerdict, caught: u32) {
         for i in 0..VERDICT_SAMPLES {
             v.seen(if i < caught { Seen::Exact } else { Seen::Early });
         }
@@ -75,7 +75,7 @@ mod tests {
 
     #[test]
     fn a_spin_that_catches_under_half_the_samples_falls_back_to_the_event_wait() {
-        let mut v = Verdict::default();
+        let mut v = PredictionVerdict::default();
         let under = (MIN_CAUGHT * VERDICT_SAMPLES as f64) as u32 - 1;
         verdict_after(&mut v, under);
         assert!(v.as_triggered);
@@ -84,7 +84,7 @@ mod tests {
 
     #[test]
     fn a_spin_that_catches_half_or_more_keeps_predicting() {
-        let mut v = Verdict::default();
+        let mut v = PredictionVerdict::default();
         for _ in 0..10 {
             verdict_after(&mut v, (MIN_CAUGHT * VERDICT_SAMPLES as f64) as u32);
         }
@@ -94,7 +94,7 @@ mod tests {
 
     #[test]
     fn after_a_fallback_it_predicts_again_after_the_retry_samples_and_counts_each_fallback() {
-        let mut v = Verdict::default();
+        let mut v = PredictionVerdict::default();
         verdict_after(&mut v, 0);
         assert!(v.as_triggered);
         // Answered on the event alone: no prediction in force.
@@ -110,7 +110,7 @@ mod tests {
 
     #[test]
     fn samples_without_a_prediction_do_not_count_toward_a_verdict() {
-        let mut v = Verdict::default();
+        let mut v = PredictionVerdict::default();
         for _ in 0..10 * VERDICT_SAMPLES {
             v.seen(Seen::Unpredicted);
         }

@@ -31,7 +31,7 @@
 
 use super::predict::{ArrivalPredictor, RecentQuantiles, Seen};
 use super::tick::Ports;
-use super::verdict::Verdict;
+use super::verdict::PredictionVerdict;
 use crate::config::LoopMode;
 use crate::contract::{COALESCE_PERIOD_FRACTION, LATENCY_PREDICTION_ERROR, LATENCY_SPIN, LATENCY_WAKE};
 use crate::histograms::latency::LatencySet;
@@ -97,7 +97,7 @@ pub struct Anticipation {
     /// Polling time in this wait (ns).
     spin_ns: u64,
     /// Whether the prediction pays (predictive mode only).
-    verdict: Verdict,
+    verdict: PredictionVerdict,
 }
 
 impl Anticipation {
@@ -112,12 +112,12 @@ impl Anticipation {
             last_seq: 0,
             last_window_end_ns: 0,
             spin_ns: 0,
-            verdict: Verdict::default(),
+            verdict: PredictionVerdict::default(),
         }
     }
 
     /// Whether predicting pays, and the fallbacks so far.
-    pub fn verdict(&self) -> Verdict {
+    pub fn verdict(&self) -> PredictionVerdict {
         self.verdict
     }
 

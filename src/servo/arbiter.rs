@@ -15,7 +15,7 @@ pub type SourceId = u128;
 
 /// What to do with one sample.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Verdict {
+pub enum SourceVerdict {
     /// From the source in control: use it.
     Accept,
     /// From a new source that took control (there was none, or the previous one timed out):
@@ -52,21 +52,21 @@ impl SourceArbiter {
     }
 
     /// Judges one sample from `source`, stamped `stamp_ns`, arriving at `now_ns`.
-    pub fn offer(&mut self, source: SourceId, stamp_ns: u64, now_ns: u64) -> Verdict {
+    pub fn offer(&mut self, source: SourceId, stamp_ns: u64, now_ns: u64) -> SourceVerdict {
         let seen = stamp_ns.min(now_ns);
         match self.owner {
             Some(owner) if owner == source => {
                 self.last_ns = self.last_ns.max(seen);
-                Verdict::Accept
+                SourceVerdict::Accept
             }
-            Some(_) if now_ns.saturating_sub(self.last_ns) <= self.timeout_ns => Verdict::Foreign,
+            Some(_) if now_ns.saturating_sub(self.last_ns) <= self.timeout_ns => SourceVerdict::Foreign,
             previous => {
                 self.owner = Some(source);
                 self.last_ns = seen;
                 if previous.is_none() && !self.had_owner {
-                    Verdict::Accept
+                    SourceVerdict::Accept
                 } else {
-                    Verdict::TookOver
+                    SourceVerdict::TookOver
                 }
             }
         }

@@ -84,189 +84,249 @@ pub fn render(status: Option<&ServoStatus>, age: Duration) -> String {
     out
 }
 
-fn counters(r: &mut Registry, s: &ServoStatus) {
-    counter(r, "ticks", "Loop ticks since start", s.ticks);
-    counter(
-        r,
+/// One metric read off the status: its name (after `servoloop_`), its help, and the
+/// status field it reads.
+enum Metric {
+    Count(&'static str, &'static str, fn(&ServoStatus) -> u64),
+    Level(&'static str, &'static str, fn(&ServoStatus) -> f64),
+    /// One counter per label value, the label named by the third field.
+    Labelled(
+        &'static str,
+        &'static str,
+        &'static str,
+        &'static [(&'static str, fn(&ServoStatus) -> u64)],
+    ),
+}
+
+/// The status's counters (and the recorder's and the lag's gauges beside theirs).
+const COUNTERS: &[Metric] = &[
+    Metric::Count("ticks", "Loop ticks since start", |s| s.ticks),
+    Metric::Count(
         "missed_periods",
         "Periods the clocked loop woke too late to serve",
-        s.missed_periods,
-    );
-    labelled_counter(
-        r,
+        |s| s.missed_periods,
+    ),
+    Metric::Labelled(
         "rejected_messages",
         "Input messages rejected as invalid, per channel",
         "channel",
         &[
-            ("joint_state", s.rejected_joint_state),
-            ("twist_command", s.rejected_twist),
-            ("jog_command", s.rejected_jog),
-            ("pose_command", s.rejected_pose),
-            ("obstacles", s.rejected_obstacles),
+            ("joint_state", |s| s.rejected_joint_state),
+            ("twist_command", |s| s.rejected_twist),
+            ("jog_command", |s| s.rejected_jog),
+            ("pose_command", |s| s.rejected_pose),
+            ("obstacles", |s| s.rejected_obstacles),
         ],
-    );
-    counter(
-        r,
+    ),
+    Metric::Count(
         "hard_stops",
         "Ticks the rates dropped to zero at once, outside the acceleration and jerk limits (a stale joint state; contract v4)",
-        s.hard_stops,
-    );
-    counter(
-        r,
+        |s| s.hard_stops,
+    ),
+    Metric::Count(
         "histogram_write_failures",
         "Failed attempts to write the histogram files (contract v5)",
-        s.histogram_write_failures,
-    );
-    counter(
-        r,
+        |s| s.histogram_write_failures,
+    ),
+    Metric::Count(
         "coalesced_ticks",
         "Ticks answered with the previous rates, sooner than the output stage may step (contract v5)",
-        s.coalesced_ticks,
-    );
-    counter(
-        r,
+        |s| s.coalesced_ticks,
+    ),
+    Metric::Count(
         "solve_failures",
         "Ticks whose Jacobian or solve was not finite (contract v5)",
-        s.solve_failures,
-    );
-    counter(
-        r,
+        |s| s.solve_failures,
+    ),
+    Metric::Count(
         "collision_limited_ticks",
         "Ticks the velocity damper changed the rates (COLLISION_LIMITED; contract v6)",
-        s.collision_limited_ticks,
-    );
-    counter(
-        r,
+        |s| s.collision_limited_ticks,
+    ),
+    Metric::Count(
         "tool_speed_limited_ticks",
         "Ticks the tool speed cap scaled the rates down (contract v6)",
-        s.tool_speed_limited_ticks,
-    );
-    counter(
-        r,
+        |s| s.tool_speed_limited_ticks,
+    ),
+    Metric::Count(
         "obstacle_tables",
         "Obstacle tables taken from the obstacles service (contract v7)",
-        s.obstacle_tables,
-    );
-    labelled_counter(
-        r,
+        |s| s.obstacle_tables,
+    ),
+    Metric::Labelled(
         "joint_states",
         "Joint states by how they were answered: answered (in time or late), late (after the next sample was due), skipped (never answered) (contract v8)",
         "answer",
         &[
-            ("answered", s.samples_answered),
-            ("late", s.samples_answered_late),
-            ("skipped", s.samples_skipped),
+            ("answered", |s| s.samples_answered),
+            ("late", |s| s.samples_answered_late),
+            ("skipped", |s| s.samples_skipped),
         ],
-    );
-    counter(
-        r,
+    ),
+    Metric::Count(
         "wake_fallbacks",
         "Times predictive mode went over to the event wait alone, the machine's wake-ups too slow for the prediction (contract v8)",
-        s.wake_fallbacks,
-    );
-    counter(
-        r,
+        |s| s.wake_fallbacks,
+    ),
+    Metric::Count(
         "records_dropped",
         "Tick records the flight recorder lost because its ring was full (contract v9)",
-        s.records_dropped,
-    );
-    counter(
-        r,
+        |s| s.records_dropped,
+    ),
+    Metric::Count(
         "record_write_failures",
         "Recording or black-box files that could not be written (contract v9)",
-        s.record_write_failures,
-    );
-    gauge(
-        r,
+        |s| s.record_write_failures,
+    ),
+    Metric::Level(
         "recorder",
         "The flight recorder: 0 off, 1 black box in memory, 2 every tick to files (contract v9)",
-        f64::from(s.recorder),
-    );
-    gauge(
-        r,
+        |s| f64::from(s.recorder),
+    ),
+    Metric::Level(
         "lag_seconds",
         "Command-to-motion lag estimated from the rates and the joint states that followed: dead time plus time constant; -1 none (contract v10)",
-        s.lag,
-    );
-    gauge(
-        r,
+        |s| s.lag,
+    ),
+    Metric::Level(
         "lag_dead_time_seconds",
         "The lag estimate's dead time; -1 none (contract v10)",
-        s.lag_dead_time,
-    );
-    gauge(
-        r,
+        |s| s.lag_dead_time,
+    ),
+    Metric::Level(
         "lag_time_constant_seconds",
         "The lag estimate's first-order time constant; -1 none (contract v10)",
-        s.lag_time_constant,
-    );
-    gauge(
-        r,
-        "lag_confidence",
-        "The lag fit's R2, 0 to 1 (contract v10)",
-        s.lag_confidence,
-    );
-    counter(
-        r,
+        |s| s.lag_time_constant,
+    ),
+    Metric::Level("lag_confidence", "The lag fit's R2, 0 to 1 (contract v10)", |s| {
+        s.lag_confidence
+    }),
+    Metric::Count(
         "rejected_foreign_source",
         "Command samples rejected because another publisher is in control",
-        s.rejected_foreign_source,
-    );
-    counter(
-        r,
+        |s| s.rejected_foreign_source,
+    ),
+    Metric::Count(
         "source_takeovers",
         "Times control of a command kind passed to another publisher",
-        s.source_takeovers,
-    );
-    labelled_counter(
-        r,
+        |s| s.source_takeovers,
+    ),
+    Metric::Labelled(
         "joint_state_arrivals",
         "Joint states by how the predictive wait saw them arrive (contract v3)",
         "seen",
         &[
-            ("on_time", s.arrivals_on_time),
-            ("early", s.arrivals_early),
-            ("late", s.arrivals_late),
+            ("on_time", |s| s.arrivals_on_time),
+            ("early", |s| s.arrivals_early),
+            ("late", |s| s.arrivals_late),
         ],
-    );
-    counter(
-        r,
+    ),
+    Metric::Count(
         "send_failures",
         "Rates or status samples the daemon could not publish",
-        s.send_failures,
-    );
-    counter(
-        r,
-        "notify_failures",
-        "Failed joint_rates notifications",
-        s.notify_failures,
-    );
-    counter(
-        r,
-        "receive_failures",
-        "Failed receives on an input channel",
-        s.receive_failures,
-    );
-    counter(
-        r,
-        "status_changes",
-        "Times the status code changed",
-        s.status_changes,
-    );
-    counter(
-        r,
-        "publisher_restarts",
-        "Times an input's seq went backwards",
-        s.publisher_restarts,
-    );
+        |s| s.send_failures,
+    ),
+    Metric::Count("notify_failures", "Failed joint_rates notifications", |s| {
+        s.notify_failures
+    }),
+    Metric::Count("receive_failures", "Failed receives on an input channel", |s| {
+        s.receive_failures
+    }),
+    Metric::Count("status_changes", "Times the status code changed", |s| {
+        s.status_changes
+    }),
+    Metric::Count("publisher_restarts", "Times an input's seq went backwards", |s| {
+        s.publisher_restarts
+    }),
+];
+
+/// The status's gauges, after `status_code` and `status_active`.
+const GAUGES: &[Metric] = &[
+    Metric::Level(
+        "sigma_min",
+        "Smallest singular value of the Jacobian (mixed m/rad units)",
+        |s| s.sigma_min,
+    ),
+    Metric::Level("damping", "Damping lambda in use (0: undamped)", |s| s.damping),
+    Metric::Level(
+        "scale",
+        "Common velocity scale applied by the limits (1: none)",
+        |s| s.scale,
+    ),
+    Metric::Level("rate_hz", "Configured loop rate (Hz)", |s| s.rate_hz),
+    Metric::Level(
+        "wake_state",
+        "0: the loop waits as its mode says; 1: predictive mode behaving as triggered (contract v8)",
+        |s| f64::from(s.wake_state),
+    ),
+    Metric::Level(
+        "pose_error_meters",
+        "Distance from the tool point to the pose target (m; -1: no pose command in force; contract v4)",
+        |s| s.pose_error_linear,
+    ),
+    Metric::Level(
+        "pose_error_radians",
+        "Rotation angle from the tool orientation to the pose target (rad; -1: no pose command; contract v4)",
+        |s| s.pose_error_angular,
+    ),
+    Metric::Level(
+        "joint_state_period_seconds",
+        "Joint-state period learned from the samples (0: not learned; contract v3)",
+        |s| s.joint_state_period,
+    ),
+    Metric::Level(
+        "clock_drift_ppm",
+        "The controller's clock against the loop's (ppm; contract v3)",
+        |s| s.clock_drift_ppm,
+    ),
+    Metric::Level(
+        "min_distance_meters",
+        "Smallest distance of the robot's bodies to anything checked (m; 1e9: nothing near; -1: collision checking off; contract v6)",
+        |s| s.min_distance,
+    ),
+    Metric::Level(
+        "min_pair_kind",
+        "What the nearest pair is: 0 none, 1 self, 2 obstacle, 3 workspace, 4 obstacle table entry (contract v7)",
+        |s| f64::from(s.min_pair_kind),
+    ),
+    Metric::Level(
+        "dynamic_obstacles",
+        "Entries of the obstacle table in force that are checked (contract v7)",
+        |s| f64::from(s.dynamic_obstacles),
+    ),
+    Metric::Level(
+        "contract_version",
+        "IPC contract version the daemon speaks",
+        |s| f64::from(s.contract_version),
+    ),
+];
+
+fn register(r: &mut Registry, table: &[Metric], s: &ServoStatus) {
+    for m in table {
+        match m {
+            Metric::Count(name, help, f) => counter(r, name, help, f(s)),
+            Metric::Level(name, help, f) => gauge(r, name, help, f(s)),
+            Metric::Labelled(name, help, key, values) => {
+                let values: Vec<(&str, u64)> = values.iter().map(|(l, f)| (*l, f(s))).collect();
+                labelled_counter(r, name, help, key, &values);
+            }
+        }
+    }
+}
+
+fn counters(r: &mut Registry, s: &ServoStatus) {
+    register(r, COUNTERS, s);
 }
 
 fn gauges(r: &mut Registry, s: &ServoStatus) {
-    gauge(
+    register(
         r,
-        "status_code",
-        "The most severe active status code (docs/ipc-contract.md)",
-        f64::from(s.status),
+        &[Metric::Level(
+            "status_code",
+            "The most severe active status code (docs/ipc-contract.md)",
+            |s| f64::from(s.status),
+        )],
+        s,
     );
     let active = Family::<Labels, Gauge<f64, AtomicU64>>::default();
     for c in SEVERITY_ORDER.iter().filter(|c| **c != StatusCode::Ok) {
@@ -276,74 +336,7 @@ fn gauges(r: &mut Registry, s: &ServoStatus) {
             .set(f64::from(on as u8));
     }
     r.register("status_active", "1 for each active status condition", active);
-    gauge(
-        r,
-        "sigma_min",
-        "Smallest singular value of the Jacobian (mixed m/rad units)",
-        s.sigma_min,
-    );
-    gauge(r, "damping", "Damping lambda in use (0: undamped)", s.damping);
-    gauge(
-        r,
-        "scale",
-        "Common velocity scale applied by the limits (1: none)",
-        s.scale,
-    );
-    gauge(r, "rate_hz", "Configured loop rate (Hz)", s.rate_hz);
-    gauge(
-        r,
-        "wake_state",
-        "0: the loop waits as its mode says; 1: predictive mode behaving as triggered (contract v8)",
-        f64::from(s.wake_state),
-    );
-    gauge(
-        r,
-        "pose_error_meters",
-        "Distance from the tool point to the pose target (m; -1: no pose command in force; contract v4)",
-        s.pose_error_linear,
-    );
-    gauge(
-        r,
-        "pose_error_radians",
-        "Rotation angle from the tool orientation to the pose target (rad; -1: no pose command; contract v4)",
-        s.pose_error_angular,
-    );
-    gauge(
-        r,
-        "joint_state_period_seconds",
-        "Joint-state period learned from the samples (0: not learned; contract v3)",
-        s.joint_state_period,
-    );
-    gauge(
-        r,
-        "clock_drift_ppm",
-        "The controller's clock against the loop's (ppm; contract v3)",
-        s.clock_drift_ppm,
-    );
-    gauge(
-        r,
-        "min_distance_meters",
-        "Smallest distance of the robot's bodies to anything checked (m; 1e9: nothing near; -1: collision checking off; contract v6)",
-        s.min_distance,
-    );
-    gauge(
-        r,
-        "min_pair_kind",
-        "What the nearest pair is: 0 none, 1 self, 2 obstacle, 3 workspace, 4 obstacle table entry (contract v7)",
-        f64::from(s.min_pair_kind),
-    );
-    gauge(
-        r,
-        "dynamic_obstacles",
-        "Entries of the obstacle table in force that are checked (contract v7)",
-        f64::from(s.dynamic_obstacles),
-    );
-    gauge(
-        r,
-        "contract_version",
-        "IPC contract version the daemon speaks",
-        f64::from(s.contract_version),
-    );
+    register(r, GAUGES, s);
     let mode = Family::<Labels, Gauge<f64, AtomicU64>>::default();
     let name = LoopMode::from_wire_code(s.mode).map_or("unknown", LoopMode::as_str);
     mode.get_or_create(&vec![("mode".into(), name.into())]).set(1.0);

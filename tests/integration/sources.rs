@@ -5,7 +5,7 @@
 use crate::common::home;
 use crate::common::ipc::{Client, Daemon, PrefixGuard, unique_prefix};
 use servoloop::contract::{JointRates, StatusCode};
-use servoloop::servo::arbiter::{SourceArbiter, Verdict};
+use servoloop::servo::arbiter::{SourceArbiter, SourceVerdict};
 use std::time::{Duration, Instant};
 
 const MS: u64 = 1_000_000;
@@ -14,11 +14,11 @@ const TIMEOUT: u64 = 100 * MS;
 #[test]
 fn the_first_source_keeps_control_while_it_is_live() {
     let mut a = SourceArbiter::new(TIMEOUT);
-    assert_eq!(a.offer(1, 1000 * MS, 1000 * MS), Verdict::Accept);
+    assert_eq!(a.offer(1, 1000 * MS, 1000 * MS), SourceVerdict::Accept);
     for k in 1..50 {
         let t = (1000 + 5 * k) * MS;
-        assert_eq!(a.offer(2, t, t), Verdict::Foreign, "k {k}");
-        assert_eq!(a.offer(1, t, t), Verdict::Accept, "k {k}");
+        assert_eq!(a.offer(2, t, t), SourceVerdict::Foreign, "k {k}");
+        assert_eq!(a.offer(1, t, t), SourceVerdict::Accept, "k {k}");
     }
     assert_eq!(a.owner(), Some(1));
 }
@@ -28,22 +28,22 @@ fn a_silent_source_loses_control_after_the_command_timeout() {
     let mut a = SourceArbiter::new(TIMEOUT);
     a.offer(1, 1000 * MS, 1000 * MS);
     // Exactly at the timeout the owner still counts as live; one ns later it does not.
-    assert_eq!(a.offer(2, 1100 * MS, 1100 * MS), Verdict::Foreign);
-    assert_eq!(a.offer(2, 1100 * MS + 1, 1100 * MS + 1), Verdict::TookOver);
+    assert_eq!(a.offer(2, 1100 * MS, 1100 * MS), SourceVerdict::Foreign);
+    assert_eq!(a.offer(2, 1100 * MS + 1, 1100 * MS + 1), SourceVerdict::TookOver);
     assert_eq!(a.owner(), Some(2));
     // The old owner is now the foreign one.
-    assert_eq!(a.offer(1, 1101 * MS, 1101 * MS), Verdict::Foreign);
+    assert_eq!(a.offer(1, 1101 * MS, 1101 * MS), SourceVerdict::Foreign);
 }
 
 #[test]
 fn a_disconnected_source_hands_over_at_once() {
     let mut a = SourceArbiter::new(TIMEOUT);
     a.offer(1, 1000 * MS, 1000 * MS);
-    assert_eq!(a.offer(2, 1001 * MS, 1001 * MS), Verdict::Foreign);
+    assert_eq!(a.offer(2, 1001 * MS, 1001 * MS), SourceVerdict::Foreign);
     a.forget_owner();
-    assert_eq!(a.offer(2, 1002 * MS, 1002 * MS), Verdict::TookOver);
+    assert_eq!(a.offer(2, 1002 * MS, 1002 * MS), SourceVerdict::TookOver);
     assert_eq!(a.owner(), Some(2));
-    assert_eq!(a.offer(1, 1003 * MS, 1003 * MS), Verdict::Foreign);
+    assert_eq!(a.offer(1, 1003 * MS, 1003 * MS), SourceVerdict::Foreign);
 }
 
 #[test]
@@ -51,7 +51,7 @@ fn stamps_from_the_future_buy_no_extra_time() {
     let mut a = SourceArbiter::new(TIMEOUT);
     // A stamp an hour ahead counts as "now".
     a.offer(1, 3_600_000 * MS, 1000 * MS);
-    assert_eq!(a.offer(2, 1101 * MS, 1101 * MS), Verdict::TookOver);
+    assert_eq!(a.offer(2, 1101 * MS, 1101 * MS), SourceVerdict::TookOver);
 }
 
 #[test]
@@ -59,8 +59,8 @@ fn old_stamps_do_not_keep_a_source_in_control() {
     let mut a = SourceArbiter::new(TIMEOUT);
     a.offer(1, 1000 * MS, 1000 * MS);
     // Still publishing, but with stale stamps: it is judged by them.
-    assert_eq!(a.offer(1, 1000 * MS, 1200 * MS), Verdict::Accept);
-    assert_eq!(a.offer(2, 1200 * MS, 1200 * MS), Verdict::TookOver);
+    assert_eq!(a.offer(1, 1000 * MS, 1200 * MS), SourceVerdict::Accept);
+    assert_eq!(a.offer(2, 1200 * MS, 1200 * MS), SourceVerdict::TookOver);
 }
 
 /// The x component of the tool-point velocity the rates produce (m/s, base frame).

@@ -12,7 +12,7 @@
 
 pub mod wire;
 
-pub use crate::adapters::{Protocol, Reject, Sample};
+pub use crate::adapters::{MessageReject, Protocol, Sample};
 pub use crate::config::{AxisMap, JointMap};
 use crate::contract::{JointRates, MAX_JOINTS};
 use wire::{EgmHeader, EgmJoints, EgmPlanned, EgmRobot, EgmSensor, EgmSpeedRef, MessageType};
@@ -36,7 +36,7 @@ impl Egm {
 }
 
 impl Protocol for Egm {
-    fn read(&self, bytes: &[u8]) -> Result<Sample, Reject> {
+    fn read(&self, bytes: &[u8]) -> Result<Sample, MessageReject> {
         read_robot(bytes, &self.map)
     }
     fn follows(&self, prev: u64, next: u64) -> bool {
@@ -52,16 +52,16 @@ impl Protocol for Egm {
 }
 
 /// Reads one datagram: `EgmRobot` with a header seqno and feedback joints.
-pub fn read_robot(bytes: &[u8], map: &JointMap) -> Result<Sample, Reject> {
-    let m: EgmRobot = prost::Message::decode(bytes).map_err(|_| Reject::Decode)?;
-    let header = m.header.as_ref().ok_or(Reject::Missing)?;
-    let seqno = header.seqno.ok_or(Reject::Missing)?;
+pub fn read_robot(bytes: &[u8], map: &JointMap) -> Result<Sample, MessageReject> {
+    let m: EgmRobot = prost::Message::decode(bytes).map_err(|_| MessageReject::Decode)?;
+    let header = m.header.as_ref().ok_or(MessageReject::Missing)?;
+    let seqno = header.seqno.ok_or(MessageReject::Missing)?;
     let joints = m
         .feed_back
         .as_ref()
         .and_then(|f| f.joints.as_ref())
-        .ok_or(Reject::Missing)?;
-    let q = map.to_chain(&joints.joints).ok_or(Reject::Joints)?;
+        .ok_or(MessageReject::Missing)?;
+    let q = map.to_chain(&joints.joints).ok_or(MessageReject::Joints)?;
     Ok(Sample {
         id: u64::from(seqno),
         tm: u64::from(header.tm.unwrap_or(0)),
@@ -179,12 +179,15 @@ mod tests {
     #[test]
     fn garbage_short_and_non_finite_messages_are_refused() {
         let map = JointMap::identity(6);
-        assert_eq!(read_robot(&[0xff, 0xff, 0xff], &map), Err(Reject::Decode));
-        assert_eq!(read_robot(&[], &map), Err(Reject::Missing));
-        assert_eq!(read_robot(&robot(1, vec![0.0; 5]), &map), Err(Reject::Joints));
+        assert_eq!(read_robot(&[0xff, 0xff, 0xff], &map), Err(MessageReject::Decode));
+        assert_eq!(read_robot(&[], &map), Err(MessageReject::Missing));
+        assert_eq!(
+            read_robot(&robot(1, vec![0.0; 5]), &map),
+            Err(MessageReject::Joints)
+        );
         assert_eq!(
             read_robot(&robot(1, vec![0.0, f64::NAN, 0.0, 0.0, 0.0, 0.0]), &map),
-            Err(Reject::Joints)
+            Err(MessageReject::Joints)
         );
         let full = robot(1, vec![0.0; 6]);
         for n in 0..full.len() {

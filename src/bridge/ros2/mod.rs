@@ -133,7 +133,7 @@ impl Ros2Options {
 
 /// Why a decoded message was not forwarded.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Reject {
+pub enum Ros2Reject {
     /// `header.frame_id` is neither the base nor the tool link (pose: not the base link).
     Frame,
     /// A NaN or infinite number.
@@ -144,22 +144,22 @@ pub enum Reject {
     Lengths,
 }
 
-fn finite(v: &[f64]) -> Result<(), Reject> {
+fn finite(v: &[f64]) -> Result<(), Ros2Reject> {
     if v.iter().all(|x| x.is_finite()) {
         Ok(())
     } else {
-        Err(Reject::NotFinite)
+        Err(Ros2Reject::NotFinite)
     }
 }
 
 /// A TwistStamped as the contract's twist command (stamped by the caller).
-pub fn twist_command(m: &TwistStamped<'_>, o: &Ros2Options) -> Result<TwistCommand, Reject> {
+pub fn twist_command(m: &TwistStamped<'_>, o: &Ros2Options) -> Result<TwistCommand, Ros2Reject> {
     let frame = if m.header.frame_id == o.base_frame {
         TwistFrame::Base
     } else if m.header.frame_id == o.tool_frame {
         TwistFrame::Tool
     } else {
-        return Err(Reject::Frame);
+        return Err(Ros2Reject::Frame);
     };
     finite(&m.linear)?;
     finite(&m.angular)?;
@@ -169,12 +169,12 @@ pub fn twist_command(m: &TwistStamped<'_>, o: &Ros2Options) -> Result<TwistComma
 }
 
 /// The chain index of each named joint; every name known and named once.
-fn indices(names: &Names<'_>, joints: &[String]) -> Result<[usize; MAX_JOINTS], Reject> {
+fn indices(names: &Names<'_>, joints: &[String]) -> Result<[usize; MAX_JOINTS], Ros2Reject> {
     let mut idx = [0usize; MAX_JOINTS];
     for (k, n) in names.as_slice().iter().enumerate() {
-        let i = joints.iter().position(|j| j == n).ok_or(Reject::Joints)?;
+        let i = joints.iter().position(|j| j == n).ok_or(Ros2Reject::Joints)?;
         if idx[..k].contains(&i) {
-            return Err(Reject::Joints);
+            return Err(Ros2Reject::Joints);
         }
         idx[k] = i;
     }
@@ -184,10 +184,10 @@ fn indices(names: &Names<'_>, joints: &[String]) -> Result<[usize; MAX_JOINTS], 
 /// A JointJog as the contract's jog command: the named joints at their velocities, the
 /// others at zero. Displacements are not servoed (MoveIt Servo ignores them too): a jog
 /// must carry one velocity per name.
-pub fn jog_command(m: &JointJog<'_>, o: &Ros2Options) -> Result<JointJogCommand, Reject> {
+pub fn jog_command(m: &JointJog<'_>, o: &Ros2Options) -> Result<JointJogCommand, Ros2Reject> {
     let n = m.joint_names.len;
     if m.velocities.len != n || n == 0 {
-        return Err(Reject::Lengths);
+        return Err(Ros2Reject::Lengths);
     }
     finite(m.velocities.as_slice())?;
     let idx = indices(&m.joint_names, &o.joint_names)?;
@@ -202,9 +202,9 @@ pub fn jog_command(m: &JointJog<'_>, o: &Ros2Options) -> Result<JointJogCommand,
 }
 
 /// A PoseStamped in the base link as the contract's pose command.
-pub fn pose_command(m: &PoseStamped<'_>, o: &Ros2Options) -> Result<PoseCommand, Reject> {
+pub fn pose_command(m: &PoseStamped<'_>, o: &Ros2Options) -> Result<PoseCommand, Ros2Reject> {
     if m.header.frame_id != o.base_frame {
-        return Err(Reject::Frame);
+        return Err(Ros2Reject::Frame);
     }
     finite(&m.position)?;
     finite(&m.orientation)?;
@@ -218,13 +218,13 @@ pub fn pose_command(m: &PoseStamped<'_>, o: &Ros2Options) -> Result<PoseCommand,
 
 /// A JointState naming every joint of the robot (in any order) as the contract's joint
 /// state; velocities optional (zero without).
-pub fn joint_state(m: &JointStateMsg<'_>, o: &Ros2Options) -> Result<JointState, Reject> {
+pub fn joint_state(m: &JointStateMsg<'_>, o: &Ros2Options) -> Result<JointState, Ros2Reject> {
     let n = m.name.len;
     if m.position.len != n || (m.velocity.len != 0 && m.velocity.len != n) {
-        return Err(Reject::Lengths);
+        return Err(Ros2Reject::Lengths);
     }
     if n != o.joint_names.len() {
-        return Err(Reject::Joints);
+        return Err(Ros2Reject::Joints);
     }
     finite(m.position.as_slice())?;
     finite(m.velocity.as_slice())?;
@@ -316,10 +316,10 @@ mod tests {
         m.header.frame_id = "base_link";
         assert_eq!(twist_command(&m, &o).unwrap().linear, [0.1, 0.0, 0.0]);
         m.header.frame_id = "world";
-        assert_eq!(twist_command(&m, &o), Err(Reject::Frame));
+        assert_eq!(twist_command(&m, &o), Err(Ros2Reject::Frame));
         m.header.frame_id = "base_link";
         m.angular[2] = f64::NAN;
-        assert_eq!(twist_command(&m, &o), Err(Reject::NotFinite));
+        assert_eq!(twist_command(&m, &o), Err(Ros2Reject::NotFinite));
     }
 
     #[test]
@@ -335,9 +335,9 @@ mod tests {
         assert_eq!(&c.velocity[..6], &[-0.1, 0.0, 0.3, 0.0, 0.0, 0.0]);
         assert_eq!(c.dof, 6);
         jog.velocities = Floats::from_slice(&[0.3]);
-        assert_eq!(jog_command(&jog, &o), Err(Reject::Lengths));
+        assert_eq!(jog_command(&jog, &o), Err(Ros2Reject::Lengths));
         jog.joint_names = Names::from_slice(&["elbow"]);
-        assert_eq!(jog_command(&jog, &o), Err(Reject::Joints));
+        assert_eq!(jog_command(&jog, &o), Err(Ros2Reject::Joints));
 
         let reversed: Vec<&str> = names.iter().rev().map(String::as_str).collect();
         let mut js = JointStateMsg {
@@ -349,7 +349,7 @@ mod tests {
         assert_eq!(&s.position[..6], &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
         js.name = Names::from_slice(&reversed[..5]);
         js.position = Floats::from_slice(&[1.0; 5]);
-        assert_eq!(joint_state(&js, &o), Err(Reject::Joints));
+        assert_eq!(joint_state(&js, &o), Err(Ros2Reject::Joints));
     }
 
     #[test]

@@ -5,9 +5,9 @@
 //! published into the robot's local services from Zenoh's callback threads; the
 //! outbound loop runs on the calling thread, woken by the rates event.
 
-use super::{self as map, Reject, Ros2Options};
+use super::{self as map, Ros2Options, Ros2Reject};
 use crate::bridge::native::{self as session, BridgeError, CommandPorts, SharedNode, zenoh_err};
-use crate::bridge::{Arrival, Counters, InboundGate, StreamState, Verdict};
+use crate::bridge::{Arrival, Counters, GateVerdict, InboundGate, StreamState};
 use crate::contract::{
     Channel, JointRates, JointState, ServoStatus, TOPIC_JOINT_RATES, TOPIC_JOINT_STATE, TOPIC_STATUS,
 };
@@ -134,7 +134,7 @@ impl Inbound {
         channel: Channel,
         sample: &'s [u8],
         attachment: Option<&[u8]>,
-        translate: fn(&M, &Ros2Options) -> Result<T, Reject>,
+        translate: fn(&M, &Ros2Options) -> Result<T, Ros2Reject>,
     ) where
         M: Message<'s>,
         T: session::Command + Sequenced,
@@ -150,7 +150,7 @@ impl Inbound {
         let (gate, ports, seq) = &mut *inner;
         let translated = decoded.as_ref().map(|m| translate(m, &self.o));
         let verdict = match &translated {
-            Some(Err(_)) if gate.accepts() => Verdict::Rejected,
+            Some(Err(_)) if gate.accepts() => GateVerdict::Rejected,
             Some(Ok(_)) => gate.judge(
                 channel,
                 Arrival {
@@ -169,7 +169,7 @@ impl Inbound {
             ),
         };
         self.counters.count_verdict(verdict);
-        if let (Verdict::Forward, Some(Ok(mut v))) = (verdict, translated) {
+        if let (GateVerdict::Forward, Some(Ok(mut v))) = (verdict, translated) {
             *seq += 1;
             v.sequence(*seq, now_ns);
             if let Err(e) = session::publish(T::slot(ports), &self.node, &self.o.robot, v) {

@@ -9,6 +9,7 @@
 
 use super::blackbox::{Reason, Trigger, Window};
 use super::{RecordRx, TableRecord, TickRecord};
+use crate::daemon::lag::LagEstimate;
 use crate::recording::file::{McapFile, RecordError, Rotation};
 use crate::recording::messages::Encoder;
 use std::collections::BTreeMap;
@@ -56,14 +57,20 @@ impl Default for RecorderShared {
 }
 
 impl RecorderShared {
-    /// The newest lag estimate: (lag, dead time, time constant, confidence); -1 for the
-    /// three times and 0 confidence until the first, or while the motion says nothing.
-    pub fn lag(&self) -> (f64, f64, f64, f64) {
+    /// The newest lag estimate; none until the first, or while the motion says nothing.
+    /// Four relaxed loads: a reader may see two fits' halves, each a fit's own value.
+    pub fn lag(&self) -> Option<LagEstimate> {
         let g = |i: usize| f64::from_bits(self.lag[i].load(Ordering::Relaxed));
-        (g(0), g(1), g(2), g(3))
+        (g(0) >= 0.0).then(|| LagEstimate {
+            lag_s: g(0),
+            dead_time_s: g(1),
+            time_constant_s: g(2),
+            confidence: g(3),
+        })
     }
 
-    fn set_lag(&self, e: Option<crate::daemon::lag::LagEstimate>) {
+    /// Stores `e`; none is stored as a negative lag, which [`Self::lag`] reads as none.
+    fn set_lag(&self, e: Option<LagEstimate>) {
         let v = e.map_or([-1.0, -1.0, -1.0, 0.0], |e| {
             [e.lag_s, e.dead_time_s, e.time_constant_s, e.confidence]
         });
