@@ -45,6 +45,35 @@ struct Wire {
 }
 
 impl Wire {
+    /// The wire of `iface` for `config`'s robot at its initial joints. `[rsi]` is read for
+    /// RSI only: a 7-joint chain without it has no RSI map, and EGM needs none.
+    fn of(config: &Config, iface: Interface) -> Result<Self, BenchError> {
+        let q = *config.sim_initial();
+        #[cfg(feature = "rsi")]
+        let rsi = match iface {
+            Interface::Rsi => Some(
+                crate::adapters::rsi::settings(config)
+                    .map_err(|e| BenchError::Failed(e.0))?
+                    .clone(),
+            ),
+            Interface::Egm => None,
+        };
+        Ok(Wire {
+            iface,
+            deg: match iface {
+                Interface::Egm => config.egm().to_axis_degrees(q.as_slice(), 0),
+                #[cfg(feature = "rsi")]
+                Interface::Rsi => rsi.as_ref().map_or_else(Vec::new, |r| {
+                    r.map.to_axis_degrees(q.as_slice(), crate::config::RSI_AXES)
+                }),
+                #[cfg(not(feature = "rsi"))]
+                Interface::Rsi => Vec::new(),
+            },
+            #[cfg(feature = "rsi")]
+            rsi,
+        })
+    }
+
     fn message(&self, n: u32) -> Vec<u8> {
         match self.iface {
             #[cfg(feature = "egm")]
@@ -170,31 +199,7 @@ pub fn run(
     config: &Config,
     iface: Interface,
 ) -> Result<InterfaceBenchReport, BenchError> {
-    let q = *config.sim_initial();
-    // `[rsi]` for RSI only: a 7-joint chain without it has no RSI map, and EGM needs none.
-    #[cfg(feature = "rsi")]
-    let rsi = match iface {
-        Interface::Rsi => Some(
-            crate::adapters::rsi::settings(config)
-                .map_err(|e| BenchError::Failed(e.0))?
-                .clone(),
-        ),
-        Interface::Egm => None,
-    };
-    let wire = Wire {
-        iface,
-        deg: match iface {
-            Interface::Egm => config.egm().to_axis_degrees(q.as_slice(), 0),
-            #[cfg(feature = "rsi")]
-            Interface::Rsi => rsi.as_ref().map_or_else(Vec::new, |r| {
-                r.map.to_axis_degrees(q.as_slice(), crate::config::RSI_AXES)
-            }),
-            #[cfg(not(feature = "rsi"))]
-            Interface::Rsi => Vec::new(),
-        },
-        #[cfg(feature = "rsi")]
-        rsi,
-    };
+    let wire = Wire::of(config, iface)?;
     let mut report = InterfaceBenchReport {
         interface: iface.to_string(),
         cycle_ms: CYCLE.as_secs_f64() * 1e3,
@@ -202,143 +207,212 @@ pub fn run(
         cpu_dma_latency_us: super::hold_machine_state(opts),
         ..Default::default()
     };
-
     let prefix = format!("slbench{iface}{}_", std::process::id());
+    let result = measure(opts, config, &wire, &prefix);
+    ipc::remove_prefix_files(&prefix);
+    let (parts, adapter) = result?;
+    parts.fill(&mut report, iface, &adapter);
+    Ok(report)
+}
+
+/// The three rows measured in turns, `BLOCKS` times each, so that the machine's state
+/// (its wake-up latency moves from one second to the next on a VM) is the same for the
+/// parts as for the whole they are compared with; and the adapter's own report.
+fn measure(
+    opts: &BenchOptions,
+    config: &Config,
+    wire: &Wire,
+    prefix: &str,
+) -> Result<(Parts, serde_json::Value), BenchError> {
     let source = ConfigSource::default();
+    let ipc_args = || IpcArgs {
+        robot: None,
+        iceoryx_prefix: Some(prefix.to_string()),
+    };
     let daemon_args = RunArgs {
-        ipc: IpcArgs {
-            robot: None,
-            iceoryx_prefix: Some(prefix.clone()),
-        },
+        ipc: ipc_args(),
         rate: Some(opts.rate_hz),
         mode: Some(LoopMode::Triggered),
         summary_interval: 0.0,
         ..RunArgs::default()
     };
-    let result = (|| {
-        let daemon = Child::servoloop("daemon", &argv(&source, &daemon_args))?;
-        std::thread::sleep(Duration::from_millis(300));
-        let robot = config.robot().name.clone();
-        let period = CYCLE.as_nanos() as u64;
-        // The daemon's part: this process publishes a joint state and takes its rates.
-        let ports = ClientPorts::new("bench-interface-parts", &robot, Some(&prefix))?;
-        let js = ports.joint_state_publisher()?;
-        let notify = ports.joint_state_notifier()?;
-        let mut answers = ports.answer_wait(Duration::ZERO)?;
-        // The adapter's path, this process as the controller.
-        let port = std::net::UdpSocket::bind("127.0.0.1:0")?.local_addr()?.port();
-        let listen: std::net::SocketAddr = ([127, 0, 0, 1], port).into();
-        let adapter_args = AdapterArgs {
-            ipc: IpcArgs {
-                robot: None,
-                iceoryx_prefix: Some(prefix.clone()),
-            },
-            listen: Some(listen),
-            controller: None,
-            session_timeout: None,
-            answer_timeout: None,
-            answer_spin: None,
-            duration: None,
-            rt: crate::cli::adapters::ToolRtArgs {
-                cpu: None,
-                fifo_priority: opts.daemon_fifo,
-            },
-        };
-        let adapter = Child::servoloop(&iface.to_string(), &wire.adapter_argv(&source, adapter_args)?)?;
-        std::thread::sleep(Duration::from_millis(300));
-        let sock = std::net::UdpSocket::bind("127.0.0.1:0")?;
-        sock.connect(listen)?;
-        sock.set_read_timeout(Some(CYCLE))?;
-        let mut buf = vec![0u8; 65536];
-        let (mut hu, mut hd, mut he) = (new_histogram(), new_histogram(), new_histogram());
-        let (mut ld, mut le, mut seq, mut n) = (0u64, 0u64, 1_000_000u64, 0u32);
-        // The three measured in turns, BLOCKS times each, so that the machine's state
-        // (its wake-up latency moves from one second to the next on a VM) is the same
-        // for the parts as for the whole they are compared with.
-        let block = opts.duration / BLOCKS;
-        // The UDP floor at the interface's cycle, as the other two run: a ping-pong paced
-        // at the daemon's 1 kHz finds the CPUs warmer than one every 4 ms.
-        let block_opts = BenchOptions {
-            duration: block,
-            rate_hz: 1.0 / CYCLE.as_secs_f64(),
-            ..opts.clone()
-        };
-        for _ in 0..BLOCKS {
-            let (u, _) = udp_pingpong(&block_opts)?;
-            hu.add(&u).map_err(|e| failed("the UDP histogram", e))?;
-            let (end, mut next) = (monotonic_ns() + block.as_nanos() as u64, monotonic_ns());
-            while monotonic_ns() < end {
-                pace(&mut next, period);
-                seq += 1;
-                let t0 = monotonic_ns();
-                let mut state = crate::contract::JointState {
-                    seq,
-                    stamp_ns: t0,
-                    dof: config.robot().dof() as u32,
-                    ..Default::default()
-                };
-                state.position[..q.len().min(8)].copy_from_slice(&q.as_slice()[..q.len().min(8)]);
-                ipc::send(&js, state)?;
-                let _ = notify.notify();
-                match answers.wait_for(seq, CYCLE) {
-                    Some(_) => hd.saturating_record(monotonic_ns().saturating_sub(t0).max(1)),
-                    None => ld += 1,
-                }
-            }
-            let (end, mut next) = (monotonic_ns() + block.as_nanos() as u64, monotonic_ns());
-            while monotonic_ns() < end {
-                pace(&mut next, period);
-                n += 1;
-                let bytes = wire.message(n);
-                let t0 = monotonic_ns();
-                sock.send(&bytes)?;
-                let answered = loop {
-                    match sock.recv(&mut buf) {
-                        Ok(k) if wire.answers(&buf[..k], n) => break true,
-                        Ok(_) => {}
-                        Err(_) => break false,
-                    }
-                };
-                if answered {
-                    he.saturating_record(monotonic_ns().saturating_sub(t0).max(1));
-                } else {
-                    le += 1;
-                }
+    let daemon = Child::servoloop("daemon", &argv(&source, &daemon_args))?;
+    std::thread::sleep(Duration::from_millis(300));
+    // The daemon's part: this process publishes a joint state and takes its rates.
+    let ports = ClientPorts::new("bench-interface-parts", &config.robot().name, Some(prefix))?;
+    let mut daemon_part = DaemonPart {
+        js: ports.joint_state_publisher()?,
+        notify: ports.joint_state_notifier()?,
+        answers: ports.answer_wait(Duration::ZERO)?,
+        seq: 1_000_000,
+    };
+    // The adapter's path, this process as the controller.
+    let port = std::net::UdpSocket::bind("127.0.0.1:0")?.local_addr()?.port();
+    let listen: std::net::SocketAddr = ([127, 0, 0, 1], port).into();
+    let adapter_args = AdapterArgs {
+        ipc: ipc_args(),
+        listen: Some(listen),
+        controller: None,
+        session_timeout: None,
+        answer_timeout: None,
+        answer_spin: None,
+        duration: None,
+        rt: crate::cli::adapters::ToolRtArgs {
+            cpu: None,
+            fifo_priority: opts.daemon_fifo,
+        },
+    };
+    let adapter = Child::servoloop(
+        &wire.iface.to_string(),
+        &wire.adapter_argv(&source, adapter_args)?,
+    )?;
+    std::thread::sleep(Duration::from_millis(300));
+    let sock = std::net::UdpSocket::bind("127.0.0.1:0")?;
+    sock.connect(listen)?;
+    sock.set_read_timeout(Some(CYCLE))?;
+    let mut parts = Parts::new();
+    let block = opts.duration / BLOCKS;
+    // The UDP floor at the interface's cycle, as the other two run: a ping-pong paced at
+    // the daemon's 1 kHz finds the CPUs warmer than one every 4 ms.
+    let block_opts = BenchOptions {
+        duration: block,
+        rate_hz: 1.0 / CYCLE.as_secs_f64(),
+        ..opts.clone()
+    };
+    let mut buf = vec![0u8; 65536];
+    for _ in 0..BLOCKS {
+        let (u, _) = udp_pingpong(&block_opts)?;
+        parts.udp.add(&u).map_err(|e| failed("the UDP histogram", e))?;
+        daemon_part.block(config, block, &mut parts)?;
+        parts.adapter_block(wire, &sock, &mut buf, block)?;
+    }
+    let out = adapter.stop(Duration::from_secs(5));
+    let _ = daemon.stop(Duration::from_secs(5));
+    let adapter_json: serde_json::Value = out
+        .stdout
+        .lines()
+        .last()
+        .and_then(|l| serde_json::from_str(l).ok())
+        .ok_or_else(|| failed("the adapter's report", &out.stderr))?;
+    Ok((parts, adapter_json))
+}
+
+/// The daemon's part measured alone: a joint state published and its rates awaited.
+struct DaemonPart {
+    js: ipc::Pub<crate::contract::JointState>,
+    notify: iceoryx2::port::notifier::Notifier<ipc::Ipc>,
+    answers: ipc::AnswerWait,
+    seq: u64,
+}
+
+impl DaemonPart {
+    /// One block of `block` at the interface's cycle into `parts`.
+    fn block(&mut self, config: &Config, block: Duration, parts: &mut Parts) -> Result<(), BenchError> {
+        let q = config.sim_initial();
+        let n = q.len().min(8);
+        let (end, mut next) = (monotonic_ns() + block.as_nanos() as u64, monotonic_ns());
+        while monotonic_ns() < end {
+            pace(&mut next, CYCLE.as_nanos() as u64);
+            self.seq += 1;
+            let t0 = monotonic_ns();
+            let mut state = crate::contract::JointState {
+                seq: self.seq,
+                stamp_ns: t0,
+                dof: config.robot().dof() as u32,
+                ..Default::default()
+            };
+            state.position[..n].copy_from_slice(&q.as_slice()[..n]);
+            ipc::send(&self.js, state)?;
+            let _ = self.notify.notify();
+            match self.answers.wait_for(self.seq, CYCLE) {
+                Some(_) => parts
+                    .daemon
+                    .saturating_record(monotonic_ns().saturating_sub(t0).max(1)),
+                None => parts.daemon_lost += 1,
             }
         }
-        let out = adapter.stop(Duration::from_secs(5));
-        let _ = daemon.stop(Duration::from_secs(5));
-        let adapter_json: serde_json::Value = out
-            .stdout
-            .lines()
-            .last()
-            .and_then(|l| serde_json::from_str(l).ok())
-            .ok_or_else(|| failed("the adapter's report", &out.stderr))?;
-        Ok::<_, BenchError>((hu, (hd, ld), (he, le), adapter_json))
-    })();
-    ipc::remove_prefix_files(&prefix);
-    let (hu, (hd, ld), (he, le), a) = result?;
-    report.round_trips.insert("udp".into(), summarize(&hu));
-    report
-        .round_trips
-        .insert("daemon_triggered".into(), summarize(&hd));
-    report.lost.insert("daemon_triggered".into(), ld);
-    let (rt_row, io_row) = (format!("{iface}_round_trip"), format!("{iface}_in_to_out"));
-    report.round_trips.insert(rt_row.clone(), summarize(&he));
-    report.lost.insert(rt_row.clone(), le);
-    let ns = |k: &str| a[k].as_u64().unwrap_or(0);
-    report.round_trips.insert(
-        io_row,
-        LatencySummary {
-            count: ns("messages"),
-            p50_ns: ns("in_to_out_p50_ns"),
-            p99_ns: ns("in_to_out_p99_ns"),
-            p999_ns: ns("in_to_out_p999_ns"),
-            max_ns: ns("in_to_out_max_ns"),
-        },
-    );
-    let parts = report.round_trips["udp"].p50_ns + report.round_trips["daemon_triggered"].p50_ns;
-    report.round_trip_over_parts = report.round_trips[&rt_row].p50_ns as f64 / parts.max(1) as f64;
-    report.in_to_out_p99_over_cycle = ns("in_to_out_p99_ns") as f64 / CYCLE.as_nanos() as f64;
-    Ok(report)
+        Ok(())
+    }
+}
+
+/// The rows' histograms and losses: the UDP floor, the daemon's part, the adapter's
+/// whole round trip.
+struct Parts {
+    udp: hdrhistogram::Histogram<u64>,
+    daemon: hdrhistogram::Histogram<u64>,
+    daemon_lost: u64,
+    adapter: hdrhistogram::Histogram<u64>,
+    adapter_lost: u64,
+    /// The interface's message count, its id.
+    n: u32,
+}
+
+impl Parts {
+    fn new() -> Self {
+        Self {
+            udp: new_histogram(),
+            daemon: new_histogram(),
+            daemon_lost: 0,
+            adapter: new_histogram(),
+            adapter_lost: 0,
+            n: 0,
+        }
+    }
+
+    /// One block of `block` through the adapter, this process as the controller.
+    fn adapter_block(
+        &mut self,
+        wire: &Wire,
+        sock: &std::net::UdpSocket,
+        buf: &mut [u8],
+        block: Duration,
+    ) -> Result<(), BenchError> {
+        let (end, mut next) = (monotonic_ns() + block.as_nanos() as u64, monotonic_ns());
+        while monotonic_ns() < end {
+            pace(&mut next, CYCLE.as_nanos() as u64);
+            self.n += 1;
+            let bytes = wire.message(self.n);
+            let t0 = monotonic_ns();
+            sock.send(&bytes)?;
+            let answered = loop {
+                match sock.recv(buf) {
+                    Ok(k) if wire.answers(&buf[..k], self.n) => break true,
+                    Ok(_) => {}
+                    Err(_) => break false,
+                }
+            };
+            if answered {
+                self.adapter
+                    .saturating_record(monotonic_ns().saturating_sub(t0).max(1));
+            } else {
+                self.adapter_lost += 1;
+            }
+        }
+        Ok(())
+    }
+
+    /// The rows and ratios into `report`, the in-to-out row from the adapter's report `a`.
+    fn fill(&self, report: &mut InterfaceBenchReport, iface: Interface, a: &serde_json::Value) {
+        let rows = &mut report.round_trips;
+        rows.insert("udp".into(), summarize(&self.udp));
+        rows.insert("daemon_triggered".into(), summarize(&self.daemon));
+        report.lost.insert("daemon_triggered".into(), self.daemon_lost);
+        let (rt_row, io_row) = (format!("{iface}_round_trip"), format!("{iface}_in_to_out"));
+        rows.insert(rt_row.clone(), summarize(&self.adapter));
+        report.lost.insert(rt_row.clone(), self.adapter_lost);
+        let ns = |k: &str| a[k].as_u64().unwrap_or(0);
+        rows.insert(
+            io_row,
+            LatencySummary {
+                count: ns("messages"),
+                p50_ns: ns("in_to_out_p50_ns"),
+                p99_ns: ns("in_to_out_p99_ns"),
+                p999_ns: ns("in_to_out_p999_ns"),
+                max_ns: ns("in_to_out_max_ns"),
+            },
+        );
+        let parts = rows["udp"].p50_ns + rows["daemon_triggered"].p50_ns;
+        report.round_trip_over_parts = rows[&rt_row].p50_ns as f64 / parts.max(1) as f64;
+        report.in_to_out_p99_over_cycle = ns("in_to_out_p99_ns") as f64 / CYCLE.as_nanos() as f64;
+    }
 }
