@@ -128,8 +128,16 @@ pub struct Rob {
 /// its children; a truncated message is never read as a whole one.
 pub fn read_rob(bytes: &[u8], position: &str) -> Result<Rob, MessageReject> {
     let mut reader = quick_xml::Reader::from_reader(bytes);
-    let (mut depth, mut root_closed, mut in_ipoc) = (0usize, false, false);
+    let (mut depth, mut root_closed, mut in_ipoc, mut ipoc_seen) = (0usize, false, false, false);
     let (mut axes, mut ipoc) = (None, None);
+    // A second IPOC or position element is not the robot's message.
+    fn once<T>(v: &Option<T>) -> Result<(), MessageReject> {
+        if v.is_some() {
+            Err(MessageReject::Decode)
+        } else {
+            Ok(())
+        }
+    }
     loop {
         let event = reader.read_event().map_err(|_| MessageReject::Decode)?;
         match event {
@@ -137,7 +145,14 @@ pub fn read_rob(bytes: &[u8], position: &str) -> Result<Rob, MessageReject> {
             Event::Start(e) => {
                 check_element(&e, depth)?;
                 in_ipoc = depth == 1 && e.name().as_ref() == b"IPOC";
+                // One IPOC and one position element: a second one is not the robot's
+                // message, whichever of the two a reader would take.
+                if in_ipoc && (ipoc_seen || ipoc.is_some()) {
+                    return Err(MessageReject::Decode);
+                }
+                ipoc_seen |= in_ipoc;
                 if depth == 1 && e.name().as_ref() == position.as_bytes() {
+                    once(&axes)?;
                     axes = Some(read_axes_attr(&e)?);
                 }
                 depth += 1;
@@ -147,11 +162,20 @@ pub fn read_rob(bytes: &[u8], position: &str) -> Result<Rob, MessageReject> {
                 if depth == 0 {
                     return Err(MessageReject::Missing);
                 }
+                if depth == 1 && e.name().as_ref() == b"IPOC" {
+                    return Err(MessageReject::Missing);
+                }
                 if depth == 1 && e.name().as_ref() == position.as_bytes() {
+                    once(&axes)?;
                     axes = Some(read_axes_attr(&e)?);
                 }
             }
+            // The IPOC's text in one piece: `12<!--x-->34` is two texts, not 34.
+            Event::Comment(_) | Event::CData(_) | Event::GeneralRef(_) if in_ipoc => {
+                return Err(MessageReject::Decode);
+            }
             Event::Text(t) if in_ipoc => {
+                once(&ipoc)?;
                 let text = t.decode().map_err(|_| MessageReject::Decode)?;
                 ipoc = Some(text.trim().parse::<u64>().map_err(|_| MessageReject::Missing)?);
             }
@@ -187,7 +211,8 @@ fn check_element(e: &quick_xml::events::BytesStart, depth: usize) -> Result<(), 
 /// A1..A6 of an axis element (deg), each there once and finite.
 pub(crate) fn read_axes_attr(e: &quick_xml::events::BytesStart) -> Result<[f64; RSI_AXES], MessageReject> {
     let mut axes = [f64::NAN; RSI_AXES];
-    for a in e.attributes() {
+    // Duplicates are this function's to find: a repeated axis is a bad joint value.
+    for a in e.attributes().with_checks(false) {
         let a = a.map_err(|_| MessageReject::Decode)?;
         let Some(i) = AXIS_NAMES.iter().position(|n| n.as_bytes() == a.key.as_ref()) else {
             continue;
@@ -317,7 +342,15 @@ mod tests {
         assert_eq!(e(&rob("A1=\"1\" A2=\"2\"", "1")), MessageReject::Joints);
         assert_eq!(e(&rob(&SIX.replace("45.5", "NaN"), "1")), MessageReject::Joints);
         assert_eq!(e(&rob(&SIX.replace("45.5", "inf"), "1")), MessageReject::Joints);
-        assert_eq!(e(&rob(&format!("{SIX} A1=\"3\""), "1")), MessageReject::Decode);
+        // A repeated axis is a bad joint value, as docs/interfaces.md says.
+        assert_eq!(e(&rob(&format!("{SIX} A1=\"3\""), "1")), MessageReject::Joints);
+        // One IPOC and one position element, the IPOC's text in one piece.
+        assert_eq!(e(&rob(SIX, "12<!--x-->34")), MessageReject::Decode);
+        assert_eq!(e(&rob(SIX, "12<![CDATA[34]]>")), MessageReject::Decode);
+        let twice_ipoc = full.replace("</Rob>", "<IPOC>200</IPOC></Rob>");
+        assert_eq!(e(&twice_ipoc), MessageReject::Decode);
+        let twice_axes = full.replace("<Delay", &format!("<AIPos {SIX}/><Delay"));
+        assert_eq!(e(&twice_axes), MessageReject::Decode);
         assert_eq!(e(&full.replace("<IPOC>100</IPOC>", "")), MessageReject::Missing);
     }
 

@@ -104,6 +104,12 @@ pub struct RsiSettings {
 }
 
 /// `[egm]` checked against the robot's joint count.
+/// The longest RSI element or sensor-type name taken (KUKA's own are under 20).
+pub const MAX_XML_NAME: usize = 64;
+/// The largest `rsi.max_correction` (deg per cycle): 10 deg in a 4 ms cycle is 2,500 deg/s,
+/// beyond any arm's axis; a larger bound is a typo, not a limit.
+pub const MAX_CORRECTION_DEG: f64 = 10.0;
+
 pub(super) fn egm_map(raw: Option<&RawEgm>, dof: usize) -> Result<JointMap, Invalid> {
     match raw {
         None => Ok(JointMap::identity(dof)),
@@ -133,14 +139,21 @@ pub(super) fn rsi_settings(raw: Option<&RawRsi>, dof: usize) -> Result<Option<Rs
         let mut chars = v.chars();
         let ok = chars.next().is_some_and(|c| c.is_ascii_alphabetic() || c == '_')
             && chars.all(|c| c.is_ascii_alphanumeric() || "_-.".contains(c));
-        if ok {
-            Ok(v)
-        } else {
-            Err((
+        if !ok {
+            return Err((
                 format!("rsi.{key}"),
                 format!("must be an XML name (a letter or _, then letters, digits, _ - .), got {v:?}"),
-            ))
+            ));
         }
+        // It goes into every reply: a name longer than any RSI configuration's would make
+        // each datagram that much larger.
+        if v.len() > MAX_XML_NAME {
+            return Err((
+                format!("rsi.{key}"),
+                format!("{} characters, at most {MAX_XML_NAME}", v.len()),
+            ));
+        }
+        Ok(v)
     };
     Ok(Some(RsiSettings {
         map,
@@ -149,7 +162,16 @@ pub(super) fn rsi_settings(raw: Option<&RawRsi>, dof: usize) -> Result<Option<Rs
         correction_element: name("correction_element", &r.correction_element, "AK")?,
         max_correction_deg: r
             .max_correction
-            .map(|v| positive("rsi.max_correction", v))
+            .map(|v| {
+                let v = positive("rsi.max_correction", v)?;
+                if v > MAX_CORRECTION_DEG {
+                    return Err((
+                        "rsi.max_correction".to_string(),
+                        format!("{v} deg per cycle, at most {MAX_CORRECTION_DEG} (2,500 deg/s at 4 ms)"),
+                    ));
+                }
+                Ok(v)
+            })
             .transpose()?,
     }))
 }
@@ -196,7 +218,15 @@ fn joint_map(table: &str, max_axis: usize, raw: RawMap, dof: usize) -> Result<Jo
     if let Some(offsets) = offsets {
         length("offsets", offsets.len())?;
         for (i, &o) in offsets.iter().enumerate() {
-            map.joints[i].offset = finite(&format!("{table}.offsets[{i}]"), o)?;
+            let key = format!("{table}.offsets[{i}]");
+            let o = finite(&key, o)?;
+            if o.abs() > std::f64::consts::TAU {
+                return Err((
+                    key,
+                    format!("{o} rad: more than one turn (2 pi) from the model's zero"),
+                ));
+            }
+            map.joints[i].offset = o;
         }
     }
     Ok(map)
@@ -257,5 +287,30 @@ mod tests {
             ..Default::default()
         };
         assert_eq!(e(bound, 6), "rsi.max_correction");
+        let huge = RawRsi {
+            max_correction: Some(1e308),
+            ..Default::default()
+        };
+        assert_eq!(e(huge, 6), "rsi.max_correction");
+        let ok = RawRsi {
+            max_correction: Some(MAX_CORRECTION_DEG),
+            ..Default::default()
+        };
+        assert!(rsi_settings(Some(&ok), 6).is_ok());
+        assert_eq!(e(named(&"x".repeat(MAX_XML_NAME + 1)), 6), "rsi.sensor_type");
+        assert!(rsi_settings(Some(&named(&"x".repeat(MAX_XML_NAME))), 6).is_ok());
+    }
+
+    /// An offset is a joint's zero on the controller: within one turn of the model's.
+    #[test]
+    fn an_offset_beyond_one_turn_names_its_key() {
+        let raw = |o: f64| RawEgm {
+            axes: None,
+            signs: None,
+            offsets: Some(vec![0.0, o]),
+        };
+        assert_eq!(egm_map(Some(&raw(1e308)), 2).unwrap_err().0, "egm.offsets[1]");
+        assert_eq!(egm_map(Some(&raw(-6.3)), 2).unwrap_err().0, "egm.offsets[1]");
+        assert!(egm_map(Some(&raw(std::f64::consts::PI)), 2).is_ok());
     }
 }

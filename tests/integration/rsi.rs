@@ -181,3 +181,61 @@ fn a_bad_rsi_table_names_its_key() {
         "{stderr}"
     );
 }
+
+/// Values that pass a type check but break the interface have physical ranges: a
+/// correction bound of 1e308 deg per cycle, a 100 kB sensor type, an EGM offset of 1e308
+/// rad (`check` exits 2 naming the key).
+#[test]
+fn an_interface_value_outside_its_physical_range_names_its_key() {
+    let long = "x".repeat(100_000);
+    for (toml, key) in [
+        (
+            "[rsi]\nmax_correction = 1e308\n".to_string(),
+            "rsi.max_correction",
+        ),
+        (format!("[rsi]\nsensor_type = \"{long}\"\n"), "rsi.sensor_type"),
+        (
+            "[egm]\noffsets = [0, 0, 1e308, 0, 0, 0]\n".to_string(),
+            "egm.offsets[2]",
+        ),
+    ] {
+        let (code, stderr) = crate::common::check_with(&toml);
+        assert_eq!(code, Some(2), "{key}: {stderr}");
+        assert!(
+            stderr.contains(key) && stderr.len() < 2_000,
+            "{key}: {}",
+            &stderr[..stderr.len().min(300)]
+        );
+    }
+}
+
+/// A repeated IPOC, a repeated position element and an IPOC split by a comment are not
+/// the robot's message: refused and counted as malformed, never answered.
+#[test]
+fn a_message_with_its_ipoc_or_axes_twice_is_refused_and_counted() {
+    let prefix = unique_prefix("rsitw");
+    let _g = PrefixGuard(prefix.clone());
+    let _d = Daemon::spawn(&prefix, &["--mode", "triggered"]);
+    let port = free_udp_port();
+    let listen = format!("127.0.0.1:{port}");
+    let a = adapter(&prefix, &listen, "0.004");
+    std::thread::sleep(Duration::from_millis(300));
+    let sock = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    sock.connect(&listen).unwrap();
+    sock.set_read_timeout(Some(Duration::from_millis(50))).unwrap();
+    let axes = "A1=\"0\" A2=\"-90\" A3=\"90\" A4=\"0\" A5=\"0\" A6=\"0\"";
+    let bad = [
+        format!("<Rob Type=\"KUKA\"><AIPos {axes}/><IPOC>12<!--x-->34</IPOC></Rob>"),
+        format!("<Rob Type=\"KUKA\"><AIPos {axes}/><IPOC>1000</IPOC><IPOC>1004</IPOC></Rob>"),
+        format!("<Rob Type=\"KUKA\"><AIPos {axes}/><AIPos {axes}/><IPOC>1000</IPOC></Rob>"),
+    ];
+    let mut buf = [0u8; 2048];
+    for m in &bad {
+        sock.send(m.as_bytes()).unwrap();
+        assert!(sock.recv(&mut buf).is_err(), "{m} was answered");
+    }
+    let out = a.stop(Duration::from_secs(5));
+    let report = json(&out);
+    assert_eq!(report["malformed"], 3, "{report}");
+    assert_eq!(report["answered"], 0, "{report}");
+}

@@ -61,6 +61,11 @@ pub fn read_robot(bytes: &[u8], map: &JointMap) -> Result<Sample, MessageReject>
         .as_ref()
         .and_then(|f| f.joints.as_ref())
         .ok_or(MessageReject::Missing)?;
+    // No robot sends more axes than a chain can have; the reply carries as many as came,
+    // so a longer message would make the adapter an amplifier toward its sender.
+    if joints.joints.len() > MAX_JOINTS {
+        return Err(MessageReject::Joints);
+    }
     let q = map.to_chain(&joints.joints).ok_or(MessageReject::Joints)?;
     Ok(Sample {
         id: u64::from(seqno),
@@ -119,6 +124,20 @@ mod tests {
             ..Default::default()
         }
         .encode_to_vec()
+    }
+
+    /// A message with more axes than a chain can have is refused, not answered with a
+    /// reply as long (24 kB in would be 54 kB out toward whoever the sender claims to be).
+    #[test]
+    fn a_message_with_more_axes_than_a_chain_can_have_is_refused() {
+        let map = JointMap::identity(6);
+        assert_eq!(
+            read_robot(&robot(1, vec![0.0; 3000]), &map),
+            Err(MessageReject::Joints)
+        );
+        let s = read_robot(&robot(1, vec![0.0; MAX_JOINTS]), &map).unwrap();
+        let r = reply(&s, None, &map, 0.004);
+        assert_eq!(r.speed_ref.unwrap().joints.unwrap().joints.len(), MAX_JOINTS);
     }
 
     /// The unit checks: 1 rad/s appears as 57.2958 deg/s in speedRef, and the
