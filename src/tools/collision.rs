@@ -289,23 +289,34 @@ fn parse_shape(v: &Value) -> Result<Shape, String> {
         Ok(Vector3::new(x[0], x[1], x[2]))
     };
     let num = |v: &Value, k: &str| v.get(k).and_then(Value::as_f64).ok_or(format!("missing {k}"));
+    let radius = |v: &Value| {
+        let r = num(v, "radius")?;
+        if r >= 0.0 {
+            Ok(r)
+        } else {
+            Err(format!("radius {r}: must be at least 0"))
+        }
+    };
     if let Some(s) = v.get("sphere") {
         let c = vec(s, "center")?;
         return Ok(Shape::Swept(SweptSphere {
             a: c,
             b: c,
-            radius: num(s, "radius")?,
+            radius: radius(s)?,
         }));
     }
     if let Some(s) = v.get("capsule") {
         return Ok(Shape::Swept(SweptSphere {
             a: vec(s, "a")?,
             b: vec(s, "b")?,
-            radius: num(s, "radius")?,
+            radius: radius(s)?,
         }));
     }
     if let Some(s) = v.get("halfspace") {
         let n = vec(s, "normal")?;
+        if n.norm() == 0.0 {
+            return Err("normal: must not be zero".into());
+        }
         return Ok(Shape::Obstacle(ObstacleShape::HalfSpace {
             point: vec(s, "point")?,
             normal: n.normalize(),
@@ -360,6 +371,18 @@ pub fn query(input: &str) -> Result<Value, String> {
             Shape::Obstacle(ObstacleShape::Box(bx)) => swept_box(&body, &bx),
             Shape::Obstacle(ObstacleShape::Swept(s)) => swept_swept(&body, &s),
         };
+        // Whatever the shapes' checks let through, an answer is numbers, never `null`.
+        let finite = [c.distance]
+            .iter()
+            .chain(c.normal.iter())
+            .chain(c.on_body.iter())
+            .chain(c.on_other.iter())
+            .all(|x| x.is_finite());
+        if !finite {
+            return Err(format!(
+                "pair {k}: the shapes give no finite contact (a degenerate box or rotation?)"
+            ));
+        }
         out.push(contact_json(&c));
     }
     Ok(Value::Array(out))

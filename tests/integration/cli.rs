@@ -381,3 +381,46 @@ fn bridge_configuration_errors_exit_2_and_name_the_culprit() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("/nonexistent/zenoh.json5"), "{stderr}");
 }
+
+/// `collision --query` answers numbers or an error naming the pair, never `null`: a
+/// negative radius and a zero half-space normal exit 2; a valid pair answers its distance.
+#[test]
+fn collision_query_refuses_a_shape_that_has_no_distance() {
+    let query = |input: &str| {
+        let mut child = crate::common::servoloop()
+            .args(["collision", "--query"])
+            .stdin(std::process::Stdio::piped())
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        std::io::Write::write_all(&mut child.stdin.take().unwrap(), input.as_bytes()).unwrap();
+        let out = child.wait_with_output().unwrap();
+        let text = |b: &[u8]| String::from_utf8_lossy(b).to_string();
+        (out.status.code(), text(&out.stdout), text(&out.stderr))
+    };
+    let ball = |r: &str| format!("{{\"sphere\": {{\"center\": [0, 0, 0], \"radius\": {r}}}}}");
+    let negative = format!("[[{}, {}]]", ball("-1"), ball("0.1"));
+    let (code, _, stderr) = query(&negative);
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(stderr.contains("pair 0") && stderr.contains("radius"), "{stderr}");
+    let flat = format!(
+        "[[{}, {{\"halfspace\": {{\"point\": [0, 0, 0], \"normal\": [0, 0, 0]}}}}]]",
+        ball("0.1")
+    );
+    let (code, _, stderr) = query(&flat);
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(stderr.contains("pair 0") && stderr.contains("normal"), "{stderr}");
+    let apart = format!(
+        "[[{}, {{\"sphere\": {{\"center\": [1, 0, 0], \"radius\": 0.1}}}}]]",
+        ball("0.1")
+    );
+    let (code, stdout, stderr) = query(&apart);
+    assert_eq!(code, Some(0), "{stderr}");
+    let v: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    // Two 0.1 m balls 1 m apart: 0.8 m, exact in floating point to well under 1e-12.
+    assert!(
+        (v[0]["distance"].as_f64().unwrap() - 0.8).abs() < 1e-12,
+        "{stdout}"
+    );
+}
