@@ -84,17 +84,20 @@ pub fn render(status: Option<&ServoStatus>, age: Duration) -> String {
     out
 }
 
+/// A status field, as a counter reads it.
+type Field = fn(&ServoStatus) -> u64;
+
 /// One metric read off the status: its name (after `servoloop_`), its help, and the
 /// status field it reads.
 enum Metric {
-    Count(&'static str, &'static str, fn(&ServoStatus) -> u64),
+    Count(&'static str, &'static str, Field),
     Level(&'static str, &'static str, fn(&ServoStatus) -> f64),
     /// One counter per label value, the label named by the third field.
     Labelled(
         &'static str,
         &'static str,
         &'static str,
-        &'static [(&'static str, fn(&ServoStatus) -> u64)],
+        &'static [(&'static str, Field)],
     ),
 }
 
