@@ -397,6 +397,48 @@ def test_a_ros_2_twist_moves_the_simulated_arm_through_the_bridge_and_stops_with
     assert counters["commands_forwarded"] > 150 and counters["commands_malformed"] == 0, counters
 
 
+def test_two_ros_2_publishers_on_one_topic_the_first_keeps_control_until_it_stops(prefix, store):
+    """The daemon sees one source, the bridge; the bridge arbitrates by publisher GID as the
+    daemon does by publisher. Two nodes (two GIDs) publish +x and -x on delta_twist_cmds: the
+    first keeps control while it sends, the rates never reverse, the second's samples are
+    counted as foreign and ~/status says SOURCE_CONFLICT (8); when the first stops, the
+    second takes over after the command timeout (0.1 s) and the rates reverse."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    procs = [start(prefix, "run"), start(prefix, "sim", "--initial", ",".join(map(str, HOME)))]
+    b = start_bridge(prefix, endpoint, "--accept-commands")
+    first, second = RosPeer(endpoint, store), RosPeer(endpoint, store)
+    ts = "geometry_msgs/msg/TwistStamped"
+    plus, minus = [0.02, 0.0, 0.0, 0.0, 0.0, 0.0], [-0.02, 0.0, 0.0, 0.0, 0.0, 0.0]
+    try:
+        first.subscribe(RATES, "std_msgs/msg/Float64MultiArray")
+        first.subscribe("/servoloop/status", "std_msgs/msg/Int8")
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 4.0:  # 100 Hz: the first alone, both, the second alone
+            t = time.monotonic() - t0
+            if t < 3.0:
+                first.put(TWIST, ts, twist_msg(store, plus))
+            if t > 1.0:
+                second.put(TWIST, ts, twist_msg(store, minus))
+            time.sleep(0.01)
+        time.sleep(0.2)
+        F = "std_msgs/msg/Float64MultiArray"
+        rates = [(t - t0, np.array(store.deserialize_cdr(p, F).data)) for t, p, _ in first.samples(RATES)]
+        ref = np.mean([r for t, r in rates if 0.7 < t < 1.0], axis=0)
+        assert np.linalg.norm(ref) > 1e-3, ref
+        both = [r @ ref / (ref @ ref) for t, r in rates if 1.0 < t < 2.95]
+        assert len(both) > 1000 and min(both) > 0.5, (len(both), min(both))
+        status = [store.deserialize_cdr(p, "std_msgs/msg/Int8").data for t, p, _ in first.samples("/servoloop/status")
+                  if 1.3 < t - t0 < 2.9]
+        assert status and all(x == 8 for x in status), status
+        after = [r @ ref / (ref @ ref) for t, r in rates if 3.6 < t < 4.0]
+        assert after and max(after) < -0.5, after
+    finally:
+        second.close()
+        counters = stop_rig(procs, b, first)
+    # 100 Hz from the second for the two seconds of overlap, less the first ones' jitter.
+    assert counters["commands_foreign"] > 150, counters
+
+
 def test_hostile_ros_2_messages_are_dropped_and_counted_and_never_move_the_arm(prefix, store):
     procs, b, peer = start_rig(prefix, store, "--accept-commands")
     t = store.types

@@ -59,6 +59,9 @@ pub struct Ros2Options {
     pub tool_frame: String,
     /// `/joint_states` is read into the daemon's joint state (and not published).
     pub joint_states_in: bool,
+    /// How long the ROS 2 publisher in control of a command kind keeps it without sending
+    /// (ns): the daemon's `servo.command_timeout`.
+    pub source_timeout_ns: u64,
 }
 
 impl Ros2Options {
@@ -127,6 +130,7 @@ impl Ros2Options {
             base_frame: r.ros_base_frame.clone().unwrap_or(urdf_base),
             tool_frame: r.ros_tool_frame.clone().unwrap_or(urdf_tool),
             joint_states_in: r.ros_joint_states,
+            source_timeout_ns: (config.servo().command_timeout * 1e9) as u64,
         })
     }
 }

@@ -7,7 +7,7 @@
 
 use super::{self as map, Ros2Options, Ros2Reject};
 use crate::bridge::native::{self as session, BridgeError, CommandPorts, SharedNode, zenoh_err};
-use crate::bridge::{Arrival, Counters, GateVerdict, InboundGate, StreamState};
+use crate::bridge::{Arrival, Counters, GateVerdict, InboundGate, PublisherArbiters, StreamState};
 use crate::contract::{
     Channel, JointRates, JointState, ServoStatus, TOPIC_JOINT_RATES, TOPIC_JOINT_STATE, TOPIC_STATUS,
 };
@@ -121,7 +121,7 @@ impl RosPub {
 /// The inbound side: the options, the gate and the robot's publishers behind one mutex.
 struct Inbound {
     o: Arc<Ros2Options>,
-    inner: Mutex<(InboundGate, CommandPorts, u64)>,
+    inner: Mutex<(InboundGate, PublisherArbiters, CommandPorts, u64)>,
     node: SharedNode,
     counters: Arc<Counters>,
 }
@@ -147,9 +147,9 @@ impl Inbound {
             Counters::add(&self.counters.commands_lost);
             return;
         };
-        let (gate, ports, seq) = &mut *inner;
+        let (gate, arbiters, ports, seq) = &mut *inner;
         let translated = decoded.as_ref().map(|m| translate(m, &self.o));
-        let verdict = match &translated {
+        let mut verdict = match &translated {
             Some(Err(_)) if gate.accepts() => GateVerdict::Rejected,
             Some(Ok(_)) => gate.judge(
                 channel,
@@ -168,6 +168,14 @@ impl Inbound {
                 now_ns,
             ),
         };
+        // A command the gate lets through, from a publisher that is not the one in
+        // control of its kind (another GID), goes no further.
+        if let (GateVerdict::Forward, Some(a)) = (verdict, attachment)
+            && !arbiters.admits(channel, u128::from_le_bytes(a.gid), now_ns)
+        {
+            verdict = GateVerdict::Foreign;
+            self.counters.last_foreign_ns.store(now_ns, Ordering::Relaxed);
+        }
         self.counters.count_verdict(verdict);
         if let (GateVerdict::Forward, Some(Ok(mut v))) = (verdict, translated) {
             *seq += 1;
@@ -226,7 +234,12 @@ pub fn run(o: &Ros2Options, shutdown: &AtomicBool) -> Result<serde_json::Value, 
     let counters = Arc::new(Counters::default());
     let inbound = Arc::new(Inbound {
         o: Arc::new(o.clone()),
-        inner: Mutex::new((InboundGate::new(b, monotonic_ns()), CommandPorts::default(), 0)),
+        inner: Mutex::new((
+            InboundGate::new(b, monotonic_ns()),
+            PublisherArbiters::new(o.source_timeout_ns),
+            CommandPorts::default(),
+            0,
+        )),
         node: Arc::new(ipc::create_node_of("servoloop-bridge-ros2-in", &cfg)?),
         counters: counters.clone(),
     });
@@ -338,8 +351,10 @@ impl Outbound {
         let c = self.counters.clone();
         let z_status = &mut self.z_status;
         let _ = ipc::receive_each(&self.status, |_, s| {
+            let last = c.last_foreign_ns.load(Ordering::Relaxed);
+            let conflict = last != 0 && monotonic_ns().saturating_sub(last) <= o.source_timeout_ns;
             z_status.put(&Int8 {
-                data: i8::try_from(s.status).unwrap_or(i8::MAX),
+                data: i8::try_from(with_conflict(s.status, conflict)).unwrap_or(i8::MAX),
             });
             Counters::add(&c.status_out);
         });
@@ -366,5 +381,37 @@ impl Outbound {
                 Counters::add(&c.decimated);
             }
         });
+    }
+}
+
+/// The status `~/status` shows: the daemon's, or SOURCE_CONFLICT while the bridge refuses
+/// another ROS 2 publisher and the daemon's status is less severe (the daemon sees one
+/// source, the bridge).
+fn with_conflict(status: u32, conflict: bool) -> u32 {
+    use crate::contract::{SEVERITY_ORDER, StatusCode};
+    let rank = |code: u32| SEVERITY_ORDER.iter().position(|c| *c as u32 == code);
+    let sc = StatusCode::SourceConflict as u32;
+    match (conflict, rank(status), rank(sc)) {
+        (true, Some(r), Some(c)) if r > c => sc,
+        _ => status,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::contract::StatusCode;
+
+    #[test]
+    fn a_conflict_shows_unless_the_daemon_says_something_more_severe() {
+        let (ok, stale, sc) = (
+            StatusCode::Ok as u32,
+            StatusCode::StaleJointState as u32,
+            StatusCode::SourceConflict as u32,
+        );
+        assert_eq!(with_conflict(ok, true), sc);
+        assert_eq!(with_conflict(StatusCode::Damped as u32, true), sc);
+        assert_eq!(with_conflict(stale, true), stale);
+        assert_eq!(with_conflict(ok, false), ok);
     }
 }
