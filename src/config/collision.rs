@@ -9,11 +9,11 @@
 //! in the warnings (configure such a link in `[[collision.bodies]]`).
 
 use super::ranges::{bounds, finite, non_negative_at_most, positive_at_most};
-use super::raw::{RawBox, RawCapsule, RawCollision, RawSphere};
+use super::raw::{RawBox, RawCapsule, RawCollision, RawSphere, RawWorkspace};
 use super::urdf::{UrdfChain, UrdfGeometry};
 use super::validate::Invalid;
 use crate::collision::model::{
-    Body, BodySource, CollisionModel, DEFAULT_PARAMS, DamperParams, Link, MAX_BODIES,
+    Body, BodyModel, BodySource, CollisionModel, DEFAULT_PARAMS, DamperParams, Link, MAX_BODIES,
     MAX_CONFIGURED_OBSTACLES, Obstacle, ObstacleShape, Workspace,
 };
 use crate::collision::{OrientedBox, SweptSphere};
@@ -209,38 +209,10 @@ pub(super) fn collision(
         }
     }
     // The URDF's, for the links the TOML leaves alone.
-    let mut meshes = Vec::new();
-    if let Some(u) = urdf {
-        for (li, l) in u.links.iter().enumerate() {
-            if toml_links.contains(&li) {
-                continue;
-            }
-            let mut any = false;
-            for (origin, g) in &l.collisions {
-                match contain(g) {
-                    None => meshes.push(l.name.clone()),
-                    Some(Err(reason)) => return Err((format!("link {:?}", l.name), reason)),
-                    Some(Ok(s)) => {
-                        let at = |p: &Vector3<f64>| (origin * Point3::from(*p)).coords;
-                        let s = SweptSphere {
-                            a: at(&s.a),
-                            b: at(&s.b),
-                            radius: s.radius,
-                        };
-                        body.bodies.push(Body {
-                            link: li,
-                            carrier: l.carrier,
-                            shape: to_carrier(chain, l.carrier, &l.in_carrier, &s),
-                        });
-                        any = true;
-                    }
-                }
-            }
-            if any {
-                body.sources.push((li, BodySource::Urdf));
-            }
-        }
-    }
+    let mut meshes = match urdf {
+        Some(u) => urdf_bodies(u, chain, &toml_links, body)?,
+        None => Vec::new(),
+    };
     if body.bodies.len() > MAX_BODIES {
         return Err((
             "collision.bodies".into(),
@@ -256,22 +228,7 @@ pub(super) fn collision(
     }
     self_pairs(c, &mut model, &link_index)?;
     obstacles(c, &mut model)?;
-    if let Some(w) = &c.workspace {
-        let (min, max) = (
-            vec3("collision.workspace.min", &w.min)?,
-            vec3("collision.workspace.max", &w.max)?,
-        );
-        if (0..3).any(|k| min[k] >= max[k]) {
-            return Err((
-                "collision.workspace".into(),
-                format!(
-                    "min must be below max on every axis, got {:?} and {:?}",
-                    w.min, w.max
-                ),
-            ));
-        }
-        model.workspace = Some(Workspace { min, max });
-    }
+    model.workspace = c.workspace.as_ref().map(workspace).transpose()?;
     let wants_bodies = !model.obstacles.is_empty();
     if wants_bodies && model.body.bodies.is_empty() {
         let why = if meshes.is_empty() {
@@ -288,6 +245,65 @@ pub(super) fn collision(
         ));
     }
     Ok(model)
+}
+
+/// The bodies of each link's `<collision>` elements that the TOML leaves alone, into
+/// `body`; the links whose geometry is a mesh (skipped), by name.
+fn urdf_bodies(
+    u: &UrdfChain,
+    chain: &Chain,
+    toml_links: &[usize],
+    body: &mut BodyModel,
+) -> Result<Vec<String>, Invalid> {
+    let mut meshes = Vec::new();
+    for (li, l) in u.links.iter().enumerate() {
+        if toml_links.contains(&li) {
+            continue;
+        }
+        let mut any = false;
+        for (origin, g) in &l.collisions {
+            match contain(g) {
+                None => meshes.push(l.name.clone()),
+                Some(Err(reason)) => return Err((format!("link {:?}", l.name), reason)),
+                Some(Ok(s)) => {
+                    let at = |p: &Vector3<f64>| (origin * Point3::from(*p)).coords;
+                    let s = SweptSphere {
+                        a: at(&s.a),
+                        b: at(&s.b),
+                        radius: s.radius,
+                    };
+                    body.bodies.push(Body {
+                        link: li,
+                        carrier: l.carrier,
+                        shape: to_carrier(chain, l.carrier, &l.in_carrier, &s),
+                    });
+                    any = true;
+                }
+            }
+        }
+        if any {
+            body.sources.push((li, BodySource::Urdf));
+        }
+    }
+    Ok(meshes)
+}
+
+/// `collision.workspace`: a box with min below max on every axis.
+fn workspace(w: &RawWorkspace) -> Result<Workspace, Invalid> {
+    let (min, max) = (
+        vec3("collision.workspace.min", &w.min)?,
+        vec3("collision.workspace.max", &w.max)?,
+    );
+    if (0..3).any(|k| min[k] >= max[k]) {
+        return Err((
+            "collision.workspace".into(),
+            format!(
+                "min must be below max on every axis, got {:?} and {:?}",
+                w.min, w.max
+            ),
+        ));
+    }
+    Ok(Workspace { min, max })
 }
 
 /// `[influence_distance, security_distance, gain, deceleration]` under `key`, each or its

@@ -3,7 +3,7 @@
 
 use super::ranges::{acceleration_limit, bounds, finite, jerk_limit, length, position_bound, velocity_limit};
 use super::raw::{RawJoint, RawJointLimits, RawRobot, RawTool};
-use super::urdf::UrdfChain;
+use super::urdf::{UrdfChain, UrdfJoint};
 use super::validate::{Invalid, ValidateError, validate_name};
 use super::{
     ACCELERATION_RAMP_S, ClosedForm, JointLimitSources, LimitSource, ModelSource, RobotModel, UrdfInfo,
@@ -108,91 +108,13 @@ pub(super) fn urdf_robot(
     let mut sources = Vec::with_capacity(n);
     for (i, j) in u.joints.iter().enumerate() {
         let empty = RawJointLimits::default();
-        let o = overrides.get(&j.name).unwrap_or(&empty);
-        let k = |field: &str| format!("joint_limits.{}.{field}", j.name);
-        let mut src = JointLimitSources {
-            position: if j.continuous {
-                LimitSource::Unbounded
-            } else {
-                LimitSource::Urdf
-            },
-            velocity: LimitSource::Urdf,
-            acceleration: LimitSource::Urdf,
-            jerk: LimitSource::Absent,
-        };
-        let (mut lower, mut upper) = (j.lower, j.upper);
-        if let Some(v) = o.position_min {
-            lower = position_bound(&k("position_min"), v)?;
-            src.position = LimitSource::Override;
-        }
-        if let Some(v) = o.position_max {
-            upper = position_bound(&k("position_max"), v)?;
-            src.position = LimitSource::Override;
-        }
-        if lower >= upper {
-            let key = if src.position == LimitSource::Override {
-                k("position_min")
-            } else {
-                format!("joint {:?}", j.name)
-            };
-            let err = ValidateError {
-                file: (src.position != LimitSource::Override).then(|| file.to_string()),
-                key,
-                reason: format!(
-                    "the position range [{lower}, {upper}] is empty: the servo needs lower < upper"
-                ),
-            };
-            return Err(err);
-        }
-        let velocity = match (o.velocity_limit, j.velocity) {
-            (Some(v), _) => {
-                src.velocity = LimitSource::Override;
-                velocity_limit(&k("velocity_limit"), v)?
-            }
-            (None, Some(v)) => urdf_limit(
-                file,
-                &j.name,
-                "velocity",
-                v,
-                bounds::VELOCITY,
-                &k("velocity_limit"),
-            )?,
-            (None, None) => {
-                return Err(ValidateError {
-                    file: Some(file.to_string()),
-                    key: format!("joint {:?}", j.name),
-                    reason: format!(
-                        "<limit velocity> must be positive (absent or 0 here); or set joint_limits.{}.velocity_limit in the TOML",
-                        j.name
-                    ),
-                });
-            }
-        };
-        let acceleration = match (o.acceleration_limit, j.acceleration) {
-            (Some(a), _) => {
-                src.acceleration = LimitSource::Override;
-                acceleration_limit(&k("acceleration_limit"), a)?
-            }
-            (None, Some(a)) => urdf_limit(
-                file,
-                &j.name,
-                "acceleration",
-                a,
-                bounds::ACCELERATION,
-                &k("acceleration_limit"),
-            )?,
-            (None, None) => {
-                src.acceleration = LimitSource::DefaultRule;
-                velocity / ACCELERATION_RAMP_S
-            }
-        };
-        limits.lower[i] = lower;
-        limits.upper[i] = upper;
-        limits.velocity[i] = velocity;
-        limits.acceleration[i] = acceleration;
-        if let Some(jerk) = o.jerk_limit {
-            limits.jerk[i] = jerk_limit(&k("jerk_limit"), jerk)?;
-            src.jerk = LimitSource::Override;
+        let (l, src) = urdf_joint_limits(file, j, overrides.get(&j.name).unwrap_or(&empty))?;
+        limits.lower[i] = l.lower;
+        limits.upper[i] = l.upper;
+        limits.velocity[i] = l.velocity;
+        limits.acceleration[i] = l.acceleration;
+        if let Some(jerk) = l.jerk {
+            limits.jerk[i] = jerk;
         }
         sources.push(src);
     }
@@ -219,6 +141,111 @@ pub(super) fn urdf_robot(
         }),
         limit_sources: sources,
     })
+}
+
+/// One URDF joint's limits: the URDF's, or the TOML's `joint_limits.<name>` `o` where it
+/// gives one, or the default acceleration rule; and where each came from.
+fn urdf_joint_limits(
+    file: &str,
+    j: &UrdfJoint,
+    o: &RawJointLimits,
+) -> Result<(OneJoint, JointLimitSources), ValidateError> {
+    let k = |field: &str| format!("joint_limits.{}.{field}", j.name);
+    let mut src = JointLimitSources {
+        position: if j.continuous {
+            LimitSource::Unbounded
+        } else {
+            LimitSource::Urdf
+        },
+        velocity: LimitSource::Urdf,
+        acceleration: LimitSource::Urdf,
+        jerk: LimitSource::Absent,
+    };
+    let (mut lower, mut upper) = (j.lower, j.upper);
+    if let Some(v) = o.position_min {
+        lower = position_bound(&k("position_min"), v)?;
+        src.position = LimitSource::Override;
+    }
+    if let Some(v) = o.position_max {
+        upper = position_bound(&k("position_max"), v)?;
+        src.position = LimitSource::Override;
+    }
+    if lower >= upper {
+        let key = if src.position == LimitSource::Override {
+            k("position_min")
+        } else {
+            format!("joint {:?}", j.name)
+        };
+        let err = ValidateError {
+            file: (src.position != LimitSource::Override).then(|| file.to_string()),
+            key,
+            reason: format!("the position range [{lower}, {upper}] is empty: the servo needs lower < upper"),
+        };
+        return Err(err);
+    }
+    let velocity = match (o.velocity_limit, j.velocity) {
+        (Some(v), _) => {
+            src.velocity = LimitSource::Override;
+            velocity_limit(&k("velocity_limit"), v)?
+        }
+        (None, Some(v)) => urdf_limit(
+            file,
+            &j.name,
+            "velocity",
+            v,
+            bounds::VELOCITY,
+            &k("velocity_limit"),
+        )?,
+        (None, None) => {
+            return Err(ValidateError {
+                file: Some(file.to_string()),
+                key: format!("joint {:?}", j.name),
+                reason: format!(
+                    "<limit velocity> must be positive (absent or 0 here); or set joint_limits.{}.velocity_limit in the TOML",
+                    j.name
+                ),
+            });
+        }
+    };
+    let acceleration = match (o.acceleration_limit, j.acceleration) {
+        (Some(a), _) => {
+            src.acceleration = LimitSource::Override;
+            acceleration_limit(&k("acceleration_limit"), a)?
+        }
+        (None, Some(a)) => urdf_limit(
+            file,
+            &j.name,
+            "acceleration",
+            a,
+            bounds::ACCELERATION,
+            &k("acceleration_limit"),
+        )?,
+        (None, None) => {
+            src.acceleration = LimitSource::DefaultRule;
+            velocity / ACCELERATION_RAMP_S
+        }
+    };
+    let mut l = OneJoint {
+        lower,
+        upper,
+        velocity,
+        acceleration,
+        jerk: None,
+    };
+    if let Some(jerk) = o.jerk_limit {
+        l.jerk = Some(jerk_limit(&k("jerk_limit"), jerk)?);
+        src.jerk = LimitSource::Override;
+    }
+    Ok((l, src))
+}
+
+/// One joint's limits, as [`urdf_joint_limits`] finds them (rad, rad/s, rad/s^2, rad/s^3).
+struct OneJoint {
+    lower: f64,
+    upper: f64,
+    velocity: f64,
+    acceleration: f64,
+    jerk: Option<f64>,
 }
 
 /// A limit the URDF gives, within `max`, or an error naming the URDF's joint and the

@@ -2,7 +2,7 @@
 //! failure a `(key path, reason)` pair that `Config::from_toml` turns into a [`ConfigError`].
 
 use super::ranges::{bounds, finite, non_negative, non_negative_at_most, positive, positive_at_most};
-use super::raw::{RawConfig, RawRealtime, RawServo, RawSim};
+use super::raw::{RawConfig, RawInput, RawRealtime, RawServo, RawSim};
 use super::robot::{robot, urdf_robot};
 use super::urdf::UrdfChain;
 use super::{Config, InputLimits, RobotModel, RtOptions, ServoSettings};
@@ -134,63 +134,8 @@ fn servo(s: &RawServo, robot: &mut RobotModel) -> Result<ServoSettings, Invalid>
         }
     }
     limits.position_margin = position_margin;
-    let damping = Damping {
-        eps: positive_at_most(
-            "servo.damping.eps",
-            s.damping.eps,
-            bounds::DAMPING,
-            "a singular value",
-        )?,
-        lambda_max: positive_at_most(
-            "servo.damping.lambda_max",
-            s.damping.lambda_max,
-            bounds::DAMPING,
-            "a singular value",
-        )?,
-        variant: s.damping.variant,
-    };
-    let i = &s.input;
-    let input = InputLimits {
-        max_linear_speed: positive_at_most(
-            "servo.input.max_linear_speed",
-            i.max_linear_speed,
-            bounds::LINEAR_SPEED,
-            "m/s",
-        )?,
-        max_angular_speed: positive_at_most(
-            "servo.input.max_angular_speed",
-            i.max_angular_speed,
-            bounds::ANGULAR_SPEED,
-            "rad/s",
-        )?,
-        position_tolerance: non_negative_at_most(
-            "servo.input.position_tolerance",
-            i.position_tolerance,
-            bounds::POSITION,
-            "rad or m",
-        )?,
-        max_jog_factor: positive_at_most(
-            "servo.input.max_jog_factor",
-            i.max_jog_factor,
-            bounds::JOG_FACTOR,
-            "",
-        )?,
-        max_future_stamp: non_negative_at_most(
-            "servo.input.max_future_stamp",
-            i.max_future_stamp,
-            bounds::FUTURE_STAMP_S,
-            "s",
-        )?,
-    };
-    if input.max_jog_factor < 1.0 {
-        return Err((
-            "servo.input.max_jog_factor".into(),
-            format!(
-                "must be >= 1 (a jog at the velocity limit is valid), got {}",
-                input.max_jog_factor
-            ),
-        ));
-    }
+    let damping = damping(s)?;
+    let input = input_limits(&s.input)?;
     let task_mask = s.task_mask.unwrap_or([true; 6]);
     if !task_mask.iter().any(|t| *t) {
         return Err((
@@ -241,6 +186,71 @@ fn servo(s: &RawServo, robot: &mut RobotModel) -> Result<ServoSettings, Invalid>
             .map(|v| positive_at_most("servo.tool_speed_limit", v, bounds::LINEAR_SPEED, "m/s"))
             .transpose()?,
     })
+}
+
+/// `servo.damping`: both thresholds singular values.
+fn damping(s: &RawServo) -> Result<Damping, Invalid> {
+    Ok(Damping {
+        eps: positive_at_most(
+            "servo.damping.eps",
+            s.damping.eps,
+            bounds::DAMPING,
+            "a singular value",
+        )?,
+        lambda_max: positive_at_most(
+            "servo.damping.lambda_max",
+            s.damping.lambda_max,
+            bounds::DAMPING,
+            "a singular value",
+        )?,
+        variant: s.damping.variant,
+    })
+}
+
+/// `servo.input`: what a command may ask for.
+fn input_limits(i: &RawInput) -> Result<InputLimits, Invalid> {
+    let input = InputLimits {
+        max_linear_speed: positive_at_most(
+            "servo.input.max_linear_speed",
+            i.max_linear_speed,
+            bounds::LINEAR_SPEED,
+            "m/s",
+        )?,
+        max_angular_speed: positive_at_most(
+            "servo.input.max_angular_speed",
+            i.max_angular_speed,
+            bounds::ANGULAR_SPEED,
+            "rad/s",
+        )?,
+        position_tolerance: non_negative_at_most(
+            "servo.input.position_tolerance",
+            i.position_tolerance,
+            bounds::POSITION,
+            "rad or m",
+        )?,
+        max_jog_factor: positive_at_most(
+            "servo.input.max_jog_factor",
+            i.max_jog_factor,
+            bounds::JOG_FACTOR,
+            "",
+        )?,
+        max_future_stamp: non_negative_at_most(
+            "servo.input.max_future_stamp",
+            i.max_future_stamp,
+            bounds::FUTURE_STAMP_S,
+            "s",
+        )?,
+    };
+    if input.max_jog_factor < 1.0 {
+        return Err((
+            "servo.input.max_jog_factor".into(),
+            format!(
+                "must be >= 1 (a jog at the velocity limit is valid), got {}",
+                input.max_jog_factor
+            ),
+        ));
+    }
+    Ok(input)
 }
 
 /// `servo.nullspace`: off when absent; a posture (one value per joint, inside the ranges)
