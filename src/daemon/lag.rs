@@ -51,6 +51,16 @@ pub struct LagEstimate {
     pub confidence: f64,
 }
 
+impl LagEstimate {
+    /// The status's four fields (`lag`, `lag_dead_time`, `lag_time_constant`,
+    /// `lag_confidence`): -1 for the times and confidence 0 without a fit (contract v10).
+    pub fn wire(fit: Option<Self>) -> (f64, f64, f64, f64) {
+        fit.map_or((-1.0, -1.0, -1.0, 0.0), |e| {
+            (e.lag_s, e.dead_time_s, e.time_constant_s, e.confidence)
+        })
+    }
+}
+
 #[derive(Clone, Copy, Default)]
 struct Sample {
     t: f64,

@@ -176,6 +176,47 @@ pub struct Daemon {
     _lock: InstanceLock,
 }
 
+/// The recorder thread and the loop's end of its ring, when `--record` or the black box
+/// asks for one.
+fn spawn_recorder(
+    config: &Config,
+    opts: &DaemonOptions,
+    prefix: &str,
+) -> Result<Option<(Recorder, record::RecordTx, RecorderMode)>, DaemonError> {
+    Ok(match &opts.recorder {
+        None => None,
+        Some(mode) => {
+            let (tx, rx) = record::rings(config.servo().rate_hz);
+            let r = Recorder::spawn(
+                rx,
+                mode.clone(),
+                crate::recording::run_metadata(config, prefix),
+                config.robot().joint_names.clone(),
+                config.servo().rate_hz,
+            )
+            .map_err(DaemonError::Recorder)?;
+            Some((r, tx, mode.clone()))
+        }
+    })
+}
+
+/// Polling mode at SCHED_FIFO under the kernel's real-time throttling skips about 5% of
+/// the samples: said once at start.
+fn warn_of_throttling(config: &Config) {
+    if config.servo().mode == LoopMode::Polling
+        && config.realtime().fifo_priority.is_some()
+        && let Some(us) = crate::sys::rt::rt_throttling_us()
+    {
+        tracing::warn!(
+            "polling mode at SCHED_FIFO with the kernel's real-time throttling on \
+             (kernel.sched_rt_runtime_us = {us}): a loop that never sleeps is stopped for \
+             the rest of each second once it has run that long (about 5% of the samples \
+             skipped); set it to -1 on a machine with a CPU for the loop, or use predictive \
+             mode (docs/realtime.md)"
+        );
+    }
+}
+
 impl Daemon {
     /// Takes the instance lock, starts the telemetry thread, applies the real-time setup
     /// to the calling thread (which becomes the loop), opens every port.
@@ -208,21 +249,7 @@ impl Daemon {
             telemetry_opts,
         )
         .map_err(hist_err)?;
-        let recorder = match &opts.recorder {
-            None => None,
-            Some(mode) => {
-                let (tx, rx) = record::rings(config.servo().rate_hz);
-                let r = Recorder::spawn(
-                    rx,
-                    mode.clone(),
-                    crate::recording::run_metadata(config, &prefix),
-                    config.robot().joint_names.clone(),
-                    config.servo().rate_hz,
-                )
-                .map_err(DaemonError::Recorder)?;
-                Some((r, tx, mode.clone()))
-            }
-        };
+        let recorder = spawn_recorder(config, opts, &prefix)?;
         let mut hist = LoopSide::new(shared);
         let (node, ports, listener, timer, cleaned) = match open(config, &icfg) {
             Ok(opened) => opened,
@@ -237,18 +264,7 @@ impl Daemon {
             }
         };
         let mode = config.servo().mode;
-        if mode == LoopMode::Polling
-            && config.realtime().fifo_priority.is_some()
-            && let Some(us) = crate::sys::rt::rt_throttling_us()
-        {
-            tracing::warn!(
-                "polling mode at SCHED_FIFO with the kernel's real-time throttling on \
-                 (kernel.sched_rt_runtime_us = {us}): a loop that never sleeps is stopped for \
-                 the rest of each second once it has run that long (about 5% of the samples \
-                 skipped); set it to -1 on a machine with a CPU for the loop, or use predictive \
-                 mode (docs/realtime.md)"
-            );
-        }
+        warn_of_throttling(config);
         let servo = Servo::new(config);
         let warm = servo.clone();
         let mut state = LoopState::new(config, servo.command_timeout_ns(), handover_ns, start);

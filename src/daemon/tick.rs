@@ -12,6 +12,7 @@ use crate::contract::{
     LATENCY_INPUT_AGE, LATENCY_TICK, LatencySummary, ObstacleTable, PoseCommand, STATUS_PERIOD_NS,
     ServoStatus, TwistCommand, WAKE_STATE_AS_CONFIGURED, WAKE_STATE_AS_TRIGGERED,
 };
+use crate::daemon::lag::LagEstimate;
 use crate::ipc::{self, Ipc, Pub, PubSubService, Sub};
 use crate::servo::arbiter::{SourceArbiter, SourceVerdict};
 use crate::servo::step::{Inputs, Servo};
@@ -144,13 +145,9 @@ impl LoopState {
             .unwrap_or((0, 0));
         let (min_distance, kind, body, other) = servo.collision_fields();
         let (obstacle_table_seq, dynamic_obstacles) = servo.obstacle_table();
-        // Four relaxed atomic loads: the recorder thread's newest fit; the contract's -1
-        // (and confidence 0) until there is one.
+        // Four relaxed atomic loads: the recorder thread's newest fit.
         let fit = self.record_failures.as_ref().and_then(|r| r.lag());
-        let (lag, lag_dead_time, lag_time_constant, lag_confidence) = fit
-            .map_or((-1.0, -1.0, -1.0, 0.0), |e| {
-                (e.lag_s, e.dead_time_s, e.time_constant_s, e.confidence)
-            });
+        let (lag, lag_dead_time, lag_time_constant, lag_confidence) = LagEstimate::wire(fit);
         ServoStatus {
             seq: self.status_seq,
             stamp_ns: now,

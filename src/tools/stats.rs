@@ -68,6 +68,16 @@ pub fn render(s: &ServoStatus) -> String {
         "failures: send {}  notify {}  receive {}  histogram writes {}  solves {}",
         s.send_failures, s.notify_failures, s.receive_failures, s.histogram_write_failures, s.solve_failures
     );
+    health_lines(&mut out, s);
+    let _ = writeln!(out, "{}", latency_header("latency", 16));
+    for (name, l) in LATENCY_NAMES.iter().zip(s.latency.iter()) {
+        let _ = writeln!(out, "{}", latency_row(name, 16, l));
+    }
+    out
+}
+
+/// The solve, the answers, the recorder, the lag and the joint states' timing.
+fn health_lines(out: &mut String, s: &ServoStatus) {
     let _ = writeln!(
         out,
         "coalesced ticks (samples faster than the rate) {}",
@@ -116,11 +126,6 @@ pub fn render(s: &ServoStatus) -> String {
             if s.phase_lock != 0 { "  phase-locked" } else { "" }
         );
     }
-    let _ = writeln!(out, "{}", latency_header("latency", 16));
-    for (name, l) in LATENCY_NAMES.iter().zip(s.latency.iter()) {
-        let _ = writeln!(out, "{}", latency_row(name, 16, l));
-    }
-    out
 }
 
 /// Why `stats` stopped.

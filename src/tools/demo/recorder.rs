@@ -360,6 +360,40 @@ impl<'a> Recorder<'a> {
         }
     }
 
+    /// Each pose segment's errors, and a failure for a fixed target not reached.
+    fn pose_reports(&mut self) {
+        for (i, acc) in self.pose_acc.iter().enumerate() {
+            if acc.samples == 0 {
+                continue;
+            }
+            let seg = &self.scenario.segments[i];
+            let fixed = matches!(seg.kind, SegmentKind::Pose { velocity, .. } if velocity == [0.0; 3]);
+            let n = acc.count.max(1) as f64;
+            let tol = &self.config.servo().pose;
+            let arrived = acc.last.0 <= tol.tolerance_linear && acc.last.1 <= tol.tolerance_angular;
+            self.report.pose.push(PoseReport {
+                segment: seg.name.clone(),
+                linear_error_rms_m: (acc.sum_lin2 / n).sqrt(),
+                angular_error_rms_rad: (acc.sum_ang2 / n).sqrt(),
+                final_linear_error_m: acc.last.0,
+                final_angular_error_rad: acc.last.1,
+                overshoot_m: fixed.then_some(acc.overshoot.max(0.0)),
+                arrived_after_s: arrived.then(|| acc.last_outside.unwrap_or(0.0)),
+                samples: acc.samples,
+            });
+        }
+        for p in &self.report.pose {
+            if p.overshoot_m.is_some() && p.arrived_after_s.is_none() {
+                self.report.failures.push(format!(
+                    "pose segment {} did not arrive: final error {:.2} mm, {:.4} rad",
+                    p.segment,
+                    p.final_linear_error_m * 1e3,
+                    p.final_angular_error_rad
+                ));
+            }
+        }
+    }
+
     pub(super) fn finish(mut self, sim: Option<SimSummary>) -> DemoReport {
         for ((sr, (lin, ang, count)), samples) in self
             .report
@@ -394,36 +428,7 @@ impl<'a> Recorder<'a> {
                 .map(|(n, l)| (n.to_string(), *l))
                 .collect();
         }
-        for (i, acc) in self.pose_acc.iter().enumerate() {
-            if acc.samples == 0 {
-                continue;
-            }
-            let seg = &self.scenario.segments[i];
-            let fixed = matches!(seg.kind, SegmentKind::Pose { velocity, .. } if velocity == [0.0; 3]);
-            let n = acc.count.max(1) as f64;
-            let tol = &self.config.servo().pose;
-            let arrived = acc.last.0 <= tol.tolerance_linear && acc.last.1 <= tol.tolerance_angular;
-            self.report.pose.push(PoseReport {
-                segment: seg.name.clone(),
-                linear_error_rms_m: (acc.sum_lin2 / n).sqrt(),
-                angular_error_rms_rad: (acc.sum_ang2 / n).sqrt(),
-                final_linear_error_m: acc.last.0,
-                final_angular_error_rad: acc.last.1,
-                overshoot_m: fixed.then_some(acc.overshoot.max(0.0)),
-                arrived_after_s: arrived.then(|| acc.last_outside.unwrap_or(0.0)),
-                samples: acc.samples,
-            });
-        }
-        for p in &self.report.pose {
-            if p.overshoot_m.is_some() && p.arrived_after_s.is_none() {
-                self.report.failures.push(format!(
-                    "pose segment {} did not arrive: final error {:.2} mm, {:.4} rad",
-                    p.segment,
-                    p.final_linear_error_m * 1e3,
-                    p.final_angular_error_rad
-                ));
-            }
-        }
+        self.pose_reports();
         let chain = &self.config.robot().chain;
         for g in &mut self.report.segments {
             if !g.joints_start.is_empty() && !g.joints_end.is_empty() {
