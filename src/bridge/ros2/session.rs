@@ -274,25 +274,7 @@ pub fn run(o: &Ros2Options, shutdown: &AtomicBool) -> Result<serde_json::Value, 
             map::joint_state
         );
     }
-    let mut out = Outbound {
-        status: ipc::subscriber(&node, &o.robot, TOPIC_STATUS)?,
-        joint_state: ipc::subscriber(&node, &o.robot, TOPIC_JOINT_STATE)?,
-        rates: ipc::subscriber(&node, &o.robot, TOPIC_JOINT_RATES)?,
-        rates_event: ipc::listener(&node, &o.robot, TOPIC_JOINT_RATES)?,
-        z_status: RosPub::declare::<Int8>(&z, &mut graph, &o.topics.status)?,
-        z_rates: RosPub::declare::<Float64MultiArray>(&z, &mut graph, &o.topics.rates)?,
-        z_joint_states: if o.joint_states_in {
-            None
-        } else {
-            Some(RosPub::declare::<JointStateMsg>(
-                &z,
-                &mut graph,
-                &o.topics.joint_states,
-            )?)
-        },
-        streams: [StreamState::default(); 2],
-        counters: counters.clone(),
-    };
+    let mut out = Outbound::open(&node, &z, &mut graph, o, counters.clone())?;
     let z_stats = z
         .declare_publisher(crate::bridge::stats_key(&o.robot))
         .encoding(Encoding::APPLICATION_JSON)
@@ -347,6 +329,35 @@ struct Outbound {
 }
 
 impl Outbound {
+    /// The robot's services and their topics, declared in the ROS graph.
+    fn open(
+        node: &iceoryx2::node::Node<Ipc>,
+        z: &zenoh::Session,
+        graph: &mut Graph,
+        o: &Ros2Options,
+        counters: Arc<Counters>,
+    ) -> Result<Self, BridgeError> {
+        Ok(Self {
+            status: ipc::subscriber(node, &o.robot, TOPIC_STATUS)?,
+            joint_state: ipc::subscriber(node, &o.robot, TOPIC_JOINT_STATE)?,
+            rates: ipc::subscriber(node, &o.robot, TOPIC_JOINT_RATES)?,
+            rates_event: ipc::listener(node, &o.robot, TOPIC_JOINT_RATES)?,
+            z_status: RosPub::declare::<Int8>(z, graph, &o.topics.status)?,
+            z_rates: RosPub::declare::<Float64MultiArray>(z, graph, &o.topics.rates)?,
+            z_joint_states: if o.joint_states_in {
+                None
+            } else {
+                Some(RosPub::declare::<JointStateMsg>(
+                    z,
+                    graph,
+                    &o.topics.joint_states,
+                )?)
+            },
+            streams: [StreamState::default(); 2],
+            counters,
+        })
+    }
+
     fn drain(&mut self, o: &Ros2Options, decimate: u64) {
         let c = self.counters.clone();
         let z_status = &mut self.z_status;

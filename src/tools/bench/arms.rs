@@ -106,43 +106,9 @@ pub(super) fn run(o: &BenchOptions, prefix: &str, arms: &[Arm]) -> Result<Vec<Ar
         let robot = arm.robot.as_deref().unwrap_or(&o.robot);
         status.push(ipc::subscriber::<ServoStatus>(&node, robot, TOPIC_STATUS)?);
     }
-    // The duration counts from when every arm is up: its daemon has published a status
-    // that shows a joint state from its simulator. A daemon or a simulator that starts
-    // slowly on a loaded machine (a busy-polling daemon at real-time priority leaves the
-    // simulator's start-up one core shared with everything else) must not eat the
-    // measurement.
     let n = arms.len();
     let mut last: Vec<Option<ServoStatus>> = vec![None; n];
-    let up = |s: &Option<ServoStatus>| s.is_some_and(|s| s.last_joint_state_seq > 0);
-    let up_by = Instant::now() + START_TIMEOUT;
-    while !last.iter().all(up) && Instant::now() < up_by {
-        for (i, sub) in status.iter().enumerate() {
-            if let (Some(s), _) = receive_newest(sub) {
-                last[i] = Some(s);
-            }
-        }
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    if let Some(i) = last.iter().position(|s| !up(s)) {
-        let what = if last[i].is_none() {
-            "its daemon published no status"
-        } else {
-            "its daemon saw no joint state from its simulator"
-        };
-        let mut said = String::new();
-        for (daemon, sim) in children {
-            for out in [
-                sim.stop(Duration::from_secs(2)),
-                daemon.stop(Duration::from_secs(2)),
-            ] {
-                said.push_str(out.stderr.trim());
-            }
-        }
-        return Err(BenchError::Failed(format!(
-            "arm {} did not start within {START_TIMEOUT:?}: {what}. {said}",
-            i + 1
-        )));
-    }
+    let children = wait_until_up(children, &status, &mut last)?;
     // CPU per tick over the steady part only (start-up work excluded): from the first
     // status after 0.5 s to the last one.
     let mut first: Vec<Option<(ServoStatus, u64, u64, Instant)>> = vec![None; n];
@@ -206,6 +172,50 @@ pub(super) fn run(o: &BenchOptions, prefix: &str, arms: &[Arm]) -> Result<Vec<Ar
         Some(e) => Err(e),
         None => Ok(outcomes),
     }
+}
+
+/// Waits until every arm is up, `last` holding each one's newest status: the duration
+/// counts from then. Up means its daemon has published a status that shows a joint state
+/// from its simulator: a daemon or a simulator that starts slowly on a loaded machine (a
+/// busy-polling daemon at real-time priority leaves the simulator's start-up one core
+/// shared with everything else) must not eat the measurement. An arm not up within
+/// `START_TIMEOUT` stops every child and is the error, with what the children said.
+fn wait_until_up(
+    children: Vec<(Child, Child)>,
+    status: &[ipc::Sub<ServoStatus>],
+    last: &mut [Option<ServoStatus>],
+) -> Result<Vec<(Child, Child)>, BenchError> {
+    let up = |s: &Option<ServoStatus>| s.is_some_and(|s| s.last_joint_state_seq > 0);
+    let up_by = Instant::now() + START_TIMEOUT;
+    while !last.iter().all(up) && Instant::now() < up_by {
+        for (i, sub) in status.iter().enumerate() {
+            if let (Some(s), _) = receive_newest(sub) {
+                last[i] = Some(s);
+            }
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    if let Some(i) = last.iter().position(|s| !up(s)) {
+        let what = if last[i].is_none() {
+            "its daemon published no status"
+        } else {
+            "its daemon saw no joint state from its simulator"
+        };
+        let mut said = String::new();
+        for (daemon, sim) in children {
+            for out in [
+                sim.stop(Duration::from_secs(2)),
+                daemon.stop(Duration::from_secs(2)),
+            ] {
+                said.push_str(out.stderr.trim());
+            }
+        }
+        return Err(BenchError::Failed(format!(
+            "arm {} did not start within {START_TIMEOUT:?}: {what}. {said}",
+            i + 1
+        )));
+    }
+    Ok(children)
 }
 
 fn stop_child(child: Child) -> Result<String, BenchError> {

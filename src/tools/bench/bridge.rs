@@ -395,10 +395,27 @@ pub fn run(opts: &BenchOptions) -> Result<BridgeBenchReport, BenchError> {
     let (udp, _) = udp_pingpong(opts)?;
     report.round_trips.insert("udp".into(), summarize(&udp));
 
-    // Zenoh's own round trip: the floor. Twice: with the CPUs otherwise idle, and with a
-    // thread of this process busy-polling throughout, as `bridge_echo`'s echo does (on a
-    // VM a busy vCPU answers a wake-up far sooner than a halted one, so the echo's spin
-    // changes the machine's state; `zenoh_pingpong_spin` is the echo's floor).
+    zenoh_floors(opts, &mut report)?;
+    through_the_echo(opts, &mut report)?;
+    through_the_daemon(opts, &mut report)?;
+    let udp_p50 = report.round_trips["udp"].p50_ns.max(1) as f64;
+    report.p50_over_udp = report
+        .round_trips
+        .iter()
+        .map(|(k, s)| (k.clone(), s.p50_ns as f64 / udp_p50))
+        .collect();
+    report.bridge_over_udp_relay = report.round_trips["bridge_daemon"].p50_ns as f64
+        / report.round_trips["udp_daemon"].p50_ns.max(1) as f64;
+    report.ros2_over_bridge_echo =
+        report.round_trips["ros2"].p50_ns as f64 / report.round_trips["bridge_echo"].p50_ns.max(1) as f64;
+    Ok(report)
+}
+
+/// Zenoh's own round trip, the floor: twice, with the CPUs otherwise idle and with a
+/// thread of this process busy-polling throughout, as `bridge_echo`'s echo does (on a VM
+/// a busy vCPU answers a wake-up far sooner than a halted one, so the echo's spin changes
+/// the machine's state; `zenoh_pingpong_spin` is the echo's floor).
+fn zenoh_floors(opts: &BenchOptions, report: &mut BridgeBenchReport) -> Result<(), BenchError> {
     for (name, spin) in [("zenoh_pingpong", false), ("zenoh_pingpong_spin", true)] {
         let stop = Arc::new(AtomicBool::new(false));
         let spinner = spin.then(|| {
@@ -431,8 +448,12 @@ pub fn run(opts: &BenchOptions) -> Result<BridgeBenchReport, BenchError> {
         report.round_trips.insert(name.into(), summarize(&h));
         report.lost.insert(name.into(), lost);
     }
+    Ok(())
+}
 
-    // The bridge with the echo.
+/// The bridge with an echo in this process in place of the daemon, natively and through
+/// `bridge --ros2` from a ROS 2 participant.
+fn through_the_echo(opts: &BenchOptions, report: &mut BridgeBenchReport) -> Result<(), BenchError> {
     let prefix = format!("slbenchbr{}_", std::process::id());
     let robot = "benchecho";
     let stop = Arc::new(AtomicBool::new(false));
@@ -465,8 +486,12 @@ pub fn run(opts: &BenchOptions) -> Result<BridgeBenchReport, BenchError> {
     report.lost.insert("bridge_echo".into(), lost);
     report.round_trips.insert("ros2".into(), summarize(&hr));
     report.lost.insert("ros2".into(), lost_r);
+    Ok(())
+}
 
-    // The bridge with the real daemon.
+/// The bridge with the real daemon and the simulator, beside the same daemon through a
+/// hand-written UDP relay.
+fn through_the_daemon(opts: &BenchOptions, report: &mut BridgeBenchReport) -> Result<(), BenchError> {
     let prefix = format!("slbenchbd{}_", std::process::id());
     let robot = "irb1400";
     let ipc = IpcArgs {
@@ -516,16 +541,5 @@ pub fn run(opts: &BenchOptions) -> Result<BridgeBenchReport, BenchError> {
     report.lost.insert("bridge_daemon".into(), lost);
     report.round_trips.insert("udp_daemon".into(), summarize(&hu));
     report.lost.insert("udp_daemon".into(), lost_u);
-
-    let udp_p50 = report.round_trips["udp"].p50_ns.max(1) as f64;
-    report.p50_over_udp = report
-        .round_trips
-        .iter()
-        .map(|(k, s)| (k.clone(), s.p50_ns as f64 / udp_p50))
-        .collect();
-    report.bridge_over_udp_relay = report.round_trips["bridge_daemon"].p50_ns as f64
-        / report.round_trips["udp_daemon"].p50_ns.max(1) as f64;
-    report.ros2_over_bridge_echo =
-        report.round_trips["ros2"].p50_ns as f64 / report.round_trips["bridge_echo"].p50_ns.max(1) as f64;
-    Ok(report)
+    Ok(())
 }
