@@ -29,21 +29,16 @@ pub struct Remote {
 
 impl Remote {
     pub fn new() -> Self {
-        let port = free_port();
-        let endpoint = format!("tcp/127.0.0.1:{port}");
-        let mut c = zenoh::Config::default();
-        c.insert_json5("mode", "\"peer\"").unwrap();
-        c.insert_json5("scouting/multicast/enabled", "false").unwrap();
-        c.insert_json5("listen/endpoints", &format!("[\"{endpoint}\"]"))
-            .unwrap();
-        c.insert_json5("timestamping/enabled", "true").unwrap();
-        let session = zenoh::open(c).wait().unwrap();
-        Self { session, endpoint }
+        Self::listening(true)
     }
 
     /// A remote host whose session does not stamp its puts (timestamping off, as a
     /// sender may be configured): its samples reach the bridge without a timestamp.
     pub fn unstamped() -> Self {
+        Self::listening(false)
+    }
+
+    fn listening(timestamps: bool) -> Self {
         let port = free_port();
         let endpoint = format!("tcp/127.0.0.1:{port}");
         let mut c = zenoh::Config::default();
@@ -51,7 +46,8 @@ impl Remote {
         c.insert_json5("scouting/multicast/enabled", "false").unwrap();
         c.insert_json5("listen/endpoints", &format!("[\"{endpoint}\"]"))
             .unwrap();
-        c.insert_json5("timestamping/enabled", "false").unwrap();
+        c.insert_json5("timestamping/enabled", &timestamps.to_string())
+            .unwrap();
         let session = zenoh::open(c).wait().unwrap();
         Self { session, endpoint }
     }

@@ -7,6 +7,38 @@ use crate::common::ipc::{Daemon, PrefixGuard, unique_prefix};
 use crate::common::{free_udp_port, json_line as json, spawn};
 use std::time::Duration;
 
+/// The adapter at SCHED_FIFO 70, as a controller's co-process runs.
+fn adapter(prefix: &str, listen: &str) -> servoloop::tools::child::Child {
+    spawn(
+        "egm",
+        &[
+            "egm",
+            "--iceoryx-prefix",
+            prefix,
+            "--listen",
+            listen,
+            "--fifo-priority",
+            "70",
+        ],
+    )
+}
+
+/// `servoloop send --twist TWIST --duration S`.
+fn send_twist(prefix: &str, twist: &str, duration: &str) -> servoloop::tools::child::Child {
+    spawn(
+        "send",
+        &[
+            "send",
+            "--iceoryx-prefix",
+            prefix,
+            "--twist",
+            twist,
+            "--duration",
+            duration,
+        ],
+    )
+}
+
 /// The whole path, emulator -> adapter -> daemon and back, while a twist moves the arm:
 /// no stop, every reply on time but for the start and 5% on a loaded VM, the joints moved.
 #[test]
@@ -21,30 +53,8 @@ fn the_emulated_controller_follows_a_twist_through_the_adapter_without_a_stop() 
     let listen = format!("127.0.0.1:{port}");
     // Both at SCHED_FIFO, as a controller's co-process and the controller itself are:
     // the suite runs beside other tests on two CPUs.
-    let adapter = spawn(
-        "egm",
-        &[
-            "egm",
-            "--iceoryx-prefix",
-            &prefix,
-            "--listen",
-            &listen,
-            "--fifo-priority",
-            "70",
-        ],
-    );
-    let send = spawn(
-        "send",
-        &[
-            "send",
-            "--iceoryx-prefix",
-            &prefix,
-            "--twist",
-            "0.03,0,0.02,0,0,0.05",
-            "--duration",
-            "2.5",
-        ],
-    );
+    let adapter = adapter(&prefix, &listen);
+    let send = send_twist(&prefix, "0.03,0,0.02,0,0,0.05", "2.5");
     let emu = spawn(
         "emulate",
         &[
@@ -98,30 +108,8 @@ fn a_stranger_spoofing_joints_neither_moves_the_arm_nor_is_answered() {
     let _g = PrefixGuard(prefix.clone());
     let daemon = Daemon::spawn(&prefix, &["--mode", "triggered"]);
     let listen = format!("127.0.0.1:{}", free_udp_port());
-    let adapter = spawn(
-        "egm",
-        &[
-            "egm",
-            "--iceoryx-prefix",
-            &prefix,
-            "--listen",
-            &listen,
-            "--fifo-priority",
-            "70",
-        ],
-    );
-    let send = spawn(
-        "send",
-        &[
-            "send",
-            "--iceoryx-prefix",
-            &prefix,
-            "--twist",
-            "0.03,0,0,0,0,0",
-            "--duration",
-            "2.5",
-        ],
-    );
+    let adapter = adapter(&prefix, &listen);
+    let send = send_twist(&prefix, "0.03,0,0,0,0,0", "2.5");
     let emu = spawn(
         "emulate",
         &[
