@@ -47,10 +47,14 @@ pub(super) fn zenoh_err(what: &str, e: impl std::fmt::Display) -> BridgeError {
 pub fn zenoh_config(o: &BridgeOptions) -> Result<zenoh::Config, BridgeError> {
     let (mut c, what) = match &o.zenoh_config {
         Some(p) => (
-            zenoh::Config::from_file(p).map_err(|e| BridgeError::Config {
-                what: p.display().to_string(),
-                reason: e.to_string(),
-            })?,
+            // The configuration's own cap first: a FIFO or /dev/zero is not read until
+            // memory runs out.
+            crate::config::read_bytes_bounded(p, crate::config::MAX_CONFIG_BYTES, "a Zenoh configuration")
+                .and_then(|_| zenoh::Config::from_file(p).map_err(|e| e.to_string()))
+                .map_err(|reason| BridgeError::Config {
+                    what: p.display().to_string(),
+                    reason,
+                })?,
             p.display().to_string(),
         ),
         None => {

@@ -12,9 +12,10 @@ pub struct RecordArgs {
     /// daemon keeps the black box.
     #[arg(long, value_name = "DIR")]
     pub record: Option<PathBuf>,
-    /// With --record: start the next file at this size (bytes).
+    /// With --record: start the next file at this size (bytes), 1 MiB to 1 GiB (what
+    /// `replay` and `plot` read).
     #[arg(long, value_name = "BYTES", default_value_t = DEFAULT_RECORD_FILE_BYTES,
-          value_parser = clap::value_parser!(u64).range(1 << 20..))]
+          value_parser = clap::value_parser!(u64).range(1 << 20..=1 << 30))]
     pub record_file_bytes: u64,
     /// With --record: remove the oldest recordings in DIR beyond this total (bytes); at
     /// least twice --record-file-bytes.

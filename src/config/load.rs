@@ -20,19 +20,31 @@ pub const MAX_URDF_BYTES: u64 = 4 << 20;
 /// The text of `path`, read up to `max` bytes: a larger file (or an endless one, such as
 /// /dev/zero) is refused without reading it whole.
 pub fn read_bounded(path: &Path, max: u64) -> Result<String, String> {
+    let bytes = read_bytes_bounded(path, max, "a configuration or robot description")?;
+    String::from_utf8(bytes).map_err(|e| format!("not UTF-8 text: {e}"))
+}
+
+/// The bytes of `path`, at most `max` of them: a file larger than that, or not a regular
+/// file (a FIFO, /dev/zero), is refused before it is read whole; `what` says what the
+/// caller expected, for the error.
+pub fn read_bytes_bounded(path: &Path, max: u64, what: &str) -> Result<Vec<u8>, String> {
     use std::io::Read as _;
     let file = std::fs::File::open(path).map_err(|e| format!("cannot read: {e}"))?;
+    let meta = file.metadata().map_err(|e| format!("cannot read: {e}"))?;
+    if !meta.is_file() {
+        return Err(format!("not a regular file: not {what} this program reads"));
+    }
     let mut bytes = Vec::new();
     file.take(max + 1)
         .read_to_end(&mut bytes)
         .map_err(|e| format!("cannot read: {e}"))?;
     if bytes.len() as u64 > max {
         return Err(format!(
-            "larger than {} MiB: not a configuration or robot description this program reads",
+            "larger than {} MiB: not {what} this program reads",
             max >> 20
         ));
     }
-    String::from_utf8(bytes).map_err(|e| format!("not UTF-8 text: {e}"))
+    Ok(bytes)
 }
 
 impl Config {

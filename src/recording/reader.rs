@@ -62,6 +62,11 @@ pub fn files(paths: &[PathBuf]) -> Result<Vec<PathBuf>, RecordingError> {
     Ok(out)
 }
 
+/// The largest recording file read: the largest `--record-file-bytes` (1 GiB) and the
+/// chunk being written when the file was closed, with room to spare. A larger file, or
+/// one that is not a regular file (/dev/zero), is refused before it is read whole.
+pub const MAX_RECORDING_FILE_BYTES: u64 = (1 << 30) + (64 << 20);
+
 /// Reads every file (in the order given) into one recording, ticks sorted.
 pub fn read(paths: &[PathBuf]) -> Result<Recording, RecordingError> {
     let mut rec = Recording::default();
@@ -80,7 +85,8 @@ fn read_one(path: &Path, rec: &mut Recording) -> Result<(), RecordingError> {
         path: shown.clone(),
         reason,
     };
-    let data = std::fs::read(path).map_err(|e| bad(e.to_string()))?;
+    let data = crate::config::read_bytes_bounded(path, MAX_RECORDING_FILE_BYTES, "a servoloop recording")
+        .map_err(bad)?;
     if !data.starts_with(mcap::MAGIC) {
         return Err(bad("not an MCAP file (no magic bytes)".into()));
     }

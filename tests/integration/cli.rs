@@ -424,3 +424,33 @@ fn collision_query_refuses_a_shape_that_has_no_distance() {
         "{stdout}"
     );
 }
+
+/// `replay`, `plot` and `bridge --zenoh-config` read files with caps, as the configuration
+/// does: /dev/zero (endless) and a sparse file past the largest recording are refused
+/// before they are read whole, exit 2 naming the file.
+#[test]
+fn replay_plot_and_zenoh_config_refuse_endless_and_oversized_files() {
+    let tmp = crate::common::TempDir::new("caps");
+    let big = tmp.0.join("big.mcap");
+    let f = std::fs::File::create(&big).unwrap();
+    f.set_len(servoloop::recording::reader::MAX_RECORDING_FILE_BYTES + 1)
+        .unwrap();
+    let big = big.to_str().unwrap().to_string();
+    let mut cases = vec![
+        (vec!["replay", "/dev/zero"], "not a regular file"),
+        (vec!["plot", "/dev/zero"], "not a regular file"),
+        (vec!["replay", big.as_str()], "larger than"),
+    ];
+    if cfg!(feature = "zenoh") {
+        cases.push((
+            vec!["bridge", "--zenoh-config", "/dev/zero"],
+            "not a regular file",
+        ));
+    }
+    for (args, expect) in cases {
+        let out = crate::common::servoloop().args(&args).output().unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(stderr.contains(expect), "{args:?}: {stderr}");
+    }
+}
