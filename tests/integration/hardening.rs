@@ -329,7 +329,8 @@ fn regex_free_replace_first(text: &str, attr: &str, value: &str) -> String {
 }
 
 /// Robot files made to exhaust the reader: deep nesting (which overflowed the parser's
-/// stack), an endless file (`/dev/zero`, which read until memory ran out), a chain of
+/// stack), an endless file (`/dev/zero`, which read until memory ran out) and one past
+/// the size cap, a chain of
 /// 20,000 joints (the cycle check was quadratic: 10,000 took 13 s), and an HTML page.
 /// Each is refused with exit 2, naming the file and the limit; the timeouts below only
 /// bound a hang.
@@ -345,9 +346,16 @@ fn hostile_robot_files_are_refused_with_the_limit_they_break() {
     let (code, stderr) = run_tool(&["--urdf", deep.to_str().unwrap(), "check"]);
     assert_refused(code, &stderr, &["deep.urdf", "nested more than 64 deep"]);
 
+    // An endless file is not a regular file, refused unread; a regular one past the cap
+    // (a sparse 8 MiB file: over both the configuration's 1 MiB and the URDF's 4 MiB) is
+    // refused by its size.
+    let sparse = tmp.0.join("sparse");
+    std::fs::File::create(&sparse).unwrap().set_len(8 << 20).unwrap();
     for flag in ["--urdf", "--config"] {
         let (code, stderr) = run_tool(&[flag, "/dev/zero", "check"]);
-        assert_refused(code, &stderr, &["/dev/zero", "larger than"]);
+        assert_refused(code, &stderr, &["/dev/zero", "not a regular file"]);
+        let (code, stderr) = run_tool(&[flag, sparse.to_str().unwrap(), "check"]);
+        assert_refused(code, &stderr, &["sparse", "larger than"]);
     }
 
     let html = tmp.0.join("page.urdf");
