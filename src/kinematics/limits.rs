@@ -244,7 +244,30 @@ impl JointLimits {
             }
         }
 
-        // 3. Position. The target is `bound - margin`, approached on a braking profile at
+        let position_limited = self.cap_toward_bounds(q, &mut qdot, (prev, accel_on), dt, lags);
+
+        LimitOutcome {
+            qdot,
+            velocity_scale,
+            acceleration_scale,
+            position_limited,
+        }
+    }
+
+    /// Step 3 of [`Self::apply_lagged`], position: each joint's rate `qdot` capped where
+    /// its braking profile to the bound requires it; which joints were capped, as bits.
+    #[inline(always)]
+    fn cap_toward_bounds(
+        &self,
+        q: &JointVec,
+        qdot: &mut JointVec,
+        (prev, accel_on): (&JointVec, bool),
+        dt: f64,
+        lags: Option<&JointVec>,
+    ) -> u8 {
+        let n = self.dof.min(MAX_DOF);
+        let jerk = self.jerk_limited();
+        // The target is `bound - margin`, approached on a braking profile at
         // BRAKING_FRACTION of the acceleration limit. The profile is exact only if the joint
         // moves exactly `v dt` per tick; on a real (or virtual) machine the measured
         // position can be several ticks early or late, which would make the cap drop
@@ -302,13 +325,7 @@ impl JointLimits {
                 position_limited |= 1 << i;
             }
         }
-
-        LimitOutcome {
-            qdot,
-            velocity_scale,
-            acceleration_scale,
-            position_limited,
-        }
+        position_limited
     }
 
     /// The speeds each joint may move at toward its upper and its lower bound (rad/s, at
