@@ -224,35 +224,7 @@ impl JerkShaper {
         let wanted: [f64; N] = if lands {
             a_land
         } else {
-            // On the line `u = d / x` (x = |d|) the tightest joint's bounds are
-            // `1 / max_i (|u_i| / limit_i) = x / max_i (|d_i| / limit_i)`: the maxima need
-            // neither the square root nor a division, so the divisions below run side by
-            // side instead of one after the other (the inverses are zero past dof).
-            let (mut x2, mut a_max, mut j_max, mut a0_x) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
-            for i in 0..N {
-                let di = d[i].abs();
-                x2 += d[i] * d[i];
-                a_max = fmax(a_max, di * self.inv_acceleration[i]);
-                j_max = fmax(j_max, di * self.inv_jerk[i]);
-                a0_x += pa[i] * d[i];
-            }
-            if x2 > 0.0 {
-                let x = x2.sqrt();
-                let inv_x = 1.0 / x;
-                let (a_line, j_line) = (x / a_max, x / j_max);
-                let a0 = a0_x * inv_x;
-                // `braking_speed(x, j_line, dt)`: x in units of j_line dt^2 is j_max / dt^2.
-                let brake = JointLimits::braking_units(j_max * inv_dt * inv_dt) * j_line * dt;
-                let hi = a_line.min(a0 + j_line * dt).min(brake);
-                // The acceleration left from the previous line, projected on this one, may
-                // exceed this line's bound: the wanted one stays inside it (the common scale
-                // below then takes the jerk bound into account).
-                let lo = (-a_line).max(a0 - j_line * dt).min(a_line);
-                let scale = hi.max(lo) * inv_x;
-                std::array::from_fn(|i| d[i] * scale)
-            } else {
-                [0.0; N]
-            }
+            self.along_the_line(&d, &pa)
         };
         // One common scale on the change of acceleration: within the jerk box; both ends in
         // the acceleration box, so the result is too. `1 / max_i (|c_i| / step_i)`, at most 1.
@@ -289,6 +261,43 @@ impl JerkShaper {
             ramping,
             guarded,
             position_guarded,
+        }
+    }
+
+    /// The acceleration wanted toward the target along the line of the change `d`: within
+    /// the tightest joint's acceleration and jerk bounds on that line and its braking
+    /// profile, from the previous acceleration `pa` projected on it.
+    #[inline(always)]
+    fn along_the_line<const N: usize>(&self, d: &[f64; N], pa: &[f64; N]) -> [f64; N] {
+        let (dt, inv_dt) = (self.dt, self.inv_dt);
+        // On the line `u = d / x` (x = |d|) the tightest joint's bounds are
+        // `1 / max_i (|u_i| / limit_i) = x / max_i (|d_i| / limit_i)`: the maxima need
+        // neither the square root nor a division, so the divisions below run side by
+        // side instead of one after the other (the inverses are zero past dof).
+        let (mut x2, mut a_max, mut j_max, mut a0_x) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
+        for i in 0..N {
+            let di = d[i].abs();
+            x2 += d[i] * d[i];
+            a_max = fmax(a_max, di * self.inv_acceleration[i]);
+            j_max = fmax(j_max, di * self.inv_jerk[i]);
+            a0_x += pa[i] * d[i];
+        }
+        if x2 > 0.0 {
+            let x = x2.sqrt();
+            let inv_x = 1.0 / x;
+            let (a_line, j_line) = (x / a_max, x / j_max);
+            let a0 = a0_x * inv_x;
+            // `braking_speed(x, j_line, dt)`: x in units of j_line dt^2 is j_max / dt^2.
+            let brake = JointLimits::braking_units(j_max * inv_dt * inv_dt) * j_line * dt;
+            let hi = a_line.min(a0 + j_line * dt).min(brake);
+            // The acceleration left from the previous line, projected on this one, may
+            // exceed this line's bound: the wanted one stays inside it (the common scale
+            // below then takes the jerk bound into account).
+            let lo = (-a_line).max(a0 - j_line * dt).min(a_line);
+            let scale = hi.max(lo) * inv_x;
+            std::array::from_fn(|i| d[i] * scale)
+        } else {
+            [0.0; N]
         }
     }
 
