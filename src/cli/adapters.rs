@@ -125,6 +125,26 @@ pub struct AdapterArgs {
     pub rt: ToolRtArgs,
 }
 
+impl AdapterArgs {
+    /// An adapter child of this process: on `listen` (loopback), the services under
+    /// `prefix`, its loop at `fifo_priority` (none: normal priority), every other option
+    /// its default.
+    pub fn child(prefix: &str, listen: std::net::SocketAddr, fifo_priority: Option<i64>) -> Self {
+        Self {
+            ipc: IpcArgs {
+                robot: None,
+                iceoryx_prefix: Some(prefix.to_string()),
+            },
+            listen: Some(listen),
+            rt: ToolRtArgs {
+                cpu: None,
+                fifo_priority,
+            },
+            ..Self::default()
+        }
+    }
+}
+
 /// `servoloop egm`.
 #[derive(Args, Debug, Clone, PartialEq)]
 pub struct EgmArgs {

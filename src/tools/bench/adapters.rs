@@ -249,19 +249,7 @@ fn measure(
     // The adapter's path, this process as the controller.
     let port = std::net::UdpSocket::bind("127.0.0.1:0")?.local_addr()?.port();
     let listen: std::net::SocketAddr = ([127, 0, 0, 1], port).into();
-    let adapter_args = AdapterArgs {
-        ipc: ipc_args(),
-        listen: Some(listen),
-        controller: None,
-        session_timeout: None,
-        answer_timeout: None,
-        answer_spin: None,
-        duration: None,
-        rt: crate::cli::adapters::ToolRtArgs {
-            cpu: None,
-            fifo_priority: opts.daemon_fifo,
-        },
-    };
+    let adapter_args = AdapterArgs::child(prefix, listen, opts.daemon_fifo);
     let adapter = Child::servoloop(
         &wire.iface.to_string(),
         &wire.adapter_argv(&source, adapter_args)?,

@@ -8,7 +8,7 @@
 
 use super::{DemoError, DemoOptions, spawn};
 use crate::cli::adapters::{Interface, ToolRtArgs};
-use crate::cli::args::{AdapterArgs, EgmArgs, EmulateEgmArgs, EmulateRsiArgs, IpcArgs, RsiArgs};
+use crate::cli::args::{AdapterArgs, EgmArgs, EmulateEgmArgs, EmulateRsiArgs, RsiArgs};
 use crate::cli::argv::argv;
 use crate::config::Config;
 use crate::tools::child::Child;
@@ -45,22 +45,7 @@ pub(super) fn spawn_children(
         .port();
     let listen: std::net::SocketAddr = ([127, 0, 0, 1], port).into();
     let fifo = |p: i64| config.realtime().fifo_priority.map(|_| p);
-    let adapter = AdapterArgs {
-        ipc: IpcArgs {
-            robot: None,
-            iceoryx_prefix: Some(prefix.to_string()),
-        },
-        listen: Some(listen),
-        controller: None,
-        session_timeout: None,
-        answer_timeout: None,
-        answer_spin: None,
-        duration: None,
-        rt: ToolRtArgs {
-            cpu: None,
-            fifo_priority: fifo(ADAPTER_FIFO),
-        },
-    };
+    let adapter = AdapterArgs::child(prefix, listen, fifo(ADAPTER_FIFO));
     let rt = ToolRtArgs {
         cpu: None,
         fifo_priority: fifo(EMULATOR_FIFO),
