@@ -6,6 +6,7 @@
 
 use crate::common::ipc::{Client, Daemon, PrefixGuard};
 use servoloop::contract::{ServoStatus, StatusCode};
+use servoloop::daemon::predict::{ArrivalPredictor, Seen};
 use servoloop::ipc::receive_newest;
 use servoloop::sys::clock::{Ticker, monotonic_ns};
 use std::time::{Duration, Instant};
@@ -40,22 +41,31 @@ fn newest_status(c: &Client, within: Duration) -> ServoStatus {
 }
 
 /// A controller at `period_ns` for `n` samples; each sample's answer awaited with
-/// `ipc::AnswerWait` (spin, then the event). Returns how many answers named their sample.
+/// `ipc::AnswerWait` (spin, then the event). Returns how many answers named their sample,
+/// and each sample's (seq, stamp).
 /// `cycle_spin`: the controller's cycle on time to the microsecond (it busy-waits that
 /// long before each deadline, as one driven by a hardware clock), or with the OS timer's
 /// jitter (zero).
-fn control(c: &mut Client, period_ns: u64, n: u64, spin: Duration, cycle_spin: Duration) -> u64 {
+fn control(
+    c: &mut Client,
+    period_ns: u64,
+    n: u64,
+    spin: Duration,
+    cycle_spin: Duration,
+) -> (u64, Vec<(u64, u64)>) {
     let mut wait = c.ports.answer_wait(spin).unwrap();
     let notifier = c.ports.joint_state_notifier().unwrap();
     let mut ticker = Ticker::new(period_ns, monotonic_ns());
     let mut named = 0;
+    let mut sent = Vec::with_capacity(n as usize);
     for _ in 0..n {
         if cycle_spin.is_zero() {
             ticker.wait();
         } else {
             ticker.wait_precise(cycle_spin.as_nanos() as u64);
         }
-        c.publish_joint_state();
+        let stamp = c.publish_joint_state();
+        sent.push((c.js_seq, stamp));
         notifier.notify().unwrap();
         // Every answer up to the one for this sample: a clocked daemon answers each
         // sample at least once when it ticks faster than the samples come.
@@ -72,7 +82,7 @@ fn control(c: &mut Client, period_ns: u64, n: u64, spin: Duration, cycle_spin: D
             }
         }
     }
-    named
+    (named, sent)
 }
 
 /// Stops publishing (call it right after the last sample) and returns (how long after the
@@ -101,44 +111,56 @@ fn go_silent(c: &mut Client, pid: u32, quiet: Duration) -> (Duration, f64, u64) 
     (stale_after, cpu, s1.ticks - s0.ticks)
 }
 
+/// The daemon learned the period of the stamps it was sent: within 5% of what the same
+/// estimator (`daemon::predict`, whose accuracy `tests/integration/predict.rs` checks on
+/// synthetic arrivals) learns from the stamps the test published, or of the nominal
+/// period. The replica can differ from the daemon's by where its history starts (the
+/// daemon also saw the start-up samples, and it refits once every `SLOPE_EVERY` samples
+/// at other samples than the replica): a fraction of a percent when the controller kept
+/// time; 5% still catches a period off by a missed or doubled sample (50%, 100%). The
+/// replica, not the nominal period alone, because a machine that stalls the test's
+/// controller makes the stamps themselves slower: the fit spans the samples since the
+/// last phase jump, so a stretch of slow samples near the end is what it learns (a loaded
+/// CI runner left it at 1.2 ms while the 600 samples averaged 1.01 ms).
+fn assert_learned(learned_s: f64, sent: &[(u64, u64)], nominal_s: f64) {
+    let mut replica = ArrivalPredictor::new();
+    for &(seq, stamp) in sent {
+        replica.observe(seq, stamp, stamp, Seen::Unpredicted);
+    }
+    let replica_s = replica.period_ns().expect("a period from the stamps") * 1e-9;
+    let near = |want: f64| (learned_s - want).abs() < 0.05 * want;
+    assert!(
+        near(nominal_s) || near(replica_s),
+        "learned period {learned_s} s; the stamps sent give {replica_s} s (nominal {nominal_s} s)"
+    );
+}
+
 /// Predictive mode: a 1 kHz controller (with the client side's fast wait) gets an answer
-/// naming each of its 600 samples; the daemon learned the period the controller kept (the
-/// fit over its history averages the test's own OS-timer jitter to well under 1%; 5%
-/// would still catch a period off by a missed or doubled sample); after the controller stops, STALE comes
-/// after `state_timeout` (0.05 s) and within its watchdog (the same 0.05 s) plus the
-/// status period and the client's polling (0.15 s in all); and the silent daemon uses
-/// loop thread uses under 1% of a core over 2 s (it blocks on the event: one that spun its 0.1 ms
-/// budget every millisecond would use 10%).
+/// naming each of its 600 samples; the daemon learned the period the controller kept
+/// (`assert_learned`); after the controller stops, STALE comes after `state_timeout`
+/// (0.05 s) and within its watchdog (the same 0.05 s) plus the status period and the
+/// client's polling (0.15 s in all); and the silent daemon's loop thread uses under 1% of
+/// a core over 2 s (it blocks on the event: one that spun its 0.1 ms budget every
+/// millisecond would use 10%).
 #[test]
 fn predictive_mode_answers_each_sample_and_rests_when_the_controller_stops() {
     let (_g, daemon, mut c) = started("predictive", &["--mode", "predictive"]);
     // The counts from here: the start-up pump's first sample may come before the first tick.
     let s0 = newest_status(&c, T);
     // A regular controller, what predictive mode is for (docs/commands.md).
-    let started_at = Instant::now();
-    let named = control(
+    let (named, sent) = control(
         &mut c,
         1_000_000,
         600,
         Duration::from_micros(300),
         Duration::from_micros(200),
     );
-    // The period this controller kept: 1 ms, unless the machine stalled it (CI, beside the
-    // rest of the suite on two CPUs, once stretched 600 samples to 725 ms).
-    let kept = started_at.elapsed().as_secs_f64() / 600.0;
     let (stale_after, cpu, ticks) = go_silent(&mut c, daemon.child.id(), Duration::from_secs(2));
     assert_eq!(named, 600, "every joint state answered by name");
     let s = newest_status(&c, T);
     assert_eq!(s.contract_version, servoloop::contract::CONTRACT_VERSION);
     assert_eq!(s.mode, 3, "predictive");
-    // The nominal 1 ms, or what the controller kept when the machine stretched it all
-    // along (a stall in the middle leaves the fit at 1 ms and the mean above it).
-    let near = |want: f64| (s.joint_state_period - want).abs() < 0.05 * want;
-    assert!(
-        near(1e-3) || near(kept),
-        "learned period {} s, the controller kept {kept} s",
-        s.joint_state_period
-    );
+    assert_learned(s.joint_state_period, &sent, 1e-3);
     // Each sample after the first few (learned from before predictions begin) is counted
     // as caught by the spin, there before it, or after its window.
     // A machine whose wake-ups made the prediction not pay falls back to the event wait
@@ -184,18 +206,14 @@ fn predictive_mode_answers_each_sample_and_rests_when_the_controller_stops() {
 fn phase_locked_mode_answers_each_sample_and_keeps_its_rate_when_the_controller_stops() {
     let (_g, daemon, mut c) = started("phaselock", &["--mode", "clocked", "--phase-lock"]);
     let s0 = newest_status(&c, T);
-    let named = control(&mut c, 2_000_000, 300, Duration::ZERO, Duration::ZERO);
+    let (named, sent) = control(&mut c, 2_000_000, 300, Duration::ZERO, Duration::ZERO);
     let (stale_after, _, ticks) = go_silent(&mut c, daemon.child.id(), Duration::from_secs(2));
     assert_eq!(named, 300, "every joint state answered by name");
     let s = newest_status(&c, T);
     assert_eq!((s.mode, s.phase_lock), (0, 1), "clocked, phase-locked");
     assert!(s.samples_answered - s0.samples_answered >= 300);
     assert_eq!(s.samples_skipped - s0.samples_skipped, 0);
-    assert!(
-        (s.joint_state_period - 2e-3).abs() < 1e-4,
-        "learned period {} s",
-        s.joint_state_period
-    );
+    assert_learned(s.joint_state_period, &sent, 2e-3);
     assert!(
         stale_after >= Duration::from_millis(45) && stale_after < Duration::from_millis(150),
         "STALE after {stale_after:?}"
@@ -211,7 +229,7 @@ fn phase_locked_mode_answers_each_sample_and_keeps_its_rate_when_the_controller_
     );
     // A 10 Hz controller: every sample named by one of the 25 Hz ticks.
     assert_eq!(
-        control(&mut c, 100_000_000, 20, Duration::ZERO, Duration::ZERO),
+        control(&mut c, 100_000_000, 20, Duration::ZERO, Duration::ZERO).0,
         20
     );
     let (_, cpu, ticks) = go_silent(&mut c, daemon.child.id(), Duration::from_secs(2));

@@ -103,19 +103,22 @@ impl Client {
         }
     }
 
-    pub fn publish_joint_state(&mut self) {
+    /// Publishes the next joint state and returns its stamp (ns).
+    pub fn publish_joint_state(&mut self) -> u64 {
         self.js_seq += 1;
         let mut position = [0.0; 8];
         position[..6].copy_from_slice(&self.q.as_slice()[..6]);
+        let stamp_ns = monotonic_ns();
         let js = JointState {
             seq: self.js_seq,
-            stamp_ns: monotonic_ns(),
+            stamp_ns,
             dof: self.dof,
             reserved: 0,
             position,
             velocity: [0.0; 8],
         };
         send(&self.joint_state, js).unwrap();
+        stamp_ns
     }
 
     pub fn publish_twist(&mut self, frame: u32, linear: [f64; 3], angular: [f64; 3]) -> u64 {
