@@ -29,22 +29,33 @@ pub fn read_bounded(path: &Path, max: u64) -> Result<String, String> {
 /// caller expected, for the error.
 pub fn read_bytes_bounded(path: &Path, max: u64, what: &str) -> Result<Vec<u8>, String> {
     use std::io::Read as _;
+    let mut bytes = Vec::new();
+    open_bounded(path, max, what)?
+        .read_to_end(&mut bytes)
+        .map_err(|e| format!("cannot read: {e}"))?;
+    if bytes.len() as u64 > max {
+        return Err(too_large(max, what));
+    }
+    Ok(bytes)
+}
+
+/// `path` opened for reading at most `max + 1` bytes (a file that grows past `max` while
+/// it is read ends there): refused when it is not a regular file or already larger.
+pub fn open_bounded(path: &Path, max: u64, what: &str) -> Result<std::io::Take<std::fs::File>, String> {
+    use std::io::Read as _;
     let file = std::fs::File::open(path).map_err(|e| format!("cannot read: {e}"))?;
     let meta = file.metadata().map_err(|e| format!("cannot read: {e}"))?;
     if !meta.is_file() {
         return Err(format!("not a regular file: not {what} this program reads"));
     }
-    let mut bytes = Vec::new();
-    file.take(max + 1)
-        .read_to_end(&mut bytes)
-        .map_err(|e| format!("cannot read: {e}"))?;
-    if bytes.len() as u64 > max {
-        return Err(format!(
-            "larger than {} MiB: not {what} this program reads",
-            max >> 20
-        ));
+    if meta.len() > max {
+        return Err(too_large(max, what));
     }
-    Ok(bytes)
+    Ok(file.take(max + 1))
+}
+
+fn too_large(max: u64, what: &str) -> String {
+    format!("larger than {} MiB: not {what} this program reads", max >> 20)
 }
 
 impl Config {
@@ -102,11 +113,16 @@ impl Config {
             reason: e.to_string(),
         })?;
         let urdf = recorded.urdf.clone();
-        let stored = move |_: &Path| {
-            urdf.clone()
-                .ok_or_else(|| "the recording holds no URDF".to_string())
+        // The same cap as a URDF file's: what a recording stores is any file's text.
+        let stored = move |_: &Path| match &urdf {
+            None => Err("the recording holds no URDF".to_string()),
+            Some(u) if u.len() as u64 > MAX_URDF_BYTES => {
+                Err(too_large(MAX_URDF_BYTES, "a robot description"))
+            }
+            Some(u) => Ok(u.clone()),
         };
-        finish(raw, file, Path::new(""), &Overrides::default(), false, &stored)
+        // The stored URDF is named as inside the recording: "REC (recorded configuration)/X.urdf".
+        finish(raw, file, Path::new(file), &Overrides::default(), false, &stored)
     }
 }
 

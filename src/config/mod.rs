@@ -27,7 +27,7 @@ use serde::Deserialize;
 use std::path::PathBuf;
 
 pub use adapters::{AxisMap, JointMap, RSI_AXES, RsiSettings};
-pub use load::{MAX_CONFIG_BYTES, MAX_URDF_BYTES, read_bounded, read_bytes_bounded};
+pub use load::{MAX_CONFIG_BYTES, MAX_URDF_BYTES, open_bounded, read_bounded, read_bytes_bounded};
 pub use validate::validate_name;
 
 /// The default robot, embedded so every command works without a config path.

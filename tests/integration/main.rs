@@ -40,6 +40,8 @@ mod fast_solver;
 mod faults;
 // The hostile probe's cases: files, values, robot files, pipes, fast controllers.
 mod hardening;
+// Recordings nobody's recorder wrote: every declared length bounded before it is read.
+mod recording_caps;
 // Histogram files and the tools that read them (`stats`, `bench`).
 mod histograms;
 // The obstacles service: tables through the pure step and the real daemon.
