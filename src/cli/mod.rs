@@ -243,6 +243,18 @@ impl RunArgs {
                 r.record_max_bytes, r.record_file_bytes
             )));
         }
+        // The recorder's directory, when it exists already: one another user made or can
+        // write into is refused now rather than at the first write (a missing one is
+        // made, and checked, when the recorder first writes).
+        let dir = match self.recorder_mode() {
+            Some(RecorderMode::Files(rot)) => Some(rot.dir),
+            Some(RecorderMode::BlackBox { dir, .. }) => Some(dir),
+            None => None,
+        };
+        if let Some(dir) = dir.filter(|d| d.symlink_metadata().is_ok()) {
+            crate::sys::files::trusted_dir(&dir)
+                .map_err(|why| UsageError(format!("the recorder's directory {why}")))?;
+        }
         Ok(())
     }
 }

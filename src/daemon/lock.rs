@@ -90,37 +90,15 @@ impl InstanceLock {
     }
 }
 
-/// A directory this process may keep its lock in: not a symlink, owned by this user or by
-/// root, and not writable by every user (a group-writable one, as docs/realtime.md's group
-/// setup makes, is fine). Anything else means another user could have made it first, and
-/// can replace the files in it: refused, naming the directory and why.
+/// The lock's directory checked by `sys::files::trusted_dir`: another user who could have
+/// made it, or can replace the files in it, could plant the lock.
 fn trusted_dir(dir: &std::path::Path) -> Result<(), String> {
-    let meta = std::fs::symlink_metadata(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
-    // SAFETY: geteuid cannot fail.
-    let me = unsafe { libc::geteuid() };
-    let why = if meta.file_type().is_symlink() {
-        Some("is a symlink".to_string())
-    } else if meta.uid() != me && meta.uid() != 0 {
-        Some(format!(
-            "is owned by uid {}, not by this user ({me}) or root",
-            meta.uid()
-        ))
-    } else if meta.mode() & 0o002 != 0 {
-        Some(format!(
-            "is writable by every user (mode {:o})",
-            meta.mode() & 0o7777
-        ))
-    } else {
-        None
-    };
-    match why {
-        None => Ok(()),
-        Some(why) => Err(format!(
-            "the lock directory {} {why}: remove it and start again, or use an --iceoryx-prefix \
-             and an iceoryx2 root path of your own",
-            dir.display()
-        )),
-    }
+    crate::sys::files::trusted_dir(dir).map_err(|why| {
+        format!(
+            "the lock directory {why}: remove it and start again, or use an --iceoryx-prefix \
+             and an iceoryx2 root path of your own"
+        )
+    })
 }
 
 impl Drop for InstanceLock {
@@ -129,32 +107,5 @@ impl Drop for InstanceLock {
     fn drop(&mut self) {
         let _ = std::fs::remove_file(&self.path);
         let _ = &self.file;
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::trusted_dir;
-    use std::os::unix::fs::PermissionsExt as _;
-
-    #[test]
-    fn a_lock_directory_writable_by_every_user_or_a_symlink_is_refused_by_name() {
-        let base = std::env::temp_dir().join(format!("servoloop-lockdir-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&base);
-        let dir = base.join("d");
-        std::fs::create_dir_all(&dir).unwrap();
-        std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o750)).unwrap();
-        assert_eq!(trusted_dir(&dir), Ok(()));
-        std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o1777)).unwrap();
-        let e = trusted_dir(&dir).unwrap_err();
-        assert!(
-            e.contains(&dir.display().to_string()) && e.contains("writable by every user"),
-            "{e}"
-        );
-        let link = base.join("link");
-        std::os::unix::fs::symlink(&dir, &link).unwrap();
-        let e = trusted_dir(&link).unwrap_err();
-        assert!(e.contains("is a symlink"), "{e}");
-        let _ = std::fs::remove_dir_all(&base);
     }
 }

@@ -60,8 +60,8 @@ const HANDOVER_NS: u64 = 100_000_000;
 /// rather than not at all.
 const TELEMETRY_EXIT_TIMEOUT: Duration = Duration::from_millis(500);
 /// At exit, the recorder gets this long to write what is left, close its file and write a
-/// pending black box (10 s at 10 kHz compresses in well under a second).
-const RECORDER_EXIT_TIMEOUT: Duration = Duration::from_secs(5);
+/// pending black box (the newest records that fit: `record::thread::EXIT_WRITE_BUDGET`).
+const RECORDER_EXIT_TIMEOUT: Duration = record::thread::EXIT_TIMEOUT;
 
 /// Options that are not part of the robot configuration.
 #[derive(Clone, Debug)]

@@ -120,34 +120,8 @@ pub fn begin_interval_log(out: &mut impl std::io::Write) -> std::io::Result<()> 
     Ok(())
 }
 
-/// Creates `path` as a new file, never through a symlink: `O_CREAT | O_EXCL` fails on any
-/// existing name, a planted symlink included, and `O_NOFOLLOW` says so for the last
-/// component. A stale file of ours (a crash between create and rename) is removed first:
-/// unlinking a symlink removes the link, never its target.
-fn create_new(path: &Path) -> std::io::Result<std::fs::File> {
-    use std::os::unix::fs::OpenOptionsExt as _;
-    match std::fs::remove_file(path) {
-        Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(e),
-        _ => {}
-    }
-    std::fs::OpenOptions::new()
-        .write(true)
-        .create_new(true)
-        .mode(0o644)
-        .custom_flags(libc::O_NOFOLLOW | libc::O_CLOEXEC)
-        .open(path)
-}
-
-/// Replaces `dir/name` with `bytes`: written to a new temporary file, then renamed over
-/// the name. A reader sees the old file or the new one, never half of one, and a symlink
-/// planted at `name` is replaced, not followed (rename acts on the name itself).
-pub fn replace_file(dir: &Path, name: &str, bytes: &[u8]) -> std::io::Result<()> {
-    let tmp = dir.join(format!(".{name}.tmp"));
-    let mut f = create_new(&tmp)?;
-    f.write_all(bytes)?;
-    drop(f);
-    std::fs::rename(&tmp, dir.join(name))
-}
+use crate::sys::files::create_new;
+pub use crate::sys::files::replace_file;
 
 /// The histogram directory of a daemon, written by its telemetry thread.
 pub struct HistogramFiles {

@@ -15,7 +15,6 @@ use super::messages::{CHANNELS, Encoder};
 use super::{TableRecord, TickRecord};
 use std::cell::Cell;
 use std::collections::BTreeMap;
-use std::fs::File;
 use std::io::{BufWriter, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 use std::rc::Rc;
@@ -29,7 +28,7 @@ pub const META_END: &str = "servoloop.end";
 /// A file that knows its length (the rotation checks it after every tick), shared with
 /// the [`McapFile`] that owns the writer around it.
 struct Counted {
-    file: File,
+    file: Box<dyn Sink>,
     pos: u64,
     len: Rc<Cell<u64>>,
 }
@@ -53,6 +52,10 @@ impl Seek for Counted {
     }
 }
 
+/// What a recording is written into: a file, or memory (to time a write beforehand).
+trait Sink: Write + Seek {}
+impl<T: Write + Seek> Sink for T {}
+
 /// Why a recording file could not be written.
 #[derive(Debug, thiserror::Error)]
 pub enum RecordError {
@@ -67,6 +70,9 @@ pub struct McapFile {
     writer: mcap::Writer<BufWriter<Counted>>,
     /// Bytes in the file (what reached it through the buffer).
     len: Rc<Cell<u64>>,
+    /// Bytes of the header, the schemas, the channels and the run's metadata: a file no
+    /// longer than this plus a chunk may hold no tick.
+    header_bytes: u64,
     path: PathBuf,
     channel_ids: [u16; CHANNELS.len()],
     sequence: u32,
@@ -85,15 +91,29 @@ impl McapFile {
             path: shown.clone(),
             source,
         };
-        let mc = |source| RecordError::Mcap {
-            path: shown.clone(),
-            source,
-        };
         let file = std::fs::OpenOptions::new()
             .write(true)
             .create_new(true)
             .open(path)
             .map_err(io)?;
+        Self::over(Box::new(file), path, meta).inspect_err(|_| {
+            let _ = std::fs::remove_file(path);
+        })
+    }
+
+    /// A recording in memory, thrown away: what writing `n` records costs on this machine,
+    /// measured before a write that has a deadline.
+    pub fn in_memory(meta: &BTreeMap<String, String>) -> Result<Self, RecordError> {
+        let sink = std::io::Cursor::new(Vec::with_capacity(4 * CHUNK_BYTES as usize));
+        Self::over(Box::new(sink), Path::new("(memory)"), meta)
+    }
+
+    fn over(file: Box<dyn Sink>, path: &Path, meta: &BTreeMap<String, String>) -> Result<Self, RecordError> {
+        let shown = path.display().to_string();
+        let mc = |source| RecordError::Mcap {
+            path: shown.clone(),
+            source,
+        };
         let len = Rc::new(Cell::new(0));
         let counted = Counted {
             file,
@@ -107,25 +127,34 @@ impl McapFile {
             .chunk_size(Some(CHUNK_BYTES))
             .profile("ros2")
             .library(format!("servoloop {}", env!("CARGO_PKG_VERSION")));
-        let mut writer = options.create(BufWriter::new(counted)).map_err(mc)?;
-        let mut channel_ids = [0u16; CHANNELS.len()];
-        for (i, c) in CHANNELS.iter().enumerate() {
-            let schema = writer
-                .add_schema(c.schema, "ros2msg", (c.definition)().as_bytes())
+        // The header on disk before the first tick: a disk too full for it fails here, and
+        // the file is removed rather than left empty.
+        let made = (|| {
+            let mut writer = options.create(BufWriter::new(counted)).map_err(mc)?;
+            let mut channel_ids = [0u16; CHANNELS.len()];
+            for (i, c) in CHANNELS.iter().enumerate() {
+                let schema = writer
+                    .add_schema(c.schema, "ros2msg", (c.definition)().as_bytes())
+                    .map_err(mc)?;
+                channel_ids[i] = writer
+                    .add_channel(schema, c.topic, "cdr", &BTreeMap::new())
+                    .map_err(mc)?;
+            }
+            writer
+                .write_metadata(&mcap::records::Metadata {
+                    name: META_RUN.into(),
+                    metadata: meta.clone(),
+                })
                 .map_err(mc)?;
-            channel_ids[i] = writer
-                .add_channel(schema, c.topic, "cdr", &BTreeMap::new())
-                .map_err(mc)?;
-        }
-        writer
-            .write_metadata(&mcap::records::Metadata {
-                name: META_RUN.into(),
-                metadata: meta.clone(),
-            })
-            .map_err(mc)?;
+            writer.flush().map_err(mc)?;
+            Ok((writer, channel_ids))
+        })();
+        let (writer, channel_ids) = made?;
+        let header_bytes = len.get();
         Ok(Self {
             writer,
             len,
+            header_bytes,
             path: path.to_path_buf(),
             channel_ids,
             sequence: 0,
@@ -191,6 +220,19 @@ impl McapFile {
         self.writer
             .write_to_known_channel(&header, enc.bytes())
             .map_err(|e| self.err(e))
+    }
+
+    /// Closes a file whose write failed (a full disk, a file size limit), and removes it
+    /// when not one tick of it reached the disk: a failed file every second must not leave
+    /// a file every second. A file longer than its header and two chunks holds a finished
+    /// chunk; a shorter one is read back to see. Whether it was removed.
+    pub fn discard_if_tickless(self) -> bool {
+        let path = self.path.clone();
+        let short = self.len.get() <= self.header_bytes + 2 * CHUNK_BYTES;
+        drop(self);
+        let tickless =
+            short && crate::recording::read(std::slice::from_ref(&path)).is_ok_and(|r| r.ticks.is_empty());
+        tickless && std::fs::remove_file(&path).is_ok()
     }
 
     /// The final counts, the summary and the footer; the file is complete.

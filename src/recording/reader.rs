@@ -109,11 +109,13 @@ fn fill(file: &mut impl std::io::Read, buf: &mut [u8]) -> std::io::Result<usize>
 }
 
 /// A length the file declares past what a servoloop recording holds: the file is refused.
+/// Not the length `u64::MAX`: that is mcap's writer's placeholder for the chunk it was
+/// writing when the file ended (a crash, a full disk), which makes the file one cut short.
 fn too_large(e: &mcap::McapError) -> bool {
-    matches!(
-        e,
-        mcap::McapError::RecordTooLarge { .. } | mcap::McapError::ChunkTooLarge(_)
-    )
+    match e {
+        mcap::McapError::RecordTooLarge { len, .. } | mcap::McapError::ChunkTooLarge(len) => *len != u64::MAX,
+        _ => false,
+    }
 }
 
 fn read_one(path: &Path, rec: &mut Recording) -> Result<(), RecordingError> {

@@ -40,8 +40,22 @@ pub fn write(
     );
     let svg = svg(&ticks, &rec.joint_names(), &title);
     let out = output.unwrap_or_else(|| first.with_extension("svg"));
-    std::fs::write(&out, svg)
-        .map_err(|e| std::io::Error::new(e.kind(), format!("writing {}: {e}", out.display())))?;
+    // A new file renamed over the name: a symlink planted at it is replaced, not followed.
+    let written = match (out.parent(), out.file_name().and_then(|n| n.to_str())) {
+        (Some(dir), Some(name)) => {
+            let dir = if dir.as_os_str().is_empty() {
+                std::path::Path::new(".")
+            } else {
+                dir
+            };
+            crate::sys::files::replace_file(dir, name, svg.as_bytes())
+        }
+        _ => Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidInput,
+            "not a file name",
+        )),
+    };
+    written.map_err(|e| std::io::Error::new(e.kind(), format!("writing {}: {e}", out.display())))?;
     Ok((out, ticks.len()))
 }
 

@@ -14,6 +14,8 @@ mod bridge;
 // The bridge tests' remote host (a Zenoh session) and their shared helpers.
 #[cfg(feature = "zenoh")]
 mod bridge_remote;
+// The black box's writes with a large window: the drain goes on, the exit ends in time.
+mod black_box;
 // The binary's subcommands and their errors, through the real binary.
 mod cli;
 // The EGM adapter and the emulated controller, with a real daemon (feature `egm`).
@@ -40,6 +42,8 @@ mod fast_solver;
 mod faults;
 // The hostile probe's cases: files, values, robot files, pipes, fast controllers.
 mod hardening;
+// The recorder's and plot's files: no symlink followed, unique names, a full disk.
+mod recorder_files;
 // Recordings nobody's recorder wrote: every declared length bounded before it is read.
 mod recording_caps;
 // Histogram files and the tools that read them (`stats`, `bench`).

@@ -7,6 +7,7 @@
 //! status and in the file; the loop never waits for the recorder.
 
 pub mod blackbox;
+pub mod dump;
 pub mod thread;
 
 use crate::contract::ObstacleTable;

@@ -8,6 +8,7 @@
 //! a second; the loop reads the result from [`RecorderShared`] into the status.
 
 use super::blackbox::{Reason, Trigger, Window};
+use super::dump::{self, Dumped};
 use super::{RecordRx, TableRecord, TickRecord};
 use crate::daemon::lag::LagEstimate;
 use crate::recording::file::{McapFile, RecordError, Rotation};
@@ -20,6 +21,11 @@ use std::time::{Duration, Instant};
 
 /// How often the thread drains the rings: a few ms of records (40 at 10 kHz) per batch.
 const DRAIN_PERIOD: Duration = Duration::from_millis(4);
+/// At exit, a pending black box is written within this long of the stop (the newest
+/// records that fit), so the daemon ends within [`EXIT_TIMEOUT`] of a SIGTERM.
+const EXIT_WRITE_BUDGET: Duration = Duration::from_millis(500);
+/// What [`Recorder::finish`] waits at exit: the write's budget and the file's close.
+pub const EXIT_TIMEOUT: Duration = Duration::from_millis(700);
 /// Black-box files kept in their directory (the oldest removed).
 pub const BLACK_BOX_FILES: usize = 16;
 
@@ -111,7 +117,7 @@ impl Recorder {
                 if let Err(e) = crate::sys::rt::normal_thread() {
                     tracing::warn!("recorder thread: {e}");
                 }
-                Worker::new(mode, meta, &joint_names, rate_hz, s).run(rx)
+                Worker::new(rx, mode, meta, &joint_names, rate_hz, s).run()
             })?;
         Ok(Self { thread, shared })
     }
@@ -196,6 +202,11 @@ fn civil_from_days(z: i64) -> (i64, u32, u32) {
 }
 
 struct Worker {
+    rx: RecordRx,
+    /// Records drained while a window was being written, recorded after it.
+    backlog: std::collections::VecDeque<(TickRecord, Option<TableRecord>)>,
+    /// When the write of a pending black box at exit must end (set once stopping).
+    exit_deadline: Option<Instant>,
     mode: RecorderMode,
     meta: BTreeMap<String, String>,
     enc: Encoder,
@@ -222,6 +233,7 @@ struct Worker {
 
 impl Worker {
     fn new(
+        rx: RecordRx,
         mode: RecorderMode,
         meta: BTreeMap<String, String>,
         joint_names: &[String],
@@ -237,6 +249,9 @@ impl Worker {
             RecorderMode::Files(_) => (None, 0),
         };
         Self {
+            backlog: std::collections::VecDeque::with_capacity(rx.ticks.buffer().capacity()),
+            rx,
+            exit_deadline: None,
             mode,
             meta,
             enc: Encoder::new(joint_names),
@@ -258,12 +273,15 @@ impl Worker {
         }
     }
 
-    fn run(mut self, mut rx: RecordRx) -> RecorderFinal {
+    fn run(mut self) -> RecorderFinal {
         loop {
             let stopping = self.shared.stop.load(Ordering::Acquire);
-            while let Ok(r) = rx.ticks.pop() {
+            if stopping && self.exit_deadline.is_none() {
+                self.exit_deadline = Some(Instant::now() + EXIT_WRITE_BUDGET);
+            }
+            while let Ok(r) = self.rx.ticks.pop() {
                 let table = if r.present & crate::recording::HAS_OBSTACLES != 0 {
-                    take_table(&mut rx, r.tick)
+                    take_table(&mut self.rx, r.tick)
                 } else {
                     None
                 };
@@ -278,7 +296,7 @@ impl Worker {
             }
             // A daemon dropped without `finish` drops the loop's end of the ring: what was
             // pushed is drained above, and the file is closed as at a normal stop.
-            if stopping || rx.ticks.is_abandoned() {
+            if stopping || self.rx.ticks.is_abandoned() {
                 break;
             }
             std::thread::sleep(DRAIN_PERIOD);
@@ -380,7 +398,9 @@ impl Worker {
         self.out.ticks_written += u64::from(result.is_ok());
         let full = f.bytes() >= file_max_bytes;
         if let Err(e) = result {
-            self.file = None;
+            if let Some(f) = self.file.take() {
+                f.discard_if_tickless();
+            }
             self.failed(&e);
             self.retry_at = Some(Instant::now() + Duration::from_secs(1));
         } else if full && let Some(f) = self.file.take() {
@@ -420,59 +440,108 @@ impl Worker {
             self.window = Some(window);
             return;
         }
-        let end = self.end_meta();
-        let enc = &mut self.enc;
-        let first = window.iter().next().map_or(0, |r| r.tick);
-        let written = (|| -> Result<PathBuf, RecordError> {
-            let io = |source| RecordError::Io {
-                path: dir.display().to_string(),
-                source,
-            };
-            std::fs::create_dir_all(&dir).map_err(io)?;
-            let rot = Rotation {
-                dir: dir.clone(),
-                file_max_bytes: 0,
-                total_max_bytes: 0,
-                prefix: format!("{}blackbox-", self.meta.get("robot").map_or("", |s| s.as_str())),
-            };
-            let existing = crate::recording::file::recordings(&dir, &rot.prefix).map_err(io)?;
-            for (p, _) in existing
-                .iter()
-                .take((existing.len() + 1).saturating_sub(BLACK_BOX_FILES))
-            {
-                std::fs::remove_file(p).map_err(io)?;
-            }
-            let path = dir.join(format!("{}{}-{first:010}.mcap", rot.prefix, utc_stamp()));
-            let mut meta = self.meta.clone();
-            meta.insert("kind".into(), "black_box".into());
-            meta.insert("reason".into(), reason.describe());
-            meta.insert("first_tick".into(), first.to_string());
-            let mut f = McapFile::create(&path, &meta)?;
-            let mut tables = window.tables_since(first).peekable();
-            for r in window.iter() {
-                while let Some(t) = tables.next_if(|t| t.tick <= r.tick) {
-                    if t.tick == r.tick {
-                        f.write_table(enc, t, r.wake_ns)?;
-                    }
-                }
-                f.write_tick(enc, r)?;
-            }
-            f.finish(&end)
-        })();
+        let written = self.dump(&window, &dir, reason);
         match written {
-            Ok(p) => {
+            Ok(d) => {
                 tracing::warn!(
-                    file = %p.display(),
-                    ticks = window.len(),
+                    file = %d.path.display(),
+                    ticks = d.written,
+                    left_out = d.left_out,
+                    cut = d.cut,
                     "black box written: {}",
                     reason.describe()
                 );
-                self.out.black_boxes.push(p);
+                self.out.black_boxes.push(d.path);
             }
             Err(e) => self.failed(&e),
         }
         self.window = Some(window);
+        // What the loop pushed meanwhile, in order, as if it had come after the write.
+        while let Some((r, t)) = self.backlog.pop_front() {
+            self.record(&r, t.as_ref());
+        }
     }
+
+    /// Writes `window` into a new file in `dir`: all of it, or at exit the newest records
+    /// that fit before the deadline; the rings drained into the backlog meanwhile.
+    fn dump(
+        &mut self,
+        window: &Window,
+        dir: &std::path::Path,
+        reason: Reason,
+    ) -> Result<Dumped, RecordError> {
+        trusted_dir(dir)?;
+        let prefix = format!("{}blackbox-", self.meta.get("robot").map_or("", |s| s.as_str()));
+        let existing =
+            crate::recording::file::recordings(dir, &prefix).map_err(|source| RecordError::Io {
+                path: dir.display().to_string(),
+                source,
+            })?;
+        for (p, _) in existing
+            .iter()
+            .take((existing.len() + 1).saturating_sub(BLACK_BOX_FILES))
+        {
+            let _ = std::fs::remove_file(p);
+        }
+        let deadline = self.exit_deadline;
+        let start = match deadline {
+            Some(d) => {
+                let rate = dump::measured_rate(window, &mut self.enc, &self.meta);
+                let budget = d.saturating_duration_since(Instant::now()).as_secs_f64();
+                dump::first_that_fits(window.len(), budget, rate)
+            }
+            None => 0,
+        };
+        let first = window.iter().nth(start).map_or(0, |r| r.tick);
+        let mut meta = self.meta.clone();
+        meta.insert("kind".into(), "black_box".into());
+        meta.insert("reason".into(), reason.describe());
+        meta.insert("first_tick".into(), first.to_string());
+        let mut f = dump::create(
+            dir,
+            &prefix,
+            &utc_stamp(),
+            first,
+            self.out.black_boxes.len(),
+            &meta,
+        )?;
+        let (rx, backlog) = (&mut self.rx, &mut self.backlog);
+        let mut drain = || {
+            while let Ok(r) = rx.ticks.pop() {
+                let table = (r.present & crate::recording::HAS_OBSTACLES != 0)
+                    .then(|| take_table(rx, r.tick))
+                    .flatten();
+                backlog.push_back((r, table));
+            }
+        };
+        let written = match dump::write_from(&mut f, window, start, &mut self.enc, deadline, &mut drain) {
+            Ok(n) => n,
+            Err(e) => {
+                f.discard_if_tickless();
+                return Err(e);
+            }
+        };
+        let (left_out, cut) = (start, window.len() - start - written);
+        let mut end = self.end_meta();
+        end.insert("ticks_left_out".into(), left_out.to_string());
+        end.insert("ticks_cut".into(), cut.to_string());
+        let path = f.finish(&end)?;
+        Ok(Dumped {
+            path,
+            written,
+            left_out,
+            cut,
+        })
+    }
+}
+
+/// `dir` created if missing and checked by `sys::files::trusted_dir`: a directory another
+/// user made or can write into is not written into (counted as a failed write).
+fn trusted_dir(dir: &std::path::Path) -> Result<(), RecordError> {
+    crate::sys::files::trusted_dir_created(dir).map_err(|why| RecordError::Io {
+        path: dir.display().to_string(),
+        source: std::io::Error::new(std::io::ErrorKind::PermissionDenied, why),
+    })
 }
 
 /// The table pushed with tick `tick` (tables older than it were for ticks whose records
