@@ -4,7 +4,7 @@
 //! exit cleanly on a closed pipe, limits that hold in wall-clock time.
 
 use crate::common::ipc::{PrefixGuard, started, unique_prefix};
-use crate::common::{TempDir, servoloop, spawn};
+use crate::common::{TempDir, assert_refused, servoloop, spawn};
 use std::os::unix::fs::PermissionsExt as _;
 use std::path::Path;
 use std::process::Stdio;
@@ -25,13 +25,6 @@ fn check_toml(dir: &TempDir, name: &str, toml: &str) -> (Option<i32>, String) {
     let path = dir.0.join(name);
     std::fs::write(&path, toml).unwrap();
     run_tool(&["check", "--config", path.to_str().unwrap()])
-}
-
-fn assert_refused(code: Option<i32>, stderr: &str, needles: &[&str]) {
-    assert_eq!(code, Some(2), "{stderr}");
-    for n in needles {
-        assert!(stderr.contains(n), "{n:?} not in: {stderr}");
-    }
 }
 
 /// The histogram directory vanishes under a running daemon (the probe's repro: `rm -rf`
@@ -433,25 +426,7 @@ fn a_controller_faster_than_the_rate_cannot_speed_up_the_limits() {
     let config = crate::common::irb1400();
     let limits = &config.robot().limits;
     let period_ns = 1_000_000u64; // the default 1 kHz
-    let mut wait = c.ports.answer_wait(Duration::from_micros(200)).unwrap();
-    let notifier = c.ports.joint_state_notifier().unwrap();
-    let mut answers: Vec<(u64, [f64; 8])> = Vec::new();
-    let start = Instant::now();
-    let mut last_command = Instant::now() - Duration::from_secs(1);
-    while start.elapsed() < Duration::from_millis(800) {
-        if last_command.elapsed() > Duration::from_millis(10) {
-            c.publish_base_twist([0.3, 0.0, 0.0, 0.0, 0.0, 0.0]);
-            last_command = Instant::now();
-        }
-        c.publish_joint_state();
-        notifier.notify().unwrap();
-        let want = c.js_seq;
-        if let Some(r) = wait.wait_for(want, Duration::from_millis(50))
-            && r.joint_state_seq == want
-        {
-            answers.push((r.stamp_ns, r.velocity));
-        }
-    }
+    let answers = twist_answers(&mut c, 0, Duration::from_millis(800));
     let span_s = (answers.last().unwrap().0 - answers[0].0) as f64 * 1e-9;
     let rate = answers.len() as f64 / span_s;
     if rate < 3000.0 {
@@ -459,6 +434,7 @@ fn a_controller_faster_than_the_rate_cannot_speed_up_the_limits() {
         return;
     }
     // The newest status (published every 20 ms of ticks).
+    let notifier = c.ports.joint_state_notifier().unwrap();
     let deadline = Instant::now() + Duration::from_secs(2);
     let mut coalesced = 0;
     while Instant::now() < deadline && coalesced == 0 {
@@ -520,27 +496,21 @@ fn a_controller_faster_than_the_rate_cannot_speed_up_the_limits() {
     }
 }
 
-/// A controller slower than the rate (a 4 ms cycle, as EGM's, in front of the shipped
-/// 1 kHz triggered daemon): each answer advances the time law by the time that passed, so
-/// the ramp's peak acceleration in wall-clock time reaches the configured limit (it was a
-/// quarter of it: one 1 ms step per 4 ms sample), and over any stretch between two answers
-/// the rates still change by at most `amax (L + 1.25 T)`.
-#[test]
-fn a_controller_slower_than_the_rate_ramps_as_configured() {
-    let (_g, _d, mut c) = crate::common::ipc::started("slowctl", &["--mode", "triggered"], false);
-    let config = crate::common::irb1400();
-    let limits = &config.robot().limits;
-    let dof = config.robot().dof();
-    let t = 1e-3; // the default 1 kHz
-    let cycle_ns = 4_000_000u64;
+/// A controller pushing a 0.3 m/s base twist (refreshed every 10 ms) for `run`, one joint
+/// state per `cycle_ns` (0: as fast as the answers come); the (stamp, rates) of every
+/// answer that named its sample.
+fn twist_answers(c: &mut crate::common::ipc::Client, cycle_ns: u64, run: Duration) -> Vec<(u64, [f64; 8])> {
     let mut wait = c.ports.answer_wait(Duration::from_micros(200)).unwrap();
     let notifier = c.ports.joint_state_notifier().unwrap();
-    let mut ticker = servoloop::sys::clock::Ticker::new(cycle_ns, servoloop::sys::clock::monotonic_ns());
-    let mut answers: Vec<(u64, [f64; 8])> = Vec::new();
+    let mut ticker =
+        servoloop::sys::clock::Ticker::new(cycle_ns.max(1), servoloop::sys::clock::monotonic_ns());
+    let mut answers = Vec::new();
     let start = Instant::now();
     let mut last_command = Instant::now() - Duration::from_secs(1);
-    while start.elapsed() < Duration::from_millis(600) {
-        ticker.wait();
+    while start.elapsed() < run {
+        if cycle_ns > 0 {
+            ticker.wait();
+        }
         if last_command.elapsed() > Duration::from_millis(10) {
             c.publish_base_twist([0.3, 0.0, 0.0, 0.0, 0.0, 0.0]);
             last_command = Instant::now();
@@ -554,6 +524,22 @@ fn a_controller_slower_than_the_rate_ramps_as_configured() {
             answers.push((r.stamp_ns, r.velocity));
         }
     }
+    answers
+}
+
+/// A controller slower than the rate (a 4 ms cycle, as EGM's, in front of the shipped
+/// 1 kHz triggered daemon): each answer advances the time law by the time that passed, so
+/// the ramp's peak acceleration in wall-clock time reaches the configured limit (it was a
+/// quarter of it: one 1 ms step per 4 ms sample), and over any stretch between two answers
+/// the rates still change by at most `amax (L + 1.25 T)`.
+#[test]
+fn a_controller_slower_than_the_rate_ramps_as_configured() {
+    let (_g, _d, mut c) = crate::common::ipc::started("slowctl", &["--mode", "triggered"], false);
+    let config = crate::common::irb1400();
+    let limits = &config.robot().limits;
+    let dof = config.robot().dof();
+    let t = 1e-3; // the default 1 kHz
+    let answers = twist_answers(&mut c, 4_000_000, Duration::from_millis(600));
     assert!(answers.len() > 100, "{} answers", answers.len());
     // The peak over consecutive answers of |dv| / (amax dt), dt between their stamps.
     let mut peak: f64 = 0.0;

@@ -3,7 +3,7 @@
 //! is allocated or decompressed (`recording::reader::MAX_RECORD_BYTES`), and the URDF a
 //! recording stores gets a URDF file's cap. Each refused with the file's name, exit 2.
 
-use crate::common::{TempDir, servoloop};
+use crate::common::{TempDir, assert_refused, servoloop};
 use servoloop::recording::file::META_RUN;
 use servoloop::recording::messages::{CHANNELS, TICK};
 use std::io::Write as _;
@@ -112,13 +112,6 @@ fn replay_bounded(file: &Path) -> (Option<i32>, String) {
         out.status.code(),
         String::from_utf8_lossy(&out.stderr).into_owned(),
     )
-}
-
-fn assert_refused(code: Option<i32>, stderr: &str, needles: &[&str]) {
-    assert_eq!(code, Some(2), "{stderr}");
-    for n in needles {
-        assert!(stderr.contains(n), "{n:?} not in: {stderr}");
-    }
 }
 
 /// The probe's bomb, scaled to a test: a file of a few tens of KiB whose one chunk holds a

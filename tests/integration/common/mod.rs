@@ -226,3 +226,11 @@ pub fn interface_timing() -> std::sync::MutexGuard<'static, ()> {
     static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
     LOCK.lock().unwrap_or_else(|e| e.into_inner())
 }
+
+/// A tool's refusal: exit 2, and each of `needles` in its stderr.
+pub fn assert_refused(code: Option<i32>, stderr: &str, needles: &[&str]) {
+    assert_eq!(code, Some(2), "{stderr}");
+    for n in needles {
+        assert!(stderr.contains(n), "{n:?} not in: {stderr}");
+    }
+}
