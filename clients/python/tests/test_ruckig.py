@@ -74,16 +74,21 @@ def triggered(prefix):
     stop(proc)
 
 
-# Every answer must be one step of DT. The output stage steps on a wall-clock budget (a
-# sample that comes sooner than 0.75 of a period after the previous step is answered with
-# the previous rates: docs/output-stage.md), so each sample goes out at least 1.1 periods
-# after the daemon's previous tick (its answer's stamp, CLOCK_MONOTONIC like
-# time.monotonic): a daemon that woke late for one sample must not see the next one early.
+# Every answer must be one step of DT. The output stage steps on a wall-clock budget
+# (docs/output-stage.md): a sample that comes sooner than 0.75 of a period after the
+# previous step is answered with the previous rates, so each sample goes out at least 1.1
+# periods after the daemon's previous tick (its answer's stamp, CLOCK_MONOTONIC like
+# time.monotonic); and a tick takes more than one step only when this interval and the one
+# before it both hold 1.75 periods or more, so a case in which two intervals in a row
+# reached LATE (a sender the machine held up) is not one step per answer and is run again.
 PAUSE = 1.1 * DT
+LATE = 1.6 * DT
+RETRIES = 50
 _next_send = [0.0]
 
 
 def tick(client, jog):
+    """One joint state and its answer: (the rates, the answer's stamp in s)."""
     while time.monotonic() < _next_send[0]:
         pass
     client.send_jog(list(jog))
@@ -91,7 +96,35 @@ def tick(client, jog):
     rates = client.wait_for_answer(seq, timeout_s=1.0, spin_s=0.0002)
     assert rates is not None, f"no answer to joint state {seq}"
     _next_send[0] = rates.stamp_ns * 1e-9 + PAUSE
-    return np.array(rates.velocity[:6])
+    return np.array(rates.velocity[:6]), rates.stamp_ns * 1e-9
+
+
+def ramp(client, v0, v1, case):
+    """Steady at v0, then the answers until v1: (every answer's rates from two at v0, the
+    answers the ramp took), or None when two intervals in a row were LATE."""
+    # Steady: two answers in a row at v0, so the daemon's own acceleration is zero too (an
+    # answer that arrives at v0 may still carry the last step's acceleration).
+    t_prev = late_before = None
+    held = 0
+    for _ in range(2000):
+        r, t = tick(client, v0)
+        late_before = t_prev is not None and t - t_prev >= LATE
+        t_prev = t
+        held = held + 1 if np.array_equal(r, v0) else 0
+        if held >= 2:
+            break
+    assert held >= 2, f"case {case}: never steady at the start rate"
+    seen = [v0, v0]
+    for k in range(1, 3000):
+        r, t = tick(client, v1)
+        late = t - t_prev >= LATE
+        if late and late_before:
+            return None
+        late_before, t_prev = late, t
+        seen.append(r)
+        if np.array_equal(r, v1):
+            return seen, k
+    raise AssertionError(f"case {case}: never reached the target")
 
 
 def test_ramp_times_match_ruckigs_phase_synchronised_minimum(triggered, prefix):
@@ -106,20 +139,12 @@ def test_ramp_times_match_ruckigs_phase_synchronised_minimum(triggered, prefix):
         v0 = rng.uniform(-0.6, 0.6, 6) * vmax * (case % 3 != 0)  # every third from rest
         v1 = rng.uniform(-0.6, 0.6, 6) * vmax
         # Steady at v0 first (zero acceleration: Ruckig's start state).
-        for _ in range(2000):
-            r = tick(client, v0)
-            if np.array_equal(r, v0):
+        for _ in range(RETRIES):
+            ran = ramp(client, v0, v1, case)
+            if ran is not None:
                 break
-        assert np.array_equal(r, v0), f"case {case}: never steady at the start rate"
-        seen = [v0, v0]
-        ticks = None
-        for k in range(1, 3000):
-            r = tick(client, v1)
-            seen.append(r)
-            if np.array_equal(r, v1):
-                ticks = k
-                break
-        assert ticks is not None, f"case {case}: never reached the target"
+        assert ran is not None, f"case {case}: the sender was late twice in a row in {RETRIES} tries"
+        seen, ticks = ran
         # Every tick inside the limits Ruckig was given.
         v = np.array(seen)
         acc = np.diff(v, axis=0) / DT
