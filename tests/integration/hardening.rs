@@ -526,39 +526,3 @@ fn twist_answers(c: &mut crate::common::ipc::Client, cycle_ns: u64, run: Duratio
     }
     answers
 }
-
-/// A controller slower than the rate (a 4 ms cycle, as EGM's, in front of the shipped
-/// 1 kHz triggered daemon): each answer advances the time law by the time that passed, so
-/// the ramp's peak acceleration in wall-clock time reaches the configured limit (it was a
-/// quarter of it: one 1 ms step per 4 ms sample), and over any stretch between two answers
-/// the rates still change by at most `amax (L + 1.25 T)`.
-#[test]
-fn a_controller_slower_than_the_rate_ramps_as_configured() {
-    let (_g, _d, mut c) = crate::common::ipc::started("slowctl", &["--mode", "triggered"], false);
-    let config = crate::common::irb1400();
-    let limits = &config.robot().limits;
-    let dof = config.robot().dof();
-    let t = 1e-3; // the default 1 kHz
-    let answers = twist_answers(&mut c, 4_000_000, Duration::from_millis(600));
-    assert!(answers.len() > 100, "{} answers", answers.len());
-    // The peak over consecutive answers of |dv| / (amax dt), dt between their stamps.
-    let mut peak: f64 = 0.0;
-    for w in answers.windows(2) {
-        let l = (w[1].0 - w[0].0) as f64 * 1e-9;
-        for j in 0..dof {
-            let dv = (w[1].1[j] - w[0].1[j]).abs();
-            peak = peak.max(dv / (limits.acceleration[j] * l));
-            let allowed = limits.acceleration[j] * (l + 1.25 * t);
-            assert!(
-                dv <= allowed * (1.0 + 1e-9) + 1e-12,
-                "joint {j}: the rate changed {dv} in {l} s, {allowed} allowed"
-            );
-        }
-    }
-    // The jerk law needs a few steps to reach the limit and the samples' spacing jitters:
-    // 0.8 of it, where one step per sample gives 0.25.
-    assert!(
-        peak >= 0.8,
-        "peak acceleration {peak:.2} of the limit behind a 4 ms controller"
-    );
-}

@@ -178,8 +178,6 @@ pub struct Servo {
     step_budget: Option<f64>,
     /// When the previous tick ran (ns), for the budget.
     last_tick_ns: Option<u64>,
-    /// The interval before the previous tick (periods), bounding the steps one tick takes.
-    last_interval: Option<f64>,
     /// Last seq seen per channel, for restart detection.
     last_seq: [Option<u64>; Channel::COUNT],
     /// The newest message on the channel was rejected (cleared by the next good one).
@@ -253,7 +251,6 @@ impl Servo {
             shaper: JerkShaper::new(&config.robot().limits, 1.0 / s.rate_hz),
             step_budget: (s.mode != crate::config::LoopMode::Clocked).then_some(output::STEP_BUDGET_MAX),
             last_tick_ns: None,
-            last_interval: None,
             last_seq: [None; Channel::COUNT],
             invalid: [false; Channel::COUNT],
             last_status: StatusCode::NoCommand,
@@ -477,8 +474,7 @@ impl Servo {
         out.joint_state_seq = js.seq;
         out.joint_state_stamp_ns = js.stamp_ns;
         let q = js.q;
-        let steps = self.take_steps(now_ns);
-        if steps == 0 {
+        if !self.take_step(now_ns) {
             // Too soon after the previous step: the previous rates again, answering this
             // sample; the status of the step that made them, with this tick's input flags.
             self.counters.coalesced_ticks += 1;
@@ -511,12 +507,7 @@ impl Servo {
             flags |= StatusCode::Damped.flag();
         }
         let (desired, with_secondary) = self.guard(&q, &desired, with_secondary, &mut flags);
-        let (mut published, mut velocity_scale) = self.output_stage(&q, &desired, with_secondary, &mut flags);
-        // Samples slower than the rate: the time law's other steps for the time that passed,
-        // on the same desired rates (held over the interval, as the controller holds ours).
-        for _ in 1..steps {
-            (published, velocity_scale) = self.output_stage(&q, &desired, with_secondary, &mut flags);
-        }
+        let (published, velocity_scale) = self.output_stage(&q, &desired, with_secondary, &mut flags);
         // All MAX_JOINTS entries (zero past dof): a fixed-size copy, no memcpy call.
         out.velocity = std::array::from_fn(|i| published[i]);
         out.flags = flags;

@@ -1,8 +1,7 @@
 //! The output stage, the step's last part (docs/output-stage.md): the velocity,
 //! acceleration and position limits on the desired rates (a null-space motion giving way
 //! first), the jerk-limited shaper when the robot has jerk limits, the wall-clock budget
-//! that paces its steps (several per tick when the samples come slower than the rate),
-//! and the final message.
+//! that paces its steps, and the final message.
 //!
 //! Invariant: no allocation, no clock, no I/O, no panic on any input.
 
@@ -15,43 +14,25 @@ use crate::kinematics::JointVec;
 /// A new servo starts with the bank full.
 pub(super) const STEP_BUDGET_MAX: f64 = 2.0 - crate::contract::COALESCE_PERIOD_FRACTION;
 
-/// The most output steps one tick takes when the samples come slower than `rate_hz`
-/// (a 4 ms EGM cycle is 4 at 1 kHz, a 12 ms RSI cycle 12): the time law advances by the
-/// time that passed, so the arm ramps as configured in wall-clock time at any controller
-/// cycle up to this many periods (64 ms at 1 kHz, 6.4 ms at 10 kHz; slower cycles ramp
-/// slower, never faster).
-pub const CATCH_UP_STEPS: u32 = 64;
-
 impl Servo {
-    /// How many output steps to take at `now_ns`: one in the clocked mode (its own clock
-    /// paces the steps); in the modes that tick on the controller's samples, the whole
-    /// steps the wall-clock time since the previous tick earned (one per period, the
-    /// fraction banked), zero when the samples come faster than the rate (the previous
-    /// rates answer), and at most as many as the shorter of this interval and the one
-    /// before it hold: a controller back after a hiccup gets one step, not the pause's
-    /// worth in its next cycle.
-    pub(super) fn take_steps(&mut self, now_ns: u64) -> u32 {
-        let elapsed = self
-            .last_tick_ns
-            .map(|t| now_ns.saturating_sub(t) as f64 * 1e-9 / self.dt);
+    /// Whether the output stage may step at `now_ns`: always in the clocked mode; in the
+    /// modes that tick on the controller's samples, when the budget the wall-clock time
+    /// since the previous tick earned (one step per period) holds a whole step.
+    pub(super) fn take_step(&mut self, now_ns: u64) -> bool {
+        let elapsed = self.last_tick_ns.map(|t| now_ns.saturating_sub(t));
         self.last_tick_ns = Some(now_ns);
-        let before = std::mem::replace(&mut self.last_interval, elapsed);
         let Some(budget) = &mut self.step_budget else {
-            return 1;
+            return true;
         };
-        let periods = match (elapsed, before) {
-            (Some(e), Some(b)) => e.min(b),
-            _ => 1.0,
-        };
-        let slack = 1.0 - crate::contract::COALESCE_PERIOD_FRACTION;
-        // NaN-free: `periods` is finite and non-negative, so the cast saturates sanely.
-        let allowed = ((periods + slack).floor() as u32).clamp(1, CATCH_UP_STEPS);
         if let Some(e) = elapsed {
-            *budget = (*budget + e).min(STEP_BUDGET_MAX + f64::from(allowed - 1));
+            *budget = (*budget + e as f64 * 1e-9 / self.dt).min(STEP_BUDGET_MAX);
         }
-        let steps = (budget.floor() as u32).min(allowed);
-        *budget -= f64::from(steps);
-        steps
+        if *budget >= 1.0 {
+            *budget -= 1.0;
+            true
+        } else {
+            false
+        }
     }
 
     /// The rates to publish from `desired` at the measured position `q`, and the velocity
