@@ -426,7 +426,7 @@ fn a_controller_faster_than_the_rate_cannot_speed_up_the_limits() {
     let config = crate::common::irb1400();
     let limits = &config.robot().limits;
     let period_ns = 1_000_000u64; // the default 1 kHz
-    let answers = twist_answers(&mut c, 0, Duration::from_millis(800));
+    let answers = twist_answers(&mut c, Duration::from_millis(800));
     let span_s = (answers.last().unwrap().0 - answers[0].0) as f64 * 1e-9;
     let rate = answers.len() as f64 / span_s;
     if rate < 3000.0 {
@@ -497,20 +497,15 @@ fn a_controller_faster_than_the_rate_cannot_speed_up_the_limits() {
 }
 
 /// A controller pushing a 0.3 m/s base twist (refreshed every 10 ms) for `run`, one joint
-/// state per `cycle_ns` (0: as fast as the answers come); the (stamp, rates) of every
-/// answer that named its sample.
-fn twist_answers(c: &mut crate::common::ipc::Client, cycle_ns: u64, run: Duration) -> Vec<(u64, [f64; 8])> {
+/// state as soon as the previous one is answered; the (stamp, rates) of every answer that
+/// named its sample.
+fn twist_answers(c: &mut crate::common::ipc::Client, run: Duration) -> Vec<(u64, [f64; 8])> {
     let mut wait = c.ports.answer_wait(Duration::from_micros(200)).unwrap();
     let notifier = c.ports.joint_state_notifier().unwrap();
-    let mut ticker =
-        servoloop::sys::clock::Ticker::new(cycle_ns.max(1), servoloop::sys::clock::monotonic_ns());
     let mut answers = Vec::new();
     let start = Instant::now();
     let mut last_command = Instant::now() - Duration::from_secs(1);
     while start.elapsed() < run {
-        if cycle_ns > 0 {
-            ticker.wait();
-        }
         if last_command.elapsed() > Duration::from_millis(10) {
             c.publish_base_twist([0.3, 0.0, 0.0, 0.0, 0.0, 0.0]);
             last_command = Instant::now();
