@@ -521,3 +521,69 @@ fn twist_answers(c: &mut crate::common::ipc::Client, run: Duration) -> Vec<(u64,
     }
     answers
 }
+
+/// A controller slower than the rate (a 4 ms cycle, as EGM's, in front of the shipped
+/// 1 kHz triggered daemon): each answer advances the time law by the controller's cycle,
+/// so the ramp's peak acceleration in wall-clock time reaches the configured limit (it was
+/// a quarter of it: one 1 ms step per 4 ms sample); one answer changes the rates by at most
+/// the cycle's four steps, and over any stretch between two answers by at most
+/// `amax (L + 1.25 T)`.
+#[test]
+fn a_controller_slower_than_the_rate_ramps_as_configured() {
+    let (_g, _d, mut c) = crate::common::ipc::started("slowctl", &["--mode", "triggered"], false);
+    let config = crate::common::irb1400();
+    let limits = &config.robot().limits;
+    let dof = config.robot().dof();
+    let t = 1e-3; // the default 1 kHz
+    let cycle_ns = 4_000_000u64;
+    let mut wait = c.ports.answer_wait(Duration::from_micros(200)).unwrap();
+    let notifier = c.ports.joint_state_notifier().unwrap();
+    let mut ticker = servoloop::sys::clock::Ticker::new(cycle_ns, servoloop::sys::clock::monotonic_ns());
+    let mut answers: Vec<(u64, [f64; 8])> = Vec::new();
+    let start = Instant::now();
+    let mut last_command = Instant::now() - Duration::from_secs(1);
+    while start.elapsed() < Duration::from_millis(700) {
+        ticker.wait();
+        // As a real controller's, the samples flow before the operator commands: the
+        // daemon measures the cycle on them (16 samples).
+        if start.elapsed() > Duration::from_millis(100) && last_command.elapsed() > Duration::from_millis(10)
+        {
+            c.publish_base_twist([0.3, 0.0, 0.0, 0.0, 0.0, 0.0]);
+            last_command = Instant::now();
+        }
+        c.publish_joint_state();
+        notifier.notify().unwrap();
+        let want = c.js_seq;
+        if let Some(r) = wait.wait_for(want, Duration::from_millis(50))
+            && r.joint_state_seq == want
+        {
+            answers.push((r.stamp_ns, r.velocity));
+        }
+    }
+    assert!(answers.len() > 100, "{} answers", answers.len());
+    // The peak over consecutive answers of |dv| / (amax dt), dt between their stamps.
+    let mut peak: f64 = 0.0;
+    for w in answers.windows(2) {
+        let l = (w[1].0 - w[0].0) as f64 * 1e-9;
+        for j in 0..dof {
+            let dv = (w[1].1[j] - w[0].1[j]).abs();
+            peak = peak.max(dv / (limits.acceleration[j] * l));
+            let allowed = limits.acceleration[j] * (l + 1.25 * t);
+            assert!(
+                dv <= allowed * (1.0 + 1e-9) + 1e-12,
+                "joint {j}: the rate changed {dv} in {l} s, {allowed} allowed"
+            );
+            let per_cycle = limits.acceleration[j] * 4.0 * t;
+            assert!(
+                dv <= per_cycle * (1.0 + 1e-9) + 1e-12,
+                "joint {j}: the rate changed {dv} in one answer, more than a 4 ms cycle's {per_cycle}"
+            );
+        }
+    }
+    // The jerk law needs a few steps to reach the limit and the samples' spacing jitters:
+    // 0.8 of it, where one step per sample gives 0.25.
+    assert!(
+        peak >= 0.8,
+        "peak acceleration {peak:.2} of the limit behind a 4 ms controller"
+    );
+}

@@ -477,3 +477,101 @@ fn final_rates_are_zero_flagged_and_the_last_output() {
     assert_eq!(fin.seq, moving.seq + 1);
     assert_eq!(*rig.servo.last_output(), fin);
 }
+
+/// A triggered servo at the default 1 kHz, fed a sample every `cycle_ns` (the `late`
+/// sample index, if any, comes 100 ms late: a pause) and a +x twist from the 20th sample:
+/// the time (s) from the first commanded answer until the rates reach 99% of their
+/// steady value, and the largest change of one joint's rate in one answer over `amax T`.
+fn ramp_behind(cycle_ns: u64, late: Option<u64>) -> (f64, f64) {
+    let text = crate::common::default_toml_with("mode = \"clocked\"", "mode = \"triggered\"");
+    let config = servoloop::config::Config::from_toml(&text, "triggered", &Default::default()).unwrap();
+    let amax = config.robot().limits.acceleration;
+    let mut servo = Servo::new(&config);
+    let q = home();
+    let mut now = 1_000_000_000u64;
+    let mut rates: Vec<(u64, JointVec)> = Vec::new();
+    for k in 1..=1500u64 {
+        now += cycle_ns + if Some(k) == late { 100_000_000 } else { 0 };
+        let command = (k >= 20).then(|| twist(k, now, FRAME_BASE, [0.2, 0.0, 0.0, 0.0, 0.0, 0.0]));
+        let inputs = Inputs {
+            joint_state: Some(js(k, now, &q)),
+            twist: command,
+            jog: None,
+            pose: None,
+        };
+        let r = servo.step(&inputs, now).rates;
+        if k >= 20 {
+            rates.push((now, vel(&r)));
+        }
+    }
+    let steady = rates.last().unwrap().1;
+    let start = rates[0].0;
+    let settled = rates
+        .iter()
+        .find(|(_, v)| (v - steady).norm() <= 0.01 * steady.norm())
+        .unwrap()
+        .0;
+    let mut per_answer: f64 = 0.0;
+    for w in rates.windows(2) {
+        for j in 0..6 {
+            per_answer = per_answer.max((w[1].1[j] - w[0].1[j]).abs() / (amax[j] * 1e-3));
+        }
+    }
+    ((settled - start) as f64 * 1e-9, per_answer)
+}
+
+/// Behind a controller slower than the rate (EGM's 4 ms cycle at the shipped 1 kHz) each
+/// answer advances the time law by the cycle, so the arm ramps in the same wall-clock time
+/// as behind a 1 kHz controller (within one 4 ms cycle: the answers' spacing), where one
+/// step per sample took four times as long; one answer changes a rate by at most the
+/// cycle's four steps. A 1.5 ms cycle gets one step per sample (a step more would change
+/// the rates faster than the limits in the controller's own cycle): slower, never faster.
+#[test]
+fn a_slow_controller_ramps_in_the_time_a_fast_one_does() {
+    let (fast, fast_step) = ramp_behind(1_000_000, None);
+    let (slow, slow_step) = ramp_behind(4_000_000, None);
+    assert!(
+        fast > 0.02,
+        "the ramp takes {fast} s at 1 kHz: too short to compare"
+    );
+    assert!(
+        (slow - fast).abs() <= 0.004 + 1e-9,
+        "ramp {slow} s behind 4 ms, {fast} s behind 1 ms"
+    );
+    assert!(
+        fast_step <= 1.0 + 1e-9,
+        "{fast_step} steps' change in one 1 ms answer"
+    );
+    assert!(
+        slow_step <= 4.0 + 1e-9,
+        "{slow_step} steps' change in one 4 ms answer"
+    );
+    assert!(
+        slow_step > 3.0,
+        "{slow_step} steps' change at most in one 4 ms answer"
+    );
+    let (odd, odd_step) = ramp_behind(1_500_000, None);
+    assert!(
+        odd_step <= 1.0 + 1e-9,
+        "{odd_step} steps' change in one 1.5 ms answer"
+    );
+    assert!(odd >= fast, "ramp {odd} s behind 1.5 ms, {fast} s behind 1 ms");
+}
+
+/// The cycle is the median of the recent intervals: a 100 ms pause in the 4 ms samples
+/// (before the command) neither makes the next answers take the pause's steps nor
+/// forgets the cycle.
+#[test]
+fn a_pause_does_not_change_the_measured_cycle() {
+    let (plain, plain_step) = ramp_behind(4_000_000, None);
+    let (paused, paused_step) = ramp_behind(4_000_000, Some(10));
+    assert!(
+        paused_step <= 4.0 + 1e-9,
+        "{paused_step} steps' change in one answer after a pause"
+    );
+    assert!(
+        (paused - plain).abs() <= 1e-9,
+        "ramp {paused} s after a pause, {plain} s without"
+    );
+    assert!((paused_step - plain_step).abs() <= 1e-9);
+}

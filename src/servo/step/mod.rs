@@ -178,6 +178,8 @@ pub struct Servo {
     step_budget: Option<f64>,
     /// When the previous tick ran (ns), for the budget.
     last_tick_ns: Option<u64>,
+    /// The controller's cycle in periods: the most steps one tick takes.
+    cycle: output::CycleSteps,
     /// Last seq seen per channel, for restart detection.
     last_seq: [Option<u64>; Channel::COUNT],
     /// The newest message on the channel was rejected (cleared by the next good one).
@@ -251,6 +253,7 @@ impl Servo {
             shaper: JerkShaper::new(&config.robot().limits, 1.0 / s.rate_hz),
             step_budget: (s.mode != crate::config::LoopMode::Clocked).then_some(output::STEP_BUDGET_MAX),
             last_tick_ns: None,
+            cycle: output::CycleSteps::new(),
             last_seq: [None; Channel::COUNT],
             invalid: [false; Channel::COUNT],
             last_status: StatusCode::NoCommand,
@@ -474,7 +477,8 @@ impl Servo {
         out.joint_state_seq = js.seq;
         out.joint_state_stamp_ns = js.stamp_ns;
         let q = js.q;
-        if !self.take_step(now_ns) {
+        let steps = self.take_steps(now_ns);
+        if steps == 0 {
             // Too soon after the previous step: the previous rates again, answering this
             // sample; the status of the step that made them, with this tick's input flags.
             self.counters.coalesced_ticks += 1;
@@ -507,7 +511,16 @@ impl Servo {
             flags |= StatusCode::Damped.flag();
         }
         let (desired, with_secondary) = self.guard(&q, &desired, with_secondary, &mut flags);
-        let (published, velocity_scale) = self.output_stage(&q, &desired, with_secondary, &mut flags);
+        let (mut published, mut velocity_scale) = self.output_stage(&q, &desired, with_secondary, &mut flags);
+        // Behind a controller slower than the rate, the time law's other steps of its cycle,
+        // on the same desired rates, from where the arm will be when each begins: the
+        // controller holds the last rates for its whole cycle, so the position stage checks
+        // that cycle, not one period of it.
+        let mut ahead = q;
+        for _ in 1..steps {
+            ahead += published * self.dt;
+            (published, velocity_scale) = self.output_stage(&ahead, &desired, with_secondary, &mut flags);
+        }
         // All MAX_JOINTS entries (zero past dof): a fixed-size copy, no memcpy call.
         out.velocity = std::array::from_fn(|i| published[i]);
         out.flags = flags;

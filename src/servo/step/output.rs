@@ -1,7 +1,8 @@
 //! The output stage, the step's last part (docs/output-stage.md): the velocity,
 //! acceleration and position limits on the desired rates (a null-space motion giving way
 //! first), the jerk-limited shaper when the robot has jerk limits, the wall-clock budget
-//! that paces its steps, and the final message.
+//! that paces its steps (several a tick behind a controller slower than the rate), and
+//! the final message.
 //!
 //! Invariant: no allocation, no clock, no I/O, no panic on any input.
 
@@ -14,25 +15,80 @@ use crate::kinematics::JointVec;
 /// A new servo starts with the bank full.
 pub(super) const STEP_BUDGET_MAX: f64 = 2.0 - crate::contract::COALESCE_PERIOD_FRACTION;
 
+/// The most output steps one tick takes behind a controller slower than the rate (a 4 ms
+/// EGM cycle is 4 at 1 kHz, a 12 ms RSI cycle 12): 64 ms at 1 kHz, 6.4 ms at 10 kHz; a
+/// slower controller ramps slower, never faster.
+pub const CATCH_UP_STEPS: u32 = 64;
+
+/// How many sample intervals the controller's cycle is measured over.
+const CYCLE_WINDOW: usize = 16;
+
+/// The controller's cycle in whole periods: the median of the last `CYCLE_WINDOW`
+/// intervals between ticks, rounded down after a 0.15-period allowance for the
+/// measurement's jitter, so a 4 ms cycle at 1 kHz gives 4 steps and a 1.5 ms one gives 1
+/// (never more steps than the cycle holds: the controller checks our rates' changes per
+/// its own cycle). A median, not a mean: one pause or one late sample moves it not at all.
+#[derive(Clone, Debug)]
+pub(super) struct CycleSteps {
+    intervals: [f64; CYCLE_WINDOW],
+    filled: usize,
+    /// Steps per sample, from the last full window (1 until one is full).
+    steps: u32,
+}
+
+impl CycleSteps {
+    pub(super) fn new() -> Self {
+        Self {
+            intervals: [0.0; CYCLE_WINDOW],
+            filled: 0,
+            steps: 1,
+        }
+    }
+
+    /// Records one interval (in periods; finite, non-negative) and returns the steps.
+    fn record(&mut self, periods: f64) -> u32 {
+        self.intervals[self.filled] = periods;
+        self.filled += 1;
+        if self.filled == CYCLE_WINDOW {
+            self.filled = 0;
+            let mut sorted = self.intervals;
+            sorted.sort_unstable_by(f64::total_cmp);
+            let median = 0.5 * (sorted[CYCLE_WINDOW / 2 - 1] + sorted[CYCLE_WINDOW / 2]);
+            // Saturating cast: `median` is finite and non-negative.
+            self.steps = ((median + 0.15).floor() as u32).clamp(1, CATCH_UP_STEPS);
+        }
+        self.steps
+    }
+}
+
 impl Servo {
-    /// Whether the output stage may step at `now_ns`: always in the clocked mode; in the
-    /// modes that tick on the controller's samples, when the budget the wall-clock time
-    /// since the previous tick earned (one step per period) holds a whole step.
-    pub(super) fn take_step(&mut self, now_ns: u64) -> bool {
-        let elapsed = self.last_tick_ns.map(|t| now_ns.saturating_sub(t));
+    /// How many output steps to take at `now_ns`: one in the clocked mode (its own clock
+    /// paces the steps); in the modes that tick on the controller's samples, the whole
+    /// steps the budget holds (one earned per period of wall-clock time), at most the
+    /// controller's cycle in periods ([`CycleSteps`]): zero when the samples come faster
+    /// than the rate (the previous rates answer), one per sample at the rate, and a 4 ms
+    /// controller's worth in front of a 1 kHz daemon, so the time law advances by the
+    /// time that passed and the arm ramps as configured in real time.
+    pub(super) fn take_steps(&mut self, now_ns: u64) -> u32 {
+        let elapsed = self
+            .last_tick_ns
+            .map(|t| now_ns.saturating_sub(t) as f64 * 1e-9 / self.dt);
         self.last_tick_ns = Some(now_ns);
         let Some(budget) = &mut self.step_budget else {
-            return true;
+            return 1;
         };
-        if let Some(e) = elapsed {
-            *budget = (*budget + e as f64 * 1e-9 / self.dt).min(STEP_BUDGET_MAX);
-        }
-        if *budget >= 1.0 {
-            *budget -= 1.0;
-            true
-        } else {
-            false
-        }
+        let cycle = match elapsed {
+            Some(e) => {
+                let cycle = self.cycle.record(e);
+                *budget = (*budget + e).min(STEP_BUDGET_MAX + f64::from(cycle - 1));
+                cycle
+            }
+            None => 1,
+        };
+        // Saturating cast: the budget is finite and non-negative.
+        let steps = (budget.floor() as u32).min(cycle);
+        *budget -= f64::from(steps);
+        steps
     }
 
     /// The rates to publish from `desired` at the measured position `q`, and the velocity
