@@ -354,24 +354,31 @@ def test_a_ros_2_twist_moves_the_simulated_arm_through_the_bridge_and_stops_with
         g = xxhash.xxh3_128(rates_token[0].encode()).digest()
         assert rates[-1][2][17:] == g[8:][::-1] + g[:8][::-1]
 
-        # J qdot = V on the answered samples: each rates sample against the joint state the
-        # bridge forwarded just before it, once the jerk-limited ramp is over. The solve is
-        # exact (1e-9); what is left is the pairing: the state may be a tick or two off the
-        # one answered, and at these joint speeds (~0.05 rad/s) a tick moves J by ~5e-5
-        # relative (6e-5 measured), so 1e-3 leaves room for a few ticks of scheduling noise.
+        # J qdot = V on the answered samples: each rates sample against the joint states the
+        # bridge forwarded in the 50 ms before it (the best of them), once the jerk-limited
+        # ramp is over. The solve is exact (1e-9); what is left is the pairing: this
+        # subscriber sees both topics at its own pace, so the state answered is one of the
+        # last few (under two busy threads, up to ~25 ticks back: the newest state alone
+        # gave 1.3e-3), and at these joint speeds (~0.05 rad/s) a tick moves J by ~5e-5
+        # relative (6e-5 measured), so 1e-3 against the right one is a wide bound, while a
+        # wrong solve (a joint's sign or order, a frame) is off by O(1) against every one.
         F = "std_msgs/msg/Float64MultiArray"
         JS = "sensor_msgs/msg/JointState"
         checked = 0
         for t_r, payload, _ in rates:
             if not (t0 + 1.0 < t_r < t_stop - 0.05):
                 continue
-            before = [st for st in states if st[0] <= t_r]
+            before = [st for st in states if t_r - 0.05 <= st[0] <= t_r]
             if not before:
                 continue
-            js = store.deserialize_cdr(before[-1][1], JS)
-            assert list(js.name) == JOINTS
             qdot = np.array(store.deserialize_cdr(payload, F).data)
-            residual = np.linalg.norm(dh_jacobian(np.array(js.position)) @ qdot - np.array(v)) / np.linalg.norm(v)
+            residuals = []
+            for st in before:
+                js = store.deserialize_cdr(st[1], JS)
+                assert list(js.name) == JOINTS
+                jq = dh_jacobian(np.array(js.position)) @ qdot
+                residuals.append(np.linalg.norm(jq - np.array(v)) / np.linalg.norm(v))
+            residual = min(residuals)
             assert residual < 1e-3, residual
             checked += 1
         assert checked > 300, checked

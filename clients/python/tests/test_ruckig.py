@@ -78,13 +78,22 @@ def triggered(prefix):
 # (docs/output-stage.md): a sample that comes sooner than 0.75 of a period after the
 # previous step is answered with the previous rates, so each sample goes out at least 1.1
 # periods after the daemon's previous tick (its answer's stamp, CLOCK_MONOTONIC like
-# time.monotonic); and a tick takes more than one step only when this interval and the one
-# before it both hold 1.75 periods or more, so a case in which two intervals in a row
-# reached LATE (a sender the machine held up) is not one step per answer and is run again.
+# time.monotonic); and a tick takes more than one step only when the daemon measures a
+# controller slower than its rate: the median of a block of 16 intervals at 1.85 periods or
+# more. So a case during which any 16 intervals in a row (those of the ramp and the 16
+# before it) had a median of SLOW or more (a sender the machine held up for a while) may
+# not be one step per answer, and is run again. One late interval alone changes nothing.
 PAUSE = 1.1 * DT
-LATE = 1.6 * DT
+SLOW = 1.7 * DT
 RETRIES = 50
 _next_send = [0.0]
+_intervals = []
+_last_stamp = [None]
+
+
+def slow_lately():
+    """The median of the last 16 intervals between answers reached SLOW."""
+    return len(_intervals) >= 16 and float(np.median(_intervals[-16:])) >= SLOW
 
 
 def tick(client, jog):
@@ -96,34 +105,33 @@ def tick(client, jog):
     rates = client.wait_for_answer(seq, timeout_s=1.0, spin_s=0.0002)
     assert rates is not None, f"no answer to joint state {seq}"
     _next_send[0] = rates.stamp_ns * 1e-9 + PAUSE
+    if _last_stamp[0] is not None:
+        _intervals.append(rates.stamp_ns * 1e-9 - _last_stamp[0])
+        del _intervals[:-32]
+    _last_stamp[0] = rates.stamp_ns * 1e-9
     return np.array(rates.velocity[:6]), rates.stamp_ns * 1e-9
 
 
 def ramp(client, v0, v1, case):
     """Steady at v0, then the answers until v1: (every answer's rates from two at v0, the
-    answers the ramp took), or None when two intervals in a row were LATE."""
+    answers the ramp took), or None when the sender was slow for a while (`slow_lately`)."""
     # Steady: two answers in a row at v0, so the daemon's own acceleration is zero too (an
     # answer that arrives at v0 may still carry the last step's acceleration).
-    t_prev = late_before = None
     held = 0
     for _ in range(2000):
-        r, t = tick(client, v0)
-        late_before = t_prev is not None and t - t_prev >= LATE
-        t_prev = t
+        r, _ = tick(client, v0)
         held = held + 1 if np.array_equal(r, v0) else 0
         if held >= 2:
             break
     assert held >= 2, f"case {case}: never steady at the start rate"
+    slow = slow_lately()
     seen = [v0, v0]
     for k in range(1, 3000):
-        r, t = tick(client, v1)
-        late = t - t_prev >= LATE
-        if late and late_before:
-            return None
-        late_before, t_prev = late, t
+        r, _ = tick(client, v1)
+        slow = slow or slow_lately()
         seen.append(r)
         if np.array_equal(r, v1):
-            return seen, k
+            return None if slow else (seen, k)
     raise AssertionError(f"case {case}: never reached the target")
 
 
@@ -143,7 +151,7 @@ def test_ramp_times_match_ruckigs_phase_synchronised_minimum(triggered, prefix):
             ran = ramp(client, v0, v1, case)
             if ran is not None:
                 break
-        assert ran is not None, f"case {case}: the sender was late twice in a row in {RETRIES} tries"
+        assert ran is not None, f"case {case}: the sender was slow in each of {RETRIES} tries"
         seen, ticks = ran
         # Every tick inside the limits Ruckig was given.
         v = np.array(seen)
