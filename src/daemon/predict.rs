@@ -45,6 +45,11 @@ pub const SLOPE_EVERY: usize = 32;
 pub const MAX_PERIOD_NS: u64 = 1_000_000_000;
 /// Intervals needed before the predictor predicts.
 pub const MIN_INTERVALS: usize = 4;
+/// Samples the history must span after a phase jump before its fit replaces the period:
+/// the rate did not change (the median would have said so), so the period fitted over the
+/// history before the jump stays better than a fit over a few jittered stamps after it
+/// (five samples with 0.2 ms of jitter: 20% off).
+pub const REFIT_AFTER_JUMP: usize = 64;
 
 /// Indices of the delay's quantiles.
 const DELAY_MEDIAN: usize = 0;
@@ -155,6 +160,9 @@ pub struct ArrivalPredictor {
     n_history: usize,
     since_slope: usize,
     next_history: usize,
+    /// The seq span the history needs before its fit replaces the period: `MIN_INTERVALS`
+    /// while learning and after a rate change, `REFIT_AFTER_JUMP` after a phase jump.
+    fit_span: usize,
     /// The period (ns, fractional: the drift is ppm); 0 while learning.
     period_ns: f64,
     /// Predicted arrival of sample `anchor_seq` (ns), after its correction.
@@ -186,6 +194,7 @@ impl ArrivalPredictor {
             n_history: 0,
             since_slope: 0,
             next_history: 0,
+            fit_span: MIN_INTERVALS,
             period_ns: 0.0,
             anchor_ns: 0.0,
             anchor_seq: 0,
@@ -288,6 +297,7 @@ impl ArrivalPredictor {
                 self.late.clear();
             }
             self.period_ns = median;
+            self.fit_span = MIN_INTERVALS;
             self.restart(seq, stamp_ns);
             return None;
         }
@@ -297,6 +307,7 @@ impl ArrivalPredictor {
             // A skipped cycle or a pause moves the stamps against the seqs: a slope across
             // it would be off by the jump, so the history starts again too.
             self.counts.phase_jumps += 1;
+            self.fit_span = REFIT_AFTER_JUMP;
             self.restart(seq, stamp_ns);
             return None;
         }
@@ -355,7 +366,7 @@ impl ArrivalPredictor {
     }
 
     /// The least-squares slope of stamp over seq across the history, once it spans
-    /// `MIN_INTERVALS` samples (the median stands in before). A least-squares fit, not the
+    /// `fit_span` samples (the median stands in before). A least-squares fit, not the
     /// end points: one late stamp (a controller preempted for half a period) moves it by
     /// that lateness over the history's spread, not over its length.
     fn slope(&self) -> Option<f64> {
@@ -377,7 +388,7 @@ impl ArrivalPredictor {
         let n = self.n_history as f64;
         let den = n * sxx - sx * sx;
         let newest = self.history[(self.next_history + HISTORY - 1) % HISTORY];
-        (newest.0.wrapping_sub(x0) as usize >= MIN_INTERVALS && den > 0.0).then(|| (n * sxy - sx * sy) / den)
+        (newest.0.wrapping_sub(x0) as usize >= self.fit_span && den > 0.0).then(|| (n * sxy - sx * sy) / den)
     }
 
     fn median_interval(&self) -> Option<f64> {

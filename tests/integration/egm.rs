@@ -210,6 +210,22 @@ fn a_joint_state_the_daemon_would_refuse_is_answered_at_once_without_motion() {
         zero_speed += 1;
         std::thread::sleep(Duration::from_millis(2));
     }
+    // A reply that came after the first loop's 50 ms (a loaded machine) was read in the
+    // second as another's: the last replies are still queued. Every reply counts once.
+    sock.set_read_timeout(Some(Duration::from_millis(300))).unwrap();
+    while let Ok((n, _)) = sock.recv_from(&mut buf) {
+        let r = servoloop::adapters::egm::wire::EgmSensor::decode(&buf[..n]).unwrap();
+        assert!(
+            r.speed_ref
+                .unwrap()
+                .joints
+                .unwrap()
+                .joints
+                .iter()
+                .all(|v| *v == 0.0)
+        );
+        zero_speed += 1;
+    }
     let a = json(&adapter.stop(Duration::from_secs(5)));
     drop(daemon);
     assert_eq!(a["refused"].as_u64().unwrap(), zero_speed, "{a}");

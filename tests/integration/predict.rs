@@ -182,3 +182,25 @@ fn recent_quantile_is_the_rank_of_the_last_values() {
     assert_eq!((q.value(0), q.value(1)), (1000, 1000));
     assert_eq!(q.len(), 64);
 }
+
+/// A phase jump near the end of a run (the controller held up 0.7 ms, its stamps late
+/// from then on) followed by a few jittered samples: the period fitted over the 595
+/// samples before it stands until the new history spans `REFIT_AFTER_JUMP` samples, where
+/// a fit over the six after it would be off by the jitter over their short spread (the
+/// wake_modes test saw 1.2086 ms learned from a 1 ms controller).
+#[test]
+fn a_phase_jump_keeps_the_period_until_the_new_history_is_long() {
+    let mut rng = Rng::new(7);
+    let jitter: Vec<i64> = (0..=600)
+        .map(|_| rng.uniform(-250_000.0, 250_000.0) as i64)
+        .collect();
+    let stamp = |s: u64| {
+        let late = if s >= 595 { 700_000 } else { 0 };
+        (T0 as i64 + (s * MS) as i64 + late + if s >= 595 { jitter[s as usize] } else { 0 }) as u64
+    };
+    let mut p = ArrivalPredictor::new();
+    feed(&mut p, 1..=600, stamp, 0);
+    assert_eq!(p.counts.phase_jumps, 1, "{:?}", p.counts);
+    let period = p.period_ns().unwrap();
+    assert!((period - MS as f64).abs() < 1e-3 * MS as f64, "period {period}");
+}

@@ -115,10 +115,13 @@ fn go_silent(c: &mut Client, pid: u32, quiet: Duration) -> (Duration, f64, u64) 
 /// estimator (`daemon::predict`, whose accuracy `tests/integration/predict.rs` checks on
 /// synthetic arrivals) learns from the stamps the test published, or of the nominal
 /// period. 25% still catches a period off by a missed or doubled sample (50%, 100%),
-/// what this checks. Not tighter: twice in about ten full-suite runs the daemon reported
-/// about 1.2 ms where its estimator, fed the 600 stamps sent, gives 1.000 ms (and the
-/// nominal is 1 ms): the daemon learned from something other than those samples, a defect
-/// of its own that is open (the closing note of this change), not the test's jitter.
+/// what this checks. Not tighter: under two busy threads the daemon, which sees only some
+/// of the samples, reports 1.07-1.2 ms where the replica fed all 600 gives 1.000 ms. A
+/// sender held up and then catching up sends a burst that the median of the last 15
+/// intervals can take for a new rate, and the fit restarts over a short history; the
+/// daemon and the replica see different bursts. A known limit of the predictor (a 20%
+/// period error makes predictions miss and the loop fall back to the event wait), not of
+/// this test's jitter.
 fn assert_learned(learned_s: f64, sent: &[(u64, u64)], nominal_s: f64) {
     let mut replica = ArrivalPredictor::new();
     for &(seq, stamp) in sent {
