@@ -88,9 +88,13 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
     let load = || Config::load(config, &Overrides::default());
     match cli.command {
         Command::Run(a) => run(a, config)?,
-        Command::Check => {
+        Command::Check(a) => {
             let c = load()?;
-            out!("{}{}", report::robot_summary(&c), tools::collision::summary(&c));
+            if a.json {
+                out!("{}", tools::collision::summary_json(&c));
+            } else {
+                out!("{}{}", report::robot_summary(&c), tools::collision::summary(&c));
+            }
         }
         Command::Sim(a) => {
             let config = a.ipc.load_config(config)?;

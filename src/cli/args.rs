@@ -72,7 +72,7 @@ pub enum Command {
     /// Run the servo daemon (iceoryx2 services servoloop/ROBOT/...).
     Run(RunArgs),
     /// Validate the configuration and print a robot summary.
-    Check,
+    Check(CheckArgs),
     /// Loopback simulator: publishes joint states, integrates the daemon's rates.
     Sim(SimArgs),
     /// Daemon + simulator + a scenario, then a report (the quickest way to see it work).
@@ -194,6 +194,15 @@ impl Default for BridgeArgs {
             ros2: Ros2Args::default(),
         }
     }
+}
+
+/// `check`'s options.
+#[derive(Args, Debug, Clone, PartialEq, Default)]
+pub struct CheckArgs {
+    /// Print the robot and its body model as JSON instead (every body: its link, shape,
+    /// points in the link's frame, radius; docs/collision.md, "Describing the body").
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// Which robot's services, on which iceoryx2 prefix: every subcommand that talks IPC.

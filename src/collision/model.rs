@@ -90,6 +90,10 @@ pub struct Body {
 pub struct BodyModel {
     pub links: Vec<Link>,
     pub bodies: Vec<Body>,
+    /// Each body's shape in its link's own frame, as the URDF or the TOML gave it
+    /// (`in_link[i]` for `bodies[i]`), for `check --json` and other tools that draw or
+    /// check the body; the tick uses `bodies`, in the carriers' moving frames.
+    pub in_link: Vec<SweptSphere>,
     /// Body index pairs `(i, j)`, `i < j`: bodies on links moved by joints at least two
     /// apart, minus the pairs `collision.allowed` lists.
     pub self_pairs: Vec<(u16, u16)>,

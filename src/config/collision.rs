@@ -203,6 +203,7 @@ pub(super) fn collision(
             carrier: *carrier,
             shape: to_carrier(chain, *carrier, in_carrier, &shape),
         });
+        body.in_link.push(shape);
         if !toml_links.contains(&li) {
             toml_links.push(li);
             body.sources.push((li, BodySource::Toml));
@@ -277,6 +278,7 @@ fn urdf_bodies(
                         carrier: l.carrier,
                         shape: to_carrier(chain, l.carrier, &l.in_carrier, &s),
                     });
+                    body.in_link.push(s);
                     any = true;
                 }
             }

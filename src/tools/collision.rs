@@ -60,6 +60,73 @@ pub fn command(
     }
 }
 
+/// `check --json`: the robot (name, joints) and its body model, each body with its link,
+/// the source of its link's bodies, its shape (`sphere` or `capsule`), its points `a` and
+/// `b` in the link's own frame (m; equal for a sphere) and its radius, the self pairs by
+/// body index, the obstacles (name, kind, influence and security distances) and the
+/// workspace box.
+pub fn summary_json(config: &Config) -> String {
+    let robot = config.robot();
+    let m = config.collision();
+    let source = |li: usize| {
+        m.body
+            .sources
+            .iter()
+            .find(|(k, _)| *k == li)
+            .map_or("", |(_, s)| s.as_str())
+    };
+    let bodies: Vec<Value> = m
+        .body
+        .bodies
+        .iter()
+        .zip(&m.body.in_link)
+        .enumerate()
+        .map(|(i, (b, s))| {
+            json!({
+                "index": i,
+                "link": m.body.links[b.link].name,
+                "source": source(b.link),
+                "shape": if s.a == s.b { "sphere" } else { "capsule" },
+                "a": [s.a.x, s.a.y, s.a.z],
+                "b": [s.b.x, s.b.y, s.b.z],
+                "radius": s.radius,
+            })
+        })
+        .collect();
+    let obstacles: Vec<Value> = m
+        .obstacles
+        .iter()
+        .enumerate()
+        .map(|(k, o)| {
+            json!({
+                "name": m.obstacle_names[k],
+                "kind": o.shape.kind(),
+                "influence_distance": o.params.influence,
+                "security_distance": o.params.security,
+            })
+        })
+        .collect();
+    let p = &m.params;
+    let v = json!({
+        "robot": robot.name,
+        "joints": robot.joint_names,
+        "collision": {
+            "on": m.is_on(),
+            "influence_distance": p.influence,
+            "security_distance": p.security,
+            "gain": p.gain,
+            "bodies": bodies,
+            "self_pairs": m.body.self_pairs,
+            "obstacles": obstacles,
+            "workspace": m.workspace.as_ref().map(|w| json!({
+                "min": [w.min.x, w.min.y, w.min.z],
+                "max": [w.max.x, w.max.y, w.max.z],
+            })),
+        },
+    });
+    format!("{v:#}")
+}
+
 /// `check`'s collision section: the damper's parameters, the bodies per link with their
 /// source, the self pairs, the obstacles and the workspace.
 pub fn summary(config: &Config) -> String {

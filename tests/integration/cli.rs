@@ -454,3 +454,88 @@ fn replay_plot_and_zenoh_config_refuse_endless_and_oversized_files() {
         assert!(stderr.contains(expect), "{args:?}: {stderr}");
     }
 }
+
+/// `check --json` on a robot file, parsed.
+fn check_json(config: &str) -> serde_json::Value {
+    let out = bin()
+        .args(["--config", config, "check", "--json"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(&out.stdout).expect("check --json prints one JSON document")
+}
+
+/// `check --json` lists every body in its link's own frame, as the file gave it: the UR5e's
+/// `[[collision.bodies]]` entries one for one (link, points, radius; to the bit: nothing
+/// but parsing lies between), and the Panda's URDF cylinder on `panda_link1` as the capsule
+/// on its axis (origin z -0.1915, length 0.283: ends at -0.1915 -+ 0.1415, radius 0.06).
+#[test]
+fn check_json_lists_every_body_in_its_links_frame() {
+    let ur = check_json("config/robots/ur5e.toml");
+    let text = std::fs::read_to_string("config/robots/ur5e.toml").unwrap();
+    let toml: toml::Value = toml::from_str(&text).unwrap();
+    let given = toml["collision"]["bodies"].as_array().unwrap();
+    let bodies = ur["collision"]["bodies"].as_array().unwrap();
+    assert_eq!(bodies.len(), given.len(), "{ur:#}");
+    for (k, (b, g)) in bodies.iter().zip(given).enumerate() {
+        assert_eq!(b["index"], k);
+        assert_eq!(b["link"].as_str(), g["link"].as_str(), "body {k}");
+        assert_eq!(b["source"], "[[collision.bodies]]");
+        let f = |v: &toml::Value| {
+            v.as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_float().unwrap())
+                .collect::<Vec<_>>()
+        };
+        let j = |v: &serde_json::Value| {
+            v.as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_f64().unwrap())
+                .collect::<Vec<_>>()
+        };
+        let (a, bb, r) = if let Some(c) = g.get("capsule") {
+            (f(&c["a"]), f(&c["b"]), c["radius"].as_float().unwrap())
+        } else {
+            let s = &g["sphere"];
+            (f(&s["center"]), f(&s["center"]), s["radius"].as_float().unwrap())
+        };
+        assert_eq!(j(&b["a"]), a, "body {k}");
+        assert_eq!(j(&b["b"]), bb, "body {k}");
+        assert_eq!(b["radius"].as_f64().unwrap(), r, "body {k}");
+        assert_eq!(b["shape"], if a == bb { "sphere" } else { "capsule" });
+    }
+    assert_eq!(ur["robot"], "ur5e");
+    assert_eq!(ur["joints"].as_array().unwrap().len(), 6);
+
+    let panda = check_json("config/robots/panda.toml");
+    let bodies = panda["collision"]["bodies"].as_array().unwrap();
+    let link1: Vec<&serde_json::Value> = bodies.iter().filter(|b| b["link"] == "panda_link1").collect();
+    assert_eq!(link1.len(), 1, "{panda:#}");
+    let b = link1[0];
+    assert_eq!(b["source"], "URDF <collision>");
+    let z = |v: &serde_json::Value| {
+        v.as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect::<Vec<_>>()
+    };
+    let (a, bb) = (z(&b["a"]), z(&b["b"]));
+    // Float rounding of the origin plus half the length only.
+    let near = |p: &[f64], want: [f64; 3]| p.iter().zip(want).all(|(x, w)| (x - w).abs() < 1e-12);
+    assert!(
+        near(&a, [0.0, 0.0, -0.333]) && near(&bb, [0.0, 0.0, -0.05])
+            || near(&bb, [0.0, 0.0, -0.333]) && near(&a, [0.0, 0.0, -0.05]),
+        "{a:?} {bb:?}"
+    );
+    assert_eq!(b["radius"].as_f64().unwrap(), 0.06);
+    // The text summary's count.
+    let out = bin()
+        .args(["--config", "config/robots/panda.toml", "check"])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains(&format!("{} bodies", bodies.len())), "{text}");
+}
