@@ -41,6 +41,19 @@ pub struct DamperParams {
 }
 
 impl DamperParams {
+    /// These parameters with a link's own `(influence, security)` distances, if any.
+    #[inline(always)]
+    pub fn with_distances(&self, d: Option<(f64, f64)>) -> Self {
+        match d {
+            Some((influence, security)) => Self {
+                influence,
+                security,
+                ..*self
+            },
+            None => *self,
+        }
+    }
+
     /// The largest closing speed allowed at distance `d` (m/s, >= 0), after an output
     /// lag of `lag` s, braking at `a` (at most `deceleration`).
     #[inline]
@@ -94,6 +107,10 @@ pub struct BodyModel {
     /// (`in_link[i]` for `bodies[i]`), for `check --json` and other tools that draw or
     /// check the body; the tick uses `bodies`, in the carriers' moving frames.
     pub in_link: Vec<SweptSphere>,
+    /// Per link, its own `(influence, security)` distances (`[[collision.links]]`, each
+    /// resolved against the section's), or `None`: the section's. `distances[l]` for
+    /// `links[l]`; empty when no link has its own.
+    pub distances: Vec<Option<(f64, f64)>>,
     /// Body index pairs `(i, j)`, `i < j`: bodies on links moved by joints at least two
     /// apart, minus the pairs `collision.allowed` lists.
     pub self_pairs: Vec<(u16, u16)>,
@@ -101,6 +118,15 @@ pub struct BodyModel {
     pub allowed: Vec<(String, String)>,
     /// Where each link's bodies came from, for `check`: `(link index, source)`.
     pub sources: Vec<(usize, BodySource)>,
+}
+
+impl BodyModel {
+    /// Body `i`'s link's own `(influence, security)` distances, if it has them.
+    #[inline(always)]
+    pub fn distances_of(&self, i: usize) -> Option<(f64, f64)> {
+        let link = self.bodies.get(i)?.link;
+        self.distances.get(link).copied().flatten()
+    }
 }
 
 /// Where a link's bodies came from.
@@ -152,6 +178,9 @@ pub struct Obstacle {
     pub shape: ObstacleShape,
     /// The damper's parameters for the pairs with this obstacle.
     pub params: DamperParams,
+    /// The obstacle gave its own influence or security distance: those win over a link's
+    /// own (`BodyModel::distances`); otherwise the link's apply to its bodies' pairs.
+    pub own_distances: bool,
 }
 
 /// The tool point's keep-in box (base frame), each face a virtual wall.

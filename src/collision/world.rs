@@ -433,13 +433,28 @@ impl RowMaker<'_> {
 /// each contact oriented from the other body toward the one whose end it is.
 #[inline(always)]
 fn self_pairs(model: &CollisionModel, p: &Placed, rows: &RowMaker, out: &mut Evaluation) {
-    let params = &model.params;
-    for &(i, j) in &model.body.self_pairs {
+    let body = &model.body;
+    let uniform = body.distances.is_empty();
+    for &(i, j) in &body.self_pairs {
         let (i, j) = (i as usize, j as usize);
         if i >= p.n || j >= p.n {
             continue;
         }
         out.pairs_listed += 1;
+        // A link's own distances: the larger of the two bodies' (each the section's when
+        // its link has none), so neither body's is undercut.
+        let own;
+        let params = if uniform {
+            &model.params
+        } else {
+            let d = |k: usize| {
+                body.distances_of(k)
+                    .unwrap_or((model.params.influence, model.params.security))
+            };
+            let ((ia, sa), (ib, sb)) = (d(i), d(j));
+            own = model.params.with_distances(Some((ia.max(ib), sa.max(sb))));
+            &own
+        };
         let ((ci, ri), (cj, rj)) = (p.bound[i], p.bound[j]);
         let reach = params.reach(p.speed[i] + p.speed[j], rows.motion.lag);
         if (ci - cj).norm() - ri - rj >= reach {
@@ -497,7 +512,6 @@ fn beyond(o: &ObstacleShape, ci: &Vector3<f64>, ri: f64, reach: f64) -> bool {
 fn obstacle_pairs(model: &CollisionModel, p: &Placed, rows: &RowMaker, out: &mut Evaluation) {
     let bodies = rows.bodies;
     for (k, o) in model.obstacles.iter().enumerate() {
-        let params = &o.params;
         let query = |body: &SweptSphere| match &o.shape {
             ObstacleShape::Swept(s) => swept_swept(body, s),
             ObstacleShape::HalfSpace { point, normal } => swept_halfspace(body, point, normal),
@@ -510,6 +524,15 @@ fn obstacle_pairs(model: &CollisionModel, p: &Placed, rows: &RowMaker, out: &mut
                 continue;
             }
             out.pairs_listed += 1;
+            // The body's link's own distances, unless the obstacle gave its own.
+            let own;
+            let params = match model.body.distances_of(i) {
+                Some(d) if !o.own_distances => {
+                    own = o.params.with_distances(Some(d));
+                    &own
+                }
+                _ => &o.params,
+            };
             let (ci, ri) = p.bound[i];
             let reach = params.reach(p.speed[i], rows.motion.lag);
             if beyond(&o.shape, &ci, ri, reach) {

@@ -228,6 +228,7 @@ pub(super) fn collision(
         ));
     }
     self_pairs(c, &mut model, &link_index)?;
+    link_distances(c, &mut model, &link_index)?;
     obstacles(c, &mut model)?;
     model.workspace = c.workspace.as_ref().map(workspace).transpose()?;
     let wants_bodies = !model.obstacles.is_empty();
@@ -386,6 +387,37 @@ fn self_pairs(
     Ok(())
 }
 
+/// `[[collision.links]]`: a link's own influence and security distances for its bodies'
+/// pairs, each resolved against the section's and checked as the section's are.
+fn link_distances(
+    c: &RawCollision,
+    model: &mut CollisionModel,
+    link_index: &impl Fn(&str, &str) -> Result<usize, Invalid>,
+) -> Result<(), Invalid> {
+    if c.links.is_empty() {
+        return Ok(());
+    }
+    let mut distances = vec![None; model.body.links.len()];
+    for (k, l) in c.links.iter().enumerate() {
+        let key = format!("collision.links[{k}]");
+        let li = link_index(&format!("{key}.link"), &l.link)?;
+        if distances[li].is_some() {
+            return Err((format!("{key}.link"), format!("{:?} is given twice", l.link)));
+        }
+        if l.influence_distance.is_none() && l.security_distance.is_none() {
+            return Err((
+                key,
+                "give `influence_distance`, `security_distance` or both".into(),
+            ));
+        }
+        let given = [l.influence_distance, l.security_distance, None, None];
+        let p = params(&key, given, &model.params)?;
+        distances[li] = Some((p.influence, p.security));
+    }
+    model.body.distances = distances;
+    Ok(())
+}
+
 fn obstacles(c: &RawCollision, model: &mut CollisionModel) -> Result<(), Invalid> {
     if c.obstacles.len() > MAX_CONFIGURED_OBSTACLES {
         return Err((
@@ -427,7 +459,11 @@ fn obstacles(c: &RawCollision, model: &mut CollisionModel) -> Result<(), Invalid
         };
         let given = [o.influence_distance, o.security_distance, o.gain, o.deceleration];
         let params = params(&key, given, &model.params)?;
-        model.obstacles.push(Obstacle { shape, params });
+        model.obstacles.push(Obstacle {
+            shape,
+            params,
+            own_distances: o.influence_distance.is_some() || o.security_distance.is_some(),
+        });
         model.obstacle_names.push(o.name.clone());
         model.obstacle_dynamic.push(o.dynamic);
     }

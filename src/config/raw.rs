@@ -66,6 +66,19 @@ pub(super) struct RawCollision {
     /// Obstacles and virtual walls, base frame.
     #[serde(default)]
     pub obstacles: Vec<RawObstacle>,
+    /// Links with their own influence and security distances.
+    #[serde(default)]
+    pub links: Vec<RawLinkDistances>,
+}
+
+#[derive(Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawLinkDistances {
+    /// A link on the chain, as in `[[collision.bodies]]`.
+    pub link: String,
+    /// `d_i` and `d_s` (m) for the pairs of this link's bodies (default: the section's).
+    pub influence_distance: Option<f64>,
+    pub security_distance: Option<f64>,
 }
 
 #[derive(Debug, Deserialize, Serialize)]

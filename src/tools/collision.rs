@@ -117,6 +117,13 @@ pub fn summary_json(config: &Config) -> String {
             "gain": p.gain,
             "bodies": bodies,
             "self_pairs": m.body.self_pairs,
+            "links": m.body.links.iter().enumerate().filter_map(|(li, l)| {
+                m.body.distances.get(li).copied().flatten().map(|(i, d)| json!({
+                    "link": l.name,
+                    "influence_distance": i,
+                    "security_distance": d,
+                }))
+            }).collect::<Vec<Value>>(),
             "obstacles": obstacles,
             "workspace": m.workspace.as_ref().map(|w| json!({
                 "min": [w.min.x, w.min.y, w.min.z],
@@ -162,7 +169,11 @@ pub fn summary(config: &Config) -> String {
             .iter()
             .find(|(k, _)| *k == li)
             .map_or("", |(_, src)| src.as_str());
-        let _ = writeln!(s, "  {} ({source}):", l.name);
+        let own = match m.body.distances.get(li).copied().flatten() {
+            Some((i, d)) => format!(", own distances: influence {i} m, security {d} m"),
+            None => String::new(),
+        };
+        let _ = writeln!(s, "  {} ({source}{own}):", l.name);
         for i in bodies {
             let b = &m.body.bodies[i].shape;
             let _ = writeln!(

@@ -105,7 +105,11 @@ fn obstacle_at(rng: &mut Rng, p: &Vector3<f64>, dir: &Vector3<f64>, gap: f64, co
             })
         }
     };
-    Obstacle { shape, params }
+    Obstacle {
+        shape,
+        params,
+        own_distances: false,
+    }
 }
 
 /// Runs `runs` seeded runs of `ticks` ticks each on `config`'s robot.

@@ -484,6 +484,19 @@ fn a_malformed_body_or_obstacle_is_refused_naming_its_key() {
             "[collision.workspace]\nmin = [0.0, 0.0, 0.0]\nmax = [1.0, 0.0, 1.0]\n",
             "collision.workspace",
         ),
+        (
+            "[[collision.links]]\nlink = \"link9\"\ninfluence_distance = 0.05\n",
+            "collision.links[0].link",
+        ),
+        ("[[collision.links]]\nlink = \"link2\"\n", "collision.links[0]"),
+        (
+            "[[collision.links]]\nlink = \"link2\"\nsecurity_distance = 0.2\n",
+            "collision.links[0].security_distance",
+        ),
+        (
+            "[[collision.links]]\nlink = \"link2\"\ninfluence_distance = 0.05\n[[collision.links]]\nlink = \"link2\"\ninfluence_distance = 0.06\n",
+            "collision.links[1].link",
+        ),
     ] {
         let e =
             Config::from_toml(&format!("{base}\n{extra}"), "x.toml", &Default::default()).expect_err(extra);
@@ -589,5 +602,70 @@ fn a_new_obstacle_table_replaces_the_configured_one_within_its_capacity() {
     assert_eq!(
         Servo::new(&bodiless).set_obstacles(&[o]),
         Err(SetObstaclesError::NoBody)
+    );
+}
+
+/// A link's own distances (`[[collision.links]]`) apply to its bodies' pairs with the cell:
+/// the Panda's hand 7 cm above a half-space is within the section's influence distance
+/// (10 cm: a row), not within the hand's own 5 cm (no row); an obstacle that gives its
+/// own influence distance keeps it (a row again); and the hand's own security distance
+/// of 7.5 cm, which the hand is inside, allows no approach at all (the row's bound is 0,
+/// where the section's 2 cm allows some).
+#[test]
+fn a_links_own_distances_apply_to_its_bodies_unless_the_obstacle_gives_its_own() {
+    let q = *panda_edited(|t| t).sim_initial();
+    let z = hand_bottom(&panda_edited(|t| t), &q) - 0.07;
+    let wall = |own: &str| {
+        format!(
+            "[[collision.obstacles]]\nname = \"floor\"\nhalfspace = {{ point = [0.0, 0.0, {z}], normal = [0.0, 0.0, 1.0] }}\n{own}"
+        )
+    };
+    let hand = |keys: &str| format!("[[collision.links]]\nlink = \"panda_hand\"\n{keys}");
+    // The rows on the floor from the hand's bodies, at q.
+    let hand_rows = |extra: String| {
+        let config = panda_edited(|t| format!("{t}\n{extra}"));
+        let m = config.collision();
+        let mut eval = servoloop::collision::Evaluation::default();
+        servoloop::collision::evaluate(m, &config.robot().chain, &q, &mut eval);
+        eval.rows()
+            .iter()
+            .filter(|r| match r.pair {
+                servoloop::collision::PairRef::Obstacle(b, _) => {
+                    m.body.links[m.body.bodies[b as usize].link].name == "panda_hand"
+                }
+                _ => false,
+            })
+            .map(|r| (r.distance, r.b))
+            .collect::<Vec<_>>()
+    };
+    let plain = hand_rows(wall(""));
+    assert!(
+        !plain.is_empty(),
+        "the hand at 7 cm is within the section's 10 cm"
+    );
+    let nearest = plain.iter().map(|r| r.0).fold(f64::INFINITY, f64::min);
+    assert!(
+        (nearest - 0.07).abs() < 1e-9,
+        "the hand's nearest body at {nearest} m"
+    );
+    assert!(
+        plain.iter().all(|r| r.1 < 0.0),
+        "outside d_s some approach is allowed: {plain:?}"
+    );
+    assert!(hand_rows(format!("{}{}", wall(""), hand("influence_distance = 0.05\n"))).is_empty());
+    let own = hand_rows(format!(
+        "{}{}",
+        wall("influence_distance = 0.1\n"),
+        hand("influence_distance = 0.05\n")
+    ));
+    assert_eq!(own.len(), plain.len(), "the obstacle's own distance wins");
+    let inside = hand_rows(format!("{}{}", wall(""), hand("security_distance = 0.075\n")));
+    let nearest_row = inside
+        .iter()
+        .find(|r| (r.0 - nearest).abs() < 1e-12)
+        .expect("a row at the nearest body");
+    assert!(
+        nearest_row.1 >= 0.0,
+        "inside its own d_s the hand may not approach: {inside:?}"
     );
 }

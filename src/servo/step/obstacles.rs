@@ -157,7 +157,11 @@ pub fn entry_obstacle(e: &ObstacleEntry, defaults: &DamperParams) -> Result<Opti
     };
     match e.enabled {
         0 => Ok(None),
-        1 => Ok(Some(Obstacle { shape, params })),
+        1 => Ok(Some(Obstacle {
+            shape,
+            params,
+            own_distances: !(i == 0.0 && s == 0.0),
+        })),
         _ => Err(RejectReason::BadShape),
     }
 }
