@@ -80,9 +80,10 @@ def triggered(prefix):
 # periods after the daemon's previous tick (its answer's stamp, CLOCK_MONOTONIC like
 # time.monotonic); and a tick takes more than one step only when the daemon measures a
 # controller slower than its rate: the median of a block of 16 intervals at 1.85 periods or
-# more. So a case during which any 16 intervals in a row (those of the ramp and the 16
-# before it) had a median of SLOW or more (a sender the machine held up for a while) may
-# not be one step per answer, and is run again. One late interval alone changes nothing.
+# more, in force until the next block. So a case during which any 16 intervals in a row
+# (those of the ramp and the 32 before it) had a median of SLOW or more (a sender the
+# machine held up for a while) may not be one step per answer, and is run again. One late
+# interval alone changes nothing.
 PAUSE = 1.1 * DT
 SLOW = 1.7 * DT
 RETRIES = 50
@@ -92,8 +93,12 @@ _last_stamp = [None]
 
 
 def slow_lately():
-    """The median of the last 16 intervals between answers reached SLOW."""
-    return len(_intervals) >= 16 and float(np.median(_intervals[-16:])) >= SLOW
+    """Some 16 intervals in a row among the last 32 between answers had a median of SLOW
+    or more: the daemon's steps per sample come from its last full block of 16, which lies
+    within the last 32 intervals."""
+    return any(
+        float(np.median(_intervals[k : k + 16])) >= SLOW for k in range(0, len(_intervals) - 15)
+    )
 
 
 def tick(client, jog):
