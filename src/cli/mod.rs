@@ -258,3 +258,17 @@ impl RunArgs {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A build without a feature names the command and the cargo line that adds it (what
+    /// `bridge` prints in a build without `zenoh`, which exits 2 as every usage error).
+    #[test]
+    fn a_command_not_built_says_how_to_build_it() {
+        let e = UsageError::not_built("bridge", "zenoh").to_string();
+        assert!(e.starts_with("bridge: "), "{e}");
+        assert!(e.contains("cargo build --release --features zenoh"), "{e}");
+    }
+}

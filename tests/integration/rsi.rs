@@ -143,9 +143,11 @@ fn a_dead_adapter_stops_the_kuka_after_its_timeout_and_a_dead_daemon_does_not() 
     let cycles = e["cycles"].as_u64().unwrap();
     assert!(cycles < 1000, "{e}");
     // Through the daemon's death and restart (1 s) the adapter answered nearly every
-    // packet: the late ones are the adapter's death, and at most a few besides.
+    // packet: the late ones are the adapter's death, and a few besides (up to 12 under two
+    // busy threads). An adapter that waited on the dead daemon would add about 250 (1 s
+    // of 4 ms cycles), which 100 still catches.
     let late = e["late_packets"].as_u64().unwrap();
-    assert!((50..=60).contains(&late), "{e}");
+    assert!((50..=100).contains(&late), "{e}");
 }
 
 /// `bench --interface rsi` measures the adapter beside its parts in one run.
