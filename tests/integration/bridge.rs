@@ -463,28 +463,21 @@ fn one_bridge_serves_two_robots_each_under_its_own_key() {
     }
     // Half a second more of both streams.
     rates_b.lock().unwrap().clear();
-    let a_from = rates_a.lock().unwrap().len();
     let until = Instant::now() + Duration::from_millis(500);
     while Instant::now() < until {
         seq += 1;
         remote.send("arm_a", "jog_command", &jog(seq), Duration::ZERO);
         std::thread::sleep(Duration::from_millis(10));
     }
-    // arm_a tracks the jog over the half second: at most 0.1 rad/s on joint 1 throughout,
-    // and at 0.1 in a quarter of its rates or more (all of them when the commands come on
-    // time: a command this test sends more than the command timeout, 0.1 s, late, as two
-    // busy threads can make it, lets arm_a ramp down and back, about 0.2 s of rates).
-    let a = rates_a.lock().unwrap();
-    let window: Vec<f64> = a.iter().skip(a_from).map(|r| r.velocity[0]).collect();
-    assert!(window.len() > 100, "{} rates of arm_a in 0.5 s", window.len());
-    assert!(window.iter().all(|v| (0.0..=0.1).contains(v)), "{window:?}");
-    let at_speed = window.iter().filter(|v| **v == 0.1).count();
     assert!(
-        4 * at_speed >= window.len(),
-        "{at_speed} of {} rates of arm_a at 0.1 rad/s",
-        window.len()
+        rates_a
+            .lock()
+            .unwrap()
+            .iter()
+            .rev()
+            .take(100)
+            .all(|r| r.velocity[0] == 0.1)
     );
-    drop(a);
     let b = rates_b.lock().unwrap();
     assert!(b.len() > 100, "{} rates of arm_b in 0.5 s", b.len());
     assert!(
