@@ -426,7 +426,7 @@ fn a_controller_faster_than_the_rate_cannot_speed_up_the_limits() {
     let config = crate::common::irb1400();
     let limits = &config.robot().limits;
     let period_ns = 1_000_000u64; // the default 1 kHz
-    let answers = twist_answers(&mut c, Duration::from_millis(800));
+    let answers = twist_answers(&mut c, Duration::from_millis(800), 0, Duration::ZERO);
     let span_s = (answers.last().unwrap().0 - answers[0].0) as f64 * 1e-9;
     let rate = answers.len() as f64 / span_s;
     if rate < 3000.0 {
@@ -496,17 +496,27 @@ fn a_controller_faster_than_the_rate_cannot_speed_up_the_limits() {
     }
 }
 
-/// A controller pushing a 0.3 m/s base twist (refreshed every 10 ms) for `run`, one joint
-/// state as soon as the previous one is answered; the (stamp, rates) of every answer that
-/// named its sample.
-fn twist_answers(c: &mut crate::common::ipc::Client, run: Duration) -> Vec<(u64, [f64; 8])> {
+/// A controller pushing a 0.3 m/s base twist (refreshed every 10 ms, from `quiet` on) for
+/// `run`, one joint state every `cycle_ns` (0: as soon as the previous one is answered);
+/// the (stamp, rates) of every answer that named its sample.
+fn twist_answers(
+    c: &mut crate::common::ipc::Client,
+    run: Duration,
+    cycle_ns: u64,
+    quiet: Duration,
+) -> Vec<(u64, [f64; 8])> {
     let mut wait = c.ports.answer_wait(Duration::from_micros(200)).unwrap();
     let notifier = c.ports.joint_state_notifier().unwrap();
+    let mut ticker = (cycle_ns > 0)
+        .then(|| servoloop::sys::clock::Ticker::new(cycle_ns, servoloop::sys::clock::monotonic_ns()));
     let mut answers = Vec::new();
     let start = Instant::now();
     let mut last_command = Instant::now() - Duration::from_secs(1);
     while start.elapsed() < run {
-        if last_command.elapsed() > Duration::from_millis(10) {
+        if let Some(t) = ticker.as_mut() {
+            t.wait();
+        }
+        if start.elapsed() >= quiet && last_command.elapsed() > Duration::from_millis(10) {
             c.publish_base_twist([0.3, 0.0, 0.0, 0.0, 0.0, 0.0]);
             last_command = Instant::now();
         }
@@ -535,31 +545,14 @@ fn a_controller_slower_than_the_rate_ramps_as_configured() {
     let limits = &config.robot().limits;
     let dof = config.robot().dof();
     let t = 1e-3; // the default 1 kHz
-    let cycle_ns = 4_000_000u64;
-    let mut wait = c.ports.answer_wait(Duration::from_micros(200)).unwrap();
-    let notifier = c.ports.joint_state_notifier().unwrap();
-    let mut ticker = servoloop::sys::clock::Ticker::new(cycle_ns, servoloop::sys::clock::monotonic_ns());
-    let mut answers: Vec<(u64, [f64; 8])> = Vec::new();
-    let start = Instant::now();
-    let mut last_command = Instant::now() - Duration::from_secs(1);
-    while start.elapsed() < Duration::from_millis(700) {
-        ticker.wait();
-        // As a real controller's, the samples flow before the operator commands: the
-        // daemon measures the cycle on them (16 samples).
-        if start.elapsed() > Duration::from_millis(100) && last_command.elapsed() > Duration::from_millis(10)
-        {
-            c.publish_base_twist([0.3, 0.0, 0.0, 0.0, 0.0, 0.0]);
-            last_command = Instant::now();
-        }
-        c.publish_joint_state();
-        notifier.notify().unwrap();
-        let want = c.js_seq;
-        if let Some(r) = wait.wait_for(want, Duration::from_millis(50))
-            && r.joint_state_seq == want
-        {
-            answers.push((r.stamp_ns, r.velocity));
-        }
-    }
+    // As a real controller's, the samples flow before the operator commands: the daemon
+    // measures the cycle on them (16 samples, 64 ms).
+    let answers = twist_answers(
+        &mut c,
+        Duration::from_millis(700),
+        4_000_000,
+        Duration::from_millis(100),
+    );
     assert!(answers.len() > 100, "{} answers", answers.len());
     // The peak over consecutive answers of |dv| / (amax dt), dt between their stamps.
     let mut peak: f64 = 0.0;
