@@ -3,8 +3,7 @@
 # 1. cargo test over every target, with the `zenoh`, `egm` and `rsi` features (unit, property,
 #    integration tests with real daemon processes on isolated iceoryx2 prefixes, the Zenoh
 #    bridge's and the EGM adapter's on 127.0.0.1; benches and examples are built and
-#    smoke-run). .ci/run checks the default build (without them) apart: clippy, and the
-#    run with the `portable-lanes` feature.
+#    smoke-run). .ci/run checks the default build (without them) apart, with clippy.
 # 2. The Python client's suite (pytest) against the real daemon, in a virtual environment
 #    this script creates and fills from PyPI: the client itself with its `test` extra
 #    (clients/python/pyproject.toml, the one list of its dependencies); then mypy --strict
