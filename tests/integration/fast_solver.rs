@@ -30,8 +30,15 @@ pub(crate) struct Compare {
     pub tiers: [u64; 3],
 }
 
+/// The IRB 1400's configuration, parsed once: each comparison is microseconds, a parse
+/// is more.
+fn irb1400() -> &'static servoloop::config::Config {
+    static C: std::sync::OnceLock<servoloop::config::Config> = std::sync::OnceLock::new();
+    C.get_or_init(crate::common::irb1400)
+}
+
 fn compare(f: &mut FastSolver, q: &JointVec, v: &Twist, cmp: &mut Compare) {
-    let c = crate::common::irb1400();
+    let c = irb1400();
     let d = c.servo().damping;
     let j_dh = c.robot().chain.jacobian(q);
     let j_cf = pad(&c.robot().closed_form.unwrap().jacobian(q));

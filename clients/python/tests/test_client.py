@@ -1,6 +1,7 @@
 """The Python client against a real `servoloop run` daemon on its own iceoryx2 prefix."""
 
 import ctypes
+import functools
 import importlib.metadata
 import json
 import math
@@ -20,13 +21,18 @@ from conftest import ROOT, servoloop_bin, start, stop
 HOME = [0.3, 0.2, -0.3, 0.4, 0.9, 0.2]
 
 
+@functools.cache
+def irb1400_dh():
+    """The DH rows of config/irb1400.toml, read once."""
+    return tomllib.loads((ROOT / "config" / "irb1400.toml").read_text())["joints"]
+
+
 def dh_jacobian(q):
     """Geometric Jacobian of the tool point from the DH table in config/irb1400.toml, written
     independently of the Rust code: T_i = Rz(q + offset) Tz(d) Tx(a) Rx(alpha)."""
-    cfg = tomllib.loads((ROOT / "config" / "irb1400.toml").read_text())
     T = np.eye(4)
     origins, axes = [T[:3, 3].copy()], [T[:3, 2].copy()]
-    for qi, j in zip(q, cfg["joints"]):
+    for qi, j in zip(q, irb1400_dh()):
         th, a, al, d = qi + j["theta_offset"], j["a"], j["alpha"], j["d"]
         A = np.array([
             [math.cos(th), -math.sin(th) * math.cos(al), math.sin(th) * math.sin(al), a * math.cos(th)],

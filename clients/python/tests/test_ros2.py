@@ -5,6 +5,7 @@ its attachment, its liveliness tokens), driving a real daemon and simulator thro
 bridge. No ROS installation is needed; scripts/ros2-interop.sh is the check against a
 real ROS 2 Jazzy with rmw_zenoh."""
 
+import bisect
 import json
 import math
 import os
@@ -364,21 +365,25 @@ def test_a_ros_2_twist_moves_the_simulated_arm_through_the_bridge_and_stops_with
         # wrong solve (a joint's sign or order, a frame) is off by O(1) against every one.
         F = "std_msgs/msg/Float64MultiArray"
         JS = "sensor_msgs/msg/JointState"
+        # Each state decoded once, its Jacobian once: every rates sample is paired with the
+        # states of the 50 ms before it by time alone.
+        decoded = []
+        for t_s, p, _ in states:
+            js = store.deserialize_cdr(p, JS)
+            assert list(js.name) == JOINTS
+            decoded.append((t_s, dh_jacobian(np.array(js.position))))
+        decoded.sort(key=lambda d: d[0])
+        times = [t_s for t_s, _ in decoded]
         checked = 0
         for t_r, payload, _ in rates:
             if not (t0 + 1.0 < t_r < t_stop - 0.05):
                 continue
-            before = [st for st in states if t_r - 0.05 <= st[0] <= t_r]
+            lo, hi = bisect.bisect_left(times, t_r - 0.05), bisect.bisect_right(times, t_r)
+            before = [jac for _, jac in decoded[lo:hi]]
             if not before:
                 continue
             qdot = np.array(store.deserialize_cdr(payload, F).data)
-            residuals = []
-            for st in before:
-                js = store.deserialize_cdr(st[1], JS)
-                assert list(js.name) == JOINTS
-                jq = dh_jacobian(np.array(js.position)) @ qdot
-                residuals.append(np.linalg.norm(jq - np.array(v)) / np.linalg.norm(v))
-            residual = min(residuals)
+            residual = min(np.linalg.norm(jac @ qdot - np.array(v)) / np.linalg.norm(v) for jac in before)
             assert residual < 1e-3, residual
             checked += 1
         assert checked > 300, checked
