@@ -18,23 +18,42 @@ log=$(mktemp)
 trap 'rm -f "$log"' EXIT
 status=0
 
+# The Python suite's environment, filled from PyPI while cargo builds the dependencies:
+# downloading and unpacking ~250 MB is mostly waiting, the build is CPU (on a cold
+# machine this hides the install's minutes behind the build's). It is waited for before
+# any test runs, so no test shares the machine with it.
+venv=target/pyvenv
+piplog=$(mktemp)
+trap 'rm -f "$log" "$piplog"' EXIT
+mkdir -p target
+(
+  if [ ! -x "$venv/bin/python" ]; then
+    python3 -m venv "$venv"
+  fi
+  "$venv/bin/pip" install --quiet --disable-pip-version-check "./clients/python[test]"
+) >"$piplog" 2>&1 &
+pip_pid=$!
+
 # The bridge's tests run examples/remote_teleop as a remote sender process: built first, as
 # a plain binary (cargo test builds examples as test harnesses under hashed names).
 cargo build --release --quiet --features zenoh,egm,rsi --examples
+pip_ok=1
+wait "$pip_pid" || pip_ok=0
 cargo test --release --all-targets --features zenoh,egm,rsi 2>&1 | tee "$log" || status=$?
 passed=$( (grep -Eo 'test result: [a-zA-Z]+\. [0-9]+ passed' "$log" || true) | grep -Eo '[0-9]+ passed' | awk '{s+=$1} END {print s+0}')
 failed=$( (grep -Eo '[0-9]+ failed;' "$log" || true) | (grep -Eo '[0-9]+' || true) | awk '{s+=$1} END {print s+0}')
 
-venv=target/pyvenv
-if [ ! -x "$venv/bin/python" ]; then
-  python3 -m venv "$venv"
+if [ "$pip_ok" -eq 0 ]; then
+  cat "$piplog" >&2
+  echo "the Python suite's environment could not be installed (above)" >&2
+  exit 1
 fi
-"$venv/bin/pip" install --quiet --disable-pip-version-check "./clients/python[test]"
+cat "$piplog"
 # The binary the Python suite runs: with the bridge and EGM (tests/test_bridge.py,
 # tests/test_ros2.py, tests/test_egm.py).
 cargo build --release --quiet --features zenoh,egm,rsi
 pylog=$(mktemp)
-trap 'rm -f "$log" "$pylog"' EXIT
+trap 'rm -f "$log" "$piplog" "$pylog"' EXIT
 PYTHONPATH=clients/python SERVOLOOP_BIN="$PWD/target/release/servoloop" \
   "$venv/bin/python" -m pytest -q clients/python/tests 2>&1 | tee "$pylog" || status=$?
 py_passed=$( (grep -Eo '[0-9]+ passed' "$pylog" || true) | tail -1 | grep -Eo '[0-9]+' || echo 0)
