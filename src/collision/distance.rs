@@ -161,6 +161,39 @@ pub fn swept_box(body: &SweptSphere, obstacle: &OrientedBox) -> Contact {
     let (a, b) = (rt * (body.a - obstacle.center), rt * (body.b - obstacle.center));
     let h = obstacle.half;
     let d = b - a;
+    let (best_t, best) = outside_minimum(&a, &d, &h);
+    if best > 0.0 {
+        let x = a + d * best_t;
+        let clamped = Vector3::from_fn(|k, _| x[k].clamp(-h[k], h[k]));
+        let on_body = obstacle.center + obstacle.rotation * x;
+        let on_other = obstacle.center + obstacle.rotation * clamped;
+        let (normal, dist) = unit_or_fallback(&(on_body - on_other));
+        return Contact {
+            distance: dist - body.radius,
+            normal,
+            on_body,
+            on_other,
+        };
+    }
+    let (best_t, depth, k) = inside_minimum(&a, &d, &h);
+    let x = a + d * best_t;
+    let sign = if x[k] < 0.0 { -1.0 } else { 1.0 };
+    let mut face = x;
+    face[k] = sign * h[k];
+    let normal = obstacle.rotation * (Vector3::from_fn(|i, _| if i == k { sign } else { 0.0 }));
+    Contact {
+        distance: depth - body.radius,
+        normal,
+        on_body: obstacle.center + obstacle.rotation * x,
+        on_other: obstacle.center + obstacle.rotation * face,
+    }
+}
+
+/// The least squared distance from the segment `a + t d`, `t` in [0, 1], to the box
+/// `|x_k| <= h_k` (box frame), and its `t`: the quadratic of each piece between face-plane
+/// crossings minimised in closed form. Inlined: it is the hot half of `swept_box`.
+#[inline(always)]
+fn outside_minimum(a: &Vector3<f64>, d: &Vector3<f64>, h: &Vector3<f64>) -> (f64, f64) {
     // Breakpoints: 0, 1 and every crossing of a face plane inside (0, 1).
     let mut bp = [0.0f64; 8];
     let mut n = 0;
@@ -203,27 +236,22 @@ pub fn swept_box(body: &SweptSphere, obstacle: &OrientedBox) -> Contact {
             lo
         };
         for t in [t, lo, hi] {
-            let v = box_sq_distance(&(a + d * t), &h);
+            let v = box_sq_distance(&(a + d * t), h);
             if v < best {
                 best = v;
                 best_t = t;
             }
         }
     }
-    if best > 0.0 {
-        let x = a + d * best_t;
-        let clamped = Vector3::from_fn(|k, _| x[k].clamp(-h[k], h[k]));
-        let on_body = obstacle.center + obstacle.rotation * x;
-        let on_other = obstacle.center + obstacle.rotation * clamped;
-        let (normal, dist) = unit_or_fallback(&(on_body - on_other));
-        return Contact {
-            distance: dist - body.radius,
-            normal,
-            on_body,
-            on_other,
-        };
-    }
-    // Inside: the minimum of max_k(|x_k(t)| - h_k) over the candidate vertices.
+    (best_t, best)
+}
+
+/// For a segment that enters the box: the least signed distance `max_k(|x_k(t)| - h_k)`
+/// over `t` in [0, 1], its `t` and the axis `k` of the face it is measured to. The
+/// function is convex and piecewise linear, so the minimum is at an end, a kink
+/// (`x_k = 0`) or a crossing of two pieces.
+#[inline(always)]
+fn inside_minimum(a: &Vector3<f64>, d: &Vector3<f64>, h: &Vector3<f64>) -> (f64, f64, usize) {
     let sd = |t: f64| -> (f64, usize) {
         let x = a + d * t;
         let mut m = (f64::NEG_INFINITY, 0);
@@ -260,18 +288,7 @@ pub fn swept_box(body: &SweptSphere, obstacle: &OrientedBox) -> Contact {
             }
         }
     }
-    let x = a + d * best_t;
-    let k = best.1;
-    let sign = if x[k] < 0.0 { -1.0 } else { 1.0 };
-    let mut face = x;
-    face[k] = sign * h[k];
-    let normal = obstacle.rotation * (Vector3::from_fn(|i, _| if i == k { sign } else { 0.0 }));
-    Contact {
-        distance: best.0 - body.radius,
-        normal,
-        on_body: obstacle.center + obstacle.rotation * x,
-        on_other: obstacle.center + obstacle.rotation * face,
-    }
+    (best_t, best.0, best.1)
 }
 
 #[cfg(test)]
