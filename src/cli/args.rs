@@ -49,6 +49,10 @@ pub struct Cli {
     /// With --urdf: the chain's last link (default: the unique leaf below the base).
     #[arg(long, global = true, value_name = "LINK", requires = "urdf")]
     pub tip_link: Option<String>,
+    /// A folder holding the packages a URDF's `package://` meshes name (repeatable;
+    /// searched before the URDF's own folder and its parents).
+    #[arg(long, global = true, value_name = "DIR")]
+    pub mesh_path: Vec<PathBuf>,
     #[command(subcommand)]
     pub command: Command,
 }
@@ -61,6 +65,7 @@ impl Cli {
             urdf: self.urdf.clone(),
             base_link: self.base_link.clone(),
             tip_link: self.tip_link.clone(),
+            mesh_path: self.mesh_path.clone(),
         }
     }
 }
@@ -534,6 +539,10 @@ pub struct CollisionArgs {
     /// in `collision.allowed` (always in contact, or near at the simulator's start pose).
     #[arg(long)]
     pub suggest: bool,
+    /// Print the capsules fitted to the URDF's collision meshes (each link whose
+    /// `<collision>` is only meshes) as `[[collision.bodies]]` TOML to keep.
+    #[arg(long, conflicts_with_all = ["suggest", "query"])]
+    pub fit: bool,
     /// How many configurations `--suggest` samples.
     #[arg(long, value_name = "N", default_value_t = 10_000, value_parser = clap::value_parser!(u64).range(1..=10_000_000))]
     pub samples: u64,

@@ -118,6 +118,9 @@ pub struct BodyModel {
     pub allowed: Vec<(String, String)>,
     /// Where each link's bodies came from, for `check`: `(link index, source)`.
     pub sources: Vec<(usize, BodySource)>,
+    /// For each link whose bodies were fitted to its meshes: `(link index, the fit's
+    /// report)` (which meshes, how many capsules, the excess over the mesh).
+    pub fit_notes: Vec<(usize, String)>,
 }
 
 impl BodyModel {
@@ -136,6 +139,9 @@ pub enum BodySource {
     Urdf,
     /// `[[collision.bodies]]` in the TOML (which replace the URDF's for that link).
     Toml,
+    /// Capsules fitted to the link's collision meshes (at load, or kept in the TOML from
+    /// `collision --fit`).
+    Fitted,
 }
 
 impl BodySource {
@@ -143,6 +149,7 @@ impl BodySource {
         match self {
             BodySource::Urdf => "URDF <collision>",
             BodySource::Toml => "[[collision.bodies]]",
+            BodySource::Fitted => "fitted to the URDF's <collision> meshes",
         }
     }
 }

@@ -206,7 +206,14 @@ pub(super) fn collision(
         body.in_link.push(shape);
         if !toml_links.contains(&li) {
             toml_links.push(li);
-            body.sources.push((li, BodySource::Toml));
+            let source = match &b.fitted {
+                Some(note) => {
+                    body.fit_notes.push((li, note.clone()));
+                    BodySource::Fitted
+                }
+                None => BodySource::Toml,
+            };
+            body.sources.push((li, source));
         }
     }
     // The URDF's, for the links the TOML leaves alone.

@@ -3,8 +3,9 @@
 //! and the whole validated into a [`Config`]; every error names the file, the key and
 //! the reason.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
+use super::mesh_fit::{ReadMesh, fit_mesh_links};
 use super::{
     Config, ConfigError, ConfigSource, DEFAULT_CONFIG_NAME, DEFAULT_CONFIG_TOML, Overrides, RecordedConfig,
     URDF_DEFAULTS_TOML, URDF_NAME_PLACEHOLDER, raw, urdf, validate,
@@ -77,7 +78,12 @@ impl Config {
                 })?;
                 let dir = p.parent().unwrap_or(Path::new(""));
                 let raw = parse_raw(&text, &name)?;
-                finish(raw, &name, dir, overrides, false, &read_urdf)
+                let files = Files {
+                    read_urdf: &read_urdf,
+                    read_mesh: &read_mesh,
+                    mesh_path: source.mesh_path.clone(),
+                };
+                finish(raw, &name, dir, overrides, false, &files)
             }
             (None, Some(u)) => {
                 let name = format!("<--urdf {} with config/urdf_defaults.toml>", u.display());
@@ -85,7 +91,12 @@ impl Config {
                 raw.robot.urdf = Some(u.display().to_string());
                 raw.robot.base_link = source.base_link.clone();
                 raw.robot.tip_link = source.tip_link.clone();
-                finish(raw, &name, Path::new(""), overrides, true, &read_urdf)
+                let files = Files {
+                    read_urdf: &read_urdf,
+                    read_mesh: &read_mesh,
+                    mesh_path: source.mesh_path.clone(),
+                };
+                finish(raw, &name, Path::new(""), overrides, true, &files)
             }
         }
     }
@@ -99,7 +110,12 @@ impl Config {
     /// TOML text named `file`; a `[robot] urdf` path is relative to the current directory.
     pub fn from_toml(text: &str, file: &str, overrides: &Overrides) -> Result<Self, ConfigError> {
         let raw = parse_raw(text, file)?;
-        finish(raw, file, Path::new(""), overrides, false, &read_urdf)
+        let files = Files {
+            read_urdf: &read_urdf,
+            read_mesh: &read_mesh,
+            mesh_path: Vec::new(),
+        };
+        finish(raw, file, Path::new(""), overrides, false, &files)
     }
 
     /// The configuration a recording stored ([`Config::recorded`]): the file schema after
@@ -121,13 +137,34 @@ impl Config {
             }
             Some(u) => Ok(u.clone()),
         };
+        // A recording holds the bodies fitted to meshes as [[collision.bodies]], so no
+        // mesh is read again.
+        let no_mesh = |_: &Path| Err("a recording holds no mesh".to_string());
+        let files = Files {
+            read_urdf: &stored,
+            read_mesh: &no_mesh,
+            mesh_path: Vec::new(),
+        };
         // The stored URDF is named as inside the recording: "REC (recorded configuration)/X.urdf".
-        finish(raw, file, Path::new(file), &Overrides::default(), false, &stored)
+        finish(raw, file, Path::new(file), &Overrides::default(), false, &files)
     }
 }
 
 fn read_urdf(path: &Path) -> Result<String, String> {
     read_bounded(path, MAX_URDF_BYTES)
+}
+
+fn read_mesh(path: &Path) -> Result<Vec<crate::collision::fit::Triangle>, String> {
+    super::mesh::read(path)
+}
+
+/// The files a configuration names, and how they are read (from disk at load, from the
+/// recording at replay).
+struct Files<'a> {
+    read_urdf: &'a dyn Fn(&Path) -> Result<String, String>,
+    read_mesh: ReadMesh<'a>,
+    /// `--mesh-path`: folders searched for `package://` meshes before `robot.mesh_path`.
+    mesh_path: Vec<PathBuf>,
 }
 
 fn parse_raw(text: &str, file: &str) -> Result<raw::RawConfig, ConfigError> {
@@ -156,7 +193,7 @@ fn finish(
     dir: &Path,
     overrides: &Overrides,
     name_from_urdf: bool,
-    read_urdf: &dyn Fn(&Path) -> Result<String, String>,
+    files: &Files,
 ) -> Result<Config, ConfigError> {
     let err = |key: &str, reason: String| ConfigError {
         file: file.to_string(),
@@ -164,7 +201,7 @@ fn finish(
         reason,
     };
     let applied = overrides.apply(&mut raw);
-    let urdf = match &raw.robot.urdf {
+    let urdf = match raw.robot.urdf.clone() {
         None => None,
         Some(rel) => {
             if !raw.joints.is_empty() {
@@ -173,9 +210,9 @@ fn finish(
                     "a DH table and robot.urdf both describe the kinematics: keep one".into(),
                 ));
             }
-            let path = dir.join(rel);
+            let path = dir.join(&rel);
             let shown = path.display().to_string();
-            let text = read_urdf(&path).map_err(|e| ConfigError {
+            let text = (files.read_urdf)(&path).map_err(|e| ConfigError {
                 file: shown.clone(),
                 key: "(file)".into(),
                 reason: format!("the URDF (robot.urdf = {rel:?}): {e}"),
@@ -193,6 +230,9 @@ fn finish(
             if name_from_urdf && overrides.robot_name.is_none() && raw.robot.name == URDF_NAME_PLACEHOLDER {
                 raw.robot.name = service_name(&chain.robot_name);
             }
+            let mut search = files.mesh_path.clone();
+            search.extend(raw.robot.mesh_path.iter().map(|m| dir.join(m)));
+            fit_mesh_links(&mut raw, &chain, &path, &search, files.read_mesh)?;
             Some((shown, chain, text))
         }
     };

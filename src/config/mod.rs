@@ -12,6 +12,9 @@
 mod adapters;
 mod collision;
 mod load;
+pub mod mesh;
+mod mesh_dae;
+pub mod mesh_fit;
 pub mod ranges;
 mod raw;
 mod robot;
@@ -56,6 +59,8 @@ pub struct ConfigSource {
     /// `--base-link`, `--tip-link` (with `--urdf`).
     pub base_link: Option<String>,
     pub tip_link: Option<String>,
+    /// `--mesh-path`: folders holding the packages a URDF's `package://` meshes name.
+    pub mesh_path: Vec<PathBuf>,
 }
 
 impl ConfigSource {

@@ -96,6 +96,10 @@ pub(super) struct RawBody {
     /// Exactly one of `capsule` and `sphere`, in the link's frame (m).
     pub capsule: Option<RawCapsule>,
     pub sphere: Option<RawSphere>,
+    /// Set by the mesh fit (`collision --fit` prints it): the meshes this body encloses
+    /// and how tightly, for `check` to report.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fitted: Option<String>,
 }
 
 #[derive(Debug, Deserialize, Serialize)]
@@ -250,6 +254,10 @@ pub(super) struct RawRobot {
     /// below the base.
     #[serde(default)]
     pub tip_link: Option<String>,
+    /// Folders that hold the packages a `package://` mesh names (relative to this TOML
+    /// file), searched before the URDF's own folder and its parents.
+    #[serde(default)]
+    pub mesh_path: Vec<String>,
 }
 
 /// Limits of one URDF joint that replace or complete the URDF's `<limit>`; every key is

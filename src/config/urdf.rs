@@ -101,8 +101,10 @@ pub enum UrdfGeometry {
     Box {
         size: [f64; 3],
     },
+    /// A mesh file (`package://`, `file://` or relative), its vertices scaled by `scale`.
     Mesh {
         filename: String,
+        scale: [f64; 3],
     },
 }
 
@@ -119,8 +121,9 @@ impl UrdfGeometry {
                 length: *length,
             },
             urdf_rs::Geometry::Box { size } => Self::Box { size: size.0 },
-            urdf_rs::Geometry::Mesh { filename, .. } => Self::Mesh {
+            urdf_rs::Geometry::Mesh { filename, scale } => Self::Mesh {
                 filename: filename.clone(),
+                scale: scale.as_ref().map_or([1.0; 3], |s| s.0),
             },
         }
     }

@@ -55,9 +55,36 @@ pub fn command(
         )
     } else if a.suggest {
         suggest(config, a.samples as usize, a.seed)
+    } else if a.fit {
+        fit_toml(config)
     } else {
         summary(config)
     }
+}
+
+/// `servoloop collision --fit`: the bodies fitted to the URDF's meshes at load, as
+/// `[[collision.bodies]]` TOML to keep in a configuration (each link's fit in a comment
+/// and in its `fitted` key).
+pub fn fit_toml(config: &Config) -> String {
+    let b = &config.collision().body;
+    use crate::config::mesh_fit::FittedBody;
+    let fitted: Vec<FittedBody> = b
+        .bodies
+        .iter()
+        .zip(&b.in_link)
+        .filter_map(|(body, s)| {
+            let (_, note) = b.fit_notes.iter().find(|(k, _)| *k == body.link)?;
+            Some(FittedBody {
+                link: b.links[body.link].name.clone(),
+                capsule: *s,
+                note: note.clone(),
+            })
+        })
+        .collect();
+    if fitted.is_empty() {
+        return "# no link has only mesh <collision> geometry: nothing to fit\n".into();
+    }
+    crate::config::mesh_fit::bodies_toml(&fitted)
 }
 
 /// `check --json`: the robot (name, joints) and its body model, each body with its link,
@@ -86,6 +113,7 @@ pub fn summary_json(config: &Config) -> String {
                 "index": i,
                 "link": m.body.links[b.link].name,
                 "source": source(b.link),
+                "fit": m.body.fit_notes.iter().find(|(k, _)| *k == b.link).map(|(_, n)| n),
                 "shape": if s.a == s.b { "sphere" } else { "capsule" },
                 "a": [s.a.x, s.a.y, s.a.z],
                 "b": [s.b.x, s.b.y, s.b.z],
@@ -174,6 +202,9 @@ pub fn summary(config: &Config) -> String {
             None => String::new(),
         };
         let _ = writeln!(s, "  {} ({source}{own}):", l.name);
+        if let Some((_, note)) = m.body.fit_notes.iter().find(|(k, _)| *k == li) {
+            let _ = writeln!(s, "    {note}");
+        }
         for i in bodies {
             let b = &m.body.bodies[i].shape;
             let _ = writeln!(

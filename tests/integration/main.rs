@@ -60,6 +60,8 @@ mod layers;
 mod limits;
 // Several daemons and robots on one host and prefix.
 mod many_robots;
+// Bodies fitted to a URDF's collision meshes, through the binary.
+mod mesh_fit;
 // Pose tracking: arrival, gains, feedforward, rejected targets.
 mod pose;
 // The arrival predictor on synthetic sequences.

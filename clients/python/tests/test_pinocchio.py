@@ -98,8 +98,23 @@ THIRD_PARTY = [
 ]
 
 
+def kept_fit(urdf, tip, tmp_path):
+    """A configuration as a user keeps one: config/urdf_defaults.toml naming the URDF, and
+    the bodies `collision --fit` printed for its mesh links. Loading it reads no mesh
+    (each link has its [[collision.bodies]]), so the 200 `analyze` runs below do not fit
+    the meshes 200 times; and the printed TOML is shown to load."""
+    fit = subprocess.run([str(servoloop_bin()), "--urdf", str(urdf), "--tip-link", tip, "collision", "--fit"],
+                         capture_output=True, text=True, check=True).stdout
+    assert "[[collision.bodies]]" in fit, fit
+    defaults = (ROOT / "config" / "urdf_defaults.toml").read_text()
+    robot = f'[robot]\nurdf = "{urdf}"\ntip_link = "{tip}"\n'
+    config = tmp_path / "robot.toml"
+    config.write_text(defaults.replace("[robot]\n", robot, 1) + fit)
+    return config
+
+
 @pytest.mark.parametrize("rel,tip,tags", THIRD_PARTY)
-def test_third_party_urdfs_match_pinocchio(rel, tip, tags):
+def test_third_party_urdfs_match_pinocchio(rel, tip, tags, tmp_path):
     urdf = ERD / rel
     assert urdf.is_file(), f"example-robot-data is installed (the `test` extra of pyproject.toml): {urdf}"
     text = urdf.read_text()
@@ -119,6 +134,6 @@ def test_third_party_urdfs_match_pinocchio(rel, tip, tags):
     # Continuous joints (nq = 2 in Pinocchio) are unbounded: sample a whole turn.
     lower = [model.lowerPositionLimit[model.joints[j].idx_q] if model.joints[j].nq == 1 else -np.pi for j in path]
     upper = [model.upperPositionLimit[model.joints[j].idx_q] if model.joints[j].nq == 1 else np.pi for j in path]
-    worst = compare(["--urdf", str(urdf), "--tip-link", tip], urdf, tip, names, lower, upper, 11)
+    worst = compare(["--config", str(kept_fit(urdf, tip, tmp_path))], urdf, tip, names, lower, upper, 11)
     print(f"{rel}: {len(names)} joints, worst |difference| {worst:.1e}")
     del data
