@@ -166,7 +166,7 @@ fn dedup(pts: &mut Vec<Vector3<f64>>) {
 }
 
 /// The eigenvectors of the points' covariance, largest spread first, and the centroid.
-fn principal_axes(pts: &[Vector3<f64>]) -> ([Vector3<f64>; 3], Vector3<f64>) {
+pub(super) fn principal_axes(pts: &[Vector3<f64>]) -> ([Vector3<f64>; 3], Vector3<f64>) {
     let mean = pts.iter().sum::<Vector3<f64>>() / pts.len() as f64;
     let cov = pts.iter().fold(Matrix3::zeros(), |m, p| {
         let d = p - mean;
@@ -200,13 +200,7 @@ fn best_capsule(pts: &[Vector3<f64>], thorough: bool) -> (SweptSphere, f64) {
 /// The least-volume capsule with its axis along unit `u` that holds every point (module
 /// doc), with its radius recomputed from the points, and its volume.
 fn capsule_along(pts: &[Vector3<f64>], u: &Vector3<f64>) -> (SweptSphere, f64) {
-    let helper = if u.x.abs() < 0.9 {
-        Vector3::x()
-    } else {
-        Vector3::y()
-    };
-    let v = u.cross(&helper).normalize();
-    let w = u.cross(&v);
+    let (v, w) = across(u);
     let flat: Vec<Vector2<f64>> = pts.iter().map(|p| Vector2::new(p.dot(&v), p.dot(&w))).collect();
     let (centre, r0) = enclosing_circle(&flat);
     let rho: Vec<f64> = flat.iter().map(|q| (q - centre).norm()).collect();
@@ -276,6 +270,17 @@ fn capsule_along(pts: &[Vector3<f64>], u: &Vector3<f64>) -> (SweptSphere, f64) {
     (cap, vol)
 }
 
+/// Two unit vectors that make `(u, v, w)` a right-handed orthonormal frame, for unit `u`.
+pub(super) fn across(u: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
+    let helper = if u.x.abs() < 0.9 {
+        Vector3::x()
+    } else {
+        Vector3::y()
+    };
+    let v = u.cross(&helper).normalize();
+    (v, u.cross(&v))
+}
+
 /// Distance from `p` to the segment `[a, b]`.
 pub fn segment_distance(p: &Vector3<f64>, a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
     let d = b - a;
@@ -342,152 +347,6 @@ fn circumcircle(a: &Vector2<f64>, b: &Vector2<f64>, c: &Vector2<f64>) -> (Vector
     let (b2, c2) = (ab.norm_squared(), ac.norm_squared());
     let centre = Vector2::new(ac.y * b2 - ab.y * c2, ab.x * c2 - ac.x * b2) / d;
     (a + centre, centre.norm())
-}
-
-/// How far a link's capsules reach beyond its mesh: at points spread over the surface
-/// of their union (each capsule's surface where no other capsule of the link covers
-/// it), the distance to the nearest triangle. `(mean, worst)` (m).
-pub fn excess(capsules: &[SweptSphere], mesh: &[Triangle]) -> (f64, f64) {
-    // Each triangle's bounding sphere, sorted by the centre's height along one axis: a
-    // triangle whose sphere is farther than the nearest so far cannot be nearer, and
-    // neither can any beyond it in height once the height difference alone is (the
-    // scan from the sample's height outward stops there).
-    let axis = principal_axes(&mesh.iter().flatten().copied().collect::<Vec<_>>()).0[0];
-    let mut spheres: Vec<(f64, Vector3<f64>, f64, usize)> = mesh
-        .iter()
-        .enumerate()
-        .map(|(k, t)| {
-            let c = (t[0] + t[1] + t[2]) / 3.0;
-            (
-                c.dot(&axis),
-                c,
-                t.iter().map(|v| (v - c).norm()).fold(0.0, f64::max),
-                k,
-            )
-        })
-        .collect();
-    spheres.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let widest = spheres.iter().map(|s| s.2).fold(0.0, f64::max);
-    let nearest = |p: &Vector3<f64>| {
-        let h = p.dot(&axis);
-        let start = spheres.partition_point(|s| s.0 < h);
-        let mut best = f64::INFINITY;
-        let mut visit = |s: &(f64, Vector3<f64>, f64, usize)| {
-            if (h - s.0).abs() - widest >= best {
-                return false;
-            }
-            if (p - s.1).norm() - s.2 < best {
-                best = best.min((p - closest_on_triangle(p, &mesh[s.3])).norm());
-            }
-            true
-        };
-        for s in &spheres[start..] {
-            if !visit(s) {
-                break;
-            }
-        }
-        for s in spheres[..start].iter().rev() {
-            if !visit(s) {
-                break;
-            }
-        }
-        best
-    };
-    let mut sum = 0.0;
-    let mut worst: f64 = 0.0;
-    let mut count = 0usize;
-    for (ci, c) in capsules.iter().enumerate() {
-        for p in surface_points(c, 400) {
-            let covered = capsules
-                .iter()
-                .enumerate()
-                .any(|(cj, o)| cj != ci && segment_distance(&p, &o.a, &o.b) < o.radius * (1.0 - 1e-9));
-            if covered {
-                continue;
-            }
-            let d = nearest(&p);
-            sum += d;
-            worst = worst.max(d);
-            count += 1;
-        }
-    }
-    (if count > 0 { sum / count as f64 } else { 0.0 }, worst)
-}
-
-/// About `n` points on a capsule's surface: a Fibonacci spiral on the sphere, its two
-/// halves moved to the segment's ends, and rings along the cylinder between.
-fn surface_points(c: &SweptSphere, n: usize) -> Vec<Vector3<f64>> {
-    let d = c.b - c.a;
-    let len = d.norm();
-    let u = if len > 0.0 { d / len } else { Vector3::z() };
-    let helper = if u.x.abs() < 0.9 {
-        Vector3::x()
-    } else {
-        Vector3::y()
-    };
-    let v = u.cross(&helper).normalize();
-    let w = u.cross(&v);
-    let golden = PI * (3.0 - 5f64.sqrt());
-    let mut out = Vec::with_capacity(2 * n);
-    for i in 0..n {
-        let z = 1.0 - 2.0 * (i as f64 + 0.5) / n as f64;
-        let r = (1.0 - z * z).sqrt();
-        let phi = golden * i as f64;
-        let dir = u * z + v * (r * phi.cos()) + w * (r * phi.sin());
-        let end = if z >= 0.0 { c.b } else { c.a };
-        out.push(end + dir * c.radius);
-    }
-    let rings = ((len / c.radius.max(1e-6)) * 4.0).ceil().min(200.0) as usize;
-    for k in 1..rings {
-        let base = c.a + d * (k as f64 / rings as f64);
-        for m in 0..24 {
-            let phi = 2.0 * PI * m as f64 / 24.0;
-            out.push(base + (v * phi.cos() + w * phi.sin()) * c.radius);
-        }
-    }
-    out
-}
-
-/// The point of triangle `t` nearest `p` (Ericson, Real-Time Collision Detection, 5.1.5:
-/// the Voronoi region of a vertex, an edge or the face).
-pub fn closest_on_triangle(p: &Vector3<f64>, t: &Triangle) -> Vector3<f64> {
-    let (a, b, c) = (t[0], t[1], t[2]);
-    let (ab, ac, ap) = (b - a, c - a, p - a);
-    let (d1, d2) = (ab.dot(&ap), ac.dot(&ap));
-    if d1 <= 0.0 && d2 <= 0.0 {
-        return a;
-    }
-    let bp = p - b;
-    let (d3, d4) = (ab.dot(&bp), ac.dot(&bp));
-    if d3 >= 0.0 && d4 <= d3 {
-        return b;
-    }
-    let vc = d1 * d4 - d3 * d2;
-    if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
-        return a + ab * (d1 / (d1 - d3));
-    }
-    let cp = p - c;
-    let (d5, d6) = (ab.dot(&cp), ac.dot(&cp));
-    if d6 >= 0.0 && d5 <= d6 {
-        return c;
-    }
-    let vb = d5 * d2 - d1 * d6;
-    if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
-        return a + ac * (d2 / (d2 - d6));
-    }
-    let va = d3 * d6 - d5 * d4;
-    if va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0 {
-        return b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)));
-    }
-    let denom = va + vb + vc;
-    if denom.abs() <= f64::MIN_POSITIVE {
-        // A degenerate (zero-area) triangle not caught above: its nearest vertex.
-        return [a, b, c]
-            .into_iter()
-            .min_by(|x, y| (p - x).norm().total_cmp(&(p - y).norm()))
-            .unwrap_or(a);
-    }
-    a + ab * (vb / denom) + ac * (vc / denom)
 }
 
 #[cfg(test)]
@@ -591,7 +450,7 @@ mod tests {
                     );
                 }
             }
-            let (mean, worst) = excess(&f.capsules, &mesh);
+            let (mean, worst) = crate::collision::excess::excess(&f.capsules, &mesh);
             assert!(mean >= 0.0 && mean <= worst && worst < 0.5, "{mean} {worst}");
         }
     }
@@ -602,16 +461,5 @@ mod tests {
         let mut mesh = box_mesh(Vector3::repeat(0.1), Vector3::zeros());
         mesh[3][1].y = f64::NAN;
         assert!(fit(&mesh).is_none());
-    }
-
-    #[test]
-    fn the_nearest_point_of_a_triangle_is_in_each_voronoi_region() {
-        let t = [Vector3::zeros(), Vector3::x(), Vector3::y()];
-        let near = |p: Vector3<f64>| closest_on_triangle(&p, &t);
-        assert_eq!(near(Vector3::new(-1.0, -1.0, 0.5)), t[0]);
-        assert_eq!(near(Vector3::new(2.0, -0.1, 0.0)), t[1]);
-        assert_eq!(near(Vector3::new(0.25, 0.25, 3.0)), Vector3::new(0.25, 0.25, 0.0));
-        assert!((near(Vector3::new(0.5, -2.0, 0.0)) - Vector3::new(0.5, 0.0, 0.0)).norm() < 1e-15);
-        assert!((near(Vector3::new(1.0, 1.0, 0.0)) - Vector3::new(0.5, 0.5, 0.0)).norm() < 1e-15);
     }
 }

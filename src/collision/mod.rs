@@ -15,6 +15,7 @@
 
 pub mod damper;
 pub mod distance;
+pub mod excess;
 pub mod fit;
 pub mod model;
 pub mod world;

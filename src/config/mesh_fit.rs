@@ -71,7 +71,7 @@ pub(super) fn fit_mesh_links(
             key: key.clone(),
             reason: "the mesh has no triangle to fit".into(),
         })?;
-        let (mean, worst) = fit::excess(&fitted.capsules, &triangles);
+        let (mean, worst) = crate::collision::excess::excess(&fitted.capsules, &triangles);
         let note = format!(
             "fitted to {} ({} triangles): {} capsule{}, excess over the mesh mean {:.1} mm, worst {:.1} mm",
             files.join(", "),
