@@ -49,9 +49,15 @@ if [ "$pip_ok" -eq 0 ]; then
   exit 1
 fi
 cat "$piplog"
-# The binary the Python suite runs: with the bridge and EGM (tests/test_bridge.py,
-# tests/test_ros2.py, tests/test_egm.py).
-cargo build --release --quiet --features zenoh,egm,rsi
+# The binary the Python suite runs: the one `cargo test` built above for the integration
+# tests, with the bridge, EGM and RSI (tests/test_bridge.py, test_ros2.py, test_egm.py).
+# A `cargo build` here would build it again, and ~100 dependencies (zenoh among them)
+# with it: the test build's feature set includes the dev-dependencies' (about 220 s of a
+# cold run).
+if [ ! -x target/release/servoloop ]; then
+  echo "cargo test built no target/release/servoloop for the Python suite" >&2
+  exit 1
+fi
 pylog=$(mktemp)
 trap 'rm -f "$log" "$piplog" "$pylog"' EXIT
 PYTHONPATH=clients/python SERVOLOOP_BIN="$PWD/target/release/servoloop" \
