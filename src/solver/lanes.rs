@@ -16,7 +16,7 @@
 
 #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
 #[cfg_attr(feature = "portable-lanes", allow(dead_code))]
-mod sse2 {
+mod imp {
     use std::arch::x86_64::*;
 
     #[derive(Clone, Copy, Debug)]
@@ -146,22 +146,22 @@ mod portable {
     }
 }
 
+#[cfg(all(
+    target_arch = "x86_64",
+    target_feature = "sse2",
+    not(feature = "portable-lanes")
+))]
+pub use imp::F2;
 #[cfg(not(all(
     target_arch = "x86_64",
     target_feature = "sse2",
     not(feature = "portable-lanes")
 )))]
 pub use portable::F2;
-#[cfg(all(
-    target_arch = "x86_64",
-    target_feature = "sse2",
-    not(feature = "portable-lanes")
-))]
-pub use sse2::F2;
 
 #[cfg(all(test, target_arch = "x86_64", target_feature = "sse2"))]
 mod tests {
-    use super::{portable::F2 as P, sse2::F2 as S};
+    use super::{imp::F2 as S, portable::F2 as P};
 
     /// Equal bits, or both NaN (a NaN's payload is not part of any result the solver uses).
     fn same(a: f64, b: f64) -> bool {
