@@ -99,19 +99,38 @@ fn thousands_of_intervals_keep_memory_and_cpu_flat() {
     // Memory: flat after a 2 s warm-up, within 2 MB.
     let steady: Vec<u64> = samples.iter().filter(|s| s.0 > 2.0).map(|s| s.1).collect();
     let (lo, hi) = (*steady.iter().min().unwrap(), *steady.iter().max().unwrap());
-    // CPU per interval: the first and the last thousand intervals (or fifths, if shorter).
+    // CPU per interval, between consecutive samples (~125 intervals each): its lower
+    // quartile over the first 40% of the intervals (after the first tenth, a warm-up)
+    // against the last 40%. Contention from other processes only ever adds CPU time
+    // per interval (cold caches, migrations: under two busy threads a one-second mean
+    // moved by 1.55x with no growth), so the lower quartile is what a cost that grows
+    // with the intervals written would move, and the noise does not.
     let total = samples.last().unwrap().3;
-    let window = (total / 5).min(1000);
-    let per_interval = |from: usize, to: usize| -> f64 {
-        let at = |n: usize| samples.iter().find(|s| s.3 >= n).copied().unwrap();
-        let (a, b) = (at(from), at(to));
-        (b.2 - a.2) as f64 / (b.3 - a.3) as f64
+    let window = total * 2 / 5;
+    let rates: Vec<(usize, f64)> = samples
+        .windows(2)
+        .filter(|w| w[1].3 > w[0].3)
+        .map(|w| (w[1].3, (w[1].2 - w[0].2) as f64 / (w[1].3 - w[0].3) as f64))
+        .collect();
+    let lower_quartile = |from: usize, to: usize| -> f64 {
+        let mut v: Vec<f64> = rates
+            .iter()
+            .filter(|r| r.0 > from && r.0 <= to)
+            .map(|r| r.1)
+            .collect();
+        assert!(
+            v.len() >= 3,
+            "{} samples of CPU per interval in ({from}, {to}]",
+            v.len()
+        );
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 4]
     };
-    let first = per_interval(window / 2, window / 2 + window);
-    let last = per_interval(total - window - 1, total - 1);
+    let first = lower_quartile(total / 10, total / 10 + window);
+    let last = lower_quartile(total - window, total);
     eprintln!(
         "aging: {seconds} s, {total} intervals, RSS after warm-up {:.1}..{:.1} MB (spread {:.2} MB), \
-         telemetry CPU per interval first {window}: {:.1} us, last {window}: {:.1} us (ratio {:.2})",
+         telemetry CPU per interval (lower quartile) first {window}: {:.1} us, last {window}: {:.1} us (ratio {:.2})",
         lo as f64 / 1e6,
         hi as f64 / 1e6,
         (hi - lo) as f64 / 1e6,
