@@ -27,16 +27,29 @@ pub(super) fn fit_mesh_links(
     read_mesh: ReadMesh,
 ) -> Result<(), ConfigError> {
     let urdf_dir = urdf_file.parent().unwrap_or(Path::new(""));
+    let kept = |name: &str| {
+        raw.collision
+            .as_ref()
+            .is_some_and(|c| c.bodies.iter().any(|b| b.link == name))
+    };
+    let to_fit: Vec<_> = chain
+        .links
+        .iter()
+        .filter(|link| {
+            !link.collisions.is_empty()
+                && link
+                    .collisions
+                    .iter()
+                    .all(|(_, g)| matches!(g, UrdfGeometry::Mesh { .. }))
+                && !kept(&link.name)
+        })
+        .collect();
+    if to_fit.is_empty() {
+        // No `[collision]` section is added where there is nothing to fit.
+        return Ok(());
+    }
     let collision = raw.collision.get_or_insert_with(RawCollision::default);
-    for link in &chain.links {
-        let only_meshes = !link.collisions.is_empty()
-            && link
-                .collisions
-                .iter()
-                .all(|(_, g)| matches!(g, UrdfGeometry::Mesh { .. }));
-        if !only_meshes || collision.bodies.iter().any(|b| b.link == link.name) {
-            continue;
-        }
+    for link in to_fit {
         let key = format!("link {:?} <collision> <mesh>", link.name);
         let mut triangles = Vec::new();
         let mut files = Vec::new();
